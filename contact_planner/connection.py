@@ -1,0 +1,192 @@
+"""Connection atlas: local connection A_I(r) and potentials P_I(r) per contact pattern.
+
+For every contact pattern I and grid shape r the quasi-static body velocity
+xi(r, rdot) (body frame: m/s, m/s, rad/s) is solved for unit shape velocities
+rdot; A_I(r) (3 x 2) is their best linear fit (fit="lsq": least squares over
+directions spread uniformly over the circle, using xi(-rdot) = -xi(rdot); fit
+= "axes": the two axis directions, as in the paper). Each row of A_I is then
+split by the Hodge-Helmholtz least squares of `helmholtz` into grad P_I plus
+a remainder. Atlases are cached on disk keyed by a hash of every input.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from . import rft
+from .helmholtz import GridPotential
+from .robot import FootKinematics, RobotModel, foot_kinematics
+
+ATLAS_VERSION = 1
+CHUNK_ELEMENTS = 1_500_000  # (points x feet) per batched solve
+
+
+@dataclass
+class Atlas:
+    """Connection fields and potentials of one robot on one grid.
+
+    patterns: (N, legs) bool; ax1, ax2: grid axes (rad); A: (N, n1, n2, 3, 2)
+    (body velocity per unit shape velocity: m/rad, m/rad, rad/rad); P: (N, n1, n2, 3)
+    (m, m, rad) with P(0) = 0; residual: (N, 3) relative norm of A - grad P.
+    """
+
+    robot: str
+    legs: list[str]
+    patterns: np.ndarray
+    ax1: np.ndarray
+    ax2: np.ndarray
+    A: np.ndarray
+    P: np.ndarray
+    residual: np.ndarray
+    fit: str
+    build_time_s: float
+    solves: int
+    cache_path: str = ""
+    from_cache: bool = False
+
+    @property
+    def grid(self) -> GridPotential:
+        return GridPotential(self.ax1, self.ax2)
+
+    def save(self, path: str | Path) -> None:
+        path = Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_name(path.name + f".tmp{os.getpid()}.npz")
+        np.savez_compressed(
+            tmp, robot=self.robot, legs=np.array(self.legs), patterns=self.patterns, ax1=self.ax1,
+            ax2=self.ax2, A=self.A, P=self.P, residual=self.residual, fit=self.fit,
+            build_time_s=self.build_time_s, solves=self.solves,
+        )
+        os.replace(tmp, path)  # never leave a half-written cache file
+
+    @classmethod
+    def load(cls, path: str | Path) -> Atlas:
+        with np.load(path) as z:
+            return cls(
+                robot=str(z["robot"]), legs=[str(s) for s in z["legs"]], patterns=z["patterns"],
+                ax1=z["ax1"], ax2=z["ax2"], A=z["A"], P=z["P"], residual=z["residual"],
+                fit=str(z["fit"]), build_time_s=float(z["build_time_s"]), solves=int(z["solves"]),
+                cache_path=str(path), from_cache=True,
+            )
+
+
+def cache_dir() -> Path:
+    """Atlas cache folder: $CONTACT_PLANNER_CACHE, else $XDG_CACHE_HOME/contact_planner."""
+    env = os.environ.get("CONTACT_PLANNER_CACHE")
+    if env:
+        return Path(env)
+    base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
+    return Path(base) / "contact_planner"
+
+
+def atlas_key(robot: RobotModel, grid: int, fit: str, directions: int) -> str:
+    payload = {
+        "version": ATLAS_VERSION, "robot": robot.cache_key(), "grid": grid, "range": robot.shape_range,
+        "fit": fit, "directions": directions, "eps": rft.EPS_SCHEDULE, "delta": rft.DELTA,
+    }
+    return hashlib.sha256(json.dumps(payload, sort_keys=True).encode()).hexdigest()[:20]
+
+
+def grid_axes(robot: RobotModel, grid: int) -> tuple[np.ndarray, np.ndarray]:
+    ax = np.linspace(-robot.shape_range, robot.shape_range, grid)
+    return ax, ax.copy()
+
+
+def fit_directions(fit: str, directions: int) -> np.ndarray:
+    """Unit shape velocities (K, 2) over the half circle used by the fit."""
+    if fit == "axes":
+        return np.eye(2)
+    if fit != "lsq":
+        raise ValueError(f"unknown fit {fit!r} (expected 'lsq' or 'axes')")
+    if directions < 2:
+        raise ValueError("the least-squares fit needs at least 2 directions")
+    ang = np.pi * np.arange(directions) / directions
+    return np.stack([np.cos(ang), np.sin(ang)], -1)
+
+
+def fit_connection(xi: np.ndarray, dirs: np.ndarray) -> np.ndarray:
+    """Least-squares A (..., 3, 2) from xi (..., K, 3) at directions dirs (K, 2)."""
+    gram = dirs.T @ dirs  # xi(-d) = -xi(d): the half circle carries the full fit
+    return np.einsum("...ki,kj->...ij", xi, dirs) @ np.linalg.inv(gram)
+
+
+def body_velocities(robot: RobotModel, r: np.ndarray, dirs: np.ndarray, stance: np.ndarray,
+                    progress: bool = False) -> np.ndarray:
+    """Body velocity xi (N, S, K, 3) for patterns stance (N, F), shapes r (S, 2), dirs (K, 2)."""
+    kin = foot_kinematics(robot, r)
+    kin_b = FootKinematics(kin.pos[:, None], kin.jac[:, None], kin.heading[:, None])  # (S, 1, F, ...)
+    weights = rft.equal_load(stance)
+    n, s, k, f = len(stance), len(r), len(dirs), len(robot.legs)
+    per = max(1, CHUNK_ELEMENTS // (s * k * f))
+    chunks = range(0, n, per)
+    out = np.empty((n, s, k, 3))
+    bar = _progress(len(chunks), f"atlas {robot.name}", progress)
+    fp_base = rft.foot_problem(kin_b, dirs[None, :, :], np.ones(f), robot.friction)  # (S, K, F, ...)
+    for lo in chunks:
+        w = weights[lo:lo + per]  # (n_c, F)
+        fp = rft.FootProblem(fp_base.G[:, :, None], fp_base.g[:, :, None], w[None, None])
+        xi = rft.solve_body_velocity(fp, robot.friction.model)  # (S, K, n_c, 3)
+        out[lo:lo + per] = xi.transpose(2, 0, 1, 3)
+        bar.update(1)
+    bar.close()
+    return out
+
+
+def build_atlas(robot: RobotModel, grid: int | None = None, fit: str = "lsq", directions: int = 4,
+                progress: bool | None = None, use_cache: bool = True) -> Atlas:
+    """Build (or load from cache) the connection atlas of a robot."""
+    grid = robot.grid if grid is None else int(grid)
+    if grid < 5:
+        raise ValueError(f"grid must be at least 5 points per axis, got {grid}")
+    dirs = fit_directions(fit, directions)
+    path = cache_dir() / f"atlas-{robot.name}-{atlas_key(robot, grid, fit, len(dirs))}.npz"
+    if use_cache and path.is_file():
+        try:
+            return Atlas.load(path)
+        except (OSError, ValueError, KeyError):
+            pass  # unreadable cache entry: rebuild and overwrite
+    if progress is None:
+        progress = sys.stderr.isatty()
+    t0 = time.perf_counter()
+    ax1, ax2 = grid_axes(robot, grid)
+    r = np.stack(np.meshgrid(ax1, ax2, indexing="ij"), -1).reshape(-1, 2)
+    xi = body_velocities(robot, r, dirs, robot.patterns, progress)
+    A = fit_connection(xi, dirs).reshape(len(robot.patterns), grid, grid, 3, 2)
+    P, residual = GridPotential(ax1, ax2).potential(A.transpose(0, 3, 1, 2, 4))  # per row x, y, theta
+    P = P.transpose(0, 2, 3, 1)
+    atlas = Atlas(
+        robot=robot.name, legs=list(robot.leg_names), patterns=robot.patterns.copy(), ax1=ax1, ax2=ax2,
+        A=A, P=P, residual=residual, fit=fit, build_time_s=time.perf_counter() - t0,
+        solves=int(xi[..., 0].size), cache_path=str(path) if use_cache else "",
+    )
+    if use_cache:
+        try:
+            atlas.save(path)
+        except OSError as exc:
+            print(f"warning: atlas cache not written ({exc})", file=sys.stderr)
+            atlas.cache_path = ""
+    return atlas
+
+
+class _NoBar:
+    def update(self, n: int) -> None:
+        pass
+
+    def close(self) -> None:
+        pass
+
+
+def _progress(total: int, desc: str, enabled: bool):
+    if not enabled or total < 2:
+        return _NoBar()
+    from tqdm import tqdm
+
+    return tqdm(total=total, desc=desc, unit="chunk", file=sys.stderr)

@@ -1,0 +1,476 @@
+"""Robot models loaded from YAML: geometry, shape basis, legs, contact patterns.
+
+Frames and units: SI units and radians inside. The body frame has x forward
+(towards the head), y to the left, theta counter-clockwise; its origin is the
+mean of the segment midpoints and its heading the mean of the segment headings.
+Segments are numbered head (0) to tail; body joint k is the heading of segment
+k minus the heading of segment k + 1.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import yaml
+
+CONFIG_DIR = Path(__file__).resolve().parent.parent / "config"
+
+
+class RobotConfigError(ValueError):
+    """A robot YAML that cannot describe a robot; the message names the key."""
+
+
+@dataclass(frozen=True)
+class Leg:
+    name: str
+    segment: int  # 0-based, head to tail
+    side: int  # +1 left, -1 right
+
+
+@dataclass(frozen=True)
+class Friction:
+    """Ground model. Coulomb: mu along/across the segment; viscous: drag coefficients."""
+
+    model: str  # "coulomb" | "viscous"
+    along: float
+    across: float
+
+
+@dataclass(frozen=True)
+class JointSpec:
+    """One actuated joint as the driver sees it (degrees, servo frame)."""
+
+    name: str
+    kind: str  # "body" | "leg"
+    servo_id: int
+    zero_offset_deg: float
+    direction: int
+    min_deg: float
+    max_deg: float
+    shape_index: int | None = None
+    leg: str | None = None
+    stance_deg: float | None = None
+    swing_deg: float | None = None
+
+
+@dataclass(frozen=True)
+class RobotModel:
+    """A multi-legged robot: a chain of segments, one leg pair per segment."""
+
+    name: str
+    n_segments: int
+    segment_length: float  # m
+    leg_length: float  # m
+    shape_names: tuple[str, ...]
+    basis: np.ndarray  # (n_joints, 2): joint angles = basis @ r
+    shape_range: float  # rad, atlas grid spans +-shape_range
+    joint_limit: float  # rad
+    grid: int
+    friction: Friction
+    legs: tuple[Leg, ...]
+    patterns: np.ndarray  # (N, n_legs) bool, stance legs
+    mirror_legs: np.ndarray  # (n_legs,) int, leg index of the contralateral partner
+    min_stance: int
+    gait_radius: float  # rad
+    gait_samples: int
+    joints: tuple[JointSpec, ...] = ()
+    source: str = ""
+    raw: dict[str, Any] = field(default_factory=dict, repr=False, compare=False)
+
+    @property
+    def body_length(self) -> float:
+        """Body length in m (sum of segment lengths)."""
+        return self.n_segments * self.segment_length
+
+    @property
+    def leg_names(self) -> tuple[str, ...]:
+        return tuple(leg.name for leg in self.legs)
+
+    @property
+    def n_joints(self) -> int:
+        return self.n_segments - 1
+
+    def mirror_patterns(self) -> np.ndarray:
+        """Index map I -> I' (contralateral legs swapped), shape (N,)."""
+        swapped = self.patterns[:, self.mirror_legs]
+        return match_rows(self.patterns, swapped)
+
+    def pattern_names(self, index: int) -> list[str]:
+        return [n for n, on in zip(self.leg_names, self.patterns[index]) if on]
+
+    def cache_key(self) -> dict[str, Any]:
+        """Every input that changes the connection atlas."""
+        return {
+            "n_segments": self.n_segments,
+            "segment_length": self.segment_length,
+            "leg_length": self.leg_length,
+            "basis": np.round(self.basis, 15).tolist(),
+            "friction": [self.friction.model, self.friction.along, self.friction.across],
+            "legs": [[leg.segment, leg.side] for leg in self.legs],
+            "patterns": np.packbits(self.patterns, axis=1).tolist(),
+        }
+
+
+def match_rows(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Index i of a for each row of b (rows of b must all occur in a)."""
+    weights = 1 << np.arange(a.shape[1], dtype=np.int64)
+    ka = a.astype(np.int64) @ weights
+    kb = b.astype(np.int64) @ weights
+    order = np.argsort(ka)
+    pos = np.searchsorted(ka[order], kb)
+    pos = np.clip(pos, 0, len(ka) - 1)
+    idx = order[pos]
+    if not np.array_equal(ka[idx], kb):
+        raise RobotConfigError("contacts: the pattern set is not closed under the mirror map")
+    return idx
+
+
+# --------------------------------------------------------------------------- YAML
+
+
+class _Reader:
+    """Typed access to a YAML mapping with error messages that name the key."""
+
+    def __init__(self, data: Any, source: str):
+        self.data = data
+        self.source = source
+
+    def fail(self, key: str, msg: str) -> RobotConfigError:
+        return RobotConfigError(f"{self.source}: key '{key}': {msg}")
+
+    def get(self, key: str, kind: type | tuple[type, ...], default: Any = ...) -> Any:
+        node = self.data
+        for part in key.split("."):
+            if not isinstance(node, dict) or part not in node:
+                if default is not ...:
+                    return default
+                raise self.fail(key, "missing")
+            node = node[part]
+        if kind is float and isinstance(node, int) and not isinstance(node, bool):
+            node = float(node)
+        if isinstance(node, bool) and kind is not bool:
+            raise self.fail(key, f"expected {_kind_name(kind)}, got a boolean")
+        if not isinstance(node, kind):
+            raise self.fail(key, f"expected {_kind_name(kind)}, got {node!r}")
+        if isinstance(node, float) and not math.isfinite(node):
+            raise self.fail(key, f"expected a finite number, got {node!r}")
+        return node
+
+    def positive(self, key: str, default: Any = ...) -> float:
+        value = self.get(key, float, default)
+        if value <= 0:
+            raise self.fail(key, f"must be positive, got {value}")
+        return value
+
+
+def _kind_name(kind: type | tuple[type, ...]) -> str:
+    names = {int: "an integer", float: "a number", str: "a string", list: "a list",
+             dict: "a mapping", bool: "a boolean"}
+    if isinstance(kind, tuple):
+        return " or ".join(names.get(k, k.__name__) for k in kind)
+    return names.get(kind, kind.__name__)
+
+
+def resolve_robot_path(robot: str | Path) -> Path:
+    """A robot name (hexapod, centipede) or a path to a robot YAML."""
+    text = str(robot)
+    if text.endswith((".yaml", ".yml")) or "/" in text:
+        path = Path(text)
+    else:
+        path = CONFIG_DIR / f"{text}.yaml"
+    if not path.is_file():
+        known = sorted(p.stem for p in CONFIG_DIR.glob("*.yaml") if not p.stem.endswith("driver"))
+        raise RobotConfigError(f"unknown robot '{text}': no file {path} (known: {', '.join(known)})")
+    return path
+
+
+def load_robot(robot: str | Path) -> RobotModel:
+    """Load and validate a robot model by name or YAML path."""
+    path = resolve_robot_path(robot)
+    try:
+        data = yaml.safe_load(path.read_text())
+    except yaml.YAMLError as exc:
+        raise RobotConfigError(f"{path}: not valid YAML: {exc}") from exc
+    return robot_from_dict(data, source=str(path))
+
+
+def robot_from_dict(data: Any, source: str = "<robot>") -> RobotModel:
+    """Build a RobotModel from a parsed YAML mapping; raises RobotConfigError."""
+    if not isinstance(data, dict):
+        raise RobotConfigError(f"{source}: the top level must be a mapping")
+    rd = _Reader(data, source)
+    name = rd.get("name", str)
+    n_seg = rd.get("body.segments", int)
+    if n_seg < 2:
+        raise rd.fail("body.segments", f"need at least 2 segments, got {n_seg}")
+    seg_len = rd.positive("body.segment_length_m")
+    leg_len = rd.positive("body.leg_length_m")
+
+    basis_kind = rd.get("shape.basis", str)
+    names = rd.get("shape.names", list)
+    if len(names) != 2 or not all(isinstance(n, str) for n in names):
+        raise rd.fail("shape.names", "expected two shape-variable names")
+    n_joints = n_seg - 1
+    if basis_kind == "joints":
+        if n_joints != 2:
+            raise rd.fail("shape.basis", f"'joints' needs exactly 2 body joints, the body has {n_joints}")
+        basis = np.eye(2)
+    elif basis_kind == "travelling_wave":
+        k = rd.positive("shape.spatial_waves")
+        i = np.arange(1, n_joints + 1)
+        basis = np.stack([np.cos(2 * np.pi * k * i / n_joints), np.sin(2 * np.pi * k * i / n_joints)], 1)
+    else:
+        raise rd.fail("shape.basis", f"expected 'joints' or 'travelling_wave', got {basis_kind!r}")
+    shape_range = math.radians(rd.positive("shape.range_deg"))
+    joint_limit = math.radians(rd.positive("shape.joint_limit_deg"))
+    if joint_limit >= math.pi:
+        raise rd.fail("shape.joint_limit_deg", "a body joint limit must be below 180 degrees")
+    if basis_kind == "joints" and shape_range > joint_limit + 1e-12:
+        raise rd.fail("shape.range_deg", "the atlas range exceeds the joint limit")
+    grid = rd.get("shape.grid", int)
+    if grid < 5:
+        raise rd.fail("shape.grid", f"need at least 5 grid points per axis, got {grid}")
+
+    model = rd.get("friction.model", str)
+    if model == "coulomb":
+        along, across = rd.positive("friction.mu_along"), rd.positive("friction.mu_across")
+    elif model == "viscous":
+        along, across = rd.positive("friction.c_along"), rd.positive("friction.c_across")
+    else:
+        raise rd.fail("friction.model", f"expected 'coulomb' or 'viscous', got {model!r}")
+    load = rd.get("load", str, "equal")
+    if load != "equal":
+        raise rd.fail("load", f"only 'equal' load sharing is implemented, got {load!r}")
+
+    legs = _read_legs(rd, n_seg)
+    mirror = _mirror_map(rd, legs)
+    patterns, min_stance = _read_patterns(rd, legs)
+
+    radius = math.radians(rd.positive("gait.radius_deg", 60.0))
+    samples = rd.get("gait.samples", int, 48)
+    if samples < 4:
+        raise rd.fail("gait.samples", f"need at least 4 samples, got {samples}")
+    joint_peak = float(np.max(np.abs(basis).sum(1))) * radius
+    if joint_peak > joint_limit + 1e-9:
+        raise rd.fail("gait.radius_deg", "the default gait circle leaves the joint limits")
+
+    joints = _read_joints(rd, legs, n_joints) if "joints" in data else ()
+    robot = RobotModel(
+        name=name, n_segments=n_seg, segment_length=seg_len, leg_length=leg_len,
+        shape_names=tuple(names), basis=basis, shape_range=shape_range,
+        joint_limit=joint_limit, grid=grid, friction=Friction(model, along, across),
+        legs=tuple(legs), patterns=patterns, mirror_legs=mirror, min_stance=min_stance,
+        gait_radius=radius, gait_samples=samples, joints=joints, source=source, raw=data,
+    )
+    robot.mirror_patterns()  # raises if the pattern set is not mirror-closed
+    return robot
+
+
+def _read_legs(rd: _Reader, n_seg: int) -> list[Leg]:
+    items = rd.get("legs", list)
+    if not items:
+        raise rd.fail("legs", "no legs")
+    legs: list[Leg] = []
+    for i, item in enumerate(items):
+        sub = _Reader(item, rd.source)
+        key = f"legs[{i}]"
+        if not isinstance(item, dict):
+            raise rd.fail(key, "expected a mapping with name, segment, side")
+        try:
+            lname = sub.get("name", str)
+            seg = sub.get("segment", int)
+            side = sub.get("side", str)
+        except RobotConfigError as exc:
+            raise rd.fail(key, str(exc).split(": ", 1)[1]) from None
+        if not 1 <= seg <= n_seg:
+            raise rd.fail(f"{key}.segment", f"segment {seg} outside 1..{n_seg}")
+        if side not in ("left", "right"):
+            raise rd.fail(f"{key}.side", f"expected 'left' or 'right', got {side!r}")
+        legs.append(Leg(lname, seg - 1, 1 if side == "left" else -1))
+    names = [leg.name for leg in legs]
+    if len(set(names)) != len(names):
+        raise rd.fail("legs", "duplicate leg names")
+    if len({(leg.segment, leg.side) for leg in legs}) != len(legs):
+        raise rd.fail("legs", "two legs on the same side of one segment")
+    if len(legs) > 62:
+        raise rd.fail("legs", "at most 62 legs")
+    return legs
+
+
+def _mirror_map(rd: _Reader, legs: list[Leg]) -> np.ndarray:
+    where = {(leg.segment, leg.side): i for i, leg in enumerate(legs)}
+    mirror = []
+    for leg in legs:
+        j = where.get((leg.segment, -leg.side))
+        if j is None:
+            raise rd.fail("legs", f"leg {leg.name} has no contralateral partner (mirror map undefined)")
+        mirror.append(j)
+    return np.array(mirror)
+
+
+def _pattern_list(rd: _Reader, key: str, legs: list[Leg]) -> list[tuple[bool, ...]]:
+    items = rd.get(key, list, [])
+    names = [leg.name for leg in legs]
+    out = []
+    for i, item in enumerate(items):
+        if not isinstance(item, list) or not all(isinstance(n, str) for n in item):
+            raise rd.fail(f"{key}[{i}]", "expected a list of leg names")
+        unknown = [n for n in item if n not in names]
+        if unknown:
+            raise rd.fail(f"{key}[{i}]", f"unknown legs {unknown}")
+        out.append(tuple(n in item for n in names))
+    return out
+
+
+def _read_patterns(rd: _Reader, legs: list[Leg]) -> tuple[np.ndarray, int]:
+    n = len(legs)
+    sides = np.array([leg.side for leg in legs])
+    if "patterns" in (rd.data.get("contacts") or {}):
+        pats = sorted(set(_pattern_list(rd, "contacts.patterns", legs)))
+        if not pats:
+            raise rd.fail("contacts.patterns", "the explicit list is empty")
+        arr = np.array(pats, dtype=bool)
+        return arr, int(arr.sum(1).min())
+    lo = rd.get("contacts.min_stance", int)
+    hi = rd.get("contacts.max_stance", int, n)
+    if not 1 <= lo <= hi <= n:
+        raise rd.fail("contacts.min_stance", f"need 1 <= min_stance <= max_stance <= {n}, got {lo}..{hi}")
+    unilateral = rd.get("contacts.exclude_unilateral", bool, False)
+    combos = np.array(list(itertools.product([False, True], repeat=n)), dtype=bool)[:, ::-1]
+    count = combos.sum(1)
+    keep = (count >= lo) & (count <= hi)
+    if unilateral:
+        left = (combos & (sides > 0)).any(1)
+        right = (combos & (sides < 0)).any(1)
+        keep &= left & right
+    pats = {tuple(row) for row in combos[keep]}
+    pats -= set(_pattern_list(rd, "contacts.exclude", legs))
+    pats |= set(_pattern_list(rd, "contacts.include", legs))
+    if not pats:
+        raise rd.fail("contacts", "the rules leave no contact pattern")
+    arr = np.array(sorted(pats, key=lambda p: (-sum(p), p[::-1])), dtype=bool)
+    return arr, int(min(lo, arr.sum(1).min()))
+
+
+def _read_joints(rd: _Reader, legs: list[Leg], n_joints: int) -> tuple[JointSpec, ...]:
+    items = rd.get("joints", list)
+    leg_names = {leg.name for leg in legs}
+    specs: list[JointSpec] = []
+    for i, item in enumerate(items):
+        key = f"joints[{i}]"
+        if not isinstance(item, dict):
+            raise rd.fail(key, "expected a mapping")
+        sub = _Reader(item, rd.source)
+        try:
+            kind = sub.get("kind", str)
+            spec = dict(
+                name=sub.get("name", str), kind=kind, servo_id=sub.get("servo_id", int),
+                zero_offset_deg=sub.get("zero_offset_deg", float, 0.0),
+                direction=sub.get("direction", int, 1),
+                min_deg=sub.get("min_deg", float), max_deg=sub.get("max_deg", float),
+            )
+            if kind == "body":
+                spec["shape_index"] = sub.get("shape_index", int)
+            elif kind == "leg":
+                spec.update(leg=sub.get("leg", str), stance_deg=sub.get("stance_deg", float),
+                            swing_deg=sub.get("swing_deg", float))
+            else:
+                raise sub.fail("kind", f"expected 'body' or 'leg', got {kind!r}")
+        except RobotConfigError as exc:
+            raise rd.fail(f"{key}.{str(exc).split(chr(39))[1]}", str(exc).split("': ", 1)[1]) from None
+        js = JointSpec(**spec)
+        if js.direction not in (1, -1):
+            raise rd.fail(f"{key}.direction", "expected 1 or -1")
+        if not 0 <= js.servo_id <= 253:
+            raise rd.fail(f"{key}.servo_id", f"servo ids are 0..253, got {js.servo_id}")
+        if js.min_deg >= js.max_deg:
+            raise rd.fail(f"{key}.min_deg", "min_deg must be below max_deg")
+        if js.kind == "body" and not 0 <= js.shape_index < n_joints:
+            raise rd.fail(f"{key}.shape_index", f"body joint index outside 0..{n_joints - 1}")
+        if js.kind == "leg":
+            if js.leg not in leg_names:
+                raise rd.fail(f"{key}.leg", f"unknown leg {js.leg!r}")
+            for k in ("stance_deg", "swing_deg"):
+                if not js.min_deg <= getattr(js, k) <= js.max_deg:
+                    raise rd.fail(f"{key}.{k}", "outside the joint limits")
+        specs.append(js)
+    names = [s.name for s in specs]
+    if len(set(names)) != len(names):
+        raise rd.fail("joints", "duplicate joint names")
+    ids = [s.servo_id for s in specs]
+    if len(set(ids)) != len(ids):
+        raise rd.fail("joints", "duplicate servo ids")
+    return tuple(specs)
+
+
+# --------------------------------------------------------------------- kinematics
+
+
+@dataclass(frozen=True)
+class FootKinematics:
+    """Feet in the body frame at a batch of shapes.
+
+    pos: (..., F, 2) m; jac: (..., F, 2, 2) d pos / d r (m/rad);
+    heading: (..., F) rad, heading of the foot's segment in the body frame.
+    """
+
+    pos: np.ndarray
+    jac: np.ndarray
+    heading: np.ndarray
+
+
+def segment_headings(robot: RobotModel, r: np.ndarray) -> np.ndarray:
+    """Segment headings (..., n_segments) in the body frame (mean heading 0)."""
+    return np.asarray(r, float) @ _heading_map(robot).T
+
+
+def _heading_map(robot: RobotModel) -> np.ndarray:
+    """Linear map H (n_segments, 2) with headings = r @ H.T."""
+    n = robot.n_segments
+    lower = np.tril(np.ones((n, n - 1)), -1)  # h_j = -sum_{i<j} alpha_i (joint i between seg i, i+1)
+    cum = -lower
+    cum = cum - cum.mean(0, keepdims=True)
+    return cum @ robot.basis
+
+
+def _midpoint_coefficients(robot: RobotModel) -> np.ndarray:
+    """C (n_segments, n_segments): midpoint_j = sum_k C[j, k] e(h_k), centred."""
+    n, half = robot.n_segments, robot.segment_length / 2
+    c = np.zeros((n, n))
+    for j in range(1, n):
+        c[j] = c[j - 1]
+        c[j, j - 1] -= half
+        c[j, j] -= half
+    return c - c.mean(0, keepdims=True)
+
+
+def foot_kinematics(robot: RobotModel, r: np.ndarray) -> FootKinematics:
+    """Foot positions, shape Jacobians and segment headings at shapes r (..., 2)."""
+    r = np.asarray(r, float)
+    hmap = _heading_map(robot)  # (S, 2)
+    h = r @ hmap.T  # (..., S)
+    e = np.stack([np.cos(h), np.sin(h)], -1)  # (..., S, 2)
+    ep = np.stack([-np.sin(h), np.cos(h)], -1)  # d e / d h
+    coef = _midpoint_coefficients(robot)  # (S, S)
+    seg = np.array([leg.segment for leg in robot.legs])
+    side = np.array([leg.side for leg in robot.legs], float)
+    mid = np.einsum("jk,...kd->...jd", coef, e)  # (..., S, 2)
+    pos = mid[..., seg, :] + robot.leg_length * side[:, None] * ep[..., seg, :]
+    # d mid_j / d h_k = C[j,k] e'(h_k); d (l s e'(h_seg)) / d h_seg = -l s e(h_seg)
+    dmid_dh = np.einsum("jk,...kd->...jdk", coef, ep)  # (..., S, 2, S)
+    dpos_dh = dmid_dh[..., seg, :, :]
+    leg_term = -robot.leg_length * side[:, None] * e[..., seg, :]  # (..., F, 2)
+    onehot = np.eye(robot.n_segments)[seg]  # (F, S)
+    dpos_dh = dpos_dh + leg_term[..., None] * onehot[:, None, :]
+    jac = dpos_dh @ hmap  # (..., F, 2, 2)
+    return FootKinematics(pos=pos, jac=jac, heading=h[..., seg])
+
+
+def joint_angles(robot: RobotModel, r: np.ndarray) -> np.ndarray:
+    """Body joint angles (..., n_joints) in rad for shapes r (..., 2)."""
+    return np.asarray(r, float) @ robot.basis.T
