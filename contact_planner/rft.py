@@ -27,7 +27,7 @@ import numpy as np
 
 from .robot import FootKinematics, Friction
 
-EPS_SCHEDULE = (1e-1, 1e-2, 1e-3, 1e-4, 1e-5, 1e-6, 1e-7, 1e-8, 1e-9)
+EPS_SCHEDULE = tuple(10.0 ** -k for k in range(1, 10))  # relative eps: 1e-1 .. 1e-9
 # Tie-breaking viscous term (relative): Coulomb balance can be indeterminate
 # (a flat valley of minimisers); DELTA picks the least-dissipating one.
 DELTA = 1e-5
@@ -120,7 +120,7 @@ def dissipation(fp: FootProblem, xi: np.ndarray, eps: float | np.ndarray = 0.0) 
 
 def coulomb_solve(
     fp: FootProblem, eps_schedule: tuple[float, ...] = EPS_SCHEDULE, newton_per_stage: int = 30,
-    tol: float = 1e-11, delta: float = DELTA,
+    tol: float = 1e-11, delta: float = DELTA, balance_tol: float = 1e-8,
 ) -> tuple[np.ndarray, dict]:
     """Batched quasi-static Coulomb body velocity (..., 3) by smoothed damped Newton.
 
@@ -140,8 +140,8 @@ def coulomb_solve(
     gtg = {(i, j): G[0][i] * G[0][j] + G[1][i] * G[1][j] for i in range(3) for j in range(i, 3)}
 
     x0 = viscous_solve(FootProblem(fp.G, fp.g, fp.w))
-    x = [np.ascontiguousarray(np.broadcast_to(x0[..., i], bshape).reshape(flat)) for i in range(3)]
-    scale = np.maximum(np.sqrt((w * (g0 * g0 + g1 * g1)).sum(-1)), 1e-300)
+    x = [np.array(np.broadcast_to(x0[..., i], bshape).reshape(flat)) for i in range(3)]
+    scale = np.maximum(np.sqrt((w * (g0 * g0 + g1 * g1)).sum(-1)), 1e-300)  # as solver_scales
     kappa = delta / scale  # weight of the tie-breaking quadratic
 
     iterations = 0
@@ -199,6 +199,8 @@ def coulomb_solve(
             xnorm = np.sqrt(sum(x[i][act] ** 2 for i in range(3)))
             limit = (tol if last else 1e-2 * rel) * (xnorm + scale[act])
             keep = size > limit
+            if last:  # also the force balance (the gradient) in stiff, sticking directions
+                keep |= np.sqrt(grad[0] ** 2 + grad[1] ** 2 + grad[2] ** 2) > balance_tol
             if last:
                 unconverged[:] = False
                 unconverged[act[keep]] = True
@@ -217,17 +219,62 @@ def solve_body_velocity(fp: FootProblem, model: str) -> np.ndarray:
 
 
 def foot_forces(fp: FootProblem, xi: np.ndarray, friction: Friction, kin: FootKinematics,
-                eps: np.ndarray | float = 0.0) -> np.ndarray:
+                eps: np.ndarray | float = 0.0, kappa: np.ndarray | float = 0.0) -> np.ndarray:
     """Ground reaction on each foot (..., F, 2) in the body frame (N per unit total load).
 
-    Coulomb: -N R diag(m) u / sqrt(|u|^2 + eps^2) (a sticking foot, |u| ~ eps, gets
-    a static force inside its friction ellipse). Viscous: -N R diag(m) u.
+    Coulomb: -N R diag(m) (u / sqrt(|u|^2 + eps^2) + kappa u); a sticking foot,
+    |u| ~ eps, gets a static force inside its friction ellipse; kappa is the
+    solver's tie-breaking viscous share (DELTA / scale). Viscous: -N R diag(m) u.
     """
     u = np.einsum("...fai,...i->...fa", fp.G, xi) + fp.g
     mt, mn = foot_gains(friction)
     if friction.model == "coulomb":
-        u = u / np.sqrt((u * u).sum(-1, keepdims=True) + np.square(eps)[..., None, None])
+        norm = np.sqrt((u * u).sum(-1, keepdims=True) + np.square(eps)[..., None, None])
+        u = u / norm + np.asarray(kappa)[..., None, None] * u
     local = np.stack([mt * u[..., 0], mn * u[..., 1]], -1) * -fp.w[..., None]
     h = kin.heading
     c, s = np.cos(h), np.sin(h)
     return np.stack([c * local[..., 0] - s * local[..., 1], s * local[..., 0] + c * local[..., 1]], -1)
+
+
+def solver_scales(fp: FootProblem) -> np.ndarray:
+    """The per-point speed scale (...,) that sets eps and the tie-breaking weight."""
+    return np.maximum(np.sqrt((fp.w * (fp.g * fp.g).sum(-1)).sum(-1)), 1e-300)
+
+
+def coulomb_solve_reference(G: np.ndarray, g: np.ndarray, w: np.ndarray,
+                            eps_schedule: tuple[float, ...] = EPS_SCHEDULE, delta: float = DELTA) -> np.ndarray:
+    """One point, the per-point path: scipy.optimize (trust-exact) on the same objective.
+
+    G (F, 2, 3), g (F, 2), w (F,). Same smoothed dissipation, tie-breaking term
+    and eps continuation as the batched solver, started from the viscous
+    solution; used by tests and the benchmark as an independent check.
+    """
+    from scipy.optimize import minimize
+
+    scale = float(max(np.sqrt((w * (g * g).sum(-1)).sum()), 1e-300))
+    kappa = delta / scale
+    eps2 = 0.0
+
+    def fun(x):
+        u = G @ x + g
+        uu = (u * u).sum(-1)
+        s = np.sqrt(uu + eps2)
+        q = np.einsum("fai,fa->fi", G, u)
+        val = (w * (s + 0.5 * kappa * uu)).sum()
+        grad = ((w / s + w * kappa)[:, None] * q).sum(0)
+        return val, grad
+
+    def hess(x):
+        u = G @ x + g
+        s = np.sqrt((u * u).sum(-1) + eps2)
+        q = np.einsum("fai,fa->fi", G, u)
+        gtg = np.einsum("fai,faj->fij", G, G)
+        return np.einsum("f,fij->ij", w / s + w * kappa, gtg) - np.einsum("f,fi,fj->ij", w / s**3, q, q)
+
+    x = viscous_solve(FootProblem(G, g, w))
+    for rel in eps_schedule:
+        eps2 = (rel * scale) ** 2
+        x = minimize(fun, x, jac=True, hess=hess, method="trust-exact",
+                     options={"gtol": 1e-15 * scale, "maxiter": 500}).x
+    return x

@@ -21,6 +21,18 @@ import yaml
 CONFIG_DIR = Path(__file__).resolve().parent.parent / "config"
 
 
+def config_dir() -> Path:
+    """The robot configs: the source tree's config/, else the installed share folder."""
+    if CONFIG_DIR.is_dir():
+        return CONFIG_DIR
+    try:
+        from ament_index_python.packages import get_package_share_directory
+
+        return Path(get_package_share_directory("contact_planner")) / "config"
+    except Exception:  # noqa: BLE001 - no ament index: fall back to the source layout
+        return CONFIG_DIR
+
+
 class RobotConfigError(ValueError):
     """A robot YAML that cannot describe a robot; the message names the key."""
 
@@ -101,7 +113,7 @@ class RobotModel:
         return match_rows(self.patterns, swapped)
 
     def pattern_names(self, index: int) -> list[str]:
-        return [n for n, on in zip(self.leg_names, self.patterns[index]) if on]
+        return [n for n, on in zip(self.leg_names, self.patterns[index], strict=True) if on]
 
     def cache_key(self) -> dict[str, Any]:
         """Every input that changes the connection atlas."""
@@ -182,9 +194,9 @@ def resolve_robot_path(robot: str | Path) -> Path:
     if text.endswith((".yaml", ".yml")) or "/" in text:
         path = Path(text)
     else:
-        path = CONFIG_DIR / f"{text}.yaml"
+        path = config_dir() / f"{text}.yaml"
     if not path.is_file():
-        known = sorted(p.stem for p in CONFIG_DIR.glob("*.yaml") if not p.stem.endswith("driver"))
+        known = sorted(p.stem for p in config_dir().glob("*.yaml") if not p.stem.endswith("driver"))
         raise RobotConfigError(f"unknown robot '{text}': no file {path} (known: {', '.join(known)})")
     return path
 

@@ -1,0 +1,30 @@
+from glob import glob
+
+from setuptools import setup
+
+package_name = "contact_planner"
+
+setup(
+    name=package_name,
+    version="0.1.0",
+    packages=[package_name, "hexapod_driver"],
+    data_files=[
+        ("share/ament_index/resource_index/packages", ["resource/" + package_name]),
+        ("share/" + package_name, ["package.xml"]),
+        ("share/" + package_name + "/config", glob("config/*.yaml")),
+        ("share/" + package_name + "/launch", glob("launch/*.py")),
+    ],
+    install_requires=["setuptools"],
+    zip_safe=True,
+    maintainer="contact_planner maintainers",
+    maintainer_email="maintainers@contact-planner.dev",
+    description="Contact planning for multi-legged robots by spin-model duality.",
+    license="Apache-2.0",
+    extras_require={"test": ["pytest"]},
+    tests_require=["pytest"],
+    entry_points={
+        "console_scripts": [
+            "contact-planner = contact_planner.cli:main",
+        ],
+    },
+)

@@ -1,0 +1,56 @@
+#!/usr/bin/env bash
+# Idempotent set-up on a machine without apt ROS: a venv in the repository with
+# the pinned ROS 2 Jazzy wheels and project dependencies, the fixes the wheels
+# need, and a colcon build of contact_planner_interfaces and contact_planner.
+# Source tools/env.sh afterwards (the run and test scripts do).
+set -euo pipefail
+ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
+cd "$ROOT"
+VENV="$ROOT/.venv"
+PY="${PYTHON:-python3.11}"
+command -v "$PY" >/dev/null 2>&1 || PY=python3
+
+log() { printf '[setup] %s\n' "$*" >&2; }
+
+# 1. virtual environment with the locked dependencies
+if [ ! -x "$VENV/bin/python" ]; then
+  log "creating $VENV"
+  "$PY" -m venv "$VENV"
+fi
+want="$(sha256sum requirements.lock | cut -d' ' -f1)"
+have="$(cat "$VENV/.lock-installed" 2>/dev/null || true)"
+if [ "$want" != "$have" ]; then
+  log "installing requirements.lock (first run: about a minute)"
+  "$VENV/bin/python" -m pip install -q --disable-pip-version-check -r requirements.lock
+  echo "$want" > "$VENV/.lock-installed"
+fi
+
+# 2. the wheels' exported CMake targets name include folders of the machine
+#    that built them; point those paths at this Python's and numpy's includes
+pyinc="$("$VENV/bin/python" -c 'import sysconfig; print(sysconfig.get_paths()["include"])')"
+npinc="$("$VENV/bin/python" -c 'import numpy; print(numpy.get_include())')"
+fix_link() {  # fix_link TARGET LINK
+  if [ ! -e "$2" ] || [ "$(readlink -f "$2")" != "$(readlink -f "$1")" ]; then
+    if [ -L "$2" ] || [ ! -e "$2" ]; then
+      mkdir -p "$(dirname "$2")" && ln -sfn "$1" "$2"
+    fi
+  fi
+}
+fix_link "$pyinc" /opt/python/cp311-cp311/include/python3.11
+fix_link "$npinc" /opt/python/cp311-cp311/lib/python3.11/site-packages/numpy/_core/include
+
+# 3. colcon build of both packages (the interfaces package is nested: name both paths)
+# shellcheck source=/dev/null
+source "$ROOT/tools/env.sh" --no-install
+stamp="$(cat package.xml setup.py setup.cfg contact_planner_interfaces/package.xml \
+  contact_planner_interfaces/CMakeLists.txt contact_planner_interfaces/srv/* resource/* \
+  config/*.yaml 2>/dev/null | sha256sum | cut -d' ' -f1)"
+if [ ! -f install/setup.bash ] || [ "$(cat build/.stamp 2>/dev/null || true)" != "$stamp" ]; then
+  log "colcon build"
+  colcon build --base-paths . contact_planner_interfaces --symlink-install \
+    --cmake-args -DBUILD_TESTING=OFF -DPython3_EXECUTABLE="$VENV/bin/python" \
+    --event-handlers console_cohesion- > "$ROOT/log/colcon-build.log" 2>&1 \
+    || { tail -n 60 "$ROOT/log/colcon-build.log" >&2; log "colcon build failed (log/colcon-build.log)"; exit 1; }
+  echo "$stamp" > build/.stamp
+fi
+log "ready"
