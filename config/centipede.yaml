@@ -39,4 +39,4 @@ contacts:
   include: []
 gait:
   radius_deg: 45
-  samples: 64
+  samples: 60                 # a multiple of 5 and of 2: partners land on samples

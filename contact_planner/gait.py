@@ -1,0 +1,206 @@
+"""Gaits: a contact sequence on the sampled shape path, its prediction, and its partners.
+
+A gait is a labelling of the M path segments by contact patterns. Predicted
+displacement per cycle is the sum of the chosen segments' displacements from
+the gains model (body frame of the start pose: dx, dy in body lengths, dtheta
+in rad). Partners:
+- anti-symmetric (mirror): r -> -r, I -> I' (left-right legs swapped): same
+  dx, opposite dy and dtheta; a gait followed by it travels forward only.
+- rotation-cancelling (left-right + front-back mirror + time reversal), for a
+  robot that is also front-back symmetric: the shape map T (for the hexapod
+  (a1, a2) -> (-a2, -a1)) reflects the circle, tau -> c - tau; run backwards
+  it is the same circle the same way round, legs L_k <-> R_(n+1-k); the
+  partner moves (dx, dy, -dtheta).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+from .robot import RobotModel, match_rows
+from .solvers.base import arcs_of, switches_of
+
+
+@dataclass
+class Gait:
+    """One gait cycle: shape path samples, contact pattern per segment, prediction."""
+
+    robot: str
+    direction: str
+    field_model: str
+    samples: int
+    radius_rad: float
+    legs: list[str]
+    patterns: list[list[bool]]  # stance table of the patterns the labels index (per arc below)
+    labels: list[int]  # per segment, index into `patterns`
+    predicted: dict[str, float]
+    objective: float
+    solver: str
+    solve_time_s: float
+    switch_penalty: float = 0.0
+    notes: dict = field(default_factory=dict)
+
+    # ------------------------------------------------------------------ derived
+    @property
+    def switch_indices(self) -> list[int]:
+        return switches_of(np.array(self.labels))
+
+    def shapes(self) -> np.ndarray:
+        tau = 2 * np.pi * np.arange(self.samples) / self.samples
+        return self.radius_rad * np.stack([np.sin(tau), np.cos(tau)], -1)
+
+    def arcs(self) -> list[dict]:
+        out = []
+        for start, count, p in arcs_of(np.array(self.labels)):
+            out.append({"start_sample": start, "samples": count,
+                        "stance_legs": [n for n, on in zip(self.legs, self.patterns[p], strict=True) if on]})
+        return out
+
+    def stance(self) -> np.ndarray:
+        """Stance table per segment (M, legs) bool."""
+        return np.array(self.patterns, bool)[np.array(self.labels)]
+
+    def to_dict(self) -> dict:
+        d = asdict(self)
+        d["switch_indices"] = self.switch_indices
+        d["switch_shapes_rad"] = [[float(v) for v in self.shapes()[j]] for j in self.switch_indices]
+        d["arcs"] = self.arcs()
+        d["switches"] = len(self.switch_indices)
+        return d
+
+    def to_json(self) -> str:
+        return json.dumps(self.to_dict(), indent=2)
+
+    def to_yaml(self) -> str:
+        return yaml.safe_dump(self.to_dict(), sort_keys=False)
+
+    @classmethod
+    def from_dict(cls, d: dict) -> Gait:
+        keys = {f for f in cls.__dataclass_fields__}
+        missing = keys - set(d) - {"switch_penalty", "notes"}
+        if missing:
+            raise ValueError(f"gait file lacks {sorted(missing)}")
+        g = cls(**{k: d[k] for k in keys if k in d})
+        if len(g.labels) != g.samples or not all(0 <= i < len(g.patterns) for i in g.labels):
+            raise ValueError("gait file: labels do not match samples and patterns")
+        return g
+
+    @classmethod
+    def load(cls, path: str | Path) -> Gait:
+        text = Path(path).read_text()
+        data = json.loads(text) if str(path).endswith(".json") else yaml.safe_load(text)
+        return cls.from_dict(data)
+
+    def save(self, path: str | Path) -> None:
+        Path(path).write_text(self.to_json() if str(path).endswith(".json") else self.to_yaml())
+
+
+# ---------------------------------------------------------------------- building
+
+
+def predicted_displacement(disp: np.ndarray, labels: np.ndarray, body_length: float) -> dict[str, float]:
+    """Sum of segment displacements (N, M, 3) along a labelling, in BL and rad."""
+    lab = np.asarray(labels)
+    d = disp[lab, np.arange(len(lab))].sum(0)
+    return {"dx_bl": float(d[0] / body_length), "dy_bl": float(d[1] / body_length), "dtheta_rad": float(d[2])}
+
+
+def make_gait(robot: RobotModel, direction: str, field_model: str, radius: float, disp: np.ndarray,
+              labels: np.ndarray, objective: float, solver: str, solve_time_s: float,
+              switch_penalty: float = 0.0) -> Gait:
+    lab = np.asarray(labels, int)
+    used = np.unique(lab)
+    remap = {int(u): i for i, u in enumerate(used)}
+    return Gait(
+        robot=robot.name, direction=str(direction), field_model=field_model, samples=len(lab),
+        radius_rad=float(radius), legs=list(robot.leg_names),
+        patterns=[[bool(v) for v in robot.patterns[u]] for u in used],
+        labels=[remap[int(i)] for i in lab],
+        predicted=predicted_displacement(disp, lab, robot.body_length), objective=float(objective),
+        solver=solver, solve_time_s=float(solve_time_s), switch_penalty=float(switch_penalty),
+    )
+
+
+def robot_labels(robot: RobotModel, gait: Gait) -> np.ndarray:
+    """The gait's labels as indices into robot.patterns."""
+    idx = match_rows(robot.patterns, np.array(gait.patterns, bool))
+    return idx[np.array(gait.labels)]
+
+
+# ---------------------------------------------------------------------- partners
+
+
+def rotation_partner_shape_map(robot: RobotModel) -> np.ndarray:
+    """Shape map T (2, 2) of left-right + front-back mirror: alpha'_q = -alpha_{n-1-q}.
+
+    Derived from the shape basis; raises if the basis is not closed under it.
+    """
+    b = robot.basis
+    target = -b[::-1]
+    t, *_ = np.linalg.lstsq(b, target, rcond=None)
+    if np.abs(b @ t - target).max() > 1e-9:
+        raise ValueError(f"{robot.name}: the shape basis is not closed under the front-back mirror")
+    return t
+
+
+def _leg_map_front_back_lr(robot: RobotModel) -> np.ndarray:
+    where = {(leg.segment, leg.side): i for i, leg in enumerate(robot.legs)}
+    n = robot.n_segments
+    out = []
+    for leg in robot.legs:
+        j = where.get((n - 1 - leg.segment, -leg.side))
+        if j is None:
+            raise ValueError(f"{robot.name}: leg {leg.name} has no front-back mirrored partner")
+        out.append(j)
+    return np.array(out)
+
+
+def sample_shift_of_reflection(t: np.ndarray, samples: int) -> int:
+    """c (in samples) with T r(tau) = r(c - tau) on the circle r = R (sin, cos)."""
+    if abs(abs(np.linalg.det(t)) - 1) > 1e-9 or np.linalg.det(t) > 0:
+        raise ValueError("the shape map is not a reflection of the gait circle")
+    c = math.atan2(t[0, 1], t[1, 1])
+    k = c / (2 * np.pi) * samples
+    if abs(k - round(k)) > 1e-9:
+        raise ValueError(f"the partner's switch shapes are not on the {samples} samples: choose samples so "
+                         f"that {2 * np.pi / abs(c) if c else float('inf'):.3g} divides them")
+    return int(round(k)) % samples
+
+
+def mirror_labels(robot: RobotModel, labels: np.ndarray) -> np.ndarray:
+    """Anti-symmetric partner: r -> -r (sample j -> j + M/2), I -> I'."""
+    lab = np.asarray(labels)
+    m = len(lab)
+    if m % 2:
+        raise ValueError("the mirror partner needs an even number of samples")
+    mp = robot.mirror_patterns()
+    out = np.empty_like(lab)
+    out[(np.arange(m) + m // 2) % m] = mp[lab]
+    return out
+
+
+def rotation_partner_labels(robot: RobotModel, labels: np.ndarray) -> np.ndarray:
+    """Rotation-cancelling partner: segment j -> c - j - 1 (mod M), legs mirrored front-back and left-right."""
+    lab = np.asarray(labels)
+    m = len(lab)
+    c = sample_shift_of_reflection(rotation_partner_shape_map(robot), m)
+    legmap = _leg_map_front_back_lr(robot)
+    pm = match_rows(robot.patterns, robot.patterns[:, legmap])
+    out = np.empty_like(lab)
+    out[(c - np.arange(m) - 1) % m] = pm[lab]
+    return out
+
+
+def compose(a: dict[str, float], b: dict[str, float]) -> dict[str, float]:
+    """SE(2) composition of two per-cycle displacements (b in the frame a ends in)."""
+    th = a["dtheta_rad"]
+    c, s = math.cos(th), math.sin(th)
+    return {"dx_bl": a["dx_bl"] + c * b["dx_bl"] - s * b["dy_bl"],
+            "dy_bl": a["dy_bl"] + s * b["dx_bl"] + c * b["dy_bl"],
+            "dtheta_rad": a["dtheta_rad"] + b["dtheta_rad"]}

@@ -1,0 +1,141 @@
+"""Planning front end: robot -> atlas -> gains table -> solver -> gait (and partner).
+
+`Planner` loads a robot's atlas once and serves requests in milliseconds; the
+CLI and the planner node are thin layers over it. Contact switches K per cycle:
+K = 0 is one pattern all round, K = 1 cannot happen on a closed cycle, K >= 2
+is the exact K-arc ground state (at most K switches: the optimum may merge
+arcs that pick the same pattern, and then reports fewer).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from . import gait as gaitmod
+from .connection import Atlas, build_atlas
+from .gains import FIELD_MODELS, ShapePath, default_path, direction_weights, displacement_table, gains_table
+from .gait import Gait
+from .robot import RobotModel, load_robot
+from .solvers import potts, ring_dp
+
+
+@dataclass
+class PlanResult:
+    gait: Gait
+    partner: Gait | None = None
+    pair_predicted: dict[str, float] | None = None
+    pair_kind: str = ""
+    extra: dict = field(default_factory=dict)
+
+    def to_dict(self) -> dict:
+        d = self.gait.to_dict()
+        if self.partner is not None:
+            d["pair"] = {"kind": self.pair_kind, "partner": self.partner.to_dict(),
+                         "predicted_per_pair": self.pair_predicted, **self.extra}
+        return d
+
+
+def arcs_for_switches(k: int, samples: int) -> int:
+    if isinstance(k, bool) or not isinstance(k, (int, np.integer)):
+        raise ValueError(f"contact switches must be an integer, got {k!r}")
+    if k < 0:
+        raise ValueError(f"contact switches must be >= 0, got {k}")
+    if k == 1:
+        raise ValueError("a closed gait cycle cannot have exactly one contact switch (use 0 or >= 2)")
+    if k > samples:
+        raise ValueError(f"{k} contact switches need at least {k} samples on the path, have {samples}")
+    return max(int(k), 1)
+
+
+class Planner:
+    """Plans gaits for one robot; the atlas and gains tables are computed once."""
+
+    def __init__(self, robot: RobotModel | str | Path, grid: int | None = None, atlas: Atlas | None = None):
+        self.robot = robot if isinstance(robot, RobotModel) else load_robot(robot)
+        self.atlas = atlas or build_atlas(self.robot, grid=grid)
+        self._disp: dict[tuple[int, str], tuple[ShapePath, np.ndarray]] = {}
+
+    def displacements(self, samples: int | None = None, field_model: str = "potential") -> tuple[ShapePath, np.ndarray]:
+        path = default_path(self.robot, samples)
+        key = (path.samples, field_model)
+        if key not in self._disp:
+            self._disp[key] = (path, displacement_table(self.atlas, path, field_model))
+        return self._disp[key]
+
+    def gains(self, direction: str, samples: int | None = None, field_model: str = "potential") -> np.ndarray:
+        if field_model not in FIELD_MODELS:
+            raise ValueError(f"unknown field model {field_model!r} (expected potential or line)")
+        _, disp = self.displacements(samples, field_model)
+        return gains_table(disp, direction_weights(direction))
+
+    def plan(self, direction: str = "forward", switches: int | None = 6, penalty: float | None = None,
+             field_model: str = "potential", samples: int | None = None, pair: bool = False) -> PlanResult:
+        direction_weights(direction)  # validates
+        path, disp = self.displacements(samples, field_model)
+        g = self.gains(direction, samples, field_model)
+        t0 = time.perf_counter()
+        if penalty is not None:
+            if not math.isfinite(penalty) or penalty < 0:
+                raise ValueError(f"lambda must be a finite number >= 0, got {penalty}")
+            sol = potts.solve(g, penalty)
+        else:
+            if switches is None:
+                raise ValueError("give the number of contact switches or a switch penalty lambda")
+            sol = ring_dp.solve_k(g, arcs_for_switches(switches, path.samples))
+        dt = time.perf_counter() - t0
+        gait = gaitmod.make_gait(self.robot, direction, field_model, path.radius, disp, sol.labels,
+                                 sol.objective, sol.solver, dt, penalty or 0.0)
+        result = PlanResult(gait)
+        if pair:
+            self._add_partner(result, direction, path, disp, sol.labels)
+        return result
+
+    def _add_partner(self, result: PlanResult, direction: str, path, disp, labels) -> None:
+        d = str(direction).lower()
+        if d == "turn":
+            raise ValueError("a pair cancels rotation: it is offered for forward, lateral and heading gaits")
+        if d == "forward":
+            lab2, kind = gaitmod.mirror_labels(self.robot, labels), "anti-symmetric (mirror)"
+        else:
+            lab2, kind = gaitmod.rotation_partner_labels(self.robot, labels), "rotation-cancelling"
+        g = self.gains(direction, path.samples, result.gait.field_model)
+        objective = float(g[lab2, np.arange(len(lab2))].sum())
+        partner = gaitmod.make_gait(self.robot, direction, result.gait.field_model, path.radius, disp, lab2,
+                                    objective, kind, 0.0, result.gait.switch_penalty)
+        result.partner, result.pair_kind = partner, kind
+        result.pair_predicted = gaitmod.compose(result.gait.predicted, partner.predicted)
+        p = result.pair_predicted
+        result.extra = {
+            "pair_heading_rad": math.atan2(p["dy_bl"], p["dx_bl"]),
+            "heading_offset_note": "after the first gait the body has turned by its dtheta; the pair's net "
+                                   "travel heading is offset by about half the single gait's rotation",
+            "half_rotation_rad": 0.5 * result.gait.predicted["dtheta_rad"],
+        }
+
+    def sweep(self, direction: str, kmin: int, kmax: int, field_model: str = "potential",
+              samples: int | None = None) -> list[dict]:
+        """Best predicted displacement against the number of switches, from one front pass."""
+        path, disp = self.displacements(samples, field_model)
+        g = self.gains(direction, samples, field_model)
+        if kmin < 0 or kmax < kmin:
+            raise ValueError(f"bad switch range {kmin}..{kmax}")
+        if kmax > path.samples:
+            raise ValueError(f"{kmax} switches need at least {kmax} samples, have {path.samples}")
+        t0 = time.perf_counter()
+        front = ring_dp.solve_front(g, max(kmax, 1))
+        dt = time.perf_counter() - t0
+        rows = []
+        for k in range(kmin, kmax + 1):
+            if k == 1:
+                rows.append({"switches": 1, "feasible": False, "reason": "impossible on a closed cycle"})
+                continue
+            sol = front[max(k, 1) - 1]
+            pred = gaitmod.predicted_displacement(disp, sol.labels, self.robot.body_length)
+            rows.append({"switches": k, "feasible": True, "objective": sol.objective,
+                         "actual_switches": sol.n_switches, "predicted": pred, "solve_time_s": dt})
+        return rows

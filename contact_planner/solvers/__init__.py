@@ -1,0 +1,13 @@
+"""Contact-sequence solvers. Every solver takes a gains table (N patterns x M segments).
+
+Modules, one per algorithm: `greedy` (lambda = 0, the Z_N field model),
+`potts` (ring Potts chain with switch penalty lambda), `ring_dp` (exact
+number of arcs by dynamic programming around the ring: the domain-wall dual
+in polynomial time, and the whole front in one pass), `enumerate` (the paper's
+search over all C(M, K) wall placements, the reference), `brute` (all N^M
+labellings, tiny instances only), `constrained` (drift-bounded planning).
+"""
+
+from .base import Constraints, Solution, arcs_of, switches_of
+
+__all__ = ["Constraints", "Solution", "arcs_of", "switches_of"]

@@ -1,0 +1,28 @@
+"""All N^M labellings (tests only: tiny instances)."""
+
+from __future__ import annotations
+
+import itertools
+
+import numpy as np
+
+from .base import Solution, check_gains, labelling_value, switches_of
+
+
+def solve(gains: np.ndarray, penalty: float = 0.0, arcs: int | None = None) -> Solution:
+    """Best labelling by exhaustion; with `arcs`, only labellings with at most that many arcs."""
+    g = check_gains(gains)
+    n, m = g.shape
+    if n**m > 2_000_000:
+        raise ValueError(f"brute force over {n}^{m} labellings is too large")
+    best, best_lab = -np.inf, None
+    for lab in itertools.product(range(n), repeat=m):
+        lab = np.array(lab)
+        if arcs is not None:
+            s = len(switches_of(lab))
+            if max(s, 1) > arcs:
+                continue
+        v = labelling_value(g, lab, penalty)
+        if v > best:
+            best, best_lab = v, lab
+    return Solution(best_lab, float(best), "brute")
