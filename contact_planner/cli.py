@@ -74,6 +74,95 @@ def cmd_atlas(args: argparse.Namespace) -> int:
     return 0
 
 
+def _fmt_pred(p: dict) -> str:
+    return f"dx {p['dx_bl']:+.4f} BL, dy {p['dy_bl']:+.4f} BL, dtheta {p['dtheta_rad']:+.4f} rad"
+
+
+def _print_gait(g, title: str = "gait") -> None:
+    print(f"{title}: {g.robot} {g.direction} ({g.field_model} model, {g.samples} samples, "
+          f"radius {math.degrees(g.radius_rad):.0f} deg)")
+    print(f"  solver     {g.solver} ({g.solve_time_s * 1e3:.2f} ms), objective {g.objective:.6g}")
+    print(f"  predicted  {_fmt_pred(g.predicted)} per cycle")
+    print(f"  switches   {len(g.switch_indices)} at samples {g.switch_indices}")
+    print("  arc  start  samples  stance legs")
+    for i, a in enumerate(g.arcs()):
+        print(f"  {i:>3}  {a['start_sample']:>5}  {a['samples']:>7}  {' '.join(a['stance_legs'])}")
+
+
+def _planner(args: argparse.Namespace):
+    from .planner import Planner
+
+    return Planner(args.robot, grid=args.grid)
+
+
+def cmd_plan(args: argparse.Namespace) -> int:
+    if args.switches is None and args.penalty is None:
+        raise UsageError("give --switches K or --lambda L")
+    planner = _planner(args)
+    result = planner.plan(args.direction, args.switches, args.penalty, args.field, args.samples, args.pair)
+    if args.dump_problem:
+        from .gains import direction_weights
+
+        path, _ = planner.displacements(args.samples, args.field)
+        np.savez_compressed(
+            args.dump_problem, gains=planner.gains(args.direction, args.samples, args.field),
+            patterns=planner.robot.patterns, legs=np.array(planner.robot.leg_names), shapes=path.shapes(),
+            direction_weights=direction_weights(args.direction), field=np.array(args.field),
+            units=np.array("gains: m along the direction (rad for turn); shapes: rad; segment j: shape j -> j+1"),
+        )
+    if args.json:
+        print(json.dumps(result.to_dict(), indent=2))
+        return 0
+    _print_gait(result.gait)
+    if result.partner is not None:
+        _print_gait(result.partner, f"partner ({result.pair_kind})")
+        print(f"pair: {_fmt_pred(result.pair_predicted)} per pair of cycles, travel heading "
+              f"{math.degrees(result.extra['pair_heading_rad']):+.1f} deg "
+              f"(offset by about half the single gait's rotation, {result.extra['half_rotation_rad']:+.3f} rad)")
+    return 0
+
+
+def _parse_range(text: str) -> tuple[int, int]:
+    try:
+        if ".." in text:
+            a, b = text.split("..", 1)
+            return int(a), int(b)
+        return int(text), int(text)
+    except ValueError:
+        raise UsageError(f"--switches takes K or A..B, got {text!r}") from None
+
+
+def cmd_sweep(args: argparse.Namespace) -> int:
+    lo, hi = _parse_range(args.switches)
+    planner = _planner(args)
+    robots = [planner]
+    rows = {planner.robot.name: planner.sweep(args.direction, lo, hi, args.field, args.samples)}
+    if args.json:
+        print(json.dumps(rows, indent=2))
+        return 0
+    for p in robots:
+        print(f"{p.robot.name} {args.direction} ({args.field} model): best predicted displacement per cycle")
+        print("  N0   dx (BL)   dy (BL)   dtheta (rad)   objective   switches used")
+        for r in rows[p.robot.name]:
+            if not r["feasible"]:
+                print(f"  {r['switches']:>2}   ({r['reason']})")
+                continue
+            pr = r["predicted"]
+            print(f"  {r['switches']:>2}  {pr['dx_bl']:+8.4f}  {pr['dy_bl']:+8.4f}  {pr['dtheta_rad']:+12.4f}  "
+                  f"{r['objective']:10.5f}   {r['actual_switches']}")
+    return 0
+
+
+def _float(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
+    if not math.isfinite(v):
+        raise argparse.ArgumentTypeError(f"must be finite, got {text!r}")
+    return v
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="contact-planner", description=__doc__)
     sub = p.add_subparsers(dest="command", required=True)
@@ -87,6 +176,30 @@ def build_parser() -> argparse.ArgumentParser:
     a.add_argument("--json", action="store_true", help="print the summary as JSON")
     a.add_argument("--no-cache", action="store_true", help="rebuild and do not write the cache")
     a.set_defaults(func=cmd_atlas)
+
+    def common(sp):
+        sp.add_argument("--robot", default="hexapod", help="hexapod | centipede | PATH.yaml")
+        sp.add_argument("--direction", default="forward", help="forward | lateral | turn | heading in degrees")
+        sp.add_argument("--field", choices=["potential", "line"], default="potential",
+                        help="gains model: potential differences (paper) or line integral of the connection")
+        sp.add_argument("--samples", type=int, default=None, help="shapes on the gait path (default: robot YAML)")
+        sp.add_argument("--grid", type=int, default=None, help="atlas grid points per axis")
+        sp.add_argument("--json", action="store_true")
+
+    pl = sub.add_parser("plan", help="plan the best gait")
+    common(pl)
+    pl.add_argument("--switches", type=int, default=None, help="contact switches per cycle (0 or >= 2)")
+    pl.add_argument("--lambda", dest="penalty", type=_float, default=None,
+                    help="switch penalty: the Potts ground state instead of exactly K switches")
+    pl.add_argument("--pair", action="store_true",
+                    help="add the partner gait: anti-symmetric for forward, rotation-cancelling otherwise")
+    pl.add_argument("--dump-problem", help="write the gains table the solver used to FILE.npz")
+    pl.set_defaults(func=cmd_plan)
+
+    sw = sub.add_parser("sweep", help="best predicted displacement against the number of switches")
+    common(sw)
+    sw.add_argument("--switches", default="1..8", help="range A..B")
+    sw.set_defaults(func=cmd_sweep)
     return p
 
 

@@ -3,7 +3,7 @@
 Modules, one per algorithm: `greedy` (lambda = 0, the Z_N field model),
 `potts` (ring Potts chain with switch penalty lambda), `ring_dp` (exact
 number of arcs by dynamic programming around the ring: the domain-wall dual
-in polynomial time, and the whole front in one pass), `enumerate` (the paper's
+in polynomial time, and the whole front in one pass), `domain_walls` (the paper's
 search over all C(M, K) wall placements, the reference), `brute` (all N^M
 labellings, tiny instances only), `constrained` (drift-bounded planning).
 """

@@ -1,0 +1,141 @@
+"""Planned gaits: partners, serialisation, CLI, and the gains table behind the objective."""
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from contact_planner.gait import Gait, compose, rotation_partner_shape_map
+from contact_planner.planner import Planner
+from contact_planner.robot import load_robot
+from contact_planner.solvers import brute, ring_dp
+
+
+@pytest.fixture(scope="module")
+def hexapod():
+    return Planner("hexapod", grid=11)
+
+
+@pytest.mark.parametrize("field", ["potential", "line"])
+def test_antisymmetric_partner_mirrors_y_and_theta(hexapod, field):
+    r = hexapod.plan("lateral", 4, field_model=field)
+    from contact_planner import gait as gm
+
+    path, disp = hexapod.displacements(None, field)
+    lab2 = gm.mirror_labels(hexapod.robot, gm.robot_labels(hexapod.robot, r.gait))
+    p = gm.predicted_displacement(disp, lab2, hexapod.robot.body_length)
+    a = r.gait.predicted
+    assert p["dx_bl"] == pytest.approx(a["dx_bl"], abs=1e-9)
+    assert p["dy_bl"] == pytest.approx(-a["dy_bl"], abs=1e-9)
+    assert p["dtheta_rad"] == pytest.approx(-a["dtheta_rad"], abs=1e-9)
+    assert abs(a["dy_bl"]) > 0.05  # the identity is not trivially 0 = 0
+
+
+def _turning(hexapod, direction, pair=True):
+    for k in range(2, 9):  # a gait that does turn, so that cancelling it means something
+        r = hexapod.plan(direction, k, pair=pair)
+        if abs(r.gait.predicted["dtheta_rad"]) > 0.05:
+            return r
+    raise AssertionError(f"no {direction} gait with K <= 8 turns by more than 0.05 rad")
+
+
+def test_forward_pair_cancels_drift_and_rotation(hexapod):
+    r = _turning(hexapod, "forward")
+    single, pair = r.gait.predicted, r.pair_predicted
+    assert abs(single["dtheta_rad"]) > 1e-3  # the single gait does turn
+    assert abs(pair["dtheta_rad"]) < 1e-9
+    assert abs(pair["dy_bl"]) < 0.2 * abs(pair["dx_bl"])
+    # SE(2) composition: the partner runs in a frame turned by the first gait's dtheta
+    assert pair["dx_bl"] == pytest.approx(2 * single["dx_bl"], rel=1 - np.cos(single["dtheta_rad"]) + 0.02)
+
+
+@pytest.mark.parametrize("direction", ["lateral", "30", "120"])
+def test_rotation_partner_keeps_x_y_and_flips_theta(hexapod, direction):
+    r = _turning(hexapod, direction)
+    a, b = r.gait.predicted, r.partner.predicted
+    assert abs(a["dtheta_rad"]) > 0.05
+    assert b["dx_bl"] == pytest.approx(a["dx_bl"], abs=1e-9)
+    assert b["dy_bl"] == pytest.approx(a["dy_bl"], abs=1e-9)
+    assert b["dtheta_rad"] == pytest.approx(-a["dtheta_rad"], abs=1e-9)
+    assert abs(r.pair_predicted["dtheta_rad"]) < 1e-9
+    assert r.pair_predicted == compose(a, b)
+
+
+def test_centipede_rotation_map_from_its_basis():
+    robot = load_robot("centipede")
+    t = rotation_partner_shape_map(robot)
+    r = np.array([0.3, -0.2])
+    alpha = robot.basis @ r
+    assert np.allclose(robot.basis @ (t @ r), -alpha[::-1])  # alpha'_q = -alpha_{n-1-q}
+    assert np.linalg.det(t) == pytest.approx(-1.0)
+
+
+def test_objective_is_best_sum_of_gains_over_k_arcs(hexapod):
+    g = hexapod.gains("forward", 12)
+    r = hexapod.plan("forward", 3, samples=12)
+    assert r.gait.objective == pytest.approx(ring_dp.solve_k(g, 3).objective)
+    # brute force on the few patterns that win some arc (exact for the K-arc problem)
+    top = np.unique(g.argmax(0))
+    if len(top) ** 12 <= 2_000_000:
+        assert r.gait.objective >= brute.solve(g[top], arcs=3).objective - 1e-12
+
+
+def test_gait_json_and_yaml_round_trip(hexapod, tmp_path):
+    g = hexapod.plan("lateral", 6).gait
+    for name in ("g.json", "g.yaml"):
+        g.save(tmp_path / name)
+        back = Gait.load(tmp_path / name)
+        assert back.labels == g.labels and back.predicted == g.predicted
+        assert back.switch_indices == g.switch_indices
+    d = g.to_dict()
+    assert len(d["arcs"]) == len(d["switch_indices"]) == 6
+    with pytest.raises(ValueError):
+        Gait.from_dict({"robot": "x"})
+
+
+def _cli(*args):
+    return subprocess.run([sys.executable, "-m", "contact_planner.cli", *args], capture_output=True, text=True)
+
+
+def test_cli_plan_json_and_dumped_problem(tmp_path):
+    dump = tmp_path / "p.npz"
+    proc = _cli("plan", "--robot", "hexapod", "--grid", "11", "--direction", "lateral", "--switches", "4",
+                "--json", "--dump-problem", str(dump))
+    assert proc.returncode == 0, proc.stderr
+    out = json.loads(proc.stdout)
+    for key in ("objective", "predicted", "switch_indices", "arcs", "solver", "solve_time_s"):
+        assert key in out
+    assert set(out["predicted"]) == {"dx_bl", "dy_bl", "dtheta_rad"}
+    with np.load(dump) as z:
+        gains = z["gains"]
+        assert gains.shape == (40, 48) and z["patterns"].shape == (40, 6) and z["shapes"].shape == (48, 2)
+    # independent check of optimality from the dumped table: the C(M, K) search
+    from contact_planner.solvers import domain_walls
+
+    assert out["objective"] == pytest.approx(domain_walls.solve(gains, 4).objective, abs=1e-12)
+
+
+@pytest.mark.parametrize("args,needle", [
+    (("--robot", "nope", "--switches", "2"), "unknown robot"),
+    (("--direction", "up", "--switches", "2"), "unknown direction"),
+    (("--switches", "-1"), ">= 0"),
+    (("--switches", "1"), "exactly one"),
+    (("--switches", "100"), "samples"),
+    (("--lambda", "nan"), "finite"),
+])
+def test_cli_bad_arguments(args, needle):
+    proc = _cli("plan", "--grid", "11", *args)
+    assert proc.returncode != 0
+    assert needle in proc.stderr and "Traceback" not in proc.stderr
+
+
+def test_cli_sweep_table():
+    proc = _cli("sweep", "--grid", "11", "--direction", "lateral", "--switches", "1..4", "--json")
+    assert proc.returncode == 0, proc.stderr
+    rows = json.loads(proc.stdout)["hexapod"]
+    assert [r["switches"] for r in rows] == [1, 2, 3, 4]
+    assert not rows[0]["feasible"]
+    objs = [r["objective"] for r in rows[1:]]
+    assert objs == sorted(objs)
