@@ -99,13 +99,15 @@ def cmd_plan(args: argparse.Namespace) -> int:
     if args.switches is None and args.penalty is None:
         raise UsageError("give --switches K or --lambda L")
     planner = _planner(args)
-    result = planner.plan(args.direction, args.switches, args.penalty, args.field, args.samples, args.pair)
+    result = planner.plan(args.direction, args.switches, args.penalty, args.field, args.samples, args.pair,
+                          args.contact_noise)
     if args.dump_problem:
         from .gains import direction_weights
 
         path, _ = planner.displacements(args.samples, args.field)
         np.savez_compressed(
-            args.dump_problem, gains=planner.gains(args.direction, args.samples, args.field),
+            args.dump_problem,
+            gains=planner.gains(args.direction, args.samples, args.field, args.contact_noise or 0.0),
             patterns=planner.robot.patterns, legs=np.array(planner.robot.leg_names), shapes=path.shapes(),
             direction_weights=direction_weights(args.direction), field=np.array(args.field),
             units=np.array("gains: m along the direction (rad for turn); shapes: rad; segment j: shape j -> j+1"),
@@ -193,6 +195,8 @@ def build_parser() -> argparse.ArgumentParser:
                     help="switch penalty: the Potts ground state instead of exactly K switches")
     pl.add_argument("--pair", action="store_true",
                     help="add the partner gait: anti-symmetric for forward, rotation-cancelling otherwise")
+    pl.add_argument("--contact-noise", type=_float, default=None, metavar="P",
+                    help="robust planning: each leg ends up in the wrong state with probability P")
     pl.add_argument("--dump-problem", help="write the gains table the solver used to FILE.npz")
     pl.set_defaults(func=cmd_plan)
 

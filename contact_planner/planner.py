@@ -58,26 +58,39 @@ class Planner:
     def __init__(self, robot: RobotModel | str | Path, grid: int | None = None, atlas: Atlas | None = None):
         self.robot = robot if isinstance(robot, RobotModel) else load_robot(robot)
         self.atlas = atlas or build_atlas(self.robot, grid=grid)
-        self._disp: dict[tuple[int, str], tuple[ShapePath, np.ndarray]] = {}
+        self._disp: dict[tuple[int, str, float], tuple[ShapePath, np.ndarray]] = {}
+        self.noise_info: dict[float, dict] = {}
 
-    def displacements(self, samples: int | None = None, field_model: str = "potential") -> tuple[ShapePath, np.ndarray]:
-        path = default_path(self.robot, samples)
-        key = (path.samples, field_model)
-        if key not in self._disp:
-            self._disp[key] = (path, displacement_table(self.atlas, path, field_model))
-        return self._disp[key]
-
-    def gains(self, direction: str, samples: int | None = None, field_model: str = "potential") -> np.ndarray:
+    def displacements(self, samples: int | None = None, field_model: str = "potential",
+                      contact_noise: float = 0.0) -> tuple[ShapePath, np.ndarray]:
+        """Displacement table (N, M, 3) on the default path; expected values under contact noise."""
         if field_model not in FIELD_MODELS:
             raise ValueError(f"unknown field model {field_model!r} (expected potential or line)")
-        _, disp = self.displacements(samples, field_model)
+        path = default_path(self.robot, samples)
+        key = (path.samples, field_model, float(contact_noise))
+        if key not in self._disp:
+            if contact_noise:
+                from .robust import expected_displacement_table
+
+                disp, info = expected_displacement_table(self.robot, self.atlas, path, field_model, contact_noise)
+                self.noise_info[float(contact_noise)] = info
+            else:
+                disp = displacement_table(self.atlas, path, field_model)
+            self._disp[key] = (path, disp)
+        return self._disp[key]
+
+    def gains(self, direction: str, samples: int | None = None, field_model: str = "potential",
+              contact_noise: float = 0.0) -> np.ndarray:
+        _, disp = self.displacements(samples, field_model, contact_noise)
         return gains_table(disp, direction_weights(direction))
 
     def plan(self, direction: str = "forward", switches: int | None = 6, penalty: float | None = None,
-             field_model: str = "potential", samples: int | None = None, pair: bool = False) -> PlanResult:
+             field_model: str = "potential", samples: int | None = None, pair: bool = False,
+             contact_noise: float | None = None) -> PlanResult:
         direction_weights(direction)  # validates
-        path, disp = self.displacements(samples, field_model)
-        g = self.gains(direction, samples, field_model)
+        noise = float(contact_noise or 0.0)
+        path, disp = self.displacements(samples, field_model, noise)
+        g = self.gains(direction, samples, field_model, noise)
         t0 = time.perf_counter()
         if penalty is not None:
             if not math.isfinite(penalty) or penalty < 0:
@@ -90,12 +103,15 @@ class Planner:
         dt = time.perf_counter() - t0
         gait = gaitmod.make_gait(self.robot, direction, field_model, path.radius, disp, sol.labels,
                                  sol.objective, sol.solver, dt, penalty or 0.0)
+        if noise:
+            gait.notes["contact_noise"] = {"p": noise, **self.noise_info.get(noise, {}),
+                                           "meaning": "objective and prediction are expectations"}
         result = PlanResult(gait)
         if pair:
-            self._add_partner(result, direction, path, disp, sol.labels)
+            self._add_partner(result, direction, path, disp, sol.labels, noise)
         return result
 
-    def _add_partner(self, result: PlanResult, direction: str, path, disp, labels) -> None:
+    def _add_partner(self, result: PlanResult, direction: str, path, disp, labels, noise: float = 0.0) -> None:
         d = str(direction).lower()
         if d == "turn":
             raise ValueError("a pair cancels rotation: it is offered for forward, lateral and heading gaits")
@@ -103,7 +119,7 @@ class Planner:
             lab2, kind = gaitmod.mirror_labels(self.robot, labels), "anti-symmetric (mirror)"
         else:
             lab2, kind = gaitmod.rotation_partner_labels(self.robot, labels), "rotation-cancelling"
-        g = self.gains(direction, path.samples, result.gait.field_model)
+        g = self.gains(direction, path.samples, result.gait.field_model, noise)
         objective = float(g[lab2, np.arange(len(lab2))].sum())
         partner = gaitmod.make_gait(self.robot, direction, result.gait.field_model, path.radius, disp, lab2,
                                     objective, kind, 0.0, result.gait.switch_penalty)
