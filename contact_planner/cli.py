@@ -100,7 +100,7 @@ def cmd_plan(args: argparse.Namespace) -> int:
         raise UsageError("give --switches K or --lambda L")
     planner = _planner(args)
     result = planner.plan(args.direction, args.switches, args.penalty, args.field, args.samples, args.pair,
-                          args.contact_noise)
+                          args.contact_noise, args.max_rotation, args.max_drift, args.constraint_method)
     if args.dump_problem:
         from .gains import direction_weights
 
@@ -116,6 +116,9 @@ def cmd_plan(args: argparse.Namespace) -> int:
         print(json.dumps(result.to_dict(), indent=2))
         return 0
     _print_gait(result.gait)
+    if "drift_constraint" in result.gait.notes:
+        dc = result.gait.notes["drift_constraint"]
+        print(f"  bounds     {dc['bounds']} achieved {dc['achieved']} ({result.gait.solver})")
     if result.partner is not None:
         _print_gait(result.partner, f"partner ({result.pair_kind})")
         print(f"pair: {_fmt_pred(result.pair_predicted)} per pair of cycles, travel heading "
@@ -197,6 +200,12 @@ def build_parser() -> argparse.ArgumentParser:
                     help="add the partner gait: anti-symmetric for forward, rotation-cancelling otherwise")
     pl.add_argument("--contact-noise", type=_float, default=None, metavar="P",
                     help="robust planning: each leg ends up in the wrong state with probability P")
+    pl.add_argument("--max-rotation", type=_float, default=None, metavar="RAD",
+                    help="bound on the net rotation per cycle (drift-constrained planning)")
+    pl.add_argument("--max-drift", type=_float, default=None, metavar="BL",
+                    help="bound on the off-axis travel per cycle, body lengths")
+    pl.add_argument("--constraint-method", choices=["auto", "exact", "lagrangian"], default="auto",
+                    help="exact: rotation carried in the DP state; lagrangian: multiplier search")
     pl.add_argument("--dump-problem", help="write the gains table the solver used to FILE.npz")
     pl.set_defaults(func=cmd_plan)
 

@@ -86,13 +86,20 @@ class Planner:
 
     def plan(self, direction: str = "forward", switches: int | None = 6, penalty: float | None = None,
              field_model: str = "potential", samples: int | None = None, pair: bool = False,
-             contact_noise: float | None = None) -> PlanResult:
+             contact_noise: float | None = None, max_rotation: float | None = None,
+             max_drift_bl: float | None = None, constraint_method: str = "auto") -> PlanResult:
         direction_weights(direction)  # validates
         noise = float(contact_noise or 0.0)
         path, disp = self.displacements(samples, field_model, noise)
         g = self.gains(direction, samples, field_model, noise)
         t0 = time.perf_counter()
-        if penalty is not None:
+        constrained = max_rotation is not None or max_drift_bl is not None
+        if constrained:
+            if penalty is not None:
+                raise ValueError("drift bounds go with a number of switches, not with lambda")
+            sol = self._solve_constrained(direction, g, disp, arcs_for_switches(
+                6 if switches is None else switches, path.samples), max_rotation, max_drift_bl, constraint_method)
+        elif penalty is not None:
             if not math.isfinite(penalty) or penalty < 0:
                 raise ValueError(f"lambda must be a finite number >= 0, got {penalty}")
             sol = potts.solve(g, penalty)
@@ -103,6 +110,8 @@ class Planner:
         dt = time.perf_counter() - t0
         gait = gaitmod.make_gait(self.robot, direction, field_model, path.radius, disp, sol.labels,
                                  sol.objective, sol.solver, dt, penalty or 0.0)
+        if constrained:
+            gait.notes["drift_constraint"] = sol.info
         if noise:
             gait.notes["contact_noise"] = {"p": noise, **self.noise_info.get(noise, {}),
                                            "meaning": "objective and prediction are expectations"}
@@ -110,6 +119,44 @@ class Planner:
         if pair:
             self._add_partner(result, direction, path, disp, sol.labels, noise)
         return result
+
+    def _solve_constrained(self, direction, g, disp, arcs, max_rotation, max_drift_bl, method):
+        from .solvers import constrained
+
+        sides, bounds, names = [], [], []
+        if max_rotation is not None:
+            if not (math.isfinite(max_rotation) and max_rotation > 0):
+                raise ValueError(f"--max-rotation must be a positive number of radians, got {max_rotation}")
+            sides.append(disp[..., 2])
+            bounds.append(max_rotation)
+            names.append("rotation_rad")
+        if max_drift_bl is not None:
+            if str(direction).lower() == "turn":
+                raise ValueError("an off-axis drift bound needs a travel direction, not turn")
+            if not (math.isfinite(max_drift_bl) and max_drift_bl > 0):
+                raise ValueError(f"--max-drift must be a positive number of body lengths, got {max_drift_bl}")
+            c = direction_weights(direction)
+            sides.append(disp @ np.array([-c[1], c[0], 0.0]) / self.robot.body_length)
+            bounds.append(max_drift_bl)
+            names.append("off_axis_bl")
+        if method not in ("auto", "exact", "lagrangian"):
+            raise ValueError(f"unknown constraint method {method!r}")
+        use_exact = method == "exact" or (method == "auto" and len(sides) == 1 and names[0] == "rotation_rad"
+                                          and len(g) <= 96)
+        if use_exact:
+            if names != ["rotation_rad"]:
+                raise ValueError("the exact drift-constrained DP bounds the rotation only")
+            sol = constrained.exact_rotation(g, sides[0], bounds[0], arcs)
+        else:
+            sol = constrained.lagrangian(g, np.array(sides), np.array(bounds), arcs)
+            if not sol.info["feasible"]:
+                raise ValueError(f"the multiplier search found no gait within the bounds "
+                                 f"(closest: {dict(zip(names, sol.info['side_totals'], strict=True))})")
+        totals = constrained.side_totals(np.array(sides), sol.labels)
+        sol.info = {**{k: v for k, v in sol.info.items() if k != "side_totals"},
+                    "achieved": dict(zip(names, map(float, totals), strict=True)),
+                    "bounds": dict(zip(names, map(float, bounds), strict=True))}
+        return sol
 
     def _add_partner(self, result: PlanResult, direction: str, path, disp, labels, noise: float = 0.0) -> None:
         d = str(direction).lower()
