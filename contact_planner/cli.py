@@ -99,8 +99,11 @@ def cmd_plan(args: argparse.Namespace) -> int:
     if args.switches is None and args.penalty is None:
         raise UsageError("give --switches K or --lambda L")
     planner = _planner(args)
+    if args.min_arc < 1:
+        raise UsageError(f"--min-arc must be at least 1, got {args.min_arc}")
+    cons = planner.constraints([f.split(",") for f in args.forbid_pattern], args.min_arc, args.lift_first)
     result = planner.plan(args.direction, args.switches, args.penalty, args.field, args.samples, args.pair,
-                          args.contact_noise, args.max_rotation, args.max_drift, args.constraint_method)
+                          args.contact_noise, args.max_rotation, args.max_drift, args.constraint_method, cons)
     if args.dump_problem:
         from .gains import direction_weights
 
@@ -206,6 +209,12 @@ def build_parser() -> argparse.ArgumentParser:
                     help="bound on the off-axis travel per cycle, body lengths")
     pl.add_argument("--constraint-method", choices=["auto", "exact", "lagrangian"], default="auto",
                     help="exact: rotation carried in the DP state; lagrangian: multiplier search")
+    pl.add_argument("--forbid-pattern", action="append", default=[], metavar="L1,R2,L3",
+                    help="never use this stance pattern (repeatable)")
+    pl.add_argument("--min-arc", type=int, default=1, help="minimum samples between two switches")
+    pl.add_argument("--lift-first", action="store_true",
+                    help="forbid switches that would leave fewer legs down than the rules allow if the old "
+                         "legs lifted before the new ones landed")
     pl.add_argument("--dump-problem", help="write the gains table the solver used to FILE.npz")
     pl.set_defaults(func=cmd_plan)
 
@@ -226,6 +235,11 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     except KeyboardInterrupt:
         return 130
+    except BrokenPipeError:  # output piped into head & co.
+        import os
+
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 0
 
 
 if __name__ == "__main__":

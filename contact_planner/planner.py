@@ -21,7 +21,7 @@ from .connection import Atlas, build_atlas
 from .gains import FIELD_MODELS, ShapePath, default_path, direction_weights, displacement_table, gains_table
 from .gait import Gait
 from .robot import RobotModel, load_robot
-from .solvers import potts, ring_dp
+from .solvers import Constraints, potts, ring_dp
 
 
 @dataclass
@@ -87,13 +87,16 @@ class Planner:
     def plan(self, direction: str = "forward", switches: int | None = 6, penalty: float | None = None,
              field_model: str = "potential", samples: int | None = None, pair: bool = False,
              contact_noise: float | None = None, max_rotation: float | None = None,
-             max_drift_bl: float | None = None, constraint_method: str = "auto") -> PlanResult:
+             max_drift_bl: float | None = None, constraint_method: str = "auto",
+             constraints: Constraints | None = None) -> PlanResult:
         direction_weights(direction)  # validates
         noise = float(contact_noise or 0.0)
         path, disp = self.displacements(samples, field_model, noise)
         g = self.gains(direction, samples, field_model, noise)
         t0 = time.perf_counter()
         constrained = max_rotation is not None or max_drift_bl is not None
+        if constrained and constraints is not None:
+            raise ValueError("drift bounds and pattern/transition constraints cannot be combined yet")
         if constrained:
             if penalty is not None:
                 raise ValueError("drift bounds go with a number of switches, not with lambda")
@@ -102,11 +105,11 @@ class Planner:
         elif penalty is not None:
             if not math.isfinite(penalty) or penalty < 0:
                 raise ValueError(f"lambda must be a finite number >= 0, got {penalty}")
-            sol = potts.solve(g, penalty)
+            sol = potts.solve(g, penalty, constraints)
         else:
             if switches is None:
                 raise ValueError("give the number of contact switches or a switch penalty lambda")
-            sol = ring_dp.solve_k(g, arcs_for_switches(switches, path.samples))
+            sol = ring_dp.solve_k(g, arcs_for_switches(switches, path.samples), constraints)
         dt = time.perf_counter() - t0
         gait = gaitmod.make_gait(self.robot, direction, field_model, path.radius, disp, sol.labels,
                                  sol.objective, sol.solver, dt, penalty or 0.0)
@@ -179,6 +182,29 @@ class Planner:
                                    "travel heading is offset by about half the single gait's rotation",
             "half_rotation_rad": 0.5 * result.gait.predicted["dtheta_rad"],
         }
+
+    def constraints(self, forbid: list[list[str]] | None = None, min_arc: int = 1,
+                    lift_first_safe: bool = False) -> Constraints | None:
+        """Constraints from leg-name lists, a minimum arc length, and the lift-first stance rule."""
+        from .solvers.chain_dp import lift_first_unsafe
+
+        if not forbid and min_arc == 1 and not lift_first_safe:
+            return None
+        names = list(self.robot.leg_names)
+        mask = None
+        if forbid:
+            mask = np.zeros(len(self.robot.patterns), bool)
+            for legs in forbid:
+                unknown = [n for n in legs if n not in names]
+                if unknown:
+                    raise ValueError(f"unknown legs {unknown} in a forbidden pattern (legs: {names})")
+                row = np.array([n in legs for n in names])
+                hit = (self.robot.patterns == row).all(1)
+                if not hit.any():
+                    raise ValueError(f"{legs} is not one of the robot's contact patterns")
+                mask |= hit
+        trans = lift_first_unsafe(self.robot.patterns, self.robot.min_stance) if lift_first_safe else None
+        return Constraints(forbidden_patterns=mask, forbidden_transitions=trans, min_arc=int(min_arc))
 
     def sweep(self, direction: str, kmin: int, kmax: int, field_model: str = "potential",
               samples: int | None = None) -> list[dict]:

@@ -139,3 +139,17 @@ def test_cli_sweep_table():
     assert not rows[0]["feasible"]
     objs = [r["objective"] for r in rows[1:]]
     assert objs == sorted(objs)
+
+
+def test_cli_plan_with_constraints():
+    proc = _cli("plan", "--grid", "11", "--direction", "lateral", "--switches", "4", "--min-arc", "9", "--json")
+    assert proc.returncode == 0, proc.stderr
+    assert all(a["samples"] >= 9 for a in json.loads(proc.stdout)["arcs"])
+    proc = _cli("plan", "--grid", "11", "--direction", "lateral", "--switches", "4", "--lift-first", "--json")
+    assert proc.returncode == 0, proc.stderr
+    out = json.loads(proc.stdout)
+    legs = [set(a["stance_legs"]) for a in out["arcs"]]
+    for a, b in zip(legs, legs[1:] + legs[:1], strict=True):
+        assert len(a & b) >= 3 or a == b  # lift-first safe: 3 legs common to both patterns
+    proc = _cli("plan", "--grid", "11", "--switches", "4", "--forbid-pattern", "L1,Q9")
+    assert proc.returncode == 2 and "unknown legs" in proc.stderr

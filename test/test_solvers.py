@@ -125,3 +125,36 @@ def test_bad_solver_input():
         ring_dp.solve_k(np.zeros((2, 4)), 5)
     with pytest.raises(ValueError):
         potts.solve(np.zeros((2, 4)), float("nan"))
+
+
+@settings(max_examples=40, deadline=None)
+@given(tiny_tables(), st.data())
+def test_exact_k_with_forbidden_transitions_equals_brute_force(g, data):
+    import itertools
+
+    n, m = g.shape
+    ft = np.array(data.draw(arrays(np.bool_, (n, n))))
+    np.fill_diagonal(ft, False)
+    k = data.draw(st.integers(1, m))
+    cap = 0 if k == 1 else k
+    best = -np.inf
+    for lab in itertools.product(range(n), repeat=m):
+        lab = np.array(lab)
+        if len(switches_of(lab)) <= cap and not any(ft[lab[j - 1], lab[j]] for j in range(m)):
+            best = max(best, labelling_value(g, lab))
+    c = Constraints(forbidden_transitions=ft)
+    sol = ring_dp.solve_k(g, k, c)
+    assert sol.objective == pytest.approx(best, abs=1e-9)
+    lab = sol.labels
+    assert not any(ft[lab[j - 1], lab[j]] for j in range(m))
+
+
+def test_lift_first_unsafe_transitions():
+    from contact_planner.robot import load_robot
+    from contact_planner.solvers.chain_dp import lift_first_unsafe
+
+    robot = load_robot("hexapod")
+    bad = lift_first_unsafe(robot.patterns, robot.min_stance)
+    common = robot.patterns.astype(int) @ robot.patterns.T.astype(int)
+    assert np.array_equal(bad, (common < 3) & ~np.eye(40, dtype=bool))
+    assert bad.any() and not bad.all()

@@ -32,7 +32,7 @@ def _allowed(gains: np.ndarray, constraints: Constraints | None) -> tuple[np.nda
     if not keep.any():
         raise ValueError("every pattern is forbidden")
     if c.forbidden_transitions is not None:
-        raise ValueError("forbidden transitions need the pattern in the state: use the potts solver")
+        raise ValueError("forbidden transitions need the pattern in the state (solve_k uses chain_dp)")
     if c.min_arc < 1:
         raise ValueError(f"min_arc must be at least 1, got {c.min_arc}")
     return g[keep], np.flatnonzero(keep), int(c.min_arc)
@@ -110,6 +110,10 @@ def _backtrack(state: list, k: int) -> tuple[np.ndarray, float]:
 
 def solve_k(gains: np.ndarray, k: int, constraints: Constraints | None = None) -> Solution:
     """Exact best labelling with K arcs (the domain-wall ground state), O(K N M^2)."""
+    if constraints is not None and constraints.forbidden_transitions is not None:
+        from . import chain_dp
+
+        return chain_dp.solve_k(gains, k, constraints)
     t0 = time.perf_counter()
     values, state = front(gains, k, constraints)
     if not np.isfinite(values[-1]):
