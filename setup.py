@@ -25,6 +25,7 @@ setup(
     entry_points={
         "console_scripts": [
             "contact-planner = contact_planner.cli:main",
+            "driver_node = hexapod_driver.driver_node:main",
         ],
     },
 )

@@ -171,6 +171,27 @@ def _float(text: str) -> float:
     return v
 
 
+def cmd_emulate_bus(args: argparse.Namespace) -> int:
+    import signal
+    import threading
+
+    from hexapod_driver.emulator import EmulatedBus, parse_ids
+
+    ids = parse_ids(args.ids)
+    emu = EmulatedBus(ids).start()
+    print(emu.device, flush=True)
+    print(f"emulating AX-12A ids {ids} (Protocol 1.0) on {emu.device}; Ctrl-C to stop", file=sys.stderr)
+    stop = threading.Event()
+    signal.signal(signal.SIGTERM, lambda *_: stop.set())
+    try:
+        stop.wait(args.duration if args.duration > 0 else None)
+    except KeyboardInterrupt:
+        pass
+    finally:
+        emu.stop()
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="contact-planner", description=__doc__)
     sub = p.add_subparsers(dest="command", required=True)
@@ -222,6 +243,11 @@ def build_parser() -> argparse.ArgumentParser:
     common(sw)
     sw.add_argument("--switches", default="1..8", help="range A..B")
     sw.set_defaults(func=cmd_sweep)
+
+    em = sub.add_parser("emulate-bus", help="an AX-12A chain on a pseudo-terminal; prints the device path")
+    em.add_argument("--ids", default="1..8", help="servo ids, e.g. 1..8 or 1,2,5")
+    em.add_argument("--duration", type=float, default=0.0, help="seconds to run (0: until Ctrl-C)")
+    em.set_defaults(func=cmd_emulate_bus)
     return p
 
 

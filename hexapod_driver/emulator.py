@@ -1,0 +1,309 @@
+"""An AX-12A chain that speaks Protocol 1.0 on a pseudo-terminal.
+
+The real dynamixel-sdk opens `device` (the pty's slave) like /dev/ttyUSB0.
+Each emulated servo has its own control table; the chain answers ping,
+read, write, reg write / action, reset and sync write, checks checksums,
+honours the status return level and the return delay time, moves Present
+Position toward Goal Position at the Moving Speed, and drops the torque limit
+on an alarm-shutdown fault. Faults are injected per servo: no reply,
+corrupted checksum, error bits (overload, overheating, ...), or gone.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import select
+import threading
+import time
+import tty
+from dataclasses import dataclass, field
+
+from . import ax12
+from .bus import _get, _put
+
+
+@dataclass
+class EmulatedServo:
+    servo_id: int
+    table: bytearray = field(default_factory=lambda: bytearray(ax12.CONTROL_TABLE_SIZE))
+    position: float = float(ax12.CENTRE)
+    registered: tuple[int, bytes] | None = None
+    no_reply: bool = False
+    corrupt: bool = False
+    gone: bool = False
+    error_bits: int = 0  # injected (sticky) error bits
+
+    def __post_init__(self):
+        t = self.table
+        _put(t, ax12.MODEL_NUMBER, ax12.MODEL_NUMBER_AX12A)
+        t[2] = 24  # firmware version
+        _put(t, ax12.ID, self.servo_id)
+        _put(t, ax12.BAUD_RATE, 1)
+        _put(t, ax12.RETURN_DELAY_TIME, 250)
+        _put(t, ax12.CW_ANGLE_LIMIT, 0)
+        _put(t, ax12.CCW_ANGLE_LIMIT, 1023)
+        _put(t, ax12.TEMPERATURE_LIMIT, 70)
+        _put(t, ax12.MIN_VOLTAGE_LIMIT, 60)
+        _put(t, ax12.MAX_VOLTAGE_LIMIT, 140)
+        _put(t, ax12.MAX_TORQUE, 1023)
+        _put(t, ax12.STATUS_RETURN_LEVEL, 2)
+        _put(t, ax12.ALARM_LED, 36)
+        _put(t, ax12.ALARM_SHUTDOWN, 36)
+        _put(t, ax12.TORQUE_LIMIT, 1023)
+        _put(t, ax12.GOAL_POSITION, int(self.position))
+        _put(t, ax12.PRESENT_POSITION, int(self.position))
+        _put(t, ax12.PRESENT_VOLTAGE, 120)
+        _put(t, ax12.PRESENT_TEMPERATURE, 34)
+
+    def get(self, reg: tuple[int, int]) -> int:
+        return _get(self.table, reg)
+
+    def set(self, reg: tuple[int, int], value: int) -> None:
+        _put(self.table, reg, value)
+
+    def status_error(self) -> int:
+        err = self.error_bits
+        if err & 4 or self.get(ax12.PRESENT_TEMPERATURE) > self.get(ax12.TEMPERATURE_LIMIT):
+            err |= 4
+        return err
+
+    def apply_write(self, addr: int, data: bytes) -> int:
+        """Write data at addr; returns error bits (range, angle limit)."""
+        if addr + len(data) > ax12.CONTROL_TABLE_SIZE or addr < 3:
+            return 8  # range error: model number and firmware are read-only
+        if addr <= ax12.GOAL_POSITION[0] < addr + len(data) - 1:
+            goal = data[ax12.GOAL_POSITION[0] - addr] | data[ax12.GOAL_POSITION[0] - addr + 1] << 8
+            cw, ccw = self.get(ax12.CW_ANGLE_LIMIT), self.get(ax12.CCW_ANGLE_LIMIT)
+            if not (cw <= goal <= ccw) or goal > 1023:
+                return 2  # angle limit: the goal is not taken
+        self.table[addr:addr + len(data)] = data
+        if addr <= ax12.GOAL_POSITION[0] < addr + len(data):
+            self.set(ax12.TORQUE_ENABLE, 1)  # writing a goal turns torque on, as on the servo
+        return 0
+
+    def step(self, dt: float) -> None:
+        """Track the goal at the moving speed (no load) for dt seconds."""
+        if not self.get(ax12.TORQUE_ENABLE) or not self.get(ax12.TORQUE_LIMIT):
+            self.set(ax12.PRESENT_SPEED, 0)
+            self.set(ax12.MOVING, 0)
+            return
+        goal = self.get(ax12.GOAL_POSITION)
+        speed = self.get(ax12.MOVING_SPEED) or 1023
+        rate = speed * ax12.RPM_PER_SPEED_UNIT * 6.0 / ax12.DEG_PER_TICK  # ticks per second
+        delta = goal - self.position
+        step = math.copysign(min(abs(delta), rate * dt), delta)
+        self.position += step
+        self.set(ax12.PRESENT_POSITION, int(round(self.position)))
+        moving = abs(goal - self.position) > 0.5
+        self.set(ax12.MOVING, int(moving))
+        self.set(ax12.PRESENT_SPEED, (speed if moving else 0) | (0x400 if moving and delta < 0 else 0))
+
+
+class EmulatedBus:
+    """A chain of emulated AX-12A servos on a pty; `device` is the path to open."""
+
+    def __init__(self, ids: list[int], present: dict[int, int] | None = None, tick_s: float = 0.002):
+        self.servos = {sid: EmulatedServo(sid) for sid in ids}
+        for sid, pos in (present or {}).items():
+            s = self.servos[sid]
+            s.position = float(pos)
+            s.set(ax12.PRESENT_POSITION, pos)
+            s.set(ax12.GOAL_POSITION, pos)
+        self.master, self.slave = os.openpty()
+        tty.setraw(self.slave)
+        self.device = os.ttyname(self.slave)
+        self.tick_s = tick_s
+        self.lock = threading.Lock()
+        self.packets: list[bytes] = []  # every instruction packet received
+        self.bytes_in = 0
+        self._buf = bytearray()
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        self._last = time.monotonic()
+
+    # --------------------------------------------------------------- lifecycle
+    def start(self) -> EmulatedBus:
+        self._thread = threading.Thread(target=self._run, name="ax12-emulator", daemon=True)
+        self._thread.start()
+        return self
+
+    def stop(self) -> None:
+        self._stop.set()
+        if self._thread:
+            self._thread.join(2.0)
+        for fd in (self.master, self.slave):
+            try:
+                os.close(fd)
+            except OSError:
+                pass
+
+    def __enter__(self) -> EmulatedBus:
+        return self.start()
+
+    def __exit__(self, *exc) -> None:
+        self.stop()
+
+    # ------------------------------------------------------------- inspection
+    def goal(self, sid: int) -> int:
+        with self.lock:
+            return self.servos[sid].get(ax12.GOAL_POSITION)
+
+    def register(self, sid: int, reg: tuple[int, int]) -> int:
+        with self.lock:
+            return self.servos[sid].get(reg)
+
+    def inject(self, sid: int, **faults) -> None:
+        """Set faults: no_reply, corrupt, gone (bool), error_bits (int); overload/overheating trip the alarm."""
+        with self.lock:
+            s = self.servos[sid]
+            for k, v in faults.items():
+                if not hasattr(s, k):
+                    raise ValueError(f"unknown fault {k!r}")
+                setattr(s, k, v)
+            if s.error_bits & s.get(ax12.ALARM_SHUTDOWN):
+                s.set(ax12.TORQUE_LIMIT, 0)  # alarm shutdown: the servo drops its torque
+            if s.error_bits & 4:
+                s.set(ax12.PRESENT_TEMPERATURE, 75)
+
+    # ---------------------------------------------------------------- protocol
+    def _run(self) -> None:
+        while not self._stop.is_set():
+            try:
+                ready, _, _ = select.select([self.master], [], [], self.tick_s)
+            except (OSError, ValueError):
+                return
+            now = time.monotonic()
+            with self.lock:
+                for s in self.servos.values():
+                    s.step(now - self._last)
+            self._last = now
+            if not ready:
+                continue
+            try:
+                chunk = os.read(self.master, 4096)
+            except OSError:
+                return
+            self.bytes_in += len(chunk)
+            self._buf.extend(chunk)
+            for packet in self._packets():
+                self._handle(packet)
+
+    def _packets(self):
+        buf = self._buf
+        while True:
+            start = buf.find(b"\xff\xff")
+            if start < 0:
+                del buf[:-1]
+                return
+            del buf[:start]
+            if len(buf) < 4:
+                return
+            if buf[2] == 0xFF:  # a third 0xFF: shift by one
+                del buf[0]
+                continue
+            length = buf[3]
+            total = length + 4
+            if len(buf) < total:
+                return
+            packet = bytes(buf[:total])
+            del buf[:total]
+            yield packet
+
+    def _handle(self, packet: bytes) -> None:
+        sid, length, inst = packet[2], packet[3], packet[4]
+        params = packet[5:-1]
+        checksum_ok = (~sum(packet[2:-1]) & 0xFF) == packet[-1]
+        self.packets.append(packet)
+        if sid == ax12.BROADCAST_ID:
+            if checksum_ok:
+                with self.lock:
+                    self._broadcast(inst, params)
+            return
+        with self.lock:
+            s = self.servos.get(sid)
+            if s is None or s.gone:
+                return
+            if not checksum_ok:
+                reply = (16, b"")
+            else:
+                reply = self._execute(s, inst, params)
+            level = s.get(ax12.STATUS_RETURN_LEVEL)
+            delay = s.get(ax12.RETURN_DELAY_TIME) * 2e-6
+            no_reply, corrupt = s.no_reply, s.corrupt
+        if reply is None or no_reply:
+            return
+        if inst != ax12.INST_PING and (level == 0 or (level == 1 and inst != ax12.INST_READ)):
+            return
+        err, data = reply
+        out = bytearray([0xFF, 0xFF, sid, len(data) + 2, err & 0x7F, *data])
+        out.append(~sum(out[2:]) & 0xFF)
+        if corrupt:
+            out[-1] ^= 0x5A
+        if delay > 0:
+            time.sleep(delay)
+        try:
+            os.write(self.master, bytes(out))
+        except OSError:
+            pass
+
+    def _execute(self, s: EmulatedServo, inst: int, params: bytes) -> tuple[int, bytes] | None:
+        base = s.status_error()
+        if inst == ax12.INST_PING:
+            return base, b""
+        if inst == ax12.INST_READ and len(params) == 2:
+            addr, n = params
+            if addr + n > ax12.CONTROL_TABLE_SIZE:
+                return base | 8, b""
+            return base, bytes(s.table[addr:addr + n])
+        if inst == ax12.INST_WRITE and len(params) >= 2:
+            return base | s.apply_write(params[0], bytes(params[1:])), b""
+        if inst == ax12.INST_REG_WRITE and len(params) >= 2:
+            s.registered = (params[0], bytes(params[1:]))
+            return base, b""
+        if inst == ax12.INST_ACTION:
+            self._action(s)
+            return base, b""
+        if inst == ax12.INST_RESET:
+            sid = s.servo_id
+            fresh = EmulatedServo(sid)
+            s.table[:] = fresh.table
+            return base, b""
+        return base | 64, b""  # instruction error
+
+    def _action(self, s: EmulatedServo) -> None:
+        if s.registered:
+            s.apply_write(*s.registered)
+            s.registered = None
+
+    def _broadcast(self, inst: int, params: bytes) -> None:
+        if inst == ax12.INST_SYNC_WRITE and len(params) >= 2:
+            addr, n = params[0], params[1]
+            body = params[2:]
+            for i in range(0, len(body) - n, n + 1):
+                s = self.servos.get(body[i])
+                if s is not None and not s.gone:
+                    s.apply_write(addr, bytes(body[i + 1:i + 1 + n]))
+        elif inst == ax12.INST_ACTION:
+            for s in self.servos.values():
+                if not s.gone:
+                    self._action(s)
+        elif inst == ax12.INST_WRITE and len(params) >= 2:
+            for s in self.servos.values():
+                if not s.gone:
+                    s.apply_write(params[0], bytes(params[1:]))
+
+
+def parse_ids(text: str) -> list[int]:
+    """'1..8' or '1,2,5' -> ids."""
+    ids: list[int] = []
+    for part in str(text).split(","):
+        part = part.strip()
+        if ".." in part:
+            a, b = part.split("..", 1)
+            ids.extend(range(int(a), int(b) + 1))
+        elif part:
+            ids.append(int(part))
+    if not ids or any(not 0 <= i <= 253 for i in ids) or len(set(ids)) != len(ids):
+        raise ValueError(f"servo ids must be distinct integers in 0..253, got {text!r}")
+    return ids
