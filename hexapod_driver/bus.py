@@ -149,6 +149,10 @@ class DynamixelBus(Bus):
             self.stats.error(servo_id)
             if attempt < self.retries:
                 self.stats.retries += 1
+            # a late reply to this attempt must not answer the next transfer: let it arrive, drop it
+            time.sleep(0.002)
+            if self.port.is_open:
+                self.port.clearPort()
         raise BusError(servo_id, f"{what}: {last}")
 
     def ping(self, servo_id: int) -> int:

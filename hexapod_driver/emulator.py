@@ -211,7 +211,7 @@ class EmulatedBus:
             yield packet
 
     def _handle(self, packet: bytes) -> None:
-        sid, length, inst = packet[2], packet[3], packet[4]
+        sid, inst = packet[2], packet[4]
         params = packet[5:-1]
         checksum_ok = (~sum(packet[2:-1]) & 0xFF) == packet[-1]
         self.packets.append(packet)
