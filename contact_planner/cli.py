@@ -192,6 +192,70 @@ def cmd_emulate_bus(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_demo(args: argparse.Namespace) -> int:
+    """Plan a gait, turn it into joint set-points and play them on an emulated AX-12A bus."""
+    import time
+
+    from hexapod_driver import ax12
+    from hexapod_driver.bus import DynamixelBus
+    from hexapod_driver.driver import DriverCore, validate_trajectory
+    from hexapod_driver.emulator import EmulatedBus
+
+    from .planner import Planner
+    from .trajectory import gait_trajectory
+
+    planner = Planner(args.robot)
+    t0 = time.perf_counter()
+    result = planner.plan(args.direction, args.switches, pair=args.pair)
+    plan_ms = (time.perf_counter() - t0) * 1e3
+    _print_gait(result.gait)
+    if result.partner is not None:
+        _print_gait(result.partner, f"partner ({result.pair_kind})")
+        print(f"pair: {_fmt_pred(result.pair_predicted)} per pair of cycles")
+    print(f"planning time {plan_ms:.1f} ms (atlas {'from cache' if planner.atlas.from_cache else 'built'})")
+    gaits = [result.gait] + ([result.partner] if result.partner else [])
+    cals = ax12.calibrations_from_robot(planner.robot)
+    cal = {c.name: c for c in cals}
+    parts = [gait_trajectory(planner.robot, g, cycle_period_s=args.period, switch_duration_s=0.3, dt=0.02)
+             for g in gaits]
+    times, pos, offset = [], [], 0.0
+    for tr in parts:
+        times.append(tr.times + offset + (0.02 if offset else 0.0))
+        pos.append(tr.positions)
+        offset = times[-1][-1]
+    traj = validate_trajectory(parts[0].joint_names, np.concatenate(times), np.vstack(pos), cal)
+    print(f"trajectory   {len(traj.times)} set-points over {traj.times[-1]:.1f} s for {len(cals)} joints")
+    with EmulatedBus([c.servo_id for c in cals]) as emu:
+        bus = DynamixelBus(emu.device, latency_timer_ms=4.0)
+        bus.open()
+        core = DriverCore(bus, cals, log=lambda m: print(f"driver: {m}"))
+        for w in core.startup():
+            print(f"driver: {w}")
+        start = time.monotonic()
+        core.accept(traj, start)
+        errors, next_ctrl, next_fb, now = [], start, start, start
+        while core.trajectory is not None and now - start < traj.times[-1] + 1.0:
+            if now >= next_ctrl:
+                core.control_step(now)
+                next_ctrl += 1 / 50.0
+            if now >= next_fb:
+                h = core.feedback_step(now)
+                if h and h.status is not None and h.name in core.goal:
+                    errors.append(abs(cal[h.name].from_ticks(h.status.position) - core.goal[h.name]))
+                next_fb += 1 / (20.0 * len(cals))
+            time.sleep(max(0.0, min(next_ctrl, next_fb) - time.monotonic()))
+            now = time.monotonic()
+        final = {c.name: emu.goal(c.servo_id) for c in cals}
+        expect = {n: cal[n].to_ticks(traj.positions[-1, j]) for j, n in enumerate(traj.joint_names)}
+        core.shutdown("torque_off")
+        bus.close()
+    ok = final == expect
+    print(f"emulated bus {emu.device}: final goals {'match' if ok else 'DIFFER from'} the trajectory's end; "
+          f"tracking error median {math.degrees(float(np.median(errors))):.2f} deg, "
+          f"p95 {math.degrees(float(np.percentile(errors, 95))):.2f} deg over {len(errors)} reads")
+    return 0 if ok else 1
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="contact-planner", description=__doc__)
     sub = p.add_subparsers(dest="command", required=True)
@@ -243,6 +307,15 @@ def build_parser() -> argparse.ArgumentParser:
     common(sw)
     sw.add_argument("--switches", default="1..8", help="range A..B")
     sw.set_defaults(func=cmd_sweep)
+
+    de = sub.add_parser("demo", help="plan a gait and play it on an emulated AX-12A bus (the default run)")
+    de.add_argument("--robot", default="hexapod")
+    de.add_argument("--direction", default="lateral")
+    de.add_argument("--switches", type=int, default=6)
+    de.add_argument("--pair", action="store_true", default=True, help="play the gait and its partner")
+    de.add_argument("--no-pair", dest="pair", action="store_false")
+    de.add_argument("--period", type=float, default=3.0, help="body motion per cycle, s")
+    de.set_defaults(func=cmd_demo)
 
     em = sub.add_parser("emulate-bus", help="an AX-12A chain on a pseudo-terminal; prints the device path")
     em.add_argument("--ids", default="1..8", help="servo ids, e.g. 1..8 or 1,2,5")

@@ -25,7 +25,7 @@ from . import rft
 from .helmholtz import GridPotential
 from .robot import FootKinematics, RobotModel, foot_kinematics
 
-ATLAS_VERSION = 1
+ATLAS_VERSION = 2  # bump when the solver changes its answers
 CHUNK_ELEMENTS = 1_500_000  # (points x feet) per batched solve
 
 

@@ -9,6 +9,6 @@ bash "$ROOT/tools/setup.sh"
 source "$ROOT/tools/env.sh"
 cd "$ROOT"
 if [ "$#" -eq 0 ]; then
-  set -- atlas --robot hexapod
+  set -- demo --robot hexapod --direction lateral --switches 6
 fi
 exec contact-planner "$@"
