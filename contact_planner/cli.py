@@ -6,6 +6,7 @@ import argparse
 import json
 import math
 import sys
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -256,6 +257,67 @@ def cmd_demo(args: argparse.Namespace) -> int:
     return 0 if ok else 1
 
 
+def cmd_simulate(args: argparse.Namespace) -> int:
+    from .gait import Gait
+    from .planner import Planner
+    from .simulate import simulate_gait, simulate_noisy
+
+    if args.cycles < 1:
+        raise UsageError(f"--cycles must be >= 1, got {args.cycles}")
+    planner = Planner(args.robot, grid=args.grid)
+    if args.gait:
+        gait = Gait.load(args.gait)
+        if gait.robot != planner.robot.name:
+            raise UsageError(f"the gait is for {gait.robot!r}, not {planner.robot.name!r}")
+        partner = None
+    else:
+        if args.switches is None:
+            raise UsageError("give --switches K or --gait FILE")
+        res = planner.plan(args.direction, args.switches, field_model=args.field, samples=args.samples,
+                           pair=args.pair)
+        gait, partner = res.gait, res.partner
+    gaits = [gait, partner] if partner is not None else [gait]
+    sim = simulate_gait(planner.robot, gaits, cycles=args.cycles)
+    out = {"predicted": gait.predicted, "simulated": sim.per_cycle, "cycles": sim.cycles,
+           "first_cycle": sim.info["cycle_single"], "steps_per_segment": sim.steps_per_segment,
+           "convergence_bl": sim.convergence_bl, "gait": gait.to_dict()}
+    if partner is not None:
+        out["partner_predicted"] = partner.predicted
+    if args.noise is not None:
+        out["noise"] = simulate_noisy(planner.robot, gait, args.noise, args.trials, cycles=args.cycles,
+                                      seed=args.seed)
+    if args.plot:
+        from . import figures
+
+        per = len(sim.pose) // args.cycles
+        figures.body_tracks(Path(args.plot), [{"pose": sim.pose, "body_length": planner.robot.body_length,
+                                               "label": f"{gait.robot} {gait.direction}",
+                                               "cycle_ends": np.arange(0, len(sim.pose), per)}])
+        out["plot"] = args.plot
+    if args.json:
+        print(json.dumps(out, indent=2))
+        return 0
+    _print_gait(gait)
+    print(f"predicted  {_fmt_pred(gait.predicted)} per cycle ({gait.field_model} model)")
+    print(f"simulated  {_fmt_pred(sim.per_cycle)} per cycle, mean of {args.cycles} cycles in the start frame "
+          f"({sim.steps_per_segment} steps per segment, halving the step changes it by "
+          f"{sim.convergence_bl:.1e} BL)")
+    for i, c in enumerate(sim.cycles):
+        print(f"  cycle {i + 1}: {_fmt_pred(c)}")
+    if "noise" in out:
+        n = out["noise"]
+        print(f"noise p={n['p']} ({n['trials']} trials): mean {_fmt_pred(n['mean'])}, std {_fmt_pred(n['std'])}")
+    return 0
+
+
+def cmd_reproduce(args: argparse.Namespace) -> int:
+    from .report import reproduce
+
+    summary = reproduce(args.out, grid=args.grid, cycles=args.cycles, trials=args.trials)
+    print(f"written {summary['report']} and {len(summary['figures'])} figures in {summary['time_s']:.0f} s")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="contact-planner", description=__doc__)
     sub = p.add_subparsers(dest="command", required=True)
@@ -307,6 +369,25 @@ def build_parser() -> argparse.ArgumentParser:
     common(sw)
     sw.add_argument("--switches", default="1..8", help="range A..B")
     sw.set_defaults(func=cmd_sweep)
+
+    si = sub.add_parser("simulate", help="plan (or load) a gait and simulate it with the full quasi-static model")
+    common(si)
+    si.add_argument("--switches", type=int, default=None)
+    si.add_argument("--gait", help="simulate a gait file (JSON or YAML) instead of planning")
+    si.add_argument("--cycles", type=int, default=5)
+    si.add_argument("--pair", action="store_true", help="execute the gait and its partner in turn")
+    si.add_argument("--noise", type=_float, default=None, metavar="P", help="execution noise per leg and arc")
+    si.add_argument("--trials", type=int, default=10)
+    si.add_argument("--seed", type=int, default=0)
+    si.add_argument("--plot", help="write the simulated body track to FILE.png")
+    si.set_defaults(func=cmd_simulate)
+
+    rp = sub.add_parser("reproduce", help="the paper's results: tables, report.md and figures")
+    rp.add_argument("--out", default="out/reproduce")
+    rp.add_argument("--grid", type=int, default=None, help="atlas grid for both robots (default: their YAML)")
+    rp.add_argument("--cycles", type=int, default=5)
+    rp.add_argument("--trials", type=int, default=6)
+    rp.set_defaults(func=cmd_reproduce)
 
     de = sub.add_parser("demo", help="plan a gait and play it on an emulated AX-12A bus (the default run)")
     de.add_argument("--robot", default="hexapod")

@@ -1,0 +1,228 @@
+"""Quasi-static simulation of a robot executing a gait, without the planner's approximations.
+
+At every quadrature instant of the shape path the nonlinear force/torque
+balance is solved for the body velocity (rft.coulomb_solve; no connection fit,
+no curl-free approximation); the body velocity is integrated on SE(2) (exact
+exponential over each step); contacts switch at fixed shape, with the body
+still. The body velocity depends only on shape, shape velocity and stance,
+so all instants of a cycle are solved in one batch, and further cycles are
+compositions of the first. World frame: the start pose's body frame (x
+forward, y left); displacements are reported in body lengths (BL) per cycle.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from . import rft
+from .gait import Gait
+from .robot import RobotModel, foot_kinematics
+
+
+@dataclass
+class SimResult:
+    """Simulated track: pose (T, 3) world x, y (m), theta (rad); feet (T, legs, 2) m; stance (T, legs)."""
+
+    tau: np.ndarray
+    pose: np.ndarray
+    feet: np.ndarray
+    stance: np.ndarray
+    cycles: list[dict[str, float]]
+    per_cycle: dict[str, float]
+    steps_per_segment: int
+    convergence_bl: float
+    info: dict = field(default_factory=dict)
+
+    def to_dict(self) -> dict:
+        return {"simulated": self.per_cycle, "cycles": self.cycles, "steps_per_segment": self.steps_per_segment,
+                "convergence_bl": self.convergence_bl, **self.info}
+
+
+def se2_steps(xi: np.ndarray, dt: np.ndarray) -> np.ndarray:
+    """Body-frame displacement (n, 3) of constant twists xi (n, 3) held for dt (n,)."""
+    vx, vy, w = xi[:, 0] * dt, xi[:, 1] * dt, xi[:, 2] * dt
+    small = np.abs(w) < 1e-9
+    ws = np.where(small, 1.0, w)
+    s = np.where(small, 1 - w**2 / 6, np.sin(ws) / ws)
+    c = np.where(small, w / 2, (1 - np.cos(ws)) / ws)
+    return np.stack([s * vx - c * vy, c * vx + s * vy, w], -1)
+
+
+def compose_track(steps: np.ndarray, start: np.ndarray | None = None) -> np.ndarray:
+    """World poses (n+1, 3) from body-frame steps (n, 3), starting at `start` (default identity)."""
+    start = np.zeros(3) if start is None else np.asarray(start, float)
+    theta = start[2] + np.concatenate([[0.0], np.cumsum(steps[:, 2])])
+    c, s = np.cos(theta[:-1]), np.sin(theta[:-1])
+    dx = c * steps[:, 0] - s * steps[:, 1]
+    dy = s * steps[:, 0] + c * steps[:, 1]
+    x = start[0] + np.concatenate([[0.0], np.cumsum(dx)])
+    y = start[1] + np.concatenate([[0.0], np.cumsum(dy)])
+    return np.stack([x, y, theta], -1)
+
+
+def body_velocity_batch(robot: RobotModel, r: np.ndarray, rdot: np.ndarray, stance: np.ndarray) -> np.ndarray:
+    """Quasi-static body velocity (n, 3) for shapes, shape velocities and stance sets (n, legs)."""
+    kin = foot_kinematics(robot, r)
+    standing = stance.sum(-1) >= 2  # fewer feet: the body rests on the ground, no motion
+    xi = np.zeros((len(r), 3))
+    if standing.any():
+        fp = rft.foot_problem(_take(kin, standing), rdot[standing], rft.equal_load(stance[standing]),
+                              robot.friction)
+        xi[standing] = rft.solve_body_velocity(fp, robot.friction.model)
+    return xi
+
+
+def _take(kin, mask):
+    from .robot import FootKinematics
+
+    return FootKinematics(kin.pos[mask], kin.jac[mask], kin.heading[mask])
+
+
+def path_steps(robot: RobotModel, shape_fn, dshape_fn, stance_fn, tau_edges: np.ndarray,
+               rotate: bool = True) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Body-frame SE(2) steps over the intervals of tau_edges (midpoint rule for xi).
+
+    shape_fn(tau) -> (n, 2), dshape_fn(tau) -> (n, 2) d r / d tau, stance_fn(tau) -> (n, legs) bool.
+    With rotate=False the body velocity is integrated without rotating it into
+    the world (the paper's linearised reconstruction), for error attribution.
+    """
+    mid = 0.5 * (tau_edges[1:] + tau_edges[:-1])
+    dt = np.diff(tau_edges)
+    xi = body_velocity_batch(robot, shape_fn(mid), dshape_fn(mid), stance_fn(mid))
+    if rotate:
+        return se2_steps(xi, dt), mid, xi
+    return np.concatenate([xi[:, :2] * dt[:, None], xi[:, 2:] * dt[:, None]], -1), mid, xi
+
+
+def _gait_functions(gait: Gait):
+    m, radius = gait.samples, gait.radius_rad
+    table = np.array(gait.patterns, bool)[np.array(gait.labels)]  # (M, legs) per segment
+
+    def shape(t):
+        return radius * np.stack([np.sin(t), np.cos(t)], -1)
+
+    def dshape(t):
+        return radius * np.stack([np.cos(t), -np.sin(t)], -1)
+
+    def stance(t):
+        seg = np.floor(np.asarray(t) / (2 * np.pi) * m).astype(int) % m
+        return table[seg]
+
+    return shape, dshape, stance
+
+
+def cycle_steps(robot: RobotModel, gait: Gait, steps_per_segment: int, rotate: bool = True,
+                stance_override: np.ndarray | None = None, start_sample: int = 0):
+    """Steps of one gait cycle from `start_sample`: every path segment split into equal steps."""
+    m = gait.samples
+    edges = 2 * np.pi * (start_sample + np.arange(m * steps_per_segment + 1) / steps_per_segment) / m
+    shape, dshape, stance = _gait_functions(gait)
+    if stance_override is not None:
+        table = stance_override
+
+        def stance(t):  # noqa: F811 - a per-segment override (noise trials)
+            seg = np.floor(np.asarray(t) / (2 * np.pi) * m).astype(int) % m
+            return table[seg]
+
+    return path_steps(robot, shape, dshape, stance, edges, rotate)
+
+
+def per_cycle_bl(steps: np.ndarray, body_length: float) -> dict[str, float]:
+    """Net displacement of a run of steps, in the start frame: dx, dy (BL), dtheta (rad)."""
+    end = compose_track(steps)[-1]
+    return {"dx_bl": float(end[0] / body_length), "dy_bl": float(end[1] / body_length),
+            "dtheta_rad": float(end[2])}
+
+
+def simulate_gait(robot: RobotModel, gaits: list[Gait] | Gait, cycles: int = 5, steps_per_segment: int | None = None,
+                  tol_bl: float = 1e-4, max_steps: int = 64, start_sample: int = 0) -> SimResult:
+    """Simulate `cycles` cycles (a list of gaits is executed in turn, e.g. a pair) from `start_sample`.
+
+    The step size is refined (steps per segment doubled) until halving it
+    changes the per-cycle displacement by less than tol_bl body lengths.
+    """
+    gaits = [gaits] if isinstance(gaits, Gait) else list(gaits)
+    if cycles < 1:
+        raise ValueError(f"cycles must be >= 1, got {cycles}")
+    bl = robot.body_length
+    n = steps_per_segment or 4
+    prev = None
+    while True:
+        seq = [cycle_steps(robot, g, n, start_sample=start_sample)[0] for g in gaits]
+        d = per_cycle_bl(np.concatenate(seq), bl)
+        if steps_per_segment is not None:
+            n2 = 2 * n
+            d2 = per_cycle_bl(np.concatenate([cycle_steps(robot, g, n2, start_sample=start_sample)[0] for g in gaits]),
+                              bl)
+            change = max(abs(d[k] - d2[k]) for k in ("dx_bl", "dy_bl"))
+            break
+        if prev is not None:
+            change = max(abs(d[k] - prev[k]) for k in ("dx_bl", "dy_bl"))
+            if change < tol_bl or n >= max_steps:
+                break
+        prev, n = d, 2 * n
+    one = [cycle_steps(robot, g, n, start_sample=start_sample) for g in gaits]
+    steps = np.concatenate([o[0] for o in one])
+    tau = np.concatenate([o[1] + 2 * np.pi * i for i, o in enumerate(one)])
+    stance_cycle = np.concatenate([_gait_functions(g)[2](o[1]) for g, o in zip(gaits, one, strict=True)])
+    shapes_cycle = np.concatenate([_gait_functions(g)[0](o[1]) for g, o in zip(gaits, one, strict=True)])
+    reps = int(math.ceil(cycles / len(gaits)))
+    all_steps = np.tile(steps, (reps, 1))
+    pose = compose_track(all_steps)
+    # per-cycle displacement in the start pose's frame, cycle by cycle
+    per = len(steps) // len(gaits) if len(gaits) > 1 else len(steps)
+    k_cycles = reps * len(gaits)
+    cyc = []
+    for k in range(min(cycles, k_cycles)):
+        a, b = pose[k * per], pose[(k + 1) * per]
+        cyc.append({"dx_bl": float((b[0] - a[0]) / bl), "dy_bl": float((b[1] - a[1]) / bl),
+                    "dtheta_rad": float(b[2] - a[2])})
+    total = pose[min(cycles, k_cycles) * per]
+    mean = {"dx_bl": float(total[0] / bl / len(cyc)), "dy_bl": float(total[1] / bl / len(cyc)),
+            "dtheta_rad": float(total[2] / len(cyc))}
+    kin = foot_kinematics(robot, np.tile(shapes_cycle, (reps, 1)))
+    p = pose[1:]
+    c, s = np.cos(p[:, 2]), np.sin(p[:, 2])
+    fx = p[:, None, 0] + c[:, None] * kin.pos[..., 0] - s[:, None] * kin.pos[..., 1]
+    fy = p[:, None, 1] + s[:, None] * kin.pos[..., 0] + c[:, None] * kin.pos[..., 1]
+    return SimResult(
+        tau=np.concatenate([tau + 2 * np.pi * len(gaits) * r for r in range(reps)]), pose=pose,
+        feet=np.stack([fx, fy], -1), stance=np.tile(stance_cycle, (reps, 1)), cycles=cyc, per_cycle=mean,
+        steps_per_segment=n, convergence_bl=float(change),
+        info={"cycle_single": per_cycle_bl(one[0][0], bl)},
+    )
+
+
+def simulate_noisy(robot: RobotModel, gait: Gait, p: float, trials: int, cycles: int = 5, seed: int = 0,
+                   steps_per_segment: int = 8) -> dict:
+    """Execution noise: per arc and cycle, each leg ends in the wrong state with probability p (seeded)."""
+    if not (0 <= p < 0.5 and math.isfinite(p)):
+        raise ValueError(f"noise must be a probability in [0, 0.5), got {p}")
+    if trials < 1:
+        raise ValueError("trials must be >= 1")
+    rng = np.random.default_rng(seed)
+    from .solvers.base import arcs_of
+
+    arcs = arcs_of(np.array(gait.labels))
+    table = np.array(gait.patterns, bool)
+    m, legs = gait.samples, len(gait.legs)
+    results = []
+    for _ in range(trials):
+        steps = []
+        for _c in range(cycles):
+            seg_stance = np.empty((m, legs), bool)
+            for start, count, pat in arcs:
+                flips = rng.random(legs) < p
+                idx = (start + np.arange(count)) % m
+                seg_stance[idx] = table[pat] ^ flips
+            steps.append(cycle_steps(robot, gait, steps_per_segment, stance_override=seg_stance)[0])
+        end = compose_track(np.concatenate(steps))[-1]
+        results.append([end[0] / robot.body_length / cycles, end[1] / robot.body_length / cycles,
+                        end[2] / cycles])
+    r = np.array(results)
+    return {"p": p, "trials": trials, "cycles": cycles, "seed": seed,
+            "mean": dict(zip(("dx_bl", "dy_bl", "dtheta_rad"), map(float, r.mean(0)), strict=True)),
+            "std": dict(zip(("dx_bl", "dy_bl", "dtheta_rad"), map(float, r.std(0)), strict=True))}
