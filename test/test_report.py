@@ -1,0 +1,35 @@
+"""The reproduction command on a small grid: report, tables and every figure."""
+
+import json
+import struct
+import subprocess
+import sys
+
+
+def _png_size(path):
+    with open(path, "rb") as f:
+        head = f.read(24)
+    assert head[:8] == b"\x89PNG\r\n\x1a\n"
+    return struct.unpack(">II", head[16:24])
+
+
+def test_reproduce_writes_report_and_figures(tmp_path):
+    out = tmp_path / "rep"
+    proc = subprocess.run([sys.executable, "-m", "contact_planner.cli", "reproduce", "--out", str(out), "--grid", "7",
+                           "--cycles", "3", "--trials", "2"], capture_output=True, text=True, timeout=900)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    report = (out / "report.md").read_text()
+    for heading in ("### hexapod forward", "### hexapod lateral", "### centipede lateral", "## Checks",
+                    "## The centipede hypothesis", "## Robustness under execution noise"):
+        assert heading in report
+    summary = json.loads((out / "summary.json").read_text())
+    expected = {"connection_field": (1760, 462), "gaits": (1650, 550), "displacement": (1650, 440),
+                "tracks": (660, 660)}
+    assert set(summary["figures"]) == set(expected)
+    for name, path in summary["figures"].items():
+        assert (out / path.split("/")[-1]).stat().st_size > 5000
+        assert _png_size(path) == expected[name], name
+        assert f"]({path.split('/')[-1]})" in report
+    rows = summary["studies"][1]["rows"]
+    assert [r["n0"] for r in rows] == [2, 3, 4, 5, 6]
+    assert all(r["convergence_bl"] < 1e-4 for r in rows)
