@@ -33,6 +33,20 @@ def test_mirror_symmetry_of_connection_and_potentials(name, grid):
     assert np.abs(atlas.A[m] - atlas.A).max() > 1e-3 * scale
 
 
+def test_mirror_symmetry_with_anisotropic_friction():
+    import dataclasses
+
+    from contact_planner.robot import Friction
+
+    base = load_robot("hexapod")
+    robot = dataclasses.replace(base, friction=Friction("coulomb", 0.2, 0.5))
+    atlas = build_atlas(robot, grid=7, progress=False)
+    iso = build_atlas(base, grid=7, progress=False)
+    m = robot.mirror_patterns()
+    assert np.abs(atlas.A[m][:, ::-1, ::-1] - FLIP @ atlas.A).max() < 1e-8 * np.abs(atlas.A).max()
+    assert np.abs(atlas.A - iso.A).max() > 1e-2 * np.abs(iso.A).max()  # anisotropy changes the field
+
+
 def test_gauge_and_residual(hexapod_atlas):
     a = hexapod_atlas
     centre = len(a.ax1) // 2
