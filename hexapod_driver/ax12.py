@@ -64,6 +64,19 @@ DEG_PER_TICK = RANGE_DEG / TICKS
 RPM_PER_SPEED_UNIT = 0.111
 
 
+def get_reg(table: bytearray, reg: tuple[int, int]) -> int:
+    """Little-endian register value from a control table."""
+    addr, size = reg
+    return table[addr] if size == 1 else table[addr] | table[addr + 1] << 8
+
+
+def put_reg(table: bytearray, reg: tuple[int, int], value: int) -> None:
+    addr, size = reg
+    table[addr] = value & 0xFF
+    if size == 2:
+        table[addr + 1] = value >> 8 & 0xFF
+
+
 def decode_errors(bits: int) -> list[str]:
     """Names of the error bits set in a status packet's error byte."""
     return [name for bit, name in ERROR_BITS.items() if bits & bit]

@@ -9,11 +9,11 @@ a status packet are decoded into named faults and returned with the data.
 
 from __future__ import annotations
 
-import math
 import time
 from dataclasses import dataclass, field
 
 from . import ax12
+from .servo_model import ServoModel
 
 
 class BusError(IOError):
@@ -220,27 +220,19 @@ class DynamixelBus(Bus):
 
 
 class MockBus(Bus):
-    """In-memory AX-12A chain: records every write, moves positions toward goals at the moving speed."""
+    """In-memory AX-12A chain (the emulator's servo model without a pty): records every write.
+
+    `missing` holds ids that do not answer; `error_bits` per id are reported in every status.
+    """
 
     def __init__(self, ids: list[int], present: dict[int, int] | None = None):
-        self.tables: dict[int, bytearray] = {}
-        for sid in ids:
-            t = bytearray(ax12.CONTROL_TABLE_SIZE)
-            _put(t, ax12.MODEL_NUMBER, ax12.MODEL_NUMBER_AX12A)
-            _put(t, ax12.ID, sid)
-            _put(t, ax12.RETURN_DELAY_TIME, 250)
-            _put(t, ax12.CCW_ANGLE_LIMIT, 1023)
-            _put(t, ax12.MAX_TORQUE, 1023)
-            _put(t, ax12.TORQUE_LIMIT, 1023)
-            _put(t, ax12.STATUS_RETURN_LEVEL, 2)
-            _put(t, ax12.ALARM_SHUTDOWN, 36)
-            pos = (present or {}).get(sid, ax12.CENTRE)
-            _put(t, ax12.PRESENT_POSITION, pos)
-            _put(t, ax12.GOAL_POSITION, pos)
-            _put(t, ax12.PRESENT_VOLTAGE, 120)
-            _put(t, ax12.PRESENT_TEMPERATURE, 35)
-            self.tables[sid] = t
-        self._pos = {sid: float(_get(t, ax12.PRESENT_POSITION)) for sid, t in self.tables.items()}
+        self.servos = {sid: ServoModel(sid) for sid in ids}
+        for sid, pos in (present or {}).items():
+            s = self.servos[sid]
+            s.position = float(pos)
+            s.set(ax12.PRESENT_POSITION, pos)
+            s.set(ax12.GOAL_POSITION, pos)
+        self.tables = {sid: s.table for sid, s in self.servos.items()}
         self.writes: list[tuple[str, int, int, int]] = []  # (kind, id, address, value)
         self.missing: set[int] = set()
         self.error_bits: dict[int, int] = {}
@@ -250,69 +242,48 @@ class MockBus(Bus):
     def _advance(self) -> None:
         now = time.monotonic()
         dt, self._t = now - self._t, now
-        for sid, t in self.tables.items():
-            if not _get(t, ax12.TORQUE_ENABLE) or not _get(t, ax12.TORQUE_LIMIT):
-                continue
-            goal = _get(t, ax12.GOAL_POSITION)
-            speed = _get(t, ax12.MOVING_SPEED) or 1023
-            rate = speed * ax12.RPM_PER_SPEED_UNIT * 6.0 / ax12.DEG_PER_TICK  # ticks/s
-            p = self._pos[sid]
-            step = math.copysign(min(abs(goal - p), rate * dt), goal - p)
-            self._pos[sid] = p + step
-            _put(t, ax12.PRESENT_POSITION, int(round(self._pos[sid])))
-            _put(t, ax12.MOVING, int(abs(goal - self._pos[sid]) > 0.5))
+        for s in self.servos.values():
+            s.step(dt)
 
-    def _check(self, sid: int, what: str) -> bytearray:
-        if sid not in self.tables or sid in self.missing:
+    def _servo(self, sid: int, what: str) -> ServoModel:
+        self._advance()
+        if sid not in self.servos or sid in self.missing:
             self.stats.error(sid)
             raise BusError(sid, f"{what}: [TxRxResult] There is no status packet!")
-        return self.tables[sid]
+        s = self.servos[sid]
+        s.error_bits = self.error_bits.get(sid, 0)
+        return s
 
     def ping(self, servo_id: int) -> int:
-        return _get(self._check(servo_id, "ping"), ax12.MODEL_NUMBER)
+        return self._servo(servo_id, "ping").get(ax12.MODEL_NUMBER)
 
     def read(self, servo_id: int, reg: tuple[int, int]) -> tuple[int, int]:
-        self._advance()
-        t = self._check(servo_id, f"read {reg[0]}")
+        s = self._servo(servo_id, f"read {reg[0]}")
         self.stats.reads += 1
-        return _get(t, reg), self.error_bits.get(servo_id, 0)
+        return s.get(reg), s.status_error()
 
     def write(self, servo_id: int, reg: tuple[int, int], value: int) -> int:
-        self._advance()
-        t = self._check(servo_id, f"write {reg[0]}")
-        _put(t, reg, int(value))
-        if reg == ax12.GOAL_POSITION:
-            self._pos[servo_id] = self._pos[servo_id]  # motion starts from where it is
+        s = self._servo(servo_id, f"write {reg[0]}")
+        data = bytearray(reg[1])
+        ax12.put_reg(data, (0, reg[1]), int(value))
+        err = s.apply_write(reg[0], bytes(data))
         self.writes.append(("write", servo_id, reg[0], int(value)))
         self.stats.writes += 1
-        return self.error_bits.get(servo_id, 0)
+        return s.status_error() | err
 
     def read_status(self, servo_id: int) -> ServoStatus:
-        self._advance()
-        t = self._check(servo_id, "status read")
+        s = self._servo(servo_id, "status read")
         self.stats.reads += 1
-        return ServoStatus(servo_id, _get(t, ax12.PRESENT_POSITION), _get(t, ax12.PRESENT_SPEED),
-                           _get(t, ax12.PRESENT_LOAD), _get(t, ax12.PRESENT_VOLTAGE),
-                           _get(t, ax12.PRESENT_TEMPERATURE), self.error_bits.get(servo_id, 0), time.monotonic())
+        return ServoStatus(servo_id, s.get(ax12.PRESENT_POSITION), s.get(ax12.PRESENT_SPEED),
+                           s.get(ax12.PRESENT_LOAD), s.get(ax12.PRESENT_VOLTAGE), s.get(ax12.PRESENT_TEMPERATURE),
+                           s.status_error(), time.monotonic())
 
     def sync_write_goals(self, goals: dict[int, tuple[int, int]]) -> None:
         self._advance()
         for sid, (pos, speed) in goals.items():
-            if sid in self.tables and sid not in self.missing:  # a sync write gets no reply either way
-                _put(self.tables[sid], ax12.GOAL_POSITION, pos)
-                _put(self.tables[sid], ax12.MOVING_SPEED, speed)
+            if sid in self.servos and sid not in self.missing:  # a sync write gets no reply either way
+                self.servos[sid].apply_write(ax12.GOAL_POSITION[0], bytes([pos & 0xFF, pos >> 8, speed & 0xFF,
+                                                                           speed >> 8]))
             self.writes.append(("sync", sid, ax12.GOAL_POSITION[0], pos))
         self.stats.sync_writes += 1
         self.stats.bytes_out += sync_write_bytes(len(goals), 4)
-
-
-def _get(table: bytearray, reg: tuple[int, int]) -> int:
-    addr, size = reg
-    return table[addr] if size == 1 else table[addr] | table[addr + 1] << 8
-
-
-def _put(table: bytearray, reg: tuple[int, int], value: int) -> None:
-    addr, size = reg
-    table[addr] = value & 0xFF
-    if size == 2:
-        table[addr + 1] = value >> 8 & 0xFF
