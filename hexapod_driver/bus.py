@@ -226,12 +226,7 @@ class MockBus(Bus):
     """
 
     def __init__(self, ids: list[int], present: dict[int, int] | None = None):
-        self.servos = {sid: ServoModel(sid) for sid in ids}
-        for sid, pos in (present or {}).items():
-            s = self.servos[sid]
-            s.position = float(pos)
-            s.set(ax12.PRESENT_POSITION, pos)
-            s.set(ax12.GOAL_POSITION, pos)
+        self.servos = {sid: ServoModel(sid, float((present or {}).get(sid, ax12.CENTRE))) for sid in ids}
         self.tables = {sid: s.table for sid, s in self.servos.items()}
         self.writes: list[tuple[str, int, int, int]] = []  # (kind, id, address, value)
         self.missing: set[int] = set()

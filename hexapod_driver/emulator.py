@@ -25,12 +25,7 @@ class EmulatedBus:
     """A chain of emulated AX-12A servos on a pty; `device` is the path to open."""
 
     def __init__(self, ids: list[int], present: dict[int, int] | None = None, tick_s: float = 0.002):
-        self.servos = {sid: ServoModel(sid) for sid in ids}
-        for sid, pos in (present or {}).items():
-            s = self.servos[sid]
-            s.position = float(pos)
-            s.set(ax12.PRESENT_POSITION, pos)
-            s.set(ax12.GOAL_POSITION, pos)
+        self.servos = {sid: ServoModel(sid, float((present or {}).get(sid, ax12.CENTRE))) for sid in ids}
         self.master, self.slave = os.openpty()
         tty.setraw(self.slave)
         self.device = os.ttyname(self.slave)
