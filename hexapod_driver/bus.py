@@ -226,7 +226,7 @@ class MockBus(Bus):
     """
 
     def __init__(self, ids: list[int], present: dict[int, int] | None = None):
-        self.servos = {sid: ServoModel(sid, float((present or {}).get(sid, ax12.CENTRE))) for sid in ids}
+        self.servos = {sid: ServoModel(sid, position=float((present or {}).get(sid, ax12.CENTRE))) for sid in ids}
         self.tables = {sid: s.table for sid, s in self.servos.items()}
         self.writes: list[tuple[str, int, int, int]] = []  # (kind, id, address, value)
         self.missing: set[int] = set()

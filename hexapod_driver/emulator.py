@@ -25,7 +25,7 @@ class EmulatedBus:
     """A chain of emulated AX-12A servos on a pty; `device` is the path to open."""
 
     def __init__(self, ids: list[int], present: dict[int, int] | None = None, tick_s: float = 0.002):
-        self.servos = {sid: ServoModel(sid, float((present or {}).get(sid, ax12.CENTRE))) for sid in ids}
+        self.servos = {sid: ServoModel(sid, position=float((present or {}).get(sid, ax12.CENTRE))) for sid in ids}
         self.master, self.slave = os.openpty()
         tty.setraw(self.slave)
         self.device = os.ttyname(self.slave)
