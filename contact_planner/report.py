@@ -113,18 +113,21 @@ def reproduce(out: str | Path, grid: int | None = None, cycles: int = 5, noise: 
         ok = all(0.05 <= v <= 0.4 for v in vals)
         checks.append((f"{st['robot']} {st['direction']}: simulated BL/cyc along the direction within 0.05..0.4",
                        ok, ", ".join(f"{v:.3f}" for v in vals)))
+    # as run in the experiments: the single gait for `cycles` cycles, the pair in ABBA order (4 cycles);
+    # both as mean per cycle in the start pose's frame (first-cycle values shown beside them)
     ratios = []
     for r in hf["rows"]:
-        single = abs(r["simulated"]["dy_bl"]) + abs(r["simulated"]["dtheta_rad"])
-        pair = abs(r["pair"]["dy_bl"]) + abs(r["pair"]["dtheta_rad"])
-        abba = abs(r["abba"]["dy_bl"]) + abs(r["abba"]["dtheta_rad"])
-        ratios.append((r["n0"], single, pair, abba))
+        single = abs(r["simulated_mean_5"]["dy_bl"]) + abs(r["simulated_mean_5"]["dtheta_rad"])
+        first = abs(r["simulated"]["dy_bl"]) + abs(r["simulated"]["dtheta_rad"])
+        pair = abs(r["abba"]["dy_bl"]) + abs(r["abba"]["dtheta_rad"])
+        ratios.append((r["n0"], single, first, pair))
     # gaits that do not turn are their own mirror partners (the pair is the gait twice): judged on the others
     turning = [x for x in ratios if x[1] > 0.05]
-    ok = bool(turning) and all(x[1] >= 10 * min(x[2], x[3]) for x in turning)
-    checks.append(("hexapod forward: |dy| + |dtheta| of the paired gait (AB or ABBA order) at least 10x below "
-                   "the single gait, for the single gaits that drift or turn (|dy| + |dtheta| > 0.05)", ok,
-                   "; ".join(f"N0={n}: single {a:.4f}, pair AB {b:.4f}, ABBA {c:.4f}" for n, a, b, c in ratios)))
+    ok = bool(turning) and all(x[1] >= 10 * x[3] for x in turning)
+    checks.append((f"hexapod forward: |dy| + |dtheta| per cycle of the paired gait (ABBA, 4 cycles) at least 10x "
+                   f"below the single gait ({cycles} cycles), for the single gaits that drift or turn (> 0.05)", ok,
+                   "; ".join(f"N0={n}: single {a:.4f} (first cycle {b:.4f}), pair {c:.4f}"
+                             for n, a, b, c in ratios)))
     rot = [(r["n0"], abs(r["simulated"]["dtheta_rad"]), abs(r["pair"]["dtheta_rad"])) for r in hl["rows"]]
     ok = all(b * 10 <= a for _, a, b in rot if a > 1e-3)
     checks.append(("hexapod lateral: net rotation of the rotation-cancelling pair at least 10x below the single gait",

@@ -14,9 +14,10 @@ def _png_size(path):
 
 
 def test_reproduce_writes_report_and_figures(tmp_path):
+    # the robots' default grids: the checks against the paper are asserted on them
     out = tmp_path / "rep"
-    proc = subprocess.run([sys.executable, "-m", "contact_planner.cli", "reproduce", "--out", str(out), "--grid", "7",
-                           "--cycles", "3", "--trials", "2"], capture_output=True, text=True, timeout=900)
+    proc = subprocess.run([sys.executable, "-m", "contact_planner.cli", "reproduce", "--out", str(out),
+                           "--trials", "2"], capture_output=True, text=True, timeout=1200)
     assert proc.returncode == 0, proc.stderr[-3000:]
     report = (out / "report.md").read_text()
     for heading in ("### hexapod forward", "### hexapod lateral", "### centipede lateral", "## Checks",
@@ -33,3 +34,5 @@ def test_reproduce_writes_report_and_figures(tmp_path):
     rows = summary["studies"][1]["rows"]
     assert [r["n0"] for r in rows] == [2, 3, 4, 5, 6]
     assert all(r["convergence_bl"] < 1e-4 for r in rows)
+    assert len(summary["checks"]) == 4 and all(c["pass"] for c in summary["checks"]), summary["checks"]
+    assert "supported" in report and isinstance(summary["centipede_hypothesis"]["supported"], bool)
