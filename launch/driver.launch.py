@@ -1,0 +1,22 @@
+"""Bring up the AX-12A driver: `ros2 launch contact_planner driver.launch.py port:=/dev/ttyUSB0`.
+
+mock:=true uses the in-memory bus; port:=/dev/pts/N talks to `contact-planner emulate-bus`.
+(Written against the standard launch API; the launch packages are not on these machines' PyPI.)
+"""
+
+from launch import LaunchDescription
+from launch.actions import DeclareLaunchArgument
+from launch.substitutions import LaunchConfiguration
+from launch_ros.actions import Node
+
+
+def generate_launch_description():
+    args = {
+        "port": "/dev/ttyUSB0", "robot": "hexapod", "mock": "false", "control_rate": "50.0",
+        "feedback_rate": "10.0", "safe_policy": "hold", "shutdown_policy": "torque_off",
+    }
+    return LaunchDescription(
+        [DeclareLaunchArgument(k, default_value=v) for k, v in args.items()]
+        + [Node(package="contact_planner", executable="driver_node", name="driver_node", output="screen",
+                parameters=[{k: LaunchConfiguration(k) for k in args}])]
+    )
