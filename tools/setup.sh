@@ -44,7 +44,7 @@ fix_link "$npinc" /opt/python/cp311-cp311/lib/python3.11/site-packages/numpy/_co
 source "$ROOT/tools/env.sh" --no-install
 stamp="$(cat package.xml setup.py setup.cfg contact_planner_interfaces/package.xml \
   contact_planner_interfaces/CMakeLists.txt contact_planner_interfaces/srv/* resource/* \
-  config/*.yaml 2>/dev/null | sha256sum | cut -d' ' -f1)"
+  config/*.yaml launch/*.py 2>/dev/null | sha256sum | cut -d' ' -f1)"
 if [ ! -f install/setup.bash ] || [ "$(cat build/.stamp 2>/dev/null || true)" != "$stamp" ]; then
   log "colcon build"
   colcon build --base-paths . contact_planner_interfaces --symlink-install \
