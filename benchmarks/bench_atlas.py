@@ -62,7 +62,7 @@ def main() -> None:
                      + 0.5 * (rft.DELTA / scale)[:, None] * uu)).sum(-1)
 
     gap = objective(batched) - objective(ref)
-    print(f"per-point scipy (trust-exact, same continuation): {per_point * 1e3:.2f} ms per solve "
+    print(f"per-point scipy (trust-exact then a root polish, same continuation): {per_point * 1e3:.2f} ms per solve "
           f"over {args.sample} samples")
     print(f"batched, full atlas: {per_batched * 1e6:.1f} us per solve -> ratio {per_point / per_batched:.0f}x")
     print(f"batched, the {args.sample} sampled points alone: {t_batch_sample / args.sample * 1e6:.1f} us per solve "

@@ -250,7 +250,7 @@ def coulomb_solve_reference(G: np.ndarray, g: np.ndarray, w: np.ndarray,
     and eps continuation as the batched solver, started from the viscous
     solution; used by tests and the benchmark as an independent check.
     """
-    from scipy.optimize import minimize
+    from scipy.optimize import minimize, root
 
     scale = float(max(np.sqrt((w * (g * g).sum(-1)).sum()), 1e-300))
     kappa = delta / scale
@@ -277,4 +277,9 @@ def coulomb_solve_reference(G: np.ndarray, g: np.ndarray, w: np.ndarray,
         eps2 = (rel * scale) ** 2
         x = minimize(fun, x, jac=True, hess=hess, method="trust-exact",
                      options={"gtol": 1e-15 * scale, "maxiter": 500}).x
+    # trust-exact stops where function values stop resolving progress (stiff, sticking feet);
+    # finish with scipy's root finder on the gradient, which is resolved much more finely
+    sol = root(lambda z: fun(z)[1], x, jac=hess, method="lm", tol=1e-15)
+    if sol.success and np.abs(fun(sol.x)[1]).max() <= np.abs(fun(x)[1]).max():
+        x = sol.x
     return x

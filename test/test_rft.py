@@ -85,8 +85,8 @@ def test_batched_solver_matches_per_point_scipy():
     xi = rft.coulomb_solve(fp)[0]
     for i in range(25):
         ref = rft.coulomb_solve_reference(fp.G[i], fp.g[i], fp.w[i])
-        # scipy stops on round-off near sticking feet; 1e-6 bounds what it reaches
-        assert np.abs(ref - xi[i]).max() < 1e-6
+        # near sticking feet both stop at the round-off floor of the smoothed problem (~1e-8 .. 1e-7)
+        assert np.abs(ref - xi[i]).max() < 2e-7
 
 
 def test_no_relative_motion_means_no_body_motion():
