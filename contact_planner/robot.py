@@ -148,12 +148,13 @@ def match_rows(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 class _Reader:
     """Typed access to a YAML mapping with error messages that name the key."""
 
-    def __init__(self, data: Any, source: str):
+    def __init__(self, data: Any, source: str, prefix: str = ""):
         self.data = data
         self.source = source
+        self.prefix = prefix
 
     def fail(self, key: str, msg: str) -> RobotConfigError:
-        return RobotConfigError(f"{self.source}: key '{key}': {msg}")
+        return RobotConfigError(f"{self.source}: key '{self.prefix}{key}': {msg}")
 
     def get(self, key: str, kind: type | tuple[type, ...], default: Any = ...) -> Any:
         node = self.data
@@ -289,16 +290,13 @@ def _read_legs(rd: _Reader, n_seg: int) -> list[Leg]:
         raise rd.fail("legs", "no legs")
     legs: list[Leg] = []
     for i, item in enumerate(items):
-        sub = _Reader(item, rd.source)
         key = f"legs[{i}]"
         if not isinstance(item, dict):
             raise rd.fail(key, "expected a mapping with name, segment, side")
-        try:
-            lname = sub.get("name", str)
-            seg = sub.get("segment", int)
-            side = sub.get("side", str)
-        except RobotConfigError as exc:
-            raise rd.fail(key, str(exc).split(": ", 1)[1]) from None
+        sub = _Reader(item, rd.source, f"{key}.")
+        lname = sub.get("name", str)
+        seg = sub.get("segment", int)
+        side = sub.get("side", str)
         if not 1 <= seg <= n_seg:
             raise rd.fail(f"{key}.segment", f"segment {seg} outside 1..{n_seg}")
         if side not in ("left", "right"):
@@ -377,24 +375,21 @@ def _read_joints(rd: _Reader, legs: list[Leg], n_joints: int) -> tuple[JointSpec
         key = f"joints[{i}]"
         if not isinstance(item, dict):
             raise rd.fail(key, "expected a mapping")
-        sub = _Reader(item, rd.source)
-        try:
-            kind = sub.get("kind", str)
-            spec = dict(
-                name=sub.get("name", str), kind=kind, servo_id=sub.get("servo_id", int),
-                zero_offset_deg=sub.get("zero_offset_deg", float, 0.0),
-                direction=sub.get("direction", int, 1),
-                min_deg=sub.get("min_deg", float), max_deg=sub.get("max_deg", float),
-            )
-            if kind == "body":
-                spec["shape_index"] = sub.get("shape_index", int)
-            elif kind == "leg":
-                spec.update(leg=sub.get("leg", str), stance_deg=sub.get("stance_deg", float),
-                            swing_deg=sub.get("swing_deg", float))
-            else:
-                raise sub.fail("kind", f"expected 'body' or 'leg', got {kind!r}")
-        except RobotConfigError as exc:
-            raise rd.fail(f"{key}.{str(exc).split(chr(39))[1]}", str(exc).split("': ", 1)[1]) from None
+        sub = _Reader(item, rd.source, f"{key}.")
+        kind = sub.get("kind", str)
+        spec = dict(
+            name=sub.get("name", str), kind=kind, servo_id=sub.get("servo_id", int),
+            zero_offset_deg=sub.get("zero_offset_deg", float, 0.0),
+            direction=sub.get("direction", int, 1),
+            min_deg=sub.get("min_deg", float), max_deg=sub.get("max_deg", float),
+        )
+        if kind == "body":
+            spec["shape_index"] = sub.get("shape_index", int)
+        elif kind == "leg":
+            spec.update(leg=sub.get("leg", str), stance_deg=sub.get("stance_deg", float),
+                        swing_deg=sub.get("swing_deg", float))
+        else:
+            raise sub.fail("kind", f"expected 'body' or 'leg', got {kind!r}")
         js = JointSpec(**spec)
         if js.direction not in (1, -1):
             raise rd.fail(f"{key}.direction", "expected 1 or -1")
