@@ -21,7 +21,7 @@ want="$(sha256sum requirements.lock | cut -d' ' -f1)"
 have="$(cat "$VENV/.lock-installed" 2>/dev/null || true)"
 if [ "$want" != "$have" ]; then
   log "installing requirements.lock (first run: about a minute)"
-  "$VENV/bin/python" -m pip install -q --disable-pip-version-check -r requirements.lock
+  "$VENV/bin/python" -m pip install -qq --disable-pip-version-check -r requirements.lock
   echo "$want" > "$VENV/.lock-installed"
 fi
 
