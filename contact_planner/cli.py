@@ -142,14 +142,16 @@ def _parse_range(text: str) -> tuple[int, int]:
 
 
 def cmd_sweep(args: argparse.Namespace) -> int:
+    from .planner import Planner
+
     lo, hi = _parse_range(args.switches)
-    planner = _planner(args)
-    robots = [planner]
-    rows = {planner.robot.name: planner.sweep(args.direction, lo, hi, args.field, args.samples)}
+    names = [n.strip() for n in str(args.robot).split(",") if n.strip()]
+    planners = [Planner(n, grid=args.grid) for n in names]
+    rows = {p.robot.name: p.sweep(args.direction, lo, hi, args.field, args.samples) for p in planners}
     if args.json:
         print(json.dumps(rows, indent=2))
         return 0
-    for p in robots:
+    for p in planners:
         print(f"{p.robot.name} {args.direction} ({args.field} model): best predicted displacement per cycle")
         print("  N0   dx (BL)   dy (BL)   dtheta (rad)   objective   switches used")
         for r in rows[p.robot.name]:
@@ -367,6 +369,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     sw = sub.add_parser("sweep", help="best predicted displacement against the number of switches")
     common(sw)
+    sw.set_defaults(robot="hexapod,centipede")
     sw.add_argument("--switches", default="1..8", help="range A..B")
     sw.set_defaults(func=cmd_sweep)
 

@@ -132,9 +132,12 @@ def test_cli_bad_arguments(args, needle):
 
 
 def test_cli_sweep_table():
-    proc = _cli("sweep", "--grid", "11", "--direction", "lateral", "--switches", "1..4", "--json")
+    proc = _cli("sweep", "--robot", "hexapod,centipede", "--grid", "5", "--direction", "lateral", "--switches",
+                "1..4", "--json")
     assert proc.returncode == 0, proc.stderr
-    rows = json.loads(proc.stdout)["hexapod"]
+    out = json.loads(proc.stdout)
+    assert set(out) == {"hexapod", "centipede"}
+    rows = out["hexapod"]
     assert [r["switches"] for r in rows] == [1, 2, 3, 4]
     assert not rows[0]["feasible"]
     objs = [r["objective"] for r in rows[1:]]
