@@ -156,3 +156,28 @@ def test_cli_plan_with_constraints():
         assert len(a & b) >= 3 or a == b  # lift-first safe: 3 legs common to both patterns
     proc = _cli("plan", "--grid", "11", "--switches", "4", "--forbid-pattern", "L1,Q9")
     assert proc.returncode == 2 and "unknown legs" in proc.stderr
+
+
+@pytest.mark.parametrize("name", ["hexapod", "centipede"])
+def test_rotation_partner_map_at_the_body_velocity_level(name):
+    # left-right + front-back mirror maps xi(r, rdot, I) to (-x, -y, theta); time reversal then flips
+    # all three, giving the partner's (x, y, -theta)
+    from contact_planner import rft
+    from contact_planner.gait import _leg_map_front_back_lr
+    from contact_planner.robot import foot_kinematics
+
+    robot = load_robot(name)
+    t = rotation_partner_shape_map(robot)
+    legmap = _leg_map_front_back_lr(robot)
+    rng = np.random.default_rng(7)
+    r = rng.uniform(-0.8, 0.8, (50, 2))
+    rdot = rng.normal(size=(50, 2))
+    stance = robot.patterns[rng.integers(0, len(robot.patterns), 50)]
+
+    def solve(rr, dd, st):
+        fp = rft.foot_problem(foot_kinematics(robot, rr), dd, rft.equal_load(st), robot.friction)
+        return rft.coulomb_solve(fp)[0]
+
+    a = solve(r, rdot, stance)
+    b = solve(r @ t.T, rdot @ t.T, stance[:, np.argsort(legmap)])
+    assert np.abs(b - a * np.array([-1, -1, 1])).max() < 1e-7 * (1 + np.abs(a).max())
