@@ -13,14 +13,37 @@ import numpy as np  # noqa: E402
 DPI = 110
 
 
+def _save(fig, path: Path) -> Path:
+    fig.tight_layout()
+    fig.savefig(path, dpi=DPI)
+    plt.close(fig)
+    return path
+
+
+def _labels(ax, xlabel: str, ylabel: str, legend: bool = True) -> None:
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel(ylabel)
+    ax.grid(alpha=0.3)
+    if legend:
+        ax.legend(fontsize=8)
+
+
 def connection_field(path: Path, ax1, ax2, field, grad, potential, title: str) -> Path:
     """A^x with its curl-free part grad P, the remainder, and the potential (shape axes in deg)."""
     deg1, deg2 = np.degrees(ax1), np.degrees(ax2)
     X, Y = np.meshgrid(deg1, deg2, indexing="ij")
     fig, axes = plt.subplots(1, 4, figsize=(16, 4.2))
+    # one arrow scale for the three panels, so the remainder shows its true size
+    cell = min(np.diff(deg1).min(), np.diff(deg2).min())
+    scale = np.hypot(field[..., 0], field[..., 1]).max() / (0.9 * cell) or 1.0
+    rem = field - grad
+    ratio = np.hypot(field[..., 0], field[..., 1]).max() / max(np.hypot(rem[..., 0], rem[..., 1]).max(), 1e-300)
+    gain = max(1, int(10 ** np.floor(np.log10(ratio)))) if ratio >= 10 else 1
     for ax, (vec, name) in zip(axes[:3], [(field, "A^x (connection)"), (grad, "grad P^x (curl-free part)"),
-                                           (field - grad, "A^x - grad P^x (remainder)")], strict=True):
-        ax.quiver(X, Y, vec[..., 0], vec[..., 1], np.hypot(vec[..., 0], vec[..., 1]), cmap="viridis")
+                                           (gain * rem, "A^x - grad P^x (remainder)" +
+                                            (f", x{gain}" if gain > 1 else ""))], strict=True):
+        ax.quiver(X, Y, vec[..., 0], vec[..., 1], np.hypot(vec[..., 0], vec[..., 1]), cmap="viridis",
+                  angles="xy", scale_units="xy", scale=scale)
         ax.set_title(name)
         ax.set_xlabel("alpha1 / w1 (deg)")
         ax.set_aspect("equal")
@@ -30,10 +53,7 @@ def connection_field(path: Path, ax1, ax2, field, grad, potential, title: str) -
     axes[3].set_title("potential P^x")
     axes[3].set_aspect("equal")
     fig.suptitle(title)
-    fig.tight_layout()
-    fig.savefig(path, dpi=DPI)
-    plt.close(fig)
-    return path
+    return _save(fig, path)
 
 
 def gait_on_shape_space(path: Path, panels: list[dict]) -> Path:
@@ -57,10 +77,7 @@ def gait_on_shape_space(path: Path, panels: list[dict]) -> Path:
         ax.set_ylabel("alpha2 / w2 (deg)")
         ax.set_aspect("equal")
         ax.legend(fontsize=6, loc="center")
-    fig.tight_layout()
-    fig.savefig(path, dpi=DPI)
-    plt.close(fig)
-    return path
+    return _save(fig, path)
 
 
 def displacement_vs_switches(path: Path, series: dict[str, dict[str, list]]) -> Path:
@@ -70,15 +87,9 @@ def displacement_vs_switches(path: Path, series: dict[str, dict[str, list]]) -> 
         for key, style in (("potential", "o-"), ("line", "s--"), ("simulated", "^-"), ("pair", "d:")):
             if key in s:
                 ax.plot(s["n0"], s[key], style, label=key)
-        ax.set_xlabel("contact switches N0")
-        ax.set_ylabel("BL / cycle along the direction")
         ax.set_title(title)
-        ax.grid(alpha=0.3)
-        ax.legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(path, dpi=DPI)
-    plt.close(fig)
-    return path
+        _labels(ax, "contact switches N0", "BL / cycle along the direction")
+    return _save(fig, path)
 
 
 def body_tracks(path: Path, tracks: list[dict]) -> Path:
@@ -90,12 +101,6 @@ def body_tracks(path: Path, tracks: list[dict]) -> Path:
         ends = pose[t["cycle_ends"]]
         ax.plot(ends[:, 0], ends[:, 1], "k.", ms=5)
     ax.plot([0], [0], "ks")
-    ax.set_xlabel("x (BL, start pose forward)")
-    ax.set_ylabel("y (BL, start pose left)")
     ax.set_aspect("equal")
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(path, dpi=DPI)
-    plt.close(fig)
-    return path
+    _labels(ax, "x (BL, start pose forward)", "y (BL, start pose left)")
+    return _save(fig, path)
