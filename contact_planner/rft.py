@@ -141,15 +141,19 @@ def coulomb_solve(
 
     x0 = viscous_solve(FootProblem(fp.G, fp.g, fp.w))
     x = [np.array(np.broadcast_to(x0[..., i], bshape).reshape(flat)) for i in range(3)]
-    scale = np.maximum(np.sqrt((w * (g0 * g0 + g1 * g1)).sum(-1)), 1e-300)  # as solver_scales
+    raw = np.sqrt((w * (g0 * g0 + g1 * g1)).sum(-1))
+    still = ~(raw > 0)  # no shape motion under the stance feet: the body stays still (degree-1 homogeneity)
+    scale = np.where(still, 1.0, raw)  # as solver_scales
     kappa = delta / scale  # weight of the tie-breaking quadratic
+    for i in range(3):
+        x[i][still] = 0.0
 
     iterations = 0
     work = 0
     unconverged = np.zeros(flat, bool)
     for stage, rel in enumerate(eps_schedule):
         last = stage == len(eps_schedule) - 1
-        act = np.arange(flat)
+        act = np.flatnonzero(~still)
         for _ in range(newton_per_stage):
             if act.size == 0:
                 break

@@ -101,3 +101,19 @@ def test_cli_simulate_json(tmp_path):
     assert set(out["simulated"]) == {"dx_bl", "dy_bl", "dtheta_rad"} and len(out["cycles"]) == 3
     assert set(out["predicted"]) == {"dx_bl", "dy_bl", "dtheta_rad"}
     assert out["noise"]["trials"] == 2 and png.stat().st_size > 10_000
+
+
+def test_simulating_the_joint_trajectory_matches_the_gait(planner):
+    from contact_planner.simulate import simulate_trajectory
+    from contact_planner.trajectory import gait_trajectory
+
+    robot = planner.robot
+    g = planner.plan("lateral", 4).gait
+    tr = gait_trajectory(robot, g, cycle_period_s=4.0, switch_duration_s=0.3, dt=0.01)
+    out = simulate_trajectory(robot, tr.joint_names, tr.times, tr.positions)
+    # the trajectory starts at the first arc's start sample
+    ref = simulate_gait(robot, g, cycles=1, steps_per_segment=16, start_sample=g.arcs()[0]["start_sample"])
+    ref = ref.info["cycle_single"]
+    for k in ("dx_bl", "dy_bl", "dtheta_rad"):
+        assert out["displacement"][k] == pytest.approx(ref[k], abs=5e-3)
+    assert abs(out["displacement"]["dy_bl"]) > 0.1
