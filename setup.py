@@ -26,6 +26,7 @@ setup(
         "console_scripts": [
             "contact-planner = contact_planner.cli:main",
             "driver_node = hexapod_driver.driver_node:main",
+            "planner_node = contact_planner.planner_node:main",
         ],
     },
 )

@@ -1,0 +1,89 @@
+"""planner_node as installed: /plan_gait with the real rclpy, trajectory published for the driver."""
+
+import json
+import os
+import subprocess
+import threading
+import time
+from pathlib import Path
+
+import pytest
+import rclpy
+from rclpy.executors import SingleThreadedExecutor
+from trajectory_msgs.msg import JointTrajectory
+
+from contact_planner_interfaces.srv import PlanGait
+
+ROOT = Path(__file__).resolve().parent.parent
+EXE = ROOT / "install" / "contact_planner" / "lib" / "contact_planner" / "planner_node"
+
+
+@pytest.fixture(scope="module")
+def service():
+    assert EXE.is_file(), f"{EXE} missing: run tools/setup.sh"
+    log = open(ROOT / "log" / "test_planner_node.log", "w")
+    proc = subprocess.Popen([str(EXE), "--ros-args", "-p", "grid:=11"], stdout=log, stderr=subprocess.STDOUT,
+                            env=dict(os.environ))
+    rclpy.init()
+    node = rclpy.create_node("plan_gait_test_client")
+    got = []
+    node.create_subscription(JointTrajectory, "joint_trajectory", got.append, 10)
+    client = node.create_client(PlanGait, "plan_gait")
+    ex = SingleThreadedExecutor()
+    ex.add_node(node)
+    th = threading.Thread(target=ex.spin, daemon=True)
+    th.start()
+    try:
+        assert client.wait_for_service(timeout_sec=30.0), (ROOT / "log" / "test_planner_node.log").read_text()
+
+        def call(**fields):
+            fut = client.call_async(PlanGait.Request(**fields))
+            done = threading.Event()
+            fut.add_done_callback(lambda _f: done.set())
+            assert done.wait(120.0)
+            return fut.result()
+
+        yield call, got, proc
+    finally:
+        proc.terminate()
+        proc.wait(10)
+        ex.shutdown()
+        node.destroy_node()
+        rclpy.try_shutdown()
+        log.close()
+
+
+def test_plan_gait_returns_the_gait_and_publishes_its_trajectory(service):
+    call, got, proc = service
+    resp = call(robot="hexapod", direction="lateral", contact_switches=4, publish=True, cycle_period_s=2.0)
+    assert resp.success, resp.message
+    assert len(resp.switch_indices) == 4 and resp.dy_bl > 0.1
+    gait = json.loads(resp.gait_json)
+    assert gait["switch_indices"] == list(resp.switch_indices)
+    names = list(resp.trajectory.joint_names)
+    assert names[:2] == ["body_joint_1", "body_joint_2"] and "leg_R3" in names
+    t_end = resp.trajectory.points[-1].time_from_start
+    assert 2.0 <= t_end.sec + t_end.nanosec * 1e-9 <= 4.0  # 2 s of body motion plus 4 switches of 0.4 s
+    deadline = time.monotonic() + 10
+    while not got and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert got and len(got[-1].points) == len(resp.trajectory.points)
+
+
+def test_pair_and_penalty_requests(service):
+    call, got, proc = service
+    resp = call(robot="hexapod", direction="forward", contact_switches=6, pair=True)
+    assert resp.success and "pair" in json.loads(resp.gait_json)
+    resp = call(robot="hexapod", direction="forward", switch_penalty=0.002)
+    assert resp.success and "potts" in resp.message
+
+
+def test_bad_requests_get_clear_errors_and_the_node_keeps_serving(service):
+    call, got, proc = service
+    for fields, needle in ((dict(direction="up", contact_switches=2), "unknown direction"),
+                           (dict(direction="lateral", contact_switches=1), "exactly one"),
+                           (dict(robot="nope", direction="lateral", contact_switches=2), "unknown robot")):
+        resp = call(**fields)
+        assert not resp.success and needle in resp.message
+    assert proc.poll() is None
+    assert call(direction="lateral", contact_switches=2).success
