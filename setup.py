@@ -27,6 +27,7 @@ setup(
             "contact-planner = contact_planner.cli:main",
             "driver_node = hexapod_driver.driver_node:main",
             "planner_node = contact_planner.planner_node:main",
+            "evaluation_node = contact_planner.evaluation_node:main",
         ],
     },
 )
