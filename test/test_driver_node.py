@@ -156,3 +156,24 @@ def test_shutdown_turns_torque_off(system):
     proc.send_signal(signal.SIGINT)
     proc.wait(10)
     assert all(emu.register(i, ax12.TORQUE_ENABLE) == 0 for i in (1, 2, 3, 4, 5, 7, 8))
+
+
+@pytest.mark.parametrize("policy,torque_after", [("torque_off", 0), ("hold", 1)])
+def test_sigterm_applies_the_shutdown_policy(policy, torque_after):
+    emu = EmulatedBus(list(range(1, 9))).start()
+    proc = subprocess.Popen([str(EXE), "--ros-args", "-p", f"port:={emu.device}", "-p", "latency_timer_ms:=4.0",
+                             "-p", f"shutdown_policy:={policy}"], stdout=subprocess.DEVNULL,
+                            stderr=subprocess.DEVNULL, env=dict(os.environ))
+    try:
+        deadline = time.monotonic() + 30
+        while emu.register(8, ax12.TORQUE_ENABLE) != 1 and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert emu.register(8, ax12.TORQUE_ENABLE) == 1  # started up, torque on
+        time.sleep(0.5)
+        proc.send_signal(signal.SIGTERM)
+        assert proc.wait(10) is not None
+        assert all(emu.register(i, ax12.TORQUE_ENABLE) == torque_after for i in range(1, 9))
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+        emu.stop()
