@@ -67,7 +67,9 @@ def _dp(g, h, switch_cap, bound_bins, bw, starts, keep_choices=False):
     d = np.rint(h / bw).astype(np.int64)  # (N, M) bins per segment
     reach = np.abs(d).max(0)
     remaining = np.concatenate([np.cumsum(reach[::-1])[::-1][1:], [0]])  # bins still changeable after j
-    half = int(min(bound_bins + remaining[0] + reach[0], np.abs(d).max(0).sum() + 1))
+    # the live range at segment j: reachable from 0 (cumulative reach) and able to return within the bound
+    cum = np.cumsum(reach)
+    half = int(np.max(np.minimum(cum, bound_bins + remaining))) + 1
     nb = 2 * half + 1
     ns, k1 = len(starts), switch_cap + 1
     v = np.full((ns, n, k1, nb), NEG)
@@ -75,6 +77,8 @@ def _dp(g, h, switch_cap, bound_bins, bw, starts, keep_choices=False):
     v[np.arange(ns), starts, 0, b0] = g[starts, 0]
     bins = np.arange(nb) - half
     choices = []
+    if np.abs(d).max() >= nb:
+        raise ValueError("a single segment turns by more than the tracked range")
     for j in range(1, m):
         # switch: best previous pattern per (s, k-1, bin), any new pattern
         best_prev = v.max(1)  # (s, k, B)
@@ -83,19 +87,20 @@ def _dp(g, h, switch_cap, bound_bins, bw, starts, keep_choices=False):
         sw[:, :, 1:, :] = best_prev[:, None, :-1, :]
         stay_better = v >= sw
         cur = np.where(stay_better, v, sw)
-        # shift every pattern's row by its rotation bins for segment j
-        shift = d[:, j]
-        src = bins[None, :] - shift[:, None]  # (N, B): source bin of each target bin
-        valid = np.abs(src) <= half
-        idx = np.clip(src + half, 0, nb - 1)
-        shifted = np.take_along_axis(cur, np.broadcast_to(idx[None, :, None, :], cur.shape), axis=3)
-        shifted = np.where(valid[None, :, None, :], shifted, NEG) + g[:, j][None, :, None, None]
+        # shift every pattern's row by its rotation bins for segment j (slices, no fancy indexing)
+        shifted = np.full_like(cur, NEG)
+        for i in range(n):
+            sh = int(d[i, j])
+            if sh >= 0:
+                shifted[:, i, :, sh:] = cur[:, i, :, : nb - sh]
+            else:
+                shifted[:, i, :, : nb + sh] = cur[:, i, :, -sh:]
+        shifted += g[:, j][None, :, None, None]
         # prune states that can no longer return within the bound
         dead = np.abs(bins) > bound_bins + remaining[j]
         shifted[..., dead] = NEG
         if keep_choices:
-            choices.append((np.take_along_axis(stay_better, np.broadcast_to(idx[None, :, None, :], cur.shape), 3),
-                            arg_prev, idx))
+            choices.append((stay_better, arg_prev, d[:, j]))
         v = shifted
     # close the ring: a switch at sample 0 if the last pattern differs from the first
     ks = np.arange(k1)
@@ -147,9 +152,9 @@ def _backtrack(final: np.ndarray, choices: list, s: int, half: int) -> np.ndarra
     labels = np.empty(m, int)
     labels[m - 1] = i
     for j in range(m - 1, 0, -1):
-        stay, arg_prev, idx = choices[j - 1]
-        src_b = idx[i, b]  # the bin before segment j's shift
-        if stay[0, i, k, b]:
+        stay, arg_prev, shift = choices[j - 1]
+        src_b = b - int(shift[i])  # the bin before segment j's shift
+        if stay[0, i, k, src_b]:
             b = src_b
         else:
             i, k, b = int(arg_prev[0, k - 1, src_b]), k - 1, src_b
