@@ -217,6 +217,11 @@ def cmd_demo(args: argparse.Namespace) -> int:
         print(f"pair: {_fmt_pred(result.pair_predicted)} per pair of cycles")
     print(f"planning time {plan_ms:.1f} ms (atlas {'from cache' if planner.atlas.from_cache else 'built'})")
     gaits = [result.gait] + ([result.partner] if result.partner else [])
+    from .simulate import simulate_gait
+
+    sim = simulate_gait(planner.robot, gaits, cycles=len(gaits))
+    print(f"simulated robot (full quasi-static model), mean per cycle over {len(gaits)} cycle(s): "
+          f"{_fmt_pred(sim.per_cycle)}")
     cals = ax12.calibrations_from_robot(planner.robot)
     cal = {c.name: c for c in cals}
     parts = [gait_trajectory(planner.robot, g, cycle_period_s=args.period, switch_duration_s=0.3, dt=0.02)

@@ -11,6 +11,7 @@ def test_demo_plays_a_planned_gait_on_the_emulated_bus():
                            "--period", "1.0"], capture_output=True, text=True, timeout=240)
     assert proc.returncode == 0, proc.stdout + proc.stderr
     assert "final goals match the trajectory's end" in proc.stdout
+    assert "simulated robot (full quasi-static model)" in proc.stdout
 
 
 def test_emulate_bus_prints_a_device_the_sdk_can_talk_to():
