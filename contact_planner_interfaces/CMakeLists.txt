@@ -3,11 +3,17 @@ project(contact_planner_interfaces)
 
 find_package(ament_cmake REQUIRED)
 find_package(rosidl_default_generators REQUIRED)
+find_package(builtin_interfaces REQUIRED)
+find_package(std_msgs REQUIRED)
 find_package(trajectory_msgs REQUIRED)
+find_package(action_msgs REQUIRED)
 
 rosidl_generate_interfaces(${PROJECT_NAME}
+  "msg/CycleDisplacement.msg"
+  "msg/ExecutionStatus.msg"
   "srv/PlanGait.srv"
-  DEPENDENCIES trajectory_msgs
+  "action/ExecuteGait.action"
+  DEPENDENCIES builtin_interfaces std_msgs trajectory_msgs action_msgs
 )
 
 ament_export_dependencies(rosidl_default_runtime)

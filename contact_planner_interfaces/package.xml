@@ -3,13 +3,16 @@
 <package format="3">
   <name>contact_planner_interfaces</name>
   <version>0.1.0</version>
-  <description>Service and message definitions of contact_planner.</description>
+  <description>Service, action and message definitions of contact_planner.</description>
   <maintainer email="maintainers@contact-planner.dev">contact_planner maintainers</maintainer>
   <license>Apache-2.0</license>
 
   <buildtool_depend>ament_cmake</buildtool_depend>
   <buildtool_depend>rosidl_default_generators</buildtool_depend>
+  <depend>builtin_interfaces</depend>
+  <depend>std_msgs</depend>
   <depend>trajectory_msgs</depend>
+  <depend>action_msgs</depend>
   <exec_depend>rosidl_default_runtime</exec_depend>
   <member_of_group>rosidl_interface_packages</member_of_group>
 

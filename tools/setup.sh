@@ -43,7 +43,7 @@ fix_link "$npinc" /opt/python/cp311-cp311/lib/python3.11/site-packages/numpy/_co
 # shellcheck source=/dev/null
 source "$ROOT/tools/env.sh" --no-install
 stamp="$(cat package.xml setup.py setup.cfg contact_planner_interfaces/package.xml \
-  contact_planner_interfaces/CMakeLists.txt contact_planner_interfaces/srv/* resource/* \
+  contact_planner_interfaces/CMakeLists.txt contact_planner_interfaces/srv/* contact_planner_interfaces/msg/* contact_planner_interfaces/action/* resource/* \
   config/*.yaml launch/*.py 2>/dev/null | sha256sum | cut -d' ' -f1)"
 if [ ! -f install/setup.bash ] || [ "$(cat build/.stamp 2>/dev/null || true)" != "$stamp" ]; then
   log "colcon build"

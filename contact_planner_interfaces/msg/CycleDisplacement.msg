@@ -1,0 +1,17 @@
+# Displacement of the robot over one gait cycle, measured (motion capture) or simulated,
+# with the planner's prediction beside it.
+# Frame: the body frame at the start of the cycle (x forward, y left, theta counter-clockwise),
+# origin at the geometric centre. Lengths in body lengths (BL), angles in rad.
+std_msgs/Header header
+string gait_id                       # gait_id of the plan (PlanGait / ExecuteGait)
+uint32 cycle_index                   # 0-based cycle of the executed trajectory
+builtin_interfaces/Time start_stamp  # start of the cycle (driver's clock)
+builtin_interfaces/Time end_stamp    # end of the cycle
+float64 dx_bl                        # forward
+float64 dy_bl                        # left
+float64 dtheta_rad                   # counter-clockwise
+float64 predicted_dx_bl              # the planner's prediction for this cycle (NaN when unknown)
+float64 predicted_dy_bl
+float64 predicted_dtheta_rad
+bool valid                           # false: the values are not a measurement of this cycle (see reason)
+string reason                        # why not valid (mocap gap, NaN pose, jump, out-of-order stamps, ...)
