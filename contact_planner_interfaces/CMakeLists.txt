@@ -11,6 +11,7 @@ find_package(action_msgs REQUIRED)
 rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/CycleDisplacement.msg"
   "msg/ExecutionStatus.msg"
+  "msg/GaitPlan.msg"
   "srv/PlanGait.srv"
   "action/ExecuteGait.action"
   DEPENDENCIES builtin_interfaces std_msgs trajectory_msgs action_msgs

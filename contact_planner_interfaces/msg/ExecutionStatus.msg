@@ -7,7 +7,7 @@ uint8 ABORTED=4      # ended early by a fault (safe state) or a replacement; see
 uint8 STOPPED=5      # ended early by a stop request (empty trajectory or ~/stop); ramped to hold
 std_msgs/Header header
 uint8 state
-string trajectory_id                  # the trajectory's header.frame_id when it carries a gait id, else its stamp
+string trajectory_id                  # "<sec>.<nanosec:09d>" of the trajectory's header.stamp (= the plan's gait_id)
 builtin_interfaces/Time start_stamp   # when time 0 of the trajectory was commanded (driver's clock)
 float64 approach_s                    # duration of the approach segment inserted before the first point
 float64 duration_s                    # duration of the trajectory itself
