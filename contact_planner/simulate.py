@@ -228,15 +228,13 @@ def simulate_noisy(robot: RobotModel, gait: Gait, p: float, trials: int, cycles:
             "std": dict(zip(("dx_bl", "dy_bl", "dtheta_rad"), map(float, r.std(0)), strict=True))}
 
 
-def simulate_trajectory(robot: RobotModel, joint_names: list[str], times: np.ndarray, positions: np.ndarray,
-                        substeps: int = 4) -> dict:
-    """Simulate joint set-points (a gait's trajectory, or any other) with the quasi-static model.
+def shape_and_stance(robot: RobotModel, joint_names: list[str], positions: np.ndarray,
+                     stance_atol: float = 1e-6) -> tuple[np.ndarray, np.ndarray]:
+    """Shapes r (T, 2) and stance (T, legs) of joint positions (T, J) rad.
 
     Body joints give the shape (least squares through the shape basis); a leg is
-    in stance while its joint is at its stance angle. Between set-points the
-    joints move linearly; each interval is split into `substeps` steps. Time
-    does not matter (quasi-static), only the path. Returns the pose track (m, rad)
-    and the net displacement in the start frame (BL, rad).
+    in stance while its joint is within stance_atol (rad) of its stance angle
+    (1e-6 for set-points; measured angles need about the servo's resolution).
     """
     from .trajectory import joint_specs
 
@@ -244,33 +242,57 @@ def simulate_trajectory(robot: RobotModel, joint_names: list[str], times: np.nda
     unknown = [n for n in joint_names if n not in specs]
     if unknown:
         raise ValueError(f"unknown joints {unknown}")
-    q = np.asarray(positions, float)
-    t = np.asarray(times, float)
-    if q.shape != (len(t), len(joint_names)) or len(t) < 2 or np.any(np.diff(t) <= 0):
-        raise ValueError("need increasing times and one position per joint and time")
+    q = np.atleast_2d(np.asarray(positions, float))
+    if q.shape[1] != len(joint_names):
+        raise ValueError("need one position per joint")
     body_cols = np.full(robot.n_joints, -1)
     for j, n in enumerate(joint_names):
         if specs[n].kind == "body":
             body_cols[specs[n].shape_index] = j
     if (body_cols < 0).any():
         raise ValueError("the trajectory lacks body joints")
-    alpha = q[:, body_cols]
-    r_pts = np.linalg.lstsq(robot.basis, alpha.T, rcond=None)[0].T  # (T, 2)
+    r_pts = np.linalg.lstsq(robot.basis, q[:, body_cols].T, rcond=None)[0].T  # (T, 2)
     legs = list(robot.leg_names)
-    down = np.ones((len(t), len(legs)), bool)
+    down = np.ones((len(q), len(legs)), bool)
     for j, n in enumerate(joint_names):
         s = specs[n]
         if s.kind == "leg":
-            down[:, legs.index(s.leg)] = np.isclose(q[:, j], np.radians(s.stance_deg), atol=1e-6)
-    # a leg counts as down over an interval only if it is down at both ends
+            down[:, legs.index(s.leg)] = np.isclose(q[:, j], np.radians(s.stance_deg), rtol=0, atol=stance_atol)
+    return r_pts, down
+
+
+def set_point_steps(robot: RobotModel, r_pts: np.ndarray, down: np.ndarray, substeps: int = 4) -> np.ndarray:
+    """Body-frame SE(2) steps ((T-1) * substeps, 3) between consecutive shapes r_pts (T, 2).
+
+    The shape moves linearly between set-points; a leg counts as down over an
+    interval only if it is down (T, legs) at both ends.
+    """
     interval_down = down[:-1] & down[1:]
     u = (np.arange(substeps) + 0.5) / substeps
     r0, r1 = r_pts[:-1], r_pts[1:]
     mid = r0[:, None] + u[None, :, None] * (r1 - r0)[:, None]  # (T-1, k, 2)
     vel = np.broadcast_to((r1 - r0)[:, None] / substeps, mid.shape)  # shape change per step
-    stance = np.broadcast_to(interval_down[:, None], (len(r0), substeps, len(legs)))
-    xi = body_velocity_batch(robot, mid.reshape(-1, 2), vel.reshape(-1, 2), stance.reshape(-1, len(legs)))
-    pose = compose_track(se2_steps(xi, np.ones(len(xi))))
+    legs = down.shape[1]
+    stance = np.broadcast_to(interval_down[:, None], (len(r0), substeps, legs))
+    xi = body_velocity_batch(robot, mid.reshape(-1, 2), vel.reshape(-1, 2), stance.reshape(-1, legs))
+    return se2_steps(xi, np.ones(len(xi)))
+
+
+def simulate_trajectory(robot: RobotModel, joint_names: list[str], times: np.ndarray, positions: np.ndarray,
+                        substeps: int = 4) -> dict:
+    """Simulate joint set-points (a gait's trajectory, or any other) with the quasi-static model.
+
+    Shape and stance as in shape_and_stance; between set-points the joints move
+    linearly, each interval split into `substeps` steps (set_point_steps). Time
+    does not matter (quasi-static), only the path. Returns the pose track (m, rad)
+    and the net displacement in the start frame (BL, rad).
+    """
+    q = np.asarray(positions, float)
+    t = np.asarray(times, float)
+    if q.shape != (len(t), len(joint_names)) or len(t) < 2 or np.any(np.diff(t) <= 0):
+        raise ValueError("need increasing times and one position per joint and time")
+    r_pts, down = shape_and_stance(robot, joint_names, q)
+    pose = compose_track(set_point_steps(robot, r_pts, down, substeps))
     end = pose[-1]
     return {"pose": pose, "displacement": {"dx_bl": float(end[0] / robot.body_length),
                                            "dy_bl": float(end[1] / robot.body_length),
