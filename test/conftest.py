@@ -1,4 +1,15 @@
-"""Shared fixtures: a private atlas cache so tests never read a stale user cache."""
+"""Shared fixtures: a private atlas cache, and ROS isolation for every ROS test.
+
+At import (before any rclpy.init) this session takes a ROS domain of its own (never the shell's
+ROS_DOMAIN_ID, never 0, not held by another test session, no participant on it) with localhost-only
+discovery, whatever the environment says: no test can reach a robot or another developer's nodes.
+Fixtures (helpers in ros_support.py):
+- `ros`: a RosClient (private rclpy context, one client node spun in the background), module scope;
+  `ros.node` creates publishers, subscriptions and clients, `ros.call(client, req)`, `ros.wait_until(...)`.
+- `ros_function`: the same, function scope.
+- `start_node`: factory `start_node("planner_node", {"grid": 11}, service="plan_gait")` -> NodeProcess,
+  started, ready, and stopped (SIGTERM, wait, kill) when the test ends; `start_node_module` for module scope.
+"""
 
 import os
 import sys
@@ -8,6 +19,12 @@ import pytest
 
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from ros_support import NodeProcess, RosClient, isolate_ros_domain, stop_all_started  # noqa: E402
+
+SHELL_ROS_DOMAIN_ID = os.environ.get("ROS_DOMAIN_ID")
+ROS_DOMAIN_ID = isolate_ros_domain()
 
 
 @pytest.fixture(scope="session", autouse=True)
@@ -15,3 +32,57 @@ def _atlas_cache(tmp_path_factory):
     os.environ["CONTACT_PLANNER_CACHE"] = str(tmp_path_factory.mktemp("atlas-cache"))
     os.environ.setdefault("MPLBACKEND", "Agg")
     yield
+
+
+def pytest_sessionfinish(session, exitstatus):
+    stop_all_started()
+
+
+@pytest.fixture(scope="module")
+def ros():
+    client = RosClient(f"test_client_{os.getpid()}")
+    try:
+        yield client
+    finally:
+        client.close()
+
+
+@pytest.fixture
+def ros_function():
+    client = RosClient(f"test_client_fn_{os.getpid()}")
+    try:
+        yield client
+    finally:
+        client.close()
+
+
+def _node_factory():
+    started: list[NodeProcess] = []
+
+    def start(executable, params=None, *, client=None, service=None, topic=None, ready=None, timeout=30.0,
+              **kw):
+        proc = NodeProcess(executable, params, **kw)
+        started.append(proc)
+        return proc.start(client, service=service, topic=topic, ready=ready, timeout=timeout)
+
+    return start, started
+
+
+@pytest.fixture
+def start_node():
+    start, started = _node_factory()
+    try:
+        yield start
+    finally:
+        for p in started:
+            p.stop()
+
+
+@pytest.fixture(scope="module")
+def start_node_module():
+    start, started = _node_factory()
+    try:
+        yield start
+    finally:
+        for p in started:
+            p.stop()

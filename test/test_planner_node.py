@@ -1,56 +1,26 @@
 """planner_node as installed: /plan_gait with the real rclpy, trajectory published for the driver."""
 
 import json
-import os
-import subprocess
-import threading
 import time
-from pathlib import Path
 
 import pytest
-import rclpy
-from rclpy.executors import SingleThreadedExecutor
 from trajectory_msgs.msg import JointTrajectory
 
 from contact_planner_interfaces.srv import PlanGait
 
-ROOT = Path(__file__).resolve().parent.parent
-EXE = ROOT / "install" / "contact_planner" / "lib" / "contact_planner" / "planner_node"
-
 
 @pytest.fixture(scope="module")
-def service():
-    assert EXE.is_file(), f"{EXE} missing: run tools/setup.sh"
-    log = open(ROOT / "log" / "test_planner_node.log", "w")
-    proc = subprocess.Popen([str(EXE), "--ros-args", "-p", "grid:=11"], stdout=log, stderr=subprocess.STDOUT,
-                            env=dict(os.environ))
-    rclpy.init()
-    node = rclpy.create_node("plan_gait_test_client")
+def service(ros, start_node_module):
+    proc = start_node_module("planner_node", {"grid": 11}, client=ros, service="plan_gait")
     got = []
-    node.create_subscription(JointTrajectory, "joint_trajectory", got.append, 10)
-    client = node.create_client(PlanGait, "plan_gait")
-    ex = SingleThreadedExecutor()
-    ex.add_node(node)
-    th = threading.Thread(target=ex.spin, daemon=True)
-    th.start()
-    try:
-        assert client.wait_for_service(timeout_sec=30.0), (ROOT / "log" / "test_planner_node.log").read_text()
+    ros.node.create_subscription(JointTrajectory, "joint_trajectory", got.append, 10)
+    client = ros.node.create_client(PlanGait, "plan_gait")
+    ros.wait_until(lambda: ros.node.count_publishers("/joint_trajectory") > 0, 10, "the trajectory publisher")
 
-        def call(**fields):
-            fut = client.call_async(PlanGait.Request(**fields))
-            done = threading.Event()
-            fut.add_done_callback(lambda _f: done.set())
-            assert done.wait(120.0)
-            return fut.result()
+    def call(**fields):
+        return ros.call(client, PlanGait.Request(**fields), timeout=120.0)
 
-        yield call, got, proc
-    finally:
-        proc.terminate()
-        proc.wait(10)
-        ex.shutdown()
-        node.destroy_node()
-        rclpy.try_shutdown()
-        log.close()
+    return call, got, proc
 
 
 def test_plan_gait_returns_the_gait_and_publishes_its_trajectory(service):
@@ -85,5 +55,5 @@ def test_bad_requests_get_clear_errors_and_the_node_keeps_serving(service):
                            (dict(robot="nope", direction="lateral", contact_switches=2), "unknown robot")):
         resp = call(**fields)
         assert not resp.success and needle in resp.message
-    assert proc.poll() is None
+    assert proc.alive()
     assert call(direction="lateral", contact_switches=2).success
