@@ -28,6 +28,7 @@ setup(
             "driver_node = hexapod_driver.driver_node:main",
             "planner_node = contact_planner.planner_node:main",
             "evaluation_node = contact_planner.evaluation_node:main",
+            "executor_node = contact_planner.executor_node:main",
         ],
     },
 )

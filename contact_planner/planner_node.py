@@ -1,39 +1,27 @@
 """planner_node: the /plan_gait service; publishes the planned joint trajectory for the driver.
 
-A thin ROS adapter over `planner.Planner` and `trajectory.gait_trajectory`.
+A thin ROS adapter over `planner.Planner` and `execution.build_execution`.
+With `publish`, the GaitPlan goes out on `planned_gait` (transient local) and
+the trajectory on `joint_trajectory` (both stamped with the gait id), and the
+response leaves the trajectory and gait JSON out unless `full_response`.
 Parameters: robot (hexapod), grid (0: the robot's default), trajectory_dt (0.02 s).
 The atlas of each robot is built (or loaded from the cache) once, on first use.
 """
 
 from __future__ import annotations
 
-import json
-import math
-
-import numpy as np
 import rclpy
-from builtin_interfaces.msg import Duration
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
-from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+from trajectory_msgs.msg import JointTrajectory
 
+from contact_planner_interfaces.msg import GaitPlan
 from contact_planner_interfaces.srv import PlanGait
 
+from .execution import build_execution
+from .executor_node import gait_plan_msg, gait_plan_qos, stamp_id, trajectory_msg
 from .planner import Planner
 from .robot import RobotConfigError
-from .trajectory import JointTrajectoryArray, gait_trajectory
-
-
-def to_msg(tr: JointTrajectoryArray) -> JointTrajectory:
-    msg = JointTrajectory()
-    msg.joint_names = list(tr.joint_names)
-    for t, q in zip(tr.times, tr.positions, strict=True):
-        pt = JointTrajectoryPoint()
-        pt.positions = [float(v) for v in q]
-        sec = int(math.floor(t))
-        pt.time_from_start = Duration(sec=sec, nanosec=int(round((t - sec) * 1e9)) % 1_000_000_000)
-        msg.points.append(pt)
-    return msg
 
 
 class PlannerNode(Node):
@@ -44,6 +32,7 @@ class PlannerNode(Node):
         self.declare_parameter("trajectory_dt", 0.02)
         self.planners: dict[str, Planner] = {}
         self.pub = self.create_publisher(JointTrajectory, "joint_trajectory", 10)
+        self.pub_plan = self.create_publisher(GaitPlan, "planned_gait", gait_plan_qos())
         self.create_service(PlanGait, "plan_gait", self.on_plan)
         self.get_logger().info("serving /plan_gait")
 
@@ -63,17 +52,9 @@ class PlannerNode(Node):
                 req.samples or None, bool(req.pair), req.contact_noise or None,
                 req.max_rotation if req.max_rotation > 0 else None,
             )
-            gaits = [res.gait] + ([res.partner] if res.partner is not None else [])
-            cycles = max(1, int(req.cycles))
-            parts = [gait_trajectory(p.robot, g, req.cycle_period_s or 4.0, req.switch_duration_s or 0.4,
-                                     float(self.get_parameter("trajectory_dt").value), cycles) for g in gaits]
-            tr = parts[0]
-            if len(parts) > 1:  # the partner follows the gait: shift its times after the first part
-                b = parts[1]
-                tr = JointTrajectoryArray(tr.joint_names, np.concatenate([tr.times, b.times[1:] + tr.times[-1]]),
-                                          np.vstack([tr.positions, b.positions[1:]]),
-                                          np.vstack([tr.legs_down, b.legs_down[1:]]), tr.leg_names,
-                                          tr.cycle_time_s)
+            cycles = max(1, int(req.cycles)) * (2 if res.partner is not None else 1)  # a pair: both, in turn
+            ex = build_execution(p.robot, res, cycles, req.cycle_period_s or 4.0, req.switch_duration_s or 0.4,
+                                 float(self.get_parameter("trajectory_dt").value))
         except (RobotConfigError, ValueError) as exc:
             resp.success, resp.message = False, str(exc)
             self.get_logger().warn(f"plan_gait refused: {exc}")
@@ -83,11 +64,16 @@ class PlannerNode(Node):
         resp.objective = float(g.objective)
         resp.dx_bl, resp.dy_bl, resp.dtheta_rad = (float(g.predicted[k]) for k in ("dx_bl", "dy_bl", "dtheta_rad"))
         resp.switch_indices = [int(j) for j in g.switch_indices]
-        resp.gait_json = json.dumps(res.to_dict())
         resp.solve_time_s = float(g.solve_time_s)
-        resp.trajectory = to_msg(tr)
-        if req.publish:
-            self.pub.publish(resp.trajectory)
+        stamp = self.get_clock().now().to_msg()
+        resp.gait_id = stamp_id(stamp)
+        traj = trajectory_msg(ex.trajectory, stamp)
+        if req.publish:  # the plan first (transient local), so the evaluation knows the cycles it starts
+            self.pub_plan.publish(gait_plan_msg(ex, stamp))
+            self.pub.publish(traj)
+        if not req.publish or req.full_response:
+            resp.gait_json = ex.gait_json()
+            resp.trajectory = traj
         self.get_logger().info(f"planned {g.robot} {g.direction}: {resp.message}, predicted "
                                f"({resp.dx_bl:+.3f}, {resp.dy_bl:+.3f}) BL, {resp.dtheta_rad:+.3f} rad per cycle")
         return resp

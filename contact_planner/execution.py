@@ -1,0 +1,171 @@
+"""What goes to the robot for one request: the executed cycle sequence, its trajectory and prediction.
+
+ROS-agnostic; the planner node's publish path, the `ExecuteGait` action and the
+`contact-planner loop` command all build an `Execution` here. A request is
+planned (or a gait replayed from its JSON), the gait and its partner are put in
+the executed cycle order, the cycles are turned into one joint trajectory, and
+the cycle boundaries (s from the trajectory's time 0) and the prediction per
+cycle go beside it. `simulate_execution` runs the same trajectory through the
+full quasi-static model (the offline simulation the measured cycles are
+compared with).
+
+Displacements per cycle are dicts `dx_bl`, `dy_bl` (body lengths) and
+`dtheta_rad`, in the body frame at the start of that cycle.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .gait import Gait
+from .planner import Planner, PlanResult
+from .robot import RobotModel
+from .simulate import simulate_trajectory
+from .trajectory import JointTrajectoryArray, gait_trajectory
+
+DEFAULT_CYCLES = 5  # the paper's protocol: 5 cycles per trial
+DEFAULT_DT = 0.02  # s between set-points
+
+
+@dataclass
+class Execution:
+    """One executable run: trajectory (times from 0), cycle starts plus end (cycles + 1, s), per-cycle gaits."""
+
+    robot: RobotModel
+    result: PlanResult
+    gaits: list[Gait]
+    trajectory: JointTrajectoryArray
+    cycle_start_s: np.ndarray
+    predicted: list[dict[str, float]]
+    info: dict = field(default_factory=dict)
+
+    @property
+    def cycles(self) -> int:
+        return len(self.gaits)
+
+    @property
+    def duration_s(self) -> float:
+        return float(self.trajectory.times[-1])
+
+    def gait_json(self) -> str:
+        return json.dumps(self.result.to_dict())
+
+
+def cycle_sequence(gait: Gait, partner: Gait | None, cycles: int) -> list[Gait]:
+    """The gait executed in each of `cycles` cycles (with a partner: see `gait.cycle_sequence`)."""
+    from . import gait as gaitmod
+
+    if cycles < 1:
+        raise ValueError(f"cycles must be >= 1, got {cycles}")
+    if partner is None:
+        return [gait] * cycles
+    if hasattr(gaitmod, "cycle_sequence"):  # the project's one pair order
+        return list(gaitmod.cycle_sequence(gait, partner, cycles))
+    return [gait if k % 2 == 0 else partner for k in range(cycles)]  # until it lands: alternate
+
+
+def sequence_trajectory(robot: RobotModel, gaits: list[Gait], cycle_period_s: float, switch_duration_s: float,
+                        dt: float = DEFAULT_DT) -> tuple[JointTrajectoryArray, np.ndarray]:
+    """One trajectory through the cycles in order, and the cycle starts plus the end (s from time 0)."""
+    parts = [gait_trajectory(robot, g, cycle_period_s, switch_duration_s, dt, 1) for g in gaits]
+    from . import trajectory as trajmod
+
+    if hasattr(trajmod, "concatenate"):
+        tr = trajmod.concatenate(parts)
+        bounds = _part_bounds(parts, tr)
+    else:
+        times, pos, down, off = [parts[0].times], [parts[0].positions], [parts[0].legs_down], parts[0].times[-1]
+        bounds = [0.0, off]
+        for p in parts[1:]:
+            # the next cycle's first set-point replaces the previous one's last (same stance at the seam
+            # when a gait repeats; a partner's start pose is reached within the first interval)
+            times.append(p.times[1:] + off)
+            pos.append(p.positions[1:])
+            down.append(p.legs_down[1:])
+            off += p.times[-1]
+            bounds.append(off)
+        tr = JointTrajectoryArray(parts[0].joint_names, np.concatenate(times), np.vstack(pos), np.vstack(down),
+                                  parts[0].leg_names, parts[0].cycle_time_s)
+    return tr, np.asarray(bounds, float)
+
+
+def _part_bounds(parts: list[JointTrajectoryArray], tr: JointTrajectoryArray) -> list[float]:
+    """Cycle boundaries of a concatenation: the parts' durations in turn, stretched to the total."""
+    dur = np.array([p.times[-1] for p in parts])
+    edges = np.concatenate([[0.0], np.cumsum(dur)])
+    extra = (tr.times[-1] - edges[-1]) / max(len(parts) - 1, 1)  # gaps concatenate may insert between parts
+    return list(edges + extra * np.concatenate([[0.0], np.arange(len(parts))]))
+
+
+def build_execution(robot: RobotModel, result: PlanResult, cycles: int = DEFAULT_CYCLES,
+                    cycle_period_s: float = 4.0, switch_duration_s: float = 0.4,
+                    dt: float = DEFAULT_DT) -> Execution:
+    """The executed cycles of a planned (or replayed) gait and partner, as one trajectory."""
+    gaits = cycle_sequence(result.gait, result.partner, int(cycles))
+    tr, bounds = sequence_trajectory(robot, gaits, cycle_period_s, switch_duration_s, dt)
+    predicted = [{k: float(g.predicted[k]) for k in ("dx_bl", "dy_bl", "dtheta_rad")} for g in gaits]
+    return Execution(robot, result, gaits, tr, bounds, predicted,
+                     {"cycle_period_s": cycle_period_s, "switch_duration_s": switch_duration_s, "dt": dt})
+
+
+def plan_execution(planner: Planner, request, dt: float = DEFAULT_DT) -> Execution:
+    """Plan a `PlanRequest` and build its execution (its cycles; 0 means the paper's 5)."""
+    result = planner.plan(request)
+    return build_execution(planner.robot, result, request.cycles or DEFAULT_CYCLES, request.cycle_period_s,
+                           request.switch_duration_s, dt)
+
+
+def result_from_json(robot: RobotModel, text: str) -> PlanResult:
+    """A gait (and partner, under `pair.partner`) as `PlanGait` returns it in `gait_json`."""
+    try:
+        d = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise ValueError(f"gait_json is not JSON: {exc}") from None
+    if not isinstance(d, dict):
+        raise ValueError("gait_json must be a JSON object (a Gait)")
+    gait = Gait.from_dict(d)
+    if gait.robot != robot.name or list(gait.legs) != list(robot.leg_names):
+        raise ValueError(f"gait_json is a gait for {gait.robot!r} with legs {gait.legs}, not for {robot.name!r}")
+    pair = d.get("pair")
+    if pair:
+        partner = Gait.from_dict(pair["partner"])
+        return PlanResult(gait, partner, pair.get("predicted_per_pair"), pair.get("kind", ""),
+                          {k: v for k, v in pair.items() if k not in ("kind", "partner", "predicted_per_pair")})
+    return PlanResult(gait)
+
+
+def simulate_execution(ex: Execution, substeps: int = 2) -> list[dict[str, float]]:
+    """Offline quasi-static simulation of the executed trajectory, cut at the cycle boundaries.
+
+    The same set-points the driver receives (linear between them, `substeps`
+    steps per interval); each cycle's displacement in the body frame at its start.
+    """
+    tr = ex.trajectory
+    sim = simulate_trajectory(ex.robot, tr.joint_names, tr.times, tr.positions, substeps=substeps)
+    pose = sim["pose"][::substeps]  # pose at each set-point (start of each interval, then the end)
+    idx = np.searchsorted(tr.times, ex.cycle_start_s - 1e-9)
+    out = []
+    bl = ex.robot.body_length
+    for a, b in zip(idx[:-1], idx[1:], strict=True):
+        out.append(relative_displacement(pose[a], pose[b], bl))
+    return out
+
+
+def relative_displacement(a: np.ndarray, b: np.ndarray, body_length: float) -> dict[str, float]:
+    """Pose b (x, y m, theta rad) in the frame of pose a: dx, dy (BL), dtheta (rad, wrapped to +-pi)."""
+    c, s = math.cos(a[2]), math.sin(a[2])
+    dx, dy = b[0] - a[0], b[1] - a[1]
+    dth = math.atan2(math.sin(b[2] - a[2]), math.cos(b[2] - a[2]))
+    return {"dx_bl": float((c * dx + s * dy) / body_length), "dy_bl": float((-s * dx + c * dy) / body_length),
+            "dtheta_rad": float(dth)}
+
+
+def mean_cycle(cycles: list[dict[str, float]]) -> dict[str, float]:
+    """Arithmetic mean of per-cycle displacements (each in its own start frame)."""
+    if not cycles:
+        return {"dx_bl": math.nan, "dy_bl": math.nan, "dtheta_rad": math.nan}
+    return {k: float(np.mean([c[k] for c in cycles])) for k in ("dx_bl", "dy_bl", "dtheta_rad")}
