@@ -4,19 +4,30 @@ A pose is a world position (m) and orientation quaternion (x, y, z, w) of the
 robot's rigid body (geometric centre, forward axis = the body's local x).
 `up` names the world's vertical axis: 'z' (ROS, vrpn_mocap) or 'y' (OptiTrack
 Motive default). The ground plane keeps a right-handed (forward, left) pair:
-(x, y) for z-up, (z, x) for y-up. As in the paper, displacement is the
-geometric centre's track projected on the forward and lateral axes of the
-start pose, in body lengths, per cycle and in total.
+(x, y) for z-up, (z, x) for y-up.
+
+A run is one executed trajectory: it starts at the driver's start stamp and is
+cut into cycles at the gait's cycle times (s from the start). Each cycle's
+displacement is the geometric centre's motion from the cycle's start to its
+end, in the body frame at the cycle's start (x forward, y left; BL) and the
+rotation (rad, unwrapped). Boundary poses are interpolated between the poses
+around them. A cycle is reported invalid, with the reason, when the poses it
+uses have a gap longer than `max_gap_s`, a jump between consecutive poses,
+a NaN pose or an out-of-order stamp inside it, when it has no poses, or when
+the run ended during it. Every planned cycle that began is reported once;
+work per pose is bounded by the cycles it completes (never by its stamp).
 """
 
 from __future__ import annotations
 
+import bisect
 import math
 from dataclasses import dataclass, field
 
 import numpy as np
 
 UP_AXES = ("z", "y")
+NAN3 = (math.nan, math.nan, math.nan)
 
 
 def planar_pose(position, quaternion, up: str = "z") -> tuple[float, float, float]:
@@ -37,59 +48,270 @@ def planar_pose(position, quaternion, up: str = "z") -> tuple[float, float, floa
     return float(p[2]), float(p[0]), math.atan2(fwd[0], fwd[2])
 
 
+def _qmul(a, b):
+    ax, ay, az, aw = a
+    bx, by, bz, bw = b
+    return (aw * bx + ax * bw + ay * bz - az * by, aw * by - ax * bz + ay * bw + az * bx,
+            aw * bz + ax * by - ay * bx + az * bw, aw * bw - ax * bx - ay * by - az * bz)
+
+
+def spatial_pose(u: float, v: float, yaw: float, up: str = "z", height: float = 0.0):
+    """Inverse of planar_pose: world position (3,) m and quaternion (x, y, z, w) of a planar pose."""
+    if up not in UP_AXES:
+        raise ValueError(f"up axis must be one of {UP_AXES}, got {up!r}")
+    h = 0.5 * yaw
+    if up == "z":
+        return (u, v, height), (0.0, 0.0, math.sin(h), math.cos(h))
+    # y up: body x -> world z, body y -> world x, body z -> world y, then the yaw about world y
+    return (v, height, u), _qmul((0.0, math.sin(h), 0.0, math.cos(h)), (-0.5, -0.5, -0.5, 0.5))
+
+
+@dataclass(frozen=True)
+class EvaluationLimits:
+    """What makes a cycle invalid, and how long to wait for its poses (s, m, rad)."""
+
+    max_gap_s: float = 0.1  # longest allowed interval without a pose
+    max_jump_m: float = 0.05  # largest position change between consecutive poses
+    max_jump_rad: float = 0.5  # largest heading change between consecutive poses
+    max_clock_offset_s: float = 1.0  # poses stamped further from the node's clock are rejected
+    settle_s: float = 0.5  # after a cycle's end, wait this long for a later pose before reporting
+
+    def __post_init__(self):
+        for k, v in self.__dict__.items():
+            if not (math.isfinite(v) and v > 0):
+                raise ValueError(f"{k} must be positive, got {v}")
+
+
 @dataclass
-class CycleEvaluator:
-    """Accumulates planar poses and reports displacement per cycle in the start pose's frame."""
+class CycleReport:
+    """One cycle: stamps (s, driver clock), displacement (BL, rad) in the cycle's start body frame."""
 
+    gait_id: str
+    index: int
+    start: float
+    end: float
+    dx_bl: float
+    dy_bl: float
+    dtheta_rad: float
+    predicted: tuple[float, float, float]
+    valid: bool
+    reason: str = ""
+
+
+@dataclass
+class _Run:
+    gait_id: str
+    edges: np.ndarray  # (K + 1,) absolute s
+    predicted: list[tuple[float, float, float]]
     body_length: float
-    cycle_time: float = 0.0
-    start_time: float | None = None
-    start_pose: tuple[float, float, float] | None = None
-    last: tuple[float, float, float, float] | None = None  # t, u, v, yaw
-    unwrapped_yaw: float = 0.0
-    cycles: list[dict] = field(default_factory=list)
-    _cycle_start: tuple[float, float, float] | None = None
+    next_cycle: int = 0
+    stop_t: float | None = None
+    stop_reason: str = ""
+    reports: list[CycleReport] = field(default_factory=list)
 
-    def start(self, t: float, cycle_time: float) -> None:
-        if not (cycle_time > 0 and math.isfinite(cycle_time)):
-            raise ValueError(f"cycle time must be positive, got {cycle_time}")
-        self.start_time, self.cycle_time = t, cycle_time
-        self.start_pose = self._cycle_start = None
-        self.cycles = []
+    @property
+    def done(self) -> bool:
+        return self.next_cycle >= self._n_cycles()
 
-    def add(self, t: float, u: float, v: float, yaw: float) -> list[dict]:
-        """Add a pose; returns the cycles completed by it (each a dict of BL and rad)."""
-        if self.last is not None:
-            dyaw = math.remainder(yaw - self.last[3], 2 * math.pi)
-            self.unwrapped_yaw += dyaw
+    def _n_cycles(self) -> int:
+        k = len(self.edges) - 1
+        if self.stop_t is not None:  # cycles that had not begun when the run ended are not reported
+            k = min(k, int(np.searchsorted(self.edges[:-1], self.stop_t, side="left")))
+        return k
+
+
+class RunEvaluator:
+    """Motion-capture poses in, one CycleReport per executed cycle out.
+
+    Call add_pose for every pose (in arrival order), start_run / stop_run on
+    the driver's status, and tick(now) periodically so that cycles whose poses
+    never come are still reported.
+    """
+
+    def __init__(self, body_length: float, up: str = "z", limits: EvaluationLimits | None = None,
+                 keep_s: float = 2.0):
+        if not (body_length > 0 and math.isfinite(body_length)):
+            raise ValueError(f"body length must be positive, got {body_length}")
+        planar_pose((0, 0, 0), (0, 0, 0, 1), up)  # validates up
+        self.body_length, self.up = body_length, up
+        self.limits = limits or EvaluationLimits()
+        self.keep_s = max(keep_s, 2 * self.limits.max_gap_s)
+        self._t: list[float] = []
+        self._p: list[tuple[float, float, float]] = []  # u, v (m), unwrapped yaw (rad)
+        self._jumps: list[tuple[float, float, str]] = []  # (t0, t1] between consecutive poses
+        self._points: list[tuple[float, str]] = []  # NaN poses and out-of-order stamps
+        self.run: _Run | None = None
+        self.rejected = {"clock": 0, "order": 0, "nan": 0}
+
+    # -- runs -------------------------------------------------------------------------------------------------
+    def start_run(self, gait_id: str, start: float, cycle_start_s, predicted=None,
+                  body_length: float | None = None) -> list[CycleReport]:
+        """Start a run at `start` (s) with cycle edges start + cycle_start_s (K + 1 values, increasing).
+
+        predicted: K (dx_bl, dy_bl, dtheta_rad) or None. Returns the reports a
+        running run still owed (it ends at this start).
+        """
+        edges = np.asarray(cycle_start_s, float)
+        if edges.ndim != 1 or len(edges) < 2 or not np.isfinite(edges).all() or np.any(np.diff(edges) <= 0):
+            raise ValueError("cycle times must be at least two increasing finite values")
+        if not math.isfinite(start):
+            raise ValueError("invalid start stamp")
+        pred = [tuple(map(float, p)) for p in predicted] if predicted is not None else []
+        if predicted is not None and len(pred) != len(edges) - 1:
+            raise ValueError(f"{len(pred)} predictions for {len(edges) - 1} cycles")
+        pred += [NAN3] * (len(edges) - 1 - len(pred))
+        out = []
+        if self.run is not None:  # the old run ends here, and reports now what it has
+            self.stop_run(self.run.gait_id, start, f"replaced by {gait_id}")
+            out = self._complete(force=True)
+        self.run = _Run(gait_id, start + edges, pred, body_length or self.body_length)
+        return out
+
+    def stop_run(self, gait_id: str, t: float | None = None, reason: str = "") -> list[CycleReport]:
+        """End the run `gait_id` at t (None: where it was planned to end); later cycles are not reported."""
+        run = self.run
+        if run is None or run.gait_id != gait_id:
+            return []
+        if t is not None and math.isfinite(t) and t < run.edges[-1]:
+            run.stop_t, run.stop_reason = t, reason
+        return self._complete()
+
+    # -- poses ------------------------------------------------------------------------------------------------
+    def add_pose(self, t: float, position, quaternion, now: float | None = None) -> tuple[list[CycleReport], str]:
+        """Add a pose stamped t (s); returns the cycles it completes and why it was rejected ('' if used).
+
+        The reason starts with its kind: 'clock:', 'order:', 'nan:' or 'stamp:'.
+        """
+        if not math.isfinite(t):
+            return [], "stamp: not finite"
+        if now is not None and abs(t - now) > self.limits.max_clock_offset_s:
+            self.rejected["clock"] += 1
+            return [], (f"clock: pose stamped {t - now:+.3f} s from the node's clock "
+                        f"(limit {self.limits.max_clock_offset_s} s)")
+        if self._t and t <= self._t[-1]:
+            self.rejected["order"] += 1
+            self._points.append((self._t[-1], "out-of-order stamp"))
+            return [], f"order: out-of-order stamp ({t - self._t[-1]:+.4f} s after the previous pose)"
+        try:
+            u, v, yaw = planar_pose(position, quaternion, self.up)
+        except ValueError as exc:
+            self.rejected["nan"] += 1
+            self._points.append((t, "NaN pose"))
+            return [], f"nan: {exc}"
+        if self._t:
+            pu, pv, pyaw = self._p[-1]
+            dyaw = math.remainder(yaw - pyaw, 2 * math.pi)
+            yaw = pyaw + dyaw
+            dist = math.hypot(u - pu, v - pv)
+            near = t - self._t[-1] <= self.limits.max_gap_s  # across a gap the gap itself is the finding
+            if near and (dist > self.limits.max_jump_m or abs(dyaw) > self.limits.max_jump_rad):
+                self._jumps.append((self._t[-1], t, f"jump of {dist:.3f} m, {dyaw:+.2f} rad"))
+        self._t.append(t)
+        self._p.append((u, v, yaw))
+        out = self._complete()
+        self._trim()
+        return out, ""
+
+    def tick(self, now: float) -> list[CycleReport]:
+        """Report cycles that ended more than settle_s before `now` even if no later pose came."""
+        return self._complete(now=now)
+
+    # -- internals --------------------------------------------------------------------------------------------
+    def _complete(self, now: float | None = None, force: bool = False) -> list[CycleReport]:
+        run = self.run
+        if run is None:
+            return []
+        out = []
+        latest = self._t[-1] if self._t else -math.inf
+        while not run.done:
+            k = run.next_cycle
+            end = run.edges[k + 1] if run.stop_t is None else min(run.edges[k + 1], run.stop_t)
+            ready = latest >= end or force or (now is not None and now >= end + self.limits.settle_s)
+            if not ready:
+                break
+            out.append(self._report(run, k, end))
+            run.next_cycle += 1
+        run.reports += out
+        if run.done:
+            self.run = None
+        return out
+
+    def _pose_at(self, t_arr: np.ndarray, t: float) -> tuple[float, float, float] | None:
+        """Interpolated pose at t, or the nearest pose within max_gap_s when t is not bracketed."""
+        n = len(t_arr)
+        i = bisect.bisect_left(self._t, t)
+        if i < n and t_arr[i] == t:
+            return self._p[i]
+        if 0 < i < n:
+            w = (t - t_arr[i - 1]) / (t_arr[i] - t_arr[i - 1])
+            a, b = np.asarray(self._p[i - 1]), np.asarray(self._p[i])
+            return tuple(a + w * (b - a))
+        j = i - 1 if i == n else i
+        if 0 <= j < n and abs(t_arr[j] - t) <= self.limits.max_gap_s:
+            return self._p[j]
+        return None
+
+    def _report(self, run: _Run, k: int, end: float) -> CycleReport:
+        a, b = float(run.edges[k]), float(run.edges[k + 1])
+        reasons = []
+        if end < b:
+            reasons.append(f"run ended {end - a:.2f} s into the cycle" + (f" ({run.stop_reason})"
+                                                                          if run.stop_reason else ""))
+        t_arr = np.asarray(self._t)
+        n = len(t_arr)
+        lo = bisect.bisect_right(self._t, a) - 1  # last pose at or before a
+        hi = bisect.bisect_left(self._t, end)  # first pose at or after end
+        used = t_arr[max(lo, 0):min(hi, n - 1) + 1]  # the poses this cycle rests on
+        pa, pb = self._pose_at(t_arr, a), self._pose_at(t_arr, end)
+        if not ((used >= a) & (used <= end)).any():
+            reasons.append("no motion-capture poses in the cycle")
         else:
-            self.unwrapped_yaw = yaw
-        self.last = (t, u, v, yaw)
-        if self.start_time is None or t < self.start_time:
-            return []
-        pose = (u, v, self.unwrapped_yaw)
-        if self.start_pose is None:
-            self.start_pose = self._cycle_start = pose
-            return []
-        done = []
-        k = len(self.cycles)
-        while t >= self.start_time + (k + 1) * self.cycle_time:
-            done.append(self._report(self._cycle_start, pose, k))
-            self._cycle_start = pose
-            k += 1
-        self.cycles.extend(done)
-        return done
+            cand = [(float(g), float(t0)) for g, t0 in zip(np.diff(used), used[:-1], strict=True)]
+            if lo < 0:
+                cand.append((float(used[0] - a), a))
+            if hi >= n:
+                cand.append((float(end - used[-1]), float(used[-1])))
+            g, t0 = max(cand) if cand else (0.0, a)
+            if g > self.limits.max_gap_s:
+                reasons.append(f"motion-capture gap of {g:.3f} s at {t0 - a:+.2f} s")
+            jumps = [j for j in self._jumps if j[0] >= used[0] and j[1] <= used[-1]]
+            if jumps:
+                reasons.append(jumps[0][2] + (f" (and {len(jumps) - 1} more)" if len(jumps) > 1 else ""))
+        for kind in ("NaN pose", "out-of-order stamp"):
+            n = sum(1 for t, r in self._points if r == kind and a <= t < end)
+            if n:
+                reasons.append(f"{n} {kind}{'s' if n > 1 else ''}")
+        if pa is None or pb is None:
+            d = NAN3
+            if not reasons:
+                reasons.append("no pose at the cycle's start or end")
+        else:
+            c, s = math.cos(pa[2]), math.sin(pa[2])
+            du, dv = pb[0] - pa[0], pb[1] - pa[1]
+            bl = run.body_length
+            d = ((c * du + s * dv) / bl, (-s * du + c * dv) / bl, pb[2] - pa[2])
+        return CycleReport(run.gait_id, k, a, end, *map(float, d), predicted=run.predicted[k],
+                           valid=not reasons, reason="; ".join(reasons))
 
-    def _project(self, a, b) -> tuple[float, float, float]:
-        """Displacement from pose a to pose b on the start pose's forward/lateral axes."""
-        th = self.start_pose[2]
-        du, dv = b[0] - a[0], b[1] - a[1]
-        c, s = math.cos(th), math.sin(th)
-        return (c * du + s * dv) / self.body_length, (-s * du + c * dv) / self.body_length, b[2] - a[2]
+    def _trim(self) -> None:
+        """Forget poses and events no pending cycle needs (amortised: trims in chunks)."""
+        if len(self._t) < 512:
+            return
+        horizon = self._t[-1] - self.keep_s
+        if self.run is not None:
+            horizon = min(horizon, float(self.run.edges[self.run.next_cycle]) - self.keep_s)
+        i = bisect.bisect_left(self._t, horizon)
+        if i > 256:
+            del self._t[:i], self._p[:i]
+            self._jumps = [j for j in self._jumps if j[1] >= horizon]
+            self._points = [p for p in self._points if p[0] >= horizon]
 
-    def _report(self, a, b, k) -> dict:
-        dx, dy, dth = self._project(a, b)
-        tx, ty, tth = self._project(self.start_pose, b)
-        return {"cycle": k + 1, "dx_bl": dx, "dy_bl": dy, "dtheta_rad": dth,
-                "total": {"dx_bl": tx, "dy_bl": ty, "dtheta_rad": tth},
-                "mean_per_cycle": {"dx_bl": tx / (k + 1), "dy_bl": ty / (k + 1), "dtheta_rad": tth / (k + 1)}}
+
+def mean_valid(reports: list[CycleReport]) -> dict[str, float]:
+    """Mean displacement per cycle over the valid reports (NaN if none), and their count."""
+    ok = [r for r in reports if r.valid]
+    if not ok:
+        return {"dx_bl": math.nan, "dy_bl": math.nan, "dtheta_rad": math.nan, "cycles": 0}
+    a = np.array([(r.dx_bl, r.dy_bl, r.dtheta_rad) for r in ok])
+    m = a.mean(0)
+    return {"dx_bl": float(m[0]), "dy_bl": float(m[1]), "dtheta_rad": float(m[2]), "cycles": len(ok)}

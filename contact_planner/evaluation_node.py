@@ -1,78 +1,186 @@
-"""evaluation_node: motion-capture poses in, displacement per gait cycle out.
+"""evaluation_node: motion-capture poses in, one CycleDisplacement per executed gait cycle out.
 
-Subscribes to `pose_topic` (geometry_msgs/PoseStamped) with a best-effort
-subscription, which matches both best-effort (vrpn_mocap) and reliable
-(natnet_ros2) publishers (a BEST_AVAILABLE subscription created before the
-publisher appears settles on reliable and then misses best-effort data) and to
-`joint_trajectory` (a new trajectory starts a run); publishes one JSON
-report per completed cycle on `gait_evaluation` (std_msgs/String) and logs it.
-Parameters: robot (hexapod: its body length), pose_topic
-(/vrpn_mocap/hexapod/pose), up_axis (z | y), cycle_time_s (0: the
-trajectory's duration divided by cycles_per_trajectory), cycles_per_trajectory (1).
+Subscribes to
+- `pose_topic` (geometry_msgs/PoseStamped, best-effort: matches best-effort vrpn_mocap and reliable
+  natnet_ros2 publishers),
+- `planned_gait` (contact_planner_interfaces/GaitPlan, transient local): each gait's cycle times and
+  per-cycle prediction, by gait_id,
+- `execution_status` (contact_planner_interfaces/ExecutionStatus): a run starts when the driver reports
+  STARTED (cycles cut from its start_stamp and the matching plan's cycle_start_s; without a plan the
+  trajectory's duration_s split into `cycles_per_trajectory` cycles, predictions NaN) and ends at
+  FINISHED, ABORTED or STOPPED;
+
+and publishes every cycle that began on `gait_evaluation` (contact_planner_interfaces/CycleDisplacement),
+invalid ones with their reason (gap, NaN, jump, out-of-order stamps, no poses, run ended). Poses stamped
+further than `max_clock_offset_s` from the node's clock are rejected with a throttled warning.
+All callbacks are in one mutually exclusive group (the evaluator is not shared between threads).
 """
 
 from __future__ import annotations
 
-import json
+import math
+import time
+from collections import OrderedDict
 
 import rclpy
+from builtin_interfaces.msg import Time
 from geometry_msgs.msg import PoseStamped
+from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
-from rclpy.qos import QoSProfile, QoSReliabilityPolicy
-from std_msgs.msg import String
-from trajectory_msgs.msg import JointTrajectory
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
-from .evaluation import CycleEvaluator, planar_pose
+from contact_planner_interfaces.msg import CycleDisplacement, ExecutionStatus, GaitPlan
+
+from .evaluation import CycleReport, EvaluationLimits, RunEvaluator, mean_valid
 from .robot import load_robot
+
+PLANS_KEPT = 16
+END_STATES = {ExecutionStatus.FINISHED: "finished", ExecutionStatus.ABORTED: "aborted",
+              ExecutionStatus.STOPPED: "stopped"}
+
+PARAMETERS = {
+    "robot": ("hexapod", "robot name or YAML: body length when a gait has no GaitPlan"),
+    "pose_topic": ("/vrpn_mocap/hexapod/pose", "geometry_msgs/PoseStamped of the robot's rigid body"),
+    "up_axis": ("z", "world vertical axis of the motion capture: z (ROS) or y (OptiTrack Motive)"),
+    "max_gap_s": (0.1, "a cycle with a longer interval without poses is invalid (s)"),
+    "max_jump_m": (0.05, "a cycle with a larger position change between consecutive poses is invalid (m)"),
+    "max_jump_rad": (0.5, "a cycle with a larger heading change between consecutive poses is invalid (rad)"),
+    "max_clock_offset_s": (1.0, "poses stamped further from the node's clock are rejected (s)"),
+    "settle_s": (0.5, "after a cycle's end, wait this long for a later pose before reporting it (s)"),
+    "cycles_per_trajectory": (1, "without a GaitPlan: the trajectory's duration is split into this many cycles"),
+}
+
+
+def to_time(t: float) -> Time:
+    sec = math.floor(t)
+    return Time(sec=int(sec), nanosec=min(int(round((t - sec) * 1e9)), 999_999_999))
+
+
+def to_s(stamp) -> float:
+    return stamp.sec + stamp.nanosec * 1e-9
+
+
+def cycle_message(r: CycleReport) -> CycleDisplacement:
+    m = CycleDisplacement(gait_id=r.gait_id, cycle_index=r.index, start_stamp=to_time(r.start),
+                          end_stamp=to_time(r.end), dx_bl=r.dx_bl, dy_bl=r.dy_bl, dtheta_rad=r.dtheta_rad,
+                          predicted_dx_bl=r.predicted[0], predicted_dy_bl=r.predicted[1],
+                          predicted_dtheta_rad=r.predicted[2], valid=r.valid, reason=r.reason)
+    m.header.stamp = to_time(r.end)
+    return m
+
+
+def plan_prediction(c: CycleDisplacement) -> tuple[float, float, float]:
+    """The prediction a GaitPlan entry carries (its predicted_* fields)."""
+    return float(c.predicted_dx_bl), float(c.predicted_dy_bl), float(c.predicted_dtheta_rad)
 
 
 class EvaluationNode(Node):
     def __init__(self):
         super().__init__("evaluation_node")
-        for k, v in {"robot": "hexapod", "pose_topic": "/vrpn_mocap/hexapod/pose", "up_axis": "z",
-                     "cycle_time_s": 0.0, "cycles_per_trajectory": 1}.items():
-            self.declare_parameter(k, v)
+        for k, (v, doc) in PARAMETERS.items():
+            self.declare_parameter(k, v, ParameterDescriptor(description=doc, read_only=True))
         g = lambda k: self.get_parameter(k).value  # noqa: E731
-        self.up = g("up_axis")
-        planar_pose((0, 0, 0), (0, 0, 0, 1), self.up)  # validates the parameter
-        self.eval = CycleEvaluator(load_robot(g("robot")).body_length)
-        qos = QoSProfile(depth=50, reliability=QoSReliabilityPolicy.BEST_EFFORT)
-        self.create_subscription(PoseStamped, g("pose_topic"), self.on_pose, qos)
-        self.create_subscription(JointTrajectory, "joint_trajectory", self.on_trajectory, 10)
-        self.pub = self.create_publisher(String, "gait_evaluation", 10)
+        self.limits = EvaluationLimits(max_gap_s=g("max_gap_s"), max_jump_m=g("max_jump_m"),
+                                       max_jump_rad=g("max_jump_rad"), max_clock_offset_s=g("max_clock_offset_s"),
+                                       settle_s=g("settle_s"))
+        self.cycles_per_trajectory = int(g("cycles_per_trajectory"))
+        if self.cycles_per_trajectory < 1:
+            raise ValueError(f"cycles_per_trajectory must be >= 1, got {self.cycles_per_trajectory}")
+        self.eval = RunEvaluator(load_robot(g("robot")).body_length, up=g("up_axis"), limits=self.limits)
+        self.plans: OrderedDict[str, GaitPlan] = OrderedDict()
+        self.run_reports: list[CycleReport] = []
+        self._warned: dict[str, tuple[float, int]] = {}
+        sensor = QoSProfile(depth=50, reliability=ReliabilityPolicy.BEST_EFFORT)
+        latched = QoSProfile(depth=PLANS_KEPT, reliability=ReliabilityPolicy.RELIABLE,
+                             durability=DurabilityPolicy.TRANSIENT_LOCAL)
+        self.create_subscription(PoseStamped, g("pose_topic"), self.on_pose, sensor)
+        self.create_subscription(GaitPlan, "planned_gait", self.on_plan, latched)
+        self.create_subscription(ExecutionStatus, "execution_status", self.on_status, 50)
+        self.pub = self.create_publisher(CycleDisplacement, "gait_evaluation", 50)
+        self.create_timer(0.1, self.on_timer)
 
-    def _stamp(self, header) -> float:
-        t = header.stamp.sec + header.stamp.nanosec * 1e-9
-        return t if t > 0 else self.get_clock().now().nanoseconds * 1e-9
+    def now_s(self) -> float:
+        return self.get_clock().now().nanoseconds * 1e-9
 
-    def on_trajectory(self, msg: JointTrajectory) -> None:
-        if not msg.points:
-            return
-        end = msg.points[-1].time_from_start
-        duration = end.sec + end.nanosec * 1e-9
-        cycle = self.get_parameter("cycle_time_s").value or duration / max(
-            1, int(self.get_parameter("cycles_per_trajectory").value))
+    def on_plan(self, msg: GaitPlan) -> None:
+        self.plans[msg.gait_id] = msg
+        self.plans.move_to_end(msg.gait_id)
+        while len(self.plans) > PLANS_KEPT:
+            self.plans.popitem(last=False)
+
+    def on_status(self, msg: ExecutionStatus) -> None:
+        if msg.state == ExecutionStatus.STARTED:
+            self.start_run(msg)
+        elif msg.state in END_STATES:
+            t = to_s(msg.header.stamp) or self.now_s()
+            why = END_STATES[msg.state] + (f": {msg.message}" if msg.message else "")
+            self.publish(self.eval.stop_run(msg.trajectory_id, None if msg.state == ExecutionStatus.FINISHED
+                                            else t, why))
+
+    def start_run(self, msg: ExecutionStatus) -> None:
+        start = to_s(msg.start_stamp)
+        plan = self.plans.get(msg.trajectory_id)
         try:
-            self.eval.start(self.get_clock().now().nanoseconds * 1e-9, cycle)
+            if plan is not None and len(plan.cycle_start_s) >= 2:
+                pred = [plan_prediction(c) for c in plan.predicted] if plan.predicted else None
+                out = self.eval.start_run(msg.trajectory_id, start, list(plan.cycle_start_s), pred,
+                                          body_length=plan.body_length_m or None)
+                src = "its GaitPlan"
+            else:
+                n = self.cycles_per_trajectory
+                edges = [msg.duration_s * k / n for k in range(n + 1)]
+                out = self.eval.start_run(msg.trajectory_id, start, edges)
+                src = f"no GaitPlan for it: its duration in {n} cycle(s), no prediction"
         except ValueError as exc:
-            self.get_logger().error(f"cannot evaluate this trajectory: {exc}")
+            self.get_logger().error(f"cannot evaluate trajectory {msg.trajectory_id}: {exc}")
             return
-        self.get_logger().info(f"run started: cycles of {cycle:.2f} s")
+        self.publish(out)
+        run = self.eval.run
+        self.run_reports = []
+        self.get_logger().info(f"run {msg.trajectory_id} started at {start:.3f}: {len(run.edges) - 1} cycles "
+                               f"({src})")
 
     def on_pose(self, msg: PoseStamped) -> None:
         p, o = msg.pose.position, msg.pose.orientation
-        try:
-            u, v, yaw = planar_pose((p.x, p.y, p.z), (o.x, o.y, o.z, o.w), self.up)
-        except ValueError as exc:
-            self.get_logger().warn(f"pose ignored: {exc}", throttle_duration_sec=5.0)
-            return
-        for report in self.eval.add(self._stamp(msg.header), u, v, yaw):
-            self.pub.publish(String(data=json.dumps(report)))
-            self.get_logger().info(
-                f"cycle {report['cycle']}: dx {report['dx_bl']:+.3f} BL, dy {report['dy_bl']:+.3f} BL, "
-                f"dtheta {report['dtheta_rad']:+.3f} rad (mean so far dx {report['mean_per_cycle']['dx_bl']:+.3f},"
-                f" dy {report['mean_per_cycle']['dy_bl']:+.3f} BL/cyc)")
+        out, why = self.eval.add_pose(to_s(msg.header.stamp), (p.x, p.y, p.z), (o.x, o.y, o.z, o.w),
+                                      now=self.now_s())
+        if why:
+            self.warn_throttled(why)
+        self.publish(out)
+
+    def warn_throttled(self, why: str, period_s: float = 5.0) -> None:
+        """At most one warning per kind of rejection every period_s, with the count since the last one."""
+        kind = why.split(":", 1)[0]
+        now = time.monotonic()
+        last, count = self._warned.get(kind, (-math.inf, 0))
+        if now - last >= period_s:
+            more = f" ({count} more since the last warning)" if count else ""
+            self.get_logger().warn(f"pose ignored: {why.split(': ', 1)[-1]}{more}")
+            self._warned[kind] = (now, 0)
+        else:
+            self._warned[kind] = (last, count + 1)
+
+    def on_timer(self) -> None:
+        self.publish(self.eval.tick(self.now_s()))
+
+    def publish(self, reports: list[CycleReport]) -> None:
+        for r in reports:
+            self.pub.publish(cycle_message(r))
+            self.run_reports.append(r)
+            p = r.predicted
+            text = (f"cycle {r.index} of {r.gait_id}: dx {r.dx_bl:+.3f} BL, dy {r.dy_bl:+.3f} BL, "
+                    f"dtheta {r.dtheta_rad:+.3f} rad (predicted {p[0]:+.3f}, {p[1]:+.3f}, {p[2]:+.3f})")
+            if r.valid:
+                self.get_logger().info(text)
+            else:
+                self.get_logger().warn(f"{text} INVALID: {r.reason}")
+        if reports and self.eval.run is None:
+            m = mean_valid(self.run_reports)
+            self.get_logger().info(f"run {reports[-1].gait_id} done: mean over {m['cycles']} valid of "
+                                   f"{len(self.run_reports)} cycles: dx {m['dx_bl']:+.3f} BL, "
+                                   f"dy {m['dy_bl']:+.3f} BL, dtheta {m['dtheta_rad']:+.3f} rad")
+            self.run_reports = []
 
 
 def main(args=None) -> None:

@@ -1,6 +1,5 @@
-"""Evaluation of mocap poses: planar projection (z-up and y-up), cycles in the start frame, the node."""
+"""Evaluation of mocap poses: planar projection (z-up and y-up), runs cut into cycles, flagged cycles, the node."""
 
-import json
 import math
 import os
 import subprocess
@@ -11,7 +10,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from contact_planner.evaluation import CycleEvaluator, planar_pose
+from contact_planner.evaluation import (
+    EvaluationLimits,
+    RunEvaluator,
+    mean_valid,
+    planar_pose,
+    spatial_pose,
+)
+from contact_planner.simulate import se2_steps
 
 
 def _quat_about(axis, angle):
@@ -22,8 +28,8 @@ def _quat_about(axis, angle):
 def test_planar_pose_for_both_up_axes():
     u, v, yaw = planar_pose((1.0, 2.0, 0.3), _quat_about((0, 0, 1), 0.4), "z")
     assert (u, v) == (1.0, 2.0) and yaw == pytest.approx(0.4)
-    # y-up (Motive): the ground plane is (z, x); a yaw about +y turns the body's x axis toward -z... here
-    # forward is x, so the planar coordinates are (z, x) and yaw is measured from +z toward +x
+    # y-up (Motive): the ground plane is (z, x); with the identity orientation the body's x axis is world x,
+    # which is the plane's left axis, so the heading is +pi/2
     u, v, yaw = planar_pose((1.0, 0.3, 2.0), _quat_about((0, 1, 0), 0.0), "y")
     assert (u, v) == (2.0, 1.0) and yaw == pytest.approx(math.pi / 2)
     with pytest.raises(ValueError):
@@ -32,88 +38,279 @@ def test_planar_pose_for_both_up_axes():
         planar_pose((0, 0, 0), (0, 0, 0, 1), "x")
 
 
-def test_cycles_projected_on_the_start_pose_axes():
-    ev = CycleEvaluator(body_length=0.3)
-    ev.start(0.0, cycle_time=1.0)
-    heading = 0.5  # the robot starts turned by 0.5 rad in the world
-    reports = []
-    for k in range(0, 301):
-        t = k / 100
-        # moves 0.1 m per cycle along its start heading and 0.03 m to its left, no rotation
-        fwd, left = 0.1 * t, 0.03 * t
-        u = fwd * math.cos(heading) - left * math.sin(heading)
-        v = fwd * math.sin(heading) + left * math.cos(heading)
-        reports += ev.add(t, u, v, heading)
-    assert [r["cycle"] for r in reports] == [1, 2, 3]
-    for r in reports:
-        assert r["dx_bl"] == pytest.approx(0.1 / 0.3, abs=1e-9) and r["dy_bl"] == pytest.approx(0.1, abs=1e-9)
-    assert reports[-1]["total"]["dx_bl"] == pytest.approx(1.0, abs=1e-9)
+@pytest.mark.parametrize("up", ["z", "y"])
+def test_spatial_pose_inverts_planar_pose(up):
+    rng = np.random.default_rng(3)
+    for u, v, yaw in rng.uniform(-3, 3, (20, 3)):
+        pos, q = spatial_pose(u, v, yaw, up, height=0.07)
+        assert pos[{"z": 2, "y": 1}[up]] == 0.07 and np.linalg.norm(q) == pytest.approx(1.0)
+        back = planar_pose(pos, q, up)
+        assert back[:2] == pytest.approx((u, v)) and math.remainder(back[2] - yaw, 2 * math.pi) == pytest.approx(0)
 
 
-def test_yaw_unwrapping_across_pi():
-    ev = CycleEvaluator(body_length=1.0)
-    ev.start(0.0, 1.0)
+# A synthetic run: constant body twist XI (m/s, rad/s), 1 s cycles, 120 Hz poses starting before the run.
+XI = np.array([0.03, 0.012, 0.05])
+BL = 0.3
+T0 = 100.0  # driver start stamp
+HEADING0 = 0.7
+TRUTH = se2_steps(XI[None], np.array([1.0]))[0]  # per cycle, cycle-start body frame
+
+
+def _truth_pose(t):
+    """World (u, v, yaw) at time t (s), the run starting at T0 at the origin with heading HEADING0."""
+    d = se2_steps(XI[None], np.array([t - T0]))[0]
+    c, s = math.cos(HEADING0), math.sin(HEADING0)
+    return 1.0 + c * d[0] - s * d[1], -2.0 + s * d[0] + c * d[1], HEADING0 + d[2]
+
+
+def _feed(ev, stamps, alter=None, up="z"):
+    """Feed poses at stamps (alter(k, t, pos, quat) -> (t, pos, quat) or None to drop); returns reports."""
     out = []
-    for k in range(0, 201):
-        t = k / 100
-        out += ev.add(t, 0.0, 0.0, math.remainder(3.0 + 0.5 * t, 2 * math.pi))
-    assert out[0]["dtheta_rad"] == pytest.approx(0.5, abs=1e-9) and out[1]["total"]["dtheta_rad"] == pytest.approx(1.0)
+    for k, t in enumerate(stamps):
+        pos, q = spatial_pose(*_truth_pose(t), up, height=0.05)
+        item = (t, pos, q) if alter is None else alter(k, t, pos, q)
+        if item is not None:
+            out += ev.add_pose(*item)[0]
+    return out
 
 
+def _stamps(t_from, t_to, rate=120.0):
+    return t_from + np.arange(int((t_to - t_from) * rate)) / rate
+
+
+def test_clean_run_reports_every_cycle_in_the_cycle_start_frame_and_nothing_after_the_end():
+    ev = RunEvaluator(BL)
+    reports = _feed(ev, _stamps(T0 - 1.0, T0 + 0.05))  # poses before the start stamp, then the driver says STARTED
+    pred = [(0.1, 0.04, 0.05)] * 5
+    reports += ev.start_run("g1", T0, np.arange(6.0), pred)
+    reports += _feed(ev, _stamps(T0 + 0.05, T0 + 9.0))  # the mocap keeps streaming after the run's end
+    reports += ev.stop_run("g1")  # FINISHED
+    reports += ev.tick(T0 + 20)
+    assert [r.index for r in reports] == [0, 1, 2, 3, 4]
+    for r in reports:
+        assert r.valid and r.reason == ""
+        assert (r.dx_bl, r.dy_bl, r.dtheta_rad) == pytest.approx((TRUTH[0] / BL, TRUTH[1] / BL, TRUTH[2]), abs=1e-6)
+        assert r.predicted == pred[r.index] and r.end - r.start == pytest.approx(1.0)
+    assert mean_valid(reports)["dx_bl"] == pytest.approx(TRUTH[0] / BL, abs=1e-6)
+
+
+@pytest.mark.parametrize("up", ["z", "y"])
+def test_dropout_nan_jump_and_out_of_order_flag_exactly_their_cycles(up):
+    limits = EvaluationLimits(max_gap_s=0.1, max_jump_m=0.05)
+    ev = RunEvaluator(BL, up=up, limits=limits)
+    ev.start_run("g", T0, np.arange(10.0))  # 9 cycles
+    stamps = _stamps(T0 - 0.5, T0 + 9.5)
+    nan_k, jump_k, late_k = np.searchsorted(stamps, T0 + np.array([3.5, 5.5, 6.5]))
+    # one NaN pose in cycle 3, one 10 m outlier in cycle 5, one pose stamped before its predecessor in cycle 6
+
+    def alter(k, t, pos, q):
+        rel = t - T0
+        if 1.3 <= rel < 1.6:  # a 0.3 s dropout in cycle 1
+            return None
+        if k == nan_k:
+            return t, (math.nan, pos[1], pos[2]), q
+        if k == jump_k:
+            return t, (pos[0] + 10.0, pos[1], pos[2] + 10.0), q
+        if k == late_k:
+            return t - 0.02, pos, q
+        return t, pos, q
+
+    reports = _feed(ev, stamps, alter, up)
+    assert [r.index for r in reports] == list(range(9))
+    flagged = {r.index: r.reason for r in reports if not r.valid}
+    assert sorted(flagged) == [1, 3, 5, 6], flagged
+    assert "gap of 0.30" in flagged[1] and "NaN" in flagged[3] and "jump" in flagged[5]
+    assert "out-of-order" in flagged[6]
+    for r in reports:
+        if r.valid:
+            assert (r.dx_bl, r.dy_bl, r.dtheta_rad) == pytest.approx(
+                (TRUTH[0] / BL, TRUTH[1] / BL, TRUTH[2]), abs=1e-6)
+    assert mean_valid(reports)["cycles"] == 5
+
+
+def test_outlier_at_a_cycle_boundary_flags_both_cycles_it_touches():
+    ev = RunEvaluator(BL)
+    ev.start_run("g", T0, np.arange(5.0))
+    stamps = _stamps(T0 - 0.5, T0 + 4.5)
+    k_out = int(np.argmin(np.abs(stamps - (T0 + 2.0))))  # the pose at the boundary between cycles 1 and 2
+    reports = _feed(ev, stamps, lambda k, t, p, q: (t, (p[0] + 10, p[1], p[2]), q) if k == k_out else (t, p, q))
+    assert [r.valid for r in reports] == [True, False, False, True]
+    assert all(abs(r.dx_bl) < 1 for r in reports[:1] + reports[3:])
+
+
+def test_silent_mocap_still_reports_each_cycle_invalid():
+    ev = RunEvaluator(BL)
+    _feed(ev, _stamps(T0 - 0.5, T0 + 1.5))  # the mocap falls silent in cycle 1
+    ev.start_run("g", T0, np.arange(5.0))
+    reports = []
+    for now in np.arange(T0, T0 + 6.0, 0.1):
+        reports += ev.tick(now)
+    assert [r.index for r in reports] == [0, 1, 2, 3]
+    assert reports[0].valid and not any(r.valid for r in reports[1:])
+    assert "gap" in reports[1].reason
+    assert all("no motion-capture poses" in r.reason and math.isnan(r.dx_bl) for r in reports[2:])
+
+
+def test_stop_mid_run_reports_the_partial_cycle_invalid_and_no_later_ones():
+    ev = RunEvaluator(BL)
+    ev.start_run("g", T0, np.arange(6.0))
+    reports = _feed(ev, _stamps(T0 - 0.5, T0 + 2.5))
+    reports += ev.stop_run("other", T0 + 2.5, "not this run")  # another trajectory's status: ignored
+    reports += ev.stop_run("g", T0 + 2.5, "stopped")
+    reports += _feed(ev, _stamps(T0 + 2.5, T0 + 8.0))
+    reports += ev.tick(T0 + 20)
+    assert [(r.index, r.valid) for r in reports] == [(0, True), (1, True), (2, False)]
+    assert "run ended 0.50 s into the cycle (stopped)" in reports[2].reason
+    assert reports[2].dx_bl == pytest.approx(se2_steps(XI[None], np.array([0.5]))[0][0] / BL, abs=1e-6)
+    assert ev.run is None
+
+
+def test_far_stamps_are_rejected_and_work_per_pose_is_bounded():
+    ev = RunEvaluator(BL, limits=EvaluationLimits(max_clock_offset_s=1.0))
+    ev.start_run("g", T0, np.arange(6.0))
+    pos, q = spatial_pose(*_truth_pose(T0), "z")
+    reports, why = ev.add_pose(T0 + 1e6, pos, q, now=T0)
+    assert reports == [] and "from the node's clock" in why
+    reports, why = ev.add_pose(T0 - 100, pos, q, now=T0)  # a mocap clock 100 s behind
+    assert reports == [] and why and ev.rejected["clock"] == 2
+    # without a clock the far pose is used, and it completes at most the run's 5 cycles, all invalid
+    reports, why = ev.add_pose(T0 + 1e6, pos, q)
+    assert why == "" and len(reports) == 5 and not any(r.valid for r in reports)
+    assert ev.add_pose(T0 + 2e6, pos, q)[0] == []  # no run: no reports
+
+
+def test_a_new_run_ends_the_previous_one():
+    ev = RunEvaluator(BL)
+    ev.start_run("a", T0, np.arange(4.0))
+    reports = _feed(ev, _stamps(T0 - 0.5, T0 + 1.5))
+    reports += ev.start_run("b", T0 + 1.5, [0.0, 1.0])
+    assert [(r.gait_id, r.index, r.valid) for r in reports] == [("a", 0, True), ("a", 1, False)]
+    assert "replaced by b" in reports[1].reason
+    with pytest.raises(ValueError):
+        ev.start_run("c", T0, [0.0, 0.0])
+    with pytest.raises(ValueError):
+        ev.start_run("c", T0, [0.0, 1.0, 2.0], predicted=[(0, 0, 0)])
+
+
+# -- the node, as installed, over the real rclpy ---------------------------------------------------------------
 ROOT = Path(__file__).resolve().parent.parent
 EXE = ROOT / "install" / "contact_planner" / "lib" / "contact_planner" / "evaluation_node"
 
 
-def test_evaluation_node_reports_cycles_from_best_effort_mocap():
+def _private_domain() -> int:
+    """A ROS domain for this test process (never the shell's), pid-based to keep parallel sessions apart."""
+    shell = os.environ.get("ROS_DOMAIN_ID", "")
+    d = 150 + os.getpid() % 60
+    return d + 1 if str(d) == shell else d
+
+
+def test_evaluation_node_flags_exactly_the_bad_cycles_of_a_run():
     import rclpy
-    from builtin_interfaces.msg import Duration
     from geometry_msgs.msg import PoseStamped
     from rclpy.executors import SingleThreadedExecutor
-    from rclpy.qos import qos_profile_sensor_data
-    from std_msgs.msg import String
-    from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 
-    log = open(ROOT / "log" / "test_evaluation_node.log", "w")
-    proc = subprocess.Popen([str(EXE), "--ros-args", "-p", "pose_topic:=/mocap/pose", "-p", "cycle_time_s:=0.5"],
-                            stdout=log, stderr=subprocess.STDOUT, env=dict(os.environ))
-    rclpy.init()
-    node = rclpy.create_node("mocap_sim")
+    from contact_planner.evaluation_node import to_time
+    from contact_planner_interfaces.msg import CycleDisplacement, ExecutionStatus, GaitPlan
+
+    domain = _private_domain()
+    env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
+    log_path = ROOT / "log" / "test_evaluation_node.log"
+    log_path.parent.mkdir(exist_ok=True)
+    log = open(log_path, "w")
+    proc = subprocess.Popen([str(EXE), "--ros-args", "-p", "pose_topic:=/mocap/pose", "-p", "max_gap_s:=0.2",
+                             "-p", "max_clock_offset_s:=5.0"], stdout=log, stderr=subprocess.STDOUT, env=env)
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx, domain_id=domain)
+    node = rclpy.create_node("mocap_sim", context=ctx)
     reports = []
-    node.create_subscription(String, "gait_evaluation", lambda m: reports.append(json.loads(m.data)), 10)
+    node.create_subscription(CycleDisplacement, "gait_evaluation", reports.append, 50)
     pose_pub = node.create_publisher(PoseStamped, "/mocap/pose", qos_profile_sensor_data)  # best effort
-    traj_pub = node.create_publisher(JointTrajectory, "joint_trajectory", 10)
-    ex = SingleThreadedExecutor()
+    plan_pub = node.create_publisher(GaitPlan, "planned_gait", QoSProfile(
+        depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL))
+    status_pub = node.create_publisher(ExecutionStatus, "execution_status", 10)
+    ex = SingleThreadedExecutor(context=ctx)
     ex.add_node(node)
     th = threading.Thread(target=ex.spin, daemon=True)
     th.start()
     try:
-        deadline = time.monotonic() + 20
-        while (pose_pub.get_subscription_count() == 0 or traj_pub.get_subscription_count() == 0) \
-                and time.monotonic() < deadline:
+        deadline = time.monotonic() + 30
+        while min(p.get_subscription_count() for p in (pose_pub, plan_pub, status_pub)) == 0:
+            assert time.monotonic() < deadline and proc.poll() is None, log_path.read_text()
             time.sleep(0.1)
-        traj = JointTrajectory(joint_names=["body_joint_1"],
-                               points=[JointTrajectoryPoint(positions=[0.0], time_from_start=Duration(sec=2))])
-        traj_pub.publish(traj)
-        time.sleep(0.3)
-        t0 = time.monotonic()
-        while time.monotonic() - t0 < 2.0:  # 0.3 m/s forward along world x, 100 Hz
+        gid = "1234.000000001"
+        cycle, n_cycles, speed, bl = 0.5, 6, 0.3, 0.3  # 0.15 m = 0.5 BL per cycle along the start heading
+        pred = [CycleDisplacement(predicted_dx_bl=0.4 + 0.01 * k, predicted_dy_bl=-0.1, predicted_dtheta_rad=0.02)
+                for k in range(n_cycles)]
+        plan_pub.publish(GaitPlan(gait_id=gid, robot="hexapod", body_length_m=bl, predicted=pred,
+                                  cycle_start_s=[cycle * k for k in range(n_cycles + 1)]))
+        time.sleep(0.5)
+        t_clock = node.get_clock().now().nanoseconds * 1e-9 + 0.2
+        t_wall = time.monotonic() + 0.2
+        start = t_clock + 0.5  # the run starts 0.5 s into the stream
+        dt = 0.01
+        special = {round((start + cycle * (k + 0.5)) / dt): kind for k, kind in
+                   ((2, "nan"), (3, "jump"), (4, "late"))}
+        status = ExecutionStatus(trajectory_id=gid, start_stamp=to_time(start), duration_s=cycle * n_cycles)
+        sent_start = sent_end = False
+        for k in range(int(4.5 / dt)):  # stamps on a fixed schedule; published when the wall clock gets there
+            stamp = t_clock + k * dt
+            while time.monotonic() < t_wall + k * dt:
+                time.sleep(0.002)
+            if not sent_start and stamp >= start:
+                status.state, status.header.stamp = ExecutionStatus.STARTED, to_time(stamp)
+                status_pub.publish(status)
+                sent_start = True
+            if not sent_end and stamp >= start + cycle * n_cycles:
+                status.state, status.header.stamp = ExecutionStatus.FINISHED, to_time(stamp)
+                status_pub.publish(status)
+                sent_end = True
+            if start + cycle * 1.3 <= stamp < start + cycle * 1.3 + 0.3:  # a 0.3 s dropout in cycle 1
+                continue
             msg = PoseStamped()
             msg.header.frame_id = "world"
-            msg.pose.position.x = 0.3 * (time.monotonic() - t0)
+            msg.header.stamp = to_time(stamp)
+            msg.pose.position.x = speed * max(0.0, stamp - start)
             msg.pose.orientation.w = 1.0
+            kind = special.get(round(stamp / dt))
+            if kind == "nan":
+                msg.pose.position.y = math.nan
+            elif kind == "jump":
+                msg.pose.position.x += 10.0
+            elif kind == "late":
+                msg.header.stamp = to_time(stamp - 0.015)
             pose_pub.publish(msg)
-            time.sleep(0.01)
-        deadline = time.monotonic() + 5
-        while len(reports) < 3 and time.monotonic() < deadline:
+            if k == 300:  # one pose 10^6 s ahead: rejected, no reports
+                far = PoseStamped()
+                far.header.stamp = to_time(stamp + 1e6)
+                far.pose.orientation.w = 1.0
+                pose_pub.publish(far)
+        deadline = time.monotonic() + 10
+        while len(reports) < n_cycles and time.monotonic() < deadline:
             time.sleep(0.05)
-        assert len(reports) >= 3, (ROOT / "log" / "test_evaluation_node.log").read_text()
-        for r in reports[1:3]:  # the first cycle began 0.3 s before the poses did
-            # 0.5 s cycles at 0.3 m/s = 0.15 m = 0.5 BL (body 0.3 m); allow for message timing
-            assert r["dx_bl"] == pytest.approx(0.5, abs=0.1) and abs(r["dy_bl"]) < 1e-6
+        time.sleep(1.0)  # nothing more may come
+        text = log_path.read_text()
+        assert [r.cycle_index for r in reports] == list(range(n_cycles)), text
+        flagged = {r.cycle_index: r.reason for r in reports if not r.valid}
+        assert sorted(flagged) == [1, 2, 3, 4], flagged
+        assert "gap" in flagged[1] and "NaN" in flagged[2] and "jump" in flagged[3]
+        assert "out-of-order" in flagged[4]
+        for r in reports:
+            assert r.gait_id == gid and r.predicted_dx_bl == pytest.approx(0.4 + 0.01 * r.cycle_index)
+            assert r.end_stamp.sec + r.end_stamp.nanosec * 1e-9 == pytest.approx(start + cycle * (r.cycle_index + 1))
+            if r.valid:
+                assert r.dx_bl == pytest.approx(speed * cycle / bl, abs=1e-6) and abs(r.dy_bl) < 1e-9
+        assert "from the node's clock" in text
+        assert proc.poll() is None
     finally:
         proc.terminate()
-        proc.wait(10)
+        try:
+            proc.wait(10)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
         ex.shutdown()
+        th.join(5)
         node.destroy_node()
-        rclpy.try_shutdown()
+        rclpy.try_shutdown(context=ctx)
         log.close()
