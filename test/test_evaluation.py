@@ -1,11 +1,7 @@
 """Evaluation of mocap poses: planar projection (z-up and y-up), runs cut into cycles, flagged cycles, the node."""
 
 import math
-import os
-import subprocess
-import threading
 import time
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -192,125 +188,89 @@ def test_a_new_run_ends_the_previous_one():
         ev.start_run("c", T0, [0.0, 1.0, 2.0], predicted=[(0, 0, 0)])
 
 
-# -- the node, as installed, over the real rclpy ---------------------------------------------------------------
-ROOT = Path(__file__).resolve().parent.parent
-EXE = ROOT / "install" / "contact_planner" / "lib" / "contact_planner" / "evaluation_node"
+# -- the node, as installed, over the real rclpy (private ROS domain from conftest) ------------------------------
 
 
-def _private_domain() -> int:
-    """A ROS domain for this test process (never the shell's), pid-based to keep parallel sessions apart."""
-    shell = os.environ.get("ROS_DOMAIN_ID", "")
-    d = 150 + os.getpid() % 60
-    return d + 1 if str(d) == shell else d
-
-
-def test_evaluation_node_flags_exactly_the_bad_cycles_of_a_run():
-    import rclpy
+def test_evaluation_node_flags_exactly_the_bad_cycles_of_a_run(ros_function, start_node):
     from geometry_msgs.msg import PoseStamped
-    from rclpy.executors import SingleThreadedExecutor
-    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
+    from rclpy.qos import qos_profile_sensor_data
 
     from contact_planner.evaluation_node import to_time
+    from contact_planner.executor_node import gait_plan_qos
     from contact_planner_interfaces.msg import CycleDisplacement, ExecutionStatus, GaitPlan
 
-    domain = _private_domain()
-    env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
-    log_path = ROOT / "log" / "test_evaluation_node.log"
-    log_path.parent.mkdir(exist_ok=True)
-    log = open(log_path, "w")
-    proc = subprocess.Popen([str(EXE), "--ros-args", "-p", "pose_topic:=/mocap/pose", "-p", "max_gap_s:=0.2",
-                             "-p", "max_clock_offset_s:=5.0"], stdout=log, stderr=subprocess.STDOUT, env=env)
-    ctx = rclpy.Context()
-    rclpy.init(context=ctx, domain_id=domain)
-    node = rclpy.create_node("mocap_sim", context=ctx)
+    ros = ros_function
+    node = ros.node
     reports = []
     node.create_subscription(CycleDisplacement, "gait_evaluation", reports.append, 50)
     pose_pub = node.create_publisher(PoseStamped, "/mocap/pose", qos_profile_sensor_data)  # best effort
-    plan_pub = node.create_publisher(GaitPlan, "planned_gait", QoSProfile(
-        depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL))
+    plan_pub = node.create_publisher(GaitPlan, "planned_gait", gait_plan_qos())
     status_pub = node.create_publisher(ExecutionStatus, "execution_status", 10)
-    ex = SingleThreadedExecutor(context=ctx)
-    ex.add_node(node)
-    th = threading.Thread(target=ex.spin, daemon=True)
-    th.start()
-    try:
-        deadline = time.monotonic() + 30
-        while min(p.get_subscription_count() for p in (pose_pub, plan_pub, status_pub)) == 0:
-            assert time.monotonic() < deadline and proc.poll() is None, log_path.read_text()
-            time.sleep(0.1)
-        gid = "1234.000000001"
-        cycle, n_cycles, speed, bl = 0.5, 6, 0.3, 0.3  # 0.15 m = 0.5 BL per cycle along the start heading
-        pred = [CycleDisplacement(predicted_dx_bl=0.4 + 0.01 * k, predicted_dy_bl=-0.1, predicted_dtheta_rad=0.02)
-                for k in range(n_cycles)]
-        plan_pub.publish(GaitPlan(gait_id=gid, robot="hexapod", body_length_m=bl, predicted=pred,
-                                  cycle_start_s=[cycle * k for k in range(n_cycles + 1)]))
-        time.sleep(0.5)
-        t_clock = node.get_clock().now().nanoseconds * 1e-9 + 0.2
-        t_wall = time.monotonic() + 0.2
-        start = t_clock + 0.5  # the run starts 0.5 s into the stream
-        dt = 0.01
-        special = {round((start + cycle * (k + 0.5)) / dt): kind for k, kind in
-                   ((2, "nan"), (3, "jump"), (4, "late"))}
-        status = ExecutionStatus(trajectory_id=gid, start_stamp=to_time(start), duration_s=cycle * n_cycles)
-        sent_start = sent_end = False
-        for k in range(int(4.5 / dt)):  # stamps on a fixed schedule; published when the wall clock gets there
-            stamp = t_clock + k * dt
-            while time.monotonic() < t_wall + k * dt:
-                time.sleep(0.002)
-            if not sent_start and stamp >= start:
-                status.state, status.header.stamp = ExecutionStatus.STARTED, to_time(stamp)
-                status_pub.publish(status)
-                sent_start = True
-            if not sent_end and stamp >= start + cycle * n_cycles:
-                status.state, status.header.stamp = ExecutionStatus.FINISHED, to_time(stamp)
-                status_pub.publish(status)
-                sent_end = True
-            if start + cycle * 1.3 <= stamp < start + cycle * 1.3 + 0.3:  # a 0.3 s dropout in cycle 1
-                continue
-            msg = PoseStamped()
-            msg.header.frame_id = "world"
-            msg.header.stamp = to_time(stamp)
-            msg.pose.position.x = speed * max(0.0, stamp - start)
-            msg.pose.orientation.w = 1.0
-            kind = special.get(round(stamp / dt))
-            if kind == "nan":
-                msg.pose.position.y = math.nan
-            elif kind == "jump":
-                msg.pose.position.x += 10.0
-            elif kind == "late":
-                msg.header.stamp = to_time(stamp - 0.015)
-            pose_pub.publish(msg)
-            if k == 300:  # one pose 10^6 s ahead: rejected, no reports
-                far = PoseStamped()
-                far.header.stamp = to_time(stamp + 1e6)
-                far.pose.orientation.w = 1.0
-                pose_pub.publish(far)
-        deadline = time.monotonic() + 10
-        while len(reports) < n_cycles and time.monotonic() < deadline:
-            time.sleep(0.05)
-        time.sleep(1.0)  # nothing more may come
-        text = log_path.read_text()
-        assert [r.cycle_index for r in reports] == list(range(n_cycles)), text
-        flagged = {r.cycle_index: r.reason for r in reports if not r.valid}
-        assert sorted(flagged) == [1, 2, 3, 4], flagged
-        assert "gap" in flagged[1] and "NaN" in flagged[2] and "jump" in flagged[3]
-        assert "out-of-order" in flagged[4]
-        for r in reports:
-            assert r.gait_id == gid and r.predicted_dx_bl == pytest.approx(0.4 + 0.01 * r.cycle_index)
-            assert r.end_stamp.sec + r.end_stamp.nanosec * 1e-9 == pytest.approx(start + cycle * (r.cycle_index + 1))
-            if r.valid:
-                assert r.dx_bl == pytest.approx(speed * cycle / bl, abs=1e-6) and abs(r.dy_bl) < 1e-9
-        assert "from the node's clock" in text
-        assert proc.poll() is None
-    finally:
-        proc.terminate()
-        try:
-            proc.wait(10)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait()
-        ex.shutdown()
-        th.join(5)
-        node.destroy_node()
-        rclpy.try_shutdown(context=ctx)
-        log.close()
+    proc = start_node("evaluation_node", {"pose_topic": "/mocap/pose", "max_gap_s": 0.2, "max_clock_offset_s": 5.0},
+                      client=ros, topic="gait_evaluation")
+    ros.wait_until(lambda: min(p.get_subscription_count() for p in (pose_pub, plan_pub, status_pub)) > 0, 30,
+                   "the evaluation node's subscriptions")
+    gid = "1234.000000001"
+    cycle, n_cycles, speed, bl = 0.5, 6, 0.3, 0.3  # 0.15 m = 0.5 BL per cycle along the start heading
+    pred = [CycleDisplacement(predicted_dx_bl=0.4 + 0.01 * k, predicted_dy_bl=-0.1, predicted_dtheta_rad=0.02)
+            for k in range(n_cycles)]
+    plan_pub.publish(GaitPlan(gait_id=gid, robot="hexapod", body_length_m=bl, predicted=pred,
+                              cycle_start_s=[cycle * k for k in range(n_cycles + 1)]))
+    time.sleep(0.5)
+    t_clock = node.get_clock().now().nanoseconds * 1e-9 + 0.2
+    t_wall = time.monotonic() + 0.2
+    start = t_clock + 0.5  # the run starts 0.5 s into the stream
+    dt = 0.01
+    special = {round((start + cycle * (k + 0.5)) / dt): kind for k, kind in
+               ((2, "nan"), (3, "jump"), (4, "late"))}
+    status = ExecutionStatus(trajectory_id=gid, start_stamp=to_time(start), duration_s=cycle * n_cycles)
+    sent_start = sent_end = False
+    for k in range(int(4.5 / dt)):  # stamps on a fixed schedule; published when the wall clock gets there
+        stamp = t_clock + k * dt
+        while time.monotonic() < t_wall + k * dt:
+            time.sleep(0.002)
+        if not sent_start and stamp >= start:
+            status.state, status.header.stamp = ExecutionStatus.STARTED, to_time(stamp)
+            status_pub.publish(status)
+            sent_start = True
+        if not sent_end and stamp >= start + cycle * n_cycles:
+            status.state, status.header.stamp = ExecutionStatus.FINISHED, to_time(stamp)
+            status_pub.publish(status)
+            sent_end = True
+        if start + cycle * 1.3 <= stamp < start + cycle * 1.3 + 0.3:  # a 0.3 s dropout in cycle 1
+            continue
+        msg = PoseStamped()
+        msg.header.frame_id = "world"
+        msg.header.stamp = to_time(stamp)
+        msg.pose.position.x = speed * max(0.0, stamp - start)
+        msg.pose.orientation.w = 1.0
+        kind = special.get(round(stamp / dt))
+        if kind == "nan":
+            msg.pose.position.y = math.nan
+        elif kind == "jump":
+            msg.pose.position.x += 10.0
+        elif kind == "late":
+            msg.header.stamp = to_time(stamp - 0.015)
+        pose_pub.publish(msg)
+        if k == 300:  # one pose 10^6 s ahead: rejected, no reports
+            far = PoseStamped()
+            far.header.stamp = to_time(stamp + 1e6)
+            far.pose.orientation.w = 1.0
+            pose_pub.publish(far)
+    deadline = time.monotonic() + 10
+    while len(reports) < n_cycles and time.monotonic() < deadline:
+        time.sleep(0.05)
+    time.sleep(1.0)  # nothing more may come
+    text = proc.log(100000)
+    assert [r.cycle_index for r in reports] == list(range(n_cycles)), text
+    flagged = {r.cycle_index: r.reason for r in reports if not r.valid}
+    assert sorted(flagged) == [1, 2, 3, 4], flagged
+    assert "gap" in flagged[1] and "NaN" in flagged[2] and "jump" in flagged[3]
+    assert "out-of-order" in flagged[4]
+    for r in reports:
+        assert r.gait_id == gid and r.predicted_dx_bl == pytest.approx(0.4 + 0.01 * r.cycle_index)
+        assert r.end_stamp.sec + r.end_stamp.nanosec * 1e-9 == pytest.approx(start + cycle * (r.cycle_index + 1))
+        if r.valid:
+            assert r.dx_bl == pytest.approx(speed * cycle / bl, abs=1e-6) and abs(r.dy_bl) < 1e-9
+    assert "from the node's clock" in text
+    assert proc.alive()
