@@ -19,6 +19,7 @@ import numpy as np
 
 from . import rft
 from .gait import Gait
+from .loads import load_shares
 from .robot import RobotModel, foot_kinematics
 
 
@@ -63,13 +64,19 @@ def compose_track(steps: np.ndarray, start: np.ndarray | None = None) -> np.ndar
     return np.stack([x, y, theta], -1)
 
 
-def body_velocity_batch(robot: RobotModel, r: np.ndarray, rdot: np.ndarray, stance: np.ndarray) -> np.ndarray:
-    """Quasi-static body velocity (n, 3) for shapes, shape velocities and stance sets (n, legs)."""
+def body_velocity_batch(robot: RobotModel, r: np.ndarray, rdot: np.ndarray, stance: np.ndarray,
+                        loads: str = "equal") -> np.ndarray:
+    """Quasi-static body velocity (n, 3) for shapes, shape velocities and stance sets (n, legs).
+
+    loads: "equal" (the paper's equal normal load over the stance feet) or
+    "static" (force and moment balance of the weight, loads.static_loads).
+    """
     kin = foot_kinematics(robot, r)
     standing = stance.sum(-1) >= 2  # fewer feet: the body rests on the ground, no motion
     xi = np.zeros((len(r), 3))
     if standing.any():
-        fp = rft.foot_problem(_take(kin, standing), rdot[standing], rft.equal_load(stance[standing]),
+        fp = rft.foot_problem(_take(kin, standing), rdot[standing],
+                              load_shares(robot, kin.pos[standing], stance[standing], loads),
                               robot.friction)
         xi[standing] = rft.solve_body_velocity(fp, robot.friction.model)
     return xi

@@ -1,0 +1,83 @@
+"""True-model DP speed and value, side by side with the fast planner (hexapod, default circle).
+
+    python benchmarks/bench_true_dp.py [--samples 48] [--steps 8] [--kmax 6] [--bound 0.05] [--radius-deg R]
+
+Prints: the segment table's build time (all patterns x segments on the full
+simulator core), the DP time for the whole front K = 0..Kmax with the start
+pattern in the state ("exact") and carried as a label ("label"), the ratio,
+and per K the true-model values (BL per cycle, simulated rotation) of both,
+next to the fast planner's constrained optimum simulated on the same table.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import time
+
+import numpy as np
+
+from contact_planner import segments
+from contact_planner.gains import ShapePath, direction_weights
+from contact_planner.planner import Planner
+from contact_planner.solvers import se2_dp
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--samples", type=int, default=48)
+    ap.add_argument("--steps", type=int, default=8, help="steps per segment of the table")
+    ap.add_argument("--kmax", type=int, default=6)
+    ap.add_argument("--bound", type=float, default=0.05, help="|rotation| per cycle (rad)")
+    ap.add_argument("--radius-deg", type=float, default=None)
+    ap.add_argument("--directions", default="lateral,forward")
+    ap.add_argument("--skip-exact", action="store_true", help="only the label closure (quick)")
+    args = ap.parse_args()
+    planner = Planner("hexapod")
+    robot = planner.robot
+    radius = robot.gait_radius if args.radius_deg is None else math.radians(args.radius_deg)
+    path = ShapePath(radius, args.samples)
+    t0 = time.perf_counter()
+    table = segments.segment_table(robot, path, steps=args.steps)
+    t_table = time.perf_counter() - t0
+    bl = robot.body_length
+    print(f"hexapod: {len(robot.patterns)} patterns, M = {args.samples}, radius {math.degrees(radius):.0f} deg, "
+          f"{args.steps} steps per segment; segment table in {t_table:.2f} s")
+    for direction in args.directions.split(","):
+        c = direction_weights(direction)
+        t0 = time.perf_counter()
+        lab_front = se2_dp.solve_front(table, c, args.kmax, bound=args.bound, closure="label")
+        t_label = time.perf_counter() - t0
+        if args.skip_exact:
+            ex_front, t_exact = None, float("nan")
+        else:
+            t0 = time.perf_counter()
+            ex_front = se2_dp.solve_front(table, c, args.kmax, bound=args.bound, closure="exact")
+            t_exact = time.perf_counter() - t0
+        print(f"\n{direction}: DP front K = 0..{args.kmax}, |rotation| <= {args.bound} rad: "
+              f"exact closure {t_exact:.2f} s, label closure {t_label:.2f} s, ratio {t_exact / t_label:.1f}x")
+        print(" K  fast(pred -> true)        true DP exact (BL, rad)   true DP label (BL, rad)  label bound")
+        for k in range(2, args.kmax + 1):
+            try:
+                fast = planner.plan(direction, k, samples=args.samples, max_rotation=args.bound).gait
+                idx = fast_labels(robot, fast)
+                end = segments.compose_labels(table, idx)
+                fast_txt = f"{fast.objective / bl:6.3f} -> {end[:2] @ c[:2] / bl:6.3f} ({end[2]:+.3f})"
+            except ValueError as exc:
+                fast_txt = f"({exc})"[:24]
+            le = lab_front[k]
+            ee = ex_front[k] if ex_front else None
+            ex_txt = f"{ee.value / bl:6.3f} ({ee.end[2]:+.3f})" if ee and ee.labels is not None else "  -"
+            lab_txt = f"{le.value / bl:6.3f} ({le.end[2]:+.3f})" if le.labels is not None else "  -"
+            bound_txt = f"{le.info.get('closure_free_bound', np.nan) / bl:6.3f}" if le.labels is not None else ""
+            print(f"{k:2d}  {fast_txt:24s}  {ex_txt:24s}  {lab_txt:24s} {bound_txt}")
+
+
+def fast_labels(robot, gait) -> np.ndarray:
+    from contact_planner.gait import robot_labels
+
+    return robot_labels(robot, gait)
+
+
+if __name__ == "__main__":
+    main()

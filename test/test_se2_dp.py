@@ -1,0 +1,141 @@
+"""True-model DP: brute force on small instances (heading in the state), agreement with the simulator."""
+
+import itertools
+
+import numpy as np
+import pytest
+
+from contact_planner import segments
+from contact_planner.gains import ShapePath
+from contact_planner.gait import make_gait
+from contact_planner.robot import load_robot
+from contact_planner.simulate import simulate_gait
+from contact_planner.solvers import se2_dp
+from contact_planner.solvers.base import switches_of
+
+
+def brute(t, c, kmax, bound=None, allowed=None):
+    n, m, _ = t.shape
+    best = {k: -np.inf for k in range(kmax + 1)}
+    for lab in itertools.product(range(n), repeat=m):
+        lab = np.array(lab)
+        if allowed is not None and not allowed[lab, np.arange(m)].all():
+            continue
+        k = len(switches_of(lab))
+        if k > kmax:
+            continue
+        end = segments.compose_labels(t, lab)
+        if bound is not None and abs(end[2]) > bound:
+            continue
+        v = float(end[:2] @ c)
+        for kk in range(k, kmax + 1):
+            best[kk] = max(best[kk], v)
+    best[1] = best[0]
+    return best
+
+
+def random_table(rng, n, m, grid=None):
+    t = rng.normal(size=(n, m, 3)) * np.array([0.02, 0.02, 0.15])
+    if grid is not None:
+        t[..., 2] = np.round(t[..., 2] / grid) * grid  # headings on the bin grid: bins are exact
+    return t
+
+
+@pytest.mark.parametrize("seed", range(6))
+@pytest.mark.parametrize("bound", [None, 0.12])
+def test_dp_equals_brute_force_when_headings_sit_on_the_bins(seed, bound):
+    rng = np.random.default_rng(seed)
+    n, m, kmax = 3, 7, 3
+    t = random_table(rng, n, m, grid=0.01)
+    c = np.array([np.cos(0.3 * seed), np.sin(0.3 * seed)])
+    ref = brute(t, c, kmax, bound)
+    front = se2_dp.solve_front(t, c, kmax, bound=bound, bin_width=0.01)
+    for e in front:
+        assert e.value == pytest.approx(ref[e.switches], abs=1e-12), (e.switches, e.value, ref)
+        if e.labels is not None:  # the value is the returned labels' own composed displacement
+            assert len(switches_of(e.labels)) <= e.switches
+            end = segments.compose_labels(t, e.labels)
+            assert float(end[:2] @ c) == pytest.approx(e.value, abs=1e-12)
+            assert bound is None or abs(end[2]) <= bound + 1e-12
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_heading_state_matters_and_fine_bins_find_the_optimum(seed):
+    """Continuous headings: with fine bins the DP reaches the brute-force optimum; the value ignoring
+    the heading (sum of segment displacements) would pick differently."""
+    rng = np.random.default_rng(100 + seed)
+    n, m, kmax = 3, 6, 3
+    t = random_table(rng, n, m)
+    t[..., 2] *= 4  # strong rotation coupling
+    c = np.array([0.0, 1.0])
+    ref = brute(t, c, kmax, bound=0.3)
+    front = se2_dp.solve_front(t, c, kmax, bound=0.3, bin_width=1e-4)
+    for e in front:
+        assert e.value == pytest.approx(ref[e.switches], abs=1e-9)
+
+
+def test_closure_label_mode_is_feasible_and_bounded():
+    rng = np.random.default_rng(7)
+    t = random_table(rng, 4, 7, grid=0.01)
+    c = np.array([1.0, 0.0])
+    ref = brute(t, c, 3, 0.12)
+    for e in se2_dp.solve_front(t, c, 3, bound=0.12, bin_width=0.01, closure="label"):
+        assert e.value <= ref[e.switches] + 1e-12
+        if e.labels is not None:
+            assert len(switches_of(e.labels)) <= e.switches
+            assert e.info["closure_free_bound"] >= ref[e.switches] - 1e-12
+
+
+def test_stability_mask_is_honoured():
+    rng = np.random.default_rng(3)
+    t = random_table(rng, 3, 6, grid=0.01)
+    allowed = rng.random((3, 6)) > 0.3
+    allowed[0] = True  # one pattern always allowed
+    c = np.array([0.0, 1.0])
+    ref = brute(t, c, 3, None, allowed)
+    for e in se2_dp.solve_front(t, c, 3, bin_width=0.01, allowed=allowed):
+        assert e.value == pytest.approx(ref[e.switches], abs=1e-12)
+        if e.labels is not None:
+            assert allowed[e.labels, np.arange(6)].all()
+
+
+def test_bad_input_is_refused():
+    t = np.zeros((2, 5, 3))
+    with pytest.raises(ValueError, match="direction"):
+        se2_dp.solve_front(t, np.zeros(2), 2)
+    with pytest.raises(ValueError, match="segment table"):
+        se2_dp.solve_front(np.zeros((2, 5)), np.ones(2), 2)
+    with pytest.raises(ValueError, match="rotation bound"):
+        se2_dp.solve_front(t, np.ones(2), 2, bound=-1.0)
+    with pytest.raises(ValueError, match="switches"):
+        se2_dp.solve_front(t, np.ones(2), 9)
+
+
+def test_sampled_path_is_the_circle_it_samples():
+    circle = ShapePath(1.0, 12)
+    sp = segments.SampledPath(circle.shapes())
+    tau = np.linspace(0, 2 * np.pi, 37)
+    assert np.abs(sp.shapes(tau) - circle.shapes(tau)).max() < 1e-12
+    assert np.abs(sp.velocity(tau) - circle.velocity(tau)).max() < 1e-12
+
+
+@pytest.fixture(scope="module")
+def hexapod_table():
+    robot = load_robot("hexapod")
+    path = ShapePath(robot.gait_radius, 24)
+    return robot, path, segments.segment_table(robot, path, steps=4)
+
+
+@pytest.mark.parametrize("direction", [(0.0, 1.0), (1.0, 0.0)])
+def test_dp_value_equals_the_simulated_cycle(hexapod_table, direction):
+    robot, path, table = hexapod_table
+    c = np.array(direction)
+    e = se2_dp.solve_front(table, c, 4, bound=0.05, closure="label")[4]
+    n = len(robot.patterns)
+    g = make_gait(robot, "lateral", "true", path.radius, np.zeros((n, path.samples, 3)), e.labels, e.value,
+                  "se2_dp", 0.0)
+    sim = simulate_gait(robot, g, cycles=1, steps_per_segment=4).info["cycle_single"]
+    got = np.array([sim["dx_bl"], sim["dy_bl"]]) @ c
+    assert got == pytest.approx(e.value / robot.body_length, abs=1e-9)
+    assert abs(sim["dtheta_rad"]) <= 0.05 + 1e-9
+    assert e.value / robot.body_length > 0.1  # it does travel
