@@ -28,6 +28,7 @@ setup(
             "driver_node = hexapod_driver.driver_node:main",
             "planner_node = contact_planner.planner_node:main",
             "evaluation_node = contact_planner.evaluation_node:main",
+            "sim_robot_node = contact_planner.sim_robot_node:main",
             "executor_node = contact_planner.executor_node:main",
         ],
     },

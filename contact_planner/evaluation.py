@@ -30,6 +30,14 @@ UP_AXES = ("z", "y")
 NAN3 = (math.nan, math.nan, math.nan)
 
 
+def parse_up_axis(value) -> str:
+    """'z' or 'y' from a parameter value; True is 'y' (a ROS command line reads `up_axis:=y` as YAML true)."""
+    v = "y" if value is True else str(value).strip().lower()
+    if v not in UP_AXES:
+        raise ValueError(f"up axis must be one of {UP_AXES}, got {value!r}")
+    return v
+
+
 def planar_pose(position, quaternion, up: str = "z") -> tuple[float, float, float]:
     """(u, v, yaw) in the ground plane from a 3-D pose; yaw of the body's x axis about `up`."""
     if up not in UP_AXES:

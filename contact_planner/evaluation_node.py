@@ -32,7 +32,7 @@ from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
 from contact_planner_interfaces.msg import CycleDisplacement, ExecutionStatus, GaitPlan
 
-from .evaluation import CycleReport, EvaluationLimits, RunEvaluator, mean_valid
+from .evaluation import CycleReport, EvaluationLimits, RunEvaluator, mean_valid, parse_up_axis
 from .robot import load_robot
 
 PLANS_KEPT = 16
@@ -79,7 +79,8 @@ class EvaluationNode(Node):
     def __init__(self):
         super().__init__("evaluation_node")
         for k, (v, doc) in PARAMETERS.items():
-            self.declare_parameter(k, v, ParameterDescriptor(description=doc, read_only=True))
+            self.declare_parameter(k, v, ParameterDescriptor(description=doc, read_only=True,
+                                                             dynamic_typing=k == "up_axis"))
         g = lambda k: self.get_parameter(k).value  # noqa: E731
         self.limits = EvaluationLimits(max_gap_s=g("max_gap_s"), max_jump_m=g("max_jump_m"),
                                        max_jump_rad=g("max_jump_rad"), max_clock_offset_s=g("max_clock_offset_s"),
@@ -87,7 +88,7 @@ class EvaluationNode(Node):
         self.cycles_per_trajectory = int(g("cycles_per_trajectory"))
         if self.cycles_per_trajectory < 1:
             raise ValueError(f"cycles_per_trajectory must be >= 1, got {self.cycles_per_trajectory}")
-        self.eval = RunEvaluator(load_robot(g("robot")).body_length, up=g("up_axis"), limits=self.limits)
+        self.eval = RunEvaluator(load_robot(g("robot")).body_length, up=parse_up_axis(g("up_axis")), limits=self.limits)
         self.plans: OrderedDict[str, GaitPlan] = OrderedDict()
         self.run_reports: list[CycleReport] = []
         self._warned: dict[str, tuple[float, int]] = {}

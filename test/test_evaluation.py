@@ -274,3 +274,12 @@ def test_evaluation_node_flags_exactly_the_bad_cycles_of_a_run(ros_function, sta
             assert r.dx_bl == pytest.approx(speed * cycle / bl, abs=1e-6) and abs(r.dy_bl) < 1e-9
     assert "from the node's clock" in text
     assert proc.alive()
+
+
+def test_up_axis_parameter_values():
+    from contact_planner.evaluation import parse_up_axis
+
+    assert parse_up_axis("z") == "z" and parse_up_axis("Y") == "y"
+    assert parse_up_axis(True) == "y"  # `-p up_axis:=y` arrives as YAML true
+    with pytest.raises(ValueError):
+        parse_up_axis(False)

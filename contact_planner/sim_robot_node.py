@@ -1,0 +1,166 @@
+"""sim_robot_node: a simulated robot on the quasi-static model, seen by a simulated motion capture.
+
+Subscribes to `joint_states` (sensor_msgs/JointState: the driver's present positions, so servo lag and
+feedback sampling are part of the run) and steps contact_planner.sim_robot.SimRobot on every message.
+Publishes
+- the rigid body's pose as a motion-capture driver would (geometry_msgs/PoseStamped, best-effort sensor
+  QoS, `frame_id`, default `/vrpn_mocap/<rigid_body>/pose`) at `rate_hz`, stamped at capture, delivered
+  after `latency_s`, with noise and seeded dropouts (contact_planner.sim_robot.MocapModel);
+- `~/markers` (visualization_msgs/MarkerArray, same frame and up axis): the segments, the feet (green in
+  stance, grey in swing) and the track of the geometric centre.
+The joint callback and the timers run in separate callback groups (stepping takes about 20 ms on the
+hexapod); the pose is shared under a lock.
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+
+import rclpy
+from geometry_msgs.msg import Point, PoseStamped
+from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
+from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
+from rclpy.node import Node
+from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
+from sensor_msgs.msg import JointState
+from std_msgs.msg import ColorRGBA
+from visualization_msgs.msg import Marker, MarkerArray
+
+from .evaluation import parse_up_axis
+from .robot import load_robot
+from .sim_robot import MocapModel, SimRobot, plane_to_world
+
+PARAMETERS = {
+    "robot": ("hexapod", "robot name or YAML path"),
+    "rigid_body": ("hexapod", "motion-capture rigid body name (pose topic /vrpn_mocap/<rigid_body>/pose)"),
+    "pose_topic": ("", "pose topic; empty: /vrpn_mocap/<rigid_body>/pose"),
+    "frame_id": ("world", "frame of the pose and the markers"),
+    "up_axis": ("z", "world vertical axis: z (ROS, vrpn_mocap) or y (OptiTrack Motive)"),
+    "rate_hz": (120.0, "motion-capture frame rate (Hz)"),
+    "height_m": (0.05, "height of the rigid body above the ground (m)"),
+    "noise_m": (0.0, "standard deviation of the position noise per frame (m)"),
+    "noise_rad": (0.0, "standard deviation of the heading noise per frame (rad)"),
+    "latency_s": (0.0, "delay between capture (the stamp) and publication (s)"),
+    "dropout_rate_hz": (0.0, "expected motion-capture dropouts per second"),
+    "dropout_s": (0.2, "length of each dropout (s)"),
+    "seed": (0, "seed of the noise and dropouts"),
+    "stance_tolerance_deg": (2.0, "a leg is in stance within this angle of its stance angle (deg)"),
+    "substeps": (4, "integration steps between two joint samples"),
+    "marker_rate_hz": (10.0, "rate of the MarkerArray (Hz); 0: none"),
+    "track_points": (2000, "points of the track kept for the markers"),
+}
+
+GREEN = ColorRGBA(r=0.1, g=0.8, b=0.2, a=1.0)
+GREY = ColorRGBA(r=0.6, g=0.6, b=0.6, a=1.0)
+
+
+class SimRobotNode(Node):
+    def __init__(self):
+        super().__init__("sim_robot_node")
+        for k, (v, doc) in PARAMETERS.items():
+            self.declare_parameter(k, v, ParameterDescriptor(description=doc, read_only=True,
+                                                             dynamic_typing=k == "up_axis"))
+        g = lambda k: self.get_parameter(k).value  # noqa: E731
+        robot = load_robot(g("robot"))
+        rate = float(g("rate_hz"))
+        if not (rate > 0 and math.isfinite(rate)):
+            raise ValueError(f"rate_hz must be positive, got {rate}")
+        self.sim = SimRobot(robot, math.radians(g("stance_tolerance_deg")), int(g("substeps")))
+        self.mocap = MocapModel(up=parse_up_axis(g("up_axis")), height_m=g("height_m"), noise_m=g("noise_m"),
+                                noise_rad=g("noise_rad"), latency_s=g("latency_s"),
+                                dropout_rate_hz=g("dropout_rate_hz"), dropout_s=g("dropout_s"), seed=int(g("seed")))
+        self.frame, self.up, self.height = g("frame_id"), parse_up_axis(g("up_axis")), float(g("height_m"))
+        self.track: list[tuple[float, float]] = []
+        self.track_points = max(2, int(g("track_points")))
+        self.lock = threading.Lock()
+        self._warned_unknown: set[str] = set()
+        topic = g("pose_topic") or f"/vrpn_mocap/{g('rigid_body')}/pose"
+        self.pub_pose = self.create_publisher(PoseStamped, topic, qos_profile_sensor_data)
+        self.pub_markers = self.create_publisher(MarkerArray, "~/markers", 5)
+        joints, timers = MutuallyExclusiveCallbackGroup(), MutuallyExclusiveCallbackGroup()
+        self.create_subscription(JointState, "joint_states", self.on_joints,
+                                 QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE),
+                                 callback_group=joints)
+        self.create_timer(1.0 / rate, self.on_frame, callback_group=timers)
+        if g("marker_rate_hz") > 0:
+            self.create_timer(1.0 / g("marker_rate_hz"), self.on_markers, callback_group=timers)
+        self.get_logger().info(f"simulated {robot.name} on {topic} at {rate:g} Hz, {self.up}-up, frame {self.frame}")
+
+    def on_joints(self, msg: JointState) -> None:
+        with self.lock:
+            try:
+                unknown = self.sim.update(list(msg.name), list(msg.position))
+            except ValueError as exc:
+                self.get_logger().warn(f"joint state ignored: {exc}", throttle_duration_sec=5.0)
+                return
+            x, y = float(self.sim.pose[0]), float(self.sim.pose[1])
+            if not self.track or (x, y) != self.track[-1]:
+                self.track.append((x, y))
+                del self.track[:-self.track_points]
+        new = set(unknown) - self._warned_unknown
+        if new:
+            self._warned_unknown |= new
+            self.get_logger().warn(f"joints not in the robot model ignored: {sorted(new)}")
+
+    def on_frame(self) -> None:
+        now = self.get_clock().now()
+        with self.lock:
+            pose = self.sim.pose.copy()
+        t = now.nanoseconds * 1e-9
+        self.mocap.capture(t, pose)
+        for stamp, pos, quat in self.mocap.due(t):
+            msg = PoseStamped()
+            msg.header.frame_id = self.frame
+            sec = math.floor(stamp)
+            msg.header.stamp.sec, msg.header.stamp.nanosec = int(sec), min(int((stamp - sec) * 1e9), 999_999_999)
+            p, o = msg.pose.position, msg.pose.orientation
+            p.x, p.y, p.z = (float(v) for v in pos)
+            o.x, o.y, o.z, o.w = (float(v) for v in quat)
+            self.pub_pose.publish(msg)
+
+    def _marker(self, ns: str, kind: int, pts, scale: float, color: ColorRGBA, stamp) -> Marker:
+        m = Marker(ns=ns, id=0, type=kind, action=Marker.ADD, color=color)
+        m.header.frame_id, m.header.stamp = self.frame, stamp
+        m.pose.orientation.w = 1.0
+        m.scale.x = m.scale.y = m.scale.z = scale
+        m.points = [Point(x=float(a), y=float(b), z=float(c)) for a, b, c in pts]
+        return m
+
+    def on_markers(self) -> None:
+        with self.lock:
+            segs, feet, stance = self.sim.segments(), self.sim.feet(), self.sim.stance.copy()
+            track = list(self.track)
+        stamp = self.get_clock().now().to_msg()
+        up, h = self.up, self.height
+        seg = self._marker("segments", Marker.LINE_LIST, plane_to_world(segs.reshape(-1, 2), up, h), 0.01,
+                           ColorRGBA(r=0.2, g=0.4, b=0.9, a=1.0), stamp)
+        foot = self._marker("feet", Marker.SPHERE_LIST, plane_to_world(feet, up, 0.0), 0.02, GREY, stamp)
+        foot.colors = [GREEN if s else GREY for s in stance]
+        arr = [seg, foot]
+        if len(track) >= 2:
+            arr.append(self._marker("track", Marker.LINE_STRIP, plane_to_world(track, up, 0.0), 0.004,
+                                    ColorRGBA(r=0.9, g=0.5, b=0.1, a=1.0), stamp))
+        self.pub_markers.publish(MarkerArray(markers=arr))
+
+
+def main(args=None) -> None:
+    rclpy.init(args=args)
+    node = None
+    executor = MultiThreadedExecutor(num_threads=2)
+    try:
+        node = SimRobotNode()
+        executor.add_node(node)
+        executor.spin()
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        executor.shutdown()
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+
+
+if __name__ == "__main__":
+    main()

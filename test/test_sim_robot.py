@@ -1,0 +1,140 @@
+"""Simulated robot: online stepping equals simulate_trajectory; motion-capture model; the node over rclpy."""
+
+import math
+import time
+
+import numpy as np
+import pytest
+
+from contact_planner.evaluation import planar_pose
+from contact_planner.planner import Planner
+from contact_planner.sim_robot import MocapModel, SimRobot, plane_to_world
+from contact_planner.simulate import simulate_trajectory
+from contact_planner.trajectory import gait_trajectory
+
+
+@pytest.fixture(scope="module")
+def lateral():
+    """The hexapod's lateral 6-switch gait as set-points (2 s of body motion) and their offline simulation."""
+    pl = Planner("hexapod", grid=11)
+    gait = pl.plan("lateral", 6).gait
+    tr = gait_trajectory(pl.robot, gait, cycle_period_s=2.0, switch_duration_s=0.3, dt=0.02)
+    ref = simulate_trajectory(pl.robot, tr.joint_names, tr.times, tr.positions)
+    return pl.robot, tr, ref
+
+
+def test_online_steps_reproduce_simulate_trajectory(lateral):
+    robot, tr, ref = lateral
+    sim = SimRobot(robot)  # default stance tolerance 2 deg: only the switches (body still) see a difference
+    track = []
+    for q in tr.positions:
+        assert sim.update(tr.joint_names, q) == []
+        track.append(sim.pose.copy())
+    assert np.abs(np.array(track) - ref["pose"][::4]).max() < 1e-9  # the same core, sample by sample
+    assert abs(ref["displacement"]["dy_bl"]) > 0.1  # the gait does move
+    # the feet are where the kinematics put them, in stance as the trajectory says at its end
+    assert sim.feet().shape == (6, 2) and sim.segments().shape == (3, 2, 2)
+    assert (sim.stance == tr.legs_down[-1]).all()
+
+
+def test_servo_resolution_changes_the_track_by_under_one_percent(lateral):
+    robot, tr, ref = lateral
+    tick = math.radians(300 / 1024)  # AX-12A position resolution
+    sim = SimRobot(robot)
+    for q in tr.positions:
+        sim.update(tr.joint_names, np.round(q / tick) * tick)
+    end = ref["pose"][-1]
+    assert np.hypot(*(sim.pose[:2] - end[:2])) < 0.01 * np.hypot(*end[:2])
+    assert abs(sim.pose[2] - end[2]) < 0.01 * abs(end[2])
+
+
+def test_partial_samples_wait_for_every_joint_and_unknown_names_are_returned(lateral):
+    robot, tr, _ = lateral
+    sim = SimRobot(robot)
+    assert sim.update(["body_joint_1", "nonsense"], [0.1, 1.0]) == ["nonsense"]
+    assert sim.samples == 0 and (sim.pose == 0).all()
+    sim.update(tr.joint_names, tr.positions[0])
+    assert sim.samples == 1
+    with pytest.raises(ValueError):
+        SimRobot(robot, stance_tol_rad=0.0)
+
+
+@pytest.mark.parametrize("up", ["z", "y"])
+def test_mocap_model_noise_latency_and_seeded_dropouts(up):
+    clean = MocapModel(up=up, latency_s=0.05)
+    for k in range(12):
+        clean.capture(k / 120, (0.1 * k, -0.2, 0.3))
+    got = clean.due(11.5 / 120)
+    assert len(got) == 6  # frames 0..5: older than the latency
+    for stamp, pos, quat in got:
+        k = round(stamp * 120)
+        assert planar_pose(pos, quat, up) == pytest.approx((0.1 * k, -0.2, 0.3))
+    runs = []
+    for _ in range(2):
+        m = MocapModel(up=up, noise_m=0.001, dropout_rate_hz=0.5, dropout_s=0.2, seed=7)
+        for k in range(120 * 60):
+            m.capture(k / 120, (0.0, 0.0, 0.0))
+        runs.append(m.due(math.inf))
+    assert [s for s, _, _ in runs[0]] == [s for s, _, _ in runs[1]]  # seeded
+    stamps = np.array([s for s, _, _ in runs[0]])
+    gaps = np.diff(stamps)[np.diff(stamps) > 0.1]
+    assert 10 <= len(gaps) <= 60 and np.all(gaps > 0.19)  # about 30 dropouts of 0.2 s in a minute
+    xy = np.array([planar_pose(p, q, up)[:2] for _, p, q in runs[0]])
+    assert np.std(xy) == pytest.approx(0.001, rel=0.1)
+    with pytest.raises(ValueError):
+        MocapModel(up="x")
+    assert plane_to_world([[1.0, 2.0]], up, 0.5).tolist() == ([[1.0, 2.0, 0.5]] if up == "z" else [[2.0, 0.5, 1.0]])
+
+
+# -- the node, as installed, over the real rclpy (private ROS domain from conftest) ------------------------------
+
+
+def test_sim_robot_node_track_matches_simulate_trajectory_in_both_up_axes(lateral, ros_function, start_node):
+    from geometry_msgs.msg import PoseStamped
+    from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
+    from sensor_msgs.msg import JointState
+    from visualization_msgs.msg import MarkerArray
+
+    robot, tr, ref = lateral
+    ros = ros_function
+    poses = {"z": [], "y": []}
+    markers = []
+    for up in poses:
+        ros.node.create_subscription(PoseStamped, f"/vrpn_mocap/sim_{up}/pose",
+                                     lambda m, up=up: poses[up].append(m), qos_profile_sensor_data)
+    ros.node.create_subscription(MarkerArray, "/sim_robot_z/markers", markers.append, 5)
+    pub = ros.node.create_publisher(JointState, "joint_states",
+                                    QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE))
+    procs = [start_node("sim_robot_node", {"rigid_body": f"sim_{up}", "up_axis": up, "height_m": 0.04},
+                        client=ros, topic=f"/vrpn_mocap/sim_{up}/pose", log_name=f"sim_robot_node_{up}",
+                        extra_args=("-r", f"__node:=sim_robot_{up}"))
+             for up in poses]
+    ros.wait_until(lambda: pub.get_subscription_count() >= 2, 30, "both nodes' joint_states subscriptions")
+    ros.wait_until(lambda: all(poses.values()), 10, "poses from both nodes")
+    for q in tr.positions:  # the set-points as joint states, in order (reliable, deep queues)
+        pub.publish(JointState(name=tr.joint_names, position=[float(v) for v in q]))
+        time.sleep(0.01)
+    end = ref["pose"][-1]
+    online = ref["pose"][::4]  # the poses the node can be at: one per joint sample
+    for up, got in poses.items():
+        def final(got=got, up=up):
+            p = got[-1].pose
+            u, v, th = planar_pose((p.position.x, p.position.y, p.position.z),
+                                   (p.orientation.x, p.orientation.y, p.orientation.z, p.orientation.w), up)
+            return np.hypot(u - end[0], v - end[1]) < 1e-9 and abs(th - end[2]) < 1e-9
+        ros.wait_until(final, 60, f"the {up}-up node's pose at the trajectory's end")
+        msgs = list(got)
+        assert len({m.header.frame_id for m in msgs}) == 1 and msgs[0].header.frame_id == "world"
+        assert {round(m.pose.position.z if up == "z" else m.pose.position.y, 9) for m in msgs} == {0.04}
+        track = np.array([planar_pose((m.pose.position.x, m.pose.position.y, m.pose.position.z),
+                                      (m.pose.orientation.x, m.pose.orientation.y, m.pose.orientation.z,
+                                       m.pose.orientation.w), up) for m in msgs])
+        # every published pose is one of the offline simulation's poses at a joint sample (to round-off)
+        dist = np.abs(track[:, None, :] - online[None, :, :]).max(-1).min(-1)
+        assert dist.max() < 1e-9
+        stamps = np.array([m.header.stamp.sec + m.header.stamp.nanosec * 1e-9 for m in msgs])
+        assert np.all(np.diff(stamps) > 0) and 40 < 1 / np.median(np.diff(stamps)) < 200  # 120 Hz nominal
+    ros.wait_until(lambda: markers and len(markers[-1].markers) == 3, 10, "markers with the track")
+    ns = {m.ns: m for m in markers[-1].markers}
+    assert len(ns["segments"].points) == 2 * robot.n_segments and len(ns["feet"].colors) == len(robot.legs)
+    assert all(p.alive() for p in procs)
