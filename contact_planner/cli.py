@@ -175,15 +175,24 @@ def _float(text: str) -> float:
 
 
 def cmd_emulate_bus(args: argparse.Namespace) -> int:
+    import os
     import signal
     import threading
 
     from hexapod_driver.emulator import EmulatedBus, parse_ids
 
     ids = parse_ids(args.ids)
+    link = Path(args.link).absolute() if args.link else None
+    if link is not None and (link.exists() or link.is_symlink()) and not link.is_symlink():
+        raise UsageError(f"--link {link}: exists and is not a symlink")
     emu = EmulatedBus(ids).start()
+    if link is not None:  # a fixed name for the pty (a stale link of an earlier run is replaced)
+        tmp = link.with_name(f".{link.name}.{os.getpid()}")
+        tmp.symlink_to(emu.device)
+        tmp.replace(link)
     print(emu.device, flush=True)
-    print(f"emulating AX-12A ids {ids} (Protocol 1.0) on {emu.device}; Ctrl-C to stop", file=sys.stderr)
+    print(f"emulating AX-12A ids {ids} (Protocol 1.0) on {emu.device}{f' (link {link})' if link else ''}; "
+          "Ctrl-C to stop", file=sys.stderr)
     stop = threading.Event()
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
     try:
@@ -191,6 +200,8 @@ def cmd_emulate_bus(args: argparse.Namespace) -> int:
     except KeyboardInterrupt:
         pass
     finally:
+        if link is not None and link.is_symlink() and os.readlink(link) == emu.device:
+            link.unlink()
         emu.stop()
     return 0
 
@@ -409,6 +420,7 @@ def build_parser() -> argparse.ArgumentParser:
     em = sub.add_parser("emulate-bus", help="an AX-12A chain on a pseudo-terminal; prints the device path")
     em.add_argument("--ids", default="1..8", help="servo ids, e.g. 1..8 or 1,2,5")
     em.add_argument("--duration", type=float, default=0.0, help="seconds to run (0: until Ctrl-C)")
+    em.add_argument("--link", help="also name the pty by this path (a symlink, removed at exit)")
     em.set_defaults(func=cmd_emulate_bus)
     return p
 

@@ -28,3 +28,26 @@ def test_emulate_bus_prints_a_device_the_sdk_can_talk_to():
         proc.terminate()
         proc.wait(10)
     assert proc.returncode == 0
+
+
+def test_emulate_bus_link_names_the_pty_and_is_removed_at_exit(tmp_path):
+    link = tmp_path / "ttyHEX"
+    link.symlink_to("/dev/null-stale")  # a stale link of an earlier run is replaced
+    proc = subprocess.Popen([sys.executable, "-m", "contact_planner.cli", "emulate-bus", "--ids", "1,2",
+                             "--link", str(link), "--duration", "30"], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+    try:
+        device = proc.stdout.readline().strip()
+        assert link.is_symlink() and str(link.resolve()) == device
+        bus = DynamixelBus(str(link), latency_timer_ms=4.0)
+        bus.open()
+        assert [bus.ping(i) for i in (1, 2)] == [12, 12]
+        bus.close()
+    finally:
+        proc.terminate()
+        proc.wait(10)
+    assert proc.returncode == 0 and not link.exists() and not link.is_symlink()
+    (tmp_path / "plain").write_text("")
+    bad = subprocess.run([sys.executable, "-m", "contact_planner.cli", "emulate-bus", "--link",
+                          str(tmp_path / "plain"), "--duration", "1"], capture_output=True, text=True, timeout=60)
+    assert bad.returncode == 2 and "not a symlink" in bad.stderr
