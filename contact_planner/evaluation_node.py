@@ -19,20 +19,20 @@ All callbacks are in one mutually exclusive group (the evaluator is not shared b
 from __future__ import annotations
 
 import math
+import sys
 import time
 from collections import OrderedDict
 
-import rclpy
 from builtin_interfaces.msg import Time
 from geometry_msgs.msg import PoseStamped
 from rcl_interfaces.msg import ParameterDescriptor
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
 from contact_planner_interfaces.msg import CycleDisplacement, ExecutionStatus, GaitPlan
 
 from .evaluation import CycleReport, EvaluationLimits, RunEvaluator, mean_valid, parse_up_axis
+from .node_main import run_node
 from .robot import load_robot
 
 PLANS_KEPT = 16
@@ -185,17 +185,7 @@ class EvaluationNode(Node):
 
 
 def main(args=None) -> None:
-    rclpy.init(args=args)
-    node = None
-    try:
-        node = EvaluationNode()
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
+    sys.exit(run_node(EvaluationNode, args))
 
 
 if __name__ == "__main__":

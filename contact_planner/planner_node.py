@@ -10,8 +10,8 @@ The atlas of each robot is built (or loaded from the cache) once, on first use.
 
 from __future__ import annotations
 
-import rclpy
-from rclpy.executors import ExternalShutdownException
+import sys
+
 from rclpy.node import Node
 from trajectory_msgs.msg import JointTrajectory
 
@@ -20,6 +20,7 @@ from contact_planner_interfaces.srv import PlanGait
 
 from .execution import build_execution
 from .executor_node import gait_plan_msg, gait_plan_qos, stamp_id, trajectory_msg
+from .node_main import run_node
 from .planner import Planner
 from .robot import RobotConfigError
 
@@ -80,17 +81,7 @@ class PlannerNode(Node):
 
 
 def main(args=None) -> None:
-    rclpy.init(args=args)
-    node = None
-    try:
-        node = PlannerNode()
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
+    sys.exit(run_node(PlannerNode, args))
 
 
 if __name__ == "__main__":

@@ -1,0 +1,122 @@
+"""The common `main` of the project's nodes: bounded, signal-proof start-up, spin and shutdown.
+
+`run_node(make_node, args)`:
+- installs SIGINT and SIGTERM handlers first (rclpy's own are not installed): the first signal ends
+  the spin within `POLL_S`, later ones are ignored (logged), so a second Ctrl-C from a launcher cannot
+  interrupt the shutdown sequence (when run_node returns, both signals are ignored: the process is
+  meant to exit);
+- initialises rclpy, builds the node, spins it with a MultiThreadedExecutor (`threads` workers: give
+  long callbacks their own callback group and the parameter services stay responsive);
+- a callback that raises is logged with its traceback and the node keeps spinning;
+- always calls `node.destroy_node()` (override it for a node's own cleanup: it runs once, after the
+  spin stopped, with the context still up) and `rclpy.try_shutdown()`;
+- exits within `shutdown_timeout_s` of the signal whatever a callback or thread is doing
+  (a watchdog calls `os._exit(1)` if the orderly shutdown has not finished by then).
+Returns the exit code (0 after a signal or an external shutdown).
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import sys
+import threading
+import time
+import traceback
+from collections.abc import Callable, Sequence
+
+import rclpy
+from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
+from rclpy.node import Node
+from rclpy.signals import SignalHandlerOptions
+
+POLL_S = 0.1  # longest spin_once wait: how long a signal can go unnoticed (s)
+
+
+class StopRequest:
+    """Set from a signal handler (a flag only: no locks, no ROS calls inside the handler)."""
+
+    def __init__(self) -> None:
+        self.signum: int | None = None
+
+    def __call__(self, signum: int, _frame) -> None:
+        if self.signum is None:
+            self.signum = signum
+        else:  # already shutting down: never interrupt the cleanup
+            os.write(2, f"[node_main] signal {signum} ignored: shutting down\n".encode())
+
+    def __bool__(self) -> bool:
+        return self.signum is not None
+
+
+def _watchdog(timeout_s: float, name: str) -> threading.Timer:
+    def expire():
+        os.write(2, f"[node_main] {name}: shutdown not finished after {timeout_s:.1f} s: exiting\n".encode())
+        os._exit(1)
+
+    t = threading.Timer(timeout_s, expire)
+    t.daemon = True
+    t.start()
+    return t
+
+
+def _join_threads(deadline: float) -> bool:
+    """Join the non-daemon threads (executor workers) until `deadline`; True if all ended."""
+    for th in threading.enumerate():
+        if th is threading.main_thread() or th.daemon:
+            continue
+        th.join(max(0.0, deadline - time.monotonic()))
+        if th.is_alive():
+            return False
+    return True
+
+
+def run_node(make_node: Callable[[], Node], args: Sequence[str] | None = None, *, threads: int = 2,
+             shutdown_timeout_s: float = 5.0) -> int:
+    """Run the node built by `make_node` until SIGINT/SIGTERM or an external shutdown (see module doc)."""
+    stop = StopRequest()
+    for s in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(s, stop)
+    context = rclpy.get_default_context()
+    node = executor = None
+    name = getattr(make_node, "__name__", "node")
+    watchdog = None
+    try:
+        rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+        if not stop:
+            node = make_node()
+            name = node.get_name()
+            executor = MultiThreadedExecutor(num_threads=max(2, threads))
+            executor.add_node(node)
+        while not stop and context.ok():
+            try:
+                executor.spin_once(timeout_sec=POLL_S)
+            except (ExternalShutdownException, KeyboardInterrupt):
+                break
+            except Exception:  # a failed callback: log it, keep serving
+                msg = traceback.format_exc()
+                (node.get_logger().error if node else print)(f"callback raised:\n{msg}")
+    except (ExternalShutdownException, KeyboardInterrupt):
+        pass
+    finally:
+        watchdog = _watchdog(shutdown_timeout_s, name)
+        deadline = time.monotonic() + shutdown_timeout_s
+        try:
+            if executor is not None:
+                executor.shutdown(timeout_sec=max(0.0, deadline - time.monotonic()))
+                pool = getattr(executor, "_executor", None)  # rclpy's ThreadPoolExecutor: idle workers exit
+                if pool is not None:
+                    pool.shutdown(wait=False, cancel_futures=True)
+            if node is not None:
+                node.destroy_node()
+        except Exception:
+            traceback.print_exc()
+        finally:
+            rclpy.try_shutdown()
+            if _join_threads(deadline):
+                watchdog.cancel()  # all ended: no forced exit (run_node may be called in-process)
+            for s in (signal.SIGINT, signal.SIGTERM):  # the process is ending: a late signal must not
+                signal.signal(s, signal.SIG_IGN)        # kill it (interpreter exit resets Python handlers)
+    if stop and node is not None:
+        print(f"[{name}] stopped by signal {stop.signum}", file=sys.stderr, flush=True)
+    return 0

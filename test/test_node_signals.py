@@ -1,0 +1,84 @@
+"""SIGTERM / SIGINT end the planner and evaluation nodes, at any moment, within a bounded time.
+
+20 tries per node, in parallel batches: half signalled at staggered moments of start-up (before or
+while rclpy and the node come up), half once the node is up and spinning; plus two SIGINTs 50 ms apart
+(a launcher's second Ctrl-C must not interrupt the shutdown).
+"""
+
+import signal
+import subprocess
+import threading
+import time
+
+import pytest
+from ros_support import NodeProcess
+
+TRIES, BATCH = 20, 10
+EXIT_BOUND_S = 4.0  # signal to process gone (node_main's spin poll is 0.1 s, its watchdog 5 s)
+
+
+def _try_batch(ros, exe, params, batch, t0):
+    procs = []
+    for k in batch:
+        name = f"sig_{exe}_{k}"
+        p = NodeProcess(exe, params, extra_args=["-r", f"__node:={name}"], log_name=f"signals_{k}")
+        procs.append((k, name, p.start()))
+    try:
+        results, watchers = [], []
+        ended = {}  # try -> seconds from its signal to the process gone
+
+        def signal_it(k, p):
+            sent = time.monotonic()
+            if k == batch[0]:  # a launcher's double Ctrl-C
+                p.send_signal(signal.SIGINT)
+                time.sleep(0.05)
+                p.send_signal(signal.SIGINT)
+            else:
+                p.send_signal(signal.SIGTERM)
+            results.append((k, p, sent))
+
+            def watch():
+                try:
+                    p.proc.wait(EXIT_BOUND_S + 5)
+                    ended[k] = time.monotonic() - sent
+                except subprocess.TimeoutExpired:
+                    pass
+            watchers.append(threading.Thread(target=watch, daemon=True))
+            watchers[-1].start()
+
+        up = {k for k in batch if k % 2 == 0}  # even tries: once the node is in the graph
+        early = [(k, p) for k, _, p in procs if k not in up]  # odd tries: staggered over start-up
+        for j, (k, p) in enumerate(early):
+            time.sleep(max(0.0, t0 + 0.1 + 2.0 * j / max(1, len(early) - 1) - time.monotonic()))
+            signal_it(k, p)
+        names = {k: name for k, name, _ in procs if k in up}
+        ros.wait_until(lambda: set(names.values()) <= set(ros.node.get_node_names()) or
+                       any(not p.alive() for k, _, p in procs if k in up), 60, f"{exe} nodes up")
+        for k, _, p in procs:
+            if k in up:
+                signal_it(k, p)
+        for w in watchers:
+            w.join()
+        for k, p, _ in results:
+            assert k in ended, f"try {k}: {exe} still running {EXIT_BOUND_S} s after the signal:\n{p.log()}"
+            rc = p.proc.returncode
+            assert ended[k] < EXIT_BOUND_S, f"try {k}: {exe} took {ended[k]:.1f} s to exit:\n{p.log()}"
+            if k in up:
+                assert rc == 0, f"try {k}: {exe} exit code {rc}:\n{p.log()}"
+                assert "stopped by signal" in p.log(), p.log()
+            else:  # signalled during start-up: may die by the default action before node_main's handler
+                assert rc in (0, -signal.SIGTERM, -signal.SIGINT, 130), f"try {k}: exit {rc}:\n{p.log()}"
+        return ended
+    finally:
+        for _, _, p in procs:
+            p.stop(timeout=1.0)
+
+
+@pytest.mark.parametrize("exe,params", [("planner_node", {"grid": 11, "preload": False}),
+                                        ("evaluation_node", {"pose_topic": "/sig_test/pose"})])
+def test_signals_always_end_the_node(ros, exe, params):
+    tries = list(range(TRIES))
+    ended = {}
+    for b in range(0, TRIES, BATCH):
+        ended.update(_try_batch(ros, exe, params, tries[b:b + BATCH], time.monotonic()))
+    print(f"{exe}: signal to exit max {max(ended.values()):.2f} s over {len(ended)} tries")
