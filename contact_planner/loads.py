@@ -36,10 +36,11 @@ def static_loads(pos: np.ndarray, stance: np.ndarray, com: np.ndarray | None = N
     s = np.asarray(stance, float)
     c = np.zeros(2) if com is None else np.asarray(com, float)
     p = np.asarray(pos, float) - c
+    p = p / max(float(np.abs(p).max()), 1e-300)  # unit length scale: the balance is scale-free
     a = np.stack([np.ones_like(p[..., 0]), p[..., 0], p[..., 1]], -2) * s[..., None, :]  # (..., 3, F)
     h = np.einsum("...if,...jf->...ij", a, a)
     # the minimum-norm solution N = A^T (A A^T)^-1 e1; a tiny ridge keeps collinear stance finite
-    ridge = 1e-12 * (h[..., 0, 0] + h[..., 1, 1] + h[..., 2, 2])[..., None, None] * np.eye(3)
+    ridge = 1e-14 * (h[..., 0, 0] + h[..., 1, 1] + h[..., 2, 2])[..., None, None] * np.eye(3)
     y = _solve_sym3(h + ridge, np.broadcast_to(np.array([1.0, 0.0, 0.0]), h.shape[:-1]))
     return np.einsum("...if,...i->...f", a, y)
 

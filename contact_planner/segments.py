@@ -159,3 +159,38 @@ def converged_table(robot: RobotModel, path: PathLike | np.ndarray, patterns: np
         if change < tol_bl or n2 >= max_steps:
             return cur, n2, change
         prev, n = cur, n2
+
+
+def simulate_labels(robot: RobotModel, path: PathLike | np.ndarray, patterns: np.ndarray, labels: np.ndarray,
+                    loads: str = "equal", tol_bl: float = 1e-4, start_steps: int = 4,
+                    max_steps: int = 64) -> dict:
+    """One cycle of a labelling on any closed path, simulated as simulate.simulate_gait does a gait.
+
+    simulate.path_steps over every segment split into n equal steps, n doubled
+    until halving the step moves the cycle's dx, dy by less than tol_bl BL.
+    Returns dx_bl, dy_bl (start frame), dtheta_rad, steps_per_segment, convergence_bl.
+    """
+    from .simulate import path_steps, per_cycle_bl
+
+    p = as_path(path)
+    m = p.samples
+    table = np.asarray(patterns, bool)[np.asarray(labels, int)]  # (M, legs)
+    if len(table) != m:
+        raise ValueError(f"{len(table)} labels for a path of {m} samples")
+
+    def stance(t):
+        return table[np.floor(np.asarray(t) / (2 * np.pi) * m).astype(int) % m]
+
+    def cycle(n):
+        edges = 2 * np.pi * np.arange(m * n + 1) / (m * n)
+        return per_cycle_bl(path_steps(robot, p.shapes, p.velocity, stance, edges, loads=loads)[0],
+                            robot.body_length)
+
+    n, prev = start_steps, cycle(start_steps)
+    while True:
+        cur = cycle(2 * n)
+        change = max(abs(cur[k] - prev[k]) for k in ("dx_bl", "dy_bl"))
+        n *= 2
+        if change < tol_bl or n >= max_steps:
+            return {**cur, "steps_per_segment": n, "convergence_bl": float(change)}
+        prev = cur

@@ -89,8 +89,8 @@ def _take(kin, mask):
 
 
 def path_steps(robot: RobotModel, shape_fn, dshape_fn, stance_fn, tau_edges: np.ndarray,
-               rotate: bool = True) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Body-frame SE(2) steps over the intervals of tau_edges (midpoint rule for xi).
+               rotate: bool = True, loads: str = "equal") -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Body-frame SE(2) steps over the intervals of tau_edges (midpoint rule for xi), under a load model.
 
     shape_fn(tau) -> (n, 2), dshape_fn(tau) -> (n, 2) d r / d tau, stance_fn(tau) -> (n, legs) bool.
     With rotate=False the body velocity is integrated without rotating it into
@@ -98,7 +98,7 @@ def path_steps(robot: RobotModel, shape_fn, dshape_fn, stance_fn, tau_edges: np.
     """
     mid = 0.5 * (tau_edges[1:] + tau_edges[:-1])
     dt = np.diff(tau_edges)
-    xi = body_velocity_batch(robot, shape_fn(mid), dshape_fn(mid), stance_fn(mid))
+    xi = body_velocity_batch(robot, shape_fn(mid), dshape_fn(mid), stance_fn(mid), loads=loads)
     if rotate:
         return se2_steps(xi, dt), mid, xi
     return np.concatenate([xi[:, :2] * dt[:, None], xi[:, 2:] * dt[:, None]], -1), mid, xi

@@ -247,7 +247,8 @@ def solve_front(table: np.ndarray, direction: np.ndarray, kmax: int, bound: floa
 
 def solve(table: np.ndarray, direction: np.ndarray | str, switches: int, bound: float | None = None,
           bin_width: float | None = None, allowed: np.ndarray | None = None,
-          objective: str = "per-cycle", period_s: float = 4.0, switch_s: float = 0.0) -> Solution:
+          objective: str = "per-cycle", period_s: float = 4.0, switch_s: float = 0.0,
+          closure: str = "exact") -> Solution:
     """Best labelling with at most `switches` switches; objective per cycle (m) or per second (m/s).
 
     Per second: the cycle lasts period_s + switches * switch_s (switch time
@@ -262,7 +263,7 @@ def solve(table: np.ndarray, direction: np.ndarray | str, switches: int, bound: 
         if direction.strip().lower() == "turn":
             return _turn(table, switches, allowed, t0)
         direction = direction_weights(direction)
-    front = solve_front(table, direction, switches, bound, bin_width, allowed)
+    front = solve_front(table, direction, switches, bound, bin_width, allowed, closure=closure)
     best, best_score = None, NEG
     for e in front:
         if e.labels is None:

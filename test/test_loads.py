@@ -1,0 +1,72 @@
+"""Static load model: balance of force and moment, tipping, stability margin and the stable constraint."""
+
+import numpy as np
+import pytest
+
+from contact_planner import loads
+from contact_planner.gains import ShapePath
+from contact_planner.robot import foot_kinematics, load_robot
+
+
+@pytest.fixture(scope="module")
+def robot():
+    return load_robot("hexapod")
+
+
+def pattern(robot, names):
+    row = np.array([n in names for n in robot.leg_names])
+    return int(np.flatnonzero((robot.patterns == row).all(1))[0])
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_loads_sum_to_the_weight_and_balance_the_moment(robot, seed):
+    rng = np.random.default_rng(seed)
+    r = rng.uniform(-1.2, 1.2, size=(50, 2))
+    pos = foot_kinematics(robot, r).pos
+    stance = robot.patterns[rng.integers(len(robot.patterns), size=50)]
+    w = loads.static_loads(pos, stance)
+    assert np.abs(w.sum(-1) - 1).max() < 1e-9
+    assert np.abs((w[..., None] * pos).sum(-2)).max() < 1e-9  # moment about the CoM (origin)
+    assert np.all(w[~stance] == 0)
+    three = stance.sum(-1) == 3  # exact for three feet: the unique solution of the balance
+    for i in np.flatnonzero(three)[:5]:
+        a = np.vstack([np.ones(3), pos[i][stance[i]].T])
+        assert np.allclose(w[i][stance[i]], np.linalg.solve(a, [1.0, 0.0, 0.0]), atol=1e-9)
+
+
+def test_tripod_bears_positive_loads_and_has_a_positive_margin(robot):
+    i = pattern(robot, ["L1", "R2", "L3"])
+    pos = foot_kinematics(robot, np.zeros(2)).pos
+    w = loads.static_loads(pos, robot.patterns[i])
+    assert (w[robot.patterns[i]] > 0).all()
+    m = loads.stability_margin(pos, robot.patterns[i])
+    # straight body: feet (0.1, .03), (0, -.03), (-0.1, .03); nearest edge L1-R2 at 0.003 / hypot(0.1, 0.06)
+    assert m == pytest.approx(0.003 / np.hypot(0.1, 0.06), rel=1e-9)
+
+
+def test_three_feet_with_the_com_outside_tip_and_are_rejected_under_stable(robot):
+    i = pattern(robot, ["L1", "R1", "L2"])  # front pair and middle left: the CoM lies outside the triangle
+    pos = foot_kinematics(robot, np.zeros(2)).pos
+    w = loads.static_loads(pos, robot.patterns[i])
+    assert w.min() < 0  # the right middle corner is missing: R1 would have to pull
+    assert loads.stability_margin(pos, robot.patterns[i]) < 0
+    path = ShapePath(0.2, 12)  # small shape changes keep the CoM outside
+    mask = loads.stable_mask(robot, path, 0.0)
+    assert not mask[i].any()
+    assert mask[pattern(robot, ["L1", "R2", "L3"])].all()
+    all_six = pattern(robot, list(robot.leg_names))
+    assert mask[all_six].all()
+    assert loads.segment_margins(robot, path)[all_six].min() > 0.02
+
+
+def test_static_load_shares_feed_the_simulator(robot):
+    from contact_planner.simulate import body_velocity_batch
+
+    r = np.array([[0.4, -0.3]] * 2)
+    rdot = np.array([[1.0, 0.5]] * 2)
+    four = np.array([robot.patterns[pattern(robot, ["L1", "R1", "L3", "R2"])]] * 2)
+    a = body_velocity_batch(robot, r, rdot, four, loads="equal")
+    b = body_velocity_batch(robot, r, rdot, four, loads="static")
+    assert np.abs(a - b).max() > 1e-4  # the load distribution changes the Coulomb balance
+    with pytest.raises(ValueError, match="load model"):
+        body_velocity_batch(robot, r, rdot, four, loads="heavy")

@@ -1,0 +1,59 @@
+"""True-model planning on the default hexapod: rotation bound on the simulated cycle, direction, stability."""
+
+import numpy as np
+import pytest
+
+from contact_planner.gains import ShapePath
+from contact_planner.gait import make_gait
+from contact_planner.robot import load_robot
+from contact_planner.simulate import simulate_gait
+from contact_planner.true_model import TrueModelPlanner
+
+
+@pytest.fixture(scope="module")
+def setup():
+    robot = load_robot("hexapod")
+    return robot, TrueModelPlanner(robot, steps=4), ShapePath(robot.gait_radius, 48)
+
+
+@pytest.mark.parametrize("direction", ["lateral", "forward"])
+def test_true_plan_meets_the_bound_on_the_simulated_cycle_and_the_direction(setup, direction):
+    robot, tp, path = setup
+    res = tp.plan(path, direction, 6, max_rotation=0.05)
+    assert abs(res.simulated["dtheta_rad"]) <= 0.05
+    assert abs(res.direction_error_deg) <= 2.0, res.direction_note
+    assert res.along_bl > 0.308  # the fast planner's best simulated value at K = 6 (issue 11)
+    # the reported value is the simulator's: simulate_gait of the same gait agrees to 1e-4 BL
+    n = len(robot.patterns)
+    g = make_gait(robot, direction, "true", path.radius, np.zeros((n, 48, 3)), res.labels, res.value_bl,
+                  "se2_dp", 0.0)
+    sim = simulate_gait(robot, g, cycles=1).info["cycle_single"]
+    assert sim["dx_bl"] == pytest.approx(res.simulated["dx_bl"], abs=1e-4)
+    assert sim["dy_bl"] == pytest.approx(res.simulated["dy_bl"], abs=1e-4)
+    assert res.value_bl == pytest.approx(res.along_bl, abs=2e-3)  # table (4 steps) against the refined cycle
+
+
+def test_heading_request_is_met_or_the_miss_is_stated(setup):
+    _, tp, path = setup
+    res = tp.plan(path, "30", 6, max_rotation=0.05)
+    if abs(res.direction_error_deg) > 2.0:
+        assert "misses the requested direction" in res.direction_note
+    assert abs(res.travel_heading_deg - 30.0) == pytest.approx(abs(res.direction_error_deg), abs=1e-9)
+
+
+def test_stable_constraint_gives_a_statically_stable_cycle(setup):
+    _, tp, path = setup
+    res = tp.plan(path, "lateral", 6, max_rotation=0.05, stable=0.0)
+    assert res.stability["stable_fraction"] == 1.0 and res.stability["min_margin_m"] >= 0.0
+    free = tp.plan(path, "lateral", 6, max_rotation=0.05)
+    assert free.stability["min_margin_m"] < 0  # the unconstrained optimum does rely on unstable stances
+
+
+def test_bad_requests_are_refused(setup):
+    _, tp, path = setup
+    with pytest.raises(ValueError, match="one contact switch"):
+        tp.plan(path, "lateral", 1)
+    with pytest.raises(ValueError, match="max_rotation"):
+        tp.plan(path, "lateral", 4, max_rotation=-0.1)
+    with pytest.raises(ValueError, match="direction"):
+        tp.plan(path, "sideways", 4)
