@@ -4,7 +4,7 @@ import itertools
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from contact_planner.planner import Planner
@@ -14,6 +14,7 @@ from contact_planner.solvers.base import labelling_value, switches_of
 
 @settings(max_examples=40, deadline=None)
 @given(st.integers(1, 3), st.integers(2, 6), st.integers(1, 3), st.integers(0, 2**31 - 1))
+@example(n=2, m=2, arcs=1, seed=2**31 - 1)  # first segment's shift beyond the bin window: was an IndexError
 def test_exact_rotation_dp_equals_brute_force_on_bin_aligned_instances(n, m, arcs, seed):
     rng = np.random.default_rng(seed)
     g = rng.normal(size=(n, m))

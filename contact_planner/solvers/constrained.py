@@ -73,12 +73,12 @@ def _dp(g, h, switch_cap, bound_bins, bw, starts, keep_choices=False):
     nb = 2 * half + 1
     ns, k1 = len(starts), switch_cap + 1
     v = np.full((ns, n, k1, nb), NEG)
-    b0 = half + d[starts, 0]
-    v[np.arange(ns), starts, 0, b0] = g[starts, 0]
+    # a first segment that already turns beyond what the rest can bring back is dead (and may lie
+    # outside the window: |bin| <= half - 1 holds for every live state, not for every first shift)
+    live0 = np.abs(d[starts, 0]) <= bound_bins + remaining[0]
+    v[np.arange(ns)[live0], starts[live0], 0, half + d[starts[live0], 0]] = g[starts[live0], 0]
     bins = np.arange(nb) - half
     choices = []
-    if np.abs(d).max() >= nb:
-        raise ValueError("a single segment turns by more than the tracked range")
     for j in range(1, m):
         # switch: best previous pattern per (s, k-1, bin), any new pattern
         best_prev = v.max(1)  # (s, k, B)
@@ -91,6 +91,8 @@ def _dp(g, h, switch_cap, bound_bins, bw, starts, keep_choices=False):
         shifted = np.full_like(cur, NEG)
         for i in range(n):
             sh = int(d[i, j])
+            if abs(sh) >= nb:  # every state would leave the window: all dead
+                continue
             if sh >= 0:
                 shifted[:, i, :, sh:] = cur[:, i, :, : nb - sh]
             else:
