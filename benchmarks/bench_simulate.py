@@ -13,8 +13,10 @@ import time
 import numpy as np
 import yaml
 
+from contact_planner.gains import default_path
 from contact_planner.gait import make_gait
 from contact_planner.planner import Planner
+from contact_planner.request import PlanRequest
 from contact_planner.robot import resolve_robot_path, robot_from_dict
 from contact_planner.simulate import cycle_steps, simulate_gait
 
@@ -34,7 +36,7 @@ def main() -> None:
     args = ap.parse_args()
     for name in ("hexapod", "centipede"):
         p = Planner(name)
-        g = p.plan("lateral", 4).gait
+        g = p.plan(PlanRequest(direction="lateral", contact_switches=4)).gait
         t = timed(lambda p=p, g=g: simulate_gait(p.robot, g, cycles=5, steps_per_segment=args.steps))
         n = g.samples * args.steps
         print(f"{name}: 5 cycles ({n} steps per cycle, step check included) in {t * 1e3:.0f} ms -> "
@@ -55,7 +57,7 @@ def main() -> None:
         m, k = 48, args.steps
         rng = np.random.default_rng(0)
         labels = rng.integers(0, len(robot.patterns), m)
-        gait = make_gait(robot, "lateral", "potential", robot.gait_radius, np.zeros((len(robot.patterns), m, 3)),
+        gait = make_gait(robot, "lateral", "potential", default_path(robot, m), np.zeros((len(robot.patterns), m, 3)),
                          labels, 0.0, "random", 0.0)
         t = timed(lambda robot=robot, gait=gait, k=k: cycle_steps(robot, gait, k))
         print(f"{2 * segs:>4}  {len(robot.patterns):>8}  {t * 1e3:>14.1f}  {t / (m * k) * 1e6:>13.1f}")

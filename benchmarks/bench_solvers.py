@@ -14,6 +14,7 @@ import math
 import time
 
 from contact_planner.planner import Planner
+from contact_planner.request import PlanRequest
 from contact_planner.solvers import domain_walls, ring_dp
 
 
@@ -33,7 +34,7 @@ def main() -> None:
     args = ap.parse_args()
 
     hexa = Planner("hexapod")
-    g = hexa.gains(args.direction, 48)
+    g = hexa.gains(PlanRequest(direction=args.direction, samples=48))
     print(f"hexapod {args.direction}, N = {g.shape[0]} patterns, M = {g.shape[1]} samples")
     print("   K   C(M,K)        enum visited   enum time (s)   DP time (s)   ratio     same optimum")
     for k in range(2, 7):
@@ -54,7 +55,7 @@ def main() -> None:
     print("  * capped; the ratio uses the full enumeration time extrapolated from the visited share")
 
     cent = Planner("centipede")
-    gc = cent.gains(args.direction, 64)
+    gc = cent.gains(PlanRequest(direction=args.direction, samples=64))
     print(f"centipede {args.direction}, N = {gc.shape[0]} patterns, M = {gc.shape[1]} samples (DP only)")
     for k in (2, 4, 6, 8):
         t_dp, dp = best_of(lambda k=k: ring_dp.solve_k(gc, k))

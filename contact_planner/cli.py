@@ -11,6 +11,8 @@ from typing import Any
 
 import numpy as np
 
+from .describe import describe_gait, fmt_displacement, fmt_sequence
+from .request import CONSTRAINT_METHODS, FIELD_MODELS, PlanningError
 from .robot import RobotConfigError, load_robot
 
 
@@ -75,59 +77,55 @@ def cmd_atlas(args: argparse.Namespace) -> int:
     return 0
 
 
-def _fmt_pred(p: dict) -> str:
-    return f"dx {p['dx_bl']:+.4f} BL, dy {p['dy_bl']:+.4f} BL, dtheta {p['dtheta_rad']:+.4f} rad"
-
-
-def _print_gait(g, title: str = "gait") -> None:
-    print(f"{title}: {g.robot} {g.direction} ({g.field_model} model, {g.samples} samples, "
-          f"radius {math.degrees(g.radius_rad):.0f} deg)")
-    print(f"  solver     {g.solver} ({g.solve_time_s * 1e3:.2f} ms), objective {g.objective:.6g}")
-    print(f"  predicted  {_fmt_pred(g.predicted)} per cycle")
-    print(f"  switches   {len(g.switch_indices)} at samples {g.switch_indices}")
-    print("  arc  start  samples  stance legs")
-    for i, a in enumerate(g.arcs()):
-        print(f"  {i:>3}  {a['start_sample']:>5}  {a['samples']:>7}  {' '.join(a['stance_legs'])}")
-
-
 def _planner(args: argparse.Namespace):
     from .planner import Planner
 
     return Planner(args.robot, grid=args.grid)
 
 
+def _request(args: argparse.Namespace, **fixed: Any):
+    """argv -> PlanRequest (the CLI only translates; the request validates)."""
+    from .request import PlanRequest
+
+    names = {f for f in PlanRequest.__dataclass_fields__}
+    given = {k: v for k, v in vars(args).items() if k in names and v is not None}
+    if "forbid_patterns" in given:
+        given["forbid_patterns"] = tuple(tuple(f.split(",")) for f in given["forbid_patterns"])
+    given.pop("robot", None)
+    return PlanRequest(**{**given, **fixed})
+
+
 def cmd_plan(args: argparse.Namespace) -> int:
-    if args.switches is None and args.penalty is None:
+    if args.contact_switches is None and args.switch_penalty is None:
         raise UsageError("give --switches K or --lambda L")
     planner = _planner(args)
-    if args.min_arc < 1:
-        raise UsageError(f"--min-arc must be at least 1, got {args.min_arc}")
-    cons = planner.constraints([f.split(",") for f in args.forbid_pattern], args.min_arc, args.lift_first)
-    result = planner.plan(args.direction, args.switches, args.penalty, args.field, args.samples, args.pair,
-                          args.contact_noise, args.max_rotation, args.max_drift, args.constraint_method, cons)
+    request = _request(args)
+    result = planner.plan(request)
     if args.dump_problem:
         from .gains import direction_weights
 
-        path, _ = planner.displacements(args.samples, args.field)
         np.savez_compressed(
-            args.dump_problem,
-            gains=planner.gains(args.direction, args.samples, args.field, args.contact_noise or 0.0),
-            patterns=planner.robot.patterns, legs=np.array(planner.robot.leg_names), shapes=path.shapes(),
-            direction_weights=direction_weights(args.direction), field=np.array(args.field),
+            args.dump_problem, gains=planner.gains(request), patterns=planner.robot.patterns,
+            legs=np.array(planner.robot.leg_names), shapes=result.gait.shapes(),
+            direction_weights=direction_weights(request.direction), field=np.array(request.field_model),
             units=np.array("gains: m along the direction (rad for turn); shapes: rad; segment j: shape j -> j+1"),
         )
     if args.json:
         print(json.dumps(result.to_dict(), indent=2))
         return 0
-    _print_gait(result.gait)
+    print(describe_gait(result.gait))
     if "drift_constraint" in result.gait.notes:
         dc = result.gait.notes["drift_constraint"]
         print(f"  bounds     {dc['bounds']} achieved {dc['achieved']} ({result.gait.solver})")
     if result.partner is not None:
-        _print_gait(result.partner, f"partner ({result.pair_kind})")
-        print(f"pair: {_fmt_pred(result.pair_predicted)} per pair of cycles, travel heading "
+        assert result.pair_predicted is not None
+        print(describe_gait(result.partner, f"partner ({result.pair_kind})"))
+        print(f"pair: {fmt_displacement(result.pair_predicted)} per gait + partner, travel heading "
               f"{math.degrees(result.extra['pair_heading_rad']):+.1f} deg "
               f"(offset by about half the single gait's rotation, {result.extra['half_rotation_rad']:+.3f} rad)")
+    seq = result.sequence
+    print(f"executed: {fmt_sequence(seq, result.partner)} ({len(seq)} cycles), "
+          f"predicted {fmt_displacement(result.predicted_sequence())} in all")
     return 0
 
 
@@ -144,15 +142,16 @@ def _parse_range(text: str) -> tuple[int, int]:
 def cmd_sweep(args: argparse.Namespace) -> int:
     from .planner import Planner
 
-    lo, hi = _parse_range(args.switches)
+    lo, hi = _parse_range(args.switch_range)
     names = [n.strip() for n in str(args.robot).split(",") if n.strip()]
     planners = [Planner(n, grid=args.grid) for n in names]
-    rows = {p.robot.name: p.sweep(args.direction, lo, hi, args.field, args.samples) for p in planners}
+    req = _request(args, contact_switches=0)
+    rows = {p.robot.name: p.sweep(req, lo, hi) for p in planners}
     if args.json:
         print(json.dumps(rows, indent=2))
         return 0
     for p in planners:
-        print(f"{p.robot.name} {args.direction} ({args.field} model): best predicted displacement per cycle")
+        print(f"{p.robot.name} {req.direction} ({req.field_model} model): best predicted displacement per cycle")
         print("  N0   dx (BL)   dy (BL)   dtheta (rad)   objective   switches used")
         for r in rows[p.robot.name]:
             if not r["feasible"]:
@@ -208,123 +207,59 @@ def cmd_emulate_bus(args: argparse.Namespace) -> int:
 
 def cmd_demo(args: argparse.Namespace) -> int:
     """Plan a gait, turn it into joint set-points and play them on an emulated AX-12A bus."""
-    import time
+    from .demo import DEMO_SWITCH_DURATION_S, run_demo
 
-    from hexapod_driver import ax12
-    from hexapod_driver.bus import DynamixelBus
-    from hexapod_driver.driver import DriverCore, validate_trajectory
-    from hexapod_driver.emulator import EmulatedBus
-
-    from .planner import Planner
-    from .trajectory import gait_trajectory
-
-    planner = Planner(args.robot)
-    t0 = time.perf_counter()
-    result = planner.plan(args.direction, args.switches, pair=args.pair)
-    plan_ms = (time.perf_counter() - t0) * 1e3
-    _print_gait(result.gait)
-    if result.partner is not None:
-        _print_gait(result.partner, f"partner ({result.pair_kind})")
-        print(f"pair: {_fmt_pred(result.pair_predicted)} per pair of cycles")
-    print(f"planning time {plan_ms:.1f} ms (atlas {'from cache' if planner.atlas.from_cache else 'built'})")
-    gaits = [result.gait] + ([result.partner] if result.partner else [])
-    from .simulate import simulate_gait
-
-    sim = simulate_gait(planner.robot, gaits, cycles=len(gaits))
-    print(f"simulated robot (full quasi-static model), mean per cycle over {len(gaits)} cycle(s): "
-          f"{_fmt_pred(sim.per_cycle)}")
-    cals = ax12.calibrations_from_robot(planner.robot)
-    cal = {c.name: c for c in cals}
-    parts = [gait_trajectory(planner.robot, g, cycle_period_s=args.period, switch_duration_s=0.3, dt=0.02)
-             for g in gaits]
-    times, pos, offset = [], [], 0.0
-    for tr in parts:
-        times.append(tr.times + offset + (0.02 if offset else 0.0))
-        pos.append(tr.positions)
-        offset = times[-1][-1]
-    traj = validate_trajectory(parts[0].joint_names, np.concatenate(times), np.vstack(pos), cal)
-    print(f"trajectory   {len(traj.times)} set-points over {traj.times[-1]:.1f} s for {len(cals)} joints")
-    with EmulatedBus([c.servo_id for c in cals]) as emu:
-        bus = DynamixelBus(emu.device, latency_timer_ms=4.0)
-        bus.open()
-        core = DriverCore(bus, cals, log=lambda m: print(f"driver: {m}"))
-        for w in core.startup():
-            print(f"driver: {w}")
-        start = time.monotonic()
-        core.accept(traj, start)
-        errors, next_ctrl, next_fb, now = [], start, start, start
-        while core.trajectory is not None and now - start < traj.times[-1] + 1.0:
-            if now >= next_ctrl:
-                core.control_step(now)
-                next_ctrl += 1 / 50.0
-            if now >= next_fb:
-                h = core.feedback_step(now)
-                if h and h.status is not None and h.name in core.goal:
-                    errors.append(abs(cal[h.name].from_ticks(h.status.position) - core.goal[h.name]))
-                next_fb += 1 / (20.0 * len(cals))
-            time.sleep(max(0.0, min(next_ctrl, next_fb) - time.monotonic()))
-            now = time.monotonic()
-        final = {c.name: emu.goal(c.servo_id) for c in cals}
-        expect = {n: cal[n].to_ticks(traj.positions[-1, j]) for j, n in enumerate(traj.joint_names)}
-        core.shutdown("torque_off")
-        bus.close()
-    ok = final == expect
-    print(f"emulated bus {emu.device}: final goals {'match' if ok else 'DIFFER from'} the trajectory's end; "
-          f"tracking error median {math.degrees(float(np.median(errors))):.2f} deg, "
-          f"p95 {math.degrees(float(np.percentile(errors, 95))):.2f} deg over {len(errors)} reads")
-    return 0 if ok else 1
+    return run_demo(args.robot, _request(args, switch_duration_s=DEMO_SWITCH_DURATION_S))
 
 
 def cmd_simulate(args: argparse.Namespace) -> int:
-    from .gait import Gait
-    from .planner import Planner
+    from .gait import Gait, cycle_sequence, predicted_sequence, sequence_names
     from .simulate import simulate_gait, simulate_noisy
 
-    if args.cycles < 1:
-        raise UsageError(f"--cycles must be >= 1, got {args.cycles}")
-    planner = Planner(args.robot, grid=args.grid)
+    planner = _planner(args)
     if args.gait:
         gait = Gait.load(args.gait)
         if gait.robot != planner.robot.name:
             raise UsageError(f"the gait is for {gait.robot!r}, not {planner.robot.name!r}")
         partner = None
+        seq = cycle_sequence(gait, None, _request(args, pair=False).cycles)
     else:
-        if args.switches is None:
+        if args.contact_switches is None:
             raise UsageError("give --switches K or --gait FILE")
-        res = planner.plan(args.direction, args.switches, field_model=args.field, samples=args.samples,
-                           pair=args.pair)
-        gait, partner = res.gait, res.partner
-    gaits = [gait, partner] if partner is not None else [gait]
-    sim = simulate_gait(planner.robot, gaits, cycles=args.cycles)
-    out = {"predicted": gait.predicted, "simulated": sim.per_cycle, "cycles": sim.cycles,
-           "first_cycle": sim.info["cycle_single"], "steps_per_segment": sim.steps_per_segment,
-           "convergence_bl": sim.convergence_bl, "gait": gait.to_dict()}
+        res = planner.plan(_request(args))
+        gait, partner, seq = res.gait, res.partner, res.sequence
+    sim = simulate_gait(planner.robot, seq)
+    out = {"predicted": gait.predicted.to_dict(), "predicted_sequence": predicted_sequence(seq).to_dict(),
+           "sequence": sequence_names(seq, partner), **sim.to_dict(),
+           "first_cycle": sim.info["cycle_single"].to_dict(), "gait": gait.to_dict()}
     if partner is not None:
-        out["partner_predicted"] = partner.predicted
+        out["partner_predicted"] = partner.predicted.to_dict()
     if args.noise is not None:
-        out["noise"] = simulate_noisy(planner.robot, gait, args.noise, args.trials, cycles=args.cycles,
-                                      seed=args.seed)
+        noisy = simulate_noisy(planner.robot, gait, args.noise, args.trials, cycles=len(seq), seed=args.seed)
+        out["noise"] = {**noisy, "mean": noisy["mean"].to_dict(), "std": noisy["std"].to_dict()}
     if args.plot:
         from . import figures
 
-        per = len(sim.pose) // args.cycles
         figures.body_tracks(Path(args.plot), [{"pose": sim.pose, "body_length": planner.robot.body_length,
                                                "label": f"{gait.robot} {gait.direction}",
-                                               "cycle_ends": np.arange(0, len(sim.pose), per)}])
+                                               "cycle_ends": np.arange(0, len(sim.pose),
+                                                                       sim.info["steps_per_cycle"])}])
         out["plot"] = args.plot
     if args.json:
         print(json.dumps(out, indent=2))
         return 0
-    _print_gait(gait)
-    print(f"predicted  {_fmt_pred(gait.predicted)} per cycle ({gait.field_model} model)")
-    print(f"simulated  {_fmt_pred(sim.per_cycle)} per cycle, mean of {args.cycles} cycles in the start frame "
+    print(describe_gait(gait))
+    print(f"predicted  {fmt_displacement(gait.predicted)} per cycle ({gait.field_model} model)")
+    print(f"sequence   {fmt_sequence(seq, partner)} (A gait, B partner)")
+    print(f"simulated  {fmt_displacement(sim.per_cycle)} per cycle, mean of {len(seq)} cycles in the start frame "
           f"({sim.steps_per_segment} steps per segment, halving the step changes it by "
           f"{sim.convergence_bl:.1e} BL)")
     for i, c in enumerate(sim.cycles):
-        print(f"  cycle {i + 1}: {_fmt_pred(c)}")
-    if "noise" in out:
-        n = out["noise"]
-        print(f"noise p={n['p']} ({n['trials']} trials): mean {_fmt_pred(n['mean'])}, std {_fmt_pred(n['std'])}")
+        print(f"  cycle {i + 1}: {fmt_displacement(c)}")
+    if args.noise is not None:
+        n = noisy
+        print(f"noise p={n['p']} ({n['trials']} trials): mean {fmt_displacement(n['mean'])}, "
+              f"std {fmt_displacement(n['std'])}")
     return 0
 
 
@@ -352,17 +287,21 @@ def build_parser() -> argparse.ArgumentParser:
 
     def common(sp):
         sp.add_argument("--robot", default="hexapod", help="hexapod | centipede | PATH.yaml")
-        sp.add_argument("--direction", default="forward", help="forward | lateral | turn | heading in degrees")
-        sp.add_argument("--field", choices=["potential", "line"], default="potential",
-                        help="gains model: potential differences (paper) or line integral of the connection")
+        sp.add_argument("--direction", default=None, help="forward (default) | lateral | turn | heading in degrees")
+        sp.add_argument("--field", dest="field_model", choices=FIELD_MODELS, default=None,
+                        help="gains model: potential differences (paper, default) or line integral of the "
+                             "connection (true: the full model, not available yet)")
+        sp.add_argument("--path", default=None, help="shape path: circle:R[,c1,c2] | ellipse:A,B[,c1,c2[,phi]] "
+                                                     "(degrees; default: the robot's circle)")
         sp.add_argument("--samples", type=int, default=None, help="shapes on the gait path (default: robot YAML)")
         sp.add_argument("--grid", type=int, default=None, help="atlas grid points per axis")
         sp.add_argument("--json", action="store_true")
 
     pl = sub.add_parser("plan", help="plan the best gait")
     common(pl)
-    pl.add_argument("--switches", type=int, default=None, help="contact switches per cycle (0 or >= 2)")
-    pl.add_argument("--lambda", dest="penalty", type=_float, default=None,
+    pl.add_argument("--switches", dest="contact_switches", type=int, default=None,
+                    help="contact switches per cycle (0 or >= 2)")
+    pl.add_argument("--lambda", dest="switch_penalty", type=_float, default=None,
                     help="switch penalty: the Potts ground state instead of exactly K switches")
     pl.add_argument("--pair", action="store_true",
                     help="add the partner gait: anti-symmetric for forward, rotation-cancelling otherwise")
@@ -372,12 +311,14 @@ def build_parser() -> argparse.ArgumentParser:
                     help="bound on the net rotation per cycle (drift-constrained planning)")
     pl.add_argument("--max-drift", type=_float, default=None, metavar="BL",
                     help="bound on the off-axis travel per cycle, body lengths")
-    pl.add_argument("--constraint-method", choices=["auto", "exact", "lagrangian"], default="auto",
+    pl.add_argument("--cycles", type=int, default=None,
+                    help="executed cycles (default 1, or 4 = gait partner partner gait with --pair)")
+    pl.add_argument("--constraint-method", choices=CONSTRAINT_METHODS, default=None,
                     help="exact: rotation carried in the DP state; lagrangian: multiplier search")
-    pl.add_argument("--forbid-pattern", action="append", default=[], metavar="L1,R2,L3",
+    pl.add_argument("--forbid-pattern", dest="forbid_patterns", action="append", default=None, metavar="L1,R2,L3",
                     help="never use this stance pattern (repeatable)")
-    pl.add_argument("--min-arc", type=int, default=1, help="minimum samples between two switches")
-    pl.add_argument("--lift-first", action="store_true",
+    pl.add_argument("--min-arc", type=int, default=None, help="minimum samples between two switches")
+    pl.add_argument("--lift-first", dest="lift_first", action="store_true",
                     help="forbid switches that would leave fewer legs down than the rules allow if the old "
                          "legs lifted before the new ones landed")
     pl.add_argument("--dump-problem", help="write the gains table the solver used to FILE.npz")
@@ -386,15 +327,17 @@ def build_parser() -> argparse.ArgumentParser:
     sw = sub.add_parser("sweep", help="best predicted displacement against the number of switches")
     common(sw)
     sw.set_defaults(robot="hexapod,centipede")
-    sw.add_argument("--switches", default="1..8", help="range A..B")
+    sw.add_argument("--switches", dest="switch_range", default="1..8", help="range A..B")
     sw.set_defaults(func=cmd_sweep)
 
     si = sub.add_parser("simulate", help="plan (or load) a gait and simulate it with the full quasi-static model")
     common(si)
-    si.add_argument("--switches", type=int, default=None)
+    si.add_argument("--switches", dest="contact_switches", type=int, default=None)
     si.add_argument("--gait", help="simulate a gait file (JSON or YAML) instead of planning")
-    si.add_argument("--cycles", type=int, default=5)
-    si.add_argument("--pair", action="store_true", help="execute the gait and its partner in turn")
+    si.add_argument("--cycles", type=int, default=None,
+                    help="executed cycles (default 1, or 4 = gait partner partner gait with --pair)")
+    si.add_argument("--pair", action="store_true",
+                    help="execute the gait and its partner as planned: gait, partner, partner, gait, ...")
     si.add_argument("--noise", type=_float, default=None, metavar="P", help="execution noise per leg and arc")
     si.add_argument("--trials", type=int, default=10)
     si.add_argument("--seed", type=int, default=0)
@@ -411,10 +354,11 @@ def build_parser() -> argparse.ArgumentParser:
     de = sub.add_parser("demo", help="plan a gait and play it on an emulated AX-12A bus (the default run)")
     de.add_argument("--robot", default="hexapod")
     de.add_argument("--direction", default="lateral")
-    de.add_argument("--switches", type=int, default=6)
-    de.add_argument("--pair", action="store_true", default=True, help="play the gait and its partner")
-    de.add_argument("--no-pair", dest="pair", action="store_false")
-    de.add_argument("--period", type=float, default=3.0, help="body motion per cycle, s")
+    de.add_argument("--switches", dest="contact_switches", type=int, default=6)
+    de.add_argument("--no-pair", dest="pair", action="store_false",
+                    help="play the gait alone (default: gait, partner, partner, gait)")
+    de.add_argument("--cycles", type=int, default=None, help="executed cycles (default 4 with the pair, else 1)")
+    de.add_argument("--period", dest="cycle_period_s", type=_float, default=3.0, help="body motion per cycle, s")
     de.set_defaults(func=cmd_demo)
 
     em = sub.add_parser("emulate-bus", help="an AX-12A chain on a pseudo-terminal; prints the device path")
@@ -430,7 +374,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         return int(args.func(args) or 0)
-    except (RobotConfigError, UsageError, ValueError) as exc:
+    except (RobotConfigError, UsageError, PlanningError) as exc:
         print(f"contact-planner: error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

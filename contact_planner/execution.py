@@ -21,11 +21,13 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .gait import Gait
+from . import trajectory
+from .gait import Gait, cycle_sequence
 from .planner import Planner, PlanResult
+from .request import PlanRequest
 from .robot import RobotModel
 from .simulate import simulate_trajectory
-from .trajectory import JointTrajectoryArray, gait_trajectory
+from .trajectory import JointTrajectoryArray
 
 DEFAULT_CYCLES = 5  # the paper's protocol: 5 cycles per trial
 DEFAULT_DT = 0.02  # s between set-points
@@ -55,59 +57,28 @@ class Execution:
         return json.dumps(self.result.to_dict())
 
 
-def cycle_sequence(gait: Gait, partner: Gait | None, cycles: int) -> list[Gait]:
-    """The gait executed in each of `cycles` cycles (with a partner: see `gait.cycle_sequence`)."""
-    from . import gait as gaitmod
-
-    if cycles < 1:
-        raise ValueError(f"cycles must be >= 1, got {cycles}")
-    if partner is None:
-        return [gait] * cycles
-    if hasattr(gaitmod, "cycle_sequence"):  # the project's one pair order
-        return list(gaitmod.cycle_sequence(gait, partner, cycles))
-    return [gait if k % 2 == 0 else partner for k in range(cycles)]  # until it lands: alternate
-
-
 def sequence_trajectory(robot: RobotModel, gaits: list[Gait], cycle_period_s: float, switch_duration_s: float,
                         dt: float = DEFAULT_DT) -> tuple[JointTrajectoryArray, np.ndarray]:
     """One trajectory through the cycles in order, and the cycle starts plus the end (s from time 0)."""
-    parts = [gait_trajectory(robot, g, cycle_period_s, switch_duration_s, dt, 1) for g in gaits]
-    from . import trajectory as trajmod
-
-    if hasattr(trajmod, "concatenate"):
-        tr = trajmod.concatenate(parts)
-        bounds = _part_bounds(parts, tr)
-    else:
-        times, pos, down, off = [parts[0].times], [parts[0].positions], [parts[0].legs_down], parts[0].times[-1]
-        bounds = [0.0, off]
-        for p in parts[1:]:
-            # the next cycle's first set-point replaces the previous one's last (same stance at the seam
-            # when a gait repeats; a partner's start pose is reached within the first interval)
-            times.append(p.times[1:] + off)
-            pos.append(p.positions[1:])
-            down.append(p.legs_down[1:])
-            off += p.times[-1]
-            bounds.append(off)
-        tr = JointTrajectoryArray(parts[0].joint_names, np.concatenate(times), np.vstack(pos), np.vstack(down),
-                                  parts[0].leg_names, parts[0].cycle_time_s)
-    return tr, np.asarray(bounds, float)
+    tr = trajectory.sequence_trajectory(robot, gaits, cycle_period_s, switch_duration_s, dt)
+    return tr, tr.cycle_start_s
 
 
-def _part_bounds(parts: list[JointTrajectoryArray], tr: JointTrajectoryArray) -> list[float]:
-    """Cycle boundaries of a concatenation: the parts' durations in turn, stretched to the total."""
-    dur = np.array([p.times[-1] for p in parts])
-    edges = np.concatenate([[0.0], np.cumsum(dur)])
-    extra = (tr.times[-1] - edges[-1]) / max(len(parts) - 1, 1)  # gaps concatenate may insert between parts
-    return list(edges + extra * np.concatenate([[0.0], np.arange(len(parts))]))
+def build_execution(robot: RobotModel, result: PlanResult, cycles: int | None = None,
+                    cycle_period_s: float | None = None, switch_duration_s: float | None = None,
+                    dt: float | None = None) -> Execution:
+    """The executed cycles of a planned (or replayed) gait and partner, as one trajectory.
 
-
-def build_execution(robot: RobotModel, result: PlanResult, cycles: int = DEFAULT_CYCLES,
-                    cycle_period_s: float = 4.0, switch_duration_s: float = 0.4,
-                    dt: float = DEFAULT_DT) -> Execution:
-    """The executed cycles of a planned (or replayed) gait and partner, as one trajectory."""
+    Cycles and timing default to the result's request (gait.cycle_sequence order).
+    """
+    req = result.request
+    cycles = req.cycles if cycles is None else cycles
+    cycle_period_s = req.cycle_period_s if cycle_period_s is None else cycle_period_s
+    switch_duration_s = req.switch_duration_s if switch_duration_s is None else switch_duration_s
+    dt = req.trajectory_dt if dt is None else dt
     gaits = cycle_sequence(result.gait, result.partner, int(cycles))
     tr, bounds = sequence_trajectory(robot, gaits, cycle_period_s, switch_duration_s, dt)
-    predicted = [{k: float(g.predicted[k]) for k in ("dx_bl", "dy_bl", "dtheta_rad")} for g in gaits]
+    predicted = [g.predicted.to_dict() for g in gaits]
     return Execution(robot, result, gaits, tr, bounds, predicted,
                      {"cycle_period_s": cycle_period_s, "switch_duration_s": switch_duration_s, "dt": dt})
 
@@ -115,8 +86,7 @@ def build_execution(robot: RobotModel, result: PlanResult, cycles: int = DEFAULT
 def plan_execution(planner: Planner, request, dt: float = DEFAULT_DT) -> Execution:
     """Plan a `PlanRequest` and build its execution (its cycles; 0 means the paper's 5)."""
     result = planner.plan(request)
-    return build_execution(planner.robot, result, request.cycles or DEFAULT_CYCLES, request.cycle_period_s,
-                           request.switch_duration_s, dt)
+    return build_execution(planner.robot, result, dt=dt)
 
 
 def result_from_json(robot: RobotModel, text: str) -> PlanResult:
@@ -131,11 +101,13 @@ def result_from_json(robot: RobotModel, text: str) -> PlanResult:
     if gait.robot != robot.name or list(gait.legs) != list(robot.leg_names):
         raise ValueError(f"gait_json is a gait for {gait.robot!r} with legs {gait.legs}, not for {robot.name!r}")
     pair = d.get("pair")
+    request = PlanRequest(robot=robot.name, direction=gait.direction, pair=bool(pair),
+                          cycles=int(d.get("cycles", 0) or 0))
     if pair:
         partner = Gait.from_dict(pair["partner"])
-        return PlanResult(gait, partner, pair.get("predicted_per_pair"), pair.get("kind", ""),
+        return PlanResult(request, gait, partner, pair.get("kind", ""),
                           {k: v for k, v in pair.items() if k not in ("kind", "partner", "predicted_per_pair")})
-    return PlanResult(gait)
+    return PlanResult(request, gait)
 
 
 def simulate_execution(ex: Execution, substeps: int = 2) -> list[dict[str, float]]:

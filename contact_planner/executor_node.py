@@ -223,7 +223,7 @@ class ExecutorNode(Node):
         gid = stamp_id(stamp)
         g = ex.result.gait
         result.gait_id, result.objective, result.gait_json = gid, float(g.objective), ex.gait_json()
-        result.predicted = cycle_msg(gid, 0, g.predicted, g.predicted, stamp, True, "prediction")
+        result.predicted = cycle_msg(gid, 0, g.predicted.to_dict(), g.predicted.to_dict(), stamp, True, "prediction")
         result.simulated = [cycle_msg(gid, k, s, p, stamp, True, "offline simulation")
                             for k, (s, p) in enumerate(zip(sim, ex.predicted, strict=True))]
         run = _Run(gid)

@@ -1,11 +1,11 @@
-"""Gait paths and gains tables: what each contact pattern gains on each path segment.
+"""Gains tables: what each contact pattern gains on each path segment.
 
-The gait path is sampled at M shapes r_0 .. r_{M-1}, traversed one way round;
-segment j runs from r_j to r_{j+1 mod M}. The displacement table D (N, M, 3)
+The gait path (`path.ShapePath`) is sampled at M shapes r_0 .. r_{M-1},
+traversed one way round; segment j runs from r_j to r_{j+1 mod M}. The displacement table D (N, M, 3)
 holds the body-frame displacement (m, m, rad) of segment j under pattern I:
 - field "potential": P_I(r_{j+1}) - P_I(r_j) (the paper's curl-free model),
 - field "line": the line integral of A_I along the path segment (exact for
-  the linearised connection model; Gauss-Legendre quadrature on the circle).
+  the linearised connection model; Gauss-Legendre quadrature in the path phase).
 A direction is a weight vector c over (x, y, theta); the gains table is
 c . D (N, M), in metres (or radians for "turn"). Every solver takes it.
 """
@@ -13,48 +13,21 @@ c . D (N, M), in metres (or radians for "turn"). Every solver takes it.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 
 import numpy as np
 from scipy.interpolate import RegularGridInterpolator
 
 from .connection import Atlas
+from .path import ShapePath
 from .robot import RobotModel
 
 NAMED_DIRECTIONS = {"forward": (1.0, 0.0, 0.0), "lateral": (0.0, 1.0, 0.0), "turn": (0.0, 0.0, 1.0)}
 FIELD_MODELS = ("potential", "line")
 
 
-@dataclass(frozen=True)
-class ShapePath:
-    """Circular gait path r(tau) = radius (sin tau, cos tau), tau_j = 2 pi j / samples.
-
-    For the hexapod this is alpha1 = R sin tau, alpha2 = R cos tau; for the
-    centipede the same circle in the two basis weights (rad).
-    """
-
-    radius: float
-    samples: int
-
-    @property
-    def tau(self) -> np.ndarray:
-        return 2 * np.pi * np.arange(self.samples) / self.samples
-
-    def shapes(self, tau: np.ndarray | None = None) -> np.ndarray:
-        t = self.tau if tau is None else np.asarray(tau, float)
-        return self.radius * np.stack([np.sin(t), np.cos(t)], -1)
-
-    def velocity(self, tau: np.ndarray) -> np.ndarray:
-        """dr/dtau (..., 2) in rad per rad of phase."""
-        t = np.asarray(tau, float)
-        return self.radius * np.stack([np.cos(t), -np.sin(t)], -1)
-
-
 def default_path(robot: RobotModel, samples: int | None = None) -> ShapePath:
-    m = robot.gait_samples if samples is None else int(samples)
-    if m < 4:
-        raise ValueError(f"need at least 4 samples on the gait path, got {m}")
-    return ShapePath(robot.gait_radius, m)
+    """The robot's default gait path (its YAML's circle), with `samples` shapes (default: the YAML's)."""
+    return ShapePath.circle(robot.gait_radius, robot.gait_samples if samples is None else int(samples))
 
 
 def direction_weights(direction: str) -> np.ndarray:
@@ -79,9 +52,11 @@ def displacement_table(atlas: Atlas, path: ShapePath, field: str = "potential", 
     """Body-frame displacement (N, M, 3) of each path segment under each pattern (m, m, rad)."""
     if field not in FIELD_MODELS:
         raise ValueError(f"unknown field model {field!r} (expected one of {', '.join(FIELD_MODELS)})")
-    lim = atlas.ax1[-1]
-    if path.radius > lim + 1e-12:
-        raise ValueError(f"the gait path (radius {path.radius:.3f} rad) leaves the atlas grid (+-{lim:.3f} rad)")
+    lim = np.array([atlas.ax1[-1], atlas.ax2[-1]])
+    reach = path.max_abs()
+    if np.any(reach > lim + 1e-12):
+        raise ValueError(f"the gait path (reaching {reach[0]:.3f}, {reach[1]:.3f} rad) leaves the atlas grid "
+                         f"(+-{lim[0]:.3f}, +-{lim[1]:.3f} rad)")
     n = len(atlas.patterns)
     if field == "potential":
         values = np.moveaxis(atlas.P, 0, 2).reshape(len(atlas.ax1), len(atlas.ax2), n * 3)

@@ -17,29 +17,30 @@ from __future__ import annotations
 
 import json
 import math
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field, fields
 from pathlib import Path
 
 import numpy as np
 import yaml
 
+from .displacement import Displacement
+from .path import ShapePath
 from .robot import RobotModel, match_rows
 from .solvers.base import arcs_of, switches_of
 
 
 @dataclass
 class Gait:
-    """One gait cycle: shape path samples, contact pattern per segment, prediction."""
+    """One gait cycle: shape path (with its samples), contact pattern per segment, prediction."""
 
     robot: str
     direction: str
     field_model: str
-    samples: int
-    radius_rad: float
+    path: ShapePath
     legs: list[str]
     patterns: list[list[bool]]  # stance table of the patterns the labels index (per arc below)
     labels: list[int]  # per segment, index into `patterns`
-    predicted: dict[str, float]
+    predicted: Displacement
     objective: float
     solver: str
     solve_time_s: float
@@ -48,12 +49,16 @@ class Gait:
 
     # ------------------------------------------------------------------ derived
     @property
+    def samples(self) -> int:
+        return self.path.samples
+
+    @property
     def switch_indices(self) -> list[int]:
         return switches_of(np.array(self.labels))
 
     def shapes(self) -> np.ndarray:
-        tau = 2 * np.pi * np.arange(self.samples) / self.samples
-        return self.radius_rad * np.stack([np.sin(tau), np.cos(tau)], -1)
+        """The path's samples (M, 2) rad."""
+        return self.path.shapes()
 
     def arcs(self) -> list[dict]:
         out = []
@@ -67,7 +72,12 @@ class Gait:
         return np.array(self.patterns, bool)[np.array(self.labels)]
 
     def to_dict(self) -> dict:
-        d = asdict(self)
+        d = {f.name: getattr(self, f.name) for f in fields(self)}
+        d["path"] = self.path.to_dict()
+        d["predicted"] = self.predicted.to_dict()
+        d["samples"] = self.samples
+        if self.path.kind == "circle":
+            d["radius_rad"] = self.path.radius
         d["switch_indices"] = self.switch_indices
         d["switch_shapes_rad"] = [[float(v) for v in self.shapes()[j]] for j in self.switch_indices]
         d["arcs"] = self.arcs()
@@ -82,11 +92,22 @@ class Gait:
 
     @classmethod
     def from_dict(cls, d: dict) -> Gait:
-        keys = {f for f in cls.__dataclass_fields__}
-        missing = keys - set(d) - {"switch_penalty", "notes"}
+        """From to_dict's output; older files with `samples` and `radius_rad` (a centred circle) load too."""
+        if not isinstance(d, dict):
+            raise ValueError("gait file: expected a mapping")
+        keys = {f.name for f in fields(cls)}
+        data = dict(d)
+        if "path" not in data and {"samples", "radius_rad"} <= set(data):
+            data["path"] = {"kind": "circle", "samples": data["samples"], "radius_rad": data["radius_rad"]}
+        missing = keys - set(data) - {"switch_penalty", "notes"}
         if missing:
             raise ValueError(f"gait file lacks {sorted(missing)}")
-        g = cls(**{k: d[k] for k in keys if k in d})
+        try:
+            data["path"] = ShapePath.from_dict(data["path"])
+            data["predicted"] = Displacement.from_dict(data["predicted"])
+        except (KeyError, TypeError, ValueError) as exc:
+            raise ValueError(f"gait file: bad path or prediction ({exc})") from None
+        g = cls(**{k: data[k] for k in keys if k in data})
         if len(g.labels) != g.samples or not all(0 <= i < len(g.patterns) for i in g.labels):
             raise ValueError("gait file: labels do not match samples and patterns")
         return g
@@ -104,22 +125,24 @@ class Gait:
 # ---------------------------------------------------------------------- building
 
 
-def predicted_displacement(disp: np.ndarray, labels: np.ndarray, body_length: float) -> dict[str, float]:
+def predicted_displacement(disp: np.ndarray, labels: np.ndarray, body_length: float) -> Displacement:
     """Sum of segment displacements (N, M, 3) along a labelling, in BL and rad."""
     lab = np.asarray(labels)
     d = disp[lab, np.arange(len(lab))].sum(0)
-    return {"dx_bl": float(d[0] / body_length), "dy_bl": float(d[1] / body_length), "dtheta_rad": float(d[2])}
+    return Displacement.from_pose(d[0], d[1], d[2], body_length)
 
 
-def make_gait(robot: RobotModel, direction: str, field_model: str, radius: float, disp: np.ndarray,
+def make_gait(robot: RobotModel, direction: str, field_model: str, path: ShapePath, disp: np.ndarray,
               labels: np.ndarray, objective: float, solver: str, solve_time_s: float,
               switch_penalty: float = 0.0) -> Gait:
     lab = np.asarray(labels, int)
+    if len(lab) != path.samples:
+        raise ValueError(f"{len(lab)} labels for a path of {path.samples} samples")
     used = np.unique(lab)
     remap = {int(u): i for i, u in enumerate(used)}
     return Gait(
-        robot=robot.name, direction=str(direction), field_model=field_model, samples=len(lab),
-        radius_rad=float(radius), legs=list(robot.leg_names),
+        robot=robot.name, direction=str(direction), field_model=field_model, path=path,
+        legs=list(robot.leg_names),
         patterns=[[bool(v) for v in robot.patterns[u]] for u in used],
         labels=[remap[int(i)] for i in lab],
         predicted=predicted_displacement(disp, lab, robot.body_length), objective=float(objective),
@@ -197,10 +220,28 @@ def rotation_partner_labels(robot: RobotModel, labels: np.ndarray) -> np.ndarray
     return out
 
 
-def compose(a: dict[str, float], b: dict[str, float]) -> dict[str, float]:
-    """SE(2) composition of two per-cycle displacements (b in the frame a ends in)."""
-    th = a["dtheta_rad"]
-    c, s = math.cos(th), math.sin(th)
-    return {"dx_bl": a["dx_bl"] + c * b["dx_bl"] - s * b["dy_bl"],
-            "dy_bl": a["dy_bl"] + s * b["dx_bl"] + c * b["dy_bl"],
-            "dtheta_rad": a["dtheta_rad"] + b["dtheta_rad"]}
+def cycle_sequence(gait: Gait, partner: Gait | None, cycles: int) -> list[Gait]:
+    """The executed cycles of a gait and its partner: A B B A, repeated, cut to `cycles`.
+
+    Without a partner: the gait `cycles` times. With one, the order A B B A
+    cancels both the partner's rotation and the heading offset that A B leaves
+    (the pair's travel is turned by about half the gait's rotation; B A turns
+    it the other way), see the README for the simulated numbers. Every entry
+    point (plan, simulate, trajectory, report, demo, node) executes this list.
+    """
+    if isinstance(cycles, bool) or not isinstance(cycles, (int, np.integer)) or cycles < 1:
+        raise ValueError(f"cycles must be an integer >= 1, got {cycles!r}")
+    if partner is None:
+        return [gait] * int(cycles)
+    order = (gait, partner, partner, gait)
+    return [order[i % 4] for i in range(int(cycles))]
+
+
+def sequence_names(gaits: list[Gait], partner: Gait | None) -> list[str]:
+    """"gait" / "partner" for each executed cycle (a gait that is its own partner counts as the gait)."""
+    return ["partner" if partner is not None and g is partner and g is not gaits[0] else "gait" for g in gaits]
+
+
+def predicted_sequence(gaits: list[Gait]) -> Displacement:
+    """Predicted displacement of cycles executed in turn (start frame of the first)."""
+    return Displacement.chain(g.predicted for g in gaits)

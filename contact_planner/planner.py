@@ -1,7 +1,7 @@
 """Planning front end: robot -> atlas -> gains table -> solver -> gait (and partner).
 
-`Planner` loads a robot's atlas once and serves requests in milliseconds; the
-CLI and the planner node are thin layers over it. Contact switches K per cycle:
+`Planner` loads a robot's atlas once and serves `PlanRequest`s in milliseconds;
+the CLI and the planner node only translate into a request and out of the result. Contact switches K per cycle:
 K = 0 is one pattern all round, K = 1 cannot happen on a closed cycle, K >= 2
 is the exact K-arc ground state (at most K switches: the optimum may merge
 arcs that pick the same pattern, and then reports fewer).
@@ -18,38 +18,60 @@ import numpy as np
 
 from . import gait as gaitmod
 from .connection import Atlas, build_atlas
-from .gains import FIELD_MODELS, ShapePath, default_path, direction_weights, displacement_table, gains_table
+from .displacement import Displacement
+from .gains import FIELD_MODELS, default_path, direction_weights, displacement_table, gains_table
 from .gait import Gait
+from .path import ShapePath
+from .request import PlanningError, PlanRequest
 from .robot import RobotModel, load_robot
 from .solvers import Constraints, potts, ring_dp
 
 
 @dataclass
 class PlanResult:
+    """A planned gait, its partner (with `pair`), and the cycles a request executes."""
+
+    request: PlanRequest
     gait: Gait
     partner: Gait | None = None
-    pair_predicted: dict[str, float] | None = None
     pair_kind: str = ""
     extra: dict = field(default_factory=dict)
 
+    @property
+    def sequence(self) -> list[Gait]:
+        """The executed cycles (gait.cycle_sequence: A B B A ... with a partner)."""
+        return gaitmod.cycle_sequence(self.gait, self.partner, self.request.cycles)
+
+    @property
+    def pair_predicted(self) -> Displacement | None:
+        """Predicted gait then partner (start frame of the gait); None without a partner."""
+        return None if self.partner is None else self.gait.predicted.compose(self.partner.predicted)
+
+    def predicted_sequence(self) -> Displacement:
+        """Predicted displacement of the executed cycles (start frame of the first)."""
+        return gaitmod.predicted_sequence(self.sequence)
+
     def to_dict(self) -> dict:
         d = self.gait.to_dict()
+        d["cycles"] = self.request.cycles
+        d["sequence"] = gaitmod.sequence_names(self.sequence, self.partner)
+        d["predicted_sequence"] = self.predicted_sequence().to_dict()
         if self.partner is not None:
+            assert self.pair_predicted is not None
             d["pair"] = {"kind": self.pair_kind, "partner": self.partner.to_dict(),
-                         "predicted_per_pair": self.pair_predicted, **self.extra}
+                         "predicted_per_pair": self.pair_predicted.to_dict(), **self.extra}
         return d
 
 
 def arcs_for_switches(k: int, samples: int) -> int:
-    if isinstance(k, bool) or not isinstance(k, (int, np.integer)):
-        raise ValueError(f"contact switches must be an integer, got {k!r}")
-    if k < 0:
-        raise ValueError(f"contact switches must be >= 0, got {k}")
-    if k == 1:
-        raise ValueError("a closed gait cycle cannot have exactly one contact switch (use 0 or >= 2)")
+    """Arcs of a K-switch cycle (K = 0: one arc); the request has checked K itself."""
     if k > samples:
-        raise ValueError(f"{k} contact switches need at least {k} samples on the path, have {samples}")
+        raise PlanningError(f"contact_switches: {k} switches need at least {k} samples on the path, have "
+                            f"{samples}")
     return max(int(k), 1)
+
+
+NOT_YET = {"field_model": ("true",), "load_model": ("static",), "objective": ("per-second",)}
 
 
 class Planner:
@@ -58,16 +80,32 @@ class Planner:
     def __init__(self, robot: RobotModel | str | Path, grid: int | None = None, atlas: Atlas | None = None):
         self.robot = robot if isinstance(robot, RobotModel) else load_robot(robot)
         self.atlas = atlas or build_atlas(self.robot, grid=grid)
-        self._disp: dict[tuple[int, str, float], tuple[ShapePath, np.ndarray]] = {}
+        self._disp: dict[tuple[ShapePath, str, float], np.ndarray] = {}
         self.noise_info: dict[float, dict] = {}
 
-    def displacements(self, samples: int | None = None, field_model: str = "potential",
-                      contact_noise: float = 0.0) -> tuple[ShapePath, np.ndarray]:
-        """Displacement table (N, M, 3) on the default path; expected values under contact noise."""
+    def path(self, request: PlanRequest) -> ShapePath:
+        """The request's shape path (default: the robot's circle), checked against the atlas and joint limits."""
+        samples = request.samples if request.samples is not None else self.robot.gait_samples
+        if not request.path.strip():
+            path = default_path(self.robot, samples)
+        else:
+            path = ShapePath.from_spec(request.path, samples)
+        joints = path.max_abs() @ np.abs(self.robot.basis).T  # upper bound of |alpha_k|
+        if np.any(joints > self.robot.joint_limit + 1e-9):
+            raise PlanningError(f"path: {path.describe()} leaves the joint limits "
+                                f"(+-{np.degrees(self.robot.joint_limit):.0f} deg)")
+        lim = np.array([self.atlas.ax1[-1], self.atlas.ax2[-1]])
+        if np.any(path.max_abs() > lim + 1e-12):
+            raise PlanningError(f"path: {path.describe()} leaves the atlas grid (+-{np.degrees(lim[0]):.0f}, "
+                                f"+-{np.degrees(lim[1]):.0f} deg)")
+        return path
+
+    def displacements(self, path: ShapePath, field_model: str = "potential",
+                      contact_noise: float = 0.0) -> np.ndarray:
+        """Displacement table (N, M, 3) on a path; expected values under contact noise."""
         if field_model not in FIELD_MODELS:
-            raise ValueError(f"unknown field model {field_model!r} (expected potential or line)")
-        path = default_path(self.robot, samples)
-        key = (path.samples, field_model, float(contact_noise))
+            raise PlanningError(f"field_model: {field_model!r} has no fast gains table (expected potential or line)")
+        key = (path, field_model, float(contact_noise))
         if key not in self._disp:
             if contact_noise:
                 from .robust import expected_displacement_table
@@ -76,149 +114,156 @@ class Planner:
                 self.noise_info[float(contact_noise)] = info
             else:
                 disp = displacement_table(self.atlas, path, field_model)
-            self._disp[key] = (path, disp)
+            self._disp[key] = disp
         return self._disp[key]
 
-    def gains(self, direction: str, samples: int | None = None, field_model: str = "potential",
-              contact_noise: float = 0.0) -> np.ndarray:
-        _, disp = self.displacements(samples, field_model, contact_noise)
-        return gains_table(disp, direction_weights(direction))
+    def gains(self, request: PlanRequest, path: ShapePath | None = None) -> np.ndarray:
+        """Gains table (N, M) of a request: the direction's weights . displacement table."""
+        path = path or self.path(request)
+        disp = self.displacements(path, request.field_model, request.contact_noise)
+        return gains_table(disp, direction_weights(request.direction))
 
-    def plan(self, direction: str = "forward", switches: int | None = 6, penalty: float | None = None,
-             field_model: str = "potential", samples: int | None = None, pair: bool = False,
-             contact_noise: float | None = None, max_rotation: float | None = None,
-             max_drift_bl: float | None = None, constraint_method: str = "auto",
-             constraints: Constraints | None = None) -> PlanResult:
-        direction_weights(direction)  # validates
-        noise = float(contact_noise or 0.0)
-        path, disp = self.displacements(samples, field_model, noise)
-        g = self.gains(direction, samples, field_model, noise)
+    def plan(self, request: PlanRequest) -> PlanResult:
+        """The best gait (and partner) for a request; PlanningError for what cannot be planned."""
+        self._refuse_not_yet(request)
+        path = self.path(request)
+        disp = self.displacements(path, request.field_model, request.contact_noise)
+        g = gains_table(disp, direction_weights(request.direction))
+        cons = self.constraints(request)
         t0 = time.perf_counter()
-        constrained = max_rotation is not None or max_drift_bl is not None
-        if constrained and constraints is not None:
-            raise ValueError("drift bounds and pattern/transition constraints cannot be combined yet")
-        if constrained:
-            if penalty is not None:
-                raise ValueError("drift bounds go with a number of switches, not with lambda")
-            sol = self._solve_constrained(direction, g, disp, arcs_for_switches(
-                6 if switches is None else switches, path.samples), max_rotation, max_drift_bl, constraint_method)
-        elif penalty is not None:
-            if not math.isfinite(penalty) or penalty < 0:
-                raise ValueError(f"lambda must be a finite number >= 0, got {penalty}")
-            sol = potts.solve(g, penalty, constraints)
+        if request.constrained:
+            if cons is not None:
+                raise PlanningError("max_rotation: drift bounds and pattern/transition constraints cannot be "
+                                    "combined yet")
+            sol = self._solve_constrained(request, g, disp, arcs_for_switches(request.contact_switches,
+                                                                               path.samples))
+        elif request.switch_penalty is not None:
+            sol = potts.solve(g, request.switch_penalty, cons)
         else:
-            if switches is None:
-                raise ValueError("give the number of contact switches or a switch penalty lambda")
-            sol = ring_dp.solve_k(g, arcs_for_switches(switches, path.samples), constraints)
+            sol = ring_dp.solve_k(g, arcs_for_switches(request.contact_switches, path.samples), cons)
         dt = time.perf_counter() - t0
-        gait = gaitmod.make_gait(self.robot, direction, field_model, path.radius, disp, sol.labels,
-                                 sol.objective, sol.solver, dt, penalty or 0.0)
-        if constrained:
+        gait = gaitmod.make_gait(self.robot, request.direction, request.field_model, path, disp, sol.labels,
+                                 sol.objective, sol.solver, dt, request.switch_penalty or 0.0)
+        if request.constrained:
             gait.notes["drift_constraint"] = sol.info
+        noise = request.contact_noise
         if noise:
             gait.notes["contact_noise"] = {"p": noise, **self.noise_info.get(noise, {}),
                                            "meaning": "objective and prediction are expectations"}
-        result = PlanResult(gait)
-        if pair:
-            self._add_partner(result, direction, path, disp, sol.labels, noise)
+        result = PlanResult(request, gait)
+        if request.pair:
+            self._add_partner(result, path, disp, g, sol.labels)
         return result
 
-    def _solve_constrained(self, direction, g, disp, arcs, max_rotation, max_drift_bl, method):
+    @staticmethod
+    def _refuse_not_yet(request: PlanRequest) -> None:
+        for name, values in NOT_YET.items():
+            if getattr(request, name) in values:
+                raise PlanningError(f"{name}: {getattr(request, name)!r} is not available yet")
+        if request.path.strip() == "optimise":
+            raise PlanningError("path: 'optimise' (free path search) is not available yet")
+        if request.stable:
+            raise PlanningError("stable: the static stability constraint is not available yet")
+        if request.from_library:
+            raise PlanningError("from_library: the gait library is not available yet")
+
+    def _solve_constrained(self, request: PlanRequest, g: np.ndarray, disp: np.ndarray, arcs: int):
         from .solvers import constrained
 
         sides, bounds, names = [], [], []
-        if max_rotation is not None:
-            if not (math.isfinite(max_rotation) and max_rotation > 0):
-                raise ValueError(f"--max-rotation must be a positive number of radians, got {max_rotation}")
+        if request.max_rotation is not None:
             sides.append(disp[..., 2])
-            bounds.append(max_rotation)
+            bounds.append(request.max_rotation)
             names.append("rotation_rad")
-        if max_drift_bl is not None:
-            if str(direction).lower() == "turn":
-                raise ValueError("an off-axis drift bound needs a travel direction, not turn")
-            if not (math.isfinite(max_drift_bl) and max_drift_bl > 0):
-                raise ValueError(f"--max-drift must be a positive number of body lengths, got {max_drift_bl}")
-            c = direction_weights(direction)
+        if request.max_drift is not None:
+            c = direction_weights(request.direction)
             sides.append(disp @ np.array([-c[1], c[0], 0.0]) / self.robot.body_length)
-            bounds.append(max_drift_bl)
+            bounds.append(request.max_drift)
             names.append("off_axis_bl")
-        if method not in ("auto", "exact", "lagrangian"):
-            raise ValueError(f"unknown constraint method {method!r}")
-        use_exact = method == "exact" or (method == "auto" and len(sides) == 1 and names[0] == "rotation_rad"
-                                          and len(g) <= 96)
+        method = request.constraint_method
+        use_exact = method == "exact" or (method == "auto" and names == ["rotation_rad"] and len(g) <= 96)
         if use_exact:
             if names != ["rotation_rad"]:
-                raise ValueError("the exact drift-constrained DP bounds the rotation only")
+                raise PlanningError("constraint_method: the exact drift-constrained DP bounds the rotation only")
             sol = constrained.exact_rotation(g, sides[0], bounds[0], arcs)
         else:
             sol = constrained.lagrangian(g, np.array(sides), np.array(bounds), arcs)
             if not sol.info["feasible"]:
-                raise ValueError(f"the multiplier search found no gait within the bounds "
-                                 f"(closest: {dict(zip(names, sol.info['side_totals'], strict=True))})")
+                raise PlanningError(f"max_rotation / max_drift: the multiplier search found no gait within the "
+                                    f"bounds (closest: {dict(zip(names, sol.info['side_totals'], strict=True))})")
         totals = constrained.side_totals(np.array(sides), sol.labels)
         sol.info = {**{k: v for k, v in sol.info.items() if k != "side_totals"},
                     "achieved": dict(zip(names, map(float, totals), strict=True)),
                     "bounds": dict(zip(names, map(float, bounds), strict=True))}
         return sol
 
-    def _add_partner(self, result: PlanResult, direction: str, path, disp, labels, noise: float = 0.0) -> None:
-        d = str(direction).lower()
-        if d == "turn":
-            raise ValueError("a pair cancels rotation: it is offered for forward, lateral and heading gaits")
-        if d == "forward":
-            lab2, kind = gaitmod.mirror_labels(self.robot, labels), "anti-symmetric (mirror)"
-        else:
-            lab2, kind = gaitmod.rotation_partner_labels(self.robot, labels), "rotation-cancelling"
-        g = self.gains(direction, path.samples, result.gait.field_model, noise)
+    def _add_partner(self, result: PlanResult, path: ShapePath, disp: np.ndarray, g: np.ndarray,
+                     labels: np.ndarray) -> None:
+        d = result.request.direction.strip().lower()
+        if direction_weights(d)[2] != 0:
+            raise PlanningError("pair: a pair cancels rotation; it is offered for forward, lateral and heading "
+                                "gaits, not turn")
+        if not path.is_centred_circle:
+            raise PlanningError("pair: partners are defined on a centred circle path")
+        try:
+            if d == "forward":
+                lab2, kind = gaitmod.mirror_labels(self.robot, labels), "anti-symmetric (mirror)"
+            else:
+                lab2, kind = gaitmod.rotation_partner_labels(self.robot, labels), "rotation-cancelling"
+        except ValueError as exc:
+            raise PlanningError(f"pair: {exc}") from None
         objective = float(g[lab2, np.arange(len(lab2))].sum())
-        partner = gaitmod.make_gait(self.robot, direction, result.gait.field_model, path.radius, disp, lab2,
-                                    objective, kind, 0.0, result.gait.switch_penalty)
+        gait = result.gait
+        partner = gaitmod.make_gait(self.robot, gait.direction, gait.field_model, path, disp, lab2,
+                                    objective, kind, 0.0, gait.switch_penalty)
         result.partner, result.pair_kind = partner, kind
-        result.pair_predicted = gaitmod.compose(result.gait.predicted, partner.predicted)
         p = result.pair_predicted
+        assert p is not None
         result.extra = {
-            "pair_heading_rad": math.atan2(p["dy_bl"], p["dx_bl"]),
+            "pair_heading_rad": math.atan2(p.dy_bl, p.dx_bl),
             "heading_offset_note": "after the first gait the body has turned by its dtheta; the pair's net "
-                                   "travel heading is offset by about half the single gait's rotation",
-            "half_rotation_rad": 0.5 * result.gait.predicted["dtheta_rad"],
+                                   "travel heading is offset by about half the single gait's rotation "
+                                   "(the executed order A B B A brings it back)",
+            "half_rotation_rad": 0.5 * gait.predicted.dtheta_rad,
         }
 
-    def constraints(self, forbid: list[list[str]] | None = None, min_arc: int = 1,
-                    lift_first_safe: bool = False) -> Constraints | None:
-        """Constraints from leg-name lists, a minimum arc length, and the lift-first stance rule."""
+    def constraints(self, request: PlanRequest) -> Constraints | None:
+        """Constraints from forbidden leg-name patterns, a minimum arc length and the lift-first stance rule."""
         from .solvers.chain_dp import lift_first_unsafe
 
-        if not forbid and min_arc == 1 and not lift_first_safe:
+        if not request.forbid_patterns and request.min_arc == 1 and not request.lift_first:
             return None
         names = list(self.robot.leg_names)
         mask = None
-        if forbid:
+        if request.forbid_patterns:
             mask = np.zeros(len(self.robot.patterns), bool)
-            for legs in forbid:
+            for legs in request.forbid_patterns:
                 unknown = [n for n in legs if n not in names]
                 if unknown:
-                    raise ValueError(f"unknown legs {unknown} in a forbidden pattern (legs: {names})")
+                    raise PlanningError(f"forbid_patterns: unknown legs {unknown} (legs: {names})")
                 row = np.array([n in legs for n in names])
                 hit = (self.robot.patterns == row).all(1)
                 if not hit.any():
-                    raise ValueError(f"{legs} is not one of the robot's contact patterns")
+                    raise PlanningError(f"forbid_patterns: {list(legs)} is not one of the robot's contact patterns")
                 mask |= hit
-        trans = lift_first_unsafe(self.robot.patterns, self.robot.min_stance) if lift_first_safe else None
-        return Constraints(forbidden_patterns=mask, forbidden_transitions=trans, min_arc=int(min_arc))
+        trans = lift_first_unsafe(self.robot.patterns, self.robot.min_stance) if request.lift_first else None
+        return Constraints(forbidden_patterns=mask, forbidden_transitions=trans, min_arc=int(request.min_arc))
 
-    def sweep(self, direction: str, kmin: int, kmax: int, field_model: str = "potential",
-              samples: int | None = None) -> list[dict]:
+    def sweep(self, request: PlanRequest, kmin: int, kmax: int) -> list[dict]:
         """Best predicted displacement against the number of switches, from one front pass."""
-        path, disp = self.displacements(samples, field_model)
-        g = self.gains(direction, samples, field_model)
+        self._refuse_not_yet(request)
+        path = self.path(request)
+        disp = self.displacements(path, request.field_model)
+        g = gains_table(disp, direction_weights(request.direction))
         if kmin < 0 or kmax < kmin:
-            raise ValueError(f"bad switch range {kmin}..{kmax}")
+            raise PlanningError(f"contact_switches: bad range {kmin}..{kmax}")
         if kmax > path.samples:
-            raise ValueError(f"{kmax} switches need at least {kmax} samples, have {path.samples}")
+            raise PlanningError(f"contact_switches: {kmax} switches need at least {kmax} samples, have "
+                                f"{path.samples}")
         t0 = time.perf_counter()
         front = ring_dp.solve_front(g, max(kmax, 1))
         dt = time.perf_counter() - t0
-        rows = []
+        rows: list[dict] = []
         for k in range(kmin, kmax + 1):
             if k == 1:
                 rows.append({"switches": 1, "feasible": False, "reason": "impossible on a closed cycle"})
@@ -226,5 +271,5 @@ class Planner:
             sol = front[max(k, 1) - 1]
             pred = gaitmod.predicted_displacement(disp, sol.labels, self.robot.body_length)
             rows.append({"switches": k, "feasible": True, "objective": sol.objective,
-                         "actual_switches": sol.n_switches, "predicted": pred, "solve_time_s": dt})
+                         "actual_switches": sol.n_switches, "predicted": pred.to_dict(), "solve_time_s": dt})
         return rows

@@ -1,6 +1,6 @@
 """planner_node: the /plan_gait service; publishes the planned joint trajectory for the driver.
 
-A thin ROS adapter over `planner.Planner` and `execution.build_execution`.
+A thin ROS adapter: request -> `PlanRequest` -> `Planner.plan` -> `execution.build_execution`.
 With `publish`, the GaitPlan goes out on `planned_gait` (transient local) and
 the trajectory on `joint_trajectory` (both stamped with the gait id), and the
 response leaves the trajectory and gait JSON out unless `full_response`.
@@ -11,6 +11,7 @@ The atlas of each robot is built (or loaded from the cache) once, on first use.
 from __future__ import annotations
 
 import sys
+import traceback
 
 from rclpy.node import Node
 from trajectory_msgs.msg import JointTrajectory
@@ -22,6 +23,7 @@ from .execution import build_execution
 from .executor_node import gait_plan_msg, gait_plan_qos, stamp_id, trajectory_msg
 from .node_main import run_node
 from .planner import Planner
+from .request import PlanningError, PlanRequest
 from .robot import RobotConfigError
 
 
@@ -46,24 +48,23 @@ class PlannerNode(Node):
 
     def on_plan(self, req: PlanGait.Request, resp: PlanGait.Response) -> PlanGait.Response:
         try:
-            p = self.planner(req.robot)
-            res = p.plan(
-                req.direction or "forward", int(req.contact_switches),
-                req.switch_penalty if req.switch_penalty > 0 else None, req.field_model or "potential",
-                req.samples or None, bool(req.pair), req.contact_noise or None,
-                req.max_rotation if req.max_rotation > 0 else None,
-            )
-            cycles = max(1, int(req.cycles)) * (2 if res.partner is not None else 1)  # a pair: both, in turn
-            ex = build_execution(p.robot, res, cycles, req.cycle_period_s or 4.0, req.switch_duration_s or 0.4,
-                                 float(self.get_parameter("trajectory_dt").value))
-        except (RobotConfigError, ValueError) as exc:
+            request = PlanRequest.from_fields(
+                req, {"trajectory_dt": float(self.get_parameter("trajectory_dt").value)})
+            p = self.planner(request.robot)
+            res = p.plan(request)
+            ex = build_execution(p.robot, res)
+        except (RobotConfigError, PlanningError) as exc:
             resp.success, resp.message = False, str(exc)
             self.get_logger().warn(f"plan_gait refused: {exc}")
+            return resp
+        except Exception:  # a bug, not a bad request: answer and keep serving
+            resp.success, resp.message = False, "internal error"
+            self.get_logger().error(f"plan_gait internal error:\n{traceback.format_exc()}")
             return resp
         g = res.gait
         resp.success, resp.message = True, f"{len(g.switch_indices)} switches, solver {g.solver}"
         resp.objective = float(g.objective)
-        resp.dx_bl, resp.dy_bl, resp.dtheta_rad = (float(g.predicted[k]) for k in ("dx_bl", "dy_bl", "dtheta_rad"))
+        resp.dx_bl, resp.dy_bl, resp.dtheta_rad = g.predicted.dx_bl, g.predicted.dy_bl, g.predicted.dtheta_rad
         resp.switch_indices = [int(j) for j in g.switch_indices]
         resp.solve_time_s = float(g.solve_time_s)
         stamp = self.get_clock().now().to_msg()

@@ -7,7 +7,9 @@ simulation, the simulation without world rotation (linearised reconstruction
 with the true body velocities), and the pair (gait then partner). Error along
 the direction of travel is attributed to the curl-free approximation
 (potential vs line), the linearisation of the connection (line vs simulation
-without rotation) and the rotation during the cycle (the rest).
+without rotation) and the rotation during the cycle (the rest). `reproduce`
+runs the named steps: study (per robot and direction), paper_checks,
+centipede_hypothesis, robustness_study, make_figures, report_markdown.
 """
 
 from __future__ import annotations
@@ -20,60 +22,57 @@ import numpy as np
 
 from . import figures
 from . import gait as gm
+from .displacement import Displacement
 from .gains import direction_weights
 from .planner import Planner
-from .simulate import compose_track, cycle_steps, per_cycle_bl, simulate_gait, simulate_noisy
+from .request import PlanRequest
+from .simulate import cycle_steps, simulate_gait, simulate_noisy
 
-COMPONENTS = ("dx_bl", "dy_bl", "dtheta_rad")
-
-
-def _along(d: dict, direction: str) -> float:
-    c = direction_weights(direction)
-    return float(c[0] * d["dx_bl"] + c[1] * d["dy_bl"] + c[2] * d["dtheta_rad"])
+PAIR_CYCLES = 4  # one executed pair sequence: gait, partner, partner, gait
 
 
-def _pred(planner: Planner, gait, field: str) -> dict:
-    _, disp = planner.displacements(gait.samples, field)
+def _along(d: Displacement, direction: str) -> float:
+    return d.along(direction_weights(direction))
+
+
+def _pred(planner: Planner, gait, field: str) -> Displacement:
+    disp = planner.displacements(gait.path, field)
     return gm.predicted_displacement(disp, gm.robot_labels(planner.robot, gait), planner.robot.body_length)
 
 
 def study(planner: Planner, direction: str, n0s=range(2, 7), cycles: int = 5) -> dict:
+    """Per N0: predictions, the single gait simulated (`cycles`), without rotation, and the executed pair."""
     rows = []
     robot = planner.robot
     for k in n0s:
-        res = planner.plan(direction, k, pair=(direction != "turn"))
+        res = planner.plan(PlanRequest(direction=direction, contact_switches=k, pair=(direction != "turn"),
+                                       cycles=PAIR_CYCLES))
         g = res.gait
         sim = simulate_gait(robot, g, cycles=cycles)
         norot_steps = cycle_steps(robot, g, sim.steps_per_segment, rotate=False)[0]
-        norot = {"dx_bl": float(norot_steps[:, 0].sum() / robot.body_length),
-                 "dy_bl": float(norot_steps[:, 1].sum() / robot.body_length),
-                 "dtheta_rad": float(norot_steps[:, 2].sum())}
-        pair = simulate_gait(robot, [g, res.partner], cycles=2) if res.partner else None
-        abba = None
-        if res.partner:  # gait, partner, partner, gait: cancels the pair's heading offset too
-            seq = [cycle_steps(robot, x, sim.steps_per_segment)[0] for x in (g, res.partner, res.partner, g)]
-            abba = per_cycle_bl(np.concatenate(seq), robot.body_length)
-            abba = {c: v / 4 for c, v in abba.items()}  # per cycle
+        norot = Displacement.from_pose(*norot_steps.sum(0), robot.body_length)
+        pair = simulate_gait(robot, res.sequence, steps_per_segment=sim.steps_per_segment) if res.partner else None
         rows.append({
             "n0": k, "switches_used": len(g.switch_indices), "gait": g, "partner": res.partner,
+            "sequence": res.sequence,
             "potential": _pred(planner, g, "potential"), "line": _pred(planner, g, "line"),
-            "simulated": sim.info["cycle_single"], "simulated_mean_5": sim.per_cycle, "norot": norot,
-            "pair": {c: v for c, v in pair.per_cycle.items()} if pair else None, "abba": abba,
-            "pair_kind": res.pair_kind, "steps": sim.steps_per_segment, "convergence_bl": sim.convergence_bl,
-            "sim": sim,
+            "simulated": sim.info["cycle_single"], "simulated_mean": sim.per_cycle, "norot": norot,
+            "pair": pair.per_cycle if pair else None, "pair_kind": res.pair_kind,
+            "steps": sim.steps_per_segment, "convergence_bl": sim.convergence_bl, "sim": sim, "pair_sim": pair,
         })
     return {"robot": robot.name, "direction": direction, "rows": rows, "body_length": robot.body_length}
 
 
-def _fmt(d: dict | None) -> str:
+def _fmt(d: Displacement | None) -> str:
     if d is None:
         return "-"
-    return f"{d['dx_bl']:+.3f}, {d['dy_bl']:+.3f}, {d['dtheta_rad']:+.3f}"
+    return f"{d.dx_bl:+.3f}, {d.dy_bl:+.3f}, {d.dtheta_rad:+.3f}"
 
 
 def _table(st: dict) -> list[str]:
     lines = [f"### {st['robot']} {st['direction']}", "",
-             "(dx BL, dy BL, dtheta rad) per cycle; pair = gait then partner, per cycle",
+             "(dx BL, dy BL, dtheta rad) per cycle; pair = the executed sequence gait, partner, partner, gait, "
+             "mean per cycle",
              "",
              "| N0 | potential model | line model | simulated | simulated, no rotation | pair (simulated) |",
              "|---|---|---|---|---|---|"]
@@ -91,65 +90,65 @@ def _table(st: dict) -> list[str]:
     return lines
 
 
-def reproduce(out: str | Path, grid: int | None = None, cycles: int = 5, noise: float = 0.1, trials: int = 6,
-              log=print) -> dict:
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    t0 = time.perf_counter()
-    hexa = Planner("hexapod", grid=grid)
-    cent = Planner("centipede", grid=grid)
-    studies = [study(hexa, "forward", cycles=cycles), study(hexa, "lateral", cycles=cycles),
-               study(cent, "lateral", cycles=cycles)]
-    log(f"studies simulated in {time.perf_counter() - t0:.1f} s")
-
+def paper_checks(studies: list[dict], cycles: int) -> list[tuple[str, bool, str]]:
+    """The paper's claims checked on the simulated studies (name, pass, detail)."""
+    hf, hl, _ = studies
     checks = []
-    hf, hl, cl = studies
-
-    def best(st, key="simulated"):
-        return max(st["rows"], key=lambda r: _along(r[key], st["direction"]))
-
     for st in (hf, hl):
         vals = [_along(r["simulated"], st["direction"]) for r in st["rows"]]
         ok = all(0.05 <= v <= 0.4 for v in vals)
         checks.append((f"{st['robot']} {st['direction']}: simulated BL/cyc along the direction within 0.05..0.4",
                        ok, ", ".join(f"{v:.3f}" for v in vals)))
-    # as run in the experiments: the single gait for `cycles` cycles, the pair in ABBA order (4 cycles);
+    # as run in the experiments: the single gait for `cycles` cycles, the pair as executed (A B B A);
     # both as mean per cycle in the start pose's frame (first-cycle values shown beside them)
     ratios = []
     for r in hf["rows"]:
-        single = abs(r["simulated_mean_5"]["dy_bl"]) + abs(r["simulated_mean_5"]["dtheta_rad"])
-        first = abs(r["simulated"]["dy_bl"]) + abs(r["simulated"]["dtheta_rad"])
-        pair = abs(r["abba"]["dy_bl"]) + abs(r["abba"]["dtheta_rad"])
+        single = abs(r["simulated_mean"].dy_bl) + abs(r["simulated_mean"].dtheta_rad)
+        first = abs(r["simulated"].dy_bl) + abs(r["simulated"].dtheta_rad)
+        pair = abs(r["pair"].dy_bl) + abs(r["pair"].dtheta_rad)
         ratios.append((r["n0"], single, first, pair))
     # gaits that do not turn are their own mirror partners (the pair is the gait twice): judged on the others
     turning = [x for x in ratios if x[1] > 0.05]
     ok = bool(turning) and all(x[1] >= 10 * x[3] for x in turning)
-    checks.append((f"hexapod forward: |dy| + |dtheta| per cycle of the paired gait (ABBA, 4 cycles) at least 10x "
-                   f"below the single gait ({cycles} cycles), for the single gaits that drift or turn (> 0.05)", ok,
+    checks.append((f"hexapod forward: |dy| + |dtheta| per cycle of the paired gait (ABBA, {PAIR_CYCLES} cycles) at "
+                   f"least 10x below the single gait ({cycles} cycles), for the single gaits that drift or turn "
+                   f"(> 0.05)", ok,
                    "; ".join(f"N0={n}: single {a:.4f} (first cycle {b:.4f}), pair {c:.4f}"
                              for n, a, b, c in ratios)))
-    rot = [(r["n0"], abs(r["simulated"]["dtheta_rad"]), abs(r["pair"]["dtheta_rad"])) for r in hl["rows"]]
+    rot = [(r["n0"], abs(r["simulated"].dtheta_rad), abs(r["pair"].dtheta_rad)) for r in hl["rows"]]
     ok = all(b * 10 <= a for _, a, b in rot if a > 1e-3)
     checks.append(("hexapod lateral: net rotation of the rotation-cancelling pair at least 10x below the single gait",
                    ok, "; ".join(f"N0={n}: {a:.4f} vs {b:.2e}" for n, a, b in rot)))
+    return checks
+
+
+def centipede_hypothesis(studies: list[dict]) -> tuple[dict, str]:
+    """Is the centipede's best sideways BL/cyc below the hexapod's? (the paper's hypothesis)"""
+    _, hl, cl = studies
+
+    def best(st):
+        return max(st["rows"], key=lambda r: _along(r["simulated"], st["direction"]))
+
     hb, cb = best(hl), best(cl)
     hv, cv = _along(hb["simulated"], "lateral"), _along(cb["simulated"], "lateral")
-    hypothesis = {"supported": bool(cv < hv), "centipede": cv, "hexapod": hv}
-    hyp_text = (f"the paper's hypothesis that the centipede's sideways BL/cyc is below the hexapod's is "
-                f"{'supported' if cv < hv else 'NOT supported'} by this model: best simulated lateral "
-                f"centipede {cv:.3f} BL/cyc (N0={cb['n0']}), hexapod {hv:.3f} (N0={hb['n0']})")
+    text = (f"the paper's hypothesis that the centipede's sideways BL/cyc is below the hexapod's is "
+            f"{'supported' if cv < hv else 'NOT supported'} by this model: best simulated lateral "
+            f"centipede {cv:.3f} BL/cyc (N0={cb['n0']}), hexapod {hv:.3f} (N0={hb['n0']})")
+    return {"supported": bool(cv < hv), "centipede": cv, "hexapod": hv}, text
 
-    # robustness under execution noise: nominal optimum vs the planner's robust optimum
-    k = 4
-    nominal = hexa.plan("lateral", k).gait
-    robust = hexa.plan("lateral", k, contact_noise=noise).gait
+
+def robustness_study(hexa: Planner, noise: float, trials: int, k: int = 4) -> dict:
+    """Nominal optimum against the planner's robust optimum, both under execution noise (seeded)."""
+    nominal = hexa.plan(PlanRequest(direction="lateral", contact_switches=k)).gait
+    robust = hexa.plan(PlanRequest(direction="lateral", contact_switches=k, contact_noise=noise)).gait
     sim_n = simulate_noisy(hexa.robot, nominal, noise, trials, cycles=2, seed=1)
     sim_r = simulate_noisy(hexa.robot, robust, noise, trials, cycles=2, seed=1)
-    gain_n, gain_r = sim_n["mean"]["dy_bl"], sim_r["mean"]["dy_bl"]
-    robustness = {"p": noise, "trials": trials, "n0": k, "nominal": sim_n, "robust": sim_r,
-                  "pays": gain_r > gain_n}
+    return {"p": noise, "trials": trials, "n0": k, "nominal": sim_n, "robust": sim_r,
+            "pays": sim_r["mean"].dy_bl > sim_n["mean"].dy_bl}
 
-    # figures
+
+def make_figures(out: Path, hexa: Planner, studies: list[dict]) -> dict[str, Path]:
+    hf, hl, _ = studies
     figs = {}
     lat6 = hl["rows"][-1]["gait"]
     pat = int(np.bincount(gm.robot_labels(hexa.robot, lat6)).argmax())
@@ -177,18 +176,18 @@ def reproduce(out: str | Path, grid: int | None = None, cycles: int = 5, noise: 
     tracks = []
     for st, label in ((hl, "hexapod lateral N0=6"), (hf, "hexapod forward N0=6")):
         r = st["rows"][-1]
-        sim = r["sim"]
-        per = len(sim.pose) // cycles
-        tracks.append({"pose": sim.pose, "body_length": st["body_length"], "label": f"{label}, single",
-                       "cycle_ends": np.arange(0, len(sim.pose), per)})
-        if r["partner"] is not None:
-            steps = np.concatenate([cycle_steps(hexa.robot, x, sim.steps_per_segment)[0]
-                                    for x in [r["gait"], r["partner"]] * ((cycles + 1) // 2)])
-            pose = compose_track(steps)
-            tracks.append({"pose": pose, "body_length": st["body_length"], "label": f"{label}, with partner",
-                           "cycle_ends": np.arange(0, len(pose), len(pose) // (2 * ((cycles + 1) // 2)))})
+        for sim, what in ((r["sim"], "single"), (r["pair_sim"], "gait, partner, partner, gait")):
+            if sim is not None:
+                tracks.append({"pose": sim.pose, "body_length": st["body_length"], "label": f"{label}, {what}",
+                               "cycle_ends": np.arange(0, len(sim.pose), sim.info["steps_per_cycle"])})
     figs["tracks"] = figures.body_tracks(out / "body_tracks.png", tracks)
+    return figs
 
+
+def report_markdown(hexa: Planner, cent: Planner, studies: list[dict], checks, hyp_text: str, rob: dict,
+                    figs: dict[str, Path]) -> list[str]:
+    noise, trials, k = rob["p"], rob["trials"], rob["n0"]
+    sim_n, sim_r = rob["nominal"], rob["robust"]
     lines = ["# Reproduction of *Geometry of contact* with contact_planner", "",
              f"Atlas grids: hexapod {len(hexa.atlas.ax1)}^2, centipede {len(cent.atlas.ax1)}^2; gaits planned "
              "with the potential model, simulated with the full quasi-static model (nonlinear Coulomb balance at "
@@ -205,38 +204,69 @@ def reproduce(out: str | Path, grid: int | None = None, cycles: int = 5, noise: 
     lines += ["", "## Robustness under execution noise", "",
               f"Each leg ends in the wrong state with probability {noise} per arc (seeded, {trials} trials x "
               f"2 cycles), hexapod lateral N0={k}:", "",
-              f"- nominal optimum: dy {sim_n['mean']['dy_bl']:+.3f} +- {sim_n['std']['dy_bl']:.3f} BL/cyc",
-              f"- robust optimum (planned with --contact-noise {noise}): dy {sim_r['mean']['dy_bl']:+.3f} +- "
-              f"{sim_r['std']['dy_bl']:.3f} BL/cyc",
-              f"- robustness {'pays' if robustness['pays'] else 'does not pay'} here.", "",
-              "## Where the numbers depart from the paper", "",
-              "- The model is the configured geometry (30 cm body, legs of 0.1 BL at the segment midpoints, "
-              "mu = 0.35 isotropic, equal load sharing, path radius 60 deg), not parameters tuned to the paper; "
-              "the paper's robot lifts and places its feet with some fore-aft excursion and its load is not "
-              "shared equally, which this model leaves out.",
-              "- The potential model leaves out the curl part of the connection (tens of percent of the field "
-              "norm here, see the atlas summary), so potential-model predictions overstate what the line model "
-              "and the simulation give; the attribution table says by how much.",
-              "- Single gaits that turn by tenths of a radian per cycle travel on arcs: their first-cycle "
-              "displacement is shown; over 5 cycles they curve (see body_tracks.png).",
-              "- Gaits that do not turn still show a small lateral component in the start pose's frame: the body "
-              "frame (mean segment heading) at the start shape is not aligned with the cycle's mean heading.",
-              "- The centipede model (6 segments of 10 cm, legs of 3 cm, one travelling wave of 45 deg) is this "
-              "project's, not the paper's robot: with legs this long relative to the segment and a full wave "
-              "along the body it sidewinds far better than the paper's 0.06 BL/cyc.", "",
-              "## Figures", ""]
+              f"- nominal optimum: dy {sim_n['mean'].dy_bl:+.3f} +- {sim_n['std'].dy_bl:.3f} BL/cyc",
+              f"- robust optimum (planned with --contact-noise {noise}): dy {sim_r['mean'].dy_bl:+.3f} +- "
+              f"{sim_r['std'].dy_bl:.3f} BL/cyc",
+              f"- robustness {'pays' if rob['pays'] else 'does not pay'} here.", ""]
+    lines += DEPARTURES + ["## Figures", ""]
     for name, path in figs.items():
         lines.append(f"![{name}]({Path(path).name})")
+    return lines
+
+
+DEPARTURES = [
+    "## Where the numbers depart from the paper", "",
+    "- The model is the configured geometry (30 cm body, legs of 0.1 BL at the segment midpoints, "
+    "mu = 0.35 isotropic, equal load sharing, path radius 60 deg), not parameters tuned to the paper; "
+    "the paper's robot lifts and places its feet with some fore-aft excursion and its load is not "
+    "shared equally, which this model leaves out.",
+    "- The potential model leaves out the curl part of the connection (tens of percent of the field "
+    "norm here, see the atlas summary), so potential-model predictions overstate what the line model "
+    "and the simulation give; the attribution table says by how much.",
+    "- Single gaits that turn by tenths of a radian per cycle travel on arcs: their first-cycle "
+    "displacement is shown; over 5 cycles they curve (see body_tracks.png).",
+    "- Gaits that do not turn still show a small lateral component in the start pose's frame: the body "
+    "frame (mean segment heading) at the start shape is not aligned with the cycle's mean heading.",
+    "- The centipede model (6 segments of 10 cm, legs of 3 cm, one travelling wave of 45 deg) is this "
+    "project's, not the paper's robot: with legs this long relative to the segment and a full wave "
+    "along the body it sidewinds far better than the paper's 0.06 BL/cyc.", "",
+]
+
+
+def _row_summary(r: dict) -> dict:
+    out = {k: r[k] for k in ("n0", "switches_used", "steps", "convergence_bl")}
+    out["sequence"] = gm.sequence_names(r["sequence"], r["partner"])
+    for k in ("potential", "line", "simulated", "norot", "pair"):
+        out[k] = r[k].to_dict() if r[k] is not None else None
+    return out
+
+
+def reproduce(out: str | Path, grid: int | None = None, cycles: int = 5, noise: float = 0.1, trials: int = 6,
+              log=print) -> dict:
+    """The whole reproduction: studies, checks, hypothesis, robustness, figures, report.md, summary.json."""
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    t0 = time.perf_counter()
+    hexa = Planner("hexapod", grid=grid)
+    cent = Planner("centipede", grid=grid)
+    studies = [study(hexa, "forward", cycles=cycles), study(hexa, "lateral", cycles=cycles),
+               study(cent, "lateral", cycles=cycles)]
+    log(f"studies simulated in {time.perf_counter() - t0:.1f} s")
+    checks = paper_checks(studies, cycles)
+    hypothesis, hyp_text = centipede_hypothesis(studies)
+    rob = robustness_study(hexa, noise, trials)
+    figs = make_figures(out, hexa, studies)
+    lines = report_markdown(hexa, cent, studies, checks, hyp_text, rob, figs)
     (out / "report.md").write_text("\n".join(lines) + "\n")
+    noisy = {k: {**rob[k], "mean": rob[k]["mean"].to_dict(), "std": rob[k]["std"].to_dict()}
+             for k in ("nominal", "robust")}
     summary = {
         "report": str(out / "report.md"), "figures": {k: str(v) for k, v in figs.items()},
         "checks": [{"name": n, "pass": bool(ok), "detail": d} for n, ok, d in checks],
         "centipede_hypothesis": hypothesis,
         "studies": [{"robot": st["robot"], "direction": st["direction"],
-                     "rows": [{k2: r[k2] for k2 in ("n0", "potential", "line", "simulated", "norot", "pair",
-                                                    "switches_used", "steps", "convergence_bl")}
-                              for r in st["rows"]]} for st in studies],
-        "robustness": {"p": noise, "nominal": sim_n, "robust": sim_r, "pays": robustness["pays"]},
+                     "rows": [_row_summary(r) for r in st["rows"]]} for st in studies],
+        "robustness": {"p": noise, **noisy, "pays": rob["pays"]},
         "time_s": time.perf_counter() - t0,
     }
     (out / "summary.json").write_text(json.dumps(summary, indent=2))

@@ -18,6 +18,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from . import rft
+from .displacement import Displacement
 from .gait import Gait
 from .loads import load_shares
 from .robot import RobotModel, foot_kinematics
@@ -31,15 +32,16 @@ class SimResult:
     pose: np.ndarray
     feet: np.ndarray
     stance: np.ndarray
-    cycles: list[dict[str, float]]
-    per_cycle: dict[str, float]
+    cycles: list[Displacement]
+    per_cycle: Displacement
     steps_per_segment: int
     convergence_bl: float
     info: dict = field(default_factory=dict)
 
     def to_dict(self) -> dict:
-        return {"simulated": self.per_cycle, "cycles": self.cycles, "steps_per_segment": self.steps_per_segment,
-                "convergence_bl": self.convergence_bl, **self.info}
+        return {"simulated": self.per_cycle.to_dict(), "cycles": [c.to_dict() for c in self.cycles],
+                "steps_per_segment": self.steps_per_segment, "convergence_bl": self.convergence_bl,
+                "cycle_single": self.info["cycle_single"].to_dict()}
 
 
 def se2_steps(xi: np.ndarray, dt: np.ndarray) -> np.ndarray:
@@ -105,20 +107,14 @@ def path_steps(robot: RobotModel, shape_fn, dshape_fn, stance_fn, tau_edges: np.
 
 
 def _gait_functions(gait: Gait):
-    m, radius = gait.samples, gait.radius_rad
-    table = np.array(gait.patterns, bool)[np.array(gait.labels)]  # (M, legs) per segment
-
-    def shape(t):
-        return radius * np.stack([np.sin(t), np.cos(t)], -1)
-
-    def dshape(t):
-        return radius * np.stack([np.cos(t), -np.sin(t)], -1)
+    m = gait.samples
+    table = gait.stance()  # (M, legs) per segment
 
     def stance(t):
         seg = np.floor(np.asarray(t) / (2 * np.pi) * m).astype(int) % m
         return table[seg]
 
-    return shape, dshape, stance
+    return gait.path.shapes, gait.path.velocity, stance
 
 
 def cycle_steps(robot: RobotModel, gait: Gait, steps_per_segment: int, rotate: bool = True,
@@ -137,69 +133,72 @@ def cycle_steps(robot: RobotModel, gait: Gait, steps_per_segment: int, rotate: b
     return path_steps(robot, shape, dshape, stance, edges, rotate)
 
 
-def per_cycle_bl(steps: np.ndarray, body_length: float) -> dict[str, float]:
+def per_cycle_bl(steps: np.ndarray, body_length: float) -> Displacement:
     """Net displacement of a run of steps, in the start frame: dx, dy (BL), dtheta (rad)."""
     end = compose_track(steps)[-1]
-    return {"dx_bl": float(end[0] / body_length), "dy_bl": float(end[1] / body_length),
-            "dtheta_rad": float(end[2])}
+    return Displacement.from_pose(end[0], end[1], end[2], body_length)
 
 
-def simulate_gait(robot: RobotModel, gaits: list[Gait] | Gait, cycles: int = 5, steps_per_segment: int | None = None,
-                  tol_bl: float = 1e-4, max_steps: int = 64, start_sample: int = 0) -> SimResult:
-    """Simulate `cycles` cycles (a list of gaits is executed in turn, e.g. a pair) from `start_sample`.
+def _max_change(a: Displacement, b: Displacement) -> float:
+    return max(abs(a.dx_bl - b.dx_bl), abs(a.dy_bl - b.dy_bl))
+
+
+def simulate_gait(robot: RobotModel, gaits: list[Gait] | Gait, cycles: int | None = None,
+                  steps_per_segment: int | None = None, tol_bl: float = 1e-4, max_steps: int = 64,
+                  start_sample: int = 0) -> SimResult:
+    """Simulate executed cycles from `start_sample`: a list is the cycle sequence
+    (gait.cycle_sequence), a single gait runs `cycles` times (default 5).
 
     The step size is refined (steps per segment doubled) until halving it
-    changes the per-cycle displacement by less than tol_bl body lengths.
+    changes every distinct gait's cycle displacement by less than tol_bl
+    body lengths (or max_steps is reached).
     """
-    gaits = [gaits] if isinstance(gaits, Gait) else list(gaits)
-    if cycles < 1:
-        raise ValueError(f"cycles must be >= 1, got {cycles}")
+    if isinstance(gaits, Gait):
+        seq = gait_cycles = [gaits] * (5 if cycles is None else cycles)
+    else:
+        seq = gait_cycles = list(gaits)
+        if cycles is not None and cycles != len(seq):
+            raise ValueError(f"a sequence of {len(seq)} cycles with cycles={cycles}")
+    if not gait_cycles:
+        raise ValueError("cycles must be >= 1")
+    distinct = list({id(g): g for g in seq}.values())
     bl = robot.body_length
     n = steps_per_segment or 4
     prev = None
     while True:
-        seq = [cycle_steps(robot, g, n, start_sample=start_sample)[0] for g in gaits]
-        d = per_cycle_bl(np.concatenate(seq), bl)
+        d = [per_cycle_bl(cycle_steps(robot, g, n, start_sample=start_sample)[0], bl) for g in distinct]
         if steps_per_segment is not None:
-            n2 = 2 * n
-            d2 = per_cycle_bl(np.concatenate([cycle_steps(robot, g, n2, start_sample=start_sample)[0] for g in gaits]),
-                              bl)
-            change = max(abs(d[k] - d2[k]) for k in ("dx_bl", "dy_bl"))
+            d2 = [per_cycle_bl(cycle_steps(robot, g, 2 * n, start_sample=start_sample)[0], bl) for g in distinct]
+            change = max(_max_change(x, y) for x, y in zip(d, d2, strict=True))
             break
         if prev is not None:
-            change = max(abs(d[k] - prev[k]) for k in ("dx_bl", "dy_bl"))
+            change = max(_max_change(x, y) for x, y in zip(d, prev, strict=True))
             if change < tol_bl or n >= max_steps:
                 break
         prev, n = d, 2 * n
-    one = [cycle_steps(robot, g, n, start_sample=start_sample) for g in gaits]
-    steps = np.concatenate([o[0] for o in one])
-    tau = np.concatenate([o[1] + 2 * np.pi * i for i, o in enumerate(one)])
-    stance_cycle = np.concatenate([_gait_functions(g)[2](o[1]) for g, o in zip(gaits, one, strict=True)])
-    shapes_cycle = np.concatenate([_gait_functions(g)[0](o[1]) for g, o in zip(gaits, one, strict=True)])
-    reps = int(math.ceil(cycles / len(gaits)))
-    all_steps = np.tile(steps, (reps, 1))
-    pose = compose_track(all_steps)
-    # per-cycle displacement in the start pose's frame, cycle by cycle
-    per = len(steps) // len(gaits) if len(gaits) > 1 else len(steps)
-    k_cycles = reps * len(gaits)
+    one = {id(g): cycle_steps(robot, g, n, start_sample=start_sample) for g in distinct}
+    fns = {id(g): _gait_functions(g) for g in distinct}
+    per = len(one[id(seq[0])][0])
+    steps = np.concatenate([one[id(g)][0] for g in seq])
+    tau = np.concatenate([one[id(g)][1] + 2 * np.pi * i for i, g in enumerate(seq)])
+    stance = np.concatenate([fns[id(g)][2](one[id(g)][1]) for g in seq])
+    shapes = np.concatenate([fns[id(g)][0](one[id(g)][1]) for g in seq])
+    pose = compose_track(steps)
     cyc = []
-    for k in range(min(cycles, k_cycles)):
+    for k in range(len(seq)):
         a, b = pose[k * per], pose[(k + 1) * per]
-        cyc.append({"dx_bl": float((b[0] - a[0]) / bl), "dy_bl": float((b[1] - a[1]) / bl),
-                    "dtheta_rad": float(b[2] - a[2])})
-    total = pose[min(cycles, k_cycles) * per]
-    mean = {"dx_bl": float(total[0] / bl / len(cyc)), "dy_bl": float(total[1] / bl / len(cyc)),
-            "dtheta_rad": float(total[2] / len(cyc))}
-    kin = foot_kinematics(robot, np.tile(shapes_cycle, (reps, 1)))
+        cyc.append(Displacement.from_pose(b[0] - a[0], b[1] - a[1], b[2] - a[2], bl))
+    total = pose[-1]
+    mean = Displacement.from_pose(total[0], total[1], total[2], bl).scaled(1 / len(seq))
+    kin = foot_kinematics(robot, shapes)
     p = pose[1:]
     c, s = np.cos(p[:, 2]), np.sin(p[:, 2])
     fx = p[:, None, 0] + c[:, None] * kin.pos[..., 0] - s[:, None] * kin.pos[..., 1]
     fy = p[:, None, 1] + s[:, None] * kin.pos[..., 0] + c[:, None] * kin.pos[..., 1]
     return SimResult(
-        tau=np.concatenate([tau + 2 * np.pi * len(gaits) * r for r in range(reps)]), pose=pose,
-        feet=np.stack([fx, fy], -1), stance=np.tile(stance_cycle, (reps, 1)), cycles=cyc, per_cycle=mean,
+        tau=tau, pose=pose, feet=np.stack([fx, fy], -1), stance=stance, cycles=cyc, per_cycle=mean,
         steps_per_segment=n, convergence_bl=float(change),
-        info={"cycle_single": per_cycle_bl(one[0][0], bl)},
+        info={"cycle_single": per_cycle_bl(one[id(seq[0])][0], bl), "steps_per_cycle": per},
     )
 
 
@@ -231,8 +230,7 @@ def simulate_noisy(robot: RobotModel, gait: Gait, p: float, trials: int, cycles:
                         end[2] / cycles])
     r = np.array(results)
     return {"p": p, "trials": trials, "cycles": cycles, "seed": seed,
-            "mean": dict(zip(("dx_bl", "dy_bl", "dtheta_rad"), map(float, r.mean(0)), strict=True)),
-            "std": dict(zip(("dx_bl", "dy_bl", "dtheta_rad"), map(float, r.std(0)), strict=True))}
+            "mean": Displacement(*map(float, r.mean(0))), "std": Displacement(*map(float, r.std(0)))}
 
 
 def shape_and_stance(robot: RobotModel, joint_names: list[str], positions: np.ndarray,
@@ -301,6 +299,4 @@ def simulate_trajectory(robot: RobotModel, joint_names: list[str], times: np.nda
     r_pts, down = shape_and_stance(robot, joint_names, q)
     pose = compose_track(set_point_steps(robot, r_pts, down, substeps))
     end = pose[-1]
-    return {"pose": pose, "displacement": {"dx_bl": float(end[0] / robot.body_length),
-                                           "dy_bl": float(end[1] / robot.body_length),
-                                           "dtheta_rad": float(end[2])}}
+    return {"pose": pose, "displacement": Displacement.from_pose(end[0], end[1], end[2], robot.body_length)}

@@ -8,6 +8,7 @@ from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from contact_planner.planner import Planner
+from contact_planner.request import PlanRequest
 from contact_planner.solvers import constrained
 from contact_planner.solvers.base import labelling_value, switches_of
 
@@ -40,26 +41,27 @@ def planner():
 
 
 def test_lateral_gait_with_bounded_rotation(planner):
-    free = planner.plan("lateral", 6).gait
-    assert abs(free.predicted["dtheta_rad"]) > 0.3
-    bounded = planner.plan("lateral", 6, max_rotation=0.05).gait
+    free = planner.plan(PlanRequest(direction="lateral", contact_switches=6)).gait
+    assert abs(free.predicted.dtheta_rad) > 0.3
+    bounded = planner.plan(PlanRequest(direction="lateral", contact_switches=6, max_rotation=0.05)).gait
     achieved = bounded.notes["drift_constraint"]["achieved"]["rotation_rad"]
-    assert abs(achieved) <= 0.05 and abs(bounded.predicted["dtheta_rad"]) <= 0.05 + 1e-12
-    assert bounded.predicted["dy_bl"] > 0.5 * free.predicted["dy_bl"]  # still sidewinds
+    assert abs(achieved) <= 0.05 and abs(bounded.predicted.dtheta_rad) <= 0.05 + 1e-12
+    assert bounded.predicted.dy_bl > 0.5 * free.predicted.dy_bl  # still sidewinds
     assert bounded.objective <= free.objective + 1e-12
     # the multiplier search is never better than the exact search when it finds anything
     try:
-        lag = planner.plan("lateral", 6, max_rotation=0.05, constraint_method="lagrangian").gait
+        lag = planner.plan(PlanRequest(direction="lateral", contact_switches=6, max_rotation=0.05,
+                                       constraint_method="lagrangian")).gait
         assert lag.objective <= bounded.objective + 1e-9
     except ValueError as exc:
         assert "no gait within the bounds" in str(exc)  # the duality gap
 
 
 def test_heading_with_rotation_and_off_axis_bounds(planner):
-    g = planner.plan("30", 6, max_rotation=0.1, max_drift_bl=0.03).gait
+    g = planner.plan(PlanRequest(direction="30", contact_switches=6, max_rotation=0.1, max_drift=0.03)).gait
     a = g.notes["drift_constraint"]["achieved"]
     assert abs(a["rotation_rad"]) <= 0.1 and abs(a["off_axis_bl"]) <= 0.03
     with pytest.raises(ValueError):
-        planner.plan("turn", 4, max_drift_bl=0.01)
+        planner.plan(PlanRequest(direction="turn", contact_switches=4, max_drift=0.01))
     with pytest.raises(ValueError):
-        planner.plan("lateral", 4, max_rotation=-1.0)
+        planner.plan(PlanRequest(direction="lateral", contact_switches=4, max_rotation=-1.0))

@@ -7,8 +7,9 @@ import sys
 import numpy as np
 import pytest
 
-from contact_planner.gait import Gait, compose, rotation_partner_shape_map
+from contact_planner.gait import Gait, rotation_partner_shape_map
 from contact_planner.planner import Planner
+from contact_planner.request import PlanRequest
 from contact_planner.robot import load_robot
 from contact_planner.solvers import brute, ring_dp
 
@@ -20,23 +21,23 @@ def hexapod():
 
 @pytest.mark.parametrize("field", ["potential", "line"])
 def test_antisymmetric_partner_mirrors_y_and_theta(hexapod, field):
-    r = hexapod.plan("lateral", 4, field_model=field)
+    r = hexapod.plan(PlanRequest(direction="lateral", contact_switches=4, field_model=field))
     from contact_planner import gait as gm
 
-    path, disp = hexapod.displacements(None, field)
+    disp = hexapod.displacements(r.gait.path, field)
     lab2 = gm.mirror_labels(hexapod.robot, gm.robot_labels(hexapod.robot, r.gait))
     p = gm.predicted_displacement(disp, lab2, hexapod.robot.body_length)
     a = r.gait.predicted
-    assert p["dx_bl"] == pytest.approx(a["dx_bl"], abs=1e-9)
-    assert p["dy_bl"] == pytest.approx(-a["dy_bl"], abs=1e-9)
-    assert p["dtheta_rad"] == pytest.approx(-a["dtheta_rad"], abs=1e-9)
-    assert abs(a["dy_bl"]) > 0.05  # the identity is not trivially 0 = 0
+    assert p.dx_bl == pytest.approx(a.dx_bl, abs=1e-9)
+    assert p.dy_bl == pytest.approx(-a.dy_bl, abs=1e-9)
+    assert p.dtheta_rad == pytest.approx(-a.dtheta_rad, abs=1e-9)
+    assert abs(a.dy_bl) > 0.05  # the identity is not trivially 0 = 0
 
 
 def _turning(hexapod, direction, pair=True):
     for k in range(2, 9):  # a gait that does turn, so that cancelling it means something
-        r = hexapod.plan(direction, k, pair=pair)
-        if abs(r.gait.predicted["dtheta_rad"]) > 0.05:
+        r = hexapod.plan(PlanRequest(direction=direction, contact_switches=k, pair=pair))
+        if abs(r.gait.predicted.dtheta_rad) > 0.05:
             return r
     raise AssertionError(f"no {direction} gait with K <= 8 turns by more than 0.05 rad")
 
@@ -44,23 +45,23 @@ def _turning(hexapod, direction, pair=True):
 def test_forward_pair_cancels_drift_and_rotation(hexapod):
     r = _turning(hexapod, "forward")
     single, pair = r.gait.predicted, r.pair_predicted
-    assert abs(single["dtheta_rad"]) > 1e-3  # the single gait does turn
-    assert abs(pair["dtheta_rad"]) < 1e-9
-    assert abs(pair["dy_bl"]) < 0.2 * abs(pair["dx_bl"])
+    assert abs(single.dtheta_rad) > 1e-3  # the single gait does turn
+    assert abs(pair.dtheta_rad) < 1e-9
+    assert abs(pair.dy_bl) < 0.2 * abs(pair.dx_bl)
     # SE(2) composition: the partner runs in a frame turned by the first gait's dtheta
-    assert pair["dx_bl"] == pytest.approx(2 * single["dx_bl"], rel=1 - np.cos(single["dtheta_rad"]) + 0.02)
+    assert pair.dx_bl == pytest.approx(2 * single.dx_bl, rel=1 - np.cos(single.dtheta_rad) + 0.02)
 
 
 @pytest.mark.parametrize("direction", ["lateral", "30", "120"])
 def test_rotation_partner_keeps_x_y_and_flips_theta(hexapod, direction):
     r = _turning(hexapod, direction)
     a, b = r.gait.predicted, r.partner.predicted
-    assert abs(a["dtheta_rad"]) > 0.05
-    assert b["dx_bl"] == pytest.approx(a["dx_bl"], abs=1e-9)
-    assert b["dy_bl"] == pytest.approx(a["dy_bl"], abs=1e-9)
-    assert b["dtheta_rad"] == pytest.approx(-a["dtheta_rad"], abs=1e-9)
-    assert abs(r.pair_predicted["dtheta_rad"]) < 1e-9
-    assert r.pair_predicted == compose(a, b)
+    assert abs(a.dtheta_rad) > 0.05
+    assert b.dx_bl == pytest.approx(a.dx_bl, abs=1e-9)
+    assert b.dy_bl == pytest.approx(a.dy_bl, abs=1e-9)
+    assert b.dtheta_rad == pytest.approx(-a.dtheta_rad, abs=1e-9)
+    assert abs(r.pair_predicted.dtheta_rad) < 1e-9
+    assert r.pair_predicted == a.compose(b)
 
 
 def test_centipede_rotation_map_from_its_basis():
@@ -73,8 +74,9 @@ def test_centipede_rotation_map_from_its_basis():
 
 
 def test_objective_is_best_sum_of_gains_over_k_arcs(hexapod):
-    g = hexapod.gains("forward", 12)
-    r = hexapod.plan("forward", 3, samples=12)
+    req = PlanRequest(direction="forward", contact_switches=3, samples=12)
+    g = hexapod.gains(req)
+    r = hexapod.plan(req)
     assert r.gait.objective == pytest.approx(ring_dp.solve_k(g, 3).objective)
     # brute force on the few patterns that win some arc (exact for the K-arc problem)
     top = np.unique(g.argmax(0))
@@ -83,7 +85,7 @@ def test_objective_is_best_sum_of_gains_over_k_arcs(hexapod):
 
 
 def test_gait_json_and_yaml_round_trip(hexapod, tmp_path):
-    g = hexapod.plan("lateral", 6).gait
+    g = hexapod.plan(PlanRequest(direction="lateral", contact_switches=6)).gait
     for name in ("g.json", "g.yaml"):
         g.save(tmp_path / name)
         back = Gait.load(tmp_path / name)
@@ -120,7 +122,7 @@ def test_cli_plan_json_and_dumped_problem(tmp_path):
 @pytest.mark.parametrize("args,needle", [
     (("--robot", "nope", "--switches", "2"), "unknown robot"),
     (("--direction", "up", "--switches", "2"), "unknown direction"),
-    (("--switches", "-1"), ">= 0"),
+    (("--switches", "-1"), "contact_switches: must be in [0,"),
     (("--switches", "1"), "exactly one"),
     (("--switches", "100"), "samples"),
     (("--lambda", "nan"), "finite"),

@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 
 from contact_planner.planner import Planner
+from contact_planner.request import PlanRequest
 from contact_planner.robust import hamming_radius, realised_sets, transition_weights
 from contact_planner.solvers import domain_walls
 
@@ -27,19 +28,20 @@ def test_transition_weights_are_distributions():
 
 
 def test_small_noise_tends_to_nominal(planner):
-    _, nominal = planner.displacements(None, "potential")
-    _, noisy = planner.displacements(None, "potential", 1e-4)
+    path = planner.path(PlanRequest())
+    nominal = planner.displacements(path, "potential")
+    noisy = planner.displacements(path, "potential", 1e-4)
     assert np.abs(noisy - nominal).max() < 5e-3 * np.abs(nominal).max()
-    _, big = planner.displacements(None, "potential", 0.2)
+    big = planner.displacements(path, "potential", 0.2)
     assert np.abs(big - nominal).max() > 0.05 * np.abs(nominal).max()
 
 
 def test_robust_optimum_beats_nominal_under_noise(planner):
     p = 0.15
-    nominal = planner.plan("lateral", 4)
-    robust = planner.plan("lateral", 4, contact_noise=p)
-    g_noisy = planner.gains("lateral", None, "potential", p)
-    g_nom = planner.gains("lateral")
+    nominal = planner.plan(PlanRequest(direction="lateral", contact_switches=4))
+    robust = planner.plan(PlanRequest(direction="lateral", contact_switches=4, contact_noise=p))
+    g_noisy = planner.gains(robust.request)
+    g_nom = planner.gains(nominal.request)
     from contact_planner.gait import robot_labels
 
     lab_n = robot_labels(planner.robot, nominal.gait)

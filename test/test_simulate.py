@@ -10,6 +10,7 @@ import pytest
 from contact_planner import gait as gm
 from contact_planner import rft
 from contact_planner.planner import Planner
+from contact_planner.request import PlanRequest
 from contact_planner.robot import foot_kinematics
 from contact_planner.simulate import body_velocity_batch, compose_track, path_steps, simulate_gait
 
@@ -21,10 +22,9 @@ def planner():
 
 def test_balance_holds_along_the_simulated_track(planner):
     robot = planner.robot
-    gait = planner.plan("lateral", 6).gait
+    gait = planner.plan(PlanRequest(direction="lateral", contact_switches=6)).gait
     tau = np.linspace(0, 2 * np.pi, 97)[:-1] + 0.01
-    r = gait.radius_rad * np.stack([np.sin(tau), np.cos(tau)], -1)
-    rdot = gait.radius_rad * np.stack([np.cos(tau), -np.sin(tau)], -1)
+    r, rdot = gait.path.shapes(tau), gait.path.velocity(tau)
     stance = gait.stance()[(tau / (2 * np.pi) * gait.samples).astype(int)]
     xi = body_velocity_batch(robot, r, rdot, stance)
     kin = foot_kinematics(robot, r)
@@ -51,10 +51,10 @@ def test_retraced_shape_path_without_switches_returns_home(planner):
 
 def test_mirror_gait_simulates_to_the_mirrored_track(planner):
     robot = planner.robot
-    g = planner.plan("forward", 6).gait
-    path, disp = planner.displacements()
+    g = planner.plan(PlanRequest(direction="forward", contact_switches=6)).gait
+    disp = planner.displacements(g.path)
     lab = gm.mirror_labels(robot, gm.robot_labels(robot, g))
-    mg = gm.make_gait(robot, "forward", "potential", path.radius, disp, lab, 0.0, "mirror", 0.0)
+    mg = gm.make_gait(robot, "forward", "potential", g.path, disp, lab, 0.0, "mirror", 0.0)
     a = simulate_gait(robot, g, cycles=2, steps_per_segment=8)
     b = simulate_gait(robot, mg, cycles=2, steps_per_segment=8, start_sample=g.samples // 2)
     assert np.abs(a.pose[:, 2]).max() > 1e-3
@@ -62,19 +62,19 @@ def test_mirror_gait_simulates_to_the_mirrored_track(planner):
 
 
 def test_step_convergence_and_sidewinding_range(planner):
-    g = planner.plan("lateral", 6).gait
+    g = planner.plan(PlanRequest(direction="lateral", contact_switches=6)).gait
     sim = simulate_gait(planner.robot, g, cycles=5)
     assert sim.convergence_bl < 1e-4
-    assert 0.05 <= sim.info["cycle_single"]["dy_bl"] <= 0.4
+    assert 0.05 <= sim.info["cycle_single"].dy_bl <= 0.4
     assert len(sim.cycles) == 5
     # periodic gait: every cycle's displacement, seen from its own start pose, is the same
     first = sim.info["cycle_single"]
     for k, c in enumerate(sim.cycles):
         a = sim.pose[k * (len(sim.pose) - 1) // 5]
-        d = np.array([c["dx_bl"], c["dy_bl"]]) * planner.robot.body_length
+        d = np.array([c.dx_bl, c.dy_bl]) * planner.robot.body_length
         ca, sa = np.cos(-a[2]), np.sin(-a[2])
         local = np.array([ca * d[0] - sa * d[1], sa * d[0] + ca * d[1]]) / planner.robot.body_length
-        assert local == pytest.approx([first["dx_bl"], first["dy_bl"]], abs=1e-9)
+        assert local == pytest.approx([first.dx_bl, first.dy_bl], abs=1e-9)
 
 
 def test_drift_constrained_gait_simulates_within_bound_plus_prediction_error(planner):
@@ -82,13 +82,13 @@ def test_drift_constrained_gait_simulates_within_bound_plus_prediction_error(pla
     # the rotation prediction error, measured on the unconstrained lateral gaits
     errs = []
     for k in range(2, 7):
-        g = planner.plan("lateral", k).gait
-        errs.append(abs(simulate_gait(robot, g, cycles=1).info["cycle_single"]["dtheta_rad"]
-                        - g.predicted["dtheta_rad"]))
-    bounded = planner.plan("lateral", 6, max_rotation=0.05).gait
+        g = planner.plan(PlanRequest(direction="lateral", contact_switches=k)).gait
+        errs.append(abs(simulate_gait(robot, g, cycles=1).info["cycle_single"].dtheta_rad
+                        - g.predicted.dtheta_rad))
+    bounded = planner.plan(PlanRequest(direction="lateral", contact_switches=6, max_rotation=0.05)).gait
     sim = simulate_gait(robot, bounded, cycles=1).info["cycle_single"]
-    assert abs(sim["dtheta_rad"]) <= 0.05 + max(errs)
-    assert abs(sim["dtheta_rad"]) < 0.3  # far below the unconstrained gaits' ~0.7 rad
+    assert abs(sim.dtheta_rad) <= 0.05 + max(errs)
+    assert abs(sim.dtheta_rad) < 0.3  # far below the unconstrained gaits' ~0.7 rad
 
 
 def test_cli_simulate_json(tmp_path):
@@ -108,12 +108,12 @@ def test_simulating_the_joint_trajectory_matches_the_gait(planner):
     from contact_planner.trajectory import gait_trajectory
 
     robot = planner.robot
-    g = planner.plan("lateral", 4).gait
+    g = planner.plan(PlanRequest(direction="lateral", contact_switches=4)).gait
     tr = gait_trajectory(robot, g, cycle_period_s=4.0, switch_duration_s=0.3, dt=0.01)
     out = simulate_trajectory(robot, tr.joint_names, tr.times, tr.positions)
-    # the trajectory starts at the first arc's start sample
-    ref = simulate_gait(robot, g, cycles=1, steps_per_segment=16, start_sample=g.arcs()[0]["start_sample"])
+    # the trajectory, like the simulator, starts at sample 0
+    ref = simulate_gait(robot, g, cycles=1, steps_per_segment=16)
     ref = ref.info["cycle_single"]
     for k in ("dx_bl", "dy_bl", "dtheta_rad"):
-        assert out["displacement"][k] == pytest.approx(ref[k], abs=5e-3)
-    assert abs(out["displacement"]["dy_bl"]) > 0.1
+        assert getattr(out["displacement"], k) == pytest.approx(getattr(ref, k), abs=5e-3)
+    assert abs(out["displacement"].dy_bl) > 0.1

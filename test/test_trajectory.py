@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 
 from contact_planner.planner import Planner
+from contact_planner.request import PlanRequest
 from contact_planner.trajectory import gait_trajectory, joint_specs
 
 
@@ -15,7 +16,7 @@ def planner():
 @pytest.mark.parametrize("direction,k", [("lateral", 6), ("forward", 4), ("turn", 2), ("forward", 0)])
 def test_trajectory_properties(planner, direction, k):
     robot = planner.robot
-    gait = planner.plan(direction, k).gait
+    gait = planner.plan(PlanRequest(direction=direction, contact_switches=k)).gait
     tr = gait_trajectory(robot, gait, cycle_period_s=3.0, switch_duration_s=0.5, dt=0.01, cycles=2)
     assert tr.joint_names == [j.name for j in robot.joints]
     assert np.all(np.diff(tr.times) > 0)
@@ -33,7 +34,7 @@ def test_trajectory_properties(planner, direction, k):
 
 def test_switch_lands_before_it_lifts(planner):
     robot = planner.robot
-    gait = planner.plan("lateral", 6).gait
+    gait = planner.plan(PlanRequest(direction="lateral", contact_switches=6)).gait
     tr = gait_trajectory(robot, gait, switch_duration_s=0.4, dt=0.02)
     legs = list(robot.leg_names)
     cols = [tr.joint_names.index(f"leg_{n}") for n in legs]
@@ -47,12 +48,12 @@ def test_centipede_gets_default_joint_names():
     p = Planner("centipede", grid=5)
     names = [s.name for s in joint_specs(p.robot)]
     assert names[:5] == [f"body_joint_{k}" for k in range(1, 6)] and "leg_L6" in names
-    tr = gait_trajectory(p.robot, p.plan("lateral", 4).gait)
+    tr = gait_trajectory(p.robot, p.plan(PlanRequest(direction="lateral", contact_switches=4)).gait)
     assert tr.positions.shape[1] == 17
 
 
 def test_bad_trajectory_parameters(planner):
-    gait = planner.plan("lateral", 2).gait
+    gait = planner.plan(PlanRequest(direction="lateral", contact_switches=2)).gait
     with pytest.raises(ValueError):
         gait_trajectory(planner.robot, gait, cycle_period_s=0)
     with pytest.raises(ValueError):

@@ -1,0 +1,114 @@
+"""The default run (`contact-planner demo`): plan, simulate, build set-points, play them on an emulated bus.
+
+Each step is a function: `plan_step` (PlanRequest -> PlanResult), `simulate_step`
+(the executed cycle sequence on the full quasi-static model), `trajectory_step`
+(joint set-points, validated by the driver's own rules) and `play_on_emulated_bus`
+(the real dynamixel-sdk over an emulated AX-12A chain on a pseudo-terminal).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from .describe import describe_gait, fmt_displacement, fmt_sequence
+from .planner import Planner, PlanResult
+from .request import PlanRequest
+from .simulate import simulate_gait
+from .trajectory import plan_trajectory
+
+DEMO_SWITCH_DURATION_S = 0.3
+CONTROL_RATE_HZ = 50.0
+FEEDBACK_READS_PER_SERVO_HZ = 20.0
+
+
+@dataclass
+class PlayResult:
+    """What the emulated bus saw: final goals against the trajectory's end, tracking error (rad)."""
+
+    device: str
+    goals_match: bool
+    errors_rad: list[float]
+
+
+def plan_step(planner: Planner, request: PlanRequest) -> PlanResult:
+    t0 = time.perf_counter()
+    result = planner.plan(request)
+    plan_ms = (time.perf_counter() - t0) * 1e3
+    print(describe_gait(result.gait))
+    if result.partner is not None:
+        print(describe_gait(result.partner, f"partner ({result.pair_kind})"))
+    seq = result.sequence
+    print(f"sequence: {fmt_sequence(seq, result.partner)} "
+          f"(A gait, B partner), predicted {fmt_displacement(result.predicted_sequence())} over {len(seq)} cycles")
+    print(f"planning time {plan_ms:.1f} ms (atlas {'from cache' if planner.atlas.from_cache else 'built'})")
+    return result
+
+
+def simulate_step(planner: Planner, result: PlanResult) -> None:
+    sim = simulate_gait(planner.robot, result.sequence)
+    print(f"simulated robot (full quasi-static model), mean per cycle over {len(result.sequence)} cycle(s): "
+          f"{fmt_displacement(sim.per_cycle)}")
+
+
+def trajectory_step(planner: Planner, result: PlanResult):
+    """The sequence's set-points as the driver's validated Trajectory, and the calibrations."""
+    from hexapod_driver import ax12
+    from hexapod_driver.driver import validate_trajectory
+
+    tr = plan_trajectory(planner.robot, result)
+    cals = ax12.calibrations_from_robot(planner.robot)
+    traj = validate_trajectory(tr.joint_names, tr.times, tr.positions, {c.name: c for c in cals})
+    print(f"trajectory   {len(traj.times)} set-points over {traj.times[-1]:.1f} s for {len(cals)} joints")
+    return traj, cals
+
+
+def play_on_emulated_bus(traj, cals) -> PlayResult:
+    """Play a validated trajectory through the SDK on an emulated chain; compare the final goals."""
+    from hexapod_driver.bus import DynamixelBus
+    from hexapod_driver.driver import DriverCore
+    from hexapod_driver.emulator import EmulatedBus
+
+    cal = {c.name: c for c in cals}
+    with EmulatedBus([c.servo_id for c in cals]) as emu:
+        bus = DynamixelBus(emu.device, latency_timer_ms=4.0)
+        bus.open()
+        core = DriverCore(bus, cals, log=lambda m: print(f"driver: {m}"))
+        for w in core.startup():
+            print(f"driver: {w}")
+        start = time.monotonic()
+        core.accept(traj, start)
+        errors, next_ctrl, next_fb, now = [], start, start, start
+        while core.trajectory is not None and now - start < traj.times[-1] + 1.0:
+            if now >= next_ctrl:
+                core.control_step(now)
+                next_ctrl += 1 / CONTROL_RATE_HZ
+            if now >= next_fb:
+                h = core.feedback_step(now)
+                if h and h.status is not None and h.name in core.goal:
+                    errors.append(abs(cal[h.name].from_ticks(h.status.position) - core.goal[h.name]))
+                next_fb += 1 / (FEEDBACK_READS_PER_SERVO_HZ * len(cals))
+            time.sleep(max(0.0, min(next_ctrl, next_fb) - time.monotonic()))
+            now = time.monotonic()
+        final = {c.name: emu.goal(c.servo_id) for c in cals}
+        expect = {n: cal[n].to_ticks(traj.positions[-1, j]) for j, n in enumerate(traj.joint_names)}
+        core.shutdown("torque_off")
+        bus.close()
+    return PlayResult(emu.device, final == expect, errors)
+
+
+def run_demo(robot: str, request: PlanRequest) -> int:
+    """The whole default run; exit code 0 when the bus ends at the trajectory's last set-point."""
+    planner = Planner(robot)
+    result = plan_step(planner, request)
+    simulate_step(planner, result)
+    traj, cals = trajectory_step(planner, result)
+    played = play_on_emulated_bus(traj, cals)
+    err = np.array(played.errors_rad) if played.errors_rad else np.zeros(1)
+    print(f"emulated bus {played.device}: final goals {'match' if played.goals_match else 'DIFFER from'} the "
+          f"trajectory's end; tracking error median {math.degrees(float(np.median(err))):.2f} deg, "
+          f"p95 {math.degrees(float(np.percentile(err, 95))):.2f} deg over {len(played.errors_rad)} reads")
+    return 0 if played.goals_match else 1
