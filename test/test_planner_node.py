@@ -48,14 +48,14 @@ def test_plan_gait_returns_the_gait_and_publishes_its_trajectory(service):
 
 def test_published_plan_gets_a_short_response_and_its_gait_plan(service):
     call, got, proc, plans = service
-    resp = call(robot="hexapod", direction="lateral", contact_switches=4, pair=True, cycles=2, publish=True)
+    resp = call(robot="hexapod", direction="lateral", contact_switches=4, pair=True, cycles=4, publish=True)
     assert resp.success and resp.gait_id and resp.dy_bl > 0.1
     assert not resp.gait_json and not resp.trajectory.points  # published: the short answer
     deadline = time.monotonic() + 10
     while resp.gait_id not in plans and time.monotonic() < deadline:
         time.sleep(0.05)
     plan = plans[resp.gait_id]
-    assert len(plan.cycle_start_s) == 5 and len(plan.predicted) == 4  # 2 cycles of the gait and its partner
+    assert len(plan.cycle_start_s) == 5 and len(plan.predicted) == 4  # gait, partner, partner, gait
     assert {p.dtheta_rad > 0 for p in plan.predicted} == {True, False}  # the partner cancels the rotation
     assert "pair" in json.loads(plan.gait_json)
 
