@@ -18,8 +18,10 @@ import time
 import numpy as np
 
 from contact_planner import segments
-from contact_planner.gains import ShapePath, direction_weights
+from contact_planner.gains import direction_weights
+from contact_planner.path import ShapePath
 from contact_planner.planner import Planner
+from contact_planner.request import PlanRequest
 from contact_planner.solvers import se2_dp
 
 
@@ -36,7 +38,7 @@ def main() -> None:
     planner = Planner("hexapod")
     robot = planner.robot
     radius = robot.gait_radius if args.radius_deg is None else math.radians(args.radius_deg)
-    path = ShapePath(radius, args.samples)
+    path = ShapePath.circle(radius, args.samples)
     t0 = time.perf_counter()
     table = segments.segment_table(robot, path, steps=args.steps)
     t_table = time.perf_counter() - t0
@@ -59,7 +61,8 @@ def main() -> None:
         print(" K  fast(pred -> true)        true DP exact (BL, rad)   true DP label (BL, rad)  label bound")
         for k in range(2, args.kmax + 1):
             try:
-                fast = planner.plan(direction, k, samples=args.samples, max_rotation=args.bound).gait
+                fast = planner.plan(PlanRequest(direction=direction, contact_switches=k, samples=args.samples,
+                                                max_rotation=args.bound)).gait
                 idx = fast_labels(robot, fast)
                 end = segments.compose_labels(table, idx)
                 fast_txt = f"{fast.objective / bl:6.3f} -> {end[:2] @ c[:2] / bl:6.3f} ({end[2]:+.3f})"

@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from contact_planner import segments
-from contact_planner.gains import ShapePath
 from contact_planner.gait import make_gait
+from contact_planner.path import ShapePath
 from contact_planner.robot import load_robot
 from contact_planner.simulate import simulate_gait
 from contact_planner.solvers import se2_dp
@@ -112,7 +112,7 @@ def test_bad_input_is_refused():
 
 
 def test_sampled_path_is_the_circle_it_samples():
-    circle = ShapePath(1.0, 12)
+    circle = ShapePath.circle(1.0, 12)
     sp = segments.SampledPath(circle.shapes())
     tau = np.linspace(0, 2 * np.pi, 37)
     assert np.abs(sp.shapes(tau) - circle.shapes(tau)).max() < 1e-12
@@ -122,7 +122,7 @@ def test_sampled_path_is_the_circle_it_samples():
 @pytest.fixture(scope="module")
 def hexapod_table():
     robot = load_robot("hexapod")
-    path = ShapePath(robot.gait_radius, 24)
+    path = ShapePath.circle(robot.gait_radius, 24)
     return robot, path, segments.segment_table(robot, path, steps=4)
 
 
@@ -132,10 +132,10 @@ def test_dp_value_equals_the_simulated_cycle(hexapod_table, direction):
     c = np.array(direction)
     e = se2_dp.solve_front(table, c, 4, bound=0.05, closure="label")[4]
     n = len(robot.patterns)
-    g = make_gait(robot, "lateral", "true", path.radius, np.zeros((n, path.samples, 3)), e.labels, e.value,
+    g = make_gait(robot, "lateral", "true", path, np.zeros((n, path.samples, 3)), e.labels, e.value,
                   "se2_dp", 0.0)
     sim = simulate_gait(robot, g, cycles=1, steps_per_segment=4).info["cycle_single"]
-    got = np.array([sim["dx_bl"], sim["dy_bl"]]) @ c
+    got = np.array([sim.dx_bl, sim.dy_bl]) @ c
     assert got == pytest.approx(e.value / robot.body_length, abs=1e-9)
-    assert abs(sim["dtheta_rad"]) <= 0.05 + 1e-9
+    assert abs(sim.dtheta_rad) <= 0.05 + 1e-9
     assert e.value / robot.body_length > 0.1  # it does travel

@@ -8,6 +8,7 @@ import pytest
 
 from contact_planner.evaluation import planar_pose
 from contact_planner.planner import Planner
+from contact_planner.request import PlanRequest
 from contact_planner.sim_robot import MocapModel, SimRobot, plane_to_world
 from contact_planner.simulate import simulate_trajectory
 from contact_planner.trajectory import gait_trajectory
@@ -17,7 +18,7 @@ from contact_planner.trajectory import gait_trajectory
 def lateral():
     """The hexapod's lateral 6-switch gait as set-points (2 s of body motion) and their offline simulation."""
     pl = Planner("hexapod", grid=11)
-    gait = pl.plan("lateral", 6).gait
+    gait = pl.plan(PlanRequest(direction="lateral", contact_switches=6)).gait
     tr = gait_trajectory(pl.robot, gait, cycle_period_s=2.0, switch_duration_s=0.3, dt=0.02)
     ref = simulate_trajectory(pl.robot, tr.joint_names, tr.times, tr.positions)
     return pl.robot, tr, ref
@@ -31,7 +32,7 @@ def test_online_steps_reproduce_simulate_trajectory(lateral):
         assert sim.update(tr.joint_names, q) == []
         track.append(sim.pose.copy())
     assert np.abs(np.array(track) - ref["pose"][::4]).max() < 1e-9  # the same core, sample by sample
-    assert abs(ref["displacement"]["dy_bl"]) > 0.1  # the gait does move
+    assert abs(ref["displacement"].dy_bl) > 0.1  # the gait does move
     # the feet are where the kinematics put them, in stance as the trajectory says at its end
     assert sim.feet().shape == (6, 2) and sim.segments().shape == (3, 2, 2)
     assert (sim.stance == tr.legs_down[-1]).all()
