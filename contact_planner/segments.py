@@ -184,7 +184,7 @@ def simulate_labels(robot: RobotModel, path: PathLike | np.ndarray, patterns: np
     def cycle(n):
         edges = 2 * np.pi * np.arange(m * n + 1) / (m * n)
         return per_cycle_bl(path_steps(robot, p.shapes, p.velocity, stance, edges, loads=loads)[0],
-                            robot.body_length)
+                            robot.body_length).to_dict()
 
     n, prev = start_steps, cycle(start_steps)
     while True:

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from contact_planner import loads
-from contact_planner.gains import ShapePath
+from contact_planner.path import ShapePath
 from contact_planner.robot import foot_kinematics, load_robot
 
 
@@ -50,7 +50,7 @@ def test_three_feet_with_the_com_outside_tip_and_are_rejected_under_stable(robot
     w = loads.static_loads(pos, robot.patterns[i])
     assert w.min() < 0  # the right middle corner is missing: R1 would have to pull
     assert loads.stability_margin(pos, robot.patterns[i]) < 0
-    path = ShapePath(0.2, 12)  # small shape changes keep the CoM outside
+    path = ShapePath.circle(0.2, 12)  # small shape changes keep the CoM outside
     mask = loads.stable_mask(robot, path, 0.0)
     assert not mask[i].any()
     assert mask[pattern(robot, ["L1", "R2", "L3"])].all()

@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
-from contact_planner.gains import ShapePath
 from contact_planner.gait import make_gait
+from contact_planner.path import ShapePath
 from contact_planner.robot import load_robot
 from contact_planner.simulate import simulate_gait
 from contact_planner.true_model import TrueModelPlanner
@@ -13,7 +13,7 @@ from contact_planner.true_model import TrueModelPlanner
 @pytest.fixture(scope="module")
 def setup():
     robot = load_robot("hexapod")
-    return robot, TrueModelPlanner(robot, steps=4), ShapePath(robot.gait_radius, 48)
+    return robot, TrueModelPlanner(robot, steps=4), ShapePath.circle(robot.gait_radius, 48)
 
 
 @pytest.mark.parametrize("direction", ["lateral", "forward"])
@@ -25,11 +25,11 @@ def test_true_plan_meets_the_bound_on_the_simulated_cycle_and_the_direction(setu
     assert res.along_bl > 0.308  # the fast planner's best simulated value at K = 6 (issue 11)
     # the reported value is the simulator's: simulate_gait of the same gait agrees to 1e-4 BL
     n = len(robot.patterns)
-    g = make_gait(robot, direction, "true", path.radius, np.zeros((n, 48, 3)), res.labels, res.value_bl,
+    g = make_gait(robot, direction, "true", path, np.zeros((n, 48, 3)), res.labels, res.value_bl,
                   "se2_dp", 0.0)
     sim = simulate_gait(robot, g, cycles=1).info["cycle_single"]
-    assert sim["dx_bl"] == pytest.approx(res.simulated["dx_bl"], abs=1e-4)
-    assert sim["dy_bl"] == pytest.approx(res.simulated["dy_bl"], abs=1e-4)
+    assert sim.dx_bl == pytest.approx(res.simulated["dx_bl"], abs=1e-4)
+    assert sim.dy_bl == pytest.approx(res.simulated["dy_bl"], abs=1e-4)
     assert res.value_bl == pytest.approx(res.along_bl, abs=2e-3)  # table (4 steps) against the refined cycle
 
 
