@@ -25,19 +25,10 @@ if [ "$want" != "$have" ]; then
   echo "$want" > "$VENV/.lock-installed"
 fi
 
-# 2. the wheels' exported CMake targets name include folders of the machine
-#    that built them; point those paths at this Python's and numpy's includes
-pyinc="$("$VENV/bin/python" -c 'import sysconfig; print(sysconfig.get_paths()["include"])')"
-npinc="$("$VENV/bin/python" -c 'import numpy; print(numpy.get_include())')"
-fix_link() {  # fix_link TARGET LINK
-  if [ ! -e "$2" ] || [ "$(readlink -f "$2")" != "$(readlink -f "$1")" ]; then
-    if [ -L "$2" ] || [ ! -e "$2" ]; then
-      mkdir -p "$(dirname "$2")" && ln -sfn "$1" "$2"
-    fi
-  fi
-}
-fix_link "$pyinc" /opt/python/cp311-cp311/include/python3.11
-fix_link "$npinc" /opt/python/cp311-cp311/lib/python3.11/site-packages/numpy/_core/include
+# 2. the wheels' exported CMake targets name include folders of the machine that built them
+#    (/opt/python/cp311-cp311/...): machine-wide links to Python's and a copy of numpy's headers,
+#    never into this checkout, repaired on every run (tools/include_links.sh says why and how)
+bash "$ROOT/tools/include_links.sh" "$VENV/bin/python" "${CP_INCLUDE_LINK_ROOT:-/opt/python/cp311-cp311}"
 
 # 3. colcon build of both packages (the interfaces package is nested: name both paths)
 # shellcheck source=/dev/null
