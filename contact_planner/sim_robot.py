@@ -61,7 +61,7 @@ class SimRobot:
         if np.isnan(self.q).any():
             return unknown
         r, down = shape_and_stance(self.robot, self.names, self.q[None], self.stance_tol)
-        if self._prev is not None:
+        if self._prev is not None and not np.array_equal(r, self._prev[0]):  # a still body does not move
             steps = set_point_steps(self.robot, np.vstack([self._prev[0], r]), np.vstack([self._prev[1], down]),
                                     self.substeps)
             self.pose = compose_track(steps, self.pose)[-1]

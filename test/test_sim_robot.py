@@ -32,6 +32,9 @@ def test_online_steps_reproduce_simulate_trajectory(lateral):
         assert sim.update(tr.joint_names, q) == []
         track.append(sim.pose.copy())
     assert np.abs(np.array(track) - ref["pose"][::4]).max() < 1e-9  # the same core, sample by sample
+    for _ in range(3):  # idle samples (a still body) leave it where it is
+        sim.update(tr.joint_names, tr.positions[-1])
+    assert np.array_equal(sim.pose, track[-1])
     assert abs(ref["displacement"].dy_bl) > 0.1  # the gait does move
     # the feet are where the kinematics put them, in stance as the trajectory says at its end
     assert sim.feet().shape == (6, 2) and sim.segments().shape == (3, 2, 2)
