@@ -15,13 +15,12 @@ hexapod); the pose is shared under a lock.
 from __future__ import annotations
 
 import math
+import sys
 import threading
 
-import rclpy
 from geometry_msgs.msg import Point, PoseStamped
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
-from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 from sensor_msgs.msg import JointState
@@ -29,6 +28,7 @@ from std_msgs.msg import ColorRGBA
 from visualization_msgs.msg import Marker, MarkerArray
 
 from .evaluation import parse_up_axis
+from .node_main import run_node
 from .robot import load_robot
 from .sim_robot import MocapModel, SimRobot, plane_to_world
 
@@ -146,20 +146,7 @@ class SimRobotNode(Node):
 
 
 def main(args=None) -> None:
-    rclpy.init(args=args)
-    node = None
-    executor = MultiThreadedExecutor(num_threads=2)
-    try:
-        node = SimRobotNode()
-        executor.add_node(node)
-        executor.spin()
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        executor.shutdown()
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
+    sys.exit(run_node(SimRobotNode, args, threads=2))
 
 
 if __name__ == "__main__":
