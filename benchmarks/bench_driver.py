@@ -1,6 +1,6 @@
 """Driver loop against the pty emulator with the real dynamixel-sdk: rate, jitter, bytes, read time.
 
-Runs the same schedule as driver_node's bus thread (sleep until the next
+Runs driver_node's own scheduler (`DriverLoop`: sleep until the next
 control or feedback slot) with 8 emulated AX-12A servos and prints the
 achieved control rate, the p50/p99 of the control period, bytes per control
 cycle against what 1 Mbps allows, and the per-servo feedback read time.
@@ -13,53 +13,41 @@ overhead, not a real bus (no USB latency timer).
 from __future__ import annotations
 
 import argparse
+import threading
 import time
 
 import numpy as np
 
-from contact_planner.robot import load_robot
-from hexapod_driver import ax12
 from hexapod_driver.bus import DynamixelBus, read_bytes, sync_write_bytes
-from hexapod_driver.driver import DriverCore, validate_trajectory
+from hexapod_driver.config import load_driver_config
+from hexapod_driver.driver import DriverCore
 from hexapod_driver.emulator import EmulatedBus
+from hexapod_driver.loop import DriverLoop
+from hexapod_driver.motion import validate_trajectory
 
 
 def run(rate: float, feedback: float, seconds: float) -> dict:
-    cals = ax12.calibrations_from_robot(load_robot("hexapod"))
-    with EmulatedBus([c.servo_id for c in cals]) as emu:
+    config = load_driver_config("hexapod")
+    with EmulatedBus([c.servo_id for c in config.joints]) as emu:
         bus = DynamixelBus(emu.device, latency_timer_ms=4.0)
-        bus.open()
-        core = DriverCore(bus, cals, log=lambda m: None)
+        core = DriverCore(bus, config, log=lambda m: None)
+        core.open()
         core.startup()
-        names = [c.name for c in cals]
+        core.tune_reply_wait()
+        names = config.names
         t = np.linspace(0.1, seconds, 200)
         q = np.zeros((len(t), len(names)))
         q[:, 0] = 0.5 * np.sin(2 * np.pi * t / 2.0)
-        core.accept(validate_trajectory(names, t, q, {c.name: c for c in cals}), time.monotonic())
-        ctrl_dt, fb_dt = 1 / rate, 1 / (feedback * len(cals))
-        stamps, reads = [], []
-        start = now = time.monotonic()
-        next_ctrl = next_fb = now
+        loop = DriverLoop(core, rate, feedback)
+        loop.submit(validate_trajectory(names, t, q, config))
         cpu0 = time.process_time()
-        while now - start < seconds:
-            if now >= next_ctrl:
-                stamps.append(now)
-                core.control_step(now)
-                next_ctrl = max(next_ctrl + ctrl_dt, now)
-            if now >= next_fb:
-                r0 = time.perf_counter()
-                core.feedback_step(now)
-                reads.append(time.perf_counter() - r0)
-                next_fb = max(next_fb + fb_dt, now)
-            wait = min(next_ctrl, next_fb) - time.monotonic()
-            if wait > 0:
-                time.sleep(wait)
-            now = time.monotonic()
+        loop.run(threading.Event(), timeout_s=seconds)
         cpu = time.process_time() - cpu0
+        n = len(loop.periods)
         bus.close()
-    period = np.diff(stamps)
-    return {"rate": rate, "achieved": len(stamps) / seconds, "p50": np.percentile(period, 50) * 1e3,
-            "p99": np.percentile(period, 99) * 1e3, "read_ms": np.median(reads) * 1e3,
+    period = np.array(loop.periods)
+    return {"rate": rate, "achieved": (n + 1) / seconds, "p50": np.percentile(period, 50) * 1e3,
+            "p99": np.percentile(period, 99) * 1e3, "read_ms": np.median(loop.read_times) * 1e3,
             "cpu": cpu / seconds}
 
 

@@ -55,49 +55,23 @@ def simulate_step(planner: Planner, result: PlanResult) -> None:
 
 
 def trajectory_step(planner: Planner, result: PlanResult):
-    """The sequence's set-points as the driver's validated Trajectory, and the calibrations."""
-    from hexapod_driver import ax12
-    from hexapod_driver.driver import validate_trajectory
+    """The sequence's set-points as the driver's validated Trajectory, and the driver's configuration."""
+    from hexapod_driver.config import load_driver_config
+    from hexapod_driver.motion import validate_trajectory
 
     tr = plan_trajectory(planner.robot, result)
-    cals = ax12.calibrations_from_robot(planner.robot)
-    traj = validate_trajectory(tr.joint_names, tr.times, tr.positions, {c.name: c for c in cals})
-    print(f"trajectory   {len(traj.times)} set-points over {traj.times[-1]:.1f} s for {len(cals)} joints")
-    return traj, cals
+    config = load_driver_config(planner.robot.source or planner.robot.name)
+    traj = validate_trajectory(tr.joint_names, tr.times, tr.positions, config, traj_id="demo")
+    print(f"trajectory   {len(traj.times)} set-points over {traj.times[-1]:.1f} s for {len(config.joints)} joints")
+    return traj, config
 
 
-def play_on_emulated_bus(traj, cals) -> PlayResult:
-    """Play a validated trajectory through the SDK on an emulated chain; compare the final goals."""
-    from hexapod_driver.bus import DynamixelBus
-    from hexapod_driver.driver import DriverCore
-    from hexapod_driver.emulator import EmulatedBus
+def play_on_emulated_bus(traj, config) -> PlayResult:
+    """Play a validated trajectory through the driver loop on an emulated chain; compare the final goals."""
+    from hexapod_driver.emulated_run import play_on_emulator
 
-    cal = {c.name: c for c in cals}
-    with EmulatedBus([c.servo_id for c in cals]) as emu:
-        bus = DynamixelBus(emu.device, latency_timer_ms=4.0)
-        bus.open()
-        core = DriverCore(bus, cals, log=lambda m: print(f"driver: {m}"))
-        for w in core.startup():
-            print(f"driver: {w}")
-        start = time.monotonic()
-        core.accept(traj, start)
-        errors, next_ctrl, next_fb, now = [], start, start, start
-        while core.trajectory is not None and now - start < traj.times[-1] + 1.0:
-            if now >= next_ctrl:
-                core.control_step(now)
-                next_ctrl += 1 / CONTROL_RATE_HZ
-            if now >= next_fb:
-                h = core.feedback_step(now)
-                if h and h.status is not None and h.name in core.goal:
-                    errors.append(abs(cal[h.name].from_ticks(h.status.position) - core.goal[h.name]))
-                next_fb += 1 / (FEEDBACK_READS_PER_SERVO_HZ * len(cals))
-            time.sleep(max(0.0, min(next_ctrl, next_fb) - time.monotonic()))
-            now = time.monotonic()
-        final = {c.name: emu.goal(c.servo_id) for c in cals}
-        expect = {n: cal[n].to_ticks(traj.positions[-1, j]) for j, n in enumerate(traj.joint_names)}
-        core.shutdown("torque_off")
-        bus.close()
-    return PlayResult(emu.device, final == expect, errors)
+    played = play_on_emulator(traj, config, CONTROL_RATE_HZ, FEEDBACK_READS_PER_SERVO_HZ)
+    return PlayResult(played.device, played.goals_match, played.errors_rad)
 
 
 def run_demo(robot: str, request: PlanRequest) -> int:
@@ -105,8 +79,8 @@ def run_demo(robot: str, request: PlanRequest) -> int:
     planner = Planner(robot)
     result = plan_step(planner, request)
     simulate_step(planner, result)
-    traj, cals = trajectory_step(planner, result)
-    played = play_on_emulated_bus(traj, cals)
+    traj, config = trajectory_step(planner, result)
+    played = play_on_emulated_bus(traj, config)
     err = np.array(played.errors_rad) if played.errors_rad else np.zeros(1)
     print(f"emulated bus {played.device}: final goals {'match' if played.goals_match else 'DIFFER from'} the "
           f"trajectory's end; tracking error median {math.degrees(float(np.median(err))):.2f} deg, "

@@ -162,11 +162,3 @@ class JointCalibration:
         """(CW, CCW) servo limits in ticks that the joint limits need."""
         a, b = (deg_to_ticks(self.servo_deg(math.radians(v))) for v in (self.min_deg, self.max_deg))
         return min(a, b), max(a, b)
-
-
-def calibrations_from_robot(robot) -> list[JointCalibration]:
-    """Joint calibrations from a RobotModel's `joints` section."""
-    if not robot.joints:
-        raise ValueError(f"{robot.source or robot.name}: the robot YAML has no 'joints' (servo map) section")
-    return [JointCalibration(j.name, j.servo_id, j.zero_offset_deg, j.direction, j.min_deg, j.max_deg)
-            for j in robot.joints]

@@ -3,14 +3,23 @@
 Every call is made from one owner thread (the port is not thread-safe). Reads
 are one per servo (AX servos answer neither sync nor bulk reads); goal
 position and moving speed go out in one sync-write packet. Failed transfers
-are retried a bounded number of times, then raised as BusError; error bits of
-a status packet are decoded into named faults and returned with the data.
+are retried a bounded number of times, then raised as BusError; any exception
+of the port itself (pyserial's SerialException, termios.error, OSError: the
+adapter is gone) is raised as PortError. Error bits of a status packet are
+decoded into named faults and returned with the data.
+
+The wait for a reply is bounded per port instance (`set_reply_wait_ms`), never
+through the SDK's process-wide LATENCY_TIMER.
 """
 
 from __future__ import annotations
 
+import select
+import termios
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
+
+import serial
 
 from . import ax12
 from .servo_model import ServoModel
@@ -23,6 +32,13 @@ class BusError(IOError):
         super().__init__(f"servo {servo_id}: {what}" if servo_id is not None else what)
         self.servo_id = servo_id
         self.what = what
+
+
+class PortError(BusError):
+    """The port itself failed (adapter unplugged, device gone): every servo is unreachable."""
+
+    def __init__(self, what: str):
+        super().__init__(None, what)
 
 
 @dataclass
@@ -43,23 +59,6 @@ class ServoStatus:
         return ax12.decode_errors(self.error_bits)
 
 
-@dataclass
-class BusStats:
-    """Counters for diagnostics and the bus-budget check."""
-
-    reads: int = 0
-    writes: int = 0
-    sync_writes: int = 0
-    bytes_out: int = 0
-    bytes_in: int = 0
-    retries: int = 0
-    comm_errors: dict[int, int] = field(default_factory=dict)
-    read_time_s: float = 0.0
-
-    def error(self, servo_id: int) -> None:
-        self.comm_errors[servo_id] = self.comm_errors.get(servo_id, 0) + 1
-
-
 def sync_write_bytes(n_servos: int, data_len: int) -> int:
     """Wire size of a Protocol 1.0 sync write: header, id, len, inst, addr, L, N (id + data), checksum."""
     return 8 + n_servos * (1 + data_len)
@@ -73,13 +72,14 @@ def read_bytes(data_len: int) -> int:
 class Bus:
     """Interface shared by DynamixelBus and MockBus (ticks and raw register values)."""
 
-    stats: BusStats
-
     def open(self) -> None: ...
 
     def close(self) -> None: ...
 
-    def ping(self, servo_id: int) -> int:
+    def set_reply_wait_ms(self, ms: float) -> None:
+        """Bound the wait for one reply (beyond its own transmission time)."""
+
+    def ping(self, servo_id: int, retries: int | None = None) -> int:
         """Model number; raises BusError when the servo does not answer."""
         raise NotImplementedError
 
@@ -99,80 +99,114 @@ class Bus:
         raise NotImplementedError
 
 
+def _bounded_port_handler(sdk, port: str, reply_wait_ms: float):
+    """A PortHandler whose reply timeout is this instance's `reply_wait_ms`, not 2 x LATENCY_TIMER + 2 ms."""
+
+    class BoundedPortHandler(sdk.PortHandler):
+        def setPacketTimeout(self, packet_length):  # noqa: N802 - the SDK's name
+            self.packet_start_time = self.getCurrentTime()
+            self.packet_timeout = self.tx_time_per_byte * packet_length + self.reply_wait_ms
+
+        def readPort(self, length):  # noqa: N802 - the SDK's name
+            """As the SDK's, but sleep in select (at most 1 ms, never past the timeout) instead of spinning."""
+            data = self.ser.read(length)
+            if not data:
+                left_ms = self.packet_timeout - self.getTimeSinceStart()
+                if left_ms > 0:
+                    select.select([self.ser.fileno()], [], [], min(left_ms, 1.0) / 1e3)
+                    data = self.ser.read(length)
+            return data
+
+    ph = BoundedPortHandler(port)
+    ph.reply_wait_ms = float(reply_wait_ms)
+    return ph
+
+
 class DynamixelBus(Bus):
-    """dynamixel-sdk PortHandler + PacketHandler(1.0) + GroupSyncWrite."""
+    """dynamixel-sdk PortHandler + PacketHandler(1.0) + GroupSyncWrite.
+
+    `latency_timer_ms` (the USB adapter's, default the SDK's 16) sets the first
+    reply wait, 2 x latency + 2 ms as in the SDK; `set_reply_wait_ms` tightens it
+    once the reply time is measured. Status reads get `status_retries` retries
+    (the driver re-reads a servo that missed at once), everything else `retries`.
+    """
 
     def __init__(self, port: str = "/dev/ttyUSB0", baudrate: int = 1_000_000, retries: int = 2,
-                 latency_timer_ms: float | None = None):
+                 latency_timer_ms: float | None = None, status_retries: int = 0):
         import dynamixel_sdk as sdk
-        import dynamixel_sdk.port_handler as ph
 
         self._sdk = sdk
-        if latency_timer_ms is not None:
-            # the SDK's reply timeout is 2 x LATENCY_TIMER + 2 ms (a busy wait): match the adapter
-            ph.LATENCY_TIMER = float(latency_timer_ms)
+        latency = 16.0 if latency_timer_ms is None else float(latency_timer_ms)
         self.port_name = port
         self.baudrate = int(baudrate)
         self.retries = int(retries)
-        self.port = sdk.PortHandler(port)
+        self.status_retries = int(status_retries)
+        self.port = _bounded_port_handler(sdk, port, 2.0 * latency + 2.0)
         self.packet = sdk.PacketHandler(1.0)
-        self.stats = BusStats()
         self._sync = None
+
+    @property
+    def reply_wait_ms(self) -> float:
+        return self.port.reply_wait_ms
+
+    def set_reply_wait_ms(self, ms: float) -> None:
+        self.port.reply_wait_ms = float(ms)
 
     def open(self) -> None:
         try:
             ok = self.port.openPort()
         except Exception as exc:  # noqa: BLE001 - pyserial raises several types
-            raise BusError(None, f"cannot open {self.port_name}: {exc}") from exc
+            raise PortError(f"cannot open {self.port_name}: {exc}") from exc
         if not ok:
-            raise BusError(None, f"cannot open {self.port_name}")
-        if not self.port.setBaudRate(self.baudrate):
-            self.port.closePort()
-            raise BusError(None, f"baud rate {self.baudrate} not supported by the SDK")
+            raise PortError(f"cannot open {self.port_name}")
         self._sync = self._sdk.GroupSyncWrite(self.port, self.packet, ax12.GOAL_POSITION[0], 4)
 
     def close(self) -> None:
-        if self.port.is_open:
-            self.port.closePort()
+        try:
+            if self.port.is_open:
+                self.port.closePort()
+        except Exception:  # noqa: BLE001 - closing a vanished device may fail; it is closed either way
+            self.port.is_open = False
 
-    def _result(self, servo_id: int, result: int) -> str:
-        return self.packet.getTxRxResult(result)
+    def _call(self, fn):
+        """Run one SDK call; an exception of the port becomes PortError, any other (the SDK indexing a
+        malformed reply) a failed transfer: (None, COMM_RX_CORRUPT, 0)."""
+        if not self.port.is_open:
+            raise PortError(f"{self.port_name} is not open")
+        try:
+            return fn()
+        except (OSError, termios.error, serial.SerialException) as exc:
+            self.port.is_using = False
+            raise PortError(f"{self.port_name}: {type(exc).__name__}: {exc}") from exc
+        except (IndexError, TypeError, ValueError):
+            self.port.is_using = False
+            return None, self._sdk.COMM_RX_CORRUPT, 0
 
-    def _transfer(self, servo_id: int, fn, what: str):
+    def _transfer(self, servo_id: int, fn, what: str, retries: int | None = None):
         last = ""
-        for attempt in range(self.retries + 1):
-            out = fn()
+        tries = self.retries if retries is None else retries
+        for _ in range(tries + 1):
+            out = self._call(fn)
             result = out[1]  # every call returns (data, result, error)
             if result == self._sdk.COMM_SUCCESS:
                 return out
-            last = self._result(servo_id, result)
-            self.stats.error(servo_id)
-            if attempt < self.retries:
-                self.stats.retries += 1
-            # a late reply to this attempt must not answer the next transfer: let it arrive, drop it
-            time.sleep(0.002)
-            if self.port.is_open:
-                self.port.clearPort()
+            last = self.packet.getTxRxResult(result)
+            # a late reply to this attempt must not answer the next transfer: drop what has arrived
+            self._call(self.port.clearPort)
         raise BusError(servo_id, f"{what}: {last}")
 
-    def ping(self, servo_id: int) -> int:
+    def ping(self, servo_id: int, retries: int | None = None) -> int:
         def call():
             model, result, error = self.packet.ping(self.port, servo_id)
             return (model, error), result, error
 
-        (model, _), _, _ = self._transfer(servo_id, call, "ping")
-        self.stats.reads += 2
-        self.stats.bytes_out += 6 + 8
-        self.stats.bytes_in += 6 + 8
+        (model, _), _, _ = self._transfer(servo_id, call, "ping", retries)
         return int(model)
 
     def read(self, servo_id: int, reg: tuple[int, int]) -> tuple[int, int]:
         addr, size = reg
         fn = self.packet.read1ByteTxRx if size == 1 else self.packet.read2ByteTxRx
         value, _, error = self._transfer(servo_id, lambda: fn(self.port, servo_id, addr), f"read {addr}")
-        self.stats.reads += 1
-        self.stats.bytes_out += 8
-        self.stats.bytes_in += 6 + size
         return int(value), int(error)
 
     def write(self, servo_id: int, reg: tuple[int, int], value: int) -> int:
@@ -184,20 +218,13 @@ class DynamixelBus(Bus):
             return None, result, error
 
         _, _, error = self._transfer(servo_id, call, f"write {addr}")
-        self.stats.writes += 1
-        self.stats.bytes_out += 7 + size
-        self.stats.bytes_in += 6
         return int(error)
 
     def read_status(self, servo_id: int) -> ServoStatus:
         addr, size = ax12.STATUS_BLOCK
-        t0 = time.perf_counter()
         data, _, error = self._transfer(
-            servo_id, lambda: self.packet.readTxRx(self.port, servo_id, addr, size), "status read")
-        self.stats.read_time_s += time.perf_counter() - t0
-        self.stats.reads += 1
-        self.stats.bytes_out += 8
-        self.stats.bytes_in += 6 + size
+            servo_id, lambda: self.packet.readTxRx(self.port, servo_id, addr, size), "status read",
+            self.status_retries)
         d = list(data)
         return ServoStatus(servo_id, d[0] | d[1] << 8, d[2] | d[3] << 8, d[4] | d[5] << 8, d[6], d[7], int(error),
                            time.monotonic())
@@ -211,18 +238,17 @@ class DynamixelBus(Bus):
             data = [pos & 0xFF, pos >> 8 & 0xFF, speed & 0xFF, speed >> 8 & 0xFF]
             if not sync.addParam(sid, data):
                 raise BusError(sid, "sync write parameter rejected")
-        result = sync.txPacket()
+        result = self._call(sync.txPacket)
         sync.clearParam()
         if result != self._sdk.COMM_SUCCESS:
             raise BusError(None, f"sync write: {self.packet.getTxRxResult(result)}")
-        self.stats.sync_writes += 1
-        self.stats.bytes_out += sync_write_bytes(len(goals), 4)
 
 
 class MockBus(Bus):
     """In-memory AX-12A chain (the emulator's servo model without a pty): records every write.
 
-    `missing` holds ids that do not answer; `error_bits` per id are reported in every status.
+    `missing` holds ids that do not answer; `error_bits` per id are reported in
+    every status; `port_gone` makes every call raise PortError (adapter unplugged).
     """
 
     def __init__(self, ids: list[int], present: dict[int, int] | None = None):
@@ -231,10 +257,22 @@ class MockBus(Bus):
         self.writes: list[tuple[str, int, int, int]] = []  # (kind, id, address, value)
         self.missing: set[int] = set()
         self.error_bits: dict[int, int] = {}
-        self.stats = BusStats()
+        self.port_gone = False
+        self.is_open = False
         self._t = time.monotonic()
 
+    def open(self) -> None:
+        if self.port_gone:
+            raise PortError("cannot open the mock port: gone")
+        self.is_open = True
+
+    def close(self) -> None:
+        self.is_open = False
+
     def _advance(self) -> None:
+        if self.port_gone or not self.is_open:
+            self.is_open = False
+            raise PortError("mock port gone")
         now = time.monotonic()
         dt, self._t = now - self._t, now
         for s in self.servos.values():
@@ -243,18 +281,16 @@ class MockBus(Bus):
     def _servo(self, sid: int, what: str) -> ServoModel:
         self._advance()
         if sid not in self.servos or sid in self.missing:
-            self.stats.error(sid)
             raise BusError(sid, f"{what}: [TxRxResult] There is no status packet!")
         s = self.servos[sid]
         s.error_bits = self.error_bits.get(sid, 0)
         return s
 
-    def ping(self, servo_id: int) -> int:
+    def ping(self, servo_id: int, retries: int | None = None) -> int:
         return self._servo(servo_id, "ping").get(ax12.MODEL_NUMBER)
 
     def read(self, servo_id: int, reg: tuple[int, int]) -> tuple[int, int]:
         s = self._servo(servo_id, f"read {reg[0]}")
-        self.stats.reads += 1
         return s.get(reg), s.status_error()
 
     def write(self, servo_id: int, reg: tuple[int, int], value: int) -> int:
@@ -263,12 +299,10 @@ class MockBus(Bus):
         ax12.put_reg(data, (0, reg[1]), int(value))
         err = s.apply_write(reg[0], bytes(data))
         self.writes.append(("write", servo_id, reg[0], int(value)))
-        self.stats.writes += 1
         return s.status_error() | err
 
     def read_status(self, servo_id: int) -> ServoStatus:
         s = self._servo(servo_id, "status read")
-        self.stats.reads += 1
         return ServoStatus(servo_id, s.get(ax12.PRESENT_POSITION), s.get(ax12.PRESENT_SPEED),
                            s.get(ax12.PRESENT_LOAD), s.get(ax12.PRESENT_VOLTAGE), s.get(ax12.PRESENT_TEMPERATURE),
                            s.status_error(), time.monotonic())
@@ -280,5 +314,3 @@ class MockBus(Bus):
                 self.servos[sid].apply_write(ax12.GOAL_POSITION[0], bytes([pos & 0xFF, pos >> 8, speed & 0xFF,
                                                                            speed >> 8]))
             self.writes.append(("sync", sid, ax12.GOAL_POSITION[0], pos))
-        self.stats.sync_writes += 1
-        self.stats.bytes_out += sync_write_bytes(len(goals), 4)

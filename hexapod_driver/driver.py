@@ -1,14 +1,17 @@
-"""Driver core, ROS-agnostic: trajectory validation and interpolation, start-up, the
-control step, round-robin feedback, faults, safe state, and the bus-budget check.
+"""Driver core, ROS-agnostic: start-up, the control step (approach, trajectory, stop ramp, limits),
+round-robin feedback, faults, safe state, port loss and recovery, shutdown.
 
-Units: joint angles in rad (joint frame), times in s. All bus traffic happens in
-the caller's thread (the node's single bus thread).
+Units: joint angles in rad (joint frame), times in monotonic s. All bus traffic
+happens in the caller's thread (one bus thread); `lock` guards the state that
+other threads read (`snapshot`). Execution events (accepted, started, finished,
+aborted, stopped) are queued in `events` for the caller to publish.
 """
 
 from __future__ import annotations
 
+import copy
 import math
-import os
+import threading
 import time
 from dataclasses import dataclass, field
 
@@ -16,151 +19,125 @@ import numpy as np
 
 from . import ax12
 from .ax12 import JointCalibration
-from .bus import Bus, BusError, ServoStatus, read_bytes, sync_write_bytes
+from .bus import Bus, BusError, PortError
+from .config import DriverConfig, config_from_calibrations
+from .health import COMM_FAULTS, ServoHealth, safe_faults
+from .motion import CommandLimiter, Trajectory, TrajectoryError, approach_time, speed_report
 
 SAFE_POLICIES = ("hold", "torque_off")
-
-
-class TrajectoryError(ValueError):
-    """A trajectory that is rejected; the robot holds."""
-
-
-@dataclass
-class Trajectory:
-    """Validated set-points: joint names, times (T,) s from start (increasing), positions (T, J) rad."""
-
-    joint_names: list[str]
-    times: np.ndarray
-    positions: np.ndarray
-    start: float = 0.0  # monotonic clock time of times == 0
-
-
-def validate_trajectory(joint_names: list[str], times, positions, calibrations: dict[str, JointCalibration]
-                        ) -> Trajectory:
-    """Check names, shapes, finiteness, monotonic times and joint limits; raise TrajectoryError."""
-    names = list(joint_names)
-    if not names:
-        raise TrajectoryError("no joint names")
-    if len(set(names)) != len(names):
-        raise TrajectoryError("duplicate joint names")
-    unknown = [n for n in names if n not in calibrations]
-    if unknown:
-        raise TrajectoryError(f"unknown joints {unknown} (known: {sorted(calibrations)})")
-    t = np.asarray(times, float)
-    q = np.asarray(positions, float)
-    if t.ndim != 1 or len(t) == 0:
-        raise TrajectoryError("no points")
-    if q.shape != (len(t), len(names)):
-        raise TrajectoryError(f"positions have shape {q.shape}, expected {(len(t), len(names))}")
-    if not (np.isfinite(t).all() and np.isfinite(q).all()):
-        raise TrajectoryError("non-finite time or position")
-    if t[0] < 0 or np.any(np.diff(t) <= 0):
-        raise TrajectoryError("times must be >= 0 and strictly increasing")
-    for j, n in enumerate(names):
-        c = calibrations[n]
-        lo, hi = math.radians(c.min_deg), math.radians(c.max_deg)
-        bad = (q[:, j] < lo - 1e-9) | (q[:, j] > hi + 1e-9)
-        if bad.any():
-            k = int(np.argmax(bad))
-            raise TrajectoryError(f"{n} point {k}: {math.degrees(q[k, j]):.2f} deg outside "
-                                  f"[{c.min_deg}, {c.max_deg}]")
-    return Trajectory(names, t, q)
-
-
-def interpolate(traj: Trajectory, t: float, hold: dict[str, float]) -> tuple[dict[str, float], bool]:
-    """Set-points at trajectory time t (s): linear between points, from the hold pose before the first.
-
-    Returns the set-points and whether the trajectory has finished.
-    """
-    out = {}
-    t0 = traj.times[0]
-    for j, n in enumerate(traj.joint_names):
-        col = traj.positions[:, j]
-        if t < t0 and t0 > 0:
-            a = max(t, 0.0) / t0
-            out[n] = (1 - a) * hold.get(n, col[0]) + a * col[0]
-        else:
-            out[n] = float(np.interp(t, traj.times, col))
-    return out, t >= traj.times[-1]
+ACCEPTED, REJECTED, STARTED, FINISHED, ABORTED, STOPPED = range(6)  # ExecutionStatus.msg
+STATE_NAMES = ("accepted", "rejected", "started", "finished", "aborted", "stopped")
 
 
 @dataclass
-class ServoHealth:
-    name: str
-    servo_id: int
-    status: ServoStatus | None = None
-    comm_errors: int = 0
-    consecutive_errors: int = 0
-    faults: list[str] = field(default_factory=list)
-    missing: bool = False
-    recoveries: int = 0
+class StatusEvent:
+    """One change of a trajectory's execution (ExecutionStatus without ROS). Times are monotonic s."""
+
+    state: int
+    traj_id: str
+    stamp: float
+    start: float | None = None  # when the trajectory's time 0 is (or was) commanded
+    approach_s: float = 0.0
+    duration_s: float = 0.0
+    points: int = 0
+    tracking_error_rad: float = 0.0
     message: str = ""
 
 
 @dataclass
-class BudgetReport:
-    control_rate_hz: float
-    feedback_rate_hz: float
-    servos: int
-    sync_bytes: int
-    read_bytes: int
-    bytes_per_s: float
-    wire_fraction: float
-    read_time_ms: float
-    latency_timer_ms: float | None
-    return_delay_us: float
-    busy_fraction: float
-    warnings: list[str]
+class Execution:
+    traj: Trajectory
+    cols: np.ndarray  # the trajectory's joints as indices into the driver's order
+    accepted: float
+    approach_s: float
+    q_from: np.ndarray  # (len(cols),) command at acceptance
+    started: bool = False
+    note: str = ""
+
+    @property
+    def start(self) -> float:
+        return self.accepted + self.approach_s
 
 
-def usb_latency_timer_ms(port: str) -> float | None:
-    """The USB-serial adapter's latency timer (ms) from sysfs on Linux, or None."""
-    try:
-        tty = os.path.basename(os.path.realpath(port))
-        with open(f"/sys/bus/usb-serial/devices/{tty}/latency_timer") as f:
-            return float(f.read().strip())
-    except (OSError, ValueError):
-        return None
+@dataclass
+class Snapshot:
+    """A consistent copy of the driver's state for diagnostics (taken under the lock)."""
+
+    health: dict[str, ServoHealth]
+    safe: bool
+    safe_reason: str
+    port_ok: bool
+    executing: str
+    tracking_error_rad: float
+    stamp: float = field(default_factory=time.monotonic)
 
 
 class DriverCore:
-    """Owns the bus from one thread: start-up, control steps, feedback, faults, shutdown."""
+    """Owns the bus from one thread: start-up, control steps, feedback, faults, recovery, shutdown."""
 
-    def __init__(self, bus: Bus, calibrations: list[JointCalibration], safe_policy: str = "hold",
-                 return_delay_us: float | None = 0.0, write_angle_limits: bool = False,
-                 missing_after: int = 3, recovery_period_s: float = 1.0, log=print):
+    def __init__(self, bus: Bus, config: DriverConfig | list[JointCalibration], safe_policy: str = "hold",
+                 return_delay_us: float | None = 0.0, write_angle_limits: bool = False, missing_after: int = 3,
+                 recovery_period_s: float = 1.0, comm_window_s: float = 10.0, approach_speed: float = 0.5,
+                 log=print):
         if safe_policy not in SAFE_POLICIES:
             raise ValueError(f"safe policy must be one of {SAFE_POLICIES}, got {safe_policy!r}")
+        if not isinstance(config, DriverConfig):
+            config = config_from_calibrations(list(config))
+        self.config = config
         self.bus = bus
-        self.cal = {c.name: c for c in calibrations}
-        self.order = [c.name for c in calibrations]
+        self.cal = config.by_name
+        self.order = config.names
+        self.index = {n: i for i, n in enumerate(self.order)}
         self.safe_policy = safe_policy
         self.return_delay_us = return_delay_us
         self.write_angle_limits = write_angle_limits
         self.missing_after = missing_after
         self.recovery_period_s = recovery_period_s
+        self.comm_window_s = comm_window_s
+        self.approach_speed = approach_speed
         self.log = log
-        self.health = {c.name: ServoHealth(c.name, c.servo_id) for c in calibrations}
-        self.hold: dict[str, float] = {}
-        self.goal: dict[str, float] = {}
-        self.trajectory: Trajectory | None = None
+        self.lock = threading.RLock()
+        self.health = {c.name: ServoHealth(c.name, c.servo_id) for c in config.joints}
+        self.lo, self.hi = config.limits_rad()
+        self.limiter = CommandLimiter(np.zeros(len(self.order)), config.max_speed, config.max_accel, self.lo, self.hi)
+        self.hold = self.limiter.q.copy()  # (J,) rad: where the robot rests when nothing runs
+        self._speed_units = [ax12.speed_units_from_rad_s(v) for v in config.max_speed]
+        self.execution: Execution | None = None
+        self.stopping: str | None = None  # id of the trajectory being stopped (ramping down)
+        self._stop_traj: Execution | None = None
+        self.events: list[StatusEvent] = []
         self.safe = False
         self.safe_reason = ""
+        self.port_ok = True
+        self.tracking_error_rad = 0.0
+        self._prev_ref: np.ndarray | None = None
+        self._last_ctrl: float | None = None
         self._rr = 0
-        self._last_recovery = 0.0
-        self.torque_on = False
+        self._reread: str | None = None
+        self._last_recovery = -math.inf
+        self.started = False  # start-up ran on an open port
 
     # ----------------------------------------------------------------- start-up
     def startup(self) -> list[str]:
         """Ping all servos, configure, check limits, read the pose, torque on. Returns warnings."""
-        warnings = []
-        missing = []
+        with self.lock:
+            try:
+                return self._startup()
+            except PortError as exc:
+                self._port_lost(exc)
+                return [str(exc)]
+
+    def _startup(self) -> list[str]:
+        warnings, missing = [], []
         for name in self.order:
             h = self.health[name]
             try:
-                model = self.bus.ping(h.servo_id)
+                model = self.bus.ping(h.servo_id, retries=4)  # not time-critical: be patient
+                h.missing = False
                 if model != ax12.MODEL_NUMBER_AX12A:
                     warnings.append(f"{name} (id {h.servo_id}): model number {model}, expected 12 (AX-12A)")
+            except PortError:
+                raise
             except BusError as exc:
                 h.missing, h.message = True, f"no answer to ping ({exc.what})"
                 missing.append(f"{name} (id {h.servo_id})")
@@ -179,25 +156,64 @@ class DriverCore:
                     self.bus.write(h.servo_id, ax12.CCW_ANGLE_LIMIT, hi)
                 cw, _ = self.bus.read(h.servo_id, ax12.CW_ANGLE_LIMIT)
                 ccw, _ = self.bus.read(h.servo_id, ax12.CCW_ANGLE_LIMIT)
+                h.shutdown_mask, _ = self.bus.read(h.servo_id, ax12.ALARM_SHUTDOWN)
                 if cw == 0 and ccw == 0:
                     warnings.append(f"{name}: servo is in wheel mode (CW = CCW = 0)")
                 elif cw > lo or ccw < hi:
                     warnings.append(f"{name}: servo angle limits [{cw}, {ccw}] ticks are narrower than the joint "
                                     f"limits [{lo}, {hi}]: goals outside them will be refused")
-                st = self.bus.read_status(h.servo_id)
-                h.status = st
-                self.hold[name] = self._clamp(name, c.from_ticks(st.position))
+                h.status = self.bus.read_status(h.servo_id)
+            except PortError:
+                raise
             except BusError as exc:
                 h.missing, h.message = True, str(exc)
                 self.enter_safe(f"{name}: {exc}")
-        self.goal = dict(self.hold)
+        self._hold_present()
+        self.started = True
         if not self.safe:
             self.set_torque(True)
         return warnings
 
-    def _clamp(self, name: str, angle: float) -> float:
-        c = self.cal[name]
-        return min(max(angle, math.radians(c.min_deg)), math.radians(c.max_deg))
+    def open(self) -> bool:
+        """Open the port; on failure the driver starts in the safe state and retries every recovery period."""
+        with self.lock:
+            try:
+                self.bus.open()
+                self.port_ok = True
+                return True
+            except PortError as exc:
+                self._port_lost(exc)
+                return False
+
+    @property
+    def reread_pending(self) -> bool:
+        return self._reread is not None
+
+    def tune_reply_wait(self, factor: float = 4.0, floor_ms: float = 5.0) -> tuple[float, float]:
+        """Bound the per-read reply wait by the measured read time: max(factor x median, floor) ms, never
+        above the wait in force. Returns (median read ms, wait ms); (nan, wait) if nothing answered."""
+        times = self.measure_read_ms()
+        current = float(getattr(self.bus, "reply_wait_ms", math.inf))
+        if not times:
+            return float("nan"), current
+        med = float(np.median(times))
+        wait = min(max(factor * med, floor_ms), current)
+        self.bus.set_reply_wait_ms(wait)
+        return med, wait
+
+    def _present(self) -> np.ndarray:
+        """Present positions (J,) rad; the last command where a servo has not been read."""
+        q = self.limiter.q.copy()
+        for name in self.order:
+            h = self.health[name]
+            if h.status is not None:
+                q[self.index[name]] = self.cal[name].from_ticks(h.status.position)
+        return np.clip(q, self.lo, self.hi)
+
+    def _hold_present(self) -> None:
+        self.limiter.reset(self._present())
+        self.hold = self.limiter.q.copy()
+        self._prev_ref = None
 
     def set_torque(self, on: bool) -> None:
         for name in self.order:
@@ -206,188 +222,328 @@ class DriverCore:
                 continue
             try:
                 self.bus.write(h.servo_id, ax12.TORQUE_ENABLE, int(on))
+            except PortError:
+                raise
             except BusError as exc:
-                self._comm_failure(name, exc)
-        self.torque_on = on
+                self._comm_failure(name, exc, time.monotonic())
 
     # ------------------------------------------------------------- trajectories
-    def accept(self, traj: Trajectory, now: float) -> None:
-        """Start a validated trajectory at monotonic time `now` (refused in the safe state)."""
+    def _event(self, state: int, traj: Trajectory, now: float, message: str = "", start: float | None = None,
+               approach_s: float = 0.0) -> None:
+        self.events.append(StatusEvent(state, traj.traj_id, now, start, approach_s, traj.duration_s,
+                                       len(traj.times), self.tracking_error_rad, message))
+
+    def refusal(self) -> str:
+        """Why a trajectory would be refused now ('' if it would be accepted)."""
+        if not self.port_ok:
+            return f"bus port unavailable ({self.safe_reason}); retrying every {self.recovery_period_s:g} s"
         if self.safe:
-            raise TrajectoryError(f"driver is in the safe state ({self.safe_reason}); holding")
-        traj.start = now
-        self.hold = dict(self.goal)
-        self.trajectory = traj
+            return f"driver is in the safe state ({self.safe_reason}); holding"
+        return ""
+
+    def accept(self, traj: Trajectory, now: float) -> None:
+        """Start a validated trajectory: approach its first point from the present command, then run it.
+
+        A running trajectory is replaced (ABORTED, 'replaced'); refused in the safe state (TrajectoryError).
+        """
+        with self.lock:
+            why = self.refusal()
+            if why:
+                self._event(REJECTED, traj, now, why)
+                raise TrajectoryError(why)
+            self._end_execution(now, f"replaced by {traj.traj_id or 'a new trajectory'}")
+            self.stopping = None
+            cols = np.array([self.index[n] for n in traj.joint_names], dtype=int)
+            q_from = self.limiter.q[cols].copy()
+            approach_s = approach_time(q_from, traj.positions[0], self.approach_speed)
+            note = speed_report(traj, self.config)
+            self.execution = Execution(traj, cols, now, approach_s, q_from, note=note)
+            msg = f"approach {approach_s:.2f} s to the first point" + (f"; {note}" if note else "")
+            self._event(ACCEPTED, traj, now, msg, start=now + approach_s, approach_s=approach_s)
+
+    def _end_execution(self, now: float, why: str) -> None:
+        ex = self.execution
+        if ex is not None:
+            self._event(ABORTED, ex.traj, now, why, start=ex.start, approach_s=ex.approach_s)
+            self.execution = None
+
+    def stop(self, now: float) -> str:
+        """Stop: ramp every joint to rest within its acceleration limit, then hold. Returns what happened."""
+        with self.lock:
+            ex = self.execution
+            if ex is None:
+                if self.stopping is None:
+                    self.stopping = ""
+                return "no trajectory running; holding"
+            self.execution = None
+            self.stopping = ex.traj.traj_id
+            self._stop_traj = ex
+            return f"stopping {ex.traj.traj_id or 'the trajectory'}: ramping down"
 
     # --------------------------------------------------------------- the loop
+    def _reference(self, now: float, dt: float) -> np.ndarray:
+        ref = self.hold.copy()
+        ex = self.execution
+        if ex is None:
+            return ref
+        if now < ex.start:
+            a = (now - ex.accepted) / ex.approach_s if ex.approach_s > 0 else 1.0
+            ref[ex.cols] = ex.q_from + min(max(a, 0.0), 1.0) * (ex.traj.positions[0] - ex.q_from)
+            return ref
+        if not ex.started:
+            ex.started = True
+            self._event(STARTED, ex.traj, now, ex.note, start=ex.start, approach_s=ex.approach_s)
+        t = now - ex.start
+        ref[ex.cols] = ex.traj.at(t)
+        if t >= ex.traj.duration_s:
+            self.hold[ex.cols] = ex.traj.positions[-1]
+            self._event(FINISHED, ex.traj, now, "", start=ex.start, approach_s=ex.approach_s)
+            self.execution = None
+        return ref
+
     def control_step(self, now: float) -> dict[int, tuple[int, int]]:
-        """Compute and send this cycle's goals (sync write); returns what was sent."""
-        if self.safe:
-            return {}
-        if self.trajectory is not None:
-            sp, done = interpolate(self.trajectory, now - self.trajectory.start, self.hold)
-            self.goal.update(sp)
-            if done:
-                self.trajectory = None
-        goals = {}
-        for name in self.order:
-            h, c = self.health[name], self.cal[name]
-            if h.missing or name not in self.goal:
-                continue
-            goals[h.servo_id] = (c.to_ticks(self.goal[name]), 0)
-        try:
-            self.bus.sync_write_goals(goals)
-        except BusError as exc:
-            self.enter_safe(f"sync write failed: {exc}")
-            return {}
-        return goals
-
-    def feedback_step(self, now: float) -> ServoHealth | None:
-        """Read the next servo in round-robin order; check its faults."""
-        if not self.order:
-            return None
-        name = self.order[self._rr % len(self.order)]
-        self._rr += 1
-        h = self.health[name]
-        if h.missing:
-            self._maybe_recover(now)
-            return h
-        try:
-            st = self.bus.read_status(h.servo_id)
-        except BusError as exc:
-            self._comm_failure(name, exc)
-            return h
-        h.status, h.consecutive_errors = st, 0
-        h.faults = st.faults
-        if {"overload", "overheating"} & set(h.faults):
-            self.enter_safe(f"{name} (id {h.servo_id}) reports {', '.join(h.faults)}")
-        self._maybe_recover(now)
-        return h
-
-    def _comm_failure(self, name: str, exc: BusError) -> None:
-        h = self.health[name]
-        h.comm_errors += 1
-        h.consecutive_errors += 1
-        h.message = str(exc)
-        if h.consecutive_errors >= self.missing_after and not h.missing:
-            h.missing = True
-            self.enter_safe(f"{name} (id {h.servo_id}) stopped answering ({exc.what})")
-
-    def enter_safe(self, reason: str) -> None:
-        if not self.safe:
-            self.log(f"safe state ({self.safe_policy}): {reason}")
-        self.safe, self.safe_reason = True, reason
-        self.trajectory = None
-        if self.safe_policy == "torque_off":
-            self.set_torque(False)
-        else:  # hold: keep every answering servo at its present position
+        """Advance the command by one control period and send it (one sync write); returns what was sent."""
+        with self.lock:
+            dt = 0.0 if self._last_ctrl is None else min(max(now - self._last_ctrl, 0.0), 0.1)
+            self._last_ctrl = now
+            if self.safe:
+                return {}
+            if self.stopping is not None:
+                if self.limiter.stop(dt):
+                    self.hold = self.limiter.q.copy()
+                    ex = self._stop_traj
+                    if ex is not None and self.stopping:
+                        self._event(STOPPED, ex.traj, now, "ramped to rest; holding", start=ex.start,
+                                    approach_s=ex.approach_s)
+                    self.stopping, self._stop_traj, self._prev_ref = None, None, None
+            else:
+                ref = self._reference(now, dt)
+                v_ref = np.zeros_like(ref) if self._prev_ref is None or dt <= 0 else (ref - self._prev_ref) / dt
+                self._prev_ref = ref
+                self.limiter.track(ref, v_ref, dt)
             goals = {}
             for name in self.order:
                 h, c = self.health[name], self.cal[name]
-                if not h.missing and h.status is not None:
-                    self.goal[name] = self._clamp(name, c.from_ticks(h.status.position))
-                    goals[h.servo_id] = (c.to_ticks(self.goal[name]), 0)
+                if h.missing:
+                    continue
+                j = self.index[name]
+                goals[h.servo_id] = (c.to_ticks(float(self.limiter.q[j])), self._speed_units[j])
             try:
                 self.bus.sync_write_goals(goals)
+            except PortError as exc:
+                self._port_lost(exc)
+                return {}
+            except BusError as exc:
+                self.enter_safe(f"sync write failed: {exc}")
+                return {}
+            return goals
+
+    def feedback_step(self, now: float) -> ServoHealth | None:
+        """Read one servo (the one that just missed, else the next in round robin); check its faults.
+
+        In the safe state it also attempts recovery every `recovery_period_s`.
+        """
+        with self.lock:
+            if not self.port_ok:
+                self._maybe_recover(now)
+                return None
+            name = self._reread or self.order[self._rr % len(self.order)]
+            if self._reread is None:
+                self._rr += 1
+            self._reread = None
+            h = self.health[name]
+            if h.missing:
+                self._maybe_recover(now)
+                return h
+            try:
+                st = self.bus.read_status(h.servo_id)
+            except PortError as exc:
+                self._port_lost(exc)
+                return h
+            except BusError as exc:
+                self._comm_failure(name, exc, now)
+                self._maybe_recover(now)
+                return h
+            h.status, h.consecutive_errors = st, 0
+            h.faults = st.faults
+            if COMM_FAULTS & set(h.faults):
+                h.comm_error(now)
+            bad = safe_faults(st.error_bits, h.shutdown_mask)
+            if bad:
+                self.enter_safe(f"{name} (id {h.servo_id}) reports {', '.join(bad)}")
+            self._tracking_error()
+            self._maybe_recover(now)
+            return h
+
+    def _tracking_error(self) -> None:
+        err = 0.0
+        for name in self.order:
+            h = self.health[name]
+            if h.status is not None and not h.missing:
+                j = self.index[name]
+                err = max(err, abs(self.cal[name].from_ticks(h.status.position) - float(self.limiter.q[j])))
+        self.tracking_error_rad = err
+
+    def _comm_failure(self, name: str, exc: BusError, now: float) -> None:
+        h = self.health[name]
+        h.comm_error(now)
+        h.consecutive_errors += 1
+        h.message = str(exc)
+        if h.consecutive_errors >= self.missing_after:
+            if not h.missing:
+                h.missing = True
+                self.enter_safe(f"{name} (id {h.servo_id}) stopped answering ({exc.what})")
+        else:
+            self._reread = name  # read it again at once: a dead servo is found within a few slots
+
+    def _port_lost(self, exc: PortError) -> None:
+        first = self.port_ok
+        self.port_ok = False
+        for h in self.health.values():
+            h.missing, h.message = True, f"port gone: {exc.what}"
+        self.bus.close()
+        if first:
+            self.enter_safe(f"port gone: {exc.what}")
+
+    def enter_safe(self, reason: str) -> None:
+        with self.lock:
+            if not self.safe:
+                self.log(f"safe state ({self.safe_policy}): {reason}")
+            self.safe, self.safe_reason = True, reason
+            now = time.monotonic()
+            self._end_execution(now, f"safe state: {reason}")
+            ex = self._stop_traj
+            if ex is not None:
+                self._event(ABORTED, ex.traj, now, f"safe state while stopping: {reason}", start=ex.start)
+            self.stopping, self._stop_traj = None, None
+            if not self.port_ok:
+                return
+            try:
+                if self.safe_policy == "torque_off":
+                    self.set_torque(False)
+                else:  # hold: keep every answering servo at its present position
+                    self._hold_present()
+                    goals = {}
+                    for name in self.order:
+                        h, c = self.health[name], self.cal[name]
+                        if not h.missing and h.status is not None:
+                            j = self.index[name]
+                            goals[h.servo_id] = (c.to_ticks(float(self.limiter.q[j])), self._speed_units[j])
+                    self.bus.sync_write_goals(goals)
+            except PortError as exc:
+                self._port_lost(exc)
             except BusError:
                 pass
 
     def _maybe_recover(self, now: float) -> None:
-        """In the safe state, every recovery period: ping missing servos, restore alarm-shutdown torque."""
+        """In the safe state, every recovery period: reopen a lost port, ping missing servos, restore the
+        torque limit that alarm shutdown dropped; leave the safe state when all servos answer without faults."""
         if not self.safe or now - self._last_recovery < self.recovery_period_s:
             return
         self._last_recovery = now
-        ok = True
-        for name in self.order:
-            h = self.health[name]
+        if not self.port_ok:
             try:
-                if h.missing:
-                    self.bus.ping(h.servo_id)
-                    h.missing, h.consecutive_errors = False, 0
-                    h.message = "answering again"
-                st = self.bus.read_status(h.servo_id)
-                h.status, h.faults = st, st.faults
-                if {"overload", "overheating"} & set(st.faults):
-                    ok = False
-                    continue
-                limit, _ = self.bus.read(h.servo_id, ax12.TORQUE_LIMIT)
-                if limit == 0:  # alarm shutdown dropped it: restore from Max Torque
-                    max_torque, _ = self.bus.read(h.servo_id, ax12.MAX_TORQUE)
-                    self.bus.write(h.servo_id, ax12.TORQUE_LIMIT, max_torque or 1023)
-                    h.recoveries += 1
-                    h.message = f"torque limit restored to {max_torque or 1023} after alarm shutdown"
-                    self.log(f"{name}: {h.message}")
-            except BusError as exc:
-                h.missing, h.message = True, str(exc)
-                ok = False
-        if ok:
+                self.bus.open()
+            except PortError as exc:
+                self.safe_reason = f"port gone: {exc.what}"
+                return
+            self.port_ok = True
+            self.log("port reopened")
+        if not self.started:
             self.safe, self.safe_reason = False, ""
+            try:
+                for w in self._startup():
+                    self.log(w)
+            except PortError as exc:
+                self._port_lost(exc)
+            return
+        ok = True
+        try:
             for name in self.order:
                 h = self.health[name]
-                if h.status is not None:
-                    self.goal[name] = self._clamp(name, self.cal[name].from_ticks(h.status.position))
-            self.set_torque(True)
-            self.log("recovered: all servos answer without faults; holding the present pose")
+                try:
+                    if h.missing:
+                        self.bus.ping(h.servo_id, retries=0)
+                        h.missing, h.consecutive_errors = False, 0
+                        h.message = "answering again"
+                    st = self.bus.read_status(h.servo_id)
+                    h.status, h.faults = st, st.faults
+                    if h.shutdown_mask == 0:
+                        h.shutdown_mask, _ = self.bus.read(h.servo_id, ax12.ALARM_SHUTDOWN)
+                    if safe_faults(st.error_bits, h.shutdown_mask):
+                        ok = False
+                        continue
+                    limit, _ = self.bus.read(h.servo_id, ax12.TORQUE_LIMIT)
+                    if limit == 0:  # alarm shutdown dropped it: restore from Max Torque
+                        max_torque, _ = self.bus.read(h.servo_id, ax12.MAX_TORQUE)
+                        self.bus.write(h.servo_id, ax12.TORQUE_LIMIT, max_torque or 1023)
+                        h.recoveries += 1
+                        h.message = f"torque limit restored to {max_torque or 1023} after alarm shutdown"
+                        self.log(f"{name}: {h.message}")
+                except PortError:
+                    raise
+                except BusError as exc:
+                    h.missing, h.message = True, str(exc)
+                    ok = False
+            if ok:
+                self.safe, self.safe_reason = False, ""
+                self._hold_present()
+                self.set_torque(True)
+                self.log("recovered: all servos answer without faults; holding the present pose")
+        except PortError as exc:
+            self._port_lost(exc)
 
     def shutdown(self, policy: str) -> None:
         """Stop: 'torque_off' releases every servo, 'hold' keeps the last goals (torque on)."""
-        self.trajectory = None
-        if policy == "torque_off":
-            self.set_torque(False)
+        with self.lock:
+            self._end_execution(time.monotonic(), "driver shutting down")
+            if policy == "torque_off" and self.port_ok:
+                for h in self.health.values():
+                    try:  # every servo, answering or not: a write that is lost costs only its timeout
+                        self.bus.write(h.servo_id, ax12.TORQUE_ENABLE, 0)
+                    except PortError:
+                        break
+                    except BusError:
+                        pass
 
     # ------------------------------------------------------------- feedback out
     def joint_state(self) -> tuple[list[str], list[float], list[float], list[float]]:
-        names, pos, vel, eff = [], [], [], []
-        for name in self.order:
-            h, c = self.health[name], self.cal[name]
-            if h.status is None:
-                continue
-            names.append(name)
-            pos.append(c.from_ticks(h.status.position))
-            vel.append(c.direction * ax12.speed_rad_s(h.status.speed_raw))
-            eff.append(c.direction * ax12.load_fraction(h.status.load_raw))
-        return names, pos, vel, eff
+        with self.lock:
+            names, pos, vel, eff = [], [], [], []
+            for name in self.order:
+                h, c = self.health[name], self.cal[name]
+                if h.status is None or h.missing:
+                    continue
+                names.append(name)
+                pos.append(c.from_ticks(h.status.position))
+                vel.append(c.direction * ax12.speed_rad_s(h.status.speed_raw))
+                eff.append(c.direction * ax12.load_fraction(h.status.load_raw))
+            return names, pos, vel, eff
+
+    def snapshot(self) -> Snapshot:
+        with self.lock:
+            ex = self.execution
+            executing = ("approaching " if ex and not ex.started else "running ") + ex.traj.traj_id if ex else (
+                "stopping" if self.stopping is not None else "idle")
+            return Snapshot(copy.deepcopy(self.health), self.safe, self.safe_reason, self.port_ok, executing,
+                            self.tracking_error_rad)
+
+    def drain_events(self) -> list[StatusEvent]:
+        with self.lock:
+            out, self.events = self.events, []
+            return out
 
     # ------------------------------------------------------------ bus budget
-    def measure_read_ms(self, samples: int = 5) -> float:
-        ids = [h.servo_id for h in self.health.values() if not h.missing]
-        if not ids:
-            return float("nan")
-        t0 = time.perf_counter()
-        n = 0
-        for k in range(samples):
-            try:
-                self.bus.read_status(ids[k % len(ids)])
-                n += 1
-            except BusError:
-                pass
-        return (time.perf_counter() - t0) / max(n, 1) * 1e3
-
-
-def bus_budget(n_servos: int, control_rate_hz: float, feedback_rate_hz: float, baudrate: int,
-               read_time_ms: float, latency_timer_ms: float | None, return_delay_us: float) -> BudgetReport:
-    """What the requested rates cost on the wire and in time, with warnings when they do not fit.
-
-    Control: one sync write (goal + speed, 4 bytes a servo) per cycle. Feedback:
-    one 8-byte status read per servo per feedback period (round robin). A read
-    costs its measured time (which includes the return delay and the USB
-    turnaround); the busy fraction is the share of each second the bus is in use.
-    """
-    sync = sync_write_bytes(n_servos, 4)
-    rd = read_bytes(8)
-    per_s = control_rate_hz * sync + feedback_rate_hz * n_servos * rd
-    wire = per_s * 10 / baudrate
-    sync_s = sync * 10 / baudrate
-    busy = control_rate_hz * sync_s + feedback_rate_hz * n_servos * read_time_ms / 1e3
-    warnings = []
-    if busy > 0.7:
-        warnings.append(f"the bus is busy {busy:.0%} of the time (control {control_rate_hz} Hz x {sync} B, "
-                        f"feedback {feedback_rate_hz} Hz x {n_servos} reads of {read_time_ms:.2f} ms): lower "
-                        f"the rates, set the return delay to 0 and the USB latency timer to 1 ms")
-    if latency_timer_ms is not None and latency_timer_ms != 1:
-        warnings.append(f"USB latency timer is {latency_timer_ms:g} ms, not 1 ms: each read waits for it "
-                        "(echo 1 > /sys/bus/usb-serial/devices/<tty>/latency_timer)")
-    if return_delay_us > 100:
-        warnings.append(f"return delay time {return_delay_us:.0f} us adds to every read; 0 is fastest")
-    return BudgetReport(control_rate_hz, feedback_rate_hz, n_servos, sync, rd, per_s, wire, read_time_ms,
-                        latency_timer_ms, return_delay_us, busy, warnings)
+    def measure_read_ms(self, samples: int = 8) -> list[float]:
+        """Times (ms) of `samples` status reads that succeeded, round robin over the answering servos."""
+        with self.lock:
+            ids = [h.servo_id for h in self.health.values() if not h.missing]
+            out = []
+            for k in range(samples if ids else 0):
+                t0 = time.perf_counter()
+                try:
+                    self.bus.read_status(ids[k % len(ids)])
+                    out.append((time.perf_counter() - t0) * 1e3)
+                except BusError:
+                    pass
+            return out

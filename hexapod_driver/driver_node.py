@@ -1,205 +1,339 @@
-"""driver_node: joint_trajectory in, AX-12A goal positions out, joint_states and diagnostics back.
+"""driver_node: joint_trajectory in, AX-12A goal positions out; joint_states, diagnostics and
+execution_status back; ~/stop service.
 
-A thin ROS adapter over `driver.DriverCore`. One bus thread owns the port: it
-sends goals by sync write at `control_rate` Hz and reads one servo per
-feedback slot (every servo `feedback_rate` times a second), sleeping between
-slots. The ROS thread only validates incoming trajectories and hands them over.
-
-Parameters: port (/dev/ttyUSB0), baudrate (1000000), robot (hexapod or a robot
-YAML path with a `joints` servo map), control_rate (50.0 Hz), feedback_rate
-(10.0 Hz per servo), safe_policy (hold | torque_off, on a fault),
-shutdown_policy (torque_off | hold), mock (false: use the in-memory bus),
-return_delay_us (0.0; negative leaves the servos' setting), write_angle_limits
-(false), latency_timer_ms (negative: read from sysfs, else the SDK's 16).
+A thin ROS adapter over `loop.DriverLoop` (scheduler) and `driver.DriverCore`.
+One bus thread owns the port. The ROS thread only sizes, parses and validates
+incoming trajectories (a serialized message's point count is read before it
+is deserialized, so a huge one is refused cheaply) and hands them over.
+An empty trajectory or ~/stop ramps to rest and holds. Parameters: see
+PARAMS below (each with a ParameterDescriptor; read-only ones need a restart).
+Shutdown (SIGINT, SIGTERM; node_main.run_node ignores later signals) applies
+the shutdown policy within a bounded time.
 """
 
 from __future__ import annotations
 
 import math
+import sys
 import threading
 import time
+from typing import Any
 
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from rclpy.executors import ExternalShutdownException
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType, SetParametersResult
+from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
 from rclpy.node import Node
+from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import JointState
+from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory
 
-from contact_planner.robot import load_robot
+from contact_planner_interfaces.msg import ExecutionStatus
 
 from . import ax12
-from .bus import BusError, DynamixelBus, MockBus
-from .driver import DriverCore, TrajectoryError, bus_budget, usb_latency_timer_ms, validate_trajectory
+from .bus import DynamixelBus, MockBus
+from .config import load_driver_config
+from .driver import REJECTED, DriverCore, StatusEvent
+from .health import bus_budget, usb_latency_timer_ms
+from .loop import DriverLoop
+from .motion import TrajectoryError, validate_trajectory
+from .trajectory_msg import cdr_point_count, from_msg, msg_id
+
+D, INT, S, B = ParameterType.PARAMETER_DOUBLE, ParameterType.PARAMETER_INTEGER, ParameterType.PARAMETER_STRING, \
+    ParameterType.PARAMETER_BOOL
+# name: (default, type, description, (min, max) or choices or None, live-changeable)
+PARAMS: dict[str, tuple[Any, int, str, Any, bool]] = {
+    "port": ("/dev/ttyUSB0", S, "serial device of the Dynamixel bus", None, False),
+    "baudrate": (1_000_000, INT, "bus baud rate (bit/s)", (9600, 4_500_000), False),
+    "robot": ("hexapod", S, "robot name or robot YAML path; only its `joints` section is read", None, False),
+    "mock": (False, B, "use the in-memory bus instead of a port", None, False),
+    "control_rate": (50.0, D, "goal sync writes per second (Hz)", (1.0, 500.0), True),
+    "feedback_rate": (10.0, D, "status reads per servo per second (Hz, round robin)", (0.1, 200.0), True),
+    "safe_policy": ("hold", S, "on a fault: hold the present pose or torque_off", ("hold", "torque_off"), True),
+    "shutdown_policy": ("torque_off", S, "at shutdown: torque_off or hold", ("torque_off", "hold"), True),
+    "return_delay_us": (0.0, D, "servo return delay to set at start-up (us); negative leaves it", (-1.0, 508.0),
+                        False),
+    "write_angle_limits": (False, B, "write the joint limits into the servos' CW/CCW limits", None, False),
+    "latency_timer_ms": (-1.0, D, "USB latency timer (ms) for the first reply wait; negative: sysfs or 16",
+                         (-1.0, 255.0), False),
+    "reply_wait_ms": (0.0, D, "wait for one reply (ms); 0: 4 x the measured read time, at least 5 ms",
+                      (0.0, 100.0), False),
+    "approach_speed": (0.5, D, "joint speed of the approach to a trajectory's first point (rad/s)", (0.01, 6.0),
+                       True),
+    "max_trajectory_points": (100_000, INT, "larger trajectories are refused", (1, 10_000_000), True),
+    "recovery_period_s": (1.0, D, "seconds between recovery attempts in the safe state", (0.05, 60.0), True),
+    "comm_window_s": (10.0, D, "communication errors count towards WARN for this many seconds", (0.1, 3600.0),
+                      True),
+    "watchdog_s": (0.5, D, "the node reports STALE when the bus thread has not run for this long (s)",
+                   (0.05, 60.0), True),
+}
+
+
+def _descriptor(name: str) -> ParameterDescriptor:
+    default, kind, text, rng, live = PARAMS[name]
+    d = ParameterDescriptor(name=name, type=kind, description=text, read_only=not live)
+    if kind == D:
+        d.dynamic_typing = True  # an integer (control_rate:=50) is accepted and converted
+        d.floating_point_range = [FloatingPointRange(from_value=float(rng[0]), to_value=float(rng[1]), step=0.0)]
+    elif kind == INT:
+        d.integer_range = [IntegerRange(from_value=int(rng[0]), to_value=int(rng[1]), step=1)]
+    elif kind == S and rng:
+        d.additional_constraints = "one of: " + ", ".join(rng)
+    return d
+
+
+def check_parameter(name: str, value: Any) -> tuple[Any, str]:
+    """(converted value, '') or (None, reason) for a parameter value."""
+    if name not in PARAMS:
+        return value, ""
+    default, kind, _, rng, _ = PARAMS[name]
+    if kind == D:
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            return None, f"{name} must be a number, got {value!r}"
+        v = float(value)
+        if not (math.isfinite(v) and rng[0] <= v <= rng[1]):
+            return None, f"{name} must be in [{rng[0]}, {rng[1]}], got {value!r}"
+        return v, ""
+    if kind == INT:
+        if isinstance(value, bool) or not isinstance(value, int) or not rng[0] <= value <= rng[1]:
+            return None, f"{name} must be an integer in [{rng[0]}, {rng[1]}], got {value!r}"
+        return value, ""
+    if kind == B:
+        return (value, "") if isinstance(value, bool) else (None, f"{name} must be a boolean, got {value!r}")
+    if not isinstance(value, str):
+        return None, f"{name} must be a string, got {value!r}"
+    if rng and value not in rng:
+        return None, f"{name} must be one of {list(rng)}, got {value!r}"
+    return value, ""
 
 
 class DriverNode(Node):
     def __init__(self):
         super().__init__("driver_node")
-        p = {
-            "port": "/dev/ttyUSB0", "baudrate": 1_000_000, "robot": "hexapod", "control_rate": 50.0,
-            "feedback_rate": 10.0, "safe_policy": "hold", "shutdown_policy": "torque_off", "mock": False,
-            "return_delay_us": 0.0, "write_angle_limits": False, "latency_timer_ms": -1.0,
-        }
-        for k, v in p.items():
-            self.declare_parameter(k, v)
-        g = lambda k: self.get_parameter(k).value  # noqa: E731
-        robot = load_robot(g("robot"))
-        self.calibrations = ax12.calibrations_from_robot(robot)
-        self.cal = {c.name: c for c in self.calibrations}
-        self.control_rate = float(g("control_rate"))
-        self.feedback_rate = float(g("feedback_rate"))
-        if not (self.control_rate > 0 and self.feedback_rate > 0):
-            raise ValueError("control_rate and feedback_rate must be positive")
-        self.shutdown_policy = g("shutdown_policy")
-        if self.shutdown_policy not in ("torque_off", "hold"):
-            raise ValueError(f"shutdown_policy must be torque_off or hold, got {self.shutdown_policy!r}")
-        latency = g("latency_timer_ms")
-        sysfs_latency = usb_latency_timer_ms(g("port"))
-        if latency < 0:
-            latency = sysfs_latency
-        if g("mock"):
-            self.bus = MockBus([c.servo_id for c in self.calibrations])
-        else:
-            self.bus = DynamixelBus(g("port"), int(g("baudrate")), latency_timer_ms=latency)
-        self.bus.open()
-        rd = g("return_delay_us")
-        self.core = DriverCore(self.bus, self.calibrations, g("safe_policy"),
-                               return_delay_us=None if rd < 0 else rd, write_angle_limits=g("write_angle_limits"),
+        self.p: dict[str, Any] = {}
+        self._ready = False
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+        for name in PARAMS:
+            value = self.declare_parameter(name, PARAMS[name][0], _descriptor(name)).value
+            v, why = check_parameter(name, value)
+            if why:
+                raise ValueError(why)
+            self.p[name] = v
+        p = self.p
+        self.config = load_driver_config(p["robot"])
+        ids = [c.servo_id for c in self.config.joints]
+        sysfs_latency = usb_latency_timer_ms(p["port"])
+        latency = p["latency_timer_ms"] if p["latency_timer_ms"] >= 0 else sysfs_latency
+        self.bus = MockBus(ids) if p["mock"] else DynamixelBus(p["port"], p["baudrate"], latency_timer_ms=latency)
+        rd = p["return_delay_us"]
+        self.core = DriverCore(self.bus, self.config, p["safe_policy"], return_delay_us=None if rd < 0 else rd,
+                               write_angle_limits=p["write_angle_limits"], recovery_period_s=p["recovery_period_s"],
+                               comm_window_s=p["comm_window_s"], approach_speed=p["approach_speed"],
                                log=lambda m: self.get_logger().warn(m))
-        for w in self.core.startup():
-            self.get_logger().warn(w)
-        read_ms = self.core.measure_read_ms()
-        self.budget = bus_budget(len(self.calibrations), self.control_rate, self.feedback_rate, int(g("baudrate")),
-                                 read_ms, sysfs_latency, max(rd, 0.0))
-        b = self.budget
-        self.get_logger().info(
-            f"bus budget: sync write {b.sync_bytes} B x {b.control_rate_hz:g} Hz, {b.servos} reads of {b.read_bytes} B "
-            f"x {b.feedback_rate_hz:g} Hz; {b.bytes_per_s:.0f} B/s = {b.wire_fraction:.1%} of the wire, "
-            f"measured read {b.read_time_ms:.2f} ms, bus busy {b.busy_fraction:.0%}")
-        for w in b.warnings:
-            self.get_logger().warn(w)
+        log = self.get_logger()
+        if self.core.open():
+            for w in self.core.startup():
+                log.warn(w)
+            med, wait = self.core.tune_reply_wait()
+            if p["reply_wait_ms"] > 0:
+                wait = p["reply_wait_ms"]
+                self.bus.set_reply_wait_ms(wait)
+            self.budget = bus_budget(len(ids), p["control_rate"], p["feedback_rate"], p["baudrate"], med,
+                                     sysfs_latency, max(rd, 0.0))
+            b = self.budget
+            log.info(f"bus budget: sync write {b.sync_bytes} B x {b.control_rate_hz:g} Hz, {b.servos} reads of "
+                     f"{b.read_bytes} B x {b.feedback_rate_hz:g} Hz; {b.bytes_per_s:.0f} B/s = {b.wire_fraction:.1%} "
+                     f"of the wire, measured read {b.read_time_ms:.2f} ms (reply wait {wait:.1f} ms), bus busy "
+                     f"{b.busy_fraction:.0%}")
+            for w in b.warnings:
+                log.warn(w)
+        else:
+            log.error(f"{self.core.safe_reason}: retrying every {p['recovery_period_s']:g} s")
 
         self.pub_state = self.create_publisher(JointState, "joint_states", 10)
         self.pub_diag = self.create_publisher(DiagnosticArray, "diagnostics", 10)
-        self.create_subscription(JointTrajectory, "joint_trajectory", self.on_trajectory, 10)
-        self._pending = None
-        self._lock = threading.Lock()
+        self.pub_status = self.create_publisher(ExecutionStatus, "execution_status", 50)
+        # parsing a big trajectory must not hold up ~/stop, parameters or diagnostics: its own group
+        self.create_subscription(JointTrajectory, "joint_trajectory", self.on_trajectory, 10, raw=True,
+                                 callback_group=MutuallyExclusiveCallbackGroup())
+        self.create_service(Trigger, "~/stop", self.on_stop)
+        self.loop = DriverLoop(self.core, p["control_rate"], p["feedback_rate"], on_state=self.publish_state,
+                               on_status=self.publish_status)
         self._stop = threading.Event()
-        self._wake = threading.Event()
-        self._thread = threading.Thread(target=self._bus_loop, name="dynamixel-bus", daemon=True)
+        self._thread_done = threading.Event()
+        self._crash = "no reason"
+        self._thread = threading.Thread(target=self._bus_thread, name="dynamixel-bus", daemon=True)
         self._thread.start()
-        self.create_timer(1.0, self.publish_diagnostics)
+        self.create_timer(0.5, self.publish_diagnostics)
+        self._ready = True
 
-    # ROS thread: validate and hand over
-    def on_trajectory(self, msg: JointTrajectory) -> None:
-        try:
-            times = [pt.time_from_start.sec + pt.time_from_start.nanosec * 1e-9 for pt in msg.points]
-            positions = [list(pt.positions) for pt in msg.points]
-            if any(len(p) != len(msg.joint_names) for p in positions):
-                raise TrajectoryError("a point's positions do not match joint_names")
-            traj = validate_trajectory(list(msg.joint_names), times, positions, self.cal)
-        except TrajectoryError as exc:
-            self.get_logger().error(f"trajectory rejected, holding: {exc}")
+    # ------------------------------------------------------------ parameters
+    def _on_set_parameters(self, params) -> SetParametersResult:
+        new = {}
+        for prm in params:
+            v, why = check_parameter(prm.name, prm.value)
+            if why:
+                return SetParametersResult(successful=False, reason=why)
+            new[prm.name] = v
+        if not self._ready:
+            return SetParametersResult(successful=True)
+        rates = (new.get("control_rate", self.p["control_rate"]), new.get("feedback_rate", self.p["feedback_rate"]))
+        self.p.update(new)
+        self.loop.set_rates(*rates)
+        core = self.core
+        with core.lock:
+            core.safe_policy = self.p["safe_policy"]
+            core.approach_speed = self.p["approach_speed"]
+            core.recovery_period_s = self.p["recovery_period_s"]
+            core.comm_window_s = self.p["comm_window_s"]
+        return SetParametersResult(successful=True)
+
+    # ------------------------------------------------- ROS thread: parse, check, hand over
+    def _reject(self, traj_id: str, why: str, points: int = 0) -> None:
+        self.get_logger().error(f"trajectory {traj_id} rejected, holding: {why}")
+        self.publish_status(StatusEvent(REJECTED, traj_id, time.monotonic(), points=points, message=why))
+
+    def on_trajectory(self, data: bytes) -> None:
+        n = cdr_point_count(data)
+        cap = self.p["max_trajectory_points"]
+        if n is not None and n > cap:
+            self._reject("?", f"{n} points exceed the cap of {cap} (parameter max_trajectory_points)", n)
             return
-        with self._lock:
-            self._pending = traj
-        self._wake.set()
+        msg = deserialize_message(data, JointTrajectory)
+        tid = msg_id(msg)
+        if not msg.points:
+            self.loop.request_stop()
+            self.get_logger().info("empty trajectory: stopping")
+            return
+        try:
+            names, times, positions = from_msg(msg)
+            traj = validate_trajectory(names, times, positions, self.config, cap, traj_id=tid)
+        except (TrajectoryError, ValueError) as exc:
+            self._reject(tid, str(exc), len(msg.points))
+            return
+        why = self.core.refusal()
+        if why:
+            self._reject(tid, why, len(msg.points))
+            return
+        self.loop.submit(traj)
 
-    # bus thread: the only user of the port
-    def _bus_loop(self) -> None:
-        ctrl_dt = 1.0 / self.control_rate
-        fb_dt = 1.0 / (self.feedback_rate * max(len(self.calibrations), 1))
-        now = time.monotonic()
-        next_ctrl, next_fb, next_state = now, now, now
-        while not self._stop.is_set():
-            now = time.monotonic()
-            with self._lock:
-                traj, self._pending = self._pending, None
-            try:
-                if traj is not None:
-                    try:
-                        self.core.accept(traj, now)
-                        self.get_logger().info(f"trajectory accepted: {len(traj.times)} points, "
-                                               f"{traj.times[-1]:.2f} s")
-                    except TrajectoryError as exc:
-                        self.get_logger().error(f"trajectory rejected: {exc}")
-                if now >= next_ctrl:
-                    self.core.control_step(now)
-                    next_ctrl = max(next_ctrl + ctrl_dt, now)
-                if now >= next_fb:
-                    self.core.feedback_step(now)
-                    next_fb = max(next_fb + fb_dt, now)
-                if now >= next_state:
-                    self.publish_state()
-                    next_state = max(next_state + 1.0 / self.feedback_rate, now)
-            except (BusError, ValueError) as exc:  # never let the bus thread die
-                self.get_logger().error(f"bus loop: {exc}")
-            wait = min(next_ctrl, next_fb, next_state) - time.monotonic()
-            if wait > 0:
-                self._wake.wait(wait)
-                self._wake.clear()
+    def on_stop(self, request, response):
+        snap = self.core.snapshot()
+        self.loop.request_stop()
+        response.success = True
+        response.message = f"stopping ({snap.executing}): ramping to rest, then holding"
+        return response
 
-    def publish_state(self) -> None:
-        names, pos, vel, eff = self.core.joint_state()
+    # ------------------------------------------------------------ bus thread
+    def _bus_thread(self) -> None:
+        try:
+            self.loop.run(self._stop)
+        except Exception as exc:  # noqa: BLE001 - reported as STALE by the watchdog, and logged
+            self.get_logger().error(f"bus thread stopped: {type(exc).__name__}: {exc}")
+            self._crash = f"{type(exc).__name__}: {exc}"
+        finally:
+            if self._stop.is_set():
+                self.core.shutdown(self.p["shutdown_policy"])
+                self._thread_done.set()
+
+    def publish_state(self, js: tuple) -> None:
+        names, pos, vel, eff = js
         msg = JointState()
         msg.header.stamp = self.get_clock().now().to_msg()
         msg.name, msg.position, msg.velocity, msg.effort = names, pos, vel, eff
         self.pub_state.publish(msg)
 
+    def _ros_time(self, mono: float):
+        ns = self.get_clock().now().nanoseconds - int(round((time.monotonic() - mono) * 1e9))
+        return rclpy.time.Time(nanoseconds=max(ns, 0)).to_msg()
+
+    def publish_status(self, ev: StatusEvent) -> None:
+        msg = ExecutionStatus()
+        msg.header.stamp = self._ros_time(ev.stamp)
+        msg.state = ev.state
+        msg.trajectory_id = ev.traj_id
+        if ev.start is not None:
+            msg.start_stamp = self._ros_time(ev.start)
+        msg.approach_s, msg.duration_s = float(ev.approach_s), float(ev.duration_s)
+        msg.points = int(ev.points)
+        msg.tracking_error_rad = float(ev.tracking_error_rad)
+        msg.message = ev.message
+        self.pub_status.publish(msg)
+
     def publish_diagnostics(self) -> None:
+        snap = self.core.snapshot()
+        now = time.monotonic()
         arr = DiagnosticArray()
         arr.header.stamp = self.get_clock().now().to_msg()
-        for h in self.core.health.values():
-            st = DiagnosticStatus()
-            st.name = f"hexapod_driver: {h.name} (id {h.servo_id})"
-            st.hardware_id = f"ax12a-{h.servo_id}"
-            if h.missing:
-                st.level, st.message = DiagnosticStatus.ERROR, f"not answering: {h.message}"
-            elif h.faults:
-                st.level, st.message = DiagnosticStatus.ERROR, "faults: " + ", ".join(h.faults)
-            elif h.comm_errors:
-                st.level, st.message = DiagnosticStatus.WARN, f"{h.comm_errors} communication errors"
-            else:
-                st.level, st.message = DiagnosticStatus.OK, "ok"
-            vals = {"comm_errors": str(h.comm_errors), "recoveries": str(h.recoveries),
-                    "error_bits": ",".join(h.faults) or "none", "safe_state": str(self.core.safe)}
+        node = DiagnosticStatus(name="hexapod_driver: bus", hardware_id=str(self.p["port"]))
+        lag = now - self.loop.heartbeat
+        p50, p99, n = self.loop.period_stats()
+        if not self._thread.is_alive() or lag > self.p["watchdog_s"]:
+            node.level = DiagnosticStatus.STALE
+            node.message = (f"bus thread stopped ({self._crash})"
+                            if not self._thread.is_alive() else f"bus thread stalled for {lag:.2f} s")
+        elif not snap.port_ok:
+            node.level, node.message = DiagnosticStatus.ERROR, f"port unavailable: {snap.safe_reason}"
+        elif snap.safe:
+            node.level, node.message = DiagnosticStatus.ERROR, f"safe state: {snap.safe_reason}"
+        else:
+            node.level, node.message = DiagnosticStatus.OK, f"ok, {snap.executing}"
+        vals = {"safe_state": str(snap.safe), "safe_reason": snap.safe_reason, "port_ok": str(snap.port_ok),
+                "executing": snap.executing, "tracking_error_deg": f"{math.degrees(snap.tracking_error_rad):.2f}",
+                "control_period_p50_ms": f"{p50 * 1e3:.2f}", "control_period_p99_ms": f"{p99 * 1e3:.2f}",
+                "bus_thread_lag_s": f"{lag:.3f}"}
+        node.values = [KeyValue(key=k, value=v) for k, v in vals.items()]
+        arr.status.append(node)
+        for h in snap.health.values():
+            st = DiagnosticStatus(name=f"hexapod_driver: {h.name} (id {h.servo_id})", hardware_id=f"ax12a-{h.servo_id}")
+            level, st.message = h.level(now, self.p["comm_window_s"])
+            st.level = bytes([level])
+            vals = {"comm_errors_window": str(h.comm_errors_in(now, self.p["comm_window_s"])),
+                    "comm_errors_total": str(h.comm_errors_total), "recoveries": str(h.recoveries),
+                    "error_bits": ",".join(h.faults) or "none", "safe_state": str(snap.safe)}
             if h.status is not None:
                 vals.update(voltage_v=f"{ax12.voltage_v(h.status.voltage_raw):.1f}",
                             temperature_c=str(h.status.temperature_c),
                             load=f"{ax12.load_fraction(h.status.load_raw):+.3f}",
-                            position_deg=f"{math.degrees(self.cal[h.name].from_ticks(h.status.position)):.2f}")
+                            position_deg=f"{math.degrees(self.config.by_name[h.name].from_ticks(h.status.position)):.2f}")
             st.values = [KeyValue(key=k, value=v) for k, v in vals.items()]
             arr.status.append(st)
         self.pub_diag.publish(arr)
 
-    def close(self) -> None:
-        """Stop the bus thread (it finishes its transfer), then apply the shutdown policy."""
+    def destroy_node(self) -> None:
+        self.close()
+        super().destroy_node()
+
+    def close(self, timeout_s: float = 3.0) -> None:
+        """Stop the bus thread, which applies the shutdown policy as its last act; bounded by timeout_s.
+        If the thread is dead or stuck, apply the policy from here. Runs once."""
+        if self._stop.is_set():
+            return
         self._stop.set()
-        self._wake.set()
-        self._thread.join(2.0)
-        try:
-            self.core.shutdown(self.shutdown_policy)
-        finally:
-            self.bus.close()
+        self.loop.wake()
+        alive = self._thread.is_alive()
+        if not self._thread_done.wait(timeout_s if alive else 0.0) and self.core.lock.acquire(timeout=1.0):
+            try:
+                self.core.shutdown(self.p["shutdown_policy"])
+            finally:
+                self.core.lock.release()
+        self.bus.close()
 
 
 def main(args=None) -> None:
-    rclpy.init(args=args)
-    node = None
+    """Spin until SIGINT/SIGTERM (node_main.run_node: later signals are ignored); then stop the bus thread and
+    apply the shutdown policy (destroy_node), bounded in time."""
+    from contact_planner.node_main import run_node
+
+    sys.setswitchinterval(0.001)  # the bus thread gets the GIL within 1 ms while the ROS thread parses
     try:
-        node = DriverNode()
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except (BusError, ValueError) as exc:
-        print(f"driver_node: {exc}")
-        raise SystemExit(1) from None
-    finally:
-        if node is not None:
-            node.close()
-            node.destroy_node()
-        rclpy.try_shutdown()
+        code = run_node(DriverNode, args, threads=2, shutdown_timeout_s=6.0)
+    except Exception as exc:  # noqa: BLE001 - a start-up error: one line, not a traceback
+        print(f"driver_node: {exc}", file=sys.stderr)
+        code = 1
+    if code:
+        raise SystemExit(code)
 
 
 if __name__ == "__main__":

@@ -24,11 +24,11 @@ from .servo_model import ServoModel
 class EmulatedBus:
     """A chain of emulated AX-12A servos on a pty; `device` is the path to open."""
 
-    def __init__(self, ids: list[int], present: dict[int, int] | None = None, tick_s: float = 0.002):
+    def __init__(self, ids: list[int], present: dict[int, int] | None = None, tick_s: float = 0.002,
+                 link: str | None = None):
         self.servos = {sid: ServoModel(sid, position=float((present or {}).get(sid, ax12.CENTRE))) for sid in ids}
-        self.master, self.slave = os.openpty()
-        tty.setraw(self.slave)
-        self.device = os.ttyname(self.slave)
+        self.link = link  # a stable path (like /dev/serial/by-id/...) that points at the present pty
+        self._open_pty()
         self.tick_s = tick_s
         self.lock = threading.Lock()
         self.packets: list[bytes] = []  # every instruction packet received
@@ -38,7 +38,31 @@ class EmulatedBus:
         self._thread: threading.Thread | None = None
         self._last = time.monotonic()
 
+    def _open_pty(self) -> None:
+        self.master, self.slave = os.openpty()
+        tty.setraw(self.slave)
+        self.device = os.ttyname(self.slave)
+        if self.link:
+            tmp = f"{self.link}.tmp"
+            if os.path.lexists(tmp):
+                os.unlink(tmp)
+            os.symlink(self.device, tmp)
+            os.replace(tmp, self.link)
+
     # --------------------------------------------------------------- lifecycle
+    def unplug(self) -> None:
+        """The adapter is pulled: the pty goes away (the driver's reads fail), the link disappears."""
+        self.stop()
+        if self.link and os.path.lexists(self.link):
+            os.unlink(self.link)
+
+    def replug(self) -> None:
+        """The adapter is back: a new pty behind the same link, the servos as they were."""
+        self._stop = threading.Event()
+        self._buf.clear()
+        self._open_pty()
+        self.start()
+
     def start(self) -> EmulatedBus:
         self._thread = threading.Thread(target=self._run, name="ax12-emulator", daemon=True)
         self._thread.start()
@@ -208,6 +232,87 @@ class EmulatedBus:
             for s in self.servos.values():
                 if not s.gone:
                     s.apply_write(params[0], bytes(params[1:]))
+
+
+def _serve(conn, ids, present, link) -> None:
+    """Child process of EmulatorProcess: run an EmulatedBus and answer calls on `conn`."""
+    emu = EmulatedBus(ids, present, link=link).start()
+    conn.send(emu.device)
+    while True:
+        try:
+            name, args, kwargs = conn.recv()
+        except (EOFError, OSError):
+            emu.stop()
+            return
+        try:
+            out = getattr(emu, name)(*args, **kwargs)
+            conn.send((True, emu.device if name in ("replug", "device") else out))
+        except Exception as exc:  # noqa: BLE001 - handed back to the caller
+            conn.send((False, exc))
+        if name == "stop":
+            return
+
+
+class EmulatorProcess:
+    """An EmulatedBus in a child process (its own interpreter and GIL, as a real chain would be):
+    the same start/stop, goal, register, inject, unplug and replug over a pipe."""
+
+    def __init__(self, ids: list[int], present: dict[int, int] | None = None, link: str | None = None):
+        import multiprocessing
+
+        ctx = multiprocessing.get_context("spawn")
+        self._conn, child = ctx.Pipe()
+        self._proc = ctx.Process(target=_serve, args=(child, ids, present, link), daemon=True)
+        self._proc.start()
+        if not self._conn.poll(30):
+            self._proc.kill()
+            raise RuntimeError("emulator process did not start")
+        self.device = self._conn.recv()
+        self.link = link
+        self._lock = threading.Lock()
+
+    def _ask(self, name: str, *args, **kwargs):
+        with self._lock:
+            self._conn.send((name, args, kwargs))
+            ok, out = self._conn.recv()
+        if not ok:
+            raise out
+        return out
+
+    def goal(self, sid: int) -> int:
+        return self._ask("goal", sid)
+
+    def register(self, sid: int, reg: tuple[int, int]) -> int:
+        return self._ask("register", sid, reg)
+
+    def inject(self, sid: int, **faults) -> None:
+        self._ask("inject", sid, **faults)
+
+    def unplug(self) -> None:
+        self._ask("unplug")
+
+    def replug(self) -> None:
+        self.device = self._ask("replug")
+
+    def start(self) -> EmulatorProcess:
+        return self
+
+    def stop(self) -> None:
+        if self._proc.is_alive():
+            try:
+                self._ask("stop")
+            except (EOFError, OSError):
+                pass
+            self._proc.join(5)
+        if self._proc.is_alive():
+            self._proc.kill()
+            self._proc.join(5)
+
+    def __enter__(self) -> EmulatorProcess:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.stop()
 
 
 def parse_ids(text: str) -> list[int]:

@@ -39,13 +39,3 @@ def test_speed_load_voltage_and_errors():
     assert ax12.voltage_v(121) == pytest.approx(12.1)
     assert ax12.decode_errors(32 | 4) == ["overheating", "overload"]
     assert ax12.decode_errors(0) == []
-
-
-def test_robot_yaml_calibrations():
-    from contact_planner.robot import load_robot
-
-    cals = ax12.calibrations_from_robot(load_robot("hexapod"))
-    assert [c.servo_id for c in cals] == list(range(1, 9))
-    assert cals[3].name == "leg_R1" and cals[3].direction == -1
-    with pytest.raises(ValueError, match="joints"):
-        ax12.calibrations_from_robot(load_robot("centipede"))

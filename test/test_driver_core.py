@@ -1,32 +1,49 @@
-"""Driver core on the in-memory bus: validation, interpolation, start-up, faults, recovery, budget."""
+"""Driver core and loop on the in-memory bus: validation, approach, limits, stop, faults, recovery, shutdown."""
 
 import math
+import threading
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
-from contact_planner.robot import load_robot
 from hexapod_driver import ax12
 from hexapod_driver.bus import MockBus, read_bytes, sync_write_bytes
-from hexapod_driver.driver import DriverCore, TrajectoryError, bus_budget, interpolate, validate_trajectory
+from hexapod_driver.config import load_driver_config
+from hexapod_driver.driver import ABORTED, ACCEPTED, FINISHED, REJECTED, STARTED, STOPPED, DriverCore
+from hexapod_driver.health import bus_budget
+from hexapod_driver.loop import DriverLoop
+from hexapod_driver.motion import CommandLimiter, TrajectoryError, validate_trajectory
+
+CFG = load_driver_config("hexapod")
+DT = 0.02
 
 
 @pytest.fixture()
-def cals():
-    return ax12.calibrations_from_robot(load_robot("hexapod"))
-
-
-@pytest.fixture()
-def core(cals):
-    bus = MockBus([c.servo_id for c in cals])
-    c = DriverCore(bus, cals, "hold", log=lambda m: None, recovery_period_s=0.0)
+def core():
+    bus = MockBus([c.servo_id for c in CFG.joints])
+    bus.open()
+    c = DriverCore(bus, CFG, "hold", log=lambda m: None, recovery_period_s=0.0, approach_speed=1.0)
     assert c.startup() == []
     return c
 
 
-def test_validation_rejects_bad_trajectories(cals):
-    cal = {c.name: c for c in cals}
-    ok = validate_trajectory(["body_joint_1"], [0.5, 1.0], [[0.1], [0.2]], cal)
+def run(core, t0, t1, dt=DT):
+    """Control steps from t0 to t1 (s, fake clock); returns the commands (steps, J)."""
+    out = []
+    for t in np.arange(t0, t1, dt):
+        core.control_step(float(t))
+        out.append(core.limiter.q.copy())
+    return np.array(out)
+
+
+def states(core):
+    return [(e.state, e.traj_id) for e in core.drain_events()]
+
+
+def test_validation_rejects_bad_trajectories():
+    ok = validate_trajectory(["body_joint_1"], [0.5, 1.0], [[0.1], [0.2]], CFG)
     assert ok.positions.shape == (2, 1)
     bad = [
         (["nope"], [1.0], [[0.0]], "unknown joints"),
@@ -36,46 +53,116 @@ def test_validation_rejects_bad_trajectories(cals):
         (["body_joint_1", "body_joint_1"], [1.0], [[0.0, 0.0]], "duplicate"),
         (["body_joint_1"], [], np.zeros((0, 1)), "no points"),
         (["body_joint_1"], [1.0], [[0.0, 1.0]], "shape"),
+        (["body_joint_1"], np.arange(1, 12) * 0.1, np.zeros((11, 1)), "cap of 10"),
     ]
     for names, t, q, needle in bad:
         with pytest.raises(TrajectoryError, match=needle):
-            validate_trajectory(names, t, q, cal)
+            validate_trajectory(names, t, q, CFG, max_points=10)
 
 
-def test_interpolation_from_hold_and_between_points(cals):
-    cal = {c.name: c for c in cals}
-    tr = validate_trajectory(["body_joint_1"], [1.0, 2.0], [[0.4], [0.0]], cal)
-    sp, done = interpolate(tr, 0.5, {"body_joint_1": 0.0})
-    assert sp["body_joint_1"] == pytest.approx(0.2) and not done
-    sp, done = interpolate(tr, 1.5, {})
-    assert sp["body_joint_1"] == pytest.approx(0.2)
-    sp, done = interpolate(tr, 3.0, {})
-    assert sp["body_joint_1"] == pytest.approx(0.0) and done
+def test_trajectory_interpolates_and_holds_its_ends():
+    tr = validate_trajectory(["body_joint_1"], [1.0, 2.0], [[0.4], [0.0]], CFG)
+    assert tr.at(0.5)[0] == pytest.approx(0.4) and tr.at(1.5)[0] == pytest.approx(0.2)
+    assert tr.at(3.0)[0] == pytest.approx(0.0)
 
 
-def test_control_step_sends_calibrated_goals(core, cals):
-    cal = {c.name: c for c in cals}
-    tr = validate_trajectory(["leg_R1", "body_joint_2"], [0.1, 0.2], [[0.3, -0.5], [0.3, -0.5]], cal)
+def test_approach_then_run_then_finish_with_calibrated_goals(core):
+    names = ["leg_R1", "body_joint_2"]
+    tr = validate_trajectory(names, [0.1, 0.3], [[0.3, -0.5], [0.3, -0.5]], CFG, traj_id="5.000000001")
     core.accept(tr, now=100.0)
-    sent = core.control_step(100.5)
-    r1 = cal["leg_R1"]
+    ev = core.drain_events()
+    assert ev[0].state == ACCEPTED and ev[0].approach_s == pytest.approx(0.5)  # 0.5 rad at 1 rad/s
+    q = run(core, 100.0, 100.5)
+    speed = np.abs(np.diff(q, axis=0)) / DT
+    assert speed.max() <= 1.0 + 1e-9 + CFG.max_accel.max() * DT  # the approach speed (plus the limiter's settling)
+    run(core, 100.5, 101.5)
+    assert states(core) == [(STARTED, "5.000000001"), (FINISHED, "5.000000001")]
+    sent = core.control_step(101.6)
+    r1 = CFG.by_name["leg_R1"]
     assert sent[r1.servo_id][0] == r1.to_ticks(0.3) == ax12.deg_to_ticks(-math.degrees(0.3))
     assert sent[2][0] == ax12.deg_to_ticks(math.degrees(-0.5))
-    assert ax12.deg_to_ticks(0) == sent[1][0]  # untouched joints hold
+    assert ax12.deg_to_ticks(0) == sent[1][0]  # joints the trajectory does not name hold
     assert core.bus.tables[4][30] | core.bus.tables[4][31] << 8 == sent[4][0]
+    assert sent[4][1] == ax12.speed_units_from_rad_s(CFG.max_speed[3])  # moving speed = the joint's limit
 
 
-def test_vanished_servo_leads_to_safe_state_and_recovery(core):
+@settings(max_examples=60, deadline=None)
+@given(st.lists(st.floats(-1.5, 1.5), min_size=2, max_size=30), st.floats(0.005, 0.05))
+def test_limiter_never_exceeds_speed_or_acceleration(refs, dt):
+    vmax, amax = np.array([2.0]), np.array([30.0])
+    lim = CommandLimiter(np.zeros(1), vmax, amax, np.array([-1.0]), np.array([1.0]))
+    qs, vs = [lim.q.copy()], [lim.v.copy()]
+    for r in np.repeat(refs, 5):
+        lim.track(np.array([r]), np.zeros(1), dt)
+        qs.append(lim.q.copy())
+        vs.append(lim.v.copy())
+    v = np.diff(np.array(qs)[:, 0]) / dt
+    assert np.all(np.abs(v) <= vmax[0] + 1e-9)
+    assert np.all(np.abs(np.diff(np.array(vs)[:, 0])) <= amax[0] * dt + 1e-9)
+    assert np.all(np.abs(np.array(qs)) <= 1.0)
+
+
+def test_stop_ramps_down_within_the_acceleration_limit_and_holds(core):
+    n = len(CFG.names)
+    t = np.arange(1, 200) * 0.02
+    q = np.zeros((len(t), n))
+    q[:, 0] = 1.2 * np.sin(t)  # body_joint_1 at up to 1.2 rad/s
+    core.accept(validate_trajectory(CFG.names, t, q, CFG, traj_id="a"), 0.0)
+    run(core, 0.0, 0.5)
+    v_before = abs(core.limiter.v[0])
+    assert v_before > 0.5
+    core.stop(0.5)
+    cmds = run(core, 0.5, 1.5)
+    v = np.diff(np.vstack([cmds[:1], cmds]), axis=0)[:, 0] / DT
+    assert np.all(np.abs(np.diff(v)) <= CFG.max_accel[0] * DT + 1e-6)
+    assert np.all(cmds[-10:, 0] == cmds[-1, 0])  # at rest, holding
+    assert abs(cmds[-1, 0] - cmds[0, 0]) < v_before ** 2 / (2 * CFG.max_accel[0]) + v_before * DT + 1e-9
+    assert states(core)[-1] == (STOPPED, "a")
+
+
+def test_a_new_trajectory_replaces_the_running_one(core):
+    names = ["body_joint_1"]
+    core.accept(validate_trajectory(names, [1.0, 5.0], [[0.2], [0.4]], CFG, traj_id="old"), 0.0)
+    run(core, 0.0, 1.0)
+    core.accept(validate_trajectory(names, [0.5], [[-0.2]], CFG, traj_id="new"), 1.0)
+    ev = core.drain_events()
+    aborted = [e for e in ev if e.state == ABORTED]
+    assert aborted and aborted[0].traj_id == "old" and "replaced by new" in aborted[0].message
+    run(core, 1.0, 3.0)
+    assert abs(core.limiter.q[0] + 0.2) < 1e-9 and (FINISHED, "new") in states(core)
+
+
+def test_vanished_servo_is_found_within_three_reads_and_recovered(core):
     core.bus.missing.add(5)
-    for k in range(3 * 8):
-        core.feedback_step(float(k))
-    assert core.safe and "stopped answering" in core.safe_reason
+    for k in range(8):
+        core.feedback_step(float(k) * 0.01)
+        if core.health["leg_L2"].consecutive_errors:
+            break
+    reads = 0
+    while not core.safe and reads < 5:  # the servo that missed is read again at once
+        core.feedback_step(1.0)
+        reads += 1
+    assert core.safe and "stopped answering" in core.safe_reason and reads == 2
     assert core.health["leg_L2"].missing
     with pytest.raises(TrajectoryError, match="safe state"):
-        core.accept(core.trajectory or validate_trajectory(["body_joint_1"], [1.0], [[0.0]], core.cal), 0.0)
+        core.accept(validate_trajectory(["body_joint_1"], [1.0], [[0.0]], CFG, traj_id="x"), 2.0)
+    assert core.drain_events()[-1].state == REJECTED
     core.bus.missing.clear()
     core.feedback_step(100.0)
     assert not core.safe and not core.health["leg_L2"].missing
+
+
+def test_hold_policy_holds_the_present_pose(core):
+    core.bus.servos[1].position = 600.0  # body_joint_1 pushed away from its goal (and not driving back)
+    core.bus.servos[1].set(ax12.TORQUE_LIMIT, 0)
+    core.bus.servos[1].set(ax12.PRESENT_POSITION, 600)
+    core.feedback_step(0.0)  # reads servo 1
+    core.bus.error_bits[1] = 32
+    for k in range(8):
+        core.feedback_step(0.1 + k)
+    assert core.safe
+    assert core.bus.servos[1].get(ax12.GOAL_POSITION) == 600  # goal = present position, torque on
+    assert core.bus.tables[1][24] == 1
 
 
 def test_overload_alarm_shutdown_is_recovered(core):
@@ -91,21 +178,80 @@ def test_overload_alarm_shutdown_is_recovered(core):
     assert core.health["leg_L1"].recoveries == 1
 
 
-def test_torque_off_policy_and_shutdown(cals):
-    bus = MockBus([c.servo_id for c in cals])
-    core = DriverCore(bus, cals, "torque_off", log=lambda m: None)
+@pytest.mark.parametrize("bits,safe,level", [(1, False, 1), (2, True, 2), (4, True, 2), (8, False, 1),
+                                             (16, False, 1), (32, True, 2), (64, False, 1)])
+def test_each_error_bit_is_a_warning_or_the_safe_state(core, bits, safe, level):
+    core.bus.error_bits[1] = bits
+    for k in range(8):
+        core.feedback_step(float(k) * 0.01)
+    assert core.safe == safe
+    assert core.health["body_joint_1"].level(1.0, 10.0)[0] == level
+
+
+def test_a_bit_in_the_alarm_shutdown_mask_is_a_safe_state_fault(cals_mask=1):
+    bus = MockBus([c.servo_id for c in CFG.joints])
+    bus.open()
+    bus.tables[1][ax12.ALARM_SHUTDOWN[0]] = 36 | 1  # this servo shuts down on input voltage too
+    core = DriverCore(bus, CFG, log=lambda m: None)
     core.startup()
-    assert all(t[24] == 1 for t in bus.tables.values())
+    bus.error_bits[1] = 1
+    core.feedback_step(0.0)
+    assert core.safe and "input_voltage" in core.safe_reason
+
+
+def test_comm_errors_count_in_a_window(core):
+    h = core.health["body_joint_1"]
+    h.comm_error(10.0)
+    assert h.level(15.0, 10.0) == (1, "1 communication errors in the last 10 s")
+    assert h.level(20.5, 10.0) == (0, "ok") and h.comm_errors_total == 1
+
+
+def test_port_gone_then_back(core):
+    core.bus.port_gone = True
+    core.control_step(0.0)
+    assert core.safe and not core.port_ok and "port gone" in core.refusal()
+    assert all(h.missing for h in core.health.values())
+    core.feedback_step(1.0)  # reopen fails: still gone
+    assert not core.port_ok
+    core.bus.port_gone = False
+    core.feedback_step(2.0)
+    assert core.port_ok and not core.safe and not any(h.missing for h in core.health.values())
+    assert core.control_step(2.1)  # goals flow again
+
+
+@pytest.mark.parametrize("policy,torque", [("torque_off", 0), ("hold", 1)])
+def test_shutdown_policy(core, policy, torque):
+    assert all(t[24] == 1 for t in core.bus.tables.values())
+    core.shutdown(policy)
+    assert all(t[24] == torque for t in core.bus.tables.values())
+
+
+def test_torque_off_safe_policy():
+    bus = MockBus([c.servo_id for c in CFG.joints])
+    bus.open()
+    core = DriverCore(bus, CFG, "torque_off", log=lambda m: None)
+    core.startup()
     core.enter_safe("test")
     assert all(t[24] == 0 for t in bus.tables.values())
-    core.shutdown("torque_off")
 
 
-def test_missing_servo_at_startup_is_reported(cals):
-    bus = MockBus([c.servo_id for c in cals if c.servo_id != 7])
-    core = DriverCore(bus, cals, "hold", log=lambda m: None)
+def test_missing_servo_at_startup_is_reported():
+    bus = MockBus([c.servo_id for c in CFG.joints if c.servo_id != 7])
+    bus.open()
+    core = DriverCore(bus, CFG, "hold", log=lambda m: None)
     core.startup()
     assert core.safe and "leg_L3 (id 7)" in core.safe_reason
+
+
+def test_loop_runs_a_trajectory_and_reports_its_states(core):
+    events = []
+    loop = DriverLoop(core, 100.0, 20.0, on_status=events.append)
+    tr = validate_trajectory(["body_joint_1"], [0.1, 0.2], [[0.1], [0.1]], CFG, traj_id="L")
+    loop.submit(tr)
+    loop.run(threading.Event(), until=lambda: loop.idle, timeout_s=5.0)
+    assert [e.state for e in events] == [ACCEPTED, STARTED, FINISHED]
+    p50, p99, n = loop.period_stats()
+    assert n > 10 and p50 == pytest.approx(0.01, rel=0.5)
 
 
 def test_bus_budget_numbers():

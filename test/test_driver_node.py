@@ -1,179 +1,224 @@
-"""driver_node as installed (ros2 run path), the real rclpy and dynamixel-sdk, the pty emulator."""
+"""driver_node as installed, the real rclpy and dynamixel-sdk, the pty emulator (isolated ROS domain)."""
 
 import math
-import os
 import signal
-import subprocess
-import threading
 import time
-from pathlib import Path
 
 import pytest
-import rclpy
-from builtin_interfaces.msg import Duration
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
-from rclpy.executors import SingleThreadedExecutor
+from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
+from rcl_interfaces.srv import SetParameters
 from sensor_msgs.msg import JointState
-from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+from std_srvs.srv import Trigger
+from trajectory_msgs.msg import JointTrajectory
 
-from contact_planner.robot import load_robot
+from contact_planner_interfaces.msg import ExecutionStatus
 from hexapod_driver import ax12
-from hexapod_driver.emulator import EmulatedBus
+from hexapod_driver.config import load_driver_config
+from hexapod_driver.emulator import EmulatorProcess
+from hexapod_driver.trajectory_msg import to_msg
 
-ROOT = Path(__file__).resolve().parent.parent
-EXE = ROOT / "install" / "contact_planner" / "lib" / "contact_planner" / "driver_node"
-
-
-class Client:
-    def __init__(self):
-        self.node = rclpy.create_node("driver_test_client")
-        self.states: list[JointState] = []
-        self.diags: list[DiagnosticArray] = []
-        self.node.create_subscription(JointState, "joint_states", self.states.append, 10)
-        self.node.create_subscription(DiagnosticArray, "diagnostics", self.diags.append, 10)
-        self.pub = self.node.create_publisher(JointTrajectory, "joint_trajectory", 10)
-        self.executor = SingleThreadedExecutor()
-        self.executor.add_node(self.node)
-        self.thread = threading.Thread(target=self.executor.spin, daemon=True)
-        self.thread.start()
-
-    def send(self, names, points):
-        msg = JointTrajectory()
-        msg.joint_names = names
-        for t, q in points:
-            pt = JointTrajectoryPoint()
-            pt.positions = [float(v) for v in q]
-            pt.time_from_start = Duration(sec=int(t), nanosec=int(round((t % 1) * 1e9)))
-            msg.points.append(pt)
-        self.pub.publish(msg)
-
-    def wait(self, cond, timeout, what):
-        deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline:
-            if cond():
-                return
-            time.sleep(0.05)
-        raise AssertionError(f"timed out waiting for {what}")
+CFG = load_driver_config("hexapod")
+CAL = CFG.by_name
+NAMES = CFG.names
 
 
-def _diag(client, joint):
-    for arr in reversed(client.diags):
-        for st in arr.status:
-            if f": {joint} (" in st.name:
-                return st
-    return None
+class Driver:
+    """A running driver_node on an emulator, with everything it publishes collected."""
+
+    def __init__(self, ros, start_node, emu, params, ns=""):
+        self.ros, self.emu = ros, emu
+        self.states, self.diags, self.status = [], [], []
+        n = ros.node
+        self.subs = [n.create_subscription(JointState, f"{ns}/joint_states", self.states.append, 50),
+                     n.create_subscription(DiagnosticArray, f"{ns}/diagnostics", self.diags.append, 10),
+                     n.create_subscription(ExecutionStatus, f"{ns}/execution_status", self.status.append, 50)]
+        self.pub = n.create_publisher(JointTrajectory, f"{ns}/joint_trajectory", 10)
+        self.stop_client = n.create_client(Trigger, f"{ns}/driver_node/stop")
+        self.param_client = n.create_client(SetParameters, f"{ns}/driver_node/set_parameters")
+        # reply_wait_ms: the emulator shares 2 busy cores, its replies can take 10 ms; control_rate an integer
+        base = {"port": emu.device, "latency_timer_ms": 4.0, "reply_wait_ms": 20.0, "control_rate": 50,
+                "feedback_rate": 20.0}
+        self.proc = start_node("driver_node", {**base, **params}, client=ros, ready=lambda: len(self.states) > 0,
+                               log_name="driver_node" + ns.replace("/", "_"),
+                               extra_args=["-r", f"__ns:={ns}"] if ns else ())
+        ros.wait_until(lambda: n.count_subscribers(f"{ns}/joint_trajectory") > 0, 10, "the driver's subscription")
+
+    def close(self):
+        for s in self.subs:
+            self.ros.node.destroy_subscription(s)
+        self.ros.node.destroy_publisher(self.pub)
+
+    def send(self, points, names=NAMES, stamp=(0, 0)):
+        times = [t for t, _ in points]
+        self.pub.publish(to_msg(names, times, [q for _, q in points], stamp=stamp))
+
+    def events(self, tid):
+        return [m for m in self.status if m.trajectory_id == tid]
+
+    def wait_state(self, tid, state, timeout=10):
+        return self.ros.wait_until(lambda: [m for m in self.events(tid) if m.state == state], timeout,
+                                   f"state {state} of {tid}")[-1]
+
+    def diag(self, what):
+        for arr in reversed(self.diags):
+            for st in arr.status:
+                if st.name.endswith(what) or f": {what} (" in st.name:
+                    return st
+        return None
+
+    def set_param(self, name, value, kind):
+        field = {ParameterType.PARAMETER_DOUBLE: "double_value", ParameterType.PARAMETER_INTEGER: "integer_value",
+                 ParameterType.PARAMETER_STRING: "string_value"}[kind]
+        v = ParameterValue(type=kind, **{field: value})
+        resp = self.ros.call(self.param_client, SetParameters.Request(parameters=[Parameter(name=name, value=v)]))
+        return resp.results[0]
+
+    def pose(self):
+        s = self.states[-1]
+        return dict(zip(s.name, s.position, strict=True))
+
+
+def pose(**q):
+    return [q.get(n, 0.0) for n in NAMES]
 
 
 @pytest.fixture(scope="module")
-def system():
-    assert EXE.is_file(), f"{EXE} missing: run tools/setup.sh"
-    cals = {c.name: c for c in ax12.calibrations_from_robot(load_robot("hexapod"))}
-    emu = EmulatedBus(list(range(1, 9))).start()
-    log = open(ROOT / "log" / "test_driver_node.log", "w")
-    proc = subprocess.Popen(
-        [str(EXE), "--ros-args", "-p", f"port:={emu.device}", "-p", "latency_timer_ms:=4.0",
-         "-p", "control_rate:=50.0", "-p", "feedback_rate:=20.0", "-p", "safe_policy:=hold",
-         "-p", "shutdown_policy:=torque_off"],
-        stdout=log, stderr=subprocess.STDOUT, env=dict(os.environ))
-    rclpy.init()
-    client = Client()
+def driver(ros, start_node_module):
+    emu = EmulatorProcess(list(range(1, 9))).start()
+    d = Driver(ros, start_node_module, emu, {"max_trajectory_points": 2000, "approach_speed": 2.0})
     try:
-        client.wait(lambda: len(client.states) > 0 or proc.poll() is not None, 30, "joint_states")
-        assert proc.poll() is None, (ROOT / "log" / "test_driver_node.log").read_text()
-        yield emu, proc, client, cals
+        yield d
     finally:
-        if proc.poll() is None:
-            proc.kill()
-        client.executor.shutdown()
-        client.node.destroy_node()
-        rclpy.try_shutdown()
+        d.proc.stop()
+        d.close()
         emu.stop()
-        log.close()
 
 
-def test_trajectory_arrives_as_goal_positions(system):
-    emu, proc, client, cals = system
-    names = list(cals)
-    q = {n: 0.0 for n in names}
-    q.update(body_joint_1=0.3, body_joint_2=-0.2, leg_R1=0.4)
-    client.send(names, [(0.3, [q[n] for n in names])])
-    want = {cals[n].servo_id: cals[n].to_ticks(q[n]) for n in names}
-    client.wait(lambda: all(emu.goal(i) == t for i, t in want.items()), 5, "goal positions")
-    # the emulated servos move there and joint_states report it
+def test_trajectory_runs_with_approach_and_status(driver):
+    q = pose(body_joint_1=0.3, body_joint_2=-0.2, leg_R1=0.4)
+    driver.send([(0.2, q), (0.4, q)], stamp=(7, 5))
+    tid = "7.000000005"
+    acc = driver.wait_state(tid, ExecutionStatus.ACCEPTED)
+    assert acc.approach_s == pytest.approx(0.4 / 2.0, rel=1e-6) and acc.points == 2
+    started = driver.wait_state(tid, ExecutionStatus.STARTED)
+    t_acc = acc.header.stamp.sec + acc.header.stamp.nanosec * 1e-9
+    t0 = started.start_stamp.sec + started.start_stamp.nanosec * 1e-9
+    assert t0 - t_acc == pytest.approx(acc.approach_s, abs=0.03)  # time 0 comes after the approach
+    driver.wait_state(tid, ExecutionStatus.FINISHED)
+    want = {CAL[n].servo_id: CAL[n].to_ticks(v) for n, v in zip(NAMES, q, strict=True)}
+    driver.ros.wait_until(lambda: all(driver.emu.goal(i) == t for i, t in want.items()), 5, "goal positions")
+
     def reached():
-        s = client.states[-1]
-        pos = dict(zip(s.name, s.position, strict=True))
-        return abs(pos.get("body_joint_1", 9) - 0.3) < math.radians(1) and abs(pos.get("leg_R1", 9) - 0.4) < 0.02
-    client.wait(reached, 5, "joint_states at the goal")
+        p = driver.pose()
+        return abs(p["body_joint_1"] - 0.3) < math.radians(1) and abs(p["leg_R1"] - 0.4) < 0.02
+    driver.ros.wait_until(reached, 5, "joint_states at the goal")
 
 
-def test_bad_trajectory_is_rejected_and_robot_holds(system):
-    emu, proc, client, cals = system
-    before = {i: emu.goal(i) for i in range(1, 9)}
-    client.send(["body_joint_1"], [(0.2, [math.radians(120)])])  # beyond the joint limit
-    client.send(["no_such_joint"], [(0.2, [0.0])])
-    time.sleep(1.0)
-    assert {i: emu.goal(i) for i in range(1, 9)} == before
-    n = len(client.states)
+def test_bad_trajectories_are_rejected_with_the_reason_and_the_robot_holds(driver):
+    before = {i: driver.emu.goal(i) for i in range(1, 9)}
+    driver.send([(0.2, [math.radians(120)])], names=["body_joint_1"], stamp=(8, 1))
+    driver.send([(0.2, [0.0])], names=["no_such_joint"], stamp=(8, 2))
+    driver.send([(0.01 * (k + 1), pose()) for k in range(2001)], stamp=(8, 3))  # over the cap of 2000
+    assert "outside" in driver.wait_state("8.000000001", ExecutionStatus.REJECTED).message
+    assert "unknown joints" in driver.wait_state("8.000000002", ExecutionStatus.REJECTED).message
+    over = driver.ros.wait_until(lambda: [m for m in driver.status if "cap of 2000" in m.message], 5, "cap")
+    assert over[-1].state == ExecutionStatus.REJECTED and over[-1].points == 2001
+    time.sleep(0.3)
+    assert {i: driver.emu.goal(i) for i in range(1, 9)} == before and driver.proc.alive()
+
+
+def test_replacement_then_empty_trajectory_stops_and_holds(driver):
+    slow = [(0.5 + 0.5 * k, pose(body_joint_1=0.5 * math.sin(k))) for k in range(20)]
+    driver.send(slow, stamp=(9, 1))
+    driver.wait_state("9.000000001", ExecutionStatus.STARTED)
+    driver.send(slow, stamp=(9, 2))
+    aborted = driver.wait_state("9.000000001", ExecutionStatus.ABORTED)
+    assert "replaced by 9.000000002" in aborted.message
+    driver.wait_state("9.000000002", ExecutionStatus.STARTED)
+    driver.pub.publish(JointTrajectory())  # empty: stop
+    driver.wait_state("9.000000002", ExecutionStatus.STOPPED, timeout=5)
+    g = driver.emu.goal(1)
     time.sleep(0.5)
-    assert len(client.states) > n and proc.poll() is None  # still running
+    assert driver.emu.goal(1) == g  # holding where the ramp ended
+    assert not driver.events("9.000000002")[-1].state == ExecutionStatus.FINISHED
 
 
-def test_diagnostics_report_injected_overload_and_recovery(system):
-    emu, proc, client, cals = system
-    emu.inject(5, error_bits=32)  # leg_L2, alarm shutdown drops its torque limit
-
-    def overloaded():
-        st = _diag(client, "leg_L2")
-        return st is not None and st.level == DiagnosticStatus.ERROR and "overload" in st.message
-    client.wait(overloaded, 5, "overload in diagnostics")
-    assert emu.register(5, ax12.TORQUE_LIMIT) == 0
-    emu.inject(5, error_bits=0)
-    client.wait(lambda: emu.register(5, ax12.TORQUE_LIMIT) == 1023, 5, "torque limit restored")
-    client.wait(lambda: _diag(client, "leg_L2").level == DiagnosticStatus.OK, 5, "leg_L2 ok again")
+def test_stop_service_ramps_down(driver):
+    slow = [(0.5 + 0.5 * k, pose(body_joint_2=0.4 * math.sin(k))) for k in range(20)]
+    driver.send(slow, stamp=(10, 1))
+    driver.wait_state("10.000000001", ExecutionStatus.STARTED)
+    resp = driver.ros.call(driver.stop_client, Trigger.Request())
+    assert resp.success and "stopping" in resp.message
+    driver.wait_state("10.000000001", ExecutionStatus.STOPPED, timeout=5)
 
 
-def test_vanished_servo_leads_to_safe_state(system):
-    emu, proc, client, cals = system
-    emu.inject(6, gone=True)  # leg_R2
-
-    def safe():
-        st = _diag(client, "leg_R2")
-        return st is not None and st.level == DiagnosticStatus.ERROR and "not answering" in st.message
-    client.wait(safe, 8, "leg_R2 missing")
-    values = {kv.key: kv.value for kv in _diag(client, "leg_L1").values}
-    assert values["safe_state"] == "True"
-    before = emu.goal(1)
-    names = list(cals)
-    client.send(names, [(0.2, [0.5 if n == "body_joint_1" else 0.0 for n in names])])
+def test_parameters_are_checked_and_live(driver):
+    ok = driver.set_param("feedback_rate", 40, ParameterType.PARAMETER_INTEGER)  # an integer for a float
+    assert ok.successful, ok.reason
+    t0, n0 = time.monotonic(), len(driver.states)
     time.sleep(1.0)
-    assert emu.goal(1) == before  # holding: trajectories are refused in the safe state
+    rate = (len(driver.states) - n0) / (time.monotonic() - t0)
+    assert rate > 30  # joint_states follow the new feedback rate (was 20 Hz)
+    bad = driver.set_param("control_rate", -5.0, ParameterType.PARAMETER_DOUBLE)
+    assert not bad.successful and "control_rate" in bad.reason
+    bad = driver.set_param("safe_policy", "bogus", ParameterType.PARAMETER_STRING)
+    assert not bad.successful and "one of" in bad.reason
+    ro = driver.set_param("port", "/dev/null", ParameterType.PARAMETER_STRING)
+    assert not ro.successful and "read-only" in ro.reason.lower()
+    assert driver.set_param("feedback_rate", 20.0, ParameterType.PARAMETER_DOUBLE).successful
 
 
-def test_shutdown_turns_torque_off(system):
-    emu, proc, client, cals = system
-    assert emu.register(1, ax12.TORQUE_ENABLE) == 1
-    proc.send_signal(signal.SIGINT)
-    proc.wait(10)
-    assert all(emu.register(i, ax12.TORQUE_ENABLE) == 0 for i in (1, 2, 3, 4, 5, 7, 8))
+def test_error_bits_warning_or_safe_state_and_recovery(driver):
+    emu = driver.emu
+    emu.inject(3, error_bits=1)  # input voltage: a warning, motion continues
+    driver.ros.wait_until(lambda: (d := driver.diag("leg_L1")) and d.level == DiagnosticStatus.WARN
+                          and "input_voltage" in d.message, 5, "input voltage warning")
+    assert driver.diag("bus").level == DiagnosticStatus.OK
+    emu.inject(3, error_bits=0)
+    emu.inject(5, error_bits=32)  # overload: alarm shutdown drops the torque limit; safe state
+    driver.ros.wait_until(lambda: (d := driver.diag("leg_L2")) and d.level == DiagnosticStatus.ERROR
+                          and "overload" in d.message, 5, "overload in diagnostics")
+    assert driver.diag("bus").level == DiagnosticStatus.ERROR
+    driver.send([(0.2, pose())], stamp=(11, 1))
+    assert "safe state" in driver.wait_state("11.000000001", ExecutionStatus.REJECTED).message
+    emu.inject(5, error_bits=0)
+    driver.ros.wait_until(lambda: emu.register(5, ax12.TORQUE_LIMIT) == 1023, 5, "torque limit restored")
+    driver.ros.wait_until(lambda: driver.diag("bus").level == DiagnosticStatus.OK, 5, "recovered")
+
+
+def test_vanished_servo_leads_to_safe_state_and_back(driver):
+    emu = driver.emu
+    emu.inject(6, gone=True)  # leg_R2
+    driver.ros.wait_until(lambda: (d := driver.diag("leg_R2")) and "not answering" in d.message, 8, "leg_R2 missing")
+    assert driver.diag("bus").level == DiagnosticStatus.ERROR
+    emu.inject(6, gone=False)
+    driver.ros.wait_until(lambda: driver.diag("bus").level == DiagnosticStatus.OK, 8, "recovered")
+    driver.ros.wait_until(lambda: driver.diag("leg_R2").level == DiagnosticStatus.WARN, 5, "errors in the window")
+
+
+def _started_driver(ros, start_node, emu, **params):
+    return Driver(ros, start_node, emu, params, ns="/signals")
 
 
 @pytest.mark.parametrize("policy,torque_after", [("torque_off", 0), ("hold", 1)])
-def test_sigterm_applies_the_shutdown_policy(policy, torque_after):
-    emu = EmulatedBus(list(range(1, 9))).start()
-    proc = subprocess.Popen([str(EXE), "--ros-args", "-p", f"port:={emu.device}", "-p", "latency_timer_ms:=4.0",
-                             "-p", f"shutdown_policy:={policy}"], stdout=subprocess.DEVNULL,
-                            stderr=subprocess.DEVNULL, env=dict(os.environ))
-    try:
-        deadline = time.monotonic() + 30
-        while emu.register(8, ax12.TORQUE_ENABLE) != 1 and time.monotonic() < deadline:
-            time.sleep(0.05)
-        assert emu.register(8, ax12.TORQUE_ENABLE) == 1  # started up, torque on
-        time.sleep(0.5)
-        proc.send_signal(signal.SIGTERM)
-        assert proc.wait(10) is not None
+def test_sigterm_applies_the_shutdown_policy(ros_function, start_node, policy, torque_after):
+    with EmulatorProcess(list(range(1, 9))) as emu:
+        d = _started_driver(ros_function, start_node, emu, shutdown_policy=policy)
+        assert all(emu.register(i, ax12.TORQUE_ENABLE) == 1 for i in range(1, 9))
+        d.proc.send_signal(signal.SIGTERM)
+        assert d.proc.proc.wait(10) == 0
         assert all(emu.register(i, ax12.TORQUE_ENABLE) == torque_after for i in range(1, 9))
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-        emu.stop()
+
+
+def test_two_sigints_50_ms_apart_still_turn_torque_off(ros_function, start_node):
+    with EmulatorProcess(list(range(1, 9))) as emu:
+        d = _started_driver(ros_function, start_node, emu, shutdown_policy="torque_off")
+        assert all(emu.register(i, ax12.TORQUE_ENABLE) == 1 for i in range(1, 9))
+        d.proc.send_signal(signal.SIGINT)
+        time.sleep(0.05)
+        d.proc.send_signal(signal.SIGINT)
+        t0 = time.monotonic()
+        assert d.proc.proc.wait(10) == 0
+        assert time.monotonic() - t0 < 5.0  # bounded
+        assert all(emu.register(i, ax12.TORQUE_ENABLE) == 0 for i in range(1, 9))

@@ -13,7 +13,7 @@ from hexapod_driver.emulator import EmulatedBus, parse_ids
 @pytest.fixture()
 def chain():
     emu = EmulatedBus([1, 2, 3]).start()
-    bus = DynamixelBus(emu.device, latency_timer_ms=4.0, retries=1)
+    bus = DynamixelBus(emu.device, latency_timer_ms=4.0, retries=1, status_retries=1)
     bus.open()
     yield emu, bus
     bus.close()

@@ -1,0 +1,126 @@
+"""The driver's own configuration: the `joints` section of a robot YAML and nothing else.
+
+Servo map, calibration and limits per joint. The planning sections (body,
+shape, friction, contacts, gait) are not read, so a robot file whose planning
+keys are wrong still drives its servos. Per joint (degrees, as in the YAML):
+`name`, `servo_id`, `zero_offset_deg` (0), `direction` (1 | -1), `min_deg`,
+`max_deg`, and optionally `max_speed_deg_s` and `max_accel_deg_s2` (AX-12A
+defaults below); other keys (kind, leg, stance_deg, ...) belong to the planner.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import yaml
+
+from .ax12 import JointCalibration
+
+# AX-12A: no-load speed 59 rpm at 12 V (354 deg/s); the acceleration bound is the driver's own
+# choice (a leg reaches full speed within 60 ms), used to ramp commands and stops.
+DEFAULT_MAX_SPEED_DEG_S = 354.0
+DEFAULT_MAX_ACCEL_DEG_S2 = 6000.0
+
+
+class DriverConfigError(ValueError):
+    """A `joints` section the driver cannot use; the message names the file and the key."""
+
+
+@dataclass(frozen=True)
+class DriverConfig:
+    """Joint calibrations in bus order, with per-joint speed (rad/s) and acceleration (rad/s^2) limits."""
+
+    joints: tuple[JointCalibration, ...]
+    max_speed: np.ndarray  # (J,) rad/s
+    max_accel: np.ndarray  # (J,) rad/s^2
+    source: str = "<config>"
+
+    @property
+    def names(self) -> list[str]:
+        return [c.name for c in self.joints]
+
+    @property
+    def by_name(self) -> dict[str, JointCalibration]:
+        return {c.name: c for c in self.joints}
+
+    def limits_rad(self) -> tuple[np.ndarray, np.ndarray]:
+        """(lower, upper) joint limits (J,) rad."""
+        return (np.radians([c.min_deg for c in self.joints]), np.radians([c.max_deg for c in self.joints]))
+
+
+def config_from_calibrations(cals: list[JointCalibration], max_speed_deg_s: float = DEFAULT_MAX_SPEED_DEG_S,
+                             max_accel_deg_s2: float = DEFAULT_MAX_ACCEL_DEG_S2, source: str = "<config>"
+                             ) -> DriverConfig:
+    n = len(cals)
+    return DriverConfig(tuple(cals), np.full(n, math.radians(max_speed_deg_s)),
+                        np.full(n, math.radians(max_accel_deg_s2)), source)
+
+
+def _number(item: dict, key: str, where: str, default: Any = ...) -> float:
+    if key not in item:
+        if default is ...:
+            raise DriverConfigError(f"{where}.{key}: missing")
+        return default
+    v = item[key]
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+        raise DriverConfigError(f"{where}.{key}: expected a finite number, got {v!r}")
+    return float(v)
+
+
+def driver_config_from_dict(data: Any, source: str = "<config>") -> DriverConfig:
+    """Read only `joints`; raise DriverConfigError naming the source and key."""
+    if not isinstance(data, dict) or "joints" not in data:
+        raise DriverConfigError(f"{source}: the robot YAML has no 'joints' (servo map) section")
+    items = data["joints"]
+    if not isinstance(items, list) or not items:
+        raise DriverConfigError(f"{source}: joints: expected a non-empty list")
+    cals, speed, accel = [], [], []
+    for i, item in enumerate(items):
+        where = f"{source}: joints[{i}]"
+        if not isinstance(item, dict):
+            raise DriverConfigError(f"{where}: expected a mapping")
+        name = item.get("name")
+        if not isinstance(name, str) or not name:
+            raise DriverConfigError(f"{where}.name: expected a string")
+        sid = item.get("servo_id")
+        if isinstance(sid, bool) or not isinstance(sid, int) or not 0 <= sid <= 253:
+            raise DriverConfigError(f"{where}.servo_id: expected an integer 0..253, got {sid!r}")
+        direction = item.get("direction", 1)
+        if direction not in (1, -1) or isinstance(direction, bool):
+            raise DriverConfigError(f"{where}.direction: expected 1 or -1, got {direction!r}")
+        try:
+            cals.append(JointCalibration(name, sid, _number(item, "zero_offset_deg", where, 0.0), int(direction),
+                                         _number(item, "min_deg", where), _number(item, "max_deg", where)))
+        except ValueError as exc:
+            raise DriverConfigError(f"{where}: {exc}") from None
+        for key, default, out in (("max_speed_deg_s", DEFAULT_MAX_SPEED_DEG_S, speed),
+                                  ("max_accel_deg_s2", DEFAULT_MAX_ACCEL_DEG_S2, accel)):
+            v = _number(item, key, where, default)
+            if v <= 0:
+                raise DriverConfigError(f"{where}.{key}: must be positive, got {v}")
+            out.append(math.radians(v))
+    names = [c.name for c in cals]
+    if len(set(names)) != len(names):
+        raise DriverConfigError(f"{source}: joints: duplicate joint names")
+    ids = [c.servo_id for c in cals]
+    if len(set(ids)) != len(ids):
+        raise DriverConfigError(f"{source}: joints: duplicate servo ids")
+    return DriverConfig(tuple(cals), np.array(speed), np.array(accel), source)
+
+
+def load_driver_config(robot: str | Path) -> DriverConfig:
+    """The driver configuration of a robot name (hexapod) or robot YAML path: its `joints` only."""
+    from contact_planner.robot import resolve_robot_path  # name -> file only; parses nothing
+
+    path = resolve_robot_path(robot)
+    try:
+        data = yaml.safe_load(path.read_text())
+    except (yaml.YAMLError, UnicodeDecodeError) as exc:
+        raise DriverConfigError(f"{path}: not valid YAML: {exc}") from None
+    except OSError as exc:
+        raise DriverConfigError(f"{path}: cannot read: {exc.strerror}") from None
+    return driver_config_from_dict(data, source=str(path))
