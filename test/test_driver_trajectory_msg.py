@@ -68,17 +68,19 @@ def test_cdr_point_count_reads_the_size_without_deserializing():
 
 def test_every_planned_trajectory_passes_the_driver_after_the_message_round_trip():
     from contact_planner.planner import Planner
-    from contact_planner.trajectory import gait_trajectory
+    from contact_planner.request import PlanRequest
+    from contact_planner.trajectory import plan_trajectory
 
     cfg = load_driver_config("hexapod")
     planner = Planner("hexapod")
     checked = 0
     for direction in ("forward", "lateral", "turn"):
         for k in (2, 3, 4, 5, 6):
-            gait = planner.plan(direction, k).gait
             for period in (3.0, 4.0, 5.0):
-                tr = gait_trajectory(planner.robot, gait, cycle_period_s=period, switch_duration_s=0.4, dt=0.02)
+                req = PlanRequest(robot="hexapod", direction=direction, contact_switches=k, cycle_period_s=period)
+                tr = plan_trajectory(planner.robot, planner.plan(req))
                 names, t, q = from_msg(to_msg(tr.joint_names, tr.times, tr.positions))
+                assert np.abs(t - tr.times).max() <= 0.5e-9
                 validate_trajectory(names, t, q, cfg)  # raises on a refused trajectory
                 checked += 1
     assert checked == 45
