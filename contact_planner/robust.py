@@ -21,10 +21,13 @@ import math
 import numpy as np
 
 from .connection import Atlas, build_atlas
-from .gains import ShapePath, displacement_table
+from .gains import displacement_table
+from .path import ShapePath
+from .request import PlanningError
 from .robot import RobotModel
 
 TAIL_MASS = 1e-4
+MAX_NOISE_SETS = 1024  # stance sets whose atlas a noisy plan may build (memory and time bound)
 
 
 def hamming_radius(n_legs: int, p: float, tail: float = TAIL_MASS) -> int:
@@ -62,11 +65,14 @@ def expected_displacement_table(robot: RobotModel, atlas: Atlas, path: ShapePath
                                 progress: bool | None = None) -> tuple[np.ndarray, dict]:
     """Expected (N, M, 3) displacement under per-leg contact noise p, and a summary."""
     if not (math.isfinite(p) and 0 <= p < 0.5):
-        raise ValueError(f"contact noise must be a probability in [0, 0.5), got {p}")
+        raise PlanningError(f"contact_noise: must be a probability in [0, 0.5), got {p}")
     if p == 0:
         return displacement_table(atlas, path, field), {"sets": len(robot.patterns), "radius": 0}
     radius = hamming_radius(len(robot.legs), p)
     sets = realised_sets(robot.patterns, radius)
+    if len(sets) > MAX_NOISE_SETS:
+        raise PlanningError(f"contact_noise: {p:g} on {robot.name} reaches {len(sets)} stance sets, each needing "
+                            f"its own connection atlas (at most {MAX_NOISE_SETS}); use a smaller noise")
     standing = sets.sum(1) >= 2
     sub = dataclasses.replace(robot, patterns=sets[standing])
     sub_atlas = build_atlas(sub, grid=len(atlas.ax1), fit=atlas.fit, progress=progress)

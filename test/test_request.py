@@ -1,0 +1,138 @@
+"""PlanRequest (defaults, ranges, field-named errors), ShapePath and Displacement values."""
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+from contact_planner import request as rq
+from contact_planner.displacement import Displacement
+from contact_planner.gait import Gait
+from contact_planner.path import ShapePath
+from contact_planner.request import PlanningError, PlanRequest
+
+
+def test_defaults_live_in_the_request():
+    r = PlanRequest()
+    assert (r.cycle_period_s, r.switch_duration_s, r.trajectory_dt) == (4.0, 0.4, 0.02)
+    assert r.cycles == 1 and PlanRequest(pair=True).cycles == 4  # one A B B A sequence
+    assert r.direction == "forward" and r.contact_switches == 6 and r.switch_penalty is None
+
+
+@pytest.mark.parametrize("fields,name", [
+    (dict(samples=10**6), "samples"), (dict(samples=2**31 - 1), "samples"), (dict(samples=3), "samples"),
+    (dict(cycles=10**5), "cycles"), (dict(cycles=2**31 - 1), "cycles"), (dict(cycles=-5), "cycles"),
+    (dict(cycle_period_s=1e6), "cycle_period_s"), (dict(switch_duration_s=1e9), "switch_duration_s"),
+    (dict(cycle_period_s=float("nan")), "cycle_period_s"),
+    (dict(max_rotation=1e-12), "max_rotation"), (dict(max_rotation=float("nan")), "max_rotation"),
+    (dict(max_rotation=-1.0), "max_rotation"), (dict(max_drift=-0.1), "max_drift"),
+    (dict(switch_penalty=float("nan")), "switch_penalty"), (dict(switch_penalty=-1.0), "switch_penalty"),
+    (dict(contact_noise=0.3), "contact_noise"), (dict(contact_noise=-0.1), "contact_noise"),
+    (dict(contact_switches=1), "contact_switches"), (dict(contact_switches=-1), "contact_switches"),
+    (dict(contact_switches=True), "contact_switches"),
+    (dict(field_model="exact"), "field_model"), (dict(load_model="heavy"), "load_model"),
+    (dict(objective="per-hour"), "objective"), (dict(budget_s=-1.0), "budget_s"),
+    (dict(stable_margin=2.0), "stable_margin"), (dict(trajectory_dt=0.0), "trajectory_dt"),
+    (dict(direction="up"), "direction"), (dict(direction=""), "direction"),
+    (dict(path="square:3"), "path"), (dict(path="circle:nan"), "path"),
+    (dict(max_drift=0.1, direction="turn"), "max_drift"),
+    (dict(cycles=200, cycle_period_s=100.0, trajectory_dt=0.001), "cycles"),  # the set-point cap
+    (dict(min_arc=0), "min_arc"), (dict(constraint_method="fast"), "constraint_method"),
+])
+def test_out_of_range_fields_are_refused_by_name(fields, name):
+    with pytest.raises(PlanningError) as exc:
+        PlanRequest(**fields)
+    assert str(exc.value).startswith(f"{name}:"), str(exc.value)
+    assert "--" not in str(exc.value)  # field names, not CLI flags
+
+
+def test_long_strings_are_bounded_and_quoted_short():
+    with pytest.raises(PlanningError) as exc:
+        PlanRequest(direction="x" * 1_000_000)
+    assert len(str(exc.value)) < 200 and str(exc.value).startswith("direction:")
+    with pytest.raises(PlanningError) as exc:
+        PlanRequest(robot="r" * (rq.MAX_STRING_CHARS + 1))
+    assert len(str(exc.value)) < 200
+
+
+def test_from_fields_treats_zero_and_empty_as_default():
+    class Msg:  # a ROS request / goal with every field at its zero value
+        robot = direction = field_model = path = load_model = objective = ""
+        contact_switches = samples = cycles = 0
+        switch_penalty = max_rotation = max_drift = contact_noise = cycle_period_s = switch_duration_s = 0.0
+        stable_margin = budget_s = 0.0
+        pair = stable = from_library = publish = full_response = False
+        gait_json = ""
+
+    r = PlanRequest.from_fields(Msg())
+    assert r == PlanRequest(contact_switches=0)  # 0 switches is a real value: one pattern all round
+    assert PlanRequest.from_fields(Msg(), {"cycles": rq.DEFAULT_EXECUTE_CYCLES}).cycles == 5
+    m = Msg()
+    m.switch_penalty, m.direction = -1.0, "lateral"
+    with pytest.raises(PlanningError, match="^switch_penalty:"):
+        PlanRequest.from_fields(m)  # refused, not planned as if absent
+    m.switch_penalty, m.max_rotation = 0.0, float("nan")
+    with pytest.raises(PlanningError, match="^max_rotation:"):
+        PlanRequest.from_fields(m)
+    got = PlanRequest.from_fields({"direction": "lateral", "contact_switches": 4, "pair": True, "cycles": 0})
+    assert (got.direction, got.contact_switches, got.pair, got.cycles) == ("lateral", 4, True, 4)
+
+
+def test_circle_path_samples_and_velocity():
+    p = ShapePath.circle(0.5, 8)
+    tau = np.array([0.0, np.pi / 2])
+    assert np.allclose(p.shapes(tau), [[0.0, 0.5], [0.5, 0.0]])  # r = R (sin tau, cos tau)
+    assert np.allclose(p.velocity(tau), [[0.5, 0.0], [0.0, -0.5]])
+    assert p.shapes().shape == (8, 2) and p.is_centred_circle
+    assert np.allclose(p.max_abs(), [0.5, 0.5])
+
+
+@pytest.mark.parametrize("path", [
+    ShapePath.circle(0.4, 12, (0.1, -0.2)), ShapePath.ellipse(0.5, 0.3, 16, (0.0, 0.1), 0.4),
+    ShapePath.fourier([(0.1, 0.3, 0.2, -0.1), (0.05, 0.0, 0.0, 0.02)], 20),
+])
+def test_velocity_is_the_derivative_and_dicts_round_trip(path):
+    tau = np.linspace(0, 2 * np.pi, 50)
+    h = 1e-6
+    num = (path.shapes(tau + h) - path.shapes(tau - h)) / (2 * h)
+    assert np.abs(num - path.velocity(tau)).max() < 1e-8
+    assert ShapePath.from_dict(json.loads(json.dumps(path.to_dict()))) == path
+    dense = path.shapes(np.linspace(0, 2 * np.pi, 20001))
+    assert np.allclose(path.max_abs(), np.abs(dense).max(0), atol=1e-6)
+    assert not path.is_centred_circle
+
+
+def test_ellipse_spec_in_degrees():
+    e = ShapePath.from_spec("ellipse:60,30,10,0,90", 24)
+    tau = np.array([0.0, np.pi / 2])
+    # Rot(90 deg) (a sin, b cos) + c: tau 0 -> (-b, 0) + c, tau pi/2 -> (0, a) + c
+    expect = np.radians([[-30 + 10, 0.0], [10, 60]])
+    assert np.allclose(e.shapes(tau), expect)
+    assert ShapePath.from_spec("circle:60", 48) == ShapePath.circle(math.radians(60), 48)
+    with pytest.raises(ValueError):
+        ShapePath.from_spec("circle:60,1", 48)
+
+
+def test_displacement_compose_is_the_se2_product():
+    def mat(d):
+        c, s = math.cos(d.dtheta_rad), math.sin(d.dtheta_rad)
+        return np.array([[c, -s, d.dx_bl], [s, c, d.dy_bl], [0, 0, 1]])
+
+    a, b = Displacement(0.3, -0.1, 0.7), Displacement(-0.2, 0.25, -0.4)
+    ab = a.compose(b)
+    m = mat(a) @ mat(b)
+    assert np.allclose([ab.dx_bl, ab.dy_bl], m[:2, 2]) and ab.dtheta_rad == pytest.approx(1.1 - 0.8)
+    assert np.allclose(mat(a.compose(a.inverse())), np.eye(3))
+    assert Displacement.from_dict(ab.to_dict()) == ab
+
+
+def test_old_gait_files_with_radius_still_load(tmp_path):
+    old = {"robot": "hexapod", "direction": "lateral", "field_model": "potential", "samples": 4,
+           "radius_rad": 1.0, "legs": ["L1"], "patterns": [[True]], "labels": [0, 0, 0, 0],
+           "predicted": {"dx_bl": 0.1, "dy_bl": 0.2, "dtheta_rad": 0.0}, "objective": 0.1, "solver": "x",
+           "solve_time_s": 0.0}
+    g = Gait.from_dict(old)
+    assert g.path == ShapePath.circle(1.0, 4) and g.predicted == Displacement(0.1, 0.2, 0.0)
+    back = Gait.from_dict(json.loads(g.to_json()))
+    assert back.path == g.path and back.to_dict()["radius_rad"] == 1.0
