@@ -5,6 +5,8 @@ import time
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from contact_planner.evaluation import (
     EvaluationLimits,
@@ -122,6 +124,37 @@ def test_dropout_nan_jump_and_out_of_order_flag_exactly_their_cycles(up):
             assert (r.dx_bl, r.dy_bl, r.dtheta_rad) == pytest.approx(
                 (TRUTH[0] / BL, TRUTH[1] / BL, TRUTH[2]), abs=1e-6)
     assert mean_valid(reports)["cycles"] == 5
+
+
+@settings(max_examples=40, deadline=None)
+@given(faults=st.lists(st.sampled_from(["gap", "nan", "jump", "late", None]), min_size=3, max_size=8),
+       where=st.floats(0.2, 0.8), rate=st.sampled_from([60.0, 120.0, 240.0]))
+def test_faults_flag_exactly_their_cycles(faults, where, rate):
+    """Any mix of faults, one per cycle at a random place inside it: exactly the faulty cycles are invalid."""
+    ev = RunEvaluator(BL, limits=EvaluationLimits(max_gap_s=0.1))
+    ev.start_run("g", T0, np.arange(len(faults) + 1.0))
+    stamps = _stamps(T0 - 0.5, T0 + len(faults) + 0.5, rate)
+    at = {int(np.searchsorted(stamps, T0 + k + where)): f for k, f in enumerate(faults) if f}
+
+    def alter(k, t, pos, q):
+        rel = t - T0
+        if 0 <= rel < len(faults) and faults[int(rel)] == "gap" and int(rel) + where <= rel < int(rel) + where + 0.15:
+            return None
+        kind = at.get(k)
+        if kind == "nan":
+            return t, (pos[0], math.nan, pos[2]), q
+        if kind == "jump":
+            return t, (pos[0] + 0.5, pos[1], pos[2]), q
+        if kind == "late":
+            return t - 1.5 / rate, pos, q
+        return t, pos, q
+
+    reports = _feed(ev, stamps, alter) + ev.tick(T0 + len(faults) + 5)
+    assert [r.index for r in reports] == list(range(len(faults)))
+    assert [not r.valid for r in reports] == [f is not None for f in faults], [r.reason for r in reports]
+    for r in reports:
+        if r.valid:
+            assert r.dx_bl == pytest.approx(TRUTH[0] / BL, abs=1e-6)
 
 
 def test_outlier_at_a_cycle_boundary_flags_both_cycles_it_touches():
