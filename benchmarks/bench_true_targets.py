@@ -19,7 +19,9 @@ import time
 
 from contact_planner import path_search
 from contact_planner.gait import robot_labels
+from contact_planner.path import ShapePath
 from contact_planner.planner import Planner
+from contact_planner.request import PlanRequest
 from contact_planner.segments import simulate_labels
 from contact_planner.true_model import TrueModelPlanner
 
@@ -46,13 +48,12 @@ def main() -> None:
     print(f"{'case':34s} {'BL/cyc':>7s} {'rot rad':>8s} {'dir deg':>7s} {'margin m':>8s} {'stable':>6s} {'time s':>7s}")
     for direction in ("lateral", "forward"):
         for k_fast in (6,):
-            g = fast.plan(direction, k_fast, max_rotation=0.05).gait
-            sim = simulate_labels(robot, path_search.FourierPath.circle(robot.gait_radius, 48), robot.patterns,
-                                  robot_labels(robot, g))
+            g = fast.plan(PlanRequest(direction=direction, contact_switches=k_fast, max_rotation=0.05)).gait
+            sim = simulate_labels(robot, g.path, robot.patterns, robot_labels(robot, g))
             along = sim["dy_bl"] if direction == "lateral" else sim["dx_bl"]
             print(f"{'fast planner circle 60, ' + direction:34s} {along:7.3f} {sim['dtheta_rad']:+8.4f}")
         for radius in (60, 90):
-            path = path_search.FourierPath.circle(math.radians(radius), 48)
+            path = ShapePath.circle(math.radians(radius), 48)
             for stable in (None, 0.0):
                 t0 = time.perf_counter()
                 plan = tp.plan(path, direction, 6, 0.05, stable=stable)

@@ -92,6 +92,8 @@ def _request(args: argparse.Namespace, **fixed: Any):
     if "forbid_patterns" in given:
         given["forbid_patterns"] = tuple(tuple(f.split(",")) for f in given["forbid_patterns"])
     given.pop("robot", None)
+    if "stable_margin" in given:  # --stable MARGIN
+        given["stable"] = True
     return PlanRequest(**{**given, **fixed})
 
 
@@ -114,6 +116,7 @@ def cmd_plan(args: argparse.Namespace) -> int:
         print(json.dumps(result.to_dict(), indent=2))
         return 0
     print(describe_gait(result.gait))
+    _print_true_model(result.gait.notes.get("true_model"), planner.robot.body_length)
     if "drift_constraint" in result.gait.notes:
         dc = result.gait.notes["drift_constraint"]
         print(f"  bounds     {dc['bounds']} achieved {dc['achieved']} ({result.gait.solver})")
@@ -127,6 +130,26 @@ def cmd_plan(args: argparse.Namespace) -> int:
     print(f"executed: {fmt_sequence(seq, result.partner)} ({len(seq)} cycles), "
           f"predicted {fmt_displacement(result.predicted_sequence())} in all")
     return 0
+
+
+def _print_true_model(tm: dict | None, bl: float) -> None:
+    """The true-model lines of a plan: simulated cycle, direction, stability, fast-model prediction."""
+    if not tm:
+        return
+    s = tm["simulated"]
+    print(f"true model {s['dx_bl']:+.3f} {s['dy_bl']:+.3f} BL {s['dtheta_rad']:+.4f} rad per cycle (simulated)")
+    if "direction_note" in tm:
+        print(f"  direction  {tm['direction_note']}; {tm['per_second_bl']:.4f} BL/s")
+    st = tm.get("stability")
+    if st:
+        print(f"  stability  min margin {st['min_margin_m'] * 1e3:+.1f} mm, statically stable "
+              f"{100 * st['stable_fraction']:.0f} % of the cycle")
+    for model, pred in (tm.get("fast_model_prediction") or {}).items():
+        if isinstance(pred, dict):
+            print(f"  {model:9s}  predicted {pred['dx_bl']:+.3f} {pred['dy_bl']:+.3f} BL {pred['dtheta_rad']:+.4f} rad")
+    if "path_search" in tm:
+        ps = tm["path_search"]
+        print(f"  path search {ps['evaluations']} paths in {ps['search_s']:.0f} s")
 
 
 def _parse_range(text: str) -> tuple[int, int]:
@@ -289,8 +312,8 @@ def build_parser() -> argparse.ArgumentParser:
         sp.add_argument("--robot", default="hexapod", help="hexapod | centipede | PATH.yaml")
         sp.add_argument("--direction", default=None, help="forward (default) | lateral | turn | heading in degrees")
         sp.add_argument("--field", dest="field_model", choices=FIELD_MODELS, default=None,
-                        help="gains model: potential differences (paper, default) or line integral of the "
-                             "connection (true: the full model, not available yet)")
+                        help="gains model: potential differences (paper, default), line integral of the "
+                             "connection, or true: the DP on the full simulator's SE(2) segments")
         sp.add_argument("--path", default=None, help="shape path: circle:R[,c1,c2] | ellipse:A,B[,c1,c2[,phi]] "
                                                      "(degrees; default: the robot's circle)")
         sp.add_argument("--samples", type=int, default=None, help="shapes on the gait path (default: robot YAML)")
@@ -321,6 +344,18 @@ def build_parser() -> argparse.ArgumentParser:
     pl.add_argument("--lift-first", dest="lift_first", action="store_true",
                     help="forbid switches that would leave fewer legs down than the rules allow if the old "
                          "legs lifted before the new ones landed")
+    pl.add_argument("--model", dest="field_model", choices=FIELD_MODELS, default=None,
+                    help="same as --field (true: plan on the full quasi-static model)")
+    pl.add_argument("--stable", dest="stable_margin", type=_float, default=None, metavar="MARGIN",
+                    help="only statically stable stances, CoM at least MARGIN m inside the support polygon")
+    pl.add_argument("--load-model", dest="load_model", choices=("equal", "static"), default=None,
+                    help="normal loads: equal (paper) or static force/moment balance (true model)")
+    pl.add_argument("--objective", choices=("per-cycle", "per-second"), default=None,
+                    help="per cycle (BL/cycle) or per second (BL/s, switch time counted)")
+    pl.add_argument("--budget", dest="budget_s", type=_float, default=None, metavar="S",
+                    help="time budget of the free-path search (--path optimise), seconds")
+    pl.add_argument("--from-library", dest="from_library", action="store_true", default=None,
+                    help="serve the stored true-model gait of this request (planned once before)")
     pl.add_argument("--dump-problem", help="write the gains table the solver used to FILE.npz")
     pl.set_defaults(func=cmd_plan)
 

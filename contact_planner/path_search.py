@@ -1,8 +1,8 @@
-"""Free shape paths: closed Fourier curves in shape space, and a CMA-ES search over them with the true DP inside.
+"""Free shape paths: a CMA-ES search over closed Fourier paths (path.ShapePath) with the true DP inside.
 
-A `FourierPath` is r(tau) = c + sum_{h=1..H} a_h cos(h tau) + b_h sin(h tau)
-(rad, per shape coordinate), tau_j = 2 pi j / M; the circle of gains.ShapePath,
-R (sin tau, cos tau), is c = 0, b_1 = (R, 0), a_1 = (0, R). A path is
+Search coordinates: the centre c and, per harmonic h = 1..H, (C1, S1, C2, S2)
+of r_q(tau) = c_q + sum_h C_q cos(h tau) + S_q sin(h tau) (rad); the circle
+R (sin tau, cos tau) is C = (0, R), S = (R, 0) at h = 1. A path is
 admissible when every body joint (robot.basis @ r) stays within the joint
 limit less `limit_margin_deg`, and its fastest joint, at the cycle period
 (the path is traversed at constant phase rate), stays below the AX-12A's
@@ -22,76 +22,31 @@ from __future__ import annotations
 import math
 import sys
 import time
-from dataclasses import dataclass
 
 import numpy as np
 
 from . import loads as loadmod
 from . import segments
 from .gains import direction_weights
+from .path import ShapePath
 from .robot import RobotModel
 from .solvers import se2_dp
 
 AX12A_NO_LOAD_RPM = 59.0  # at 12 V
 
 
-@dataclass(frozen=True)
-class FourierPath:
-    """Closed shape path (see module doc): centre (2,), cos and sin coefficients (H, 2), rad; M samples."""
+def path_vector(path: ShapePath, harmonics: int) -> np.ndarray:
+    """Search coordinates of a path: centre (2) and (C1, S1, C2, S2) per harmonic, zero-padded (rad)."""
+    cs, sn = path.coefficients()
+    h = np.zeros((harmonics, 4))
+    n = min(harmonics, len(cs))
+    h[:n] = np.stack([cs[:n, 0], sn[:n, 0], cs[:n, 1], sn[:n, 1]], -1)
+    return np.concatenate([np.asarray(path.centre, float), h.ravel()])
 
-    centre: tuple[float, float]
-    cos: tuple[tuple[float, float], ...]
-    sin: tuple[tuple[float, float], ...]
-    samples: int
 
-    @classmethod
-    def circle(cls, radius: float, samples: int, harmonics: int = 1,
-               centre: tuple[float, float] = (0.0, 0.0)) -> FourierPath:
-        cos = [[0.0, radius]] + [[0.0, 0.0]] * (harmonics - 1)
-        sin = [[radius, 0.0]] + [[0.0, 0.0]] * (harmonics - 1)
-        return cls(tuple(map(float, centre)), tuple(map(tuple, cos)), tuple(map(tuple, sin)), int(samples))
-
-    @classmethod
-    def from_vector(cls, x: np.ndarray, samples: int) -> FourierPath:
-        x = np.asarray(x, float)
-        h = (len(x) - 2) // 4
-        ab = x[2:].reshape(2, h, 2)
-        return cls(tuple(x[:2]), tuple(map(tuple, ab[0])), tuple(map(tuple, ab[1])), int(samples))
-
-    def vector(self) -> np.ndarray:
-        return np.concatenate([self.centre, np.ravel(self.cos), np.ravel(self.sin)])
-
-    def with_samples(self, samples: int) -> FourierPath:
-        return FourierPath(self.centre, self.cos, self.sin, int(samples))
-
-    @property
-    def tau(self) -> np.ndarray:
-        return 2 * np.pi * np.arange(self.samples) / self.samples
-
-    def shapes(self, tau: np.ndarray | None = None) -> np.ndarray:
-        t = self.tau if tau is None else np.asarray(tau, float)
-        h = np.arange(1, len(self.cos) + 1)
-        ht = np.multiply.outer(t, h)
-        return np.asarray(self.centre) + np.cos(ht) @ np.asarray(self.cos) + np.sin(ht) @ np.asarray(self.sin)
-
-    def velocity(self, tau: np.ndarray) -> np.ndarray:
-        """dr/dtau (..., 2) rad per rad of phase."""
-        t = np.asarray(tau, float)
-        h = np.arange(1, len(self.cos) + 1)
-        ht = np.multiply.outer(t, h)
-        return (-np.sin(ht) * h) @ np.asarray(self.cos) + (np.cos(ht) * h) @ np.asarray(self.sin)
-
-    def to_dict(self) -> dict:
-        return {"kind": "fourier", "centre": list(self.centre), "cos": [list(c) for c in self.cos],
-                "sin": [list(s) for s in self.sin], "samples": self.samples}
-
-    @classmethod
-    def from_dict(cls, d: dict) -> FourierPath:
-        try:
-            return cls(tuple(map(float, d["centre"])), tuple(tuple(map(float, c)) for c in d["cos"]),
-                       tuple(tuple(map(float, s)) for s in d["sin"]), int(d["samples"]))
-        except (KeyError, TypeError, ValueError) as exc:
-            raise ValueError(f"bad fourier path {d!r}: {exc}") from None
+def vector_path(x: np.ndarray, samples: int) -> ShapePath:
+    x = np.asarray(x, float)
+    return ShapePath.fourier(x[2:].reshape(-1, 4), samples, (float(x[0]), float(x[1])))
 
 
 def admissibility(robot: RobotModel, path, period_s: float = 4.0, limit_margin_deg: float = 2.0,
@@ -110,12 +65,11 @@ def admissibility(robot: RobotModel, path, period_s: float = 4.0, limit_margin_d
 
 
 def widest_circle(robot: RobotModel, samples: int, harmonics: int = 1, period_s: float = 4.0,
-                  fraction: float = 0.97) -> FourierPath:
+                  fraction: float = 0.97) -> ShapePath:
     """The centred circle at `fraction` of the largest admissible radius (joint limit and servo speed)."""
-    unit = FourierPath.circle(1.0, samples, harmonics)
-    a = admissibility(robot, unit, period_s)
+    a = admissibility(robot, ShapePath.circle(1.0, samples), period_s)
     radius = fraction * min(a["joint_limit_rad"] / a["max_joint_rad"], a["speed_limit_rad_s"] / a["max_rate_rad_s"])
-    return FourierPath.circle(radius, samples, harmonics)
+    return vector_path(path_vector(ShapePath.circle(radius, samples), harmonics), samples)
 
 
 def search(robot: RobotModel, direction: str = "lateral", switches: int = 6, max_rotation: float = 0.05,
@@ -132,11 +86,12 @@ def search(robot: RobotModel, direction: str = "lateral", switches: int = 6, max
         raise ValueError(f"the time budget must be positive, got {budget_s}")
     bl = robot.body_length
     t_start = time.perf_counter()
-    seed_path = start or widest_circle(robot, search_samples, harmonics, period_s)
+    seed_path = (start.with_samples(search_samples) if start is not None
+                 else widest_circle(robot, search_samples, harmonics, period_s))
     evals = []
 
     def score(x) -> float:
-        p = FourierPath.from_vector(x, search_samples)
+        p = vector_path(x, search_samples)
         adm = admissibility(robot, p, period_s)
         if not adm["ok"]:
             return 10.0 * adm["violation"] + 1.0  # worse than any admissible path's score (<= 0 or so)
@@ -150,7 +105,7 @@ def search(robot: RobotModel, direction: str = "lateral", switches: int = 6, max
         v = front[switches].value
         return -v / bl if np.isfinite(v) else 1.0
 
-    x0 = seed_path.vector()
+    x0 = path_vector(seed_path, harmonics)
     es = cma.CMAEvolutionStrategy(x0, sigma0, {"seed": seed + 1, "verbose": -9, "maxfevals": 10**6})
     best_x, best_f = x0, score(x0)
     evals.append(best_f)
@@ -172,7 +127,7 @@ def search(robot: RobotModel, direction: str = "lateral", switches: int = 6, max
         if progress:
             print(f"[path search {direction}] generation {gen}: {len(evals)} paths, best {-best_f:.3f} BL/cycle "
                   f"(coarse), {time.perf_counter() - t_start:.0f}/{budget_s:.0f} s", file=sys.stderr, flush=True)
-    best = FourierPath.from_vector(best_x, samples)
+    best = vector_path(best_x, samples)
     return {"path": best, "coarse_bl": -best_f, "seed_coarse_bl": -evals[0], "evaluations": len(evals),
             "generations": gen, "search_s": time.perf_counter() - t_start,
             "admissibility": admissibility(robot, best, period_s)}

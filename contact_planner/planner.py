@@ -71,8 +71,6 @@ def arcs_for_switches(k: int, samples: int) -> int:
     return max(int(k), 1)
 
 
-NOT_YET = {"field_model": ("true",), "load_model": ("static",), "objective": ("per-second",)}
-
 
 class Planner:
     """Plans gaits for one robot; the atlas and gains tables are computed once."""
@@ -125,10 +123,16 @@ class Planner:
 
     def plan(self, request: PlanRequest) -> PlanResult:
         """The best gait (and partner) for a request; PlanningError for what cannot be planned."""
-        self._refuse_not_yet(request)
+        from . import true_model
+
+        if true_model.needs_true_model(request):
+            return true_model.plan_request(self, request)
         path = self.path(request)
         disp = self.displacements(path, request.field_model, request.contact_noise)
         g = gains_table(disp, direction_weights(request.direction))
+        stable = self._stable_mask(request, path)
+        if stable is not None:  # unstable (pattern, segment) cells get a gain no optimum takes while it can avoid it
+            g = np.where(stable, g, -1e3 * (np.abs(g).sum() + 1.0))
         cons = self.constraints(request)
         t0 = time.perf_counter()
         if request.constrained:
@@ -146,6 +150,10 @@ class Planner:
                                  sol.objective, sol.solver, dt, request.switch_penalty or 0.0)
         if request.constrained:
             gait.notes["drift_constraint"] = sol.info
+        if stable is not None and not stable[sol.labels, np.arange(path.samples)].all():
+            raise PlanningError(f"stable: no gait with these switches keeps every stance statically stable with "
+                                f"margin {request.stable_margin} m on {path.describe()}")
+        self._report_true_model(gait, path, sol.labels)
         noise = request.contact_noise
         if noise:
             gait.notes["contact_noise"] = {"p": noise, **self.noise_info.get(noise, {}),
@@ -155,17 +163,21 @@ class Planner:
             self._add_partner(result, path, disp, g, sol.labels)
         return result
 
-    @staticmethod
-    def _refuse_not_yet(request: PlanRequest) -> None:
-        for name, values in NOT_YET.items():
-            if getattr(request, name) in values:
-                raise PlanningError(f"{name}: {getattr(request, name)!r} is not available yet")
-        if request.path.strip() == "optimise":
-            raise PlanningError("path: 'optimise' (free path search) is not available yet")
-        if request.stable:
-            raise PlanningError("stable: the static stability constraint is not available yet")
-        if request.from_library:
-            raise PlanningError("from_library: the gait library is not available yet")
+    def _stable_mask(self, request: PlanRequest, path: ShapePath) -> np.ndarray | None:
+        """(N, M) statically stable cells under `stable` (loads.stable_mask), or None."""
+        if not request.stable:
+            return None
+        from .loads import stable_mask
+
+        return stable_mask(self.robot, path, request.stable_margin)
+
+    def _report_true_model(self, gait: gaitmod.Gait, path: ShapePath, labels: np.ndarray) -> None:
+        """Every fast-model gait also reports its true-model value (one simulated cycle) and stability."""
+        from .loads import gait_stability
+        from .segments import simulate_labels
+
+        gait.notes["true_model"] = {"simulated": simulate_labels(self.robot, path, self.robot.patterns, labels),
+                                    "stability": gait_stability(self.robot, path, self.robot.patterns[labels])}
 
     def _solve_constrained(self, request: PlanRequest, g: np.ndarray, disp: np.ndarray, arcs: int):
         from .solvers import constrained
@@ -251,7 +263,6 @@ class Planner:
 
     def sweep(self, request: PlanRequest, kmin: int, kmax: int) -> list[dict]:
         """Best predicted displacement against the number of switches, from one front pass."""
-        self._refuse_not_yet(request)
         path = self.path(request)
         disp = self.displacements(path, request.field_model)
         g = gains_table(disp, direction_weights(request.direction))

@@ -201,3 +201,141 @@ def _next_aim(history: list, aim: float, err: float) -> float:
 def _solve(table, direction, switches, bound, allowed, objective, period_s, switch_s, closure):
     return se2_dp.solve(table, direction, switches, bound, allowed=allowed, objective=objective,
                         period_s=period_s, switch_s=switch_s, closure=closure)
+
+
+# ---------------------------------------------------------------------- Planner dispatch
+
+
+def needs_true_model(request) -> bool:
+    """Requests the fast planner cannot serve: the true model, a path search, static loads, per second, library."""
+    return (request.field_model == "true" or request.path.strip() == "optimise" or request.load_model == "static"
+            or request.objective == "per-second" or request.from_library)
+
+
+def _fast_prediction(planner, path, labels) -> dict:
+    """The fast models' predictions (sum of segment displacements) on the path, where the atlas covers it."""
+    from .gait import predicted_displacement
+
+    lim = np.array([planner.atlas.ax1[-1], planner.atlas.ax2[-1]])
+    if np.any(path.max_abs() > lim + 1e-12):
+        return {"note": "the path leaves the atlas grid: no fast-model prediction"}
+    out = {}
+    for model in ("potential", "line"):
+        disp = planner.displacements(path, model)
+        out[model] = predicted_displacement(disp, labels, planner.robot.body_length).to_dict()
+    return out
+
+
+def library_key(planner, request, path_text: str) -> dict:
+    from . import library
+
+    return library.request_key(
+        planner.robot, direction=request.direction.strip().lower(), switches=int(request.contact_switches),
+        max_rotation=request.max_rotation, stable=request.stable_margin if request.stable else None,
+        loads=request.load_model, objective=request.objective, period_s=request.cycle_period_s, path=path_text)
+
+
+def plan_request(planner, request):
+    """Planner.plan for the requests of `needs_true_model` (a PlanResult with the true-model gait)."""
+    from . import library, path_search
+    from .displacement import Displacement
+    from .gait import make_gait
+    from .planner import PlanResult
+    from .request import DEFAULT_BUDGET_S, PlanningError
+
+    robot = planner.robot
+    if request.pair:
+        raise PlanningError("pair: the true-model DP bounds the simulated rotation itself (max_rotation); "
+                            "a rotation-cancelling pair is for the fast models")
+    if request.switch_penalty is not None:
+        raise PlanningError("switch_penalty: the true-model DP takes a number of contact switches")
+    if request.max_drift is not None or request.contact_noise or request.forbid_patterns or request.min_arc != 1 \
+            or request.lift_first:
+        raise PlanningError("field_model true: max_drift, contact_noise and pattern constraints are for the fast "
+                            "models (the true DP re-aims to the requested direction itself)")
+    if request.field_model != "true" and not request.from_library:
+        raise PlanningError(f"field_model: {request.field_model!r} cannot serve path 'optimise', load_model "
+                            "static or objective per-second; use field_model true")
+    samples = request.samples if request.samples is not None else robot.gait_samples
+    path_text = request.path.strip() or "default"
+    key = library_key(planner, request, path_text)
+    stable = request.stable_margin if request.stable else None
+    if request.from_library:
+        t0 = time.perf_counter()
+        entry = library.lookup(key)
+        if entry is None:
+            raise PlanningError(f"from_library: no library entry for {robot.name} {request.direction} "
+                                f"{request.contact_switches} switches, path {path_text} (plan it once without "
+                                f"from_library: it is stored)")
+        return _result_from_entry(planner, request, entry, time.perf_counter() - t0)
+    tp = _true_planner(planner)
+    t0 = time.perf_counter()
+    search_info = None
+    if path_text == "optimise":
+        budget = request.budget_s if request.budget_s is not None else DEFAULT_BUDGET_S
+        try:
+            res = path_search.search(robot, request.direction, request.contact_switches,
+                                     request.max_rotation if request.max_rotation is not None else 0.05,
+                                     stable=stable, budget_s=budget, samples=samples,
+                                     period_s=request.cycle_period_s, loads=request.load_model)
+        except ValueError as exc:
+            raise PlanningError(f"path: {exc}") from None
+        path = res["path"]
+        search_info = {k: v for k, v in res.items() if k != "path"}
+    else:
+        path = planner.path(request) if path_text != "default" else planner.path(request)
+        adm = path_search.admissibility(robot, path, request.cycle_period_s, limit_margin_deg=0.0)
+        if not adm["ok"]:
+            raise PlanningError(f"path: {path.describe()} exceeds the joint limits or the servo speed at a "
+                                f"{request.cycle_period_s} s cycle (joint {np.degrees(adm['max_joint_rad']):.0f} of "
+                                f"{np.degrees(adm['joint_limit_rad']):.0f} deg, {adm['max_rate_rad_s']:.2f} of "
+                                f"{adm['speed_limit_rad_s']:.2f} rad/s)")
+    try:
+        plan = tp.plan(path, request.direction, request.contact_switches, request.max_rotation, stable=stable,
+                       loads=request.load_model, objective=request.objective, period_s=request.cycle_period_s,
+                       switch_s=request.switch_duration_s)
+    except PlanningError:
+        raise
+    except ValueError as exc:
+        raise PlanningError(f"field_model true: {exc}") from None
+    dt = time.perf_counter() - t0
+    table, _ = tp.table(path, request.load_model)
+    objective = (plan.per_second_bl if request.objective == "per-second" else plan.along_bl) * robot.body_length
+    gait = make_gait(robot, request.direction, "true", path, table, plan.labels, objective,  # m or m/s
+                     "se2_dp" + ("+cma" if search_info else ""), dt)
+    s = plan.simulated
+    gait.predicted = Displacement(s["dx_bl"], s["dy_bl"], s["dtheta_rad"])
+    report = plan.to_dict(robot)
+    report["fast_model_prediction"] = _fast_prediction(planner, path, plan.labels)
+    if search_info:
+        report["path_search"] = search_info
+    gait.notes["true_model"] = report
+    library.store(robot, key, path.to_dict(), robot.patterns[plan.labels], {**report, "gait": gait.to_dict()})
+    return PlanResult(request, gait)
+
+
+def _result_from_entry(planner, request, entry, dt):
+    from .gait import Gait
+    from .planner import PlanResult
+
+    gait = Gait.from_dict(entry["report"]["gait"])
+    gait.solve_time_s = dt
+    gait.notes["true_model"] = {k: v for k, v in entry["report"].items() if k != "gait"}
+    gait.notes["from_library"] = True
+    return PlanResult(request, gait)
+
+
+def _true_planner(planner) -> TrueModelPlanner:
+    tp = getattr(planner, "_true_model", None)
+    if tp is None:
+        tp = TrueModelPlanner(planner.robot)
+        planner._true_model = tp
+    return tp
+
+
+def fast_true_value(planner, gait) -> dict:
+    """The true-model value of a fast-model gait: one simulated cycle on its path (start frame)."""
+    from .gait import robot_labels
+
+    return segments.simulate_labels(planner.robot, gait.path, planner.robot.patterns,
+                                    robot_labels(planner.robot, gait))

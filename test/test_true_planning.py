@@ -1,0 +1,70 @@
+"""Planner.plan dispatch to the true model: field_model true, stable, library, path search, refusals."""
+
+import numpy as np
+import pytest
+
+from contact_planner import path_search
+from contact_planner.planner import Planner
+from contact_planner.request import PlanningError, PlanRequest
+from contact_planner.simulate import simulate_gait
+
+
+@pytest.fixture(scope="module")
+def planner():
+    return Planner("hexapod", grid=11)
+
+
+@pytest.fixture()
+def library_dir(tmp_path, monkeypatch):
+    monkeypatch.setenv("CONTACT_PLANNER_CACHE", str(tmp_path))
+    return tmp_path
+
+
+def test_true_model_plan_reports_both_models_and_serves_from_the_library(planner, library_dir):
+    req = PlanRequest(direction="lateral", contact_switches=4, field_model="true", max_rotation=0.05, samples=24)
+    res = planner.plan(req)
+    g = res.gait
+    assert g.field_model == "true" and g.samples == 24
+    tm = g.notes["true_model"]
+    sim = simulate_gait(planner.robot, g, cycles=1).info["cycle_single"]
+    assert sim.dy_bl == pytest.approx(g.predicted.dy_bl, abs=1e-4)  # the gait's prediction is the simulation
+    assert abs(sim.dtheta_rad) <= 0.05
+    assert set(tm["fast_model_prediction"]) == {"potential", "line"}
+    assert 0 <= tm["stability"]["stable_fraction"] <= 1
+    again = planner.plan(PlanRequest(direction="lateral", contact_switches=4, field_model="true", max_rotation=0.05,
+                                     samples=24, from_library=True))
+    assert again.gait.labels == g.labels and again.gait.patterns == g.patterns
+    assert again.gait.notes["from_library"] and again.gait.solve_time_s < 0.5
+    assert list(library_dir.glob("gait_library/*.json"))
+
+
+def test_missing_library_entry_is_a_clear_error(planner, library_dir):
+    with pytest.raises(PlanningError, match="no library entry"):
+        planner.plan(PlanRequest(direction="forward", contact_switches=2, field_model="true", from_library=True))
+
+
+def test_stable_fast_plan_uses_only_statically_stable_stances(planner):
+    res = planner.plan(PlanRequest(direction="lateral", contact_switches=4, stable=True, stable_margin=0.0))
+    st = res.gait.notes["true_model"]["stability"]
+    assert st["stable_fraction"] == 1.0 and st["min_margin_m"] >= 0
+    free = planner.plan(PlanRequest(direction="lateral", contact_switches=4))
+    assert free.gait.notes["true_model"]["stability"]["min_margin_m"] < 0
+    assert "simulated" in free.gait.notes["true_model"]  # fast gaits report their true-model value too
+
+
+def test_requests_the_true_model_cannot_serve_are_refused(planner):
+    with pytest.raises(PlanningError, match="field_model"):
+        planner.plan(PlanRequest(direction="lateral", contact_switches=4, load_model="static"))
+    with pytest.raises(PlanningError, match="pair"):
+        planner.plan(PlanRequest(direction="lateral", contact_switches=4, field_model="true", pair=True))
+
+
+def test_path_search_keeps_the_seed_or_improves_and_stays_admissible(planner):
+    res = path_search.search(planner.robot, "lateral", 4, 0.05, budget_s=4.0, search_samples=16, samples=16,
+                             progress=False)
+    assert res["coarse_bl"] >= res["seed_coarse_bl"] - 1e-12
+    assert res["admissibility"]["ok"]
+    p = res["path"]
+    assert p.kind == "fourier" and p.samples == 16
+    tau = np.linspace(0, 2 * np.pi, 50)
+    assert np.abs(p.shapes(tau)).max() <= planner.robot.joint_limit
