@@ -16,6 +16,7 @@ import json
 import os
 import sys
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -119,8 +120,12 @@ def fit_connection(xi: np.ndarray, dirs: np.ndarray) -> np.ndarray:
 
 
 def body_velocities(robot: RobotModel, r: np.ndarray, dirs: np.ndarray, stance: np.ndarray,
-                    progress: bool = False) -> np.ndarray:
-    """Body velocity xi (N, S, K, 3) for patterns stance (N, F), shapes r (S, 2), dirs (K, 2)."""
+                    progress: bool = False, on_progress: Callable[[float], None] | None = None) -> np.ndarray:
+    """Body velocity xi (N, S, K, 3) for patterns stance (N, F), shapes r (S, 2), dirs (K, 2).
+
+    `on_progress(fraction)` is called after each batch of patterns (fraction of patterns done);
+    an exception raised by it aborts the computation.
+    """
     kin = foot_kinematics(robot, r)
     kin_b = FootKinematics(kin.pos[:, None], kin.jac[:, None], kin.heading[:, None])  # (S, 1, F, ...)
     weights = rft.equal_load(stance)
@@ -136,13 +141,21 @@ def body_velocities(robot: RobotModel, r: np.ndarray, dirs: np.ndarray, stance: 
         xi = rft.solve_body_velocity(fp, robot.friction.model)  # (S, K, n_c, 3)
         out[lo:lo + per] = xi.transpose(2, 0, 1, 3)
         bar.update(1)
+        if on_progress is not None:
+            on_progress(min(n, lo + per) / n)
     bar.close()
     return out
 
 
 def build_atlas(robot: RobotModel, grid: int | None = None, fit: str = "lsq", directions: int = 4,
-                progress: bool | None = None, use_cache: bool = True) -> Atlas:
-    """Build (or load from cache) the connection atlas of a robot."""
+                progress: bool | None = None, use_cache: bool = True,
+                on_progress: Callable[[float], None] | None = None) -> Atlas:
+    """Build (or load from cache) the connection atlas of a robot.
+
+    `progress`: a progress bar on stderr (default: if it is a terminal). `on_progress(fraction)`:
+    called with the fraction done in [0, 1] (body velocities up to 0.95, then 1.0 when the atlas is
+    ready, also when it is loaded from the cache); an exception raised by it aborts the build.
+    """
     grid = robot.grid if grid is None else int(grid)
     if grid < 5:
         raise ValueError(f"grid must be at least 5 points per axis, got {grid}")
@@ -150,15 +163,20 @@ def build_atlas(robot: RobotModel, grid: int | None = None, fit: str = "lsq", di
     path = cache_dir() / f"atlas-{robot.name}-{atlas_key(robot, grid, fit, len(dirs))}.npz"
     if use_cache and path.is_file():
         try:
-            return Atlas.load(path)
+            atlas = Atlas.load(path)
         except (OSError, ValueError, KeyError):
             pass  # unreadable cache entry: rebuild and overwrite
+        else:
+            if on_progress is not None:
+                on_progress(1.0)
+            return atlas
     if progress is None:
         progress = sys.stderr.isatty()
     t0 = time.perf_counter()
     ax1, ax2 = grid_axes(robot, grid)
     r = np.stack(np.meshgrid(ax1, ax2, indexing="ij"), -1).reshape(-1, 2)
-    xi = body_velocities(robot, r, dirs, robot.patterns, progress)
+    step = None if on_progress is None else (lambda f: on_progress(0.95 * f))
+    xi = body_velocities(robot, r, dirs, robot.patterns, progress, step)
     A = fit_connection(xi, dirs).reshape(len(robot.patterns), grid, grid, 3, 2)
     P, residual = GridPotential(ax1, ax2).potential(A.transpose(0, 3, 1, 2, 4))  # per row x, y, theta
     P = P.transpose(0, 2, 3, 1)
@@ -173,6 +191,8 @@ def build_atlas(robot: RobotModel, grid: int | None = None, fit: str = "lsq", di
         except OSError as exc:
             print(f"warning: atlas cache not written ({exc})", file=sys.stderr)
             atlas.cache_path = ""
+    if on_progress is not None:
+        on_progress(1.0)
     return atlas
 
 

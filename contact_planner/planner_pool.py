@@ -1,0 +1,186 @@
+"""Planners for a fixed set of robots, their atlases built off the caller's thread (ROS-agnostic).
+
+`PlannerPool(robots)` serves only the robots it was given (name -> RobotModel, see
+`load_robot_set`): a request can never make it read a file. `get(name, grid)` returns the ready
+`Planner` at once, or queues the atlas build and raises `AtlasBuilding` with the progress
+("atlas for centipede building: 40 % done"). One daemon worker builds the atlases one at a time (the
+centipede's build alone peaks at about 700 MB), reporting progress through
+`connection.build_atlas(on_progress=...)`; `close()` aborts a running build at its next batch. At most
+`capacity` ready planners are kept (least recently used dropped; the atlas disk cache makes a
+rebuild a load).
+"""
+
+from __future__ import annotations
+
+import queue
+import threading
+import time
+from collections import OrderedDict
+from collections.abc import Callable, Iterable
+from dataclasses import dataclass
+from pathlib import Path
+
+from .connection import build_atlas
+from .planner import Planner
+from .request import PlanningError, quote
+from .robot import RobotConfigError, RobotModel, load_robot
+
+MAX_ROBOTS = 64  # robots one pool serves (a directory of YAMLs included)
+
+
+class AtlasBuilding(PlanningError):
+    """The robot's atlas is not ready yet; ask again later."""
+
+    def __init__(self, robot: str, fraction: float, queued: bool):
+        self.robot, self.fraction, self.queued = robot, fraction, queued
+        state = "queued for building" if queued else "building"
+        super().__init__(f"atlas for {robot} {state}: {int(100 * fraction)} % done")
+
+
+class _Cancelled(Exception):
+    pass
+
+
+@dataclass
+class _Build:
+    fraction: float = 0.0
+    started: bool = False
+    error: str = ""
+    done: bool = False
+
+
+def load_robot_set(entries: Iterable[str], log: Callable[[str], None] = print) -> dict[str, RobotModel]:
+    """Robots by name from entries that are package robot names, YAML paths or directories of YAMLs.
+
+    A file that does not load is logged (naming the file and the key) and skipped; a name given twice
+    keeps the first. At most MAX_ROBOTS robots.
+    """
+    out: dict[str, RobotModel] = {}
+    for entry in entries:
+        entry = str(entry).strip()
+        if not entry:
+            continue
+        p = Path(entry).expanduser()
+        sources = sorted([*p.glob("*.yaml"), *p.glob("*.yml")]) if p.is_dir() else [entry]
+        for src in sources:
+            try:
+                robot = load_robot(src)
+            except (RobotConfigError, OSError, ValueError) as exc:
+                log(f"robot {quote(src, 200)} not served: {exc}")
+                continue
+            if robot.name in out:
+                log(f"robot {robot.name} from {src} not served: the name is taken by {out[robot.name].source}")
+                continue
+            if len(out) >= MAX_ROBOTS:
+                log(f"robot {robot.name} from {src} not served: at most {MAX_ROBOTS} robots")
+                continue
+            out[robot.name] = robot
+    return out
+
+
+class PlannerPool:
+    """Ready planners per (robot, grid), atlases built by one background worker (see module doc)."""
+
+    def __init__(self, robots: dict[str, RobotModel], capacity: int = 4,
+                 log: Callable[[str], None] = print):
+        if capacity < 1:
+            raise ValueError(f"capacity must be at least 1, got {capacity}")
+        self.robots = dict(robots)
+        self.capacity = capacity
+        self.log = log
+        self._lock = threading.Lock()
+        self._ready: OrderedDict[tuple[str, int], Planner] = OrderedDict()
+        self._builds: dict[tuple[str, int], _Build] = {}
+        self._queue: queue.Queue[tuple[str, int] | None] = queue.Queue()
+        self._closing = threading.Event()
+        self._worker = threading.Thread(target=self._work, name="atlas-builder", daemon=True)
+        self._worker.start()
+
+    def names(self) -> list[str]:
+        return sorted(self.robots)
+
+    def key(self, name: str, grid: int = 0) -> tuple[str, int]:
+        """(robot, grid points per axis); grid 0: the robot's default. Unknown robots: PlanningError."""
+        robot = self.robots.get(name)
+        if robot is None:
+            raise PlanningError(f"robot: unknown robot {quote(name)}; this node serves "
+                                f"{', '.join(self.names()) or 'no robots'}")
+        return name, int(grid) or int(robot.grid)
+
+    def preload(self, names: Iterable[str], grid: int = 0) -> None:
+        for n in names:
+            self._enqueue(self.key(n, grid))
+
+    def get(self, name: str, grid: int = 0) -> Planner:
+        """The ready planner, else AtlasBuilding (build queued if needed), or PlanningError if it failed."""
+        k = self.key(name, grid)
+        with self._lock:
+            p = self._ready.get(k)
+            if p is not None:
+                self._ready.move_to_end(k)
+                return p
+            b = self._builds.get(k)
+            if b is not None and b.done and b.error:
+                del self._builds[k]  # report the failure once; the next request tries again
+                raise PlanningError(f"atlas for {name} (grid {k[1]}) could not be built: {b.error}")
+        self._enqueue(k)
+        with self._lock:
+            b = self._builds.get(k) or _Build()
+        raise AtlasBuilding(name, b.fraction, not b.started)
+
+    def status(self) -> dict[str, str]:
+        """'ready' / 'building 40 %' / 'queued' / 'failed: ...' per (robot, grid) known to the pool."""
+        with self._lock:
+            out = {f"{n}@{g}": "ready" for n, g in self._ready}
+            for (n, g), b in self._builds.items():
+                out[f"{n}@{g}"] = (f"failed: {b.error}" if b.error else
+                                   f"building {int(100 * b.fraction)} %" if b.started else "queued")
+        return out
+
+    def close(self, timeout: float = 1.0) -> None:
+        """Stop the worker: a running build is aborted at its next batch of patterns."""
+        self._closing.set()
+        self._queue.put(None)
+        self._worker.join(timeout)
+
+    # ------------------------------------------------------------------ worker
+    def _enqueue(self, k: tuple[str, int]) -> None:
+        with self._lock:
+            if k in self._ready or (k in self._builds and not self._builds[k].done):
+                return
+            self._builds[k] = _Build()
+        self._queue.put(k)
+
+    def _work(self) -> None:
+        while not self._closing.is_set():
+            k = self._queue.get()
+            if k is None:
+                return
+            b = self._builds[k]
+            b.started = True
+
+            def progress(f: float, b=b) -> None:
+                b.fraction = f
+                if self._closing.is_set():
+                    raise _Cancelled
+
+            t0 = time.perf_counter()
+            try:
+                robot = self.robots[k[0]]
+                atlas = build_atlas(robot, grid=k[1], progress=False, on_progress=progress)
+                planner = Planner(robot, grid=k[1], atlas=atlas)
+            except _Cancelled:
+                return
+            except Exception as exc:  # MemoryError included: report it, keep the worker alive
+                b.error, b.done = f"{type(exc).__name__}: {quote(exc, 200)}", True
+                self.log(f"atlas for {k[0]} (grid {k[1]}) failed: {b.error}")
+                continue
+            with self._lock:
+                self._ready[k] = planner
+                self._ready.move_to_end(k)
+                while len(self._ready) > self.capacity:
+                    old, _ = self._ready.popitem(last=False)
+                    self.log(f"planner for {old[0]} (grid {old[1]}) dropped (cache holds {self.capacity})")
+                del self._builds[k]
+            how = "loaded from the cache" if atlas.from_cache else "built"
+            self.log(f"atlas for {k[0]} (grid {k[1]}) {how} in {time.perf_counter() - t0:.1f} s: ready")
