@@ -24,7 +24,7 @@ import numpy as np
 
 from . import rft
 from .helmholtz import GridPotential
-from .robot import FootKinematics, RobotModel, foot_kinematics
+from .robot import MAX_GRID, FootKinematics, RobotModel, foot_kinematics
 
 ATLAS_VERSION = 2  # bump when the solver changes its answers
 CHUNK_ELEMENTS = 1_500_000  # (points x feet) per batched solve
@@ -157,8 +157,8 @@ def build_atlas(robot: RobotModel, grid: int | None = None, fit: str = "lsq", di
     ready, also when it is loaded from the cache); an exception raised by it aborts the build.
     """
     grid = robot.grid if grid is None else int(grid)
-    if grid < 5:
-        raise ValueError(f"grid must be at least 5 points per axis, got {grid}")
+    if not 5 <= grid <= MAX_GRID:
+        raise ValueError(f"grid must be 5 to {MAX_GRID} points per axis, got {grid}")
     dirs = fit_directions(fit, directions)
     path = cache_dir() / f"atlas-{robot.name}-{atlas_key(robot, grid, fit, len(dirs))}.npz"
     if use_cache and path.is_file():

@@ -19,6 +19,7 @@ import numpy as np
 import yaml
 
 CONFIG_DIR = Path(__file__).resolve().parent.parent / "config"
+MAX_GRID = 81  # atlas grid points per axis (cost ~ grid^2 x patterns x legs: hexapod 81 ~ 15x its default)
 
 
 def config_dir() -> Path:
@@ -246,8 +247,8 @@ def robot_from_dict(data: Any, source: str = "<robot>") -> RobotModel:
     if basis_kind == "joints" and shape_range > joint_limit + 1e-12:
         raise rd.fail("shape.range_deg", "the atlas range exceeds the joint limit")
     grid = rd.get("shape.grid", int)
-    if grid < 5:
-        raise rd.fail("shape.grid", f"need at least 5 grid points per axis, got {grid}")
+    if not 5 <= grid <= MAX_GRID:
+        raise rd.fail("shape.grid", f"need 5 to {MAX_GRID} grid points per axis, got {grid}")
 
     model = rd.get("friction.model", str)
     if model == "coulomb":

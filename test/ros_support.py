@@ -174,10 +174,13 @@ def _die_with_parent() -> None:  # runs in the child before exec: SIGTERM when t
 
 
 def ros_args(params: Mapping[str, Any] | None) -> list[str]:
-    """`--ros-args -p k:=v ...` for a dict of parameters (bools as true/false)."""
+    """`--ros-args -p k:=v ...` for a dict of parameters (bools as true/false, lists as [a, b])."""
     out = []
     for k, v in (params or {}).items():
-        v = str(v).lower() if isinstance(v, bool) else v
+        if isinstance(v, bool):
+            v = str(v).lower()
+        elif isinstance(v, (list, tuple)):
+            v = "[" + ", ".join(str(x) for x in v) + "]"
         out += ["-p", f"{k}:={v}"]
     return ["--ros-args", *out] if out else []
 
@@ -194,7 +197,8 @@ class NodeProcess:
     def __init__(self, executable: str, params: Mapping[str, Any] | None = None, *, extra_args=(),
                  log_name: str | None = None, env: Mapping[str, str] | None = None):
         self.exe = Path(executable) if "/" in executable else NODE_DIR / executable
-        self.cmd = [str(self.exe), *ros_args(params), *extra_args]
+        args = [*ros_args(params)[1:], *extra_args]  # extra_args: more ROS arguments (-r remaps)
+        self.cmd = [str(self.exe), *(["--ros-args", *args] if args else [])]
         self.log_path = LOG_DIR / f"test_{log_name or executable}.log"
         self.env = dict(os.environ, **(env or {}))
         self.proc: subprocess.Popen | None = None

@@ -1,6 +1,7 @@
 """planner_node as installed: /plan_gait with the real rclpy, trajectory published for the driver."""
 
 import json
+import re
 import time
 
 import pytest
@@ -13,7 +14,7 @@ from contact_planner_interfaces.srv import PlanGait
 
 @pytest.fixture(scope="module")
 def service(ros, start_node_module):
-    proc = start_node_module("planner_node", {"grid": 11}, client=ros, service="plan_gait")
+    proc = start_node_module("planner_node", {"grid": 11, "robots": ["hexapod"]}, client=ros, service="plan_gait")
     got, plans = [], {}
     ros.node.create_subscription(JointTrajectory, "joint_trajectory", got.append, 10)
     ros.node.create_subscription(GaitPlan, "planned_gait", lambda m: plans.__setitem__(m.gait_id, m),
@@ -24,7 +25,21 @@ def service(ros, start_node_module):
     def call(**fields):
         return ros.call(client, PlanGait.Request(**fields), timeout=120.0)
 
+    wait_for_atlas(ros, call, "hexapod")
     return call, got, proc, plans
+
+
+def wait_for_atlas(ros, call, robot, timeout=180.0):
+    """Ask until the robot's atlas is ready (the node answers 'building' meanwhile, never blocks)."""
+    seen = []
+
+    def ready():
+        r = call(robot=robot, direction="lateral", contact_switches=2)
+        seen.append(r.message)
+        assert r.success or "building" in r.message, r.message
+        return r.success
+    ros.wait_until(ready, timeout, f"the {robot} atlas", poll=0.2)
+    return seen
 
 
 def test_plan_gait_returns_the_gait_and_publishes_its_trajectory(service):
@@ -77,3 +92,107 @@ def test_bad_requests_get_clear_errors_and_the_node_keeps_serving(service):
         assert not resp.success and needle in resp.message
     assert proc.alive()
     assert call(direction="lateral", contact_switches=2).success
+
+
+def test_requests_may_name_only_the_served_robots_and_errors_quote_no_file(service):
+    call, got, proc, _ = service
+    for robot in ("/etc/group", "/proc/self/status", "/proc/1/environ", "centipede", "../config/hexapod.yaml"):
+        resp = call(robot=robot, direction="lateral", contact_switches=2)
+        assert not resp.success and "unknown robot" in resp.message and "serves hexapod" in resp.message
+        assert "root" not in resp.message and "Name:" not in resp.message and len(resp.message) < 200
+    resp = call(direction="x" * 1_000_000, contact_switches=2)
+    assert not resp.success and len(resp.message) < 400
+    assert proc.alive()
+
+
+def _param_clients(ros, node="planner_node"):
+    from rcl_interfaces.srv import DescribeParameters, GetParameters, SetParameters
+
+    return (ros.node.create_client(GetParameters, f"/{node}/get_parameters"),
+            ros.node.create_client(SetParameters, f"/{node}/set_parameters"),
+            ros.node.create_client(DescribeParameters, f"/{node}/describe_parameters"))
+
+
+def _set(ros, set_client, name, value):
+    from rcl_interfaces.msg import Parameter
+    from rcl_interfaces.srv import SetParameters
+    from rclpy.parameter import Parameter as P
+
+    msg = P(name, value=value).to_parameter_msg()
+    return ros.call(set_client, SetParameters.Request(parameters=[Parameter(name=msg.name, value=msg.value)]),
+                    timeout=10).results[0]
+
+
+def test_parameters_have_descriptors_and_refuse_bad_values(ros, service):
+    from rcl_interfaces.srv import DescribeParameters
+
+    from contact_planner.planner_node import PARAMS
+
+    call, got, proc, _ = service
+    get_c, set_c, desc_c = _param_clients(ros)
+    desc = ros.call(desc_c, DescribeParameters.Request(names=list(PARAMS)), timeout=10).descriptors
+    by = {d.name: d for d in desc}
+    assert set(by) == set(PARAMS) and all(d.description for d in desc)
+    assert by["robots"].read_only and by["preload"].read_only and not by["grid"].read_only
+    assert by["trajectory_dt"].floating_point_range[0].to_value == 1.0 and by["grid"].integer_range
+    for name, value, needle in (("trajectory_dt", -1.0, "trajectory_dt"), ("trajectory_dt", float("nan"), ""),
+                                ("grid", 3, "at least 5"), ("grid", 100_000, ""), ("robot", "nope", "not served"),
+                                ("robots", ["/etc"], "read-only"), ("trajectory_dt", "fast", "")):
+        res = _set(ros, set_c, name, value)
+        assert not res.successful and needle in res.reason, (name, value, res.reason)
+    fine = call(direction="lateral", contact_switches=2, cycle_period_s=4.0, full_response=True)
+    assert _set(ros, set_c, "trajectory_dt", 1).successful  # an integer for a float parameter
+    coarse = call(direction="lateral", contact_switches=2, cycle_period_s=4.0, full_response=True)
+    assert fine.success and coarse.success
+    assert len(coarse.trajectory.points) < len(fine.trajectory.points) / 10  # the new spacing took effect
+    assert _set(ros, set_c, "trajectory_dt", 0.02).successful
+    assert proc.alive()
+
+
+def _robot_yaml(tmp, name, edit):
+    from pathlib import Path
+
+    text = (Path(__file__).resolve().parent.parent / "config" / "hexapod.yaml").read_text()
+    text = edit(text.replace("name: hexapod", f"name: {name}", 1))
+    (tmp / f"{name}.yaml").write_text(text)
+
+
+def test_atlas_builds_in_the_background_and_the_node_answers_meanwhile(ros, start_node, tmp_path):
+    from rcl_interfaces.srv import GetParameters
+
+    _robot_yaml(tmp_path, "slowpod", lambda t: t.replace("grid: 21", "grid: 61"))
+    proc = start_node("planner_node", {"robots": [str(tmp_path)], "robot": "slowpod"}, client=ros,
+                      service="slow/plan_gait", log_name="planner_node_building",
+                      extra_args=["-r", "__node:=slow_planner", "-r", "plan_gait:=slow/plan_gait"])
+    client = ros.node.create_client(PlanGait, "slow/plan_gait")
+    resp = ros.call(client, PlanGait.Request(direction="lateral", contact_switches=2), timeout=10)
+    assert not resp.success and re.fullmatch(r"atlas for slowpod (building|queued for building): \d+ % done",
+                                             resp.message), resp.message
+    get_c, set_c, _ = _param_clients(ros, "slow_planner")
+    for _ in range(3):  # parameter services answer while the atlas builds
+        t0 = time.monotonic()
+        got = ros.call(get_c, GetParameters.Request(names=["robot", "grid"]), timeout=5)
+        assert got.values[0].string_value == "slowpod" and time.monotonic() - t0 < 5
+    assert _set(ros, set_c, "trajectory_dt", 0.05).successful
+    t0 = time.monotonic()
+    assert proc.stop(timeout=8) == 0 and not proc.killed  # SIGTERM ends it mid-build
+    assert time.monotonic() - t0 < 8
+
+
+def test_a_trajectory_the_driver_would_refuse_is_not_answered_as_success(ros, start_node, tmp_path):
+    # body joint servos limited to +-30 deg, the default gait circle reaches 60 deg
+    _robot_yaml(tmp_path, "narrowpod", lambda t: t.replace(
+        "direction: 1, min_deg: -90, max_deg: 90}", "direction: 1, min_deg: -30, max_deg: 30}"))
+    start_node("planner_node", {"robots": [str(tmp_path / "narrowpod.yaml")], "robot": "narrowpod",
+                                "grid": 11}, client=ros, service="narrow/plan_gait", log_name="planner_node_narrow",
+               extra_args=["-r", "__node:=narrow_planner", "-r", "plan_gait:=narrow/plan_gait"])
+    client = ros.node.create_client(PlanGait, "narrow/plan_gait")
+
+    def call(**fields):
+        return ros.call(client, PlanGait.Request(**fields), timeout=120.0)
+
+    msgs = []
+    ros.wait_until(lambda: msgs.append(call(direction="lateral", contact_switches=2, publish=True)) or
+                   "building" not in msgs[-1].message, 180, "the narrowpod atlas", poll=0.2)
+    resp = msgs[-1]
+    assert not resp.success and "driver would refuse" in resp.message and "body_joint" in resp.message
