@@ -4,7 +4,8 @@
 
 Prints: the segment table's build time (all patterns x segments on the full
 simulator core), the DP time for the whole front K = 0..Kmax with the start
-pattern in the state ("exact") and carried as a label ("label"), the ratio,
+pattern in the state ("exact"), carried as a label ("label"), and the label
+pass followed by the exact closure for the starts it found ("hybrid"), the ratios,
 and per K the true-model values (BL per cycle, simulated rotation) of both,
 next to the fast planner's constrained optimum simulated on the same table.
 """
@@ -50,6 +51,9 @@ def main() -> None:
         t0 = time.perf_counter()
         lab_front = se2_dp.solve_front(table, c, args.kmax, bound=args.bound, closure="label")
         t_label = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        hyb_front = se2_dp.solve_front(table, c, args.kmax, bound=args.bound, closure="hybrid")
+        t_hybrid = time.perf_counter() - t0
         if args.skip_exact:
             ex_front, t_exact = None, float("nan")
         else:
@@ -57,8 +61,9 @@ def main() -> None:
             ex_front = se2_dp.solve_front(table, c, args.kmax, bound=args.bound, closure="exact")
             t_exact = time.perf_counter() - t0
         print(f"\n{direction}: DP front K = 0..{args.kmax}, |rotation| <= {args.bound} rad: "
-              f"exact closure {t_exact:.2f} s, label closure {t_label:.2f} s, ratio {t_exact / t_label:.1f}x")
-        print(" K  fast(pred -> true)        true DP exact (BL, rad)   true DP label (BL, rad)  label bound")
+              f"exact closure {t_exact:.2f} s, label {t_label:.2f} s, hybrid {t_hybrid:.2f} s; exact / label "
+              f"{t_exact / t_label:.1f}x, exact / hybrid {t_exact / t_hybrid:.1f}x")
+        print(" K  fast(pred -> true)        true DP exact (BL, rad)   label (BL, rad)  hybrid (BL, rad)  label bound")
         for k in range(2, args.kmax + 1):
             try:
                 fast = planner.plan(PlanRequest(direction=direction, contact_switches=k, samples=args.samples,
@@ -72,8 +77,10 @@ def main() -> None:
             ee = ex_front[k] if ex_front else None
             ex_txt = f"{ee.value / bl:6.3f} ({ee.end[2]:+.3f})" if ee and ee.labels is not None else "  -"
             lab_txt = f"{le.value / bl:6.3f} ({le.end[2]:+.3f})" if le.labels is not None else "  -"
+            he = hyb_front[k]
+            hyb_txt = f"{he.value / bl:6.3f} ({he.end[2]:+.3f})" if he.labels is not None else "  -"
             bound_txt = f"{le.info.get('closure_free_bound', np.nan) / bl:6.3f}" if le.labels is not None else ""
-            print(f"{k:2d}  {fast_txt:24s}  {ex_txt:24s}  {lab_txt:24s} {bound_txt}")
+            print(f"{k:2d}  {fast_txt:24s}  {ex_txt:24s}  {lab_txt:16s} {hyb_txt:16s}  {bound_txt}")
 
 
 def fast_labels(robot, gait) -> np.ndarray:

@@ -169,6 +169,8 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     names = [n.strip() for n in str(args.robot).split(",") if n.strip()]
     planners = [Planner(n, grid=args.grid) for n in names]
     req = _request(args, contact_switches=0)
+    if args.models:
+        return _sweep_models(planners, req, lo, hi, tuple(m.strip() for m in args.models.split(",")), args.json)
     rows = {p.robot.name: p.sweep(req, lo, hi) for p in planners}
     if args.json:
         print(json.dumps(rows, indent=2))
@@ -183,6 +185,34 @@ def cmd_sweep(args: argparse.Namespace) -> int:
             pr = r["predicted"]
             print(f"  {r['switches']:>2}  {pr['dx_bl']:+8.4f}  {pr['dy_bl']:+8.4f}  {pr['dtheta_rad']:+12.4f}  "
                   f"{r['objective']:10.5f}   {r['actual_switches']}")
+    return 0
+
+
+def _sweep_models(planners, req, lo: int, hi: int, models: tuple[str, ...], as_json: bool) -> int:
+    """The front per model side by side: model value -> simulated cycle along the request (BL per cycle)."""
+    from .request import FIELD_MODELS
+    from .true_model import sweep_models
+
+    bad = [m for m in models if m not in FIELD_MODELS]
+    if bad:
+        raise UsageError(f"--models: unknown {bad} (expected {', '.join(FIELD_MODELS)})")
+    rows = {p.robot.name: sweep_models(p, req, lo, hi, models) for p in planners}
+    if as_json:
+        print(json.dumps(rows, indent=2))
+        return 0
+    for p in planners:
+        print(f"{p.robot.name} {req.direction}: per model, its value -> the simulated cycle along the request "
+              f"(BL per cycle), rotation (rad)" + (f", |rotation| <= {req.max_rotation}" if req.max_rotation else ""))
+        print("  K  " + "".join(f"{m:>28s}" for m in models))
+        for r in rows[p.robot.name]:
+            cells = []
+            for m in models:
+                v = r.get(m)
+                if not v or "error" in v:
+                    cells.append(f"{'-':>28s}")
+                else:
+                    cells.append(f"{v['value_bl']:8.3f} -> {v['simulated_bl']:6.3f} ({v['rotation_rad']:+.3f})")
+            print(f"  {r['switches']:<3d}" + "".join(f"{c:>28s}" for c in cells))
     return 0
 
 
@@ -363,6 +393,10 @@ def build_parser() -> argparse.ArgumentParser:
     common(sw)
     sw.set_defaults(robot="hexapod,centipede")
     sw.add_argument("--switches", dest="switch_range", default="1..8", help="range A..B")
+    sw.add_argument("--models", default=None, metavar="potential,line,true",
+                    help="the front per model side by side, each optimum simulated")
+    sw.add_argument("--max-rotation", type=_float, default=None, metavar="RAD",
+                    help="with --models: bound on the net rotation per cycle")
     sw.set_defaults(func=cmd_sweep)
 
     si = sub.add_parser("simulate", help="plan (or load) a gait and simulate it with the full quasi-static model")

@@ -11,7 +11,8 @@ no-load speed (59 rpm at 12 V, ROBOTIS e-manual) times `speed_margin`
 
 `search` runs CMA-ES (the `cma` package) over (c, a_h, b_h) from the circle,
 scoring each candidate by the true-model DP (solvers.se2_dp, label closure)
-on a coarse segment table (fewer samples and steps), inadmissible paths by a
+on a coarse segment table (fewer samples and steps): the travel along the
+request less the off-axis travel beyond 2 deg; inadmissible paths by a
 penalty growing with the violation; it stops at the time budget and prints
 progress; the best path is then planned at full resolution with every check
 (true_model.TrueModelPlanner.plan).
@@ -33,6 +34,7 @@ from .robot import RobotModel
 from .solvers import se2_dp
 
 AX12A_NO_LOAD_RPM = 59.0  # at 12 V
+DIRECTION_SLACK = math.tan(math.radians(2.0))  # off-axis travel the search score tolerates, per unit along
 
 
 def path_vector(path: ShapePath, harmonics: int) -> np.ndarray:
@@ -101,9 +103,12 @@ def search(robot: RobotModel, direction: str = "lateral", switches: int = 6, max
             allowed = loadmod.stable_mask(robot, p, stable, steps=4)
             if not allowed.any(0).all():
                 return 1.0
-        front = se2_dp.solve_front(table, c, switches, bound=max_rotation, allowed=allowed, closure="label")
-        v = front[switches].value
-        return -v / bl if np.isfinite(v) else 1.0
+        e = se2_dp.solve_front(table, c, switches, bound=max_rotation, allowed=allowed, closure="label")[switches]
+        if e.labels is None:
+            return 1.0
+        along = float(e.end[:2] @ c[:2])
+        off = abs(float(e.end[1] * c[0] - e.end[0] * c[1]))  # sideways of the request: the final plan re-aims
+        return -(along - max(0.0, off - DIRECTION_SLACK * abs(along))) / bl
 
     x0 = path_vector(seed_path, harmonics)
     es = cma.CMAEvolutionStrategy(x0, sigma0, {"seed": seed + 1, "verbose": -9, "maxfevals": 10**6})

@@ -112,25 +112,36 @@ def compose_labels(table: np.ndarray, labels: np.ndarray) -> np.ndarray:
 
 
 def segment_table(robot: RobotModel, path: PathLike | np.ndarray, patterns: np.ndarray | None = None,
-                  steps: int = 8, loads: str = "equal", chunk: int = 200_000) -> np.ndarray:
+                  steps: int = 8, loads: str = "equal", chunk: int = 400_000) -> np.ndarray:
     """T (N, M, 3): body-frame SE(2) element (m, m, rad) of segment j under pattern I.
 
     Every segment is split into `steps` equal steps of tau (midpoint body
     velocity, exact exponential), as simulate.cycle_steps does; all patterns,
     segments and steps are solved in batches of at most `chunk` points.
     """
-    p = as_path(path)
+    return segment_tables(robot, [path], patterns, steps, loads, chunk)[0]
+
+
+def segment_tables(robot: RobotModel, paths: list, patterns: np.ndarray | None = None, steps: int = 8,
+                   loads: str = "equal", chunk: int = 400_000) -> list[np.ndarray]:
+    """segment_table of several paths at once: one batched solve (the solver's cost is mostly per call)."""
+    ps = [as_path(p) for p in paths]
     pats = robot.patterns if patterns is None else np.asarray(patterns, bool)
     if pats.ndim != 2 or pats.shape[1] != len(robot.leg_names):
         raise ValueError(f"patterns must be (N, {len(robot.leg_names)}) bool, got shape {pats.shape}")
     if steps < 1:
         raise ValueError(f"steps per segment must be >= 1, got {steps}")
-    m = p.samples
-    edges = 2 * np.pi * np.arange(m * steps + 1) / (m * steps)
-    mid = 0.5 * (edges[1:] + edges[:-1])
-    dt = np.diff(edges)
-    r, rdot = p.shapes(mid), p.velocity(mid)
-    n_pat, n_pts = len(pats), len(mid)
+    r_all, v_all, dt_all, sizes = [], [], [], []
+    for p in ps:
+        m = p.samples
+        edges = 2 * np.pi * np.arange(m * steps + 1) / (m * steps)
+        mid = 0.5 * (edges[1:] + edges[:-1])
+        r_all.append(p.shapes(mid))
+        v_all.append(p.velocity(mid))
+        dt_all.append(np.diff(edges))
+        sizes.append(m)
+    r, rdot, dt = np.concatenate(r_all), np.concatenate(v_all), np.concatenate(dt_all)
+    n_pat, n_pts = len(pats), len(r)
     xi = np.empty((n_pat, n_pts, 3))
     per = max(1, chunk // n_pts)
     for a in range(0, n_pat, per):
@@ -138,8 +149,13 @@ def segment_table(robot: RobotModel, path: PathLike | np.ndarray, patterns: np.n
         stance = np.repeat(pats[a:b], n_pts, axis=0)
         xi[a:b] = body_velocity_batch(robot, np.tile(r, (b - a, 1)), np.tile(rdot, (b - a, 1)), stance,
                                       loads=loads).reshape(b - a, n_pts, 3)
-    st = se2_steps(xi.reshape(-1, 3), np.tile(dt, n_pat)).reshape(n_pat, m, steps, 3)
-    return compose_along(st, axis=2)
+    st = se2_steps(xi.reshape(-1, 3), np.tile(dt, n_pat)).reshape(n_pat, n_pts, 3)
+    out, start = [], 0
+    for m in sizes:
+        block = st[:, start:start + m * steps].reshape(n_pat, m, steps, 3)
+        out.append(compose_along(block, axis=2))
+        start += m * steps
+    return out
 
 
 def converged_table(robot: RobotModel, path: PathLike | np.ndarray, patterns: np.ndarray | None = None,

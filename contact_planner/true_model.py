@@ -64,6 +64,12 @@ class TrueModelPlan:
                 "front_bl": self.front_bl, **self.info}
 
 
+def rft_schedule() -> tuple[float, ...]:
+    from .rft import DELTA, EPS_SCHEDULE
+
+    return (*EPS_SCHEDULE, DELTA)
+
+
 def _requested_heading(direction: str) -> float | None:
     c = direction_weights(direction)
     if abs(c[2]) > 0:
@@ -88,9 +94,36 @@ class TrueModelPlanner:
         key = (self._path_key(p), self.steps, loads)
         if key not in self._tables:
             t0 = time.perf_counter()
-            self._tables[key] = (segments.segment_table(self.robot, p, steps=self.steps, loads=loads),
-                                 time.perf_counter() - t0)
+            self._tables[key] = (self._cached_table(p, loads), time.perf_counter() - t0)
         return self._tables[key]
+
+    def _cached_table(self, p, loads: str) -> np.ndarray:
+        """The segment table from the disk cache (connection.cache_dir()/segments), computed and stored if absent."""
+        import hashlib
+        import json
+
+        from .connection import cache_dir
+
+        payload = {"robot": self.robot.cache_key(), "path": self._path_key(p).hex(), "steps": self.steps,
+                   "loads": loads, "eps": list(rft_schedule()), "version": 1}
+        h = hashlib.sha256(json.dumps(payload, sort_keys=True, default=str).encode()).hexdigest()[:20]
+        f = cache_dir() / "segments" / f"{self.robot.name}-{h}.npy"
+        if f.exists():
+            try:
+                t = np.load(f)
+                if t.shape == (len(self.robot.patterns), p.samples, 3):
+                    return t
+            except (OSError, ValueError):
+                pass
+        t = segments.segment_table(self.robot, p, steps=self.steps, loads=loads)
+        try:
+            f.parent.mkdir(parents=True, exist_ok=True)
+            tmp = f.with_name(f.name + ".tmp.npy")
+            np.save(tmp, t)
+            tmp.replace(f)
+        except OSError:
+            pass  # a read-only cache only costs the recomputation
+        return t
 
     @staticmethod
     def _path_key(p) -> bytes:
@@ -339,3 +372,54 @@ def fast_true_value(planner, gait) -> dict:
 
     return segments.simulate_labels(planner.robot, gait.path, planner.robot.patterns,
                                     robot_labels(planner.robot, gait))
+
+
+def sweep_models(planner, request, kmin: int, kmax: int, models: tuple[str, ...] = ("potential", "line", "true")
+                 ) -> list[dict]:
+    """Per number of switches K and model: the model's value and the simulated cycle of its optimum.
+
+    potential / line: the fast planner's optimum (with the request's rotation
+    bound, if any), its predicted and simulated travel along the request;
+    true: the SE(2) DP front from one pass, each entry re-simulated. BL per cycle.
+    """
+    from dataclasses import replace
+
+    from .gains import direction_weights
+    from .request import PlanningError
+
+    c = direction_weights(request.direction)
+    robot, bl = planner.robot, planner.robot.body_length
+    path = planner.path(request)
+    rows = []
+    front = None
+    if "true" in models:
+        tp = _true_planner(planner)
+        table, _ = tp.table(path, request.load_model)
+        allowed = loadmod.stable_mask(robot, path, request.stable_margin) if request.stable else None
+        if abs(c[2]) > 0:
+            raise PlanningError("direction: the model sweep is for travel directions")
+        front = se2_dp.solve_front(table, c, kmax, bound=request.max_rotation, allowed=allowed, closure="label")
+    for k in range(kmin, kmax + 1):
+        if k == 1:
+            continue
+        row: dict = {"switches": k}
+        for m in models:
+            if m == "true":
+                e = front[k]
+                if e.labels is None:
+                    row[m] = None
+                    continue
+                s = segments.simulate_labels(robot, path, robot.patterns, e.labels, loads=request.load_model)
+                row[m] = {"value_bl": e.value / bl, "simulated_bl": s["dx_bl"] * c[0] + s["dy_bl"] * c[1],
+                          "rotation_rad": s["dtheta_rad"], "switches_used": len(switches_of(e.labels))}
+                continue
+            try:
+                g = planner.plan(replace(request, field_model=m, contact_switches=k)).gait
+            except PlanningError as exc:
+                row[m] = {"error": str(exc)}
+                continue
+            s = g.notes["true_model"]["simulated"]
+            row[m] = {"value_bl": g.predicted.along(c), "simulated_bl": s["dx_bl"] * c[0] + s["dy_bl"] * c[1],
+                      "rotation_rad": s["dtheta_rad"], "switches_used": len(g.switch_indices)}
+        rows.append(row)
+    return rows

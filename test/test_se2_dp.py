@@ -86,6 +86,18 @@ def test_closure_label_mode_is_feasible_and_bounded():
             assert e.info["closure_free_bound"] >= ref[e.switches] - 1e-12
 
 
+@pytest.mark.parametrize("seed", range(4))
+def test_hybrid_closure_lies_between_label_and_the_optimum(seed):
+    rng = np.random.default_rng(20 + seed)
+    t = random_table(rng, 4, 7, grid=0.01)
+    c = np.array([0.0, 1.0])
+    ref = brute(t, c, 3, 0.12)
+    lab = se2_dp.solve_front(t, c, 3, bound=0.12, bin_width=0.01, closure="label")
+    hyb = se2_dp.solve_front(t, c, 3, bound=0.12, bin_width=0.01, closure="hybrid")
+    for e_l, e_h in zip(lab, hyb, strict=True):
+        assert e_l.value - 1e-12 <= e_h.value <= ref[e_h.switches] + 1e-12
+
+
 def test_stability_mask_is_honoured():
     rng = np.random.default_rng(3)
     t = random_table(rng, 3, 6, grid=0.01)

@@ -34,6 +34,7 @@ from . import ring_dp
 from .base import Solution, switches_of
 
 NEG = -np.inf
+CLOSURES = ("exact", "label", "hybrid")
 
 
 @dataclass
@@ -202,20 +203,40 @@ def solve_front(table: np.ndarray, direction: np.ndarray, kmax: int, bound: floa
         raise ValueError(f"the number of switches must be within 0..{m} (samples), got {kmax}")
     if bound is not None and not (math.isfinite(bound) and bound > 0):
         raise ValueError(f"the rotation bound must be a positive number of radians, got {bound}")
-    if n > max_patterns:
-        raise ValueError(f"the true-model DP handles at most {max_patterns} patterns per run (have {n}); "
+    cap = max_patterns if closure == "exact" else max_patterns * 16
+    if n > cap:
+        raise ValueError(f"the true-model DP with {closure} closure handles at most {cap} patterns (have {n}); "
                          "pre-select patterns (se2_dp.preselect) or use the fast model")
     bw = float(bin_width) if bin_width else (bound / 2 if bound is not None else 0.02)
     if not (math.isfinite(bw) and bw > 0):
         raise ValueError(f"the heading bin must be positive, got {bin_width}")
-    if closure not in ("exact", "label"):
-        raise ValueError(f"unknown closure mode {closure!r} (expected exact or label)")
+    if closure not in CLOSURES:
+        raise ValueError(f"unknown closure mode {closure!r} (expected {', '.join(CLOSURES)})")
     usable = np.flatnonzero(ok.any(1))
     starts = usable[ok[usable, 0]]
-    out = [FrontEntry(k, None, NEG, info={"infeasible": True}) for k in range(kmax + 1)]
     if len(starts) == 0:
-        return out
-    label = closure == "label"
+        return [FrontEntry(k, None, NEG, info={"infeasible": True}) for k in range(kmax + 1)]
+    out = _front(t, a, b, ok, kmax, bound, bw, starts, closure != "exact", direction)
+    if closure == "hybrid":  # the exact closure for the starts and last patterns the label pass found
+        cand = {int(e.labels[j]) for e in out if e.labels is not None for j in (0, -1)}
+        cand_starts = np.array(sorted(cand & set(starts.tolist())))
+        exact = _front(t, a, b, ok, kmax, bound, bw, cand_starts, False, direction)
+        for k, e in enumerate(exact):
+            if e.value > out[k].value + 1e-15:
+                out[k] = FrontEntry(k, e.labels, e.value, e.end, {**e.info, "closure_free_bound":
+                                                                   out[k].info.get("closure_free_bound", np.nan),
+                                                                   "exact_starts": len(cand_starts)})
+    # at most k switches: carry the better of fewer switches forward
+    for k in range(1, kmax + 1):
+        if out[k - 1].value > out[k].value:
+            prev = out[k - 1]
+            out[k] = FrontEntry(k, prev.labels, prev.value, prev.end, {**prev.info, "from_fewer": True})
+    return out
+
+
+def _front(t, a, b, ok, kmax, bound, bw, starts, label, direction) -> list[FrontEntry]:
+    """One DP pass (label or exact closure) and the backtracked best labelling per exact switch count."""
+    out = [FrontEntry(k, None, NEG, info={"infeasible": True}) for k in range(kmax + 1)]
     v, th, sr, choices, half = _run(t, a, b, ok, kmax, bound, bw, starts, keep=label, label_start=label)
     total, feas = _closing(v, th, sr, kmax, bound)
     vals = np.where(feas, v, NEG)
@@ -228,7 +249,7 @@ def solve_front(table: np.ndarray, direction: np.ndarray, kmax: int, bound: floa
         if k != 1 and np.isfinite(sel.max()):
             best[k] = (np.unravel_index(int(np.argmax(sel)), sel.shape), float(sel.max()))
     if best and not label:
-        chosen = np.unique([int(starts[st[0][0]]) for st in best.values()])
+        chosen = np.unique([int(sr[st[0]]) for st in best.values()])
         *_, choices, _ = _run(t, a, b, ok, kmax, bound, bw, chosen, keep=True)
     for k, ((s_idx, i, kk, bb), dp_value) in best.items():
         s = int(sr[s_idx, i, kk, bb])
@@ -237,11 +258,6 @@ def solve_front(table: np.ndarray, direction: np.ndarray, kmax: int, bound: floa
         value, end = compose_value(t, labels, direction)
         out[k] = FrontEntry(k, labels, value, end, {"dp_value": dp_value, "start_pattern": s,
                                                     "closure_free_bound": float(open_best[k])})
-    # at most k switches: carry the better of fewer switches forward
-    for k in range(1, kmax + 1):
-        if out[k - 1].value > out[k].value:
-            prev = out[k - 1]
-            out[k] = FrontEntry(k, prev.labels, prev.value, prev.end, {**prev.info, "from_fewer": True})
     return out
 
 
