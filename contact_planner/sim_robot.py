@@ -43,32 +43,60 @@ class SimRobot:
         self.pose = np.asarray(start, float).copy()  # x, y (m), theta (rad)
         self.shape = np.zeros(2)
         self.stance = np.ones(len(robot.legs), bool)
-        self._prev: tuple[np.ndarray, np.ndarray] | None = None
+        self._prev: tuple[np.ndarray, np.ndarray, float] | None = None  # last r, stance, stamp
         self.samples = 0
 
     def update(self, names, positions) -> list[str]:
-        """Take a joint sample (a subset of the joints is fine); returns the names it did not know.
+        """Take one joint sample (a subset of the joints is fine); returns the names it did not know.
 
         Steps the pose once every joint has been seen; non-finite values are ignored.
         """
-        unknown = []
-        for n, v in zip(names, positions, strict=True):
-            j = self._col.get(n)
-            if j is None:
-                unknown.append(n)
-            elif math.isfinite(v):
-                self.q[j] = v
-        if np.isnan(self.q).any():
-            return unknown
-        r, down = shape_and_stance(self.robot, self.names, self.q[None], self.stance_tol)
-        if self._prev is not None and not np.array_equal(r, self._prev[0]):  # a still body does not move
-            steps = set_point_steps(self.robot, np.vstack([self._prev[0], r]), np.vstack([self._prev[1], down]),
-                                    self.substeps)
-            self.pose = compose_track(steps, self.pose)[-1]
-        self._prev = (r, down)
-        self.shape, self.stance = r[0], down[0]
-        self.samples += 1
+        unknown: list[str] = []
+        self.advance([(float(self.samples), names, positions)], unknown)
         return unknown
+
+    def advance(self, samples, unknown: list[str] | None = None) -> np.ndarray:
+        """Step through joint samples [(t, names, positions), ...] in order, all intervals in one batch.
+
+        Returns the track rows (n, 4): t (s), x, y (m), theta (rad) at every substep, the time of each
+        substep interpolated between its samples' stamps (the joints move linearly between samples).
+        Unknown joint names are appended to `unknown`.
+        """
+        rows, times = [], []
+        for t, names, positions in samples:
+            for n, v in zip(names, positions, strict=True):
+                j = self._col.get(n)
+                if j is None:
+                    if unknown is not None:
+                        unknown.append(n)
+                elif math.isfinite(v):
+                    self.q[j] = v
+            if not np.isnan(self.q).any():
+                rows.append(self.q.copy())
+                times.append(float(t))
+        if not rows:
+            return np.zeros((0, 4))
+        r, down = shape_and_stance(self.robot, self.names, np.array(rows), self.stance_tol)
+        t_new = np.array(times)
+        if self._prev is not None:
+            r_all, d_all = np.vstack([self._prev[0], r]), np.vstack([self._prev[1], down])
+            t_all = np.concatenate([[self._prev[2]], t_new])
+        else:
+            r_all, d_all, t_all = r, down, t_new
+        track = np.zeros((0, 4))
+        if len(r_all) >= 2 and not (r_all[1:] == r_all[:-1]).all():  # a still body does not move
+            steps = set_point_steps(self.robot, r_all, d_all, self.substeps)
+            poses = compose_track(steps, self.pose)[1:]
+            frac = (np.arange(self.substeps) + 1) / self.substeps
+            tt = (t_all[:-1, None] + frac[None] * np.diff(t_all)[:, None]).ravel()
+            track = np.column_stack([tt, poses])
+            self.pose = poses[-1]
+        elif len(r_all) >= 2:
+            track = np.column_stack([t_new, np.tile(self.pose, (len(t_new), 1))])
+        self._prev = (r[-1:], down[-1:], times[-1])
+        self.shape, self.stance = r[-1], down[-1]
+        self.samples += len(rows)
+        return track
 
     def _to_world(self, pts: np.ndarray) -> np.ndarray:
         c, s = math.cos(self.pose[2]), math.sin(self.pose[2])
@@ -85,6 +113,38 @@ class SimRobot:
         mid = _midpoint_coefficients(self.robot) @ e
         half = 0.5 * self.robot.segment_length * e
         return self._to_world(np.stack([mid + half, mid - half], 1).reshape(-1, 2)).reshape(-1, 2, 2)
+
+
+class TrackBuffer:
+    """The recent track (t, x, y, theta) for looking up the pose at a time; bounded to `keep_s` seconds."""
+
+    def __init__(self, start=(0.0, 0.0, 0.0), keep_s: float = 10.0):
+        self.keep_s = keep_s
+        self._rows = np.array([[-math.inf, *start]], float)
+
+    @property
+    def latest(self) -> float:
+        return float(self._rows[-1, 0])
+
+    def extend(self, rows: np.ndarray) -> None:
+        rows = rows[rows[:, 0] >= self._rows[-1, 0]] if len(rows) else rows  # time never goes back
+        if len(rows):
+            self._rows = np.vstack([self._rows, rows])
+            old = np.searchsorted(self._rows[:, 0], self._rows[-1, 0] - self.keep_s) - 1
+            if old > 0:
+                self._rows = self._rows[old:]
+
+    def pose_at(self, t: float) -> np.ndarray:
+        """Pose (x, y, theta) at t: linear between track rows, held after the last (and before the first)."""
+        r = self._rows
+        i = int(np.searchsorted(r[:, 0], t, side="right"))
+        if i >= len(r):
+            return r[-1, 1:].copy()
+        if i == 0:
+            return r[0, 1:].copy()
+        t0, t1 = r[i - 1, 0], r[i, 0]
+        w = 0.0 if not math.isfinite(t0) or t1 <= t0 else (t - t0) / (t1 - t0)
+        return r[i - 1, 1:] + w * (r[i, 1:] - r[i - 1, 1:])
 
 
 @dataclass

@@ -1,15 +1,17 @@
 """sim_robot_node: a simulated robot on the quasi-static model, seen by a simulated motion capture.
 
 Subscribes to `joint_states` (sensor_msgs/JointState: the driver's present positions, so servo lag and
-feedback sampling are part of the run) and steps contact_planner.sim_robot.SimRobot on every message.
-Publishes
+feedback sampling are part of the run). Samples are queued on arrival and stepped in batches
+(contact_planner.sim_robot.SimRobot.advance, 50 Hz), so a slow step never loses samples; the track
+carries the samples' stamps (header stamp, else arrival). Publishes
 - the rigid body's pose as a motion-capture driver would (geometry_msgs/PoseStamped, best-effort sensor
-  QoS, `frame_id`, default `/vrpn_mocap/<rigid_body>/pose`) at `rate_hz`, stamped at capture, delivered
-  after `latency_s`, with noise and seeded dropouts (contact_planner.sim_robot.MocapModel);
+  QoS, `frame_id`, default `/vrpn_mocap/<rigid_body>/pose`): frames on a fixed 1/rate_hz grid, each
+  stamped with its capture time and the pose the track has at that time, sent once the joint samples
+  covering it are processed (about one joint_states period later) and `latency_s` has passed, with
+  noise and seeded dropouts (contact_planner.sim_robot.MocapModel); without joint states for 0.5 s the
+  robot holds and frames run up to the present;
 - `~/markers` (visualization_msgs/MarkerArray, same frame and up axis): the segments, the feet (green in
   stance, grey in swing) and the track of the geometric centre.
-The joint callback and the timers run in separate callback groups (stepping takes about 20 ms on the
-hexapod); the pose is shared under a lock.
 """
 
 from __future__ import annotations
@@ -17,6 +19,7 @@ from __future__ import annotations
 import math
 import sys
 import threading
+import time
 
 from geometry_msgs.msg import Point, PoseStamped
 from rcl_interfaces.msg import ParameterDescriptor
@@ -30,7 +33,7 @@ from visualization_msgs.msg import Marker, MarkerArray
 from .evaluation import parse_up_axis
 from .node_main import run_node
 from .robot import load_robot
-from .sim_robot import MocapModel, SimRobot, plane_to_world
+from .sim_robot import MocapModel, SimRobot, TrackBuffer, plane_to_world
 
 PARAMETERS = {
     "robot": ("hexapod", "robot name or YAML path"),
@@ -52,6 +55,10 @@ PARAMETERS = {
     "track_points": (2000, "points of the track kept for the markers"),
 }
 
+STEP_RATE_HZ = 50.0  # how often queued joint samples are stepped (one batch each time)
+IDLE_S = 0.5  # without joint states for this long the robot holds and frames run up to now
+MAX_BACKLOG_S = 2.0  # frames further behind than this are dropped
+
 GREEN = ColorRGBA(r=0.1, g=0.8, b=0.2, a=1.0)
 GREY = ColorRGBA(r=0.6, g=0.6, b=0.6, a=1.0)
 
@@ -72,45 +79,79 @@ class SimRobotNode(Node):
                                 noise_rad=g("noise_rad"), latency_s=g("latency_s"),
                                 dropout_rate_hz=g("dropout_rate_hz"), dropout_s=g("dropout_s"), seed=int(g("seed")))
         self.frame, self.up, self.height = g("frame_id"), parse_up_axis(g("up_axis")), float(g("height_m"))
-        self.track: list[tuple[float, float]] = []
+        self.rate = rate
+        self.buffer = TrackBuffer(self.sim.pose)
+        self.track: list[tuple[float, float]] = []  # for the markers
         self.track_points = max(2, int(g("track_points")))
-        self.lock = threading.Lock()
+        self.lock = threading.Lock()  # guards pending, buffer, last_rx
+        self.pending: list[tuple[float, list[str], list[float]]] = []
+        self.last_stamp = -math.inf
+        self.last_rx = -math.inf
+        self.next_frame = self.now_s()
         self._warned_unknown: set[str] = set()
         topic = g("pose_topic") or f"/vrpn_mocap/{g('rigid_body')}/pose"
         self.pub_pose = self.create_publisher(PoseStamped, topic, qos_profile_sensor_data)
         self.pub_markers = self.create_publisher(MarkerArray, "~/markers", 5)
-        joints, timers = MutuallyExclusiveCallbackGroup(), MutuallyExclusiveCallbackGroup()
+        joints, stepper, frames = (MutuallyExclusiveCallbackGroup() for _ in range(3))
         self.create_subscription(JointState, "joint_states", self.on_joints,
                                  QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE),
                                  callback_group=joints)
-        self.create_timer(1.0 / rate, self.on_frame, callback_group=timers)
+        self.create_timer(1.0 / STEP_RATE_HZ, self.on_step, callback_group=stepper)
+        self.create_timer(1.0 / rate, self.on_frame, callback_group=frames)
         if g("marker_rate_hz") > 0:
-            self.create_timer(1.0 / g("marker_rate_hz"), self.on_markers, callback_group=timers)
+            self.create_timer(1.0 / g("marker_rate_hz"), self.on_markers, callback_group=stepper)
         self.get_logger().info(f"simulated {robot.name} on {topic} at {rate:g} Hz, {self.up}-up, frame {self.frame}")
 
+    def now_s(self) -> float:
+        return self.get_clock().now().nanoseconds * 1e-9
+
     def on_joints(self, msg: JointState) -> None:
+        """Queue the sample (cheap: stepping happens in on_step); stamp = header stamp, else arrival."""
+        t = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
+        now = self.now_s()
+        if not (t > 0 and abs(t - now) < 5.0):
+            t = now
         with self.lock:
-            try:
-                unknown = self.sim.update(list(msg.name), list(msg.position))
-            except ValueError as exc:
-                self.get_logger().warn(f"joint state ignored: {exc}", throttle_duration_sec=5.0)
-                return
-            x, y = float(self.sim.pose[0]), float(self.sim.pose[1])
-            if not self.track or (x, y) != self.track[-1]:
-                self.track.append((x, y))
-                del self.track[:-self.track_points]
+            t = max(t, self.last_stamp)
+            self.last_stamp = t
+            self.pending.append((t, list(msg.name), list(msg.position)))
+            self.last_rx = time.monotonic()
+
+    def on_step(self) -> None:
+        """Step the model through the queued samples in one batch; the track gets their stamps."""
+        with self.lock:
+            batch, self.pending = self.pending, []
+        if not batch:
+            return
+        unknown: list[str] = []
+        try:
+            rows = self.sim.advance(batch, unknown)
+        except ValueError as exc:
+            self.get_logger().warn(f"joint states ignored: {exc}", throttle_duration_sec=5.0)
+            return
+        with self.lock:
+            self.buffer.extend(rows)
+        if len(rows):
+            self.track += [(float(x), float(y)) for x, y in rows[:: self.sim.substeps, 1:3]]
+            del self.track[:-self.track_points]
         new = set(unknown) - self._warned_unknown
         if new:
             self._warned_unknown |= new
             self.get_logger().warn(f"joints not in the robot model ignored: {sorted(new)}")
 
     def on_frame(self) -> None:
-        now = self.get_clock().now()
+        """Capture frames on a fixed 1/rate grid up to the time the processed joint samples cover
+        (up to now when no joint states came for IDLE_S: the robot holds), then publish the due ones."""
+        now = self.now_s()
         with self.lock:
-            pose = self.sim.pose.copy()
-        t = now.nanoseconds * 1e-9
-        self.mocap.capture(t, pose)
-        for stamp, pos, quat in self.mocap.due(t):
+            idle = not self.pending and time.monotonic() - self.last_rx > IDLE_S
+            limit = now if idle else min(now, self.buffer.latest)
+            if limit - self.next_frame > MAX_BACKLOG_S:  # a long stall: those frames are lost (a dropout)
+                self.next_frame += math.ceil((limit - self.next_frame - MAX_BACKLOG_S) * self.rate) / self.rate
+            while self.next_frame <= limit:
+                self.mocap.capture(self.next_frame, self.buffer.pose_at(self.next_frame))
+                self.next_frame += 1.0 / self.rate
+        for stamp, pos, quat in self.mocap.due(now):
             msg = PoseStamped()
             msg.header.frame_id = self.frame
             sec = math.floor(stamp)
@@ -129,9 +170,8 @@ class SimRobotNode(Node):
         return m
 
     def on_markers(self) -> None:
-        with self.lock:
-            segs, feet, stance = self.sim.segments(), self.sim.feet(), self.sim.stance.copy()
-            track = list(self.track)
+        segs, feet, stance = self.sim.segments(), self.sim.feet(), self.sim.stance.copy()  # same group as on_step
+        track = list(self.track)
         stamp = self.get_clock().now().to_msg()
         up, h = self.up, self.height
         seg = self._marker("segments", Marker.LINE_LIST, plane_to_world(segs.reshape(-1, 2), up, h), 0.01,

@@ -9,7 +9,7 @@ import pytest
 from contact_planner.evaluation import planar_pose
 from contact_planner.planner import Planner
 from contact_planner.request import PlanRequest
-from contact_planner.sim_robot import MocapModel, SimRobot, plane_to_world
+from contact_planner.sim_robot import MocapModel, SimRobot, TrackBuffer, plane_to_world
 from contact_planner.simulate import simulate_trajectory
 from contact_planner.trajectory import gait_trajectory
 
@@ -90,6 +90,33 @@ def test_mocap_model_noise_latency_and_seeded_dropouts(up):
     assert plane_to_world([[1.0, 2.0]], up, 0.5).tolist() == ([[1.0, 2.0, 0.5]] if up == "z" else [[2.0, 0.5, 1.0]])
 
 
+def _distance_to_track(pts: np.ndarray, track: np.ndarray) -> np.ndarray:
+    """Largest of position (m) and heading (rad) distance of each pose in pts (n, 3) to the polyline track (m, 3)."""
+    a, b = track[:-1], track[1:]
+    d = b - a
+    w = np.einsum("nmk,mk->nm", pts[:, None, :] - a[None], d) / np.maximum((d * d).sum(-1), 1e-300)
+    near = a[None] + np.clip(w, 0, 1)[..., None] * d[None]
+    return np.abs(pts[:, None, :] - near).max(-1).min(-1)
+
+
+def test_timed_track_interpolates_between_steps_and_holds_after_the_last(lateral):
+    robot, tr, ref = lateral
+    sim = SimRobot(robot)
+    buf = TrackBuffer(sim.pose)
+    t = 100.0 + tr.times
+    for k in range(0, len(t), 7):  # batches of 7 samples
+        buf.extend(sim.advance([(t[i], tr.joint_names, tr.positions[i]) for i in range(k, min(k + 7, len(t)))]))
+    assert np.abs(sim.pose - ref["pose"][-1]).max() < 1e-9
+    probe = np.linspace(t[0] - 1, t[-1] + 1, 997)
+    poses = np.array([buf.pose_at(x) for x in probe])
+    assert _distance_to_track(poses, ref["pose"]).max() < 1e-9
+    assert np.abs(poses[-1] - ref["pose"][-1]).max() < 1e-12 and np.abs(poses[0]).max() == 0
+    # the pose moves with the body joints: still at set-points where the shape is still
+    i = int(np.argmax(np.abs(np.diff(tr.positions[:, :2], axis=0)).sum(-1) > 0))  # first moving interval
+    assert np.abs(buf.pose_at(t[i]) - buf.pose_at(t[0])).max() < 1e-12
+    assert np.abs(buf.pose_at(t[i + 1]) - buf.pose_at(t[i])).max() > 1e-6
+
+
 # -- the node, as installed, over the real rclpy (private ROS domain from conftest) ------------------------------
 
 
@@ -119,7 +146,6 @@ def test_sim_robot_node_track_matches_simulate_trajectory_in_both_up_axes(latera
         pub.publish(JointState(name=tr.joint_names, position=[float(v) for v in q]))
         time.sleep(0.01)
     end = ref["pose"][-1]
-    online = ref["pose"][::4]  # the poses the node can be at: one per joint sample
     for up, got in poses.items():
         def final(got=got, up=up):
             p = got[-1].pose
@@ -133,9 +159,8 @@ def test_sim_robot_node_track_matches_simulate_trajectory_in_both_up_axes(latera
         track = np.array([planar_pose((m.pose.position.x, m.pose.position.y, m.pose.position.z),
                                       (m.pose.orientation.x, m.pose.orientation.y, m.pose.orientation.z,
                                        m.pose.orientation.w), up) for m in msgs])
-        # every published pose is one of the offline simulation's poses at a joint sample (to round-off)
-        dist = np.abs(track[:, None, :] - online[None, :, :]).max(-1).min(-1)
-        assert dist.max() < 1e-9
+        # every published pose lies on the offline simulation's track (frames interpolate between its steps)
+        assert _distance_to_track(track, ref["pose"]).max() < 1e-9
         stamps = np.array([m.header.stamp.sec + m.header.stamp.nanosec * 1e-9 for m in msgs])
         assert np.all(np.diff(stamps) > 0) and 40 < 1 / np.median(np.diff(stamps)) < 200  # 120 Hz nominal
     ros.wait_until(lambda: markers and len(markers[-1].markers) == 3, 10, "markers with the track")
