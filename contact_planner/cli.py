@@ -49,12 +49,7 @@ def cmd_atlas(args: argparse.Namespace) -> int:
         raise UsageError(f"--grid must be at least 5, got {args.grid}")
     atlas = build_atlas(robot, grid=args.grid, fit=args.fit, use_cache=not args.no_cache)
     if args.out:
-        np.savez_compressed(
-            args.out, patterns=atlas.patterns, legs=np.array(atlas.legs), shape_names=np.array(robot.shape_names),
-            ax1=atlas.ax1, ax2=atlas.ax2, A=atlas.A, P=atlas.P, residual=atlas.residual,
-            units=np.array("shape axes rad; A: (m/rad, m/rad, rad/rad) body frame x forward, y left, "
-                           "theta ccw; P: (m, m, rad), P(0) = 0"),
-        )
+        atlas.save(args.out)
     summary = _atlas_summary(robot, atlas)
     if args.out:
         summary["out"] = args.out

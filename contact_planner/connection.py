@@ -17,7 +17,7 @@ import os
 import sys
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -28,6 +28,8 @@ from .robot import MAX_GRID, FootKinematics, RobotModel, foot_kinematics
 
 ATLAS_VERSION = 2  # bump when the solver changes its answers
 CHUNK_ELEMENTS = 1_500_000  # (points x feet) per batched solve
+UNITS = ("shape axes rad; A: (m/rad, m/rad, rad/rad) body frame x forward, y left, theta ccw; "
+         "P: (m, m, rad), P(0) = 0; residual: |A - grad P| / |A| per row x, y, theta")
 
 
 @dataclass
@@ -50,23 +52,21 @@ class Atlas:
     fit: str
     build_time_s: float
     solves: int
+    shape_names: list[str] = field(default_factory=list)
     cache_path: str = ""
     from_cache: bool = False
 
-    @property
-    def grid(self) -> GridPotential:
-        return GridPotential(self.ax1, self.ax2)
-
     def save(self, path: str | Path) -> None:
+        """The one atlas .npz schema (cache and `atlas --out`): the fields above plus a `units` note."""
         path = Path(path)
         path.parent.mkdir(parents=True, exist_ok=True)
         tmp = path.with_name(path.name + f".tmp{os.getpid()}.npz")
         np.savez_compressed(
-            tmp, robot=self.robot, legs=np.array(self.legs), patterns=self.patterns, ax1=self.ax1,
-            ax2=self.ax2, A=self.A, P=self.P, residual=self.residual, fit=self.fit,
-            build_time_s=self.build_time_s, solves=self.solves,
+            tmp, robot=self.robot, legs=np.array(self.legs), shape_names=np.array(self.shape_names, dtype=str),
+            patterns=self.patterns, ax1=self.ax1, ax2=self.ax2, A=self.A, P=self.P, residual=self.residual,
+            fit=self.fit, build_time_s=self.build_time_s, solves=self.solves, units=np.array(UNITS),
         )
-        os.replace(tmp, path)  # never leave a half-written cache file
+        os.replace(tmp, path)  # never leave a half-written file
 
     @classmethod
     def load(cls, path: str | Path) -> Atlas:
@@ -75,6 +75,7 @@ class Atlas:
                 robot=str(z["robot"]), legs=[str(s) for s in z["legs"]], patterns=z["patterns"],
                 ax1=z["ax1"], ax2=z["ax2"], A=z["A"], P=z["P"], residual=z["residual"],
                 fit=str(z["fit"]), build_time_s=float(z["build_time_s"]), solves=int(z["solves"]),
+                shape_names=[str(s) for s in z["shape_names"]] if "shape_names" in z else [],
                 cache_path=str(path), from_cache=True,
             )
 
@@ -164,6 +165,7 @@ def build_atlas(robot: RobotModel, grid: int | None = None, fit: str = "lsq", di
     if use_cache and path.is_file():
         try:
             atlas = Atlas.load(path)
+            atlas.shape_names = atlas.shape_names or list(robot.shape_names)  # caches older than the field
         except (OSError, ValueError, KeyError):
             pass  # unreadable cache entry: rebuild and overwrite
         else:
@@ -183,7 +185,7 @@ def build_atlas(robot: RobotModel, grid: int | None = None, fit: str = "lsq", di
     atlas = Atlas(
         robot=robot.name, legs=list(robot.leg_names), patterns=robot.patterns.copy(), ax1=ax1, ax2=ax2,
         A=A, P=P, residual=residual, fit=fit, build_time_s=time.perf_counter() - t0,
-        solves=int(xi[..., 0].size), cache_path=str(path) if use_cache else "",
+        solves=int(xi[..., 0].size), shape_names=list(robot.shape_names), cache_path=str(path) if use_cache else "",
     )
     if use_cache:
         try:

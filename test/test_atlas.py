@@ -1,13 +1,14 @@
 """Connection atlas and potentials: mirror symmetry, potential accuracy, cache, CLI."""
 
 import json
+import os
 import subprocess
 import sys
 
 import numpy as np
 import pytest
 
-from contact_planner.connection import build_atlas
+from contact_planner.connection import Atlas, build_atlas
 from contact_planner.helmholtz import GridPotential
 from contact_planner.robot import load_robot
 
@@ -116,6 +117,7 @@ def test_cli_atlas_json_and_npz(tmp_path):
     proc = subprocess.run(
         [sys.executable, "-m", "contact_planner.cli", "atlas", "--robot", "hexapod", "--grid", "7",
          "--json", "--out", str(out)], capture_output=True, text=True, check=True,
+        env={**os.environ, "CONTACT_PLANNER_CACHE": str(tmp_path / "cache")},  # a cache file of this schema
     )
     summary = json.loads(proc.stdout)
     assert summary["patterns"] == 40 and summary["grid"] == [7, 7]
@@ -123,6 +125,13 @@ def test_cli_atlas_json_and_npz(tmp_path):
         assert z["A"].shape == (40, 7, 7, 3, 2) and z["P"].shape == (40, 7, 7, 3)
         assert z["patterns"].shape == (40, 6) and z["patterns"].dtype == bool
         assert list(z["legs"]) == ["L1", "R1", "L2", "R2", "L3", "R3"]
+        assert list(z["shape_names"]) == ["alpha1", "alpha2"] and "units" in z
+        out_keys = set(z.files)
+    # one schema: the cache file and --out hold the same arrays, and either loads as an Atlas
+    with np.load(summary["cache_path"]) as z:
+        assert set(z.files) == out_keys
+    back = Atlas.load(out)
+    assert back.shape_names == ["alpha1", "alpha2"] and back.A.shape == (40, 7, 7, 3, 2)
 
 
 def test_cli_bad_robot_is_one_clear_error(tmp_path):
