@@ -86,12 +86,6 @@ class GridPotential:
         P = P - self.interpolate(P, np.zeros(2))[..., None, None]
         return P, rel.reshape(batch)
 
-    def gradient_edges(self, P: np.ndarray) -> np.ndarray:
-        """Edge differences dP/h (..., n_edges) of a potential (..., n1, n2)."""
-        D = self._system[0]
-        flat = P.reshape(-1, P.shape[-2] * P.shape[-1])
-        return (D @ flat.T).T.reshape(P.shape[:-2] + (-1,))
-
     def interpolate(self, values: np.ndarray, r: np.ndarray) -> np.ndarray:
         """Bilinear interpolation of grid values (..., n1, n2) at shapes r (M..., 2) -> (..., M...)."""
         r = np.asarray(r, float)

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import itertools
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -93,7 +93,6 @@ class RobotModel:
     gait_samples: int
     joints: tuple[JointSpec, ...] = ()
     source: str = ""
-    raw: dict[str, Any] = field(default_factory=dict, repr=False, compare=False)
 
     @property
     def body_length(self) -> float:
@@ -279,7 +278,7 @@ def robot_from_dict(data: Any, source: str = "<robot>") -> RobotModel:
         shape_names=tuple(names), basis=basis, shape_range=shape_range,
         joint_limit=joint_limit, grid=grid, friction=Friction(model, along, across),
         legs=tuple(legs), patterns=patterns, mirror_legs=mirror, min_stance=min_stance,
-        gait_radius=radius, gait_samples=samples, joints=joints, source=source, raw=data,
+        gait_radius=radius, gait_samples=samples, joints=joints, source=source,
     )
     robot.mirror_patterns()  # raises if the pattern set is not mirror-closed
     return robot

@@ -26,7 +26,7 @@ from .request import (
     MAX_TRAJECTORY_POINTS,
     PlanningError,
 )
-from .robot import JointSpec, RobotModel
+from .robot import JointSpec, RobotModel, joint_angles
 
 if TYPE_CHECKING:
     from .planner import PlanResult
@@ -136,7 +136,7 @@ def sequence_trajectory(robot: RobotModel, gaits: list[Gait], cycle_period_s: fl
 
     def emit(times, tau, leg_pos, down):
         q = np.zeros((len(times), len(specs)))
-        alpha = path.shapes(tau) @ robot.basis.T
+        alpha = joint_angles(robot, path.shapes(tau))
         for j, s in body:
             q[:, j] = alpha[:, s.shape_index]
         has = leg_col >= 0

@@ -78,10 +78,13 @@ def test_objective_is_best_sum_of_gains_over_k_arcs(hexapod):
     g = hexapod.gains(req)
     r = hexapod.plan(req)
     assert r.gait.objective == pytest.approx(ring_dp.solve_k(g, 3).objective)
-    # brute force on the few patterns that win some arc (exact for the K-arc problem)
-    top = np.unique(g.argmax(0))
-    if len(top) ** 12 <= 2_000_000:
-        assert r.gait.objective >= brute.solve(g[top], arcs=3).objective - 1e-12
+    # brute force on a case it can afford: the 4 patterns of largest total gain on 7 samples (4^7 labellings)
+    small = PlanRequest(direction="forward", contact_switches=3, samples=7)
+    g7 = hexapod.gains(small)
+    top = np.argsort(g7.sum(1))[-4:]
+    for arcs in (1, 2, 3):
+        assert ring_dp.solve_k(g7[top], arcs).objective == pytest.approx(
+            brute.solve(g7[top], arcs=arcs).objective, abs=1e-12)
 
 
 def test_gait_json_and_yaml_round_trip(hexapod, tmp_path):

@@ -44,6 +44,28 @@ def test_switch_lands_before_it_lifts(planner):
     assert np.all(at_stance[tr.legs_down])
 
 
+@pytest.mark.parametrize("k", [2, 4, 6])
+def test_new_legs_land_before_old_legs_lift(planner, k):
+    # judged from the joint positions alone (not the trajectory's own legs_down flags): at every set-point
+    # at least as many legs are at their stance angle as the smallest stance of the gait has
+    robot = planner.robot
+    gait = planner.plan(PlanRequest(direction="lateral", contact_switches=k)).gait
+    tr = gait_trajectory(robot, gait, switch_duration_s=0.4, dt=0.02, cycles=2)
+    cols = [tr.joint_names.index(f"leg_{n}") for n in robot.leg_names]
+    stance = np.radians([j.stance_deg for j in robot.joints if j.kind == "leg"])
+    at = np.isclose(tr.positions[:, cols], stance, atol=1e-9)  # (T, legs)
+    table = gait.stance()
+    smallest = min(int(table[j].sum()) for j in range(gait.samples))
+    assert at.sum(1).min() >= smallest >= robot.min_stance
+    changes = np.flatnonzero(np.any(at[1:] != at[:-1], axis=1)) + 1
+    lifts = 0
+    for t in changes:
+        landed, lifted = at[t] & ~at[t - 1], at[t - 1] & ~at[t]
+        assert not (landed.any() and lifted.any())  # never in the same step
+        lifts += bool(lifted.any())
+    assert 0 < lifts <= 2 * len(gait.switch_indices)  # at most one lift per switch and cycle
+
+
 def test_centipede_gets_default_joint_names():
     p = Planner("centipede", grid=5)
     names = [s.name for s in joint_specs(p.robot)]
