@@ -95,6 +95,27 @@ def test_potential_recovered_at_second_order():
     assert errors[-1] < 5e-4
 
 
+def test_second_order_also_when_the_rotational_part_reaches_the_boundary():
+    # a rotational part that does not vanish on the boundary: the boundary edges' half weights matter here
+    # (with full weights the potential converges at first order only); reference: the same solve at 321^2
+    def field(n):
+        ax = np.linspace(-1.0, 1.0, n)
+        X, Y = np.meshgrid(ax, ax, indexing="ij")
+        g = np.cos(X + 0.3 * Y)  # grad of sin(x + 0.3 y)
+        return ax, np.stack([g - 0.8 * Y + 0.3 * X * Y, 0.3 * g + 0.8 * X**2], -1)
+
+    ax, f = field(321)
+    ref, _ = GridPotential(ax, ax).potential(f)
+    errors = []
+    for n in (11, 21, 41, 81):
+        ax, f = field(n)
+        P, _ = GridPotential(ax, ax).potential(f)
+        r = ref[:: 320 // (n - 1), :: 320 // (n - 1)]
+        errors.append(np.sqrt(((P - r) ** 2).mean() / (r**2).mean()))
+    ratios = np.array(errors[:-1]) / np.array(errors[1:])
+    assert np.all(ratios > 3.5), ratios  # measured 4.07, 4.09, 4.22 (first order: about 2)
+
+
 def test_pure_gradient_has_zero_residual():
     ax = np.linspace(-1.2, 1.2, 15)
     X, Y = np.meshgrid(ax, ax, indexing="ij")
