@@ -30,6 +30,7 @@ from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
 from contact_planner_interfaces.msg import CycleDisplacement, ExecutionStatus, GaitPlan
+from hexapod_driver.trajectory_msg import duration_from_seconds, seconds_from_duration
 
 from .evaluation import CycleReport, EvaluationLimits, RunEvaluator, mean_valid, parse_up_axis
 from .node_main import run_node
@@ -53,12 +54,13 @@ PARAMETERS = {
 
 
 def to_time(t: float) -> Time:
-    sec = math.floor(t)
-    return Time(sec=int(sec), nanosec=min(int(round((t - sec) * 1e9)), 999_999_999))
+    """builtin_interfaces/Time of t seconds (exact, as the driver converts)."""
+    sec, nanosec = duration_from_seconds(t)
+    return Time(sec=sec, nanosec=nanosec)
 
 
 def to_s(stamp) -> float:
-    return stamp.sec + stamp.nanosec * 1e-9
+    return seconds_from_duration(stamp.sec, stamp.nanosec)
 
 
 def cycle_message(r: CycleReport) -> CycleDisplacement:

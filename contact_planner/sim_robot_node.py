@@ -30,6 +30,8 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import ColorRGBA
 from visualization_msgs.msg import Marker, MarkerArray
 
+from hexapod_driver.trajectory_msg import duration_from_seconds, seconds_from_duration
+
 from .evaluation import parse_up_axis
 from .node_main import run_node
 from .robot import load_robot
@@ -107,7 +109,7 @@ class SimRobotNode(Node):
 
     def on_joints(self, msg: JointState) -> None:
         """Queue the sample (cheap: stepping happens in on_step); stamp = header stamp, else arrival."""
-        t = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
+        t = seconds_from_duration(msg.header.stamp.sec, msg.header.stamp.nanosec)
         now = self.now_s()
         if not (t > 0 and abs(t - now) < 5.0):
             t = now
@@ -154,8 +156,7 @@ class SimRobotNode(Node):
         for stamp, pos, quat in self.mocap.due(now):
             msg = PoseStamped()
             msg.header.frame_id = self.frame
-            sec = math.floor(stamp)
-            msg.header.stamp.sec, msg.header.stamp.nanosec = int(sec), min(int((stamp - sec) * 1e9), 999_999_999)
+            msg.header.stamp.sec, msg.header.stamp.nanosec = duration_from_seconds(stamp)
             p, o = msg.pose.position, msg.pose.orientation
             p.x, p.y, p.z = (float(v) for v in pos)
             o.x, o.y, o.z, o.w = (float(v) for v in quat)
