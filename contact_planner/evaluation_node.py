@@ -37,6 +37,7 @@ from .node_main import run_node
 from .robot import load_robot
 
 PLANS_KEPT = 16
+POSE_QUEUE = 240  # poses queued while a callback runs (2 s at 120 Hz)
 END_STATES = {ExecutionStatus.FINISHED: "finished", ExecutionStatus.ABORTED: "aborted",
               ExecutionStatus.STOPPED: "stopped"}
 
@@ -94,7 +95,7 @@ class EvaluationNode(Node):
         self.plans: OrderedDict[str, GaitPlan] = OrderedDict()
         self.run_reports: list[CycleReport] = []
         self._warned: dict[str, tuple[float, int]] = {}
-        sensor = QoSProfile(depth=50, reliability=ReliabilityPolicy.BEST_EFFORT)
+        sensor = QoSProfile(depth=POSE_QUEUE, reliability=ReliabilityPolicy.BEST_EFFORT)
         latched = QoSProfile(depth=PLANS_KEPT, reliability=ReliabilityPolicy.RELIABLE,
                              durability=DurabilityPolicy.TRANSIENT_LOCAL)
         self.create_subscription(PoseStamped, g("pose_topic"), self.on_pose, sensor)

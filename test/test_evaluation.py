@@ -226,7 +226,7 @@ def test_a_new_run_ends_the_previous_one():
 
 def test_evaluation_node_flags_exactly_the_bad_cycles_of_a_run(ros_function, start_node):
     from geometry_msgs.msg import PoseStamped
-    from rclpy.qos import qos_profile_sensor_data
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
 
     from contact_planner.evaluation_node import to_time
     from contact_planner.executor_node import gait_plan_qos
@@ -236,7 +236,8 @@ def test_evaluation_node_flags_exactly_the_bad_cycles_of_a_run(ros_function, sta
     node = ros.node
     reports = []
     node.create_subscription(CycleDisplacement, "gait_evaluation", reports.append, 50)
-    pose_pub = node.create_publisher(PoseStamped, "/mocap/pose", qos_profile_sensor_data)  # best effort
+    best_effort = QoSProfile(depth=200, reliability=ReliabilityPolicy.BEST_EFFORT)  # as a mocap driver
+    pose_pub = node.create_publisher(PoseStamped, "/mocap/pose", best_effort)
     plan_pub = node.create_publisher(GaitPlan, "planned_gait", gait_plan_qos())
     status_pub = node.create_publisher(ExecutionStatus, "execution_status", 10)
     proc = start_node("evaluation_node", {"pose_topic": "/mocap/pose", "max_gap_s": 0.2, "max_clock_offset_s": 5.0},
