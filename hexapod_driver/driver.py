@@ -341,39 +341,45 @@ class DriverCore:
     def feedback_step(self, now: float) -> ServoHealth | None:
         """Read one servo (the one that just missed, else the next in round robin); check its faults.
 
-        In the safe state it also attempts recovery every `recovery_period_s`.
+        In the safe state it also attempts recovery every `recovery_period_s` (the first one a period
+        after entering it).
         """
         with self.lock:
-            if not self.port_ok:
+            was_safe = self.safe
+            h = self._feedback(now)
+            if self.safe and not was_safe:
+                self._last_recovery = now
+            else:
                 self._maybe_recover(now)
-                return None
-            name = self._reread or self.order[self._rr % len(self.order)]
-            if self._reread is None:
-                self._rr += 1
-            self._reread = None
-            h = self.health[name]
-            if h.missing:
-                self._maybe_recover(now)
-                return h
-            try:
-                st = self.bus.read_status(h.servo_id)
-            except PortError as exc:
-                self._port_lost(exc)
-                return h
-            except BusError as exc:
-                self._comm_failure(name, exc, now)
-                self._maybe_recover(now)
-                return h
-            h.status, h.consecutive_errors = st, 0
-            h.faults = st.faults
-            if COMM_FAULTS & set(h.faults):
-                h.comm_error(now)
-            bad = safe_faults(st.error_bits, h.shutdown_mask)
-            if bad:
-                self.enter_safe(f"{name} (id {h.servo_id}) reports {', '.join(bad)}")
-            self._tracking_error()
-            self._maybe_recover(now)
             return h
+
+    def _feedback(self, now: float) -> ServoHealth | None:
+        if not self.port_ok:
+            return None
+        name = self._reread or self.order[self._rr % len(self.order)]
+        if self._reread is None:
+            self._rr += 1
+        self._reread = None
+        h = self.health[name]
+        if h.missing:
+            return h
+        try:
+            st = self.bus.read_status(h.servo_id)
+        except PortError as exc:
+            self._port_lost(exc)
+            return h
+        except BusError as exc:
+            self._comm_failure(name, exc, now)
+            return h
+        h.status, h.consecutive_errors = st, 0
+        h.faults = st.faults
+        if COMM_FAULTS & set(h.faults):
+            h.comm_error(now)
+        bad = safe_faults(st.error_bits, h.shutdown_mask)
+        if bad:
+            self.enter_safe(f"{name} (id {h.servo_id}) reports {', '.join(bad)}")
+        self._tracking_error()
+        return h
 
     def _tracking_error(self) -> None:
         err = 0.0

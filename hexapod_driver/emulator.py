@@ -32,6 +32,7 @@ class EmulatedBus:
         self.tick_s = tick_s
         self.lock = threading.Lock()
         self.packets: list[bytes] = []  # every instruction packet received
+        self.sync_stamps: list[float] = []  # monotonic arrival time of every sync write
         self.bytes_in = 0
         self._buf = bytearray()
         self._stop = threading.Event()
@@ -92,6 +93,15 @@ class EmulatedBus:
     def register(self, sid: int, reg: tuple[int, int]) -> int:
         with self.lock:
             return self.servos[sid].get(reg)
+
+    def set_register(self, sid: int, reg: tuple[int, int], value: int) -> None:
+        with self.lock:
+            self.servos[sid].set(reg, value)
+
+    def sync_times(self, since: float = 0.0) -> list[float]:
+        """Arrival times (monotonic s) of the sync writes since `since`."""
+        with self.lock:
+            return [t for t in self.sync_stamps if t >= since]
 
     def inject(self, sid: int, **faults) -> None:
         """Set faults: no_reply, corrupt, gone (bool), error_bits (int); overload/overheating trip the alarm."""
@@ -156,6 +166,8 @@ class EmulatedBus:
         checksum_ok = (~sum(packet[2:-1]) & 0xFF) == packet[-1]
         self.packets.append(packet)
         if sid == ax12.BROADCAST_ID:
+            if inst == ax12.INST_SYNC_WRITE:
+                self.sync_stamps.append(time.monotonic())
             if checksum_ok:
                 with self.lock:
                     self._broadcast(inst, params)
@@ -235,7 +247,15 @@ class EmulatedBus:
 
 
 def _serve(conn, ids, present, link) -> None:
-    """Child process of EmulatorProcess: run an EmulatedBus and answer calls on `conn`."""
+    """Child process of EmulatorProcess: run an EmulatedBus and answer calls on `conn`.
+
+    It asks for a higher scheduling priority where allowed: a servo chain is hardware that answers
+    on time however busy the computer is (on a loaded machine an emulator that waits for a core
+    would make the driver see replies go missing)."""
+    try:
+        os.nice(-10)
+    except OSError:
+        pass
     emu = EmulatedBus(ids, present, link=link).start()
     conn.send(emu.device)
     while True:
@@ -287,6 +307,12 @@ class EmulatorProcess:
 
     def inject(self, sid: int, **faults) -> None:
         self._ask("inject", sid, **faults)
+
+    def set_register(self, sid: int, reg: tuple[int, int], value: int) -> None:
+        self._ask("set_register", sid, reg, value)
+
+    def sync_times(self, since: float = 0.0) -> list[float]:
+        return self._ask("sync_times", since)
 
     def unplug(self) -> None:
         self._ask("unplug")
