@@ -38,7 +38,7 @@ from .driver import REJECTED, DriverCore, StatusEvent
 from .health import bus_budget, usb_latency_timer_ms
 from .loop import DriverLoop
 from .motion import TrajectoryError, validate_trajectory
-from .trajectory_msg import cdr_point_count, from_msg, msg_id
+from .trajectory_msg import cdr_peek, cdr_to_arrays, from_msg, msg_id, stamp_id
 
 D, INT, S, B = ParameterType.PARAMETER_DOUBLE, ParameterType.PARAMETER_INTEGER, ParameterType.PARAMETER_STRING, \
     ParameterType.PARAMETER_BOOL
@@ -59,6 +59,7 @@ PARAMS: dict[str, tuple[Any, int, str, Any, bool]] = {
                          (-1.0, 255.0), False),
     "reply_wait_ms": (0.0, D, "wait for one reply (ms); 0: 4 x the measured read time, at least 5 ms",
                       (0.0, 100.0), False),
+    "missing_after": (3, INT, "consecutive missed replies that mark a servo missing (safe state)", (1, 50), True),
     "approach_speed": (0.5, D, "joint speed of the approach to a trajectory's first point (rad/s)", (0.01, 6.0),
                        True),
     "max_trajectory_points": (100_000, INT, "larger trajectories are refused", (1, 10_000_000), True),
@@ -109,8 +110,8 @@ def check_parameter(name: str, value: Any) -> tuple[Any, str]:
 
 
 class DriverNode(Node):
-    def __init__(self):
-        super().__init__("driver_node")
+    def __init__(self, **kwargs):
+        super().__init__("driver_node", **kwargs)
         self.p: dict[str, Any] = {}
         self._ready = False
         self.add_on_set_parameters_callback(self._on_set_parameters)
@@ -128,7 +129,8 @@ class DriverNode(Node):
         self.bus = MockBus(ids) if p["mock"] else DynamixelBus(p["port"], p["baudrate"], latency_timer_ms=latency)
         rd = p["return_delay_us"]
         self.core = DriverCore(self.bus, self.config, p["safe_policy"], return_delay_us=None if rd < 0 else rd,
-                               write_angle_limits=p["write_angle_limits"], recovery_period_s=p["recovery_period_s"],
+                               write_angle_limits=p["write_angle_limits"], missing_after=p["missing_after"],
+                               recovery_period_s=p["recovery_period_s"],
                                comm_window_s=p["comm_window_s"], approach_speed=p["approach_speed"],
                                log=lambda m: self.get_logger().warn(m))
         log = self.get_logger()
@@ -187,6 +189,7 @@ class DriverNode(Node):
             core.approach_speed = self.p["approach_speed"]
             core.recovery_period_s = self.p["recovery_period_s"]
             core.comm_window_s = self.p["comm_window_s"]
+            core.missing_after = self.p["missing_after"]
         return SetParametersResult(successful=True)
 
     # ------------------------------------------------- ROS thread: parse, check, hand over
@@ -195,26 +198,33 @@ class DriverNode(Node):
         self.publish_status(StatusEvent(REJECTED, traj_id, time.monotonic(), points=points, message=why))
 
     def on_trajectory(self, data: bytes) -> None:
-        n = cdr_point_count(data)
+        """A serialized JointTrajectory: size and id from its bytes, arrays by strides (the message is
+        deserialized point by point only if its points differ in shape), then the driver's rules."""
+        peek = cdr_peek(data)
         cap = self.p["max_trajectory_points"]
-        if n is not None and n > cap:
-            self._reject("?", f"{n} points exceed the cap of {cap} (parameter max_trajectory_points)", n)
-            return
-        msg = deserialize_message(data, JointTrajectory)
-        tid = msg_id(msg)
-        if not msg.points:
-            self.loop.request_stop()
-            self.get_logger().info("empty trajectory: stopping")
+        tid = stamp_id(*peek[0]) if peek else "?"
+        if peek is not None and peek[1] > cap:
+            self._reject(tid, f"{peek[1]} points exceed the cap of {cap} (parameter max_trajectory_points)", peek[1])
             return
         try:
-            names, times, positions = from_msg(msg)
+            arrays = cdr_to_arrays(data)
+            if arrays is None:
+                msg = deserialize_message(data, JointTrajectory)
+                tid = msg_id(msg)
+                names, times, positions = from_msg(msg)
+            else:
+                _, names, times, positions = arrays
+            if len(times) == 0:
+                self.loop.request_stop()
+                self.get_logger().info("empty trajectory: stopping")
+                return
             traj = validate_trajectory(names, times, positions, self.config, cap, traj_id=tid)
         except (TrajectoryError, ValueError) as exc:
-            self._reject(tid, str(exc), len(msg.points))
+            self._reject(tid, str(exc), peek[1] if peek else 0)
             return
         why = self.core.refusal()
         if why:
-            self._reject(tid, why, len(msg.points))
+            self._reject(tid, why, len(times))
             return
         self.loop.submit(traj)
 
@@ -262,13 +272,17 @@ class DriverNode(Node):
         self.pub_status.publish(msg)
 
     def publish_diagnostics(self) -> None:
+        self.pub_diag.publish(self.diagnostics())
+
+    def diagnostics(self) -> DiagnosticArray:
+        """The node-level status (watchdog, port, safe state) and one status per servo."""
         snap = self.core.snapshot()
         now = time.monotonic()
         arr = DiagnosticArray()
         arr.header.stamp = self.get_clock().now().to_msg()
         node = DiagnosticStatus(name="hexapod_driver: bus", hardware_id=str(self.p["port"]))
         lag = now - self.loop.heartbeat
-        p50, p99, n = self.loop.period_stats()
+        p50, p99, n = self.loop.period_stats(last=int(5 * self.loop.control_rate))  # the last 5 s
         if not self._thread.is_alive() or lag > self.p["watchdog_s"]:
             node.level = DiagnosticStatus.STALE
             node.message = (f"bus thread stopped ({self._crash})"
@@ -299,7 +313,7 @@ class DriverNode(Node):
                             position_deg=f"{math.degrees(self.config.by_name[h.name].from_ticks(h.status.position)):.2f}")
             st.values = [KeyValue(key=k, value=v) for k, v in vals.items()]
             arr.status.append(st)
-        self.pub_diag.publish(arr)
+        return arr
 
     def destroy_node(self) -> None:
         self.close()

@@ -66,9 +66,11 @@ class DriverLoop:
         c = self.core
         return not self._commands and c.execution is None and c.stopping is None
 
-    def period_stats(self) -> tuple[float, float, int]:
-        """(p50, p99) of the recent control periods in s, and how many."""
+    def period_stats(self, last: int | None = None) -> tuple[float, float, int]:
+        """(p50, p99) of the recent (or the `last`) control periods in s, and how many."""
         p = np.array(self.periods)
+        if last is not None:
+            p = p[-last:]
         if len(p) == 0:
             return float("nan"), float("nan"), 0
         return float(np.percentile(p, 50)), float(np.percentile(p, 99)), len(p)

@@ -36,9 +36,10 @@ class Driver:
         self.pub = n.create_publisher(JointTrajectory, f"{ns}/joint_trajectory", 10)
         self.stop_client = n.create_client(Trigger, f"{ns}/driver_node/stop")
         self.param_client = n.create_client(SetParameters, f"{ns}/driver_node/set_parameters")
-        # reply_wait_ms: the emulator shares 2 busy cores, its replies can take 10 ms; control_rate an integer
-        base = {"port": emu.device, "latency_timer_ms": 4.0, "reply_wait_ms": 20.0, "control_rate": 50,
-                "feedback_rate": 20.0}
+        # the emulator shares 2 busy cores: a reply can take 50 ms, so wait 20 ms and call a servo missing
+        # after 8 misses in a row (160 ms); control_rate is an integer on purpose
+        base = {"port": emu.device, "latency_timer_ms": 4.0, "reply_wait_ms": 20.0, "missing_after": 8,
+                "control_rate": 50, "feedback_rate": 20.0}
         self.proc = start_node("driver_node", {**base, **params}, client=ros, ready=lambda: len(self.states) > 0,
                                log_name="driver_node" + ns.replace("/", "_"),
                                extra_args=["-r", f"__ns:={ns}"] if ns else ())
@@ -222,3 +223,45 @@ def test_two_sigints_50_ms_apart_still_turn_torque_off(ros_function, start_node)
         assert d.proc.proc.wait(10) == 0
         assert time.monotonic() - t0 < 5.0  # bounded
         assert all(emu.register(i, ax12.TORQUE_ENABLE) == 0 for i in range(1, 9))
+
+
+def test_port_gone_is_reported_refused_and_recovered(ros_function, start_node, tmp_path):
+    link = str(tmp_path / "ttyUSB_emulated")
+    with EmulatorProcess(list(range(1, 9)), link=link) as emu:
+        d = Driver(ros_function, start_node, emu, {"port": link}, ns="/unplug")
+        emu.unplug()
+        d.ros.wait_until(lambda: (b := d.diag("bus")) and b.level == DiagnosticStatus.ERROR
+                         and "port" in b.message, 5, "port error on diagnostics")
+        assert d.diag("leg_L1").level == DiagnosticStatus.ERROR and d.proc.alive()
+        d.send([(0.2, pose())], stamp=(12, 1))
+        assert "port unavailable" in d.wait_state("12.000000001", ExecutionStatus.REJECTED).message
+        emu.replug()
+        d.ros.wait_until(lambda: d.diag("bus").level == DiagnosticStatus.OK, 8, "recovered after replug")
+        d.send([(0.2, pose(body_joint_1=0.1))], stamp=(12, 2))
+        d.wait_state("12.000000002", ExecutionStatus.FINISHED)
+        d.proc.stop()
+        d.close()
+
+
+def test_watchdog_reports_a_dead_bus_thread_and_shutdown_still_applies_the_policy():
+    import rclpy
+    from rclpy.parameter import Parameter
+
+    from hexapod_driver.driver_node import DriverNode
+
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx)
+    try:
+        node = DriverNode(context=ctx, parameter_overrides=[Parameter("mock", value=True)])
+        assert node.diagnostics().status[0].level == DiagnosticStatus.OK
+
+        def boom():
+            raise RuntimeError("injected failure")
+        node.loop.step = boom
+        node._thread.join(5)
+        st = node.diagnostics().status[0]
+        assert st.level == DiagnosticStatus.STALE and "injected failure" in st.message
+        node.destroy_node()  # the bus thread is gone: the policy is applied from here
+        assert all(t[ax12.TORQUE_ENABLE[0]] == 0 for t in node.bus.tables.values())
+    finally:
+        ctx.try_shutdown()

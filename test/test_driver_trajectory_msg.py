@@ -11,6 +11,7 @@ from hexapod_driver.config import load_driver_config
 from hexapod_driver.motion import validate_trajectory
 from hexapod_driver.trajectory_msg import (
     cdr_point_count,
+    cdr_to_arrays,
     duration_from_seconds,
     from_msg,
     msg_id,
@@ -84,3 +85,31 @@ def test_every_planned_trajectory_passes_the_driver_after_the_message_round_trip
                 validate_trajectory(names, t, q, cfg)  # raises on a refused trajectory
                 checked += 1
     assert checked == 45
+
+
+@given(st.integers(1, 9), st.integers(0, 12), st.text(max_size=9), st.booleans(), st.data())
+def test_strided_cdr_parse_equals_the_deserialized_message(j, n, frame, velocities, data):
+    from rclpy.serialization import serialize_message
+
+    t = np.cumsum(data.draw(st.lists(st.floats(1e-3, 10.0), min_size=n, max_size=n))) if n else np.zeros(0)
+    q = np.arange(n * j, dtype=float).reshape(n, j) * 0.01
+    msg = to_msg([f"joint{'_' * k}" for k in range(j)], t, q, stamp=(5, 6), frame_id=frame)
+    if velocities:
+        for pt in msg.points:
+            pt.velocities = [0.5] * j
+    got = cdr_to_arrays(serialize_message(msg))
+    names, t_ref, q_ref = from_msg(msg)
+    assert got is not None and got[0] == (5, 6) and got[1] == names
+    assert np.array_equal(got[2], t_ref) and np.array_equal(got[3], q_ref)
+
+
+def test_strided_cdr_parse_declines_mixed_points_and_names_a_size_mismatch():
+    from rclpy.serialization import serialize_message
+
+    msg = to_msg(["a", "b"], [1.0, 2.0, 3.0, 4.0, 5.0], np.zeros((5, 2)))
+    msg.points[3].velocities = [1.0, 2.0]
+    assert cdr_to_arrays(serialize_message(msg)) is None  # the node deserializes this one
+    msg = to_msg(["a", "b"], [1.0], np.zeros((1, 2)))
+    msg.points[0].positions = [0.0]
+    with pytest.raises(ValueError, match="1 positions for 2 joint names"):
+        cdr_to_arrays(serialize_message(msg))
