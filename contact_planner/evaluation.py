@@ -164,7 +164,8 @@ class RunEvaluator:
             raise ValueError("cycle times must be at least two increasing finite values")
         if not math.isfinite(start):
             raise ValueError("invalid start stamp")
-        pred = [tuple(map(float, p)) for p in predicted] if predicted is not None else []
+        pred: list[tuple[float, float, float]] = (
+            [(float(p[0]), float(p[1]), float(p[2])) for p in predicted] if predicted is not None else [])
         if predicted is not None and len(pred) != len(edges) - 1:
             raise ValueError(f"{len(pred)} predictions for {len(edges) - 1} cycles")
         pred += [NAN3] * (len(edges) - 1 - len(pred))
@@ -298,7 +299,8 @@ class RunEvaluator:
             du, dv = pb[0] - pa[0], pb[1] - pa[1]
             bl = run.body_length
             d = ((c * du + s * dv) / bl, (-s * du + c * dv) / bl, pb[2] - pa[2])
-        return CycleReport(run.gait_id, k, a, end, *map(float, d), predicted=run.predicted[k],
+        dx, dy, dth = (float(v) for v in d)
+        return CycleReport(run.gait_id, k, a, end, dx, dy, dth, predicted=run.predicted[k],
                            valid=not reasons, reason="; ".join(reasons))
 
     def _trim(self) -> None:

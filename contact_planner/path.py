@@ -171,10 +171,10 @@ class ShapePath:
             if len(centre) != 2:
                 raise ValueError("centre_rad needs two values")
             if kind == "circle":
-                return cls.circle(float(d["radius_rad"]), samples, centre)  # type: ignore[arg-type]
+                return cls.circle(float(d["radius_rad"]), samples, (centre[0], centre[1]))
             if kind == "ellipse":
                 a, b = (float(v) for v in d["semi_axes_rad"])
-                return cls.ellipse(a, b, samples, centre, float(d.get("rotation_rad", 0.0)))  # type: ignore[arg-type]
-            return cls.fourier(d["harmonics_rad"], samples, centre)  # type: ignore[arg-type]
+                return cls.ellipse(a, b, samples, (centre[0], centre[1]), float(d.get("rotation_rad", 0.0)))
+            return cls.fourier(d["harmonics_rad"], samples, (centre[0], centre[1]))
         except (KeyError, TypeError) as exc:
             raise ValueError(f"gait path: missing or malformed {exc}") from None

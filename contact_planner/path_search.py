@@ -104,7 +104,7 @@ def search(robot: RobotModel, direction: str = "lateral", switches: int = 6, max
             if not allowed.any(0).all():
                 return 1.0
         e = se2_dp.solve_front(table, c, switches, bound=max_rotation, allowed=allowed, closure="label")[switches]
-        if e.labels is None:
+        if e.labels is None or e.end is None:
             return 1.0
         along = float(e.end[:2] @ c[:2])
         off = abs(float(e.end[1] * c[0] - e.end[0] * c[1]))  # sideways of the request: the final plan re-aims

@@ -50,7 +50,8 @@ def study(planner: Planner, direction: str, n0s=range(2, 7), cycles: int = 5) ->
         g = res.gait
         sim = simulate_gait(robot, g, cycles=cycles)
         norot_steps = cycle_steps(robot, g, sim.steps_per_segment, rotate=False)[0]
-        norot = Displacement.from_pose(*norot_steps.sum(0), robot.body_length)
+        x, y, th = norot_steps.sum(0)
+        norot = Displacement.from_pose(x, y, th, robot.body_length)
         pair = simulate_gait(robot, res.sequence, steps_per_segment=sim.steps_per_segment) if res.partner else None
         rows.append({
             "n0": k, "switches_used": len(g.switch_indices), "gait": g, "partner": res.partner,

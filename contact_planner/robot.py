@@ -358,12 +358,12 @@ def _read_patterns(rd: _Reader, legs: list[Leg]) -> tuple[np.ndarray, int]:
         left = (combos & (sides > 0)).any(1)
         right = (combos & (sides < 0)).any(1)
         keep &= left & right
-    pats = {tuple(row) for row in combos[keep]}
-    pats -= set(_pattern_list(rd, "contacts.exclude", legs))
-    pats |= set(_pattern_list(rd, "contacts.include", legs))
-    if not pats:
+    rule_pats = {tuple(bool(v) for v in row) for row in combos[keep]}
+    rule_pats -= set(_pattern_list(rd, "contacts.exclude", legs))
+    rule_pats |= set(_pattern_list(rd, "contacts.include", legs))
+    if not rule_pats:
         raise rd.fail("contacts", "the rules leave no contact pattern")
-    arr = np.array(sorted(pats, key=lambda p: (-sum(p), p[::-1])), dtype=bool)
+    arr = np.array(sorted(rule_pats, key=lambda p: (-sum(p), p[::-1])), dtype=bool)
     return arr, int(min(lo, arr.sum(1).min()))
 
 
@@ -397,7 +397,7 @@ def _read_joints(rd: _Reader, legs: list[Leg], n_joints: int) -> tuple[JointSpec
             raise rd.fail(f"{key}.servo_id", f"servo ids are 0..253, got {js.servo_id}")
         if js.min_deg >= js.max_deg:
             raise rd.fail(f"{key}.min_deg", "min_deg must be below max_deg")
-        if js.kind == "body" and not 0 <= js.shape_index < n_joints:
+        if js.kind == "body" and not (js.shape_index is not None and 0 <= js.shape_index < n_joints):
             raise rd.fail(f"{key}.shape_index", f"body joint index outside 0..{n_joints - 1}")
         if js.kind == "leg":
             if js.leg not in leg_names:

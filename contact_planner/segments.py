@@ -28,7 +28,8 @@ from .simulate import body_velocity_batch, se2_steps
 
 
 class PathLike(Protocol):
-    samples: int
+    @property
+    def samples(self) -> int: ...
 
     def shapes(self, tau: np.ndarray | None = None) -> np.ndarray: ...
 

@@ -262,6 +262,7 @@ def shape_and_stance(robot: RobotModel, joint_names: list[str], positions: np.nd
     for j, n in enumerate(joint_names):
         s = specs[n]
         if s.kind == "leg":
+            assert s.leg is not None and s.stance_deg is not None  # leg joints have them
             down[:, legs.index(s.leg)] = np.isclose(q[:, j], np.radians(s.stance_deg), rtol=0, atol=stance_atol)
     return r_pts, down
 

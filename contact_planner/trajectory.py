@@ -114,6 +114,7 @@ def sequence_trajectory(robot: RobotModel, gaits: list[Gait], cycle_period_s: fl
     leg_col = np.full(len(legs), -1)
     for j, s in enumerate(specs):
         if s.kind == "leg":
+            assert s.leg is not None and s.stance_deg is not None and s.swing_deg is not None  # leg joints have them
             i = legs.index(s.leg)
             stance_angle[i], swing_angle[i], leg_col[i] = math.radians(s.stance_deg), math.radians(s.swing_deg), j
 
@@ -172,10 +173,10 @@ def sequence_trajectory(robot: RobotModel, gaits: list[Gait], cycle_period_s: fl
             t += switch_duration_s
         prev = new
         duration = count * seg_time
-        s = (np.arange(n) + 1) / n
-        tau = tau0 + s * (2 * np.pi * count / m)
+        u = (np.arange(n) + 1) / n
+        tau = tau0 + u * (2 * np.pi * count / m)
         leg_pos = np.broadcast_to(np.where(new, stance_angle, swing_angle), (n, len(legs)))
-        emit(t + s * duration, tau, leg_pos, np.broadcast_to(new, (n, len(legs))))
+        emit(t + u * duration, tau, leg_pos, np.broadcast_to(new, (n, len(legs))))
         t += duration
     cycle_start.append(t)
     return JointTrajectoryArray(

@@ -153,8 +153,8 @@ class TrueModelPlanner:
         bl = self.robot.body_length
         t0 = time.perf_counter()
         aim = phi_req
-        best = None  # (score, sol, sim, aim)
-        history = []
+        best: tuple | None = None  # (score, sol, sim, used bound, heading error)
+        history: list[dict] = []
         for _it in range(aim_iterations + 1 if phi_req is not None else 1):
             sol, sim, used_bound = self._solve_checked(t_tab, p, direction if aim is None else aim, switches,
                                                        max_rotation, allowed, objective, period_s, switch_s,
@@ -163,6 +163,7 @@ class TrueModelPlanner:
             if phi_req is None:
                 best = (sim["dtheta_rad"], sol, sim, used_bound, 0.0)
                 break
+            assert aim is not None  # a travel direction has a heading to aim at
             err = math.degrees(_wrap(math.atan2(d[1], d[0]) - phi_req))
             along = float(d @ [math.cos(phi_req), math.sin(phi_req)])
             history.append({"aim_deg": math.degrees(aim), "error_deg": err, "along_bl": along})
@@ -173,6 +174,7 @@ class TrueModelPlanner:
             if ok:
                 break
             aim = _next_aim(history, aim, err)
+        assert best is not None  # the loop runs at least once
         _, sol, sim, used_bound, err = best
         t_dp = time.perf_counter() - t0
         labels = np.asarray(sol.labels, int)
@@ -405,6 +407,7 @@ def sweep_models(planner, request, kmin: int, kmax: int, models: tuple[str, ...]
         row: dict = {"switches": k}
         for m in models:
             if m == "true":
+                assert front is not None  # built above when "true" is among the models
                 e = front[k]
                 if e.labels is None:
                     row[m] = None

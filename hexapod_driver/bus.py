@@ -18,6 +18,7 @@ import select
 import termios
 import time
 from dataclasses import dataclass
+from typing import Any
 
 import serial
 
@@ -143,7 +144,7 @@ class DynamixelBus(Bus):
         self.status_retries = int(status_retries)
         self.port = _bounded_port_handler(sdk, port, 2.0 * latency + 2.0)
         self.packet = sdk.PacketHandler(1.0)
-        self._sync = None
+        self._sync: Any = None  # the SDK's GroupSyncWrite once open
 
     @property
     def reply_wait_ms(self) -> float:

@@ -78,7 +78,9 @@ def driver_config_from_dict(data: Any, source: str = "<config>") -> DriverConfig
     items = data["joints"]
     if not isinstance(items, list) or not items:
         raise DriverConfigError(f"{source}: joints: expected a non-empty list")
-    cals, speed, accel = [], [], []
+    cals: list[JointCalibration] = []
+    speed: list[float] = []
+    accel: list[float] = []
     for i, item in enumerate(items):
         where = f"{source}: joints[{i}]"
         if not isinstance(item, dict):

@@ -176,6 +176,7 @@ class EmulatedBus:
             s = self.servos.get(sid)
             if s is None or s.gone:
                 return
+            reply: tuple[int, bytes] | None
             if not checksum_ok:
                 reply = (16, b"")
             else:

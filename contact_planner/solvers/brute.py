@@ -15,9 +15,9 @@ def solve(gains: np.ndarray, penalty: float = 0.0, arcs: int | None = None) -> S
     n, m = g.shape
     if n**m > 2_000_000:
         raise ValueError(f"brute force over {n}^{m} labellings is too large")
-    best, best_lab = -np.inf, None
-    for lab in itertools.product(range(n), repeat=m):
-        lab = np.array(lab)
+    best, best_lab = -np.inf, np.zeros(m, int)
+    for combo in itertools.product(range(n), repeat=m):
+        lab = np.array(combo)
         if arcs is not None:
             s = len(switches_of(lab))
             if max(s, 1) > arcs:

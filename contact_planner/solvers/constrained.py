@@ -43,7 +43,8 @@ def lagrangian(gains: np.ndarray, sides: np.ndarray, bounds: np.ndarray, arcs: i
     scale = np.abs(g).max() / np.maximum(np.abs(sides).reshape(c, -1).max(1), 1e-300)
     axis = np.concatenate([-np.geomspace(1e-3, 1e2, grid // 2)[::-1], [0.0], np.geomspace(1e-3, 1e2, grid // 2)])
     mus = np.array(np.meshgrid(*([axis] * c), indexing="ij")).reshape(c, -1).T * scale
-    best, best_sol, tried, closest = NEG, None, 0, (np.inf, None)
+    best, best_sol, tried = NEG, None, 0
+    closest: tuple[float, np.ndarray] = (np.inf, np.zeros(g.shape[1], int))
     for mu in mus:
         sol = ring_dp.solve_k(g - np.tensordot(mu, sides, 1), arcs)
         tried += 1
@@ -55,7 +56,7 @@ def lagrangian(gains: np.ndarray, sides: np.ndarray, bounds: np.ndarray, arcs: i
         if excess < closest[0]:
             closest = (excess, sol.labels)
     feasible = best_sol is not None
-    labels = best_sol if feasible else closest[1]
+    labels = best_sol if best_sol is not None else closest[1]
     return Solution(labels, labelling_value(g, labels), "lagrangian", time.perf_counter() - t0,
                     {"feasible": feasible, "multipliers_tried": tried,
                      "side_totals": side_totals(sides, labels).tolist()})
@@ -149,7 +150,7 @@ def exact_rotation(gains: np.ndarray, side: np.ndarray, bound: float, arcs: int,
 
 def _backtrack(final: np.ndarray, choices: list, s: int, half: int) -> np.ndarray:
     n, k1, nb = final.shape
-    i, k, b = np.unravel_index(int(np.argmax(final)), final.shape)
+    i, k, b = (int(v) for v in np.unravel_index(int(np.argmax(final)), final.shape))
     m = len(choices) + 1
     labels = np.empty(m, int)
     labels[m - 1] = i

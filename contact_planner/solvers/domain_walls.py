@@ -50,6 +50,7 @@ def solve(gains: np.ndarray, k: int, time_cap_s: float = float("inf"), chunk: in
         seen += len(block)
         if time.perf_counter() - t0 > time_cap_s:
             break
+    assert best_walls is not None  # the first block always sets it (k <= m)
     walls = [int(w) for w in best_walls]
     pats = [int(arg[walls[i], walls[(i + 1) % k]]) for i in range(k)]
     sol = Solution(labels_from_arcs(m, walls, pats), best, "enumerate", time.perf_counter() - t0,

@@ -296,6 +296,7 @@ def solve(table: np.ndarray, direction: np.ndarray | str, switches: int, bound: 
     if best is None:
         raise ValueError("no gait meets the rotation bound with these switches"
                          + ("" if allowed is None else " and the stability constraint"))
+    assert best.labels is not None and best.end is not None  # entries without a gait score -inf
     return Solution(best.labels, float(best_score), "se2_dp", time.perf_counter() - t0,
                     {"value_m": best.value, "end": best.end.tolist(), "bound": bound, **best.info,
                      "front_m": [e.value for e in front]})
