@@ -7,7 +7,8 @@ carries the samples' stamps (header stamp, else arrival). Publishes
 - the rigid body's pose as a motion-capture driver would (geometry_msgs/PoseStamped, best-effort sensor
   QoS, `frame_id`, default `/vrpn_mocap/<rigid_body>/pose`): frames on a fixed 1/rate_hz grid, each
   stamped with its capture time and the pose the track has at that time, sent once the joint samples
-  covering it are processed (about one joint_states period later) and `latency_s` has passed, with
+  covering it are processed (about one joint_states period later) and `latency_s` has passed (sent
+  in bursts at 30 Hz: a 120 Hz timer costs the executor twice the CPU), with
   noise and seeded dropouts (contact_planner.sim_robot.MocapModel); without joint states for 0.5 s the
   robot holds and frames run up to the present;
 - `~/markers` (visualization_msgs/MarkerArray, same frame and up axis): the segments, the feet (green in
@@ -57,7 +58,8 @@ PARAMETERS = {
     "track_points": (2000, "points of the track kept for the markers"),
 }
 
-STEP_RATE_HZ = 50.0  # how often queued joint samples are stepped (one batch each time)
+STEP_RATE_HZ = 20.0  # how often queued joint samples are stepped (one batch each time)
+PUBLISH_RATE_HZ = 30.0  # how often due frames are sent (frames keep their 1/rate_hz grid of stamps)
 IDLE_S = 0.5  # without joint states for this long the robot holds and frames run up to now
 MAX_BACKLOG_S = 2.0  # frames further behind than this are dropped
 
@@ -99,7 +101,7 @@ class SimRobotNode(Node):
                                  QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE),
                                  callback_group=joints)
         self.create_timer(1.0 / STEP_RATE_HZ, self.on_step, callback_group=stepper)
-        self.create_timer(1.0 / rate, self.on_frame, callback_group=frames)
+        self.create_timer(1.0 / min(rate, PUBLISH_RATE_HZ), self.on_frame, callback_group=frames)
         if g("marker_rate_hz") > 0:
             self.create_timer(1.0 / g("marker_rate_hz"), self.on_markers, callback_group=stepper)
         self.get_logger().info(f"simulated {robot.name} on {topic} at {rate:g} Hz, {self.up}-up, frame {self.frame}")
