@@ -11,8 +11,9 @@ from typing import Any
 
 import numpy as np
 
+from .cli_args import build_parser
 from .describe import describe_gait, fmt_displacement, fmt_sequence
-from .request import CONSTRAINT_METHODS, FIELD_MODELS, PlanningError
+from .request import PlanningError
 from .robot import RobotConfigError, load_robot
 
 
@@ -211,16 +212,6 @@ def _sweep_models(planners, req, lo: int, hi: int, models: tuple[str, ...], as_j
     return 0
 
 
-def _float(text: str) -> float:
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
-    if not math.isfinite(v):
-        raise argparse.ArgumentTypeError(f"must be finite, got {text!r}")
-    return v
-
-
 def cmd_emulate_bus(args: argparse.Namespace) -> int:
     import os
     import signal
@@ -319,122 +310,12 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
     return 0
 
 
-def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="contact-planner", description=__doc__)
-    sub = p.add_subparsers(dest="command", required=True)
-
-    a = sub.add_parser("atlas", help="build or load the connection atlas and print a summary")
-    a.add_argument("--robot", default="hexapod", help="hexapod | centipede | PATH.yaml")
-    a.add_argument("--grid", type=int, default=None, help="grid points per shape axis (default: robot YAML)")
-    a.add_argument("--fit", choices=["lsq", "axes"], default="lsq",
-                   help="connection fit: least squares over directions, or the paper's two axes")
-    a.add_argument("--out", help="write the atlas arrays to FILE.npz")
-    a.add_argument("--json", action="store_true", help="print the summary as JSON")
-    a.add_argument("--no-cache", action="store_true", help="rebuild and do not write the cache")
-    a.set_defaults(func=cmd_atlas)
-
-    def common(sp):
-        sp.add_argument("--robot", default="hexapod", help="hexapod | centipede | PATH.yaml")
-        sp.add_argument("--direction", default=None, help="forward (default) | lateral | turn | heading in degrees")
-        sp.add_argument("--field", dest="field_model", choices=FIELD_MODELS, default=None,
-                        help="gains model: potential differences (paper, default), line integral of the "
-                             "connection, or true: the DP on the full simulator's SE(2) segments")
-        sp.add_argument("--path", default=None, help="shape path: circle:R[,c1,c2] | ellipse:A,B[,c1,c2[,phi]] "
-                                                     "(degrees; default: the robot's circle)")
-        sp.add_argument("--samples", type=int, default=None, help="shapes on the gait path (default: robot YAML)")
-        sp.add_argument("--grid", type=int, default=None, help="atlas grid points per axis")
-        sp.add_argument("--json", action="store_true")
-
-    pl = sub.add_parser("plan", help="plan the best gait")
-    common(pl)
-    pl.add_argument("--switches", dest="contact_switches", type=int, default=None,
-                    help="contact switches per cycle (0 or >= 2)")
-    pl.add_argument("--lambda", dest="switch_penalty", type=_float, default=None,
-                    help="switch penalty: the Potts ground state instead of exactly K switches")
-    pl.add_argument("--pair", action="store_true",
-                    help="add the partner gait: anti-symmetric for forward, rotation-cancelling otherwise")
-    pl.add_argument("--contact-noise", type=_float, default=None, metavar="P",
-                    help="robust planning: each leg ends up in the wrong state with probability P")
-    pl.add_argument("--max-rotation", type=_float, default=None, metavar="RAD",
-                    help="bound on the net rotation per cycle (drift-constrained planning)")
-    pl.add_argument("--max-drift", type=_float, default=None, metavar="BL",
-                    help="bound on the off-axis travel per cycle, body lengths")
-    pl.add_argument("--cycles", type=int, default=None,
-                    help="executed cycles (default 1, or 4 = gait partner partner gait with --pair)")
-    pl.add_argument("--constraint-method", choices=CONSTRAINT_METHODS, default=None,
-                    help="exact: rotation carried in the DP state; lagrangian: multiplier search")
-    pl.add_argument("--forbid-pattern", dest="forbid_patterns", action="append", default=None, metavar="L1,R2,L3",
-                    help="never use this stance pattern (repeatable)")
-    pl.add_argument("--min-arc", type=int, default=None, help="minimum samples between two switches")
-    pl.add_argument("--lift-first", dest="lift_first", action="store_true",
-                    help="forbid switches that would leave fewer legs down than the rules allow if the old "
-                         "legs lifted before the new ones landed")
-    pl.add_argument("--model", dest="field_model", choices=FIELD_MODELS, default=None,
-                    help="same as --field (true: plan on the full quasi-static model)")
-    pl.add_argument("--stable", dest="stable_margin", type=_float, default=None, metavar="MARGIN",
-                    help="only statically stable stances, CoM at least MARGIN m inside the support polygon")
-    pl.add_argument("--load-model", dest="load_model", choices=("equal", "static"), default=None,
-                    help="normal loads: equal (paper) or static force/moment balance (true model)")
-    pl.add_argument("--objective", choices=("per-cycle", "per-second"), default=None,
-                    help="per cycle (BL/cycle) or per second (BL/s, switch time counted)")
-    pl.add_argument("--budget", dest="budget_s", type=_float, default=None, metavar="S",
-                    help="time budget of the free-path search (--path optimise), seconds")
-    pl.add_argument("--from-library", dest="from_library", action="store_true", default=None,
-                    help="serve the stored true-model gait of this request (planned once before)")
-    pl.add_argument("--dump-problem", help="write the gains table the solver used to FILE.npz")
-    pl.set_defaults(func=cmd_plan)
-
-    sw = sub.add_parser("sweep", help="best predicted displacement against the number of switches")
-    common(sw)
-    sw.set_defaults(robot="hexapod,centipede")
-    sw.add_argument("--switches", dest="switch_range", default="1..8", help="range A..B")
-    sw.add_argument("--models", default=None, metavar="potential,line,true",
-                    help="the front per model side by side, each optimum simulated")
-    sw.add_argument("--max-rotation", type=_float, default=None, metavar="RAD",
-                    help="with --models: bound on the net rotation per cycle")
-    sw.set_defaults(func=cmd_sweep)
-
-    si = sub.add_parser("simulate", help="plan (or load) a gait and simulate it with the full quasi-static model")
-    common(si)
-    si.add_argument("--switches", dest="contact_switches", type=int, default=None)
-    si.add_argument("--gait", help="simulate a gait file (JSON or YAML) instead of planning")
-    si.add_argument("--cycles", type=int, default=None,
-                    help="executed cycles (default 1, or 4 = gait partner partner gait with --pair)")
-    si.add_argument("--pair", action="store_true",
-                    help="execute the gait and its partner as planned: gait, partner, partner, gait, ...")
-    si.add_argument("--noise", type=_float, default=None, metavar="P", help="execution noise per leg and arc")
-    si.add_argument("--trials", type=int, default=10)
-    si.add_argument("--seed", type=int, default=0)
-    si.add_argument("--plot", help="write the simulated body track to FILE.png")
-    si.set_defaults(func=cmd_simulate)
-
-    rp = sub.add_parser("reproduce", help="the paper's results: tables, report.md and figures")
-    rp.add_argument("--out", default="out/reproduce")
-    rp.add_argument("--grid", type=int, default=None, help="atlas grid for both robots (default: their YAML)")
-    rp.add_argument("--cycles", type=int, default=5)
-    rp.add_argument("--trials", type=int, default=6)
-    rp.set_defaults(func=cmd_reproduce)
-
-    de = sub.add_parser("demo", help="plan a gait and play it on an emulated AX-12A bus (the default run)")
-    de.add_argument("--robot", default="hexapod")
-    de.add_argument("--direction", default="lateral")
-    de.add_argument("--switches", dest="contact_switches", type=int, default=6)
-    de.add_argument("--no-pair", dest="pair", action="store_false",
-                    help="play the gait alone (default: gait, partner, partner, gait)")
-    de.add_argument("--cycles", type=int, default=None, help="executed cycles (default 4 with the pair, else 1)")
-    de.add_argument("--period", dest="cycle_period_s", type=_float, default=3.0, help="body motion per cycle, s")
-    de.set_defaults(func=cmd_demo)
-
-    em = sub.add_parser("emulate-bus", help="an AX-12A chain on a pseudo-terminal; prints the device path")
-    em.add_argument("--ids", default="1..8", help="servo ids, e.g. 1..8 or 1,2,5")
-    em.add_argument("--duration", type=float, default=0.0, help="seconds to run (0: until Ctrl-C)")
-    em.add_argument("--link", help="also name the pty by this path (a symlink, removed at exit)")
-    em.set_defaults(func=cmd_emulate_bus)
-    return p
+COMMANDS = {"atlas": cmd_atlas, "plan": cmd_plan, "sweep": cmd_sweep, "simulate": cmd_simulate,
+            "reproduce": cmd_reproduce, "demo": cmd_demo, "emulate-bus": cmd_emulate_bus}
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = build_parser()
+    parser = build_parser(COMMANDS, __doc__ or "")
     args = parser.parse_args(argv)
     try:
         return int(args.func(args) or 0)
