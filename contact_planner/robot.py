@@ -13,7 +13,7 @@ import itertools
 import math
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 import yaml
@@ -56,19 +56,33 @@ class Friction:
 
 @dataclass(frozen=True)
 class JointSpec:
-    """One actuated joint as the driver sees it (degrees, servo frame)."""
+    """One actuated joint's servo map (degrees, servo frame); a BodyJoint or a LegJoint."""
 
     name: str
-    kind: str  # "body" | "leg"
     servo_id: int
     zero_offset_deg: float
     direction: int
     min_deg: float
     max_deg: float
-    shape_index: int | None = None
-    leg: str | None = None
-    stance_deg: float | None = None
-    swing_deg: float | None = None
+    kind: ClassVar[str] = ""
+
+
+@dataclass(frozen=True)
+class BodyJoint(JointSpec):
+    """A body joint: angle = shape coordinate `shape_index` (rad)."""
+
+    shape_index: int = 0
+    kind: ClassVar[str] = "body"
+
+
+@dataclass(frozen=True)
+class LegJoint(JointSpec):
+    """A leg joint: at `stance_deg` the foot is down, at `swing_deg` lifted."""
+
+    leg: str = ""
+    stance_deg: float = 0.0
+    swing_deg: float = 0.0
+    kind: ClassVar[str] = "leg"
 
 
 @dataclass(frozen=True)
@@ -378,28 +392,28 @@ def _read_joints(rd: _Reader, legs: list[Leg], n_joints: int) -> tuple[JointSpec
         sub = _Reader(item, rd.source, f"{key}.")
         kind = sub.get("kind", str)
         spec = dict(
-            name=sub.get("name", str), kind=kind, servo_id=sub.get("servo_id", int),
+            name=sub.get("name", str), servo_id=sub.get("servo_id", int),
             zero_offset_deg=sub.get("zero_offset_deg", float, 0.0),
             direction=sub.get("direction", int, 1),
             min_deg=sub.get("min_deg", float), max_deg=sub.get("max_deg", float),
         )
+        js: JointSpec
         if kind == "body":
-            spec["shape_index"] = sub.get("shape_index", int)
+            js = BodyJoint(**spec, shape_index=sub.get("shape_index", int))
         elif kind == "leg":
-            spec.update(leg=sub.get("leg", str), stance_deg=sub.get("stance_deg", float),
-                        swing_deg=sub.get("swing_deg", float))
+            js = LegJoint(**spec, leg=sub.get("leg", str), stance_deg=sub.get("stance_deg", float),
+                          swing_deg=sub.get("swing_deg", float))
         else:
             raise sub.fail("kind", f"expected 'body' or 'leg', got {kind!r}")
-        js = JointSpec(**spec)
         if js.direction not in (1, -1):
             raise rd.fail(f"{key}.direction", "expected 1 or -1")
         if not 0 <= js.servo_id <= 253:
             raise rd.fail(f"{key}.servo_id", f"servo ids are 0..253, got {js.servo_id}")
         if js.min_deg >= js.max_deg:
             raise rd.fail(f"{key}.min_deg", "min_deg must be below max_deg")
-        if js.kind == "body" and not (js.shape_index is not None and 0 <= js.shape_index < n_joints):
+        if isinstance(js, BodyJoint) and not 0 <= js.shape_index < n_joints:
             raise rd.fail(f"{key}.shape_index", f"body joint index outside 0..{n_joints - 1}")
-        if js.kind == "leg":
+        if isinstance(js, LegJoint):
             if js.leg not in leg_names:
                 raise rd.fail(f"{key}.leg", f"unknown leg {js.leg!r}")
             for k in ("stance_deg", "swing_deg"):

@@ -21,7 +21,7 @@ from . import rft
 from .displacement import Displacement
 from .gait import Gait
 from .loads import load_shares
-from .robot import RobotModel, foot_kinematics
+from .robot import BodyJoint, LegJoint, RobotModel, foot_kinematics
 
 
 @dataclass
@@ -252,8 +252,9 @@ def shape_and_stance(robot: RobotModel, joint_names: list[str], positions: np.nd
         raise ValueError("need one position per joint")
     body_cols = np.full(robot.n_joints, -1)
     for j, n in enumerate(joint_names):
-        if specs[n].kind == "body":
-            body_cols[specs[n].shape_index] = j
+        spec = specs[n]
+        if isinstance(spec, BodyJoint):
+            body_cols[spec.shape_index] = j
     if (body_cols < 0).any():
         raise ValueError("the trajectory lacks body joints")
     r_pts = np.linalg.lstsq(robot.basis, q[:, body_cols].T, rcond=None)[0].T  # (T, 2)
@@ -261,8 +262,7 @@ def shape_and_stance(robot: RobotModel, joint_names: list[str], positions: np.nd
     down = np.ones((len(q), len(legs)), bool)
     for j, n in enumerate(joint_names):
         s = specs[n]
-        if s.kind == "leg":
-            assert s.leg is not None and s.stance_deg is not None  # leg joints have them
+        if isinstance(s, LegJoint):
             down[:, legs.index(s.leg)] = np.isclose(q[:, j], np.radians(s.stance_deg), rtol=0, atol=stance_atol)
     return r_pts, down
 

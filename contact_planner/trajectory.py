@@ -26,7 +26,7 @@ from .request import (
     MAX_TRAJECTORY_POINTS,
     PlanningError,
 )
-from .robot import JointSpec, RobotModel, joint_angles
+from .robot import BodyJoint, JointSpec, LegJoint, RobotModel, joint_angles
 
 if TYPE_CHECKING:
     from .planner import PlanResult
@@ -53,10 +53,10 @@ def joint_specs(robot: RobotModel) -> list[JointSpec]:
     if robot.joints:
         return list(robot.joints)
     lim = math.degrees(robot.joint_limit)
-    specs = [JointSpec(f"body_joint_{k + 1}", "body", 0, 0.0, 1, -lim, lim, shape_index=k)
+    specs: list[JointSpec] = [BodyJoint(f"body_joint_{k + 1}", 0, 0.0, 1, -lim, lim, shape_index=k)
              for k in range(robot.n_joints)]
-    specs += [JointSpec(f"leg_{leg.name}", "leg", 0, 0.0, 1, -10.0, 60.0, leg=leg.name,
-                        stance_deg=DEFAULT_STANCE_DEG, swing_deg=DEFAULT_SWING_DEG) for leg in robot.legs]
+    specs += [LegJoint(f"leg_{leg.name}", 0, 0.0, 1, -10.0, 60.0, leg=leg.name,
+                       stance_deg=DEFAULT_STANCE_DEG, swing_deg=DEFAULT_SWING_DEG) for leg in robot.legs]
     return specs
 
 
@@ -108,13 +108,12 @@ def sequence_trajectory(robot: RobotModel, gaits: list[Gait], cycle_period_s: fl
             raise PlanningError("the gaits of a sequence must share one shape path")
     specs = joint_specs(robot)
     legs = list(robot.leg_names)
-    body = [(j, s) for j, s in enumerate(specs) if s.kind == "body"]
+    body = [(j, s) for j, s in enumerate(specs) if isinstance(s, BodyJoint)]
     stance_angle = np.zeros(len(legs))
     swing_angle = np.zeros(len(legs))
     leg_col = np.full(len(legs), -1)
     for j, s in enumerate(specs):
-        if s.kind == "leg":
-            assert s.leg is not None and s.stance_deg is not None and s.swing_deg is not None  # leg joints have them
+        if isinstance(s, LegJoint):
             i = legs.index(s.leg)
             stance_angle[i], swing_angle[i], leg_col[i] = math.radians(s.stance_deg), math.radians(s.swing_deg), j
 
