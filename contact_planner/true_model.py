@@ -3,15 +3,20 @@
 `TrueModelPlanner` keeps one robot's segment tables (per path, steps, load
 model) and plans a gait on a fixed closed shape path:
 1. T = segments.segment_table (the simulator core, all patterns x segments);
-2. the exact-K-switch DP on the composed displacement (solvers.se2_dp),
-   patterns masked per segment by the `stable` margin (loads.stable_mask);
+2. the exact-K-switch DP on the composed displacement (solvers.se2_dp; hybrid
+   ring closure for the request, label closure for re-aims), patterns
+   masked per segment by the `stable` margin (loads.stable_mask);
 3. the chosen labelling re-simulated with step refinement (segments.simulate_labels):
    if the simulated |rotation| exceeds the bound (the table's step size), the
    DP bound is tightened by the excess and the DP re-run;
 4. the direction of travel per cycle (start frame) is compared with the
    request; if it misses by more than `direction_tol_deg`, the DP is re-aimed
    (the objective direction rotated against the miss, a few secant steps),
-   and the response says by how much it still misses.
+   (secant steps on the miss); if that fails, the cycle's start phase is
+   moved (the same closed gait started at another sample: its per-cycle
+   displacement in the new start frame turns with the heading reached
+   there), keeping the fastest start within tolerance; the response says
+   by how much it still misses.
 Units: BL per cycle for displacements, rad for rotation, degrees for headings.
 """
 
@@ -132,7 +137,7 @@ class TrueModelPlanner:
 
     def plan(self, path, direction: str = "lateral", switches: int = 6, max_rotation: float | None = 0.05,
              stable: float | None = None, loads: str = "equal", objective: str = "per-cycle",
-             period_s: float = 4.0, switch_s: float = 0.4, closure: str = "label",
+             period_s: float = 4.0, switch_s: float = 0.4, closure: str = "hybrid",
              direction_tol_deg: float = 2.0, aim_iterations: int = 6, tighten_attempts: int = 4) -> TrueModelPlan:
         """Best gait with at most `switches` switches on `path` (see the module doc)."""
         if isinstance(switches, bool) or not isinstance(switches, (int, np.integer)) or switches < 0:
@@ -155,10 +160,13 @@ class TrueModelPlanner:
         aim = phi_req
         best: tuple | None = None  # (score, sol, sim, used bound, heading error)
         history: list[dict] = []
-        for _it in range(aim_iterations + 1 if phi_req is not None else 1):
+        n_secant = aim_iterations + 1 if phi_req is not None else 1
+        candidates: list[np.ndarray] = []
+        for _it in range(n_secant):
             sol, sim, used_bound = self._solve_checked(t_tab, p, direction if aim is None else aim, switches,
                                                        max_rotation, allowed, objective, period_s, switch_s,
-                                                       closure, loads, tighten_attempts)
+                                                       closure if _it == 0 or closure != "hybrid" else "label",
+                                                       loads, tighten_attempts)
             d = np.array([sim["dx_bl"], sim["dy_bl"]])
             if phi_req is None:
                 best = (sim["dtheta_rad"], sol, sim, used_bound, 0.0)
@@ -171,13 +179,36 @@ class TrueModelPlanner:
             score = (ok, along if ok else -abs(err))
             if best is None or score > best[0]:
                 best = (score, sol, sim, used_bound, err)
+            candidates.append(sol.labels)
             if ok:
                 break
             aim = _next_aim(history, aim, err)
         assert best is not None  # the loop runs at least once
         _, sol, sim, used_bound, err = best
-        t_dp = time.perf_counter() - t0
         labels = np.asarray(sol.labels, int)
+        shift = 0
+        if phi_req is not None:  # the start phase is free: the fastest start within tolerance (or the nearest)
+            shift, lab2 = _best_start(t_tab, candidates, phi_req, direction_tol_deg, max_rotation)
+            c_req = np.array([math.cos(phi_req), math.sin(phi_req)])
+            gain = float(segments.compose_along(t_tab[lab2, (np.arange(len(lab2)) + shift) % len(lab2)], axis=0)[:2]
+                         @ c_req - segments.compose_labels(t_tab, labels)[:2] @ c_req) / bl
+            if shift and (abs(err) > direction_tol_deg or gain > 1e-4):
+                p2 = shifted_path(p, shift)
+                sim2 = segments.simulate_labels(self.robot, p2, self.robot.patterns, lab2, loads=loads)
+                d2 = np.array([sim2["dx_bl"], sim2["dy_bl"]])
+                err2 = math.degrees(_wrap(math.atan2(d2[1], d2[0]) - phi_req))
+                along_now = float(np.array([sim["dx_bl"], sim["dy_bl"]]) @ c_req)
+                if abs(err) <= direction_tol_deg:
+                    better = abs(err2) <= direction_tol_deg and float(d2 @ c_req) > along_now
+                else:
+                    better = abs(err2) < abs(err)
+                if better and (max_rotation is None or abs(sim2["dtheta_rad"]) <= max_rotation):
+                    p, labels, sim, err = p2, lab2, sim2, err2
+                    t_tab = np.roll(t_tab, -shift, axis=1)
+                    allowed = None if allowed is None else np.roll(allowed, -shift, axis=1)
+                else:
+                    shift = 0
+        t_dp = time.perf_counter() - t0
         k = len(switches_of(labels))
         if phi_req is None:
             along, heading, note = float(sim["dtheta_rad"]), float("nan"), "turning: no travel direction"
@@ -201,7 +232,8 @@ class TrueModelPlanner:
             rotation_bound=max_rotation, stability=stab,
             timings={"table_s": t_table, "dp_and_checks_s": t_dp},
             front_bl=[e / bl for e in sol.info.get("front_m", [])],
-            info={"dp_bound_used": used_bound, "aims": history, "loads": loads, "stable_margin_m": stable,
+            info={"dp_bound_used": used_bound, "aims": history, "start_shift_samples": shift,
+                  "loads": loads, "stable_margin_m": stable,
                   "closure": closure, "objective": objective, "table_steps": self.steps},
         )
 
@@ -220,6 +252,38 @@ class TrueModelPlanner:
                 break
         raise ValueError(f"no gait keeps the simulated rotation within {bound} rad on this path "
                          f"(last: {sim['dtheta_rad']:+.4f} rad)")
+
+
+def shifted_path(path, shift: int):
+    """The same closed path started `shift` samples later: r'(tau) = r(tau + 2 pi shift / M), a Fourier ShapePath."""
+    from .path import ShapePath
+
+    m = path.samples
+    phi = 2 * np.pi * shift / m
+    cs, sn = path.coefficients()
+    h = np.arange(1, len(cs) + 1)[:, None]
+    c2 = cs * np.cos(h * phi) + sn * np.sin(h * phi)
+    s2 = sn * np.cos(h * phi) - cs * np.sin(h * phi)
+    return ShapePath.fourier(np.stack([c2[:, 0], s2[:, 0], c2[:, 1], s2[:, 1]], -1), m, path.centre)
+
+
+def _best_start(table, candidates, phi_req, tol_deg, bound):
+    """(shift, labels) of the fastest (candidate, start sample) within tol_deg of the request (table values)."""
+    m = table.shape[1]
+    c = np.array([math.cos(phi_req), math.sin(phi_req)])
+    best, best_key = (0, np.asarray(candidates[-1])), None
+    for lab in candidates:
+        lab = np.asarray(lab, int)
+        for j in range(m):
+            idx = (np.arange(m) + j) % m
+            end = segments.compose_along(table[lab[idx], idx], axis=0)
+            if bound is not None and abs(end[2]) > bound:
+                continue
+            err = abs(math.degrees(_wrap(math.atan2(end[1], end[0]) - phi_req)))
+            key = (err <= tol_deg, float(end[:2] @ c) if err <= tol_deg else -err)
+            if best_key is None or key > best_key:
+                best_key, best = key, (j, lab[idx])
+    return best
 
 
 def _next_aim(history: list, aim: float, err: float) -> float:
@@ -334,6 +398,7 @@ def plan_request(planner, request):
     except ValueError as exc:
         raise PlanningError(f"field_model true: {exc}") from None
     dt = time.perf_counter() - t0
+    path = plan.path  # the start phase may have moved (a Fourier path then)
     table, _ = tp.table(path, request.load_model)
     objective = (plan.per_second_bl if request.objective == "per-second" else plan.along_bl) * robot.body_length
     gait = make_gait(robot, request.direction, "true", path, table, plan.labels, objective,  # m or m/s
