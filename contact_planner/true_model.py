@@ -25,6 +25,7 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -41,7 +42,7 @@ class TrueModelPlan:
     """A gait planned on the true model: labels index robot.patterns, per segment of `path`."""
 
     labels: np.ndarray
-    path: object
+    path: Any  # a path.ShapePath (or any segments.PathLike the caller planned on)
     direction: str
     switches: int
     value_bl: float  # the DP's value: composed table displacement along the requested direction
