@@ -6,7 +6,7 @@ One bus thread owns the port. The ROS thread only sizes, parses and validates
 incoming trajectories (a serialized message's point count is read before it
 is deserialized, so a huge one is refused cheaply) and hands them over.
 An empty trajectory or ~/stop ramps to rest and holds. Parameters: see
-PARAMS below (each with a ParameterDescriptor; read-only ones need a restart).
+PARAMS below (node_params: a descriptor each; read-only ones need a restart).
 Shutdown (SIGINT, SIGTERM; node_main.run_node ignores later signals) applies
 the shutdown policy within a bounded time.
 """
@@ -21,7 +21,7 @@ from typing import Any
 
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType, SetParametersResult
+from rcl_interfaces.msg import SetParametersResult
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
 from rclpy.node import Node
 from rclpy.serialization import deserialize_message
@@ -29,6 +29,8 @@ from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory
 
+from contact_planner import node_params as np_
+from contact_planner.node_params import BOOL, FLOAT, INT, STRING, Param
 from contact_planner_interfaces.msg import ExecutionStatus
 
 from . import ax12
@@ -40,87 +42,43 @@ from .loop import DriverLoop
 from .motion import TrajectoryError, validate_trajectory
 from .trajectory_msg import cdr_peek, cdr_to_arrays, from_msg, msg_id, stamp_id
 
-D, INT, S, B = ParameterType.PARAMETER_DOUBLE, ParameterType.PARAMETER_INTEGER, ParameterType.PARAMETER_STRING, \
-    ParameterType.PARAMETER_BOOL
-# name: (default, type, description, (min, max) or choices or None, live-changeable)
-PARAMS: dict[str, tuple[Any, int, str, Any, bool]] = {
-    "port": ("/dev/ttyUSB0", S, "serial device of the Dynamixel bus", None, False),
-    "baudrate": (1_000_000, INT, "bus baud rate (bit/s)", (9600, 4_500_000), False),
-    "robot": ("hexapod", S, "robot name or robot YAML path; only its `joints` section is read", None, False),
-    "mock": (False, B, "use the in-memory bus instead of a port", None, False),
-    "control_rate": (50.0, D, "goal sync writes per second (Hz)", (1.0, 500.0), True),
-    "feedback_rate": (10.0, D, "status reads per servo per second (Hz, round robin)", (0.1, 200.0), True),
-    "safe_policy": ("hold", S, "on a fault: hold the present pose or torque_off", ("hold", "torque_off"), True),
-    "shutdown_policy": ("torque_off", S, "at shutdown: torque_off or hold", ("torque_off", "hold"), True),
-    "return_delay_us": (0.0, D, "servo return delay to set at start-up (us); negative leaves it", (-1.0, 508.0),
-                        False),
-    "write_angle_limits": (False, B, "write the joint limits into the servos' CW/CCW limits", None, False),
-    "latency_timer_ms": (-1.0, D, "USB latency timer (ms) for the first reply wait; negative: sysfs or 16",
-                         (-1.0, 255.0), False),
-    "reply_wait_ms": (0.0, D, "wait for one reply (ms); 0: 4 x the measured read time, at least 5 ms",
-                      (0.0, 100.0), False),
-    "missing_after": (3, INT, "consecutive missed replies that mark a servo missing (safe state)", (1, 50), True),
-    "approach_speed": (0.5, D, "joint speed of the approach to a trajectory's first point (rad/s)", (0.01, 6.0),
-                       True),
-    "max_trajectory_points": (100_000, INT, "larger trajectories are refused", (1, 10_000_000), True),
-    "recovery_period_s": (1.0, D, "seconds between recovery attempts in the safe state", (0.05, 60.0), True),
-    "comm_window_s": (10.0, D, "communication errors count towards WARN for this many seconds", (0.1, 3600.0),
-                      True),
-    "watchdog_s": (0.5, D, "the node reports STALE when the bus thread has not run for this long (s)",
-                   (0.05, 60.0), True),
+# every parameter: default, type, description, range or choices, live-changeable (else read-only)
+PARAMS: dict[str, Param] = {
+    "port": Param("/dev/ttyUSB0", STRING, "serial device of the Dynamixel bus", live=False),
+    "baudrate": Param(1_000_000, INT, "bus baud rate (bit/s)", 9600, 4_500_000, live=False),
+    "robot": Param("hexapod", STRING, "robot name or robot YAML path; only its `joints` section is read",
+                   live=False),
+    "mock": Param(False, BOOL, "use the in-memory bus instead of a port", live=False),
+    "control_rate": Param(50.0, FLOAT, "goal sync writes per second (Hz)", 1.0, 500.0),
+    "feedback_rate": Param(10.0, FLOAT, "status reads per servo per second (Hz, round robin)", 0.1, 200.0),
+    "safe_policy": Param("hold", STRING, "on a fault: hold the present pose or torque_off",
+                         choices=("hold", "torque_off")),
+    "shutdown_policy": Param("torque_off", STRING, "at shutdown: torque_off or hold", choices=("torque_off", "hold")),
+    "return_delay_us": Param(0.0, FLOAT, "servo return delay to set at start-up (us); negative leaves it",
+                             -1.0, 508.0, live=False),
+    "write_angle_limits": Param(False, BOOL, "write the joint limits into the servos' CW/CCW limits", live=False),
+    "latency_timer_ms": Param(-1.0, FLOAT, "USB latency timer (ms) for the first reply wait; negative: sysfs or 16",
+                              -1.0, 255.0, live=False),
+    "reply_wait_ms": Param(0.0, FLOAT, "wait for one reply (ms); 0: 4 x the measured read time, at least 5 ms",
+                           0.0, 100.0, live=False),
+    "missing_after": Param(3, INT, "consecutive missed replies that mark a servo missing (safe state)", 1, 50),
+    "approach_speed": Param(0.5, FLOAT, "joint speed of the approach to a trajectory's first point (rad/s)",
+                            0.01, 6.0),
+    "max_trajectory_points": Param(100_000, INT, "larger trajectories are refused", 1, 10_000_000),
+    "recovery_period_s": Param(1.0, FLOAT, "seconds between recovery attempts in the safe state", 0.05, 60.0),
+    "comm_window_s": Param(10.0, FLOAT, "communication errors count towards WARN for this many seconds",
+                           0.1, 3600.0),
+    "watchdog_s": Param(0.5, FLOAT, "the node reports STALE when the bus thread has not run for this long (s)",
+                        0.05, 60.0),
 }
-
-
-def _descriptor(name: str) -> ParameterDescriptor:
-    default, kind, text, rng, live = PARAMS[name]
-    d = ParameterDescriptor(name=name, type=kind, description=text, read_only=not live)
-    if kind == D:
-        d.dynamic_typing = True  # an integer (control_rate:=50) is accepted and converted
-        d.floating_point_range = [FloatingPointRange(from_value=float(rng[0]), to_value=float(rng[1]), step=0.0)]
-    elif kind == INT:
-        d.integer_range = [IntegerRange(from_value=int(rng[0]), to_value=int(rng[1]), step=1)]
-    elif kind == S and rng:
-        d.additional_constraints = "one of: " + ", ".join(rng)
-    return d
-
-
-def check_parameter(name: str, value: Any) -> tuple[Any, str]:
-    """(converted value, '') or (None, reason) for a parameter value."""
-    if name not in PARAMS:
-        return value, ""
-    default, kind, _, rng, _ = PARAMS[name]
-    if kind == D:
-        if isinstance(value, bool) or not isinstance(value, (int, float)):
-            return None, f"{name} must be a number, got {value!r}"
-        v = float(value)
-        if not (math.isfinite(v) and rng[0] <= v <= rng[1]):
-            return None, f"{name} must be in [{rng[0]}, {rng[1]}], got {value!r}"
-        return v, ""
-    if kind == INT:
-        if isinstance(value, bool) or not isinstance(value, int) or not rng[0] <= value <= rng[1]:
-            return None, f"{name} must be an integer in [{rng[0]}, {rng[1]}], got {value!r}"
-        return value, ""
-    if kind == B:
-        return (value, "") if isinstance(value, bool) else (None, f"{name} must be a boolean, got {value!r}")
-    if not isinstance(value, str):
-        return None, f"{name} must be a string, got {value!r}"
-    if rng and value not in rng:
-        return None, f"{name} must be one of {list(rng)}, got {value!r}"
-    return value, ""
 
 
 class DriverNode(Node):
     def __init__(self, **kwargs):
         super().__init__("driver_node", **kwargs)
-        self.p: dict[str, Any] = {}
         self._ready = False
         self.add_on_set_parameters_callback(self._on_set_parameters)
-        for name in PARAMS:
-            value = self.declare_parameter(name, PARAMS[name][0], _descriptor(name)).value
-            v, why = check_parameter(name, value)
-            if why:
-                raise ValueError(why)
-            self.p[name] = v
+        self.p: dict[str, Any] = np_.declare(self, PARAMS)
         p = self.p
         self.config = load_driver_config(p["robot"])
         ids = [c.servo_id for c in self.config.joints]
@@ -174,7 +132,9 @@ class DriverNode(Node):
     def _on_set_parameters(self, params) -> SetParametersResult:
         new = {}
         for prm in params:
-            v, why = check_parameter(prm.name, prm.value)
+            if prm.name not in PARAMS:
+                continue
+            v, why = np_.check(prm.name, PARAMS[prm.name], prm.value)
             if why:
                 return SetParametersResult(successful=False, reason=why)
             new[prm.name] = v

@@ -1,6 +1,8 @@
 """Bring up the AX-12A driver: `ros2 launch contact_planner driver.launch.py port:=/dev/ttyUSB0`.
 
-mock:=true uses the in-memory bus; port:=/dev/pts/N talks to `contact-planner emulate-bus`.
+mock:=true uses the in-memory bus; port:=/dev/pts/N talks to `contact-planner emulate-bus`. Integers for
+the floating-point rates (control_rate:=100) are accepted. Ctrl-C (and the launcher's second SIGINT)
+leaves the shutdown policy intact.
 (Written against the standard launch API; the launch packages are not on these machines' PyPI.)
 """
 
@@ -13,7 +15,8 @@ from launch_ros.actions import Node
 def generate_launch_description():
     args = {
         "port": "/dev/ttyUSB0", "robot": "hexapod", "mock": "false", "control_rate": "50.0",
-        "feedback_rate": "10.0", "safe_policy": "hold", "shutdown_policy": "torque_off",
+        "feedback_rate": "10.0", "safe_policy": "hold", "shutdown_policy": "torque_off", "approach_speed": "0.5",
+        "max_trajectory_points": "100000",
     }
     return LaunchDescription(
         [DeclareLaunchArgument(k, default_value=v) for k, v in args.items()]
