@@ -14,6 +14,7 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+import re
 import sys
 import time
 from collections.abc import Callable
@@ -89,6 +90,17 @@ def cache_dir() -> Path:
     return Path(base) / "contact_planner"
 
 
+def cache_path(robot: RobotModel, key: str) -> Path:
+    """The cache file of an atlas: its hash and the robot's name reduced to [A-Za-z0-9_-] (at most 40
+    characters), always directly inside cache_dir() whatever the name holds (/, .., NUL, ...)."""
+    safe = re.sub(r"[^A-Za-z0-9_-]+", "_", robot.name)[:40].strip("_") or "robot"
+    folder = cache_dir().resolve()
+    path = folder / f"atlas-{safe}-{re.sub(r'[^0-9a-f]', '', key)[:64]}.npz"
+    if path.parent != folder:  # cannot happen with the names above; never write elsewhere
+        raise ValueError(f"atlas cache path {path} is outside {folder}")
+    return path
+
+
 def atlas_key(robot: RobotModel, grid: int, fit: str, directions: int) -> str:
     payload = {
         "version": ATLAS_VERSION, "robot": robot.cache_key(), "grid": grid, "range": robot.shape_range,
@@ -161,7 +173,7 @@ def build_atlas(robot: RobotModel, grid: int | None = None, fit: str = "lsq", di
     if not 5 <= grid <= MAX_GRID:
         raise ValueError(f"grid must be 5 to {MAX_GRID} points per axis, got {grid}")
     dirs = fit_directions(fit, directions)
-    path = cache_dir() / f"atlas-{robot.name}-{atlas_key(robot, grid, fit, len(dirs))}.npz"
+    path = cache_path(robot, atlas_key(robot, grid, fit, len(dirs)))
     if use_cache and path.is_file():
         try:
             atlas = Atlas.load(path)

@@ -20,6 +20,12 @@ import yaml
 
 CONFIG_DIR = Path(__file__).resolve().parent.parent / "config"
 MAX_GRID = 81  # atlas grid points per axis (cost ~ grid^2 x patterns x legs: hexapod 81 ~ 15x its default)
+MAX_SEGMENTS = 32
+MAX_LEGS = 32
+MAX_RULE_LEGS = 20  # rule-based contact patterns enumerate 2^legs combinations
+MAX_PATTERNS = 1024  # contact patterns (the centipede has 794): the atlas holds one field per pattern
+MAX_FILE_BYTES = 1_000_000
+SERVO_RANGE_DEG = 300.0  # AX-12A: 0..1023 ticks over 300 deg, centred; a servo angle is within +-150 deg
 
 
 def config_dir() -> Path:
@@ -216,14 +222,61 @@ def resolve_robot_path(robot: str | Path) -> Path:
     return path
 
 
+class _StrictLoader(yaml.SafeLoader):
+    """Safe YAML without aliases (no alias bombs) and without duplicate mapping keys."""
+
+    def compose_node(self, parent, index):
+        if self.check_event(yaml.AliasEvent):
+            event = self.peek_event()
+            raise yaml.composer.ComposerError(None, None, "anchors and aliases are not allowed in robot files",
+                                              event.start_mark)
+        return super().compose_node(parent, index)
+
+    def construct_mapping(self, node, deep=False):
+        seen = set()
+        for key_node, _ in node.value:
+            key = self.construct_object(key_node, deep=True)
+            try:
+                dup = key in seen
+            except TypeError:  # an unhashable key: the base constructor reports it
+                break
+            if dup:
+                raise yaml.constructor.ConstructorError(None, None, f"duplicate key {key!r}", key_node.start_mark)
+            seen.add(key)
+        return super().construct_mapping(node, deep)
+
+
+def read_yaml(path: str | Path) -> Any:
+    """A robot YAML's data; RobotConfigError naming the file for unreadable, oversized, non-UTF-8 or
+    invalid YAML, duplicate keys and aliases (the message quotes no file contents beyond the YAML
+    error's position and key)."""
+    path = Path(path)
+    try:
+        raw = path.read_bytes() if path.stat().st_size <= MAX_FILE_BYTES else None
+    except OSError as exc:
+        raise RobotConfigError(f"{path}: cannot read: {exc.strerror or type(exc).__name__}") from None
+    if raw is None or len(raw) > MAX_FILE_BYTES:
+        raise RobotConfigError(f"{path}: larger than {MAX_FILE_BYTES} bytes, not a robot file")
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise RobotConfigError(f"{path}: not UTF-8 text (byte {exc.start})") from None
+    try:
+        return yaml.load(text, Loader=_StrictLoader)  # noqa: S506 - a SafeLoader subclass
+    except yaml.MarkedYAMLError as exc:
+        mark = exc.problem_mark or exc.context_mark
+        where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
+        raise RobotConfigError(f"{path}: not valid YAML{where}: {exc.problem or exc.context}") from None
+    except yaml.YAMLError as exc:
+        raise RobotConfigError(f"{path}: not valid YAML: {type(exc).__name__}") from None
+    except RecursionError:
+        raise RobotConfigError(f"{path}: not valid YAML: nested too deeply") from None
+
+
 def load_robot(robot: str | Path) -> RobotModel:
     """Load and validate a robot model by name or YAML path."""
     path = resolve_robot_path(robot)
-    try:
-        data = yaml.safe_load(path.read_text())
-    except yaml.YAMLError as exc:
-        raise RobotConfigError(f"{path}: not valid YAML: {exc}") from exc
-    return robot_from_dict(data, source=str(path))
+    return robot_from_dict(read_yaml(path), source=str(path))
 
 
 def robot_from_dict(data: Any, source: str = "<robot>") -> RobotModel:
@@ -232,9 +285,11 @@ def robot_from_dict(data: Any, source: str = "<robot>") -> RobotModel:
         raise RobotConfigError(f"{source}: the top level must be a mapping")
     rd = _Reader(data, source)
     name = rd.get("name", str)
+    if not 0 < len(name) <= 64 or not name.isprintable():
+        raise rd.fail("name", "expected 1 to 64 printable characters")
     n_seg = rd.get("body.segments", int)
-    if n_seg < 2:
-        raise rd.fail("body.segments", f"need at least 2 segments, got {n_seg}")
+    if not 2 <= n_seg <= MAX_SEGMENTS:
+        raise rd.fail("body.segments", f"need 2 to {MAX_SEGMENTS} segments, got {n_seg}")
     seg_len = rd.positive("body.segment_length_m")
     leg_len = rd.positive("body.leg_length_m")
 
@@ -302,6 +357,8 @@ def _read_legs(rd: _Reader, n_seg: int) -> list[Leg]:
     items = rd.get("legs", list)
     if not items:
         raise rd.fail("legs", "no legs")
+    if len(items) > MAX_LEGS:
+        raise rd.fail("legs", f"at most {MAX_LEGS} legs, got {len(items)}")
     legs: list[Leg] = []
     for i, item in enumerate(items):
         key = f"legs[{i}]"
@@ -321,8 +378,6 @@ def _read_legs(rd: _Reader, n_seg: int) -> list[Leg]:
         raise rd.fail("legs", "duplicate leg names")
     if len({(leg.segment, leg.side) for leg in legs}) != len(legs):
         raise rd.fail("legs", "two legs on the same side of one segment")
-    if len(legs) > 62:
-        raise rd.fail("legs", "at most 62 legs")
     return legs
 
 
@@ -355,6 +410,8 @@ def _read_patterns(rd: _Reader, legs: list[Leg]) -> tuple[np.ndarray, int]:
     n = len(legs)
     sides = np.array([leg.side for leg in legs])
     if "patterns" in (rd.data.get("contacts") or {}):
+        if len(rd.get("contacts.patterns", list, [])) > MAX_PATTERNS:
+            raise rd.fail("contacts.patterns", f"at most {MAX_PATTERNS} patterns")
         pats = sorted(set(_pattern_list(rd, "contacts.patterns", legs)))
         if not pats:
             raise rd.fail("contacts.patterns", "the explicit list is empty")
@@ -365,6 +422,12 @@ def _read_patterns(rd: _Reader, legs: list[Leg]) -> tuple[np.ndarray, int]:
     if not 1 <= lo <= hi <= n:
         raise rd.fail("contacts.min_stance", f"need 1 <= min_stance <= max_stance <= {n}, got {lo}..{hi}")
     unilateral = rd.get("contacts.exclude_unilateral", bool, False)
+    if n > MAX_RULE_LEGS:
+        raise rd.fail("contacts.min_stance", f"rule-based patterns enumerate 2^legs combinations: at most "
+                                             f"{MAX_RULE_LEGS} legs (have {n}); list contacts.patterns instead")
+    for key in ("contacts.exclude", "contacts.include"):
+        if len(rd.get(key, list, [])) > MAX_PATTERNS:
+            raise rd.fail(key, f"at most {MAX_PATTERNS} patterns")
     combos = np.array(list(itertools.product([False, True], repeat=n)), dtype=bool)[:, ::-1]
     count = combos.sum(1)
     keep = (count >= lo) & (count <= hi)
@@ -377,6 +440,9 @@ def _read_patterns(rd: _Reader, legs: list[Leg]) -> tuple[np.ndarray, int]:
     rule_pats |= set(_pattern_list(rd, "contacts.include", legs))
     if not rule_pats:
         raise rd.fail("contacts", "the rules leave no contact pattern")
+    if len(rule_pats) > MAX_PATTERNS:
+        raise rd.fail("contacts", f"the rules give {len(rule_pats)} contact patterns, at most {MAX_PATTERNS} "
+                                  "(raise min_stance, lower max_stance or exclude patterns)")
     arr = np.array(sorted(rule_pats, key=lambda p: (-sum(p), p[::-1])), dtype=bool)
     return arr, int(min(lo, arr.sum(1).min()))
 
@@ -411,6 +477,13 @@ def _read_joints(rd: _Reader, legs: list[Leg], n_joints: int) -> tuple[JointSpec
             raise rd.fail(f"{key}.servo_id", f"servo ids are 0..253, got {js.servo_id}")
         if js.min_deg >= js.max_deg:
             raise rd.fail(f"{key}.min_deg", "min_deg must be below max_deg")
+        if not math.isfinite(js.zero_offset_deg):
+            raise rd.fail(f"{key}.zero_offset_deg", "must be finite")
+        for k in ("min_deg", "max_deg"):  # the servo angle of the limit: direction x angle + zero offset
+            servo = js.direction * getattr(js, k) + js.zero_offset_deg
+            if abs(servo) > SERVO_RANGE_DEG / 2 + 1e-9:
+                raise rd.fail(f"{key}.{k}", f"{getattr(js, k)} deg is servo angle {servo:.1f} deg, beyond the "
+                                            f"servo's {SERVO_RANGE_DEG:.0f} deg range (+-{SERVO_RANGE_DEG / 2:.0f})")
         if isinstance(js, BodyJoint) and not 0 <= js.shape_index < n_joints:
             raise rd.fail(f"{key}.shape_index", f"body joint index outside 0..{n_joints - 1}")
         if isinstance(js, LegJoint):
