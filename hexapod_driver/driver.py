@@ -105,6 +105,7 @@ class DriverCore:
         self.execution: Execution | None = None
         self.stopping: str | None = None  # id of the trajectory being stopped (ramping down)
         self._stop_traj: Execution | None = None
+        self._scheduled: tuple[Trajectory, float] | None = None  # (trajectory, monotonic start time)
         self.events: list[StatusEvent] = []
         self.safe = False
         self.safe_reason = ""
@@ -241,9 +242,10 @@ class DriverCore:
             return f"driver is in the safe state ({self.safe_reason}); holding"
         return ""
 
-    def accept(self, traj: Trajectory, now: float) -> None:
+    def accept(self, traj: Trajectory, now: float, start_at: float | None = None) -> None:
         """Start a validated trajectory: approach its first point from the present command, then run it.
 
+        With `start_at` (monotonic s) in the future it waits until then (whatever runs goes on meanwhile).
         A running trajectory is replaced (ABORTED, 'replaced'); refused in the safe state (TrajectoryError).
         """
         with self.lock:
@@ -251,6 +253,19 @@ class DriverCore:
             if why:
                 self._event(REJECTED, traj, now, why)
                 raise TrajectoryError(why)
+            self._drop_scheduled(now, f"replaced by {traj.traj_id or 'a new trajectory'}")
+            if start_at is not None and start_at > now:
+                self._scheduled = (traj, start_at)
+                return
+            self._start(traj, now)
+
+    def _drop_scheduled(self, now: float, why: str) -> None:
+        if self._scheduled is not None:
+            self._event(ABORTED, self._scheduled[0], now, f"{why} before its start time")
+            self._scheduled = None
+
+    def _start(self, traj: Trajectory, now: float) -> None:
+        with self.lock:
             self._end_execution(now, f"replaced by {traj.traj_id or 'a new trajectory'}")
             self.stopping = None
             cols = np.array([self.index[n] for n in traj.joint_names], dtype=int)
@@ -270,6 +285,7 @@ class DriverCore:
     def stop(self, now: float) -> str:
         """Stop: ramp every joint to rest within its acceleration limit, then hold. Returns what happened."""
         with self.lock:
+            self._drop_scheduled(now, "stopped")
             ex = self.execution
             if ex is None:
                 if self.stopping is None:
@@ -308,6 +324,9 @@ class DriverCore:
             self._last_ctrl = now
             if self.safe:
                 return {}
+            if self._scheduled is not None and now >= self._scheduled[1]:
+                traj, self._scheduled = self._scheduled[0], None
+                self._start(traj, now)
             if self.stopping is not None:
                 if self.limiter.stop(dt):
                     self.hold = self.limiter.q.copy()
@@ -418,6 +437,7 @@ class DriverCore:
             self.safe, self.safe_reason = True, reason
             now = time.monotonic()
             self._end_execution(now, f"safe state: {reason}")
+            self._drop_scheduled(now, f"safe state: {reason}")
             ex = self._stop_traj
             if ex is not None:
                 self._event(ABORTED, ex.traj, now, f"safe state while stopping: {reason}", start=ex.start)
@@ -503,6 +523,7 @@ class DriverCore:
         """Stop: 'torque_off' releases every servo, 'hold' keeps the last goals (torque on)."""
         with self.lock:
             self._end_execution(time.monotonic(), "driver shutting down")
+            self._drop_scheduled(time.monotonic(), "driver shutting down")
             if policy == "torque_off" and self.port_ok:
                 for h in self.health.values():
                     try:  # every servo, answering or not: a write that is lost costs only its timeout

@@ -163,6 +163,7 @@ class DriverNode(Node):
         peek = cdr_peek(data)
         cap = self.p["max_trajectory_points"]
         tid = stamp_id(*peek[0]) if peek else "?"
+        stamp = peek[0] if peek else None
         if peek is not None and peek[1] > cap:
             self._reject(tid, f"{peek[1]} points exceed the cap of {cap} (parameter max_trajectory_points)", peek[1])
             return
@@ -171,6 +172,7 @@ class DriverNode(Node):
             if arrays is None:
                 msg = deserialize_message(data, JointTrajectory)
                 tid = msg_id(msg)
+                stamp = (msg.header.stamp.sec, msg.header.stamp.nanosec)
                 names, times, positions = from_msg(msg)
             else:
                 _, names, times, positions = arrays
@@ -186,7 +188,14 @@ class DriverNode(Node):
         if why:
             self._reject(tid, why, len(times))
             return
-        self.loop.submit(traj)
+        self.loop.submit(traj, self._start_at(stamp))
+
+    def _start_at(self, stamp: tuple[int, int] | None) -> float | None:
+        """A header stamp in the future (ROS time) as a monotonic start time; None: start on arrival."""
+        if not stamp or stamp == (0, 0):
+            return None
+        ahead_s = (stamp[0] * 1_000_000_000 + stamp[1] - self.get_clock().now().nanoseconds) / 1e9
+        return time.monotonic() + ahead_s if ahead_s > 0 else None
 
     def on_stop(self, request, response):
         snap = self.core.snapshot()

@@ -49,8 +49,9 @@ class DriverLoop:
         self._fb_dt = 1.0 / (self.feedback_rate * max(len(self.core.order), 1))
 
     # ------------------------------------------------------ from other threads
-    def submit(self, traj: Trajectory) -> None:
-        self._commands.append(("run", traj))
+    def submit(self, traj: Trajectory, start_at: float | None = None) -> None:
+        """Run `traj` (from `start_at`, monotonic s, if that is later)."""
+        self._commands.append(("run", (traj, start_at)))
         self._wake.set()
 
     def wake(self) -> None:
@@ -64,7 +65,7 @@ class DriverLoop:
     def idle(self) -> bool:
         """Nothing queued, running or ramping down."""
         c = self.core
-        return not self._commands and c.execution is None and c.stopping is None
+        return not self._commands and c.execution is None and c.stopping is None and c._scheduled is None
 
     def period_stats(self, last: int | None = None) -> tuple[float, float, int]:
         """(p50, p99) of the recent (or the `last`) control periods in s, and how many."""
@@ -82,12 +83,12 @@ class DriverLoop:
         self.heartbeat = now
         core = self.core
         while self._commands:
-            kind, traj = self._commands.popleft()
+            kind, arg = self._commands.popleft()
             if kind == "stop":
                 core.stop(now)
             else:
                 try:
-                    core.accept(traj, now)
+                    core.accept(arg[0], now, arg[1])
                 except TrajectoryError:
                     pass  # the core queued a REJECTED event with the reason
         if now >= self._next_ctrl:

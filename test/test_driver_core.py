@@ -260,3 +260,19 @@ def test_bus_budget_numbers():
     assert ok.bytes_per_s == 50 * 48 + 10 * 8 * 22 and not ok.warnings
     slow = bus_budget(8, 100, 50, 1_000_000, read_time_ms=34.0, latency_timer_ms=16, return_delay_us=500)
     assert len(slow.warnings) == 3 and slow.busy_fraction > 1
+
+
+def test_a_trajectory_with_a_later_start_time_replaces_the_running_one_then(core):
+    names = ["body_joint_1"]
+    core.accept(validate_trajectory(names, [0.5, 10.0], [[0.2], [0.2]], CFG, traj_id="run"), 0.0)
+    run(core, 0.0, 1.0)
+    core.accept(validate_trajectory(names, [0.5], [[-0.3]], CFG, traj_id="later"), 1.0, start_at=2.0)
+    run(core, 1.0, 1.9)
+    assert core.execution.traj.traj_id == "run" and abs(core.limiter.q[0] - 0.2) < 1e-9
+    run(core, 1.9, 2.1)
+    ev = states(core)
+    assert (ABORTED, "run") in ev and (ACCEPTED, "later") in ev
+    assert core.execution.traj.traj_id == "later"
+    core.accept(validate_trajectory(names, [0.5], [[0.0]], CFG, traj_id="never"), 2.1, start_at=9.0)
+    core.stop(2.2)
+    assert states(core)[-1] == (ABORTED, "never")
