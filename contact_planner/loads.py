@@ -23,6 +23,7 @@ from .rft import _solve_sym3, equal_load
 from .robot import RobotModel, foot_kinematics
 
 LOAD_MODELS = ("equal", "static")
+TIPPING_SHARE = 1e-3  # share of the weight a tipping (negative-load) stance foot keeps in the friction balance
 
 
 def static_loads(pos: np.ndarray, stance: np.ndarray, com: np.ndarray | None = None) -> np.ndarray:
@@ -73,15 +74,17 @@ def stability_margin(pos: np.ndarray, stance: np.ndarray, com: np.ndarray | None
 def load_shares(robot: RobotModel, pos: np.ndarray, stance: np.ndarray, model: str = "equal") -> np.ndarray:
     """Load shares (..., F) for the friction balance under a load model ('equal' | 'static').
 
-    Static: the balance shares with negative (tipping) loads set to zero and
-    the rest renormalised, so the Coulomb dissipation stays convex; where
-    that happens the stance is not statically stable (see `stability_margin`).
+    Static: the balance shares with negative (tipping) loads raised to a
+    residual TIPPING_SHARE and the rest renormalised, so the Coulomb
+    dissipation stays convex and well posed (a lone loaded foot would let
+    the body spin freely); where that happens the stance is not statically
+    stable (see `stability_margin`) and the `stable` constraint removes it.
     """
     if model == "equal":
         return equal_load(stance)
     if model != "static":
         raise ValueError(f"unknown load model {model!r} (expected one of {', '.join(LOAD_MODELS)})")
-    w = np.maximum(static_loads(pos, stance), 0.0) * np.asarray(stance, float)
+    w = np.maximum(static_loads(pos, stance), TIPPING_SHARE) * np.asarray(stance, float)
     total = w.sum(-1, keepdims=True)
     return np.where(total > 0, w / np.where(total > 0, total, 1.0), equal_load(stance))
 

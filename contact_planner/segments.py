@@ -151,6 +151,9 @@ def segment_tables(robot: RobotModel, paths: list, patterns: np.ndarray | None =
         xi[a:b] = body_velocity_batch(robot, np.tile(r, (b - a, 1)), np.tile(rdot, (b - a, 1)), stance,
                                       loads=loads).reshape(b - a, n_pts, 3)
     st = se2_steps(xi.reshape(-1, 3), np.tile(dt, n_pat)).reshape(n_pat, n_pts, 3)
+    if not np.isfinite(st).all() or np.abs(st[..., 2]).max() > np.pi:
+        raise ValueError("the quasi-static balance is degenerate on this path (a step turns the body by more "
+                         "than pi or diverges)")
     out, start = [], 0
     for m in sizes:
         block = st[:, start:start + m * steps].reshape(n_pat, m, steps, 3)

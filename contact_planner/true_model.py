@@ -111,7 +111,7 @@ class TrueModelPlanner:
         from .connection import cache_dir
 
         payload = {"robot": self.robot.cache_key(), "path": self._path_key(p).hex(), "steps": self.steps,
-                   "loads": loads, "eps": list(rft_schedule()), "version": 1}
+                   "loads": loads, "eps": list(rft_schedule()), "tipping_share": loadmod.TIPPING_SHARE, "version": 2}
         h = hashlib.sha256(json.dumps(payload, sort_keys=True, default=str).encode()).hexdigest()[:20]
         f = cache_dir() / "segments" / f"{self.robot.name}-{h}.npy"
         if f.exists():

@@ -52,8 +52,8 @@ def _prepare(table: np.ndarray, direction: np.ndarray, allowed: np.ndarray | Non
     t = np.asarray(table, float)
     if t.ndim != 3 or t.shape[2] != 3 or t.shape[0] < 1 or t.shape[1] < 2:
         raise ValueError(f"the segment table must be (patterns, segments, 3), got shape {t.shape}")
-    if not np.isfinite(t).all():
-        raise ValueError("the segment table has non-finite entries")
+    if not np.isfinite(t).all() or np.abs(t[..., 2]).max() > np.pi:
+        raise ValueError("the segment table has non-finite entries or turns by more than pi on a segment")
     c = np.asarray(direction, float)[:2]
     norm = float(np.hypot(*c))
     if not norm > 0:
