@@ -12,7 +12,8 @@
   spin stopped, with the context still up) and `rclpy.try_shutdown()`;
 - exits within `shutdown_timeout_s` of the signal whatever a callback or thread is doing
   (a watchdog calls `os._exit(1)` if the orderly shutdown has not finished by then).
-Returns the exit code (0 after a signal or an external shutdown).
+Returns the exit code: 0 after a signal or an external shutdown, 1 if the node could not be built
+(the reason on one line of stderr).
 """
 
 from __future__ import annotations
@@ -81,14 +82,20 @@ def run_node(make_node: Callable[[], Node], args: Sequence[str] | None = None, *
     node = executor = None
     name = getattr(make_node, "__name__", "node")
     watchdog = None
+    code = 0
     try:
         rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
         if not stop:
-            node = make_node()
-            name = node.get_name()
-            executor = MultiThreadedExecutor(num_threads=max(2, threads))
-            executor.add_node(node)
-        while not stop and context.ok():
+            try:
+                node = make_node()
+            except Exception as exc:  # a bad parameter or file at start-up: one clear line, exit code 1
+                print(f"[{name}] failed to start: {type(exc).__name__}: {exc}", file=sys.stderr, flush=True)
+                code = 1
+            else:
+                name = node.get_name()
+                executor = MultiThreadedExecutor(num_threads=max(2, threads))
+                executor.add_node(node)
+        while executor is not None and not stop and context.ok():
             try:
                 executor.spin_once(timeout_sec=POLL_S)
             except (ExternalShutdownException, KeyboardInterrupt):
@@ -119,4 +126,4 @@ def run_node(make_node: Callable[[], Node], args: Sequence[str] | None = None, *
                 signal.signal(s, signal.SIG_IGN)        # kill it (interpreter exit resets Python handlers)
     if stop and node is not None:
         print(f"[{name}] stopped by signal {stop.signum}", file=sys.stderr, flush=True)
-    return 0
+    return code

@@ -196,3 +196,16 @@ def test_a_trajectory_the_driver_would_refuse_is_not_answered_as_success(ros, st
                    "building" not in msgs[-1].message, 180, "the narrowpod atlas", poll=0.2)
     resp = msgs[-1]
     assert not resp.success and "driver would refuse" in resp.message and "body_joint" in resp.message
+
+
+def test_a_bad_parameter_at_start_up_is_one_clear_line_and_exit_code_1(tmp_path):
+    from ros_support import NodeProcess
+
+    p = NodeProcess("planner_node", {"trajectory_dt": -5.0, "preload": False}, log_name="planner_node_bad_param")
+    p.start()
+    try:
+        rc = p.proc.wait(30)
+    finally:
+        p.stop()
+    assert rc == 1 and "failed to start" in p.log() and "trajectory_dt" in p.log()
+    assert "Traceback" not in p.log()
