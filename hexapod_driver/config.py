@@ -16,7 +16,6 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import yaml
 
 from .ax12 import JointCalibration
 
@@ -115,14 +114,15 @@ def driver_config_from_dict(data: Any, source: str = "<config>") -> DriverConfig
 
 
 def load_driver_config(robot: str | Path) -> DriverConfig:
-    """The driver configuration of a robot name (hexapod) or robot YAML path: its `joints` only."""
-    from contact_planner.robot import resolve_robot_path  # name -> file only; parses nothing
+    """The driver configuration of a robot name (hexapod) or robot YAML path: its `joints` only.
 
-    path = resolve_robot_path(robot)
+    The file is read with the robot files' strict reader (size bound, UTF-8, no duplicate keys or
+    aliases; errors name the file and quote no contents), but no planning section is interpreted."""
+    from contact_planner.robot import RobotConfigError, read_yaml, resolve_robot_path  # file access only
+
     try:
-        data = yaml.safe_load(path.read_text())
-    except (yaml.YAMLError, UnicodeDecodeError) as exc:
-        raise DriverConfigError(f"{path}: not valid YAML: {exc}") from None
-    except OSError as exc:
-        raise DriverConfigError(f"{path}: cannot read: {exc.strerror}") from None
+        path = resolve_robot_path(robot)
+        data = read_yaml(path)
+    except RobotConfigError as exc:
+        raise DriverConfigError(str(exc)) from None
     return driver_config_from_dict(data, source=str(path))

@@ -56,3 +56,12 @@ def test_joint_limits_speed_and_errors_name_the_key():
         with pytest.raises(DriverConfigError, match=needle) as exc:
             driver_config_from_dict(data, "x.yaml")
         assert str(exc.value).startswith("x.yaml")
+
+
+def test_duplicate_keys_and_unknown_files_are_refused_naming_the_file(tmp_path):
+    path = tmp_path / "dup.yaml"
+    path.write_text("joints:\n  - {name: a, servo_id: 1, min_deg: -10, max_deg: 10}\njoints: []\n")
+    with pytest.raises(DriverConfigError, match="dup.yaml.*duplicate key"):
+        load_driver_config(path)
+    with pytest.raises(DriverConfigError, match="unknown robot"):
+        load_driver_config("no_such_robot")

@@ -265,3 +265,15 @@ def test_watchdog_reports_a_dead_bus_thread_and_shutdown_still_applies_the_polic
         assert all(t[ax12.TORQUE_ENABLE[0]] == 0 for t in node.bus.tables.values())
     finally:
         ctx.try_shutdown()
+
+
+def test_bad_start_up_values_end_with_one_clear_line():
+    import subprocess
+
+    from ros_support import NODE_DIR
+
+    for params, needle in ((["-p", "control_rate:=-5.0", "-p", "mock:=true"], "control_rate"),
+                           (["-p", "robot:=centipede", "-p", "mock:=true"], "no 'joints'")):
+        out = subprocess.run([str(NODE_DIR / "driver_node"), "--ros-args", *params], capture_output=True,
+                             text=True, timeout=60)
+        assert out.returncode == 1 and needle in out.stderr and "Traceback" not in out.stderr, out.stderr
