@@ -277,3 +277,31 @@ def test_bad_start_up_values_end_with_one_clear_line():
         out = subprocess.run([str(NODE_DIR / "driver_node"), "--ros-args", *params], capture_output=True,
                              text=True, timeout=60)
         assert out.returncode == 1 and needle in out.stderr and "Traceback" not in out.stderr, out.stderr
+
+
+def test_the_readme_service_example_moves_the_emulated_servos(ros_function, start_node):
+    """planner_node's /plan_gait with publish (the README's example, shorter) executed by driver_node."""
+    from contact_planner_interfaces.srv import PlanGait
+
+    with EmulatorProcess(list(range(1, 9))) as emu:
+        d = Driver(ros_function, start_node, emu, {"approach_speed": 2.0}, ns="/readme")
+        start_node("planner_node", {"grid": 11, "robots": "hexapod"}, client=ros_function, service="/readme/plan_gait",
+                   extra_args=["-r", "__ns:=/readme"], log_name="planner_node_readme")
+        client = ros_function.node.create_client(PlanGait, "/readme/plan_gait")
+        before = {i: emu.goal(i) for i in range(1, 9)}
+        req = PlanGait.Request(robot="hexapod", direction="lateral", contact_switches=6, pair=True, publish=True,
+                               cycle_period_s=1.0)
+
+        def planned():
+            r = ros_function.call(client, req, timeout=120.0)
+            return r if r.success or "building" not in r.message else None  # the atlas loads in the background
+        resp = ros_function.wait_until(planned, 120, "the plan", poll=0.5)
+        assert resp.success, resp.message
+        started = d.wait_state(resp.gait_id, ExecutionStatus.STARTED, timeout=20)
+        assert started.approach_s > 0 and started.points > 10
+        d.ros.wait_until(lambda: {i: emu.goal(i) for i in range(1, 9)} != before, 5, "the servos' goals to move")
+        d.wait_state(resp.gait_id, ExecutionStatus.FINISHED, timeout=30)
+        assert not [m for m in d.events(resp.gait_id) if m.state in (ExecutionStatus.REJECTED,
+                                                                     ExecutionStatus.ABORTED)]
+        d.proc.stop()
+        d.close()
