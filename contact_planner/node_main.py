@@ -10,8 +10,9 @@
 - a callback that raises is logged with its traceback and the node keeps spinning;
 - always calls `node.destroy_node()` (override it for a node's own cleanup: it runs once, after the
   spin stopped, with the context still up) and `rclpy.try_shutdown()`;
-- exits within `shutdown_timeout_s` of the signal whatever a callback or thread is doing
-  (a watchdog calls `os._exit(1)` if the orderly shutdown has not finished by then).
+- exits within `shutdown_timeout_s` of the signal whatever the node's constructor, a callback or a
+  thread is doing (a watchdog armed by the signal calls `os._exit(1)` if the orderly shutdown has not
+  finished by then).
 Returns the exit code: 0 after a signal or an external shutdown, 1 if the node could not be built
 (the reason on one line of stderr).
 """
@@ -35,14 +36,15 @@ POLL_S = 0.1  # longest spin_once wait: how long a signal can go unnoticed (s)
 
 
 class StopRequest:
-    """Set from a signal handler (a flag only: no locks, no ROS calls inside the handler)."""
+    """Set from a signal handler: a flag and its time only (no locks, no threads, no ROS calls)."""
 
     def __init__(self) -> None:
         self.signum: int | None = None
+        self.at: float | None = None  # time.monotonic() of the first signal
 
     def __call__(self, signum: int, _frame) -> None:
         if self.signum is None:
-            self.signum = signum
+            self.signum, self.at = signum, time.monotonic()
         else:  # already shutting down: never interrupt the cleanup
             os.write(2, f"[node_main] signal {signum} ignored: shutting down\n".encode())
 
@@ -50,15 +52,30 @@ class StopRequest:
         return self.signum is not None
 
 
-def _watchdog(timeout_s: float, name: str) -> threading.Timer:
-    def expire():
-        os.write(2, f"[node_main] {name}: shutdown not finished after {timeout_s:.1f} s: exiting\n".encode())
-        os._exit(1)
+class _Watchdog(threading.Thread):
+    """Exits the process `timeout_s` after the stop request (its signal, or `arm()`), unless cancelled.
 
-    t = threading.Timer(timeout_s, expire)
-    t.daemon = True
-    t.start()
-    return t
+    Started before anything else, it polls the request's flag: the bound holds from the signal on, whatever
+    the node's constructor or a callback is doing when it arrives."""
+
+    def __init__(self, stop: StopRequest, timeout_s: float, name: str):
+        super().__init__(name="node_main-watchdog", daemon=True)
+        self.stop, self.timeout_s, self.node_name = stop, timeout_s, name
+        self.cancelled = False
+        self.armed_at: float | None = None
+
+    def arm(self) -> None:
+        if self.armed_at is None:
+            self.armed_at = time.monotonic()
+
+    def run(self) -> None:
+        while not self.cancelled:
+            t0 = self.stop.at if self.stop.at is not None else self.armed_at
+            if t0 is not None and time.monotonic() - t0 > self.timeout_s:
+                os.write(2, f"[node_main] {self.node_name}: shutdown not finished {self.timeout_s:.1f} s after "
+                            "the stop request: exiting\n".encode())
+                os._exit(1)
+            time.sleep(0.05)
 
 
 def _join_threads(deadline: float) -> bool:
@@ -76,12 +93,13 @@ def run_node(make_node: Callable[[], Node], args: Sequence[str] | None = None, *
              shutdown_timeout_s: float = 5.0) -> int:
     """Run the node built by `make_node` until SIGINT/SIGTERM or an external shutdown (see module doc)."""
     stop = StopRequest()
+    watchdog = _Watchdog(stop, shutdown_timeout_s, getattr(make_node, "__name__", "node"))
+    watchdog.start()
     for s in (signal.SIGINT, signal.SIGTERM):
         signal.signal(s, stop)
     context = rclpy.get_default_context()
     node = executor = None
     name = getattr(make_node, "__name__", "node")
-    watchdog = None
     code = 0
     try:
         rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
@@ -106,8 +124,9 @@ def run_node(make_node: Callable[[], Node], args: Sequence[str] | None = None, *
     except (ExternalShutdownException, KeyboardInterrupt):
         pass
     finally:
-        watchdog = _watchdog(shutdown_timeout_s, name)
-        deadline = time.monotonic() + shutdown_timeout_s
+        watchdog.node_name = name
+        watchdog.arm()  # an external shutdown or a failed start is bounded too
+        deadline = (stop.at if stop.at is not None else time.monotonic()) + shutdown_timeout_s
         try:
             if executor is not None:
                 executor.shutdown(timeout_sec=max(0.0, deadline - time.monotonic()))
@@ -121,7 +140,7 @@ def run_node(make_node: Callable[[], Node], args: Sequence[str] | None = None, *
         finally:
             rclpy.try_shutdown()
             if _join_threads(deadline):
-                watchdog.cancel()  # all ended: no forced exit (run_node may be called in-process)
+                watchdog.cancelled = True  # all ended: no forced exit (run_node may be called in-process)
             for s in (signal.SIGINT, signal.SIGTERM):  # the process is ending: a late signal must not
                 signal.signal(s, signal.SIG_IGN)        # kill it (interpreter exit resets Python handlers)
     if stop and node is not None:

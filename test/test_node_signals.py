@@ -14,7 +14,8 @@ import pytest
 from ros_support import NodeProcess
 
 TRIES, BATCH = 20, 10
-EXIT_BOUND_S = 4.0  # signal to process gone (node_main's spin poll is 0.1 s, its watchdog 5 s)
+SHUTDOWN_S = 5.0  # node_main's bound: its watchdog exits the process (code 1) this long after the signal
+EXIT_BOUND_S = SHUTDOWN_S + 1.5  # signal to process gone, with slack for a loaded machine's scheduler
 
 
 def _try_batch(ros, exe, params, batch, t0):
