@@ -24,13 +24,10 @@ import numpy as np
 from . import trajectory
 from .gait import Gait, cycle_sequence
 from .planner import Planner, PlanResult
-from .request import PlanRequest
+from .request import DEFAULT_TRAJECTORY_DT, PlanRequest
 from .robot import RobotModel
 from .simulate import simulate_trajectory
 from .trajectory import JointTrajectoryArray
-
-DEFAULT_CYCLES = 5  # the paper's protocol: 5 cycles per trial
-DEFAULT_DT = 0.02  # s between set-points
 
 
 @dataclass
@@ -58,7 +55,7 @@ class Execution:
 
 
 def sequence_trajectory(robot: RobotModel, gaits: list[Gait], cycle_period_s: float, switch_duration_s: float,
-                        dt: float = DEFAULT_DT) -> tuple[JointTrajectoryArray, np.ndarray]:
+                        dt: float = DEFAULT_TRAJECTORY_DT) -> tuple[JointTrajectoryArray, np.ndarray]:
     """One trajectory through the cycles in order, and the cycle starts plus the end (s from time 0)."""
     tr = trajectory.sequence_trajectory(robot, gaits, cycle_period_s, switch_duration_s, dt)
     return tr, tr.cycle_start_s
@@ -83,10 +80,9 @@ def build_execution(robot: RobotModel, result: PlanResult, cycles: int | None = 
                      {"cycle_period_s": cycle_period_s, "switch_duration_s": switch_duration_s, "dt": dt})
 
 
-def plan_execution(planner: Planner, request, dt: float = DEFAULT_DT) -> Execution:
-    """Plan a `PlanRequest` and build its execution (its cycles; 0 means the paper's 5)."""
-    result = planner.plan(request)
-    return build_execution(planner.robot, result, dt=dt)
+def plan_execution(planner: Planner, request: PlanRequest) -> Execution:
+    """Plan a `PlanRequest` and build its execution (the request's cycles and timing)."""
+    return build_execution(planner.robot, planner.plan(request))
 
 
 def result_from_json(robot: RobotModel, text: str) -> PlanResult:

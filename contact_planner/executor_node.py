@@ -42,11 +42,9 @@ from contact_planner_interfaces.msg import CycleDisplacement, ExecutionStatus, G
 
 from . import execution
 from .planner import Planner
+from .request import DEFAULT_EXECUTE_CYCLES, DEFAULT_TRAJECTORY_DT, PlanningError, PlanRequest
 from .robot import RobotConfigError, load_robot
 
-PLAN_FIELDS = ("robot", "direction", "contact_switches", "switch_penalty", "field_model", "samples", "pair",
-               "max_rotation", "max_drift", "contact_noise", "cycle_period_s", "switch_duration_s", "cycles",
-               "path", "load_model", "stable_margin", "stable", "objective", "budget_s", "from_library")
 NAN = float("nan")
 
 STATE_NAMES = {ExecutionStatus.ACCEPTED: "accepted", ExecutionStatus.REJECTED: "rejected",
@@ -80,6 +78,9 @@ def trajectory_msg(tr, stamp: Time) -> JointTrajectory:
 
 def cycle_msg(gait_id: str, index: int, value: dict, predicted: dict | None, stamp: Time | None = None,
               valid: bool = True, reason: str = "") -> CycleDisplacement:
+    """A CycleDisplacement from displacement dicts (or Displacement values) dx_bl, dy_bl, dtheta_rad."""
+    value = value.to_dict() if hasattr(value, "to_dict") else value
+    predicted = predicted.to_dict() if hasattr(predicted, "to_dict") else predicted
     m = CycleDisplacement(gait_id=gait_id, cycle_index=int(index), valid=valid, reason=reason)
     if stamp is not None:
         m.header.stamp = stamp
@@ -122,7 +123,7 @@ class _Run:
 class ExecutorNode(Node):
     def __init__(self):
         super().__init__("executor_node")
-        for k, v in {"robot": "hexapod", "grid": 0, "trajectory_dt": execution.DEFAULT_DT, "status_timeout_s": 5.0,
+        for k, v in {"robot": "hexapod", "grid": 0, "trajectory_dt": DEFAULT_TRAJECTORY_DT, "status_timeout_s": 5.0,
                      "measure_timeout_s": 3.0, "stop_service": "/driver_node/stop"}.items():
             self.declare_parameter(k, v)
         self.planners: dict[str, Planner] = {}
@@ -169,19 +170,15 @@ class ExecutorNode(Node):
         return self.planners[name]
 
     def build(self, goal) -> execution.Execution:
-        """Plan the goal (or replay its gait_json) into the executed cycles."""
-        from .request import PlanRequest
-
-        fields = {k: getattr(goal, k) for k in PLAN_FIELDS}
-        fields["cycles"] = goal.cycles or execution.DEFAULT_CYCLES
-        req = PlanRequest.from_fields(fields)
+        """Plan the goal (or replay its gait_json) into the executed cycles (0 cycles: the paper's 5)."""
         dt = float(self.get_parameter("trajectory_dt").value)
+        req = PlanRequest.from_fields(goal, {"cycles": DEFAULT_EXECUTE_CYCLES, "trajectory_dt": dt})
         if goal.gait_json:
-            robot = self.planners[req.robot].robot if req.robot in self.planners else load_robot(
-                req.robot or str(self.get_parameter("robot").value))
+            name = req.robot or str(self.get_parameter("robot").value)
+            robot = self.planners[name].robot if name in self.planners else load_robot(name)
             res = execution.result_from_json(robot, goal.gait_json)
             return execution.build_execution(robot, res, req.cycles, req.cycle_period_s, req.switch_duration_s, dt)
-        return execution.plan_execution(self.planner(req.robot), req, dt)
+        return execution.plan_execution(self.planner(req.robot), req)
 
     # ------------------------------------------------------------------ action
     def on_goal(self, _goal) -> GoalResponse:
@@ -207,8 +204,6 @@ class ExecutorNode(Node):
                 self._busy = False
 
     def _execute(self, goal_handle):
-        from .request import PlanningError
-
         goal = goal_handle.request
         result = ExecuteGait.Result()
         try:
@@ -229,6 +224,11 @@ class ExecutorNode(Node):
         run = _Run(gid)
         with self._cond:
             self._runs = {gid: run}
+        if not self._driver_matched(float(self.get_parameter("status_timeout_s").value)):
+            goal_handle.abort()
+            result.message = ("no driver: nothing subscribes to joint_trajectory or publishes execution_status "
+                              "(is driver_node running?)")
+            return result
         self.pub_plan.publish(gait_plan_msg(ex, stamp))
         self.pub_traj.publish(trajectory_msg(ex.trajectory, stamp))
         self.get_logger().info(f"execute_gait {gid}: {ex.cycles} cycles of {g.robot} {g.direction}, "
@@ -249,6 +249,15 @@ class ExecutorNode(Node):
             goal_handle.abort()
         self.get_logger().info(f"execute_gait {gid}: {result.message}")
         return result
+
+    def _driver_matched(self, timeout: float) -> bool:
+        """Wait until a driver subscribes to joint_trajectory and publishes execution_status (discovery)."""
+        end = time.monotonic() + timeout
+        while time.monotonic() < end:
+            if self.pub_traj.get_subscription_count() > 0 and self.count_publishers("execution_status") > 0:
+                return True
+            time.sleep(0.05)
+        return False
 
     def _wait(self, run: _Run, pred, timeout: float, goal_handle=None):
         """Wait for pred() under the condition (or a cancel request); returns pred()'s value or None."""
