@@ -132,4 +132,8 @@ def build_parser(commands: Mapping[str, Callable[[argparse.Namespace], int]],
     em.add_argument("--duration", type=float, default=0.0, help="seconds to run (0: until Ctrl-C)")
     em.add_argument("--link", help="also name the pty by this path (a symlink, removed at exit)")
     em.set_defaults(func=commands["emulate-bus"])
+
+    from .calibrate import add_parser as add_calibrate
+
+    add_calibrate(sub)
     return p
