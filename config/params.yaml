@@ -60,3 +60,12 @@ sim_robot_node:
     substeps: 4  # integration steps between two joint samples
     marker_rate_hz: 10.0  # rate of the MarkerArray (Hz); 0: none
     track_points: 2000  # points of the track kept for the markers
+executor_node:
+  ros__parameters:
+    robot: hexapod  # default robot for goals that name none
+    grid: 0  # atlas grid points per shape axis; 0: the robot YAML's
+    trajectory_dt: 0.02  # s between joint set-points
+    status_timeout_s: 5.0  # wait this long for the driver's ACCEPTED / STARTED / FINISHED
+    measure_timeout_s: 3.0  # after FINISHED, wait this long for the last measured cycles
+    stop_service: /driver_node/stop  # std_srvs/Trigger called on cancel
+    preload: true  # load (or build) the default robot's atlas at start-up, before serving
