@@ -20,8 +20,9 @@ import yaml
 
 from hexapod_driver import ax12
 from hexapod_driver.bus import Bus, BusError
+from hexapod_driver.config import load_driver_config
 
-from .robot import load_robot, resolve_robot_path
+from .robot import resolve_robot_path
 
 
 @dataclass
@@ -93,10 +94,9 @@ def write_offsets(source: Path, dest: Path, offsets: dict[str, float]) -> None:
 def cmd_calibrate(args) -> int:
     from hexapod_driver.bus import DynamixelBus
 
-    robot = load_robot(args.robot)
     source = resolve_robot_path(args.robot)
-    cals = ax12.calibrations_from_robot(robot)
-    out = Path(args.out or f"{robot.name}_calibrated.yaml")
+    cals = list(load_driver_config(args.robot).joints)
+    out = Path(args.out or f"{source.stem}_calibrated.yaml")
     if out.resolve() == source.resolve():
         raise ValueError(f"--out must not overwrite the source {source}")
     bus = DynamixelBus(args.port, args.baudrate, latency_timer_ms=args.latency_timer_ms)
@@ -127,7 +127,7 @@ def cmd_calibrate(args) -> int:
         for p in r.problems:
             print(f"    ! {r.name}: {p}")
     write_offsets(source, out, {r.name: r.new_offset_deg for r in readings})
-    load_robot(out)  # the copy must load
+    load_driver_config(out)  # the copy must load
     bad = [r for r in readings if r.problems]
     print(f"calibrate: offsets written to {out}; servos left torque-off"
           + (f"; {len(bad)} joint(s) need attention (!)" if bad else ""))

@@ -133,7 +133,9 @@ def build_parser(commands: Mapping[str, Callable[[argparse.Namespace], int]],
     em.add_argument("--link", help="also name the pty by this path (a symlink, removed at exit)")
     em.set_defaults(func=commands["emulate-bus"])
 
+    from .bringup import add_parser as add_loop
     from .calibrate import add_parser as add_calibrate
 
+    add_loop(sub)
     add_calibrate(sub)
     return p

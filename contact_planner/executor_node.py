@@ -17,7 +17,8 @@ rejected.
 Parameters: robot (hexapod: default for goals without one), grid (0: the
 robot's default), trajectory_dt (0.02 s), status_timeout_s (5.0: wait for the
 driver to accept), measure_timeout_s (3.0: wait for the last measured cycles
-after FINISHED), stop_service (/driver_node/stop).
+after FINISHED), stop_service (/driver_node/stop), preload (true: load or
+build the default robot's atlas at start-up, before serving).
 """
 
 from __future__ import annotations
@@ -124,9 +125,11 @@ class ExecutorNode(Node):
     def __init__(self):
         super().__init__("executor_node")
         for k, v in {"robot": "hexapod", "grid": 0, "trajectory_dt": DEFAULT_TRAJECTORY_DT, "status_timeout_s": 5.0,
-                     "measure_timeout_s": 3.0, "stop_service": "/driver_node/stop"}.items():
+                     "measure_timeout_s": 3.0, "stop_service": "/driver_node/stop", "preload": True}.items():
             self.declare_parameter(k, v)
         self.planners: dict[str, Planner] = {}
+        if self.get_parameter("preload").value:  # the atlas now, not under the first goal (CPU while the bus runs)
+            self.planner("")
         self._cond = threading.Condition()
         self._runs: dict[str, _Run] = {}
         self._joints: JointState | None = None
@@ -213,14 +216,11 @@ class ExecutorNode(Node):
             result.message = f"bad goal: {exc}"
             self.get_logger().warn(f"execute_gait refused: {exc}")
             return result
-        sim = execution.simulate_execution(ex)
         stamp = self.get_clock().now().to_msg()
         gid = stamp_id(stamp)
         g = ex.result.gait
         result.gait_id, result.objective, result.gait_json = gid, float(g.objective), ex.gait_json()
         result.predicted = cycle_msg(gid, 0, g.predicted.to_dict(), g.predicted.to_dict(), stamp, True, "prediction")
-        result.simulated = [cycle_msg(gid, k, s, p, stamp, True, "offline simulation")
-                            for k, (s, p) in enumerate(zip(sim, ex.predicted, strict=True))]
         run = _Run(gid)
         with self._cond:
             self._runs = {gid: run}
@@ -234,6 +234,10 @@ class ExecutorNode(Node):
         self.get_logger().info(f"execute_gait {gid}: {ex.cycles} cycles of {g.robot} {g.direction}, "
                                f"{ex.duration_s:.1f} s, {len(ex.trajectory.times)} set-points")
         outcome = self._follow(goal_handle, ex, run)
+        # the offline simulation after the run: its CPU burst never competes with the bus while the robot moves
+        sim = execution.simulate_execution(ex)
+        result.simulated = [cycle_msg(gid, k, s, p, stamp, True, "offline simulation")
+                            for k, (s, p) in enumerate(zip(sim, ex.predicted, strict=True))]
         with self._cond:
             result.measured = [run.measured[k] for k in sorted(run.measured)]
         n_meas = len(result.measured)

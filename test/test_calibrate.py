@@ -6,13 +6,13 @@ import pytest
 import yaml
 
 from contact_planner.cli import main
-from contact_planner.robot import load_robot
 from hexapod_driver import ax12
+from hexapod_driver.config import load_driver_config
 from hexapod_driver.emulator import EmulatedBus
 
 
 def test_calibrate_reads_the_zero_pose_into_a_copy_and_turns_torque_off(tmp_path, capsys):
-    cals = ax12.calibrations_from_robot(load_robot("hexapod"))
+    cals = list(load_driver_config("hexapod").joints)
     present = {c.servo_id: 512 + 7 * (c.servo_id - 4) for c in cals}  # a zero pose a few ticks off centre
     out = tmp_path / "hexapod_calibrated.yaml"
     with EmulatedBus(list(present), present=present) as emu:
@@ -23,7 +23,7 @@ def test_calibrate_reads_the_zero_pose_into_a_copy_and_turns_torque_off(tmp_path
     text = capsys.readouterr().out
     assert rc == 0, text
     assert set(torque.values()) == {0}
-    new = {c.name: c for c in ax12.calibrations_from_robot(load_robot(out))}
+    new = {c.name: c for c in list(load_driver_config(out).joints)}
     for c in cals:  # the joint now reads 0 where the servo stood (offsets written to 0.01 deg)
         assert math.degrees(new[c.name].from_ticks(present[c.servo_id])) == pytest.approx(0.0, abs=0.006)
     assert "# " in out.read_text()  # comments kept: the joint lines were edited in place
@@ -31,7 +31,7 @@ def test_calibrate_reads_the_zero_pose_into_a_copy_and_turns_torque_off(tmp_path
 
 
 def test_calibrate_flags_servo_limits_narrower_than_the_joint_limits(tmp_path, capsys):
-    cals = ax12.calibrations_from_robot(load_robot("hexapod"))
+    cals = list(load_driver_config("hexapod").joints)
     ids = [c.servo_id for c in cals]
     with EmulatedBus(ids) as emu:
         emu.servos[3].set(ax12.CW_ANGLE_LIMIT, 500)  # leg_L1 may not go below ~-3.5 deg

@@ -1,0 +1,179 @@
+"""The closed loop end to end: real rclpy, driver_node on the pty emulator through the real dynamixel-sdk,
+sim_robot_node (the quasi-static model on the reported joint angles, simulated motion capture),
+evaluation_node and executor_node; goals through the execute_gait action. Short runs on a coarse grid.
+`contact-planner loop` itself (the README's first command) is run once, short, and interrupted once.
+"""
+
+import math
+import os
+import re
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import pytest
+import yaml
+from rclpy.action import ActionClient
+from ros_support import NODE_DIR, ros_args
+from sensor_msgs.msg import JointState
+
+from contact_planner.bringup import (
+    EMULATOR_NICE,
+    SIM_MAX_GAP_S,
+    SIM_MISSING_AFTER,
+    SIM_MOCAP_HZ,
+    SIM_REPLY_WAIT_MS,
+    SINGLE_THREADED_MATH,
+)
+from contact_planner.robot import resolve_robot_path
+from contact_planner_interfaces.action import ExecuteGait
+from hexapod_driver.config import load_driver_config
+
+ROOT = Path(__file__).resolve().parent.parent
+POSE = "/vrpn_mocap/hexapod/pose"
+GOAL = dict(robot="hexapod", direction="lateral", contact_switches=4, cycles=2, cycle_period_s=3.0,
+            switch_duration_s=0.3)
+
+
+@pytest.fixture(scope="module")
+def chain(ros, start_node_module, tmp_path_factory):
+    link = tmp_path_factory.mktemp("bus") / "ax12"
+    env = SINGLE_THREADED_MATH
+    # the executor first (as the loop does): its atlas is built before the bus runs beside it
+    client = ActionClient(ros.node, ExecuteGait, "execute_gait")
+    start_node_module("executor_node", {"grid": 11}, ready=client.server_is_ready, timeout=120, env=env)
+    ids = ",".join(str(c.servo_id) for c in load_driver_config("hexapod").joints)
+    # the emulator in its own process (as `contact-planner loop` runs it), the nodes after it, stopped before it
+    # emulator and driver at a higher priority, as the loop runs them (the servos answer within the reply wait)
+    nice = ("/usr/bin/nice", "-n", str(EMULATOR_NICE)) if os.geteuid() == 0 else ()
+    start_node_module(nice[0] if nice else "contact-planner", extra_args=(
+        *nice[1:], *([str(NODE_DIR / "contact-planner")] if nice else []), "emulate-bus", "--ids", ids,
+        "--link", str(link)), log_name="loop_emulator", ready=link.exists)
+    start_node_module(nice[0] if nice else "driver_node", extra_args=(
+        *nice[1:], *([str(NODE_DIR / "driver_node")] if nice else []),
+        *ros_args({"port": str(link), "latency_timer_ms": 4.0, "reply_wait_ms": SIM_REPLY_WAIT_MS,
+                   "missing_after": SIM_MISSING_AFTER})),
+        log_name="loop_driver_node", client=ros, topic="joint_states")
+    start_node_module("sim_robot_node", {"robot": "hexapod", "pose_topic": POSE, "rate_hz": SIM_MOCAP_HZ}, client=ros,
+                      topic=POSE, env=env)
+    start_node_module("evaluation_node", {"robot": "hexapod", "pose_topic": POSE, "max_gap_s": SIM_MAX_GAP_S},
+                      client=ros, topic="gait_evaluation", env=env)
+    joints = []
+    ros.node.create_subscription(JointState, "joint_states", joints.append, 10)
+    return client, joints
+
+
+def run_goal(client, cancel_after_feedback: int | None = None, timeout: float = 120.0, **fields):
+    feedback, got = [], threading.Event()
+
+    def on_fb(msg):
+        feedback.append(msg.feedback)
+        got.set()
+
+    fut = client.send_goal_async(ExecuteGait.Goal(**fields), feedback_callback=on_fb)
+    done = threading.Event()
+    fut.add_done_callback(lambda _f: done.set())
+    assert done.wait(60.0), "no answer to the goal"
+    handle = fut.result()
+    assert handle.accepted
+    if cancel_after_feedback is not None:
+        deadline = time.monotonic() + timeout
+        while len(feedback) < cancel_after_feedback and time.monotonic() < deadline:
+            got.wait(0.1)
+            got.clear()
+        handle.cancel_goal_async()
+    rfut = handle.get_result_async()
+    done2 = threading.Event()
+    rfut.add_done_callback(lambda _f: done2.set())
+    assert done2.wait(timeout), "no result"
+    return rfut.result().result, feedback
+
+
+def test_action_executes_and_measured_cycles_agree_with_the_offline_simulation(chain):
+    client, _ = chain
+    r, feedback = run_goal(client, **GOAL)
+    assert r.success, r.message
+    assert [f.cycle_index for f in feedback] == [1, 2] and all(f.has_measurement for f in feedback)
+    assert all(math.isfinite(f.tracking_error_rad) for f in feedback)
+    assert len(r.simulated) == 2 and len(r.measured) == 2
+    assert all(m.valid for m in r.measured), [m.reason for m in r.measured]
+    for s, m in zip(r.simulated, r.measured, strict=True):
+        # lateral travel: measured has the prediction's sign and is within 10 % of the offline simulation
+        assert math.copysign(1, m.dy_bl) == math.copysign(1, s.predicted_dy_bl)
+        assert math.hypot(m.dx_bl - s.dx_bl, m.dy_bl - s.dy_bl) <= 0.10 * math.hypot(s.dx_bl, s.dy_bl), (s, m)
+
+
+def test_cancel_mid_run_stops_the_robot_and_returns_partial_results(chain):
+    client, joints = chain
+    r, feedback = run_goal(client, cancel_after_feedback=1, **{**GOAL, "cycles": 4})
+    assert not r.success and r.message.startswith("canceled"), r.message
+    assert 1 <= len(r.measured) < 4 and len(r.simulated) == 4
+    time.sleep(1.5)  # stopped: after its ramp the driver holds; the reported joints stay put
+    n = len(joints)
+    time.sleep(1.0)
+    still = [list(m.position) for m in joints[n:]]
+    assert len(still) >= 3 and max(abs(a - b) for a, b in zip(still[0], still[-1], strict=True)) < 0.01
+
+
+def test_rejected_gait_fails_with_the_drivers_reason(chain, tmp_path):
+    client, _ = chain
+    # the executor plans for a copy of the robot whose legs swing to 70 deg; the driver's limit is 60 deg
+    data = yaml.safe_load(resolve_robot_path("hexapod").read_text())
+    for j in data["joints"]:
+        if j["kind"] == "leg":
+            j["swing_deg"], j["max_deg"] = 70.0, 80.0
+    path = tmp_path / "hexapod_high_swing.yaml"
+    path.write_text(yaml.safe_dump(data))
+    r, feedback = run_goal(client, **{**GOAL, "robot": str(path)})
+    assert not r.success and "rejected" in r.message and "leg_" in r.message, r.message
+    assert not feedback
+
+
+def _loop_cmd(*extra):
+    return [sys.executable, "-m", "contact_planner.cli", "loop", "--direction", "lateral", "--switches", "4",
+            "--cycles", "2", "--period", "3", "--switch-duration", "0.3", "--grid", "11", *extra]
+
+
+def test_the_loop_command_prints_the_table_and_exits_0(tmp_path):
+    out = subprocess.run(_loop_cmd("--log-dir", str(tmp_path)), capture_output=True, text=True, timeout=300,
+                         env=dict(os.environ), stdin=subprocess.DEVNULL)
+    assert out.returncode == 0, out.stdout[-3000:] + out.stderr[-3000:]
+    text = out.stdout
+    assert "predicted (BL, BL, rad)" in text and re.search(r"^\s+mean\s", text, re.M)
+    agree = float(re.search(r"\|difference\| = ([0-9.]+)%", text).group(1))
+    assert agree < 10.0, text
+    assert not _alive(tmp_path)
+
+
+def test_ctrl_c_cancels_stops_every_process_and_leaves_torque_off(tmp_path):
+    p = subprocess.Popen(_loop_cmd("--cycles", "4", "--log-dir", str(tmp_path)), stdout=subprocess.PIPE,
+                         stderr=subprocess.STDOUT, text=True, env=dict(os.environ), stdin=subprocess.DEVNULL)
+    lines = []
+    try:
+        deadline = time.monotonic() + 240
+        for line in p.stdout:
+            lines.append(line)
+            if "cycle 1/4" in line or time.monotonic() > deadline:
+                break
+        assert any("cycle 1/4" in s for s in lines), "".join(lines)
+        p.send_signal(signal.SIGINT)
+        rest, _ = p.communicate(timeout=60)
+    finally:
+        if p.poll() is None:
+            p.kill()
+            p.wait()
+    text = "".join(lines) + rest
+    assert p.returncode == 130, text
+    assert "cancelling the goal" in text and "stopping the nodes" in text
+    assert not _alive(tmp_path)
+    assert "servos after shutdown: torque off on all 8 servos" in text
+
+
+def _alive(log_dir: Path) -> list[int]:
+    """Pids the loop recorded that are still running."""
+    pids = [int(s) for s in (log_dir / "pids").read_text().split()]
+    return [pid for pid in pids if Path(f"/proc/{pid}").exists()
+            and Path(f"/proc/{pid}/stat").read_text().split()[2] != "Z"]
