@@ -318,9 +318,13 @@ def execute(node, client, spec: RunSpec, args, say, interrupted: threading.Event
         if rfut.done():
             out.result = rfut.result().result
         return out
-    out.result = rfut.result().result
-    if not out.result.success:
-        out.error = out.result.message
+    out.result = r = rfut.result().result
+    bad = [m for m in r.measured if not m.valid]
+    if not r.success:
+        out.error = r.message
+    elif len(r.measured) - len(bad) < spec.cycles:  # completed = executed and every cycle measured
+        why = f" (cycle {bad[0].cycle_index + 1}: {bad[0].reason})" if bad else ""
+        out.error = f"{len(r.measured) - len(bad)} of {spec.cycles} cycles measured{why}"
     return out
 
 

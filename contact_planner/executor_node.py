@@ -33,7 +33,7 @@ from rclpy.action import ActionServer, CancelResponse, GoalResponse
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
 from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
 from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
@@ -139,7 +139,8 @@ class ExecutorNode(Node):
         self.pub_traj = self.create_publisher(JointTrajectory, "joint_trajectory", 10)
         self.create_subscription(ExecutionStatus, "execution_status", self.on_status, 50, callback_group=io)
         self.create_subscription(CycleDisplacement, "gait_evaluation", self.on_cycle, 50, callback_group=io)
-        self.create_subscription(JointState, "joint_states", self.on_joints, 10, callback_group=io)
+        # best effort: only the latest state matters, and a reliable reader that lags would hold the driver's writer
+        self.create_subscription(JointState, "joint_states", self.on_joints, qos_profile_sensor_data, callback_group=io)
         self.stop_client = self.create_client(Trigger, str(self.get_parameter("stop_service").value),
                                               callback_group=ReentrantCallbackGroup())
         self.server = ActionServer(self, ExecuteGait, "execute_gait", self.execute, goal_callback=self.on_goal,
