@@ -277,7 +277,22 @@ def wait_ready(node, want: dict, nodes: list[Child], timeout: float, interrupted
         time.sleep(0.1)
 
 
-def execute(node, client, spec: RunSpec, args, say, interrupted: threading.Event) -> RunOutcome:
+def in_spin(executor, fn, *args, timeout: float = 10.0, **kwargs):
+    """Call fn on the executor's spin thread and return its value.
+
+    rclpy's ActionClient registers a request's future only after sending it, so a
+    response that the spin thread handles first is dropped; calls made on the
+    spin thread itself cannot be overtaken.
+    """
+    task = executor.create_task(lambda: fn(*args, **kwargs))
+    done = threading.Event()
+    task.add_done_callback(lambda _t: done.set())
+    if not done.wait(timeout):
+        raise RuntimeError(f"the ROS executor did not run {getattr(fn, '__name__', fn)} within {timeout:g} s")
+    return task.result()
+
+
+def execute(node, client, spec: RunSpec, args, say, interrupted: threading.Event, executor=None) -> RunOutcome:
     """One goal through the action; prints one line per cycle of feedback."""
     from contact_planner_interfaces.action import ExecuteGait
 
@@ -296,7 +311,7 @@ def execute(node, client, spec: RunSpec, args, say, interrupted: threading.Event
         err = "" if math.isnan(e) else f", tracking error {math.degrees(e):.1f} deg"
         say(f"  cycle {f.cycle_index}/{spec.cycles} at {f.elapsed_s:5.1f} s: {meas}{err}")
 
-    fut = client.send_goal_async(goal, feedback_callback=on_feedback)
+    fut = in_spin(executor, client.send_goal_async, goal, feedback_callback=on_feedback)
     if not _wait_future(fut, 30.0, interrupted):
         out.error = "interrupted" if interrupted.is_set() else "the action server did not answer the goal"
         return out
@@ -304,12 +319,12 @@ def execute(node, client, spec: RunSpec, args, say, interrupted: threading.Event
     if not handle.accepted:
         out.error = "the action server rejected the goal (another goal running?)"
         return out
-    rfut = handle.get_result_async()
+    rfut = in_spin(executor, handle.get_result_async)
     limit = spec.cycles * (args.period + 20 * args.switch_duration) + 120.0
     if not _wait_future(rfut, limit, interrupted):
         if interrupted.is_set():
             say("  interrupted: cancelling the goal (the driver ramps to hold)")
-            cfut = handle.cancel_goal_async()
+            cfut = in_spin(executor, handle.cancel_goal_async)
             _wait_future(cfut, 5.0, None)
             _wait_future(rfut, 10.0, None)
             out.error = "interrupted"
@@ -419,7 +434,7 @@ def cmd_loop(args: argparse.Namespace) -> int:
         "emulated AX-12A bus, simulated robot and motion capture"
     say(f"loop: {args.robot} on ROS domain {domain} ({mode}); logs in {log_dir}/")
 
-    interrupted = threading.Event()
+    interrupted, spin_stop = threading.Event(), threading.Event()
     old = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
     for s in old:
         signal.signal(s, lambda *_: interrupted.set())
@@ -434,7 +449,7 @@ def cmd_loop(args: argparse.Namespace) -> int:
         client = ActionClient(node, ExecuteGait, "execute_gait")
         executor = SingleThreadedExecutor(context=context)
         executor.add_node(node)
-        spin = threading.Thread(target=lambda: _spin(executor, context, interrupted), daemon=True)
+        spin = threading.Thread(target=lambda: _spin(executor, context, spin_stop), daemon=True)
         spin.start()
         wait_ready(node, {"execute_gait action (atlas loaded)": client.server_is_ready}, nodes, args.ready_timeout,
                    interrupted)
@@ -447,7 +462,7 @@ def cmd_loop(args: argparse.Namespace) -> int:
             if interrupted.is_set():
                 break
             say(f"\n{args.robot} {spec.label}: {spec.switches} switches, {spec.cycles} cycles")
-            out = execute(node, client, spec, args, say, interrupted)
+            out = execute(node, client, spec, args, say, interrupted, executor)
             outcomes.append(out)
             if out.result is not None and len(out.result.simulated):
                 r = out.result
@@ -463,6 +478,7 @@ def cmd_loop(args: argparse.Namespace) -> int:
     finally:
         say("loop: stopping the nodes (driver: shutdown policy " + args.shutdown_policy + ")")
         interrupted.set()
+        spin_stop.set()
         if spin is not None:
             spin.join(5.0)
         if executor is not None:

@@ -14,6 +14,7 @@ from rclpy.action import ActionClient
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory
 
+from contact_planner.bringup import in_spin
 from contact_planner.executor_node import gait_plan_qos, stamp_id
 from contact_planner_interfaces.action import ExecuteGait
 from contact_planner_interfaces.msg import CycleDisplacement, ExecutionStatus, GaitPlan
@@ -80,6 +81,7 @@ class ScriptedDriver:
 def action(ros, start_node_module):
     driver = ScriptedDriver(ros.node)
     client = ActionClient(ros.node, ExecuteGait, "execute_gait")
+    client.spin_executor = ros.executor  # goals are sent from its thread (see bringup.in_spin)
     start_node_module("executor_node", {"grid": 11, "status_timeout_s": 3.0},
                       ready=lambda: client.server_is_ready())
     return client, driver
@@ -87,7 +89,8 @@ def action(ros, start_node_module):
 
 def run_goal(client, cancel_after: float | None = None, **fields):
     feedback = []
-    fut = client.send_goal_async(ExecuteGait.Goal(**fields), feedback_callback=lambda f: feedback.append(f.feedback))
+    fut = in_spin(client.spin_executor, client.send_goal_async, ExecuteGait.Goal(**fields),
+                  feedback_callback=lambda f: feedback.append(f.feedback))
     done = threading.Event()
     fut.add_done_callback(lambda _f: done.set())
     assert done.wait(60.0)
@@ -95,8 +98,8 @@ def run_goal(client, cancel_after: float | None = None, **fields):
     assert handle.accepted
     if cancel_after is not None:
         time.sleep(cancel_after)
-        handle.cancel_goal_async()
-    rfut = handle.get_result_async()
+        in_spin(client.spin_executor, handle.cancel_goal_async)
+    rfut = in_spin(client.spin_executor, handle.get_result_async)
     done2 = threading.Event()
     rfut.add_done_callback(lambda _f: done2.set())
     assert done2.wait(60.0)

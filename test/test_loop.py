@@ -27,6 +27,7 @@ from contact_planner.bringup import (
     SIM_MOCAP_HZ,
     SIM_REPLY_WAIT_MS,
     SINGLE_THREADED_MATH,
+    in_spin,
 )
 from contact_planner.robot import resolve_robot_path
 from contact_planner_interfaces.action import ExecuteGait
@@ -44,6 +45,7 @@ def chain(ros, start_node_module, tmp_path_factory):
     env = SINGLE_THREADED_MATH
     # the executor first (as the loop does): its atlas is built before the bus runs beside it
     client = ActionClient(ros.node, ExecuteGait, "execute_gait")
+    client.spin_executor = ros.executor  # goals are sent from its thread (see bringup.in_spin)
     start_node_module("executor_node", {"grid": 11}, ready=client.server_is_ready, timeout=120, env=env)
     ids = ",".join(str(c.servo_id) for c in load_driver_config("hexapod").joints)
     # the emulator in its own process (as `contact-planner loop` runs it), the nodes after it, stopped before it
@@ -73,7 +75,7 @@ def run_goal(client, cancel_after_feedback: int | None = None, timeout: float = 
         feedback.append(msg.feedback)
         got.set()
 
-    fut = client.send_goal_async(ExecuteGait.Goal(**fields), feedback_callback=on_fb)
+    fut = in_spin(client.spin_executor, client.send_goal_async, ExecuteGait.Goal(**fields), feedback_callback=on_fb)
     done = threading.Event()
     fut.add_done_callback(lambda _f: done.set())
     assert done.wait(60.0), "no answer to the goal"
@@ -84,8 +86,8 @@ def run_goal(client, cancel_after_feedback: int | None = None, timeout: float = 
         while len(feedback) < cancel_after_feedback and time.monotonic() < deadline:
             got.wait(0.1)
             got.clear()
-        handle.cancel_goal_async()
-    rfut = handle.get_result_async()
+        in_spin(client.spin_executor, handle.cancel_goal_async)
+    rfut = in_spin(client.spin_executor, handle.get_result_async)
     done2 = threading.Event()
     rfut.add_done_callback(lambda _f: done2.set())
     assert done2.wait(timeout), "no result"
@@ -133,7 +135,7 @@ def test_rejected_gait_fails_with_the_drivers_reason(chain, tmp_path):
 
 
 def _loop_cmd(*extra):
-    return [sys.executable, "-m", "contact_planner.cli", "loop", "--direction", "lateral", "--switches", "4",
+    return [sys.executable, "-m", "contact_planner.cli", "loop", "--direction", "forward", "--switches", "4",
             "--cycles", "2", "--period", "3", "--switch-duration", "0.3", "--grid", "11", *extra]
 
 
