@@ -87,7 +87,7 @@ def action(ros, start_node_module):
     return client, driver
 
 
-def run_goal(client, cancel_after: float | None = None, **fields):
+def run_goal(client, cancel_after_feedback: int | None = None, **fields):
     feedback = []
     fut = in_spin(client.spin_executor, client.send_goal_async, ExecuteGait.Goal(**fields),
                   feedback_callback=lambda f: feedback.append(f.feedback))
@@ -96,8 +96,10 @@ def run_goal(client, cancel_after: float | None = None, **fields):
     assert done.wait(60.0)
     handle = fut.result()
     assert handle.accepted
-    if cancel_after is not None:
-        time.sleep(cancel_after)
+    if cancel_after_feedback is not None:  # cancel once that many cycles were reported
+        deadline = time.monotonic() + 30.0
+        while len(feedback) < cancel_after_feedback and time.monotonic() < deadline:
+            time.sleep(0.02)
         in_spin(client.spin_executor, handle.cancel_goal_async)
     rfut = in_spin(client.spin_executor, handle.get_result_async)
     done2 = threading.Event()
@@ -134,7 +136,7 @@ def test_rejected_gait_fails_with_the_drivers_reason(action):
 def test_cancel_calls_the_drivers_stop_and_returns_partial_results(action):
     client, driver = action
     stops = driver.stops
-    res, feedback = run_goal(client, cancel_after=1.2, **{**GOAL, "cycles": 5})
+    res, feedback = run_goal(client, cancel_after_feedback=1, **{**GOAL, "cycles": 5})
     r = res.result
     assert not r.success and r.message.startswith("canceled"), r.message
     assert driver.stops == stops + 1
