@@ -89,11 +89,23 @@ def plan_request(robot: str):
     return PlanGait.Request(robot=robot, direction="lateral", contact_switches=6)
 
 
+def plan_until_ready(cl: Client, client, robot: str, timeout: float = 600.0):
+    """The first successful answer (the node answers "atlas ... building" until the robot's atlas is ready)."""
+    end = time.monotonic() + timeout
+    while True:
+        r = cl.call(client, plan_request(robot))
+        if r.success:
+            return r
+        if "building" not in r.message or time.monotonic() > end:
+            raise RuntimeError(f"{robot}: {r.message}")
+        time.sleep(0.05)
+
+
 def bench_plan(cl: Client, env: dict, robots: list[str], calls: int, grid: int | None, log_dir: Path) -> None:
     from contact_planner_interfaces.srv import PlanGait
 
     print(f"/plan_gait warm latency ({calls} calls after one warm-up, client round trip)")
-    params = {"grid": grid} if grid else {}
+    params = {"robots": "[" + ", ".join(robots) + "]", **({"grid": grid} if grid else {})}
     proc = start("planner_node", params, env, log_dir / "bench_planner_node.log")
     try:
         client = cl.node.create_client(PlanGait, "plan_gait")
@@ -101,9 +113,7 @@ def bench_plan(cl: Client, env: dict, robots: list[str], calls: int, grid: int |
             raise RuntimeError("planner_node did not come up")
         for robot in robots:
             t0 = time.perf_counter()
-            r = cl.call(client, plan_request(robot))
-            if not r.success:
-                raise RuntimeError(f"{robot}: {r.message}")
+            r = plan_until_ready(cl, client, robot)
             first = time.perf_counter() - t0
             lat = []
             for _ in range(calls):
@@ -121,7 +131,7 @@ def bench_startup(cl: Client, env: dict, robot: str, grid: int | None, log_dir: 
     from contact_planner_interfaces.srv import PlanGait
 
     print(f"planner_node start-up to the first answered /plan_gait ({robot})")
-    params = {"grid": grid} if grid else {}
+    params = {"robots": f"[{robot}]", **({"grid": grid} if grid else {})}
     with tempfile.TemporaryDirectory(prefix="bench-loop-cache-") as cache:
         e = dict(env, CONTACT_PLANNER_CACHE=cache)
         rows = []
@@ -133,9 +143,8 @@ def bench_startup(cl: Client, env: dict, robot: str, grid: int | None, log_dir: 
                 if not client.wait_for_service(timeout_sec=120):
                     raise RuntimeError("planner_node did not come up")
                 t_srv = time.perf_counter() - t0
-                r = cl.call(client, plan_request(robot))
+                plan_until_ready(cl, client, robot)
                 t_first = time.perf_counter() - t0
-                assert r.success, r.message
             finally:
                 stop(proc)
                 cl.node.destroy_client(client)
