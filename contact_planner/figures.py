@@ -1,22 +1,34 @@
-"""Figures for the reproduction report (matplotlib, headless). Plotting only: no computation here."""
+"""Figures for the reproduction report (matplotlib, headless). Plotting only: no computation here.
+
+matplotlib is imported when a figure is made, through its object interface
+(`matplotlib.figure.Figure`, PNG through the Agg canvas): no pyplot state and
+no backend switched for the rest of the process.
+"""
 
 from __future__ import annotations
 
 from pathlib import Path
 
-import matplotlib
-
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
+import numpy as np
 
 DPI = 110
+
+
+def _figure(figsize: tuple[float, float]):
+    from matplotlib.figure import Figure
+
+    return Figure(figsize=figsize)
+
+
+def _cmap(name: str):
+    import matplotlib
+
+    return matplotlib.colormaps[name]
 
 
 def _save(fig, path: Path) -> Path:
     fig.tight_layout()
     fig.savefig(path, dpi=DPI)
-    plt.close(fig)
     return path
 
 
@@ -32,7 +44,8 @@ def connection_field(path: Path, ax1, ax2, field, grad, potential, title: str) -
     """A^x with its curl-free part grad P, the remainder, and the potential (shape axes in deg)."""
     deg1, deg2 = np.degrees(ax1), np.degrees(ax2)
     X, Y = np.meshgrid(deg1, deg2, indexing="ij")
-    fig, axes = plt.subplots(1, 4, figsize=(16, 4.2))
+    fig = _figure(figsize=(16, 4.2))
+    axes = fig.subplots(1, 4)
     # one arrow scale for the three panels, so the remainder shows its true size
     cell = min(np.diff(deg1).min(), np.diff(deg2).min())
     scale = np.hypot(field[..., 0], field[..., 1]).max() / (0.9 * cell) or 1.0
@@ -58,12 +71,13 @@ def connection_field(path: Path, ax1, ax2, field, grad, potential, title: str) -
 
 def gait_on_shape_space(path: Path, panels: list[dict]) -> Path:
     """Each gait: the circle coloured by arc, switch shapes marked, stance legs listed."""
-    fig, axes = plt.subplots(1, len(panels), figsize=(5 * len(panels), 5), squeeze=False)
+    fig = _figure(figsize=(5 * len(panels), 5))
+    axes = fig.subplots(1, len(panels), squeeze=False)
     for ax, p in zip(axes[0], panels, strict=True):
         shapes = np.degrees(p["shapes"])
         m = len(shapes)
         closed = np.vstack([shapes, shapes[:1]])
-        cmap = plt.get_cmap("tab10")
+        cmap = _cmap("tab10")
         for k, arc in enumerate(p["arcs"]):
             idx = (arc["start_sample"] + np.arange(arc["samples"] + 1)) % m
             seg = closed[np.r_[idx[:-1], idx[-1] if idx[-1] else m]]
@@ -82,7 +96,8 @@ def gait_on_shape_space(path: Path, panels: list[dict]) -> Path:
 
 def displacement_vs_switches(path: Path, series: dict[str, dict[str, list]]) -> Path:
     """Displacement along the direction against N0: predictions and simulation, per study."""
-    fig, axes = plt.subplots(1, len(series), figsize=(5 * len(series), 4), squeeze=False)
+    fig = _figure(figsize=(5 * len(series), 4))
+    axes = fig.subplots(1, len(series), squeeze=False)
     for ax, (title, s) in zip(axes[0], series.items(), strict=True):
         for key, style in (("potential", "o-"), ("line", "s--"), ("simulated", "^-"), ("pair", "d:")):
             if key in s:
@@ -94,7 +109,8 @@ def displacement_vs_switches(path: Path, series: dict[str, dict[str, list]]) -> 
 
 def body_tracks(path: Path, tracks: list[dict]) -> Path:
     """Simulated geometric-centre tracks (world frame of the start pose) over several cycles, in BL."""
-    fig, ax = plt.subplots(figsize=(6, 6))
+    fig = _figure(figsize=(6, 6))
+    ax = fig.subplots()
     for t in tracks:
         pose = t["pose"] / t["body_length"]
         ax.plot(pose[:, 0], pose[:, 1], label=t["label"])
