@@ -58,10 +58,10 @@ PARAMETERS = {
     "track_points": (2000, "points of the track kept for the markers"),
 }
 
-STEP_RATE_HZ = 20.0  # how often queued joint samples are stepped (one batch each time)
+STEP_RATE_HZ = 10.0  # how often queued joint samples are stepped (one batch each: 8 samples cost 3x one)
 PUBLISH_RATE_HZ = 30.0  # how often due frames are sent (frames keep their 1/rate_hz grid of stamps)
 IDLE_S = 0.5  # without joint states for this long the robot holds and frames run up to now
-MAX_BACKLOG_S = 2.0  # frames further behind than this are dropped
+MAX_BACKLOG_S = 10.0  # frames further behind than this are dropped (a starved process catches up)
 
 GREEN = ColorRGBA(r=0.1, g=0.8, b=0.2, a=1.0)
 GREY = ColorRGBA(r=0.6, g=0.6, b=0.6, a=1.0)

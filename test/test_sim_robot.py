@@ -167,3 +167,56 @@ def test_sim_robot_node_track_matches_simulate_trajectory_in_both_up_axes(latera
     ns = {m.ns: m for m in markers[-1].markers}
     assert len(ns["segments"].points) == 2 * robot.n_segments and len(ns["feet"].colors) == len(robot.legs)
     assert all(p.alive() for p in procs)
+
+
+def test_mock_driver_sim_robot_and_evaluation_measure_what_the_offline_simulation_predicts(
+        lateral, ros_function, start_node):
+    """The chain without the planner: driver (in-memory servos) -> joint_states -> sim robot -> mocap pose ->
+    evaluation, cycles cut by the driver's STARTED and a GaitPlan. Servo lag and 10 Hz feedback are in the
+    measurement, so it agrees with the set-points' offline simulation only approximately (measured on the hexapod's
+    lateral gait over five runs: lateral +5 to +10 %, rotation within 5 %); the bound here is 15 %."""
+    from trajectory_msgs.msg import JointTrajectory
+
+    from contact_planner.executor_node import gait_plan_qos
+    from contact_planner_interfaces.msg import CycleDisplacement, ExecutionStatus, GaitPlan
+    from hexapod_driver.trajectory_msg import to_msg
+
+    robot, tr1, ref = lateral
+    per_cycle = ref["displacement"]
+    ros = ros_function
+    cycles, status = [], []
+    ros.node.create_subscription(CycleDisplacement, "gait_evaluation", cycles.append, 50)
+    ros.node.create_subscription(ExecutionStatus, "execution_status", status.append, 50)
+    plan_pub = ros.node.create_publisher(GaitPlan, "planned_gait", gait_plan_qos())
+    traj_pub = ros.node.create_publisher(JointTrajectory, "joint_trajectory", 10)
+    start_node("driver_node", {"mock": True}, client=ros, topic="joint_states")
+    start_node("sim_robot_node", {}, client=ros, topic="/vrpn_mocap/hexapod/pose")
+    # the simulated capture arrives late when this machine is overloaded (the stepping needs about a fifth of a
+    # core): its stamps stay right, so the evaluation may accept old stamps here
+    start_node("evaluation_node", {"max_clock_offset_s": 10.0}, client=ros, topic="gait_evaluation")
+    ros.wait_until(lambda: traj_pub.get_subscription_count() > 0 and plan_pub.get_subscription_count() > 0, 30,
+                   "the driver's and the evaluation's subscriptions")
+    # two cycles: the one-cycle set-points twice (they end where they start), at half speed (4 s of body motion
+    # per cycle, as the planner's default: at 2 s the servos' speed limit lags the body joints, +19 % rotation)
+    n = 2
+    t1 = 2.0 * tr1.times
+    period = float(t1[-1])
+    times = np.concatenate([t1, t1[1:] + period])
+    positions = np.vstack([tr1.positions, tr1.positions[1:]])
+    stamp = (4242, 17)
+    gid = "4242.000000017"
+    pred = [CycleDisplacement(predicted_dx_bl=0.0, predicted_dy_bl=0.3, predicted_dtheta_rad=-0.7) for _ in range(n)]
+    plan_pub.publish(GaitPlan(gait_id=gid, robot="hexapod", body_length_m=robot.body_length, predicted=pred,
+                              cycle_start_s=[period * k for k in range(n + 1)]))
+    time.sleep(0.5)
+    traj_pub.publish(to_msg(tr1.joint_names, times, positions, stamp=stamp))
+    ros.wait_until(lambda: len(cycles) >= n, 60, f"{n} measured cycles; status {[s.state for s in status]}")
+    states = [s.state for s in status if s.trajectory_id == gid]
+    assert ExecutionStatus.STARTED in states and ExecutionStatus.FINISHED in states
+    time.sleep(1.0)
+    assert [c.cycle_index for c in cycles] == list(range(n)) and all(c.gait_id == gid for c in cycles)
+    for c in cycles:
+        assert c.valid, c.reason
+        assert c.predicted_dy_bl == 0.3
+        assert c.dy_bl == pytest.approx(per_cycle.dy_bl, rel=0.15)
+        assert c.dtheta_rad == pytest.approx(per_cycle.dtheta_rad, rel=0.15)
