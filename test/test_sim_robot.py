@@ -174,7 +174,7 @@ def test_mock_driver_sim_robot_and_evaluation_measure_what_the_offline_simulatio
     """The chain without the planner: driver (in-memory servos) -> joint_states -> sim robot -> mocap pose ->
     evaluation, cycles cut by the driver's STARTED and a GaitPlan. Servo lag and 10 Hz feedback are in the
     measurement, so it agrees with the set-points' offline simulation only approximately (measured on the hexapod's
-    lateral gait over five runs: lateral +5 to +10 %, rotation within 5 %); the bound here is 15 %."""
+    lateral gait over four runs: lateral +5 to +10 %, rotation within 5 %); the bound here is 15 %."""
     from trajectory_msgs.msg import JointTrajectory
 
     from contact_planner.executor_node import gait_plan_qos
