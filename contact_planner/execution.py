@@ -22,6 +22,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from . import trajectory
+from .displacement import KEYS, Displacement
 from .gait import Gait, cycle_sequence
 from .planner import Planner, PlanResult
 from .request import DEFAULT_TRAJECTORY_DT, PlanRequest
@@ -125,15 +126,13 @@ def simulate_execution(ex: Execution, substeps: int = 2) -> list[dict[str, float
 
 def relative_displacement(a: np.ndarray, b: np.ndarray, body_length: float) -> dict[str, float]:
     """Pose b (x, y m, theta rad) in the frame of pose a: dx, dy (BL), dtheta (rad, wrapped to +-pi)."""
-    c, s = math.cos(a[2]), math.sin(a[2])
-    dx, dy = b[0] - a[0], b[1] - a[1]
-    dth = math.atan2(math.sin(b[2] - a[2]), math.cos(b[2] - a[2]))
-    return {"dx_bl": float((c * dx + s * dy) / body_length), "dy_bl": float((-s * dx + c * dy) / body_length),
-            "dtheta_rad": float(dth)}
+    pa = Displacement.from_pose(a[0], a[1], a[2], body_length)
+    d = pa.inverse().compose(Displacement.from_pose(b[0], b[1], b[2], body_length))
+    return Displacement(d.dx_bl, d.dy_bl, math.atan2(math.sin(d.dtheta_rad), math.cos(d.dtheta_rad))).to_dict()
 
 
 def mean_cycle(cycles: list[dict[str, float]]) -> dict[str, float]:
     """Arithmetic mean of per-cycle displacements (each in its own start frame)."""
     if not cycles:
-        return {"dx_bl": math.nan, "dy_bl": math.nan, "dtheta_rad": math.nan}
-    return {k: float(np.mean([c[k] for c in cycles])) for k in ("dx_bl", "dy_bl", "dtheta_rad")}
+        return Displacement(math.nan, math.nan, math.nan).to_dict()
+    return Displacement(*(float(np.mean([c[k] for c in cycles])) for k in KEYS)).to_dict()
