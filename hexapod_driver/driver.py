@@ -267,7 +267,10 @@ class DriverCore:
     def _start(self, traj: Trajectory, now: float) -> None:
         with self.lock:
             self._end_execution(now, f"replaced by {traj.traj_id or 'a new trajectory'}")
-            self.stopping = None
+            if self._stop_traj is not None:  # replaced while ramping down
+                ex = self._stop_traj
+                self._event(ABORTED, ex.traj, now, f"replaced by {traj.traj_id} while stopping", start=ex.start)
+            self.stopping, self._stop_traj = None, None
             cols = np.array([self.index[n] for n in traj.joint_names], dtype=int)
             q_from = self.limiter.q[cols].copy()
             approach_s = approach_time(q_from, traj.positions[0], self.approach_speed)

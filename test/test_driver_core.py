@@ -276,3 +276,17 @@ def test_a_trajectory_with_a_later_start_time_replaces_the_running_one_then(core
     core.accept(validate_trajectory(names, [0.5], [[0.0]], CFG, traj_id="never"), 2.1, start_at=9.0)
     core.stop(2.2)
     assert states(core)[-1] == (ABORTED, "never")
+
+
+def test_a_trajectory_arriving_during_the_stop_ramp_ends_the_stopped_one_cleanly(core):
+    names = ["body_joint_1"]
+    t = np.arange(1, 16) * 0.02
+    core.accept(validate_trajectory(names, t, 5.0 * t[:, None], CFG, traj_id="a"), 0.0)  # 5 rad/s
+    run(core, 0.0, 0.26)
+    core.stop(0.26)
+    core.control_step(0.28)  # ramping down: 60 ms from 5 rad/s
+    assert core.stopping == "a"
+    core.accept(validate_trajectory(names, [0.5], [[0.0]], CFG, traj_id="b"), 0.28)
+    assert (ABORTED, "a") in states(core)
+    core.enter_safe("test")
+    assert [e for e in states(core) if e[1] == "a"] == []  # nothing more about the stopped one
