@@ -66,10 +66,14 @@ def main() -> None:
                 t0 = time.perf_counter()
                 res = path_search.search(robot, direction, 6, 0.05, stable=stable, budget_s=args.budget)
                 plan = tp.plan(res["path"], direction, 6, 0.05, stable=stable)
+                seed = tp.plan(res["seed_path"], direction, 6, 0.05, stable=stable)
+                print(f"  (search: {res['evaluations']} paths in {res['search_s']:.0f} s, coarse "
+                      f"{res['seed_coarse_bl']:.3f} -> {res['coarse_bl']:.3f}; seed circle at full resolution "
+                      f"{seed.along_bl:.3f})")
                 name = f"free path, {direction}" + (", stable 0" if stable is not None else "")
                 d = row(name, plan, robot, time.perf_counter() - t0, res["admissibility"])
-                d["path"] = res["path"].to_dict()
-                d["search"] = {k: v for k, v in res.items() if k not in ("path",)}
+                d["path"] = plan.path.to_dict()
+                d["search"] = {k: v for k, v in res.items() if k not in ("path", "seed_path")}
                 out.append(d)
     with open(args.out, "w") as f:
         json.dump(out, f, indent=1, default=float)

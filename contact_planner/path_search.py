@@ -133,6 +133,7 @@ def search(robot: RobotModel, direction: str = "lateral", switches: int = 6, max
             print(f"[path search {direction}] generation {gen}: {len(evals)} paths, best {-best_f:.3f} BL/cycle "
                   f"(coarse), {time.perf_counter() - t_start:.0f}/{budget_s:.0f} s", file=sys.stderr, flush=True)
     best = vector_path(best_x, samples)
-    return {"path": best, "coarse_bl": -best_f, "seed_coarse_bl": -evals[0], "evaluations": len(evals),
+    return {"path": best, "seed_path": seed_path.with_samples(samples), "coarse_bl": -best_f,
+            "seed_coarse_bl": -evals[0], "evaluations": len(evals),
             "generations": gen, "search_s": time.perf_counter() - t_start,
             "admissibility": admissibility(robot, best, period_s)}

@@ -370,7 +370,7 @@ def plan_request(planner, request):
         return _result_from_entry(planner, request, entry, time.perf_counter() - t0)
     tp = _true_planner(planner)
     t0 = time.perf_counter()
-    search_info = None
+    search_info: dict | None = None
     if path_text == "optimise":
         budget = request.budget_s if request.budget_s is not None else DEFAULT_BUDGET_S
         try:
@@ -381,7 +381,8 @@ def plan_request(planner, request):
         except ValueError as exc:
             raise PlanningError(f"path: {exc}") from None
         path = res["path"]
-        search_info = {k: v for k, v in res.items() if k != "path"}
+        search_info = {k: v for k, v in res.items() if k not in ("path", "seed_path")}
+        seed_path = res["seed_path"]
     else:
         path = planner.path(request) if path_text != "default" else planner.path(request)
         adm = path_search.admissibility(robot, path, request.cycle_period_s, limit_margin_deg=0.0)
@@ -390,14 +391,24 @@ def plan_request(planner, request):
                                 f"{request.cycle_period_s} s cycle (joint {np.degrees(adm['max_joint_rad']):.0f} of "
                                 f"{np.degrees(adm['joint_limit_rad']):.0f} deg, {adm['max_rate_rad_s']:.2f} of "
                                 f"{adm['speed_limit_rad_s']:.2f} rad/s)")
-    try:
-        plan = tp.plan(path, request.direction, request.contact_switches, request.max_rotation, stable=stable,
-                       loads=request.load_model, objective=request.objective, period_s=request.cycle_period_s,
-                       switch_s=request.switch_duration_s)
-    except PlanningError:
-        raise
-    except ValueError as exc:
-        raise PlanningError(f"field_model true: {exc}") from None
+    def run(p):
+        try:
+            return tp.plan(p, request.direction, request.contact_switches, request.max_rotation, stable=stable,
+                           loads=request.load_model, objective=request.objective, period_s=request.cycle_period_s,
+                           switch_s=request.switch_duration_s)
+        except PlanningError:
+            raise
+        except ValueError as exc:
+            raise PlanningError(f"field_model true: {exc}") from None
+
+    plan = run(path)
+    if search_info is not None:  # the search scored coarse tables: keep the seed circle if it plans better
+        seed_plan = run(seed_path)
+        search_info["seed_full_bl"] = seed_plan.along_bl
+        search_info["found_full_bl"] = plan.along_bl
+        if seed_plan.along_bl > plan.along_bl and abs(seed_plan.direction_error_deg) <= 2.0:
+            plan = seed_plan
+            search_info["kept"] = "seed circle (the search found nothing better at full resolution)"
     dt = time.perf_counter() - t0
     path = plan.path  # the start phase may have moved (a Fourier path then)
     table, _ = tp.table(path, request.load_model)
