@@ -8,7 +8,7 @@ body lengths (BL), metres for `stable_margin`.
 
 Ranges (inclusive unless marked):
 - contact_switches 0 or 2..samples; switch_penalty > 0 (None: exactly K switches)
-- samples 4..MAX_SAMPLES (None: the robot's default)
+- samples 4..MAX_SAMPLES (None: the robot's default), at most MAX_CONSTRAINED_SAMPLES with a drift bound
 - cycles 1..MAX_CYCLES executed cycles, a pair's included (0: 1, or 4 = A B B A with `pair`)
 - max_rotation MIN_MAX_ROTATION..2 pi rad; max_drift MIN_MAX_DRIFT..MAX_MAX_DRIFT BL (None: unbounded)
 - contact_noise 0..MAX_CONTACT_NOISE; cycle_period_s MIN_PERIOD..MAX_PERIOD;
@@ -36,6 +36,7 @@ DEFAULT_EXECUTE_CYCLES = 5  # ExecuteGait: the paper's protocol
 DEFAULT_BUDGET_S = 60.0
 
 MAX_SAMPLES = 720
+MAX_CONSTRAINED_SAMPLES = 120  # with a drift bound: the exact DP measured 26 s at 240 samples, 0.02 rad
 MAX_CYCLES = 200
 MIN_MAX_ROTATION = 0.02  # rad: the exact DP's bins scale as 1/bound^2 (hexapod K=6 measured: 0.05 rad 4.8 s
 # 180 MB, 0.01 rad 19 s 460 MB, 0.001 rad 137 s 3.8 GB)
@@ -180,6 +181,9 @@ class PlanRequest:
             _number("max_drift", self.max_drift, MIN_MAX_DRIFT, MAX_MAX_DRIFT)
             if abs(w[2]) > 0:
                 raise _bad("max_drift", "an off-axis drift bound needs a travel direction, not turn")
+        if self.constrained and self.samples is not None and self.samples > MAX_CONSTRAINED_SAMPLES:
+            raise _bad("samples", f"at most {MAX_CONSTRAINED_SAMPLES} with max_rotation or max_drift, got "
+                                  f"{self.samples}")
         if (self.max_rotation is not None or self.max_drift is not None) and self.switch_penalty is not None:
             raise _bad("switch_penalty", "drift bounds go with a number of switches, not with a switch penalty")
         _number("contact_noise", self.contact_noise, 0.0, MAX_CONTACT_NOISE)

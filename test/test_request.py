@@ -26,7 +26,7 @@ def test_defaults_live_in_the_request():
     (dict(cycle_period_s=1e6), "cycle_period_s"), (dict(switch_duration_s=1e9), "switch_duration_s"),
     (dict(cycle_period_s=float("nan")), "cycle_period_s"),
     (dict(max_rotation=1e-12), "max_rotation"), (dict(max_rotation=0.01), "max_rotation"),
-    (dict(max_rotation=float("nan")), "max_rotation"),
+    (dict(max_rotation=float("nan")), "max_rotation"), (dict(samples=240, max_rotation=0.05), "samples"),
     (dict(max_rotation=-1.0), "max_rotation"), (dict(max_drift=-0.1), "max_drift"),
     (dict(switch_penalty=float("nan")), "switch_penalty"), (dict(switch_penalty=-1.0), "switch_penalty"),
     (dict(contact_noise=0.3), "contact_noise"), (dict(contact_noise=-0.1), "contact_noise"),
