@@ -32,6 +32,7 @@ import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 ROOT = Path(__file__).resolve().parent.parent
 AGREEMENT = 0.10  # measured vs offline-simulated mean cycle, relative to the simulated displacement
@@ -59,7 +60,7 @@ class RunSpec:
 @dataclass
 class RunOutcome:
     spec: RunSpec
-    result: object | None = None
+    result: Any = None  # ExecuteGait.Result
     feedback: list = field(default_factory=list)
     error: str = ""
     agreement: float | None = None
@@ -185,6 +186,7 @@ def start_chain(args: argparse.Namespace, env: dict[str, str], log_dir: Path) ->
         emulator = Child("emulator", [sys.executable, "-m", "contact_planner.cli", "emulate-bus",
                                       "--ids", ",".join(map(str, ids)), "--link", str(link)], env, log_dir,
                          capture_stdout=True, nice=EMULATOR_NICE)
+        assert emulator.proc.stdout is not None  # capture_stdout
         if not emulator.proc.stdout.readline().strip():  # the device path, printed once the bus answers
             emulator.wait(2)
             raise RuntimeError(f"the emulated bus did not start:\n{emulator.tail()}")
@@ -294,7 +296,7 @@ def in_spin(executor, fn, *args, timeout: float = 10.0, **kwargs):
 
 def execute(node, client, spec: RunSpec, args, say, interrupted: threading.Event, executor=None) -> RunOutcome:
     """One goal through the action; prints one line per cycle of feedback."""
-    from contact_planner_interfaces.action import ExecuteGait
+    from contact_planner_interfaces.action import ExecuteGait  # type: ignore[attr-defined]
 
     out = RunOutcome(spec)
     goal = ExecuteGait.Goal(robot=args.robot, direction=spec.direction, contact_switches=spec.switches,
@@ -393,7 +395,7 @@ def table(out: RunOutcome) -> tuple[str, float | None]:
     m_mean = mean(valid)
     lines.append(f"  {'mean':>5}  {_fmt3(p_mean)}   {_fmt3(s_mean)}   {_fmt3(m_mean)}")
     agree = None
-    if m_mean is not None and len(valid) == n:
+    if m_mean is not None and s_mean is not None and len(valid) == n:
         agree = agreement(s_mean, m_mean)
         lines.append(f"  measured vs simulated mean cycle: |difference| = {agree:.1%} of the simulated "
                      f"displacement ({math.hypot(m_mean[0] - s_mean[0], m_mean[1] - s_mean[1]):.4f} BL)")
@@ -408,7 +410,7 @@ def cmd_loop(args: argparse.Namespace) -> int:
     from rclpy.action import ActionClient
     from rclpy.executors import SingleThreadedExecutor
 
-    from contact_planner_interfaces.action import ExecuteGait
+    from contact_planner_interfaces.action import ExecuteGait  # type: ignore[attr-defined]
 
     def say(msg: str) -> None:
         print(msg, flush=True)
