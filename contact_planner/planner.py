@@ -153,7 +153,8 @@ class Planner:
         if stable is not None and not stable[sol.labels, np.arange(path.samples)].all():
             raise PlanningError(f"stable: no gait with these switches keeps every stance statically stable with "
                                 f"margin {request.stable_margin} m on {path.describe()}")
-        self._report_true_model(gait, path, sol.labels)
+        if request.report_true_model:
+            self._report_true_model(gait, path, sol.labels)
         noise = request.contact_noise
         if noise:
             gait.notes["contact_noise"] = {"p": noise, **self.noise_info.get(noise, {}),

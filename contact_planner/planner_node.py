@@ -50,6 +50,8 @@ PARAMS = {
     "grid": Param(0, np_.INT, "atlas grid points per axis (0: each robot's default, else at least 5); "
                   "a change builds the atlases anew", 0, MAX_GRID),
     "trajectory_dt": Param(0.02, np_.FLOAT, "trajectory set-point spacing (s)", MIN_DT, MAX_DT),
+    "report_true_model": Param(False, np_.BOOL, "also simulate each fast-model plan's cycle on the full "
+                               "quasi-static model (in gait_json; about 0.15 s per plan on the hexapod)"),
     "planner_cache": Param(4, np_.INT, "ready planners kept (robot x grid; least recently used dropped)", 1, 32,
                            live=False),
 }
@@ -118,7 +120,8 @@ class PlannerNode(Node):
     def on_plan(self, req: PlanGait.Request, resp: PlanGait.Response) -> PlanGait.Response:
         log = self.get_logger()
         try:
-            request = PlanRequest.from_fields(req, {"trajectory_dt": self.p["trajectory_dt"]})
+            request = PlanRequest.from_fields(req, {"trajectory_dt": self.p["trajectory_dt"],
+                                                    "report_true_model": self.p["report_true_model"]})
             name = request.robot or self.p["robot"]
             p = self.pool.get(name, self.p["grid"])
             res = p.plan(request)

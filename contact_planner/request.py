@@ -144,6 +144,7 @@ class PlanRequest:
     forbid_patterns: tuple[tuple[str, ...], ...] = ()
     min_arc: int = 1
     lift_first: bool = False
+    report_true_model: bool = True  # fast models: also simulate the cycle on the full model (~0.1-0.2 s)
 
     def __post_init__(self) -> None:
         if self.cycles == 0 and not isinstance(self.cycles, bool):  # 1, or one A B B A sequence of a pair
@@ -223,6 +224,7 @@ class PlanRequest:
                 _string("forbid_patterns", n)
         _integer("min_arc", self.min_arc, 1, MAX_MIN_ARC)
         _bool("lift_first", self.lift_first)
+        _bool("report_true_model", self.report_true_model)
 
     # ------------------------------------------------------------------ derived
     @property
