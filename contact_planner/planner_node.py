@@ -18,6 +18,7 @@ Parameters: see PARAMS (descriptors with ranges; read-only ones cannot change on
 from __future__ import annotations
 
 import sys
+import time
 import traceback
 
 from rcl_interfaces.msg import SetParametersResult
@@ -39,6 +40,8 @@ from .node_params import Param
 from .planner_pool import AtlasBuilding, PlannerPool, load_robot_set
 from .request import MAX_DT, MIN_DT, PlanningError, PlanRequest, quote
 from .robot import MAX_GRID, RobotConfigError
+
+SUBSCRIBER_WAIT_S = 2.0  # with publish: wait this long for a trajectory subscriber to match
 
 PARAMS = {
     "robots": Param(["hexapod", "centipede"], np_.STRINGS,
@@ -154,7 +157,13 @@ class PlannerNode(Node):
         resp.gait_id = stamp_id(stamp)
         if req.publish:  # the plan first (transient local), so the evaluation knows the cycles it starts
             self.pub_plan.publish(gait_plan_msg(ex, stamp))
+            # a volatile topic: a driver discovered but not yet matched would miss it (just after start-up)
+            deadline = time.monotonic() + SUBSCRIBER_WAIT_S
+            while self.pub.get_subscription_count() == 0 and time.monotonic() < deadline:
+                time.sleep(0.02)
             self.pub.publish(traj)
+            if self.pub.get_subscription_count() == 0:
+                resp.message += f"; nobody subscribes to {self.pub.topic_name}: the trajectory went nowhere"
         if not req.publish or req.full_response:
             resp.gait_json = ex.gait_json()
             resp.trajectory = traj
