@@ -17,7 +17,8 @@ import numpy as np
 
 from contact_planner import rft
 from contact_planner.connection import CHUNK_ELEMENTS, build_atlas, fit_directions, grid_axes
-from contact_planner.robot import FootKinematics, foot_kinematics, load_robot
+from contact_planner.kinematics import FootKinematics, foot_kinematics
+from contact_planner.robot import load_robot
 
 
 def main() -> None:

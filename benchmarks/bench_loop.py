@@ -29,7 +29,7 @@ import rclpy  # first: importing it may re-execute this process (the ROS wheels'
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from contact_planner.bringup import free_domain, node_exe, ros_args  # noqa: E402
+from contact_planner.processes import free_domain, node_exe, ros_args  # noqa: E402
 
 
 def pct(xs, q) -> float:

@@ -19,20 +19,18 @@ processes' ids in `log/loop/pids`.
 from __future__ import annotations
 
 import argparse
-import ctypes
-import errno
 import math
 import os
-import shutil
 import signal
-import socket
-import subprocess
 import sys
 import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
+
+from .loop_table import table
+from .processes import Child, free_domain, node_exe, ros_args
 
 ROOT = Path(__file__).resolve().parent.parent
 AGREEMENT = 0.10  # measured vs offline-simulated mean cycle, relative to the simulated displacement
@@ -64,96 +62,6 @@ class RunOutcome:
     feedback: list = field(default_factory=list)
     error: str = ""
     agreement: float | None = None
-
-
-class Child:
-    """A subprocess in its own session (a terminal's Ctrl-C reaches only the bring-up), killed with us."""
-
-    def __init__(self, name: str, cmd: list[str], env: dict[str, str], log_dir: Path, capture_stdout=False,
-                 nice: int = 0):
-        self.name, self.cmd = name, cmd
-        self.log_path = log_dir / f"{name}.log"
-        self._log = open(self.log_path, "w")
-
-        def pre() -> None:
-            _die_with_parent()
-            if nice:
-                try:
-                    os.nice(nice)
-                except OSError:  # not permitted: run at the normal priority
-                    pass
-
-        self.proc = subprocess.Popen(cmd, env=env, stdin=subprocess.DEVNULL,
-                                     stdout=subprocess.PIPE if capture_stdout else self._log,
-                                     stderr=self._log, start_new_session=True, preexec_fn=pre, text=True)
-
-    def alive(self) -> bool:
-        return self.proc.poll() is None
-
-    def tail(self, n: int = 15) -> str:
-        try:
-            lines = self.log_path.read_text(errors="replace").splitlines()
-        except OSError:
-            return ""
-        return "\n".join(f"    {s}" for s in lines[-n:])
-
-    def signal(self, sig: int) -> None:
-        if self.alive():
-            self.proc.send_signal(sig)
-
-    def wait(self, timeout: float) -> int | None:
-        try:
-            return self.proc.wait(timeout)
-        except subprocess.TimeoutExpired:
-            self.proc.kill()
-            self.proc.wait(5)
-            return None
-        finally:
-            self._log.close()
-
-
-def _die_with_parent() -> None:  # in the child before exec: SIGTERM when the bring-up dies
-    try:
-        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
-    except OSError:
-        pass
-
-
-def free_domain(avoid: set[int]) -> int:
-    """A ROS domain (1..101) whose first discovery ports are free (no participant on it), pid-based start."""
-    for k in range(101):
-        d = 1 + (os.getpid() + k) % 101
-        if d in avoid:
-            continue
-        socks = []
-        try:
-            for p in range(6):
-                s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-                socks.append(s)
-                s.bind(("0.0.0.0", 7410 + 250 * d + 2 * p))
-            return d
-        except OSError as exc:
-            if exc.errno != errno.EADDRINUSE:
-                raise
-        finally:
-            for s in socks:
-                s.close()
-    raise RuntimeError("no free ROS domain in 1..101")
-
-
-def ros_args(params: dict) -> list[str]:
-    out = ["--ros-args"]
-    for k, v in params.items():
-        out += ["-p", f"{k}:={str(v).lower() if isinstance(v, bool) else v}"]
-    return out
-
-
-def node_exe(name: str) -> str:
-    path = ROOT / "install" / "contact_planner" / "lib" / "contact_planner" / name
-    found = str(path) if path.is_file() else shutil.which(name)
-    if not found:
-        raise RuntimeError(f"{name} is not installed (run tools/setup.sh)")
-    return found
 
 
 def runs_from_args(args: argparse.Namespace) -> list[RunSpec]:
@@ -356,52 +264,6 @@ def _wait_future(fut, timeout: float, interrupted: threading.Event | None) -> bo
             return False
         done.wait(0.1)
     return True
-
-
-# ---------------------------------------------------------------------------- the table
-def _row(c) -> tuple[float, float, float]:
-    return (c.dx_bl, c.dy_bl, c.dtheta_rad)
-
-
-def _fmt3(v) -> str:
-    return "   ".join(f"{x:+7.3f}" for x in v) if v is not None else f"{'-':>7}   {'-':>7}   {'-':>7}"
-
-
-def agreement(sim_mean, meas_mean) -> float:
-    """|measured - simulated| / |simulated| of the mean cycle's planar displacement (BL)."""
-    ds = math.hypot(sim_mean[0], sim_mean[1])
-    return math.hypot(meas_mean[0] - sim_mean[0], meas_mean[1] - sim_mean[1]) / ds if ds > 0 else math.inf
-
-
-def table(out: RunOutcome) -> tuple[str, float | None]:
-    """One table per gait: predicted, offline-simulated and measured per cycle and mean; the agreement."""
-    r = out.result
-    sim = list(r.simulated)
-    meas = {int(m.cycle_index): m for m in r.measured}
-    n = len(sim)
-    head = "          predicted (BL, BL, rad)       simulated (BL, BL, rad)       measured (BL, BL, rad)"
-    sub = "  cycle    dx        dy        dth         dx        dy        dth         dx        dy        dth"
-    lines = [head, sub]
-    for k, s in enumerate(sim):
-        pred = (s.predicted_dx_bl, s.predicted_dy_bl, s.predicted_dtheta_rad)
-        m = meas.get(k)
-        mv = _row(m) if m is not None else None
-        flag = "" if m is None or m.valid else f"  invalid: {m.reason}"
-        lines.append(f"  {k + 1:>5}  {_fmt3(pred)}   {_fmt3(_row(s))}   {_fmt3(mv)}{flag}")
-    mean = lambda rows: tuple(sum(v[i] for v in rows) / len(rows) for i in range(3)) if rows else None  # noqa: E731
-    p_mean = mean([(s.predicted_dx_bl, s.predicted_dy_bl, s.predicted_dtheta_rad) for s in sim])
-    s_mean = mean([_row(s) for s in sim])
-    valid = [_row(m) for m in meas.values() if m.valid]
-    m_mean = mean(valid)
-    lines.append(f"  {'mean':>5}  {_fmt3(p_mean)}   {_fmt3(s_mean)}   {_fmt3(m_mean)}")
-    agree = None
-    if m_mean is not None and s_mean is not None and len(valid) == n:
-        agree = agreement(s_mean, m_mean)
-        lines.append(f"  measured vs simulated mean cycle: |difference| = {agree:.1%} of the simulated "
-                     f"displacement ({math.hypot(m_mean[0] - s_mean[0], m_mean[1] - s_mean[1]):.4f} BL)")
-    elif n:
-        lines.append(f"  measured {len(valid)} valid of {n} cycles")
-    return "\n".join(lines), agree
 
 
 # ---------------------------------------------------------------------------- the command

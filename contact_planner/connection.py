@@ -25,7 +25,8 @@ import numpy as np
 
 from . import rft
 from .helmholtz import GridPotential
-from .robot import MAX_GRID, FootKinematics, RobotModel, foot_kinematics
+from .kinematics import FootKinematics, foot_kinematics
+from .robot import MAX_GRID, RobotModel
 
 ATLAS_VERSION = 2  # bump when the solver changes its answers
 CHUNK_ELEMENTS = 1_500_000  # (points x feet) per batched solve

@@ -19,8 +19,9 @@ from itertools import combinations
 
 import numpy as np
 
+from .kinematics import foot_kinematics
 from .rft import _solve_sym3, equal_load
-from .robot import RobotModel, foot_kinematics
+from .robot import RobotModel
 
 LOAD_MODELS = ("equal", "static")
 TIPPING_SHARE = 1e-3  # share of the weight a tipping (negative-load) stance foot keeps in the friction balance

@@ -25,7 +25,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .robot import FootKinematics, Friction
+from .kinematics import FootKinematics
+from .robot import Friction
 
 EPS_SCHEDULE = tuple(10.0 ** -k for k in range(1, 10))  # relative eps: 1e-1 .. 1e-9
 # Tie-breaking viscous term (relative): Coulomb balance can be indeterminate

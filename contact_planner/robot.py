@@ -16,7 +16,8 @@ from pathlib import Path
 from typing import Any, ClassVar
 
 import numpy as np
-import yaml
+
+from .robot_yaml import KeyReader, RobotConfigError, read_yaml
 
 CONFIG_DIR = Path(__file__).resolve().parent.parent / "config"
 MAX_GRID = 81  # atlas grid points per axis (cost ~ grid^2 x patterns x legs: hexapod 81 ~ 15x its default)
@@ -24,7 +25,6 @@ MAX_SEGMENTS = 32
 MAX_LEGS = 32
 MAX_RULE_LEGS = 20  # rule-based contact patterns enumerate 2^legs combinations
 MAX_PATTERNS = 1024  # contact patterns (the centipede has 794): the atlas holds one field per pattern
-MAX_FILE_BYTES = 1_000_000
 SERVO_RANGE_DEG = 300.0  # AX-12A: 0..1023 ticks over 300 deg, centred; a servo angle is within +-150 deg
 
 
@@ -38,10 +38,6 @@ def config_dir() -> Path:
         return Path(get_package_share_directory("contact_planner")) / "config"
     except Exception:  # noqa: BLE001 - no ament index: fall back to the source layout
         return CONFIG_DIR
-
-
-class RobotConfigError(ValueError):
-    """A robot YAML that cannot describe a robot; the message names the key."""
 
 
 @dataclass(frozen=True)
@@ -165,50 +161,6 @@ def match_rows(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 # --------------------------------------------------------------------------- YAML
 
 
-class _Reader:
-    """Typed access to a YAML mapping with error messages that name the key."""
-
-    def __init__(self, data: Any, source: str, prefix: str = ""):
-        self.data = data
-        self.source = source
-        self.prefix = prefix
-
-    def fail(self, key: str, msg: str) -> RobotConfigError:
-        return RobotConfigError(f"{self.source}: key '{self.prefix}{key}': {msg}")
-
-    def get(self, key: str, kind: type | tuple[type, ...], default: Any = ...) -> Any:
-        node = self.data
-        for part in key.split("."):
-            if not isinstance(node, dict) or part not in node:
-                if default is not ...:
-                    return default
-                raise self.fail(key, "missing")
-            node = node[part]
-        if kind is float and isinstance(node, int) and not isinstance(node, bool):
-            node = float(node)
-        if isinstance(node, bool) and kind is not bool:
-            raise self.fail(key, f"expected {_kind_name(kind)}, got a boolean")
-        if not isinstance(node, kind):
-            raise self.fail(key, f"expected {_kind_name(kind)}, got {node!r}")
-        if isinstance(node, float) and not math.isfinite(node):
-            raise self.fail(key, f"expected a finite number, got {node!r}")
-        return node
-
-    def positive(self, key: str, default: Any = ...) -> float:
-        value = self.get(key, float, default)
-        if value <= 0:
-            raise self.fail(key, f"must be positive, got {value}")
-        return value
-
-
-def _kind_name(kind: type | tuple[type, ...]) -> str:
-    names = {int: "an integer", float: "a number", str: "a string", list: "a list",
-             dict: "a mapping", bool: "a boolean"}
-    if isinstance(kind, tuple):
-        return " or ".join(names.get(k, k.__name__) for k in kind)
-    return names.get(kind, kind.__name__)
-
-
 def resolve_robot_path(robot: str | Path) -> Path:
     """A robot name (hexapod, centipede) or a path to a robot YAML."""
     text = str(robot)
@@ -222,57 +174,6 @@ def resolve_robot_path(robot: str | Path) -> Path:
     return path
 
 
-class _StrictLoader(yaml.SafeLoader):
-    """Safe YAML without aliases (no alias bombs) and without duplicate mapping keys."""
-
-    def compose_node(self, parent, index):
-        if self.check_event(yaml.AliasEvent):
-            event = self.peek_event()
-            raise yaml.composer.ComposerError(None, None, "anchors and aliases are not allowed in robot files",
-                                              event.start_mark)
-        return super().compose_node(parent, index)
-
-    def construct_mapping(self, node, deep=False):
-        seen = set()
-        for key_node, _ in node.value:
-            key = self.construct_object(key_node, deep=True)
-            try:
-                dup = key in seen
-            except TypeError:  # an unhashable key: the base constructor reports it
-                break
-            if dup:
-                raise yaml.constructor.ConstructorError(None, None, f"duplicate key {key!r}", key_node.start_mark)
-            seen.add(key)
-        return super().construct_mapping(node, deep)
-
-
-def read_yaml(path: str | Path) -> Any:
-    """A robot YAML's data; RobotConfigError naming the file for unreadable, oversized, non-UTF-8 or
-    invalid YAML, duplicate keys and aliases (the message quotes no file contents beyond the YAML
-    error's position and key)."""
-    path = Path(path)
-    try:
-        raw = path.read_bytes() if path.stat().st_size <= MAX_FILE_BYTES else None
-    except OSError as exc:
-        raise RobotConfigError(f"{path}: cannot read: {exc.strerror or type(exc).__name__}") from None
-    if raw is None or len(raw) > MAX_FILE_BYTES:
-        raise RobotConfigError(f"{path}: larger than {MAX_FILE_BYTES} bytes, not a robot file")
-    try:
-        text = raw.decode("utf-8")
-    except UnicodeDecodeError as exc:
-        raise RobotConfigError(f"{path}: not UTF-8 text (byte {exc.start})") from None
-    try:
-        return yaml.load(text, Loader=_StrictLoader)  # noqa: S506 - a SafeLoader subclass
-    except yaml.MarkedYAMLError as exc:
-        mark = exc.problem_mark or exc.context_mark
-        where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
-        raise RobotConfigError(f"{path}: not valid YAML{where}: {exc.problem or exc.context}") from None
-    except yaml.YAMLError as exc:
-        raise RobotConfigError(f"{path}: not valid YAML: {type(exc).__name__}") from None
-    except RecursionError:
-        raise RobotConfigError(f"{path}: not valid YAML: nested too deeply") from None
-
-
 def load_robot(robot: str | Path) -> RobotModel:
     """Load and validate a robot model by name or YAML path."""
     path = resolve_robot_path(robot)
@@ -283,7 +184,7 @@ def robot_from_dict(data: Any, source: str = "<robot>") -> RobotModel:
     """Build a RobotModel from a parsed YAML mapping; raises RobotConfigError."""
     if not isinstance(data, dict):
         raise RobotConfigError(f"{source}: the top level must be a mapping")
-    rd = _Reader(data, source)
+    rd = KeyReader(data, source)
     name = rd.get("name", str)
     if not 0 < len(name) <= 64 or not name.isprintable():
         raise rd.fail("name", "expected 1 to 64 printable characters")
@@ -353,7 +254,7 @@ def robot_from_dict(data: Any, source: str = "<robot>") -> RobotModel:
     return robot
 
 
-def _read_legs(rd: _Reader, n_seg: int) -> list[Leg]:
+def _read_legs(rd: KeyReader, n_seg: int) -> list[Leg]:
     items = rd.get("legs", list)
     if not items:
         raise rd.fail("legs", "no legs")
@@ -364,7 +265,7 @@ def _read_legs(rd: _Reader, n_seg: int) -> list[Leg]:
         key = f"legs[{i}]"
         if not isinstance(item, dict):
             raise rd.fail(key, "expected a mapping with name, segment, side")
-        sub = _Reader(item, rd.source, f"{key}.")
+        sub = KeyReader(item, rd.source, f"{key}.")
         lname = sub.get("name", str)
         seg = sub.get("segment", int)
         side = sub.get("side", str)
@@ -381,7 +282,7 @@ def _read_legs(rd: _Reader, n_seg: int) -> list[Leg]:
     return legs
 
 
-def _mirror_map(rd: _Reader, legs: list[Leg]) -> np.ndarray:
+def _mirror_map(rd: KeyReader, legs: list[Leg]) -> np.ndarray:
     where = {(leg.segment, leg.side): i for i, leg in enumerate(legs)}
     mirror = []
     for leg in legs:
@@ -392,7 +293,7 @@ def _mirror_map(rd: _Reader, legs: list[Leg]) -> np.ndarray:
     return np.array(mirror)
 
 
-def _pattern_list(rd: _Reader, key: str, legs: list[Leg]) -> list[tuple[bool, ...]]:
+def _pattern_list(rd: KeyReader, key: str, legs: list[Leg]) -> list[tuple[bool, ...]]:
     items = rd.get(key, list, [])
     names = [leg.name for leg in legs]
     out = []
@@ -406,7 +307,7 @@ def _pattern_list(rd: _Reader, key: str, legs: list[Leg]) -> list[tuple[bool, ..
     return out
 
 
-def _read_patterns(rd: _Reader, legs: list[Leg]) -> tuple[np.ndarray, int]:
+def _read_patterns(rd: KeyReader, legs: list[Leg]) -> tuple[np.ndarray, int]:
     n = len(legs)
     sides = np.array([leg.side for leg in legs])
     if "patterns" in (rd.data.get("contacts") or {}):
@@ -447,7 +348,7 @@ def _read_patterns(rd: _Reader, legs: list[Leg]) -> tuple[np.ndarray, int]:
     return arr, int(min(lo, arr.sum(1).min()))
 
 
-def _read_joints(rd: _Reader, legs: list[Leg], n_joints: int) -> tuple[JointSpec, ...]:
+def _read_joints(rd: KeyReader, legs: list[Leg], n_joints: int) -> tuple[JointSpec, ...]:
     items = rd.get("joints", list)
     leg_names = {leg.name for leg in legs}
     specs: list[JointSpec] = []
@@ -455,7 +356,7 @@ def _read_joints(rd: _Reader, legs: list[Leg], n_joints: int) -> tuple[JointSpec
         key = f"joints[{i}]"
         if not isinstance(item, dict):
             raise rd.fail(key, "expected a mapping")
-        sub = _Reader(item, rd.source, f"{key}.")
+        sub = KeyReader(item, rd.source, f"{key}.")
         kind = sub.get("kind", str)
         spec = dict(
             name=sub.get("name", str), servo_id=sub.get("servo_id", int),
@@ -500,71 +401,3 @@ def _read_joints(rd: _Reader, legs: list[Leg], n_joints: int) -> tuple[JointSpec
     if len(set(ids)) != len(ids):
         raise rd.fail("joints", "duplicate servo ids")
     return tuple(specs)
-
-
-# --------------------------------------------------------------------- kinematics
-
-
-@dataclass(frozen=True)
-class FootKinematics:
-    """Feet in the body frame at a batch of shapes.
-
-    pos: (..., F, 2) m; jac: (..., F, 2, 2) d pos / d r (m/rad);
-    heading: (..., F) rad, heading of the foot's segment in the body frame.
-    """
-
-    pos: np.ndarray
-    jac: np.ndarray
-    heading: np.ndarray
-
-
-def segment_headings(robot: RobotModel, r: np.ndarray) -> np.ndarray:
-    """Segment headings (..., n_segments) in the body frame (mean heading 0)."""
-    return np.asarray(r, float) @ _heading_map(robot).T
-
-
-def _heading_map(robot: RobotModel) -> np.ndarray:
-    """Linear map H (n_segments, 2) with headings = r @ H.T."""
-    n = robot.n_segments
-    lower = np.tril(np.ones((n, n - 1)), -1)  # h_j = -sum_{i<j} alpha_i (joint i between seg i, i+1)
-    cum = -lower
-    cum = cum - cum.mean(0, keepdims=True)
-    return cum @ robot.basis
-
-
-def _midpoint_coefficients(robot: RobotModel) -> np.ndarray:
-    """C (n_segments, n_segments): midpoint_j = sum_k C[j, k] e(h_k), centred."""
-    n, half = robot.n_segments, robot.segment_length / 2
-    c = np.zeros((n, n))
-    for j in range(1, n):
-        c[j] = c[j - 1]
-        c[j, j - 1] -= half
-        c[j, j] -= half
-    return c - c.mean(0, keepdims=True)
-
-
-def foot_kinematics(robot: RobotModel, r: np.ndarray) -> FootKinematics:
-    """Foot positions, shape Jacobians and segment headings at shapes r (..., 2)."""
-    r = np.asarray(r, float)
-    hmap = _heading_map(robot)  # (S, 2)
-    h = r @ hmap.T  # (..., S)
-    e = np.stack([np.cos(h), np.sin(h)], -1)  # (..., S, 2)
-    ep = np.stack([-np.sin(h), np.cos(h)], -1)  # d e / d h
-    coef = _midpoint_coefficients(robot)  # (S, S)
-    seg = np.array([leg.segment for leg in robot.legs])
-    side = np.array([leg.side for leg in robot.legs], float)
-    mid = np.einsum("jk,...kd->...jd", coef, e)  # (..., S, 2)
-    pos = mid[..., seg, :] + robot.leg_length * side[:, None] * ep[..., seg, :]
-    # d mid_j / d h_k = C[j,k] e'(h_k); d (l s e'(h_seg)) / d h_seg = -l s e(h_seg)
-    dmid_dh = np.einsum("jk,...kd->...jdk", coef, ep)  # (..., S, 2, S)
-    dpos_dh = dmid_dh[..., seg, :, :]
-    leg_term = -robot.leg_length * side[:, None] * e[..., seg, :]  # (..., F, 2)
-    onehot = np.eye(robot.n_segments)[seg]  # (F, S)
-    dpos_dh = dpos_dh + leg_term[..., None] * onehot[:, None, :]
-    jac = dpos_dh @ hmap  # (..., F, 2, 2)
-    return FootKinematics(pos=pos, jac=jac, heading=h[..., seg])
-
-
-def joint_angles(robot: RobotModel, r: np.ndarray) -> np.ndarray:
-    """Body joint angles (..., n_joints) in rad for shapes r (..., 2)."""
-    return np.asarray(r, float) @ robot.basis.T

@@ -22,7 +22,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .evaluation import UP_AXES, spatial_pose
-from .robot import RobotModel, _midpoint_coefficients, foot_kinematics, segment_headings
+from .kinematics import foot_kinematics, midpoint_coefficients, segment_headings
+from .robot import RobotModel
 from .simulate import compose_track, set_point_steps, shape_and_stance
 from .trajectory import joint_specs
 
@@ -110,7 +111,7 @@ class SimRobot:
         """World segment end points (segments, 2, 2) m, head to tail."""
         h = segment_headings(self.robot, self.shape)
         e = np.stack([np.cos(h), np.sin(h)], -1)
-        mid = _midpoint_coefficients(self.robot) @ e
+        mid = midpoint_coefficients(self.robot) @ e
         half = 0.5 * self.robot.segment_length * e
         return self._to_world(np.stack([mid + half, mid - half], 1).reshape(-1, 2)).reshape(-1, 2, 2)
 

@@ -20,8 +20,9 @@ import numpy as np
 from . import rft
 from .displacement import Displacement
 from .gait import Gait
+from .kinematics import foot_kinematics
 from .loads import load_shares
-from .robot import BodyJoint, LegJoint, RobotModel, foot_kinematics
+from .robot import BodyJoint, LegJoint, RobotModel
 
 
 @dataclass
@@ -85,7 +86,7 @@ def body_velocity_batch(robot: RobotModel, r: np.ndarray, rdot: np.ndarray, stan
 
 
 def _take(kin, mask):
-    from .robot import FootKinematics
+    from .kinematics import FootKinematics
 
     return FootKinematics(kin.pos[mask], kin.jac[mask], kin.heading[mask])
 

@@ -19,6 +19,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from .gait import Gait
+from .kinematics import joint_angles
 from .request import (
     DEFAULT_CYCLE_PERIOD_S,
     DEFAULT_SWITCH_DURATION_S,
@@ -26,7 +27,7 @@ from .request import (
     MAX_TRAJECTORY_POINTS,
     PlanningError,
 )
-from .robot import BodyJoint, JointSpec, LegJoint, RobotModel, joint_angles
+from .robot import BodyJoint, JointSpec, LegJoint, RobotModel
 
 if TYPE_CHECKING:
     from .planner import PlanResult

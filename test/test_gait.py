@@ -169,7 +169,7 @@ def test_rotation_partner_map_at_the_body_velocity_level(name):
     # all three, giving the partner's (x, y, -theta)
     from contact_planner import rft
     from contact_planner.gait import _leg_map_front_back_lr
-    from contact_planner.robot import foot_kinematics
+    from contact_planner.kinematics import foot_kinematics
 
     robot = load_robot(name)
     t = rotation_partner_shape_map(robot)

@@ -4,8 +4,9 @@ import numpy as np
 import pytest
 
 from contact_planner import loads
+from contact_planner.kinematics import foot_kinematics
 from contact_planner.path import ShapePath
-from contact_planner.robot import foot_kinematics, load_robot
+from contact_planner.robot import load_robot
 
 
 @pytest.fixture(scope="module")

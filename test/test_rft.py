@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 
 from contact_planner import rft
-from contact_planner.robot import Friction, foot_kinematics, load_robot
+from contact_planner.kinematics import foot_kinematics
+from contact_planner.robot import Friction, load_robot
 
 
 def _random_problem(robot, n, seed, friction=None):

@@ -9,9 +9,9 @@ import pytest
 
 from contact_planner import gait as gm
 from contact_planner import rft
+from contact_planner.kinematics import foot_kinematics
 from contact_planner.planner import Planner
 from contact_planner.request import PlanRequest
-from contact_planner.robot import foot_kinematics
 from contact_planner.simulate import body_velocity_batch, compose_track, path_steps, simulate_gait
 
 

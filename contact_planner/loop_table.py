@@ -1,0 +1,52 @@
+"""The loop's report: per gait, predicted, offline-simulated and measured displacement per cycle
+(body frame of each cycle's start; BL, BL, rad), their means, and the measured-vs-simulated agreement."""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+
+def _row(c) -> tuple[float, float, float]:
+    return (c.dx_bl, c.dy_bl, c.dtheta_rad)
+
+
+def _fmt3(v) -> str:
+    return "   ".join(f"{x:+7.3f}" for x in v) if v is not None else f"{'-':>7}   {'-':>7}   {'-':>7}"
+
+
+def agreement(sim_mean, meas_mean) -> float:
+    """|measured - simulated| / |simulated| of the mean cycle's planar displacement (BL)."""
+    ds = math.hypot(sim_mean[0], sim_mean[1])
+    return math.hypot(meas_mean[0] - sim_mean[0], meas_mean[1] - sim_mean[1]) / ds if ds > 0 else math.inf
+
+
+def table(out: Any) -> tuple[str, float | None]:
+    """One table per gait: predicted, offline-simulated and measured per cycle and mean; the agreement."""
+    r = out.result
+    sim = list(r.simulated)
+    meas = {int(m.cycle_index): m for m in r.measured}
+    n = len(sim)
+    head = "          predicted (BL, BL, rad)       simulated (BL, BL, rad)       measured (BL, BL, rad)"
+    sub = "  cycle    dx        dy        dth         dx        dy        dth         dx        dy        dth"
+    lines = [head, sub]
+    for k, s in enumerate(sim):
+        pred = (s.predicted_dx_bl, s.predicted_dy_bl, s.predicted_dtheta_rad)
+        m = meas.get(k)
+        mv = _row(m) if m is not None else None
+        flag = "" if m is None or m.valid else f"  invalid: {m.reason}"
+        lines.append(f"  {k + 1:>5}  {_fmt3(pred)}   {_fmt3(_row(s))}   {_fmt3(mv)}{flag}")
+    mean = lambda rows: tuple(sum(v[i] for v in rows) / len(rows) for i in range(3)) if rows else None  # noqa: E731
+    p_mean = mean([(s.predicted_dx_bl, s.predicted_dy_bl, s.predicted_dtheta_rad) for s in sim])
+    s_mean = mean([_row(s) for s in sim])
+    valid = [_row(m) for m in meas.values() if m.valid]
+    m_mean = mean(valid)
+    lines.append(f"  {'mean':>5}  {_fmt3(p_mean)}   {_fmt3(s_mean)}   {_fmt3(m_mean)}")
+    agree = None
+    if m_mean is not None and s_mean is not None and len(valid) == n:
+        agree = agreement(s_mean, m_mean)
+        lines.append(f"  measured vs simulated mean cycle: |difference| = {agree:.1%} of the simulated "
+                     f"displacement ({math.hypot(m_mean[0] - s_mean[0], m_mean[1] - s_mean[1]):.4f} BL)")
+    elif n:
+        lines.append(f"  measured {len(valid)} valid of {n} cycles")
+    return "\n".join(lines), agree
