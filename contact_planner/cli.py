@@ -186,8 +186,8 @@ def cmd_sweep(args: argparse.Namespace) -> int:
 
 def _sweep_models(planners, req, lo: int, hi: int, models: tuple[str, ...], as_json: bool) -> int:
     """The front per model side by side: model value -> simulated cycle along the request (BL per cycle)."""
+    from .model_sweep import sweep_models
     from .request import FIELD_MODELS
-    from .true_model import sweep_models
 
     bad = [m for m in models if m not in FIELD_MODELS]
     if bad:

@@ -368,7 +368,7 @@ def plan_request(planner, request):
                                 f"{request.contact_switches} switches, path {path_text} (plan it once without "
                                 f"from_library: it is stored)")
         return _result_from_entry(planner, request, entry, time.perf_counter() - t0)
-    tp = _true_planner(planner)
+    tp = true_planner(planner)
     t0 = time.perf_counter()
     search_info: dict | None = None
     if path_text == "optimise":
@@ -437,69 +437,9 @@ def _result_from_entry(planner, request, entry, dt):
     return PlanResult(request, gait)
 
 
-def _true_planner(planner) -> TrueModelPlanner:
+def true_planner(planner) -> TrueModelPlanner:
     tp = getattr(planner, "_true_model", None)
     if tp is None:
         tp = TrueModelPlanner(planner.robot)
         planner._true_model = tp
     return tp
-
-
-def fast_true_value(planner, gait) -> dict:
-    """The true-model value of a fast-model gait: one simulated cycle on its path (start frame)."""
-    from .gait import robot_labels
-
-    return segments.simulate_labels(planner.robot, gait.path, planner.robot.patterns,
-                                    robot_labels(planner.robot, gait))
-
-
-def sweep_models(planner, request, kmin: int, kmax: int, models: tuple[str, ...] = ("potential", "line", "true")
-                 ) -> list[dict]:
-    """Per number of switches K and model: the model's value and the simulated cycle of its optimum.
-
-    potential / line: the fast planner's optimum (with the request's rotation
-    bound, if any), its predicted and simulated travel along the request;
-    true: the SE(2) DP front from one pass, each entry re-simulated. BL per cycle.
-    """
-    from dataclasses import replace
-
-    from .gains import direction_weights
-    from .request import PlanningError
-
-    c = direction_weights(request.direction)
-    robot, bl = planner.robot, planner.robot.body_length
-    path = planner.path(request)
-    rows = []
-    front = None
-    if "true" in models:
-        tp = _true_planner(planner)
-        table, _ = tp.table(path, request.load_model)
-        allowed = loadmod.stable_mask(robot, path, request.stable_margin) if request.stable else None
-        if abs(c[2]) > 0:
-            raise PlanningError("direction: the model sweep is for travel directions")
-        front = se2_dp.solve_front(table, c, kmax, bound=request.max_rotation, allowed=allowed, closure="label")
-    for k in range(kmin, kmax + 1):
-        if k == 1:
-            continue
-        row: dict = {"switches": k}
-        for m in models:
-            if m == "true":
-                assert front is not None  # built above when "true" is among the models
-                e = front[k]
-                if e.labels is None:
-                    row[m] = None
-                    continue
-                s = segments.simulate_labels(robot, path, robot.patterns, e.labels, loads=request.load_model)
-                row[m] = {"value_bl": e.value / bl, "simulated_bl": s["dx_bl"] * c[0] + s["dy_bl"] * c[1],
-                          "rotation_rad": s["dtheta_rad"], "switches_used": len(switches_of(e.labels))}
-                continue
-            try:
-                g = planner.plan(replace(request, field_model=m, contact_switches=k)).gait
-            except PlanningError as exc:
-                row[m] = {"error": str(exc)}
-                continue
-            s = g.notes["true_model"]["simulated"]
-            row[m] = {"value_bl": g.predicted.along(c), "simulated_bl": s["dx_bl"] * c[0] + s["dy_bl"] * c[1],
-                      "rotation_rad": s["dtheta_rad"], "switches_used": len(g.switch_indices)}
-        rows.append(row)
-    return rows

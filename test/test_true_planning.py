@@ -68,3 +68,15 @@ def test_path_search_keeps_the_seed_or_improves_and_stays_admissible(planner):
     assert p.kind == "fourier" and p.samples == 16
     tau = np.linspace(0, 2 * np.pi, 50)
     assert np.abs(p.shapes(tau)).max() <= planner.robot.joint_limit
+
+
+def test_model_sweep_reports_each_models_optimum_and_its_simulated_cycle(planner):
+    from contact_planner.model_sweep import sweep_models
+
+    rows = sweep_models(planner, PlanRequest(robot="hexapod", direction="lateral"), 2, 3, ("potential", "true"))
+    assert [r["switches"] for r in rows] == [2, 3]
+    for r in rows:
+        # the true model's value is its simulated cycle; the fast model's prediction is not
+        assert r["true"]["simulated_bl"] == pytest.approx(r["true"]["value_bl"], abs=1e-6)
+        assert r["potential"]["simulated_bl"] != pytest.approx(r["potential"]["value_bl"], abs=1e-3)
+        assert r["true"]["switches_used"] <= r["switches"]
