@@ -169,7 +169,7 @@ def resolve_robot_path(robot: str | Path) -> Path:
     else:
         path = config_dir() / f"{text}.yaml"
     if not path.is_file():
-        known = sorted(p.stem for p in config_dir().glob("*.yaml") if not p.stem.endswith(("driver", "params")))
+        known = sorted(p.stem for p in config_dir().glob("*.yaml") if p.stem != "params")
         raise RobotConfigError(f"unknown robot '{text}': no file {path} (known: {', '.join(known)})")
     return path
 
