@@ -2,20 +2,25 @@
 
 1. `/plan_gait` warm latency: 50 calls per robot (hexapod, centipede) after one warm-up call, client
    round trip, p50 and p95 (targets: hexapod p95 < 50 ms, centipede p95 < 0.5 s).
-2. planner_node start-up: process start to the first answered `/plan_gait`, with an empty atlas cache
-   (cold: the atlas is built) and with the cache it left (warm; target < 3 s), side by side.
+2. planner_node start-up serving `--robots` (the first is the default robot): process start to service up,
+   to each robot's first answered `/plan_gait` (client) and to its "atlas ready" log line (node), with an
+   empty atlas cache (cold: every atlas built) and then `--warm-runs` times with the cache it left (warm;
+   target < 3 s for the default robot), side by side. The client-side times include DDS discovery of the
+   new process (with ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST it sometimes waits for Fast DDS's next
+   participant announcement, about 3 s): the p50 and the max show it.
 3. Command-to-servo latency: a trajectory published to driver_node (emulated AX-12A bus in this process,
    real dynamixel-sdk in the node) to the first goal-position change on the emulated servo; and the same
    from the driver's STARTED stamp when the driver publishes execution_status.
 The emulator and the nodes share the machine's 2 cores with this script: the numbers include that load.
 
-    python benchmarks/bench_loop.py [--calls 50] [--robots hexapod,centipede] [--commands 10] [--grid N]
+    python benchmarks/bench_loop.py [--calls 50] [--robots hexapod,centipede] [--commands 10] [--warm-runs 5] [--grid N]
 """
 
 from __future__ import annotations
 
 import argparse
 import os
+import re
 import subprocess
 import sys
 import tempfile
@@ -127,31 +132,57 @@ def bench_plan(cl: Client, env: dict, robots: list[str], calls: int, grid: int |
         stop(proc)
 
 
-def bench_startup(cl: Client, env: dict, robot: str, grid: int | None, log_dir: Path) -> None:
+def ready_stamps(log: Path) -> dict[str, float]:
+    """Wall-clock stamps (s) of the planner_node log's "atlas for ROBOT ... ready" lines."""
+    out: dict[str, float] = {}
+    for line in log.read_text(errors="replace").splitlines():
+        m = re.search(r"\[(\d+\.\d+)\] \[planner_node\]: atlas for (\S+) .*: ready", line)
+        if m:
+            out.setdefault(m.group(2), float(m.group(1)))
+    return out
+
+
+def startup_run(cl: Client, env: dict, robots: list[str], grid: int | None, log: Path) -> dict[str, float]:
+    """One planner_node start: seconds from process start to service up, to each robot's first answered
+    plan (client side), and to each robot's "ready" log line (node side)."""
     from contact_planner_interfaces.srv import PlanGait
 
-    print(f"planner_node start-up to the first answered /plan_gait ({robot})")
-    params = {"robots": f"[{robot}]", **({"grid": grid} if grid else {})}
+    params = {"robots": "[" + ", ".join(robots) + "]", "robot": robots[0], **({"grid": grid} if grid else {})}
+    client = cl.node.create_client(PlanGait, "plan_gait")
+    t_wall, t0 = time.time(), time.perf_counter()
+    proc = start("planner_node", params, env, log)
+    out = {}
+    try:
+        if not client.wait_for_service(timeout_sec=120):
+            raise RuntimeError("planner_node did not come up")
+        out["service"] = time.perf_counter() - t0
+        for robot in robots:
+            plan_until_ready(cl, client, robot)
+            out[f"plan {robot}"] = time.perf_counter() - t0
+    finally:
+        stop(proc)
+        cl.node.destroy_client(client)
+    for robot, stamp in ready_stamps(log).items():
+        out[f"ready {robot}"] = stamp - t_wall
+    return out
+
+
+def bench_startup(cl: Client, env: dict, robots: list[str], grid: int | None, warm_runs: int, log_dir: Path) -> None:
+    print(f"planner_node start-up, robots [{', '.join(robots)}] ({robots[0]} the default robot): process start to "
+          "the first answered /plan_gait per robot (client), and to the node's own 'atlas ready' log line")
+    log = log_dir / "bench_planner_startup.log"
     with tempfile.TemporaryDirectory(prefix="bench-loop-cache-") as cache:
         e = dict(env, CONTACT_PLANNER_CACHE=cache)
-        rows = []
-        for label in ("cold (empty atlas cache)", "warm (atlas cached)"):
-            client = cl.node.create_client(PlanGait, "plan_gait")
-            t0 = time.perf_counter()
-            proc = start("planner_node", params, e, log_dir / "bench_planner_startup.log")
-            try:
-                if not client.wait_for_service(timeout_sec=120):
-                    raise RuntimeError("planner_node did not come up")
-                t_srv = time.perf_counter() - t0
-                plan_until_ready(cl, client, robot)
-                t_first = time.perf_counter() - t0
-            finally:
-                stop(proc)
-                cl.node.destroy_client(client)
-            rows.append((label, t_srv, t_first))
-        for label, t_srv, t_first in rows:
-            print(f"  {label:<26} service up {t_srv:6.2f} s   first plan answered {t_first:6.2f} s")
-        print(f"  cold / warm: {rows[0][2] / rows[1][2]:.1f}x")
+        cold = startup_run(cl, e, robots, grid, log)  # builds every atlas (waits for all: the warm runs load them)
+        warm = [startup_run(cl, e, robots, grid, log) for _ in range(warm_runs)]
+    cols = ["service", *[f"{k} {r}" for r in robots for k in ("ready", "plan")]]
+    print("  " + " " * 22 + "".join(f"{c:>17}" for c in cols))
+    print(f"  {'cold (empty cache)':<22}" + "".join(f"{cold.get(c, float('nan')):16.2f}s" for c in cols))
+    for q, label in ((50, f"warm p50 of {warm_runs}"), (100, f"warm max of {warm_runs}")):
+        print(f"  {label:<22}" + "".join(f"{pct([w.get(c, float('nan')) for w in warm], q):16.2f}s" for c in cols))
+    first = f"plan {robots[0]}"
+    print(f"  {robots[0]} first plan: cold {cold[first]:.2f} s, warm p50 {pct([w[first] for w in warm], 50):.2f} s "
+          f"(target < 3 s); the gap between the node's 'ready' and the client's answer is DDS discovery")
 
 
 def bench_command(cl: Client, env: dict, commands: int, log_dir: Path) -> None:
@@ -230,6 +261,7 @@ def main() -> int:
     ap.add_argument("--calls", type=int, default=50)
     ap.add_argument("--robots", default="hexapod,centipede")
     ap.add_argument("--commands", type=int, default=10)
+    ap.add_argument("--warm-runs", type=int, default=5, help="warm start-ups measured (p50 and max printed)")
     ap.add_argument("--grid", type=int, default=None, help="atlas grid (default: the robots' YAML)")
     ap.add_argument("--skip", default="", help="comma list of plan,startup,command to skip")
     args = ap.parse_args()
@@ -246,7 +278,7 @@ def main() -> int:
         if "plan" not in skip:
             bench_plan(cl, env, args.robots.split(","), args.calls, args.grid, log_dir)
         if "startup" not in skip:
-            bench_startup(cl, env, "hexapod", args.grid, log_dir)
+            bench_startup(cl, env, args.robots.split(","), args.grid, args.warm_runs, log_dir)
         if "command" not in skip:
             bench_command(cl, env, args.commands, log_dir)
     finally:

@@ -110,6 +110,12 @@ def atlas_key(robot: RobotModel, grid: int, fit: str, directions: int) -> str:
     return hashlib.sha256(json.dumps(payload, sort_keys=True).encode()).hexdigest()[:20]
 
 
+def atlas_cached(robot: RobotModel, grid: int | None = None, fit: str = "lsq", directions: int = 4) -> bool:
+    """True if build_atlas would load this atlas from the disk cache (a file exists; not read)."""
+    grid = robot.grid if grid is None else int(grid)
+    return cache_path(robot, atlas_key(robot, grid, fit, len(fit_directions(fit, directions)))).is_file()
+
+
 def grid_axes(robot: RobotModel, grid: int) -> tuple[np.ndarray, np.ndarray]:
     ax = np.linspace(-robot.shape_range, robot.shape_range, grid)
     return ax, ax.copy()

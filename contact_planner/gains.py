@@ -15,7 +15,6 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from scipy.interpolate import RegularGridInterpolator
 
 from .connection import Atlas
 from .path import ShapePath
@@ -57,6 +56,8 @@ def displacement_table(atlas: Atlas, path: ShapePath, field: str = "potential", 
     if np.any(reach > lim + 1e-12):
         raise ValueError(f"the gait path (reaching {reach[0]:.3f}, {reach[1]:.3f} rad) leaves the atlas grid "
                          f"(+-{lim[0]:.3f}, +-{lim[1]:.3f} rad)")
+    from scipy.interpolate import RegularGridInterpolator  # ~0.3 s to import: not on the nodes' start-up path
+
     n = len(atlas.patterns)
     if field == "potential":
         values = np.moveaxis(atlas.P, 0, 2).reshape(len(atlas.ax1), len(atlas.ax2), n * 3)

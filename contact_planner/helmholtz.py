@@ -15,8 +15,6 @@ from dataclasses import dataclass
 from functools import cached_property
 
 import numpy as np
-import scipy.sparse as sp
-from scipy.sparse.linalg import factorized
 
 
 @dataclass(frozen=True)
@@ -28,6 +26,9 @@ class GridPotential:
 
     @cached_property
     def _system(self):
+        import scipy.sparse as sp  # here, not at import: loading a cached atlas needs no solver
+        from scipy.sparse.linalg import factorized
+
         n1, n2 = len(self.ax1), len(self.ax2)
         h1, h2 = np.diff(self.ax1), np.diff(self.ax2)
         idx = np.arange(n1 * n2).reshape(n1, n2)

@@ -81,6 +81,15 @@ class Planner:
         self._disp: dict[tuple[ShapePath, str, float], np.ndarray] = {}
         self.noise_info: dict[float, dict] = {}
 
+    def warm_up(self) -> None:
+        """Compute the default path's displacement table now (the first plan of most requests needs it).
+
+        A default path the atlas cannot serve is left to the requests, which say why."""
+        try:
+            self.displacements(default_path(self.robot))
+        except ValueError:
+            pass
+
     def path(self, request: PlanRequest) -> ShapePath:
         """The request's shape path (default: the robot's circle), checked against the atlas and joint limits."""
         samples = request.samples if request.samples is not None else self.robot.gait_samples

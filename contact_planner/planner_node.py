@@ -81,7 +81,8 @@ class PlannerNode(Node):
         self.pub_plan = self.create_publisher(GaitPlan, "planned_gait", gait_plan_qos())
         srv = self.create_service(PlanGait, "plan_gait", self.on_plan, callback_group=MutuallyExclusiveCallbackGroup())
         if self.p["preload"]:
-            self.pool.preload(self.pool.names(), self.p["grid"])
+            order = self.pool.preload(self.pool.names(), self.p["grid"], first=self.p["robot"])
+            log.info(f"atlases queued: {', '.join(order)} (the default robot first, then cached ones)")
         log.info(f"serving {srv.srv_name} for {', '.join(self.pool.names()) or 'no robots'}"
                  + (" (atlases loading in the background)" if self.p["preload"] else ""))
 
@@ -108,7 +109,7 @@ class PlannerNode(Node):
             if prm.name in PARAMS:
                 self.p[prm.name] = np_.check(prm.name, PARAMS[prm.name], prm.value)[0]
                 if prm.name == "grid" and self.p["preload"]:
-                    self.pool.preload(self.pool.names(), self.p["grid"])
+                    self.pool.preload(self.pool.names(), self.p["grid"], first=self.p["robot"])
 
     # ------------------------------------------------------------ service
     def check_with_driver(self, robot: str, traj: JointTrajectory) -> str:

@@ -7,7 +7,10 @@
 centipede's build alone peaks at about 700 MB), reporting progress through
 `connection.build_atlas(on_progress=...)`; `close()` aborts a running build at its next batch. At most
 `capacity` ready planners are kept (least recently used dropped; the atlas disk cache makes a
-rebuild a load).
+rebuild a load). `preload` queues the given first robot, then the robots whose atlas is cached (a
+load: well under a second), then those to build, so one slow build (the centipede's, about a minute)
+never delays a robot that loads. Before a planner is marked ready its default path's displacement
+table is computed (this imports scipy's interpolation), so the first plan does not pay for it.
 """
 
 from __future__ import annotations
@@ -20,7 +23,7 @@ from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from pathlib import Path
 
-from .connection import build_atlas
+from .connection import atlas_cached, build_atlas
 from .planner import Planner
 from .request import PlanningError, quote
 from .robot import RobotConfigError, RobotModel, load_robot
@@ -78,6 +81,13 @@ def load_robot_set(entries: Iterable[str], log: Callable[[str], None] = print) -
     return out
 
 
+def _cached(robot: RobotModel, grid: int) -> bool:
+    try:
+        return atlas_cached(robot, grid)
+    except (OSError, ValueError):
+        return False
+
+
 class PlannerPool:
     """Ready planners per (robot, grid), atlases built by one background worker (see module doc)."""
 
@@ -107,9 +117,15 @@ class PlannerPool:
                                 f"{', '.join(self.names()) or 'no robots'}")
         return name, int(grid) or int(robot.grid)
 
-    def preload(self, names: Iterable[str], grid: int = 0) -> None:
-        for n in names:
-            self._enqueue(self.key(n, grid))
+    def preload(self, names: Iterable[str], grid: int = 0, first: str | None = None) -> list[str]:
+        """Queue the atlases of `names`: `first` (if among them), then cached ones, then builds; the order."""
+        given = [self.key(n, grid) for n in dict.fromkeys(names)]
+        rank = {k: (0 if k[0] == first else 1 if _cached(self.robots[k[0]], k[1]) else 2, i)
+                for i, k in enumerate(given)}
+        keys = sorted(given, key=rank.__getitem__)
+        for k in keys:
+            self._enqueue(k)
+        return [k[0] for k in keys]
 
     def get(self, name: str, grid: int = 0) -> Planner:
         """The ready planner, else AtlasBuilding (build queued if needed), or PlanningError if it failed."""
@@ -169,6 +185,7 @@ class PlannerPool:
                 robot = self.robots[k[0]]
                 atlas = build_atlas(robot, grid=k[1], progress=False, on_progress=progress)
                 planner = Planner(robot, grid=k[1], atlas=atlas)
+                planner.warm_up()
             except _Cancelled:
                 return
             except Exception as exc:  # MemoryError included: report it, keep the worker alive

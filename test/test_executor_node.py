@@ -149,3 +149,42 @@ def test_bad_goal_is_refused_and_the_node_keeps_serving(action):
     assert not res.result.success and "bad goal" in res.result.message
     res, _ = run_goal(client, **{**GOAL, "gait_json": "{not json"})
     assert not res.result.success and "JSON" in res.result.message
+
+
+TRUE_GOAL = dict(robot="hexapod", direction="lateral", contact_switches=2, field_model="true", samples=24,
+                 max_rotation=0.05, switch_duration_s=0.1, cycles=1)  # the default 4 s cycle: within servo speed
+
+
+def test_true_model_goal_executes_and_its_prediction_is_the_offline_simulation(action):
+    import json
+
+    from contact_planner.gait import Gait, cycle_sequence
+    from contact_planner.robot import load_robot
+    from contact_planner.simulate import simulate_gait
+
+    client, driver = action
+    driver.reject = ""
+    res, feedback = run_goal(client, **TRUE_GOAL)
+    r = res.result
+    assert r.success, r.message
+    assert [f.cycle_index for f in feedback] == [1] and len(r.measured) == 1
+    gait = Gait.from_dict(json.loads(r.gait_json))
+    assert gait.field_model == "true" and gait.solver.startswith("se2_dp")
+    sim = simulate_gait(load_robot("hexapod"), cycle_sequence(gait, None, 1)).per_cycle
+    p = r.predicted
+    assert (p.dx_bl, p.dy_bl, p.dtheta_rad) == pytest.approx((sim.dx_bl, sim.dy_bl, sim.dtheta_rad), abs=1e-4)
+    assert p.dy_bl > 0.1 and abs(p.dtheta_rad) <= 0.05 + 1e-9
+    s = r.simulated[0]  # the executed trajectory simulated: its 0.02 s set-points and switch phases (measured
+    assert (s.dx_bl, s.dy_bl, s.dtheta_rad) == pytest.approx((p.dx_bl, p.dy_bl, p.dtheta_rad), abs=2e-3)  # 2.3e-4)
+
+
+def test_bad_true_model_goal_is_refused_with_the_reason(action):
+    client, _ = action
+    for fields, needle in ((dict(path="circle:200"), "leaves the joint limits"),
+                           (dict(path="circle:30", cycle_period_s=0.3), "servo speed at a 0.3 s cycle"),
+                           (dict(path="spiral:3"), "expected circle:R")):
+        res, feedback = run_goal(client, **{**TRUE_GOAL, **fields})
+        assert not res.result.success and "bad goal" in res.result.message and needle in res.result.message
+        assert not feedback
+    res, _ = run_goal(client, **GOAL)
+    assert res.result.success, res.result.message

@@ -94,6 +94,56 @@ def test_bad_requests_get_clear_errors_and_the_node_keeps_serving(service):
     assert call(direction="lateral", contact_switches=2).success
 
 
+TRUE = dict(robot="hexapod", direction="lateral", contact_switches=2, field_model="true", samples=24,
+            max_rotation=0.05)  # coarse: 24 path samples, 2 switches (a few seconds for the segment table)
+
+
+def test_true_model_plan_equals_the_offline_simulation_and_the_driver_accepts_it(service):
+    from contact_planner.gait import Gait, cycle_sequence
+    from contact_planner.robot import load_robot
+    from contact_planner.simulate import simulate_gait
+    from hexapod_driver.config import load_driver_config
+    from hexapod_driver.motion import validate_trajectory
+    from hexapod_driver.trajectory_msg import from_msg
+
+    call, got, proc, _ = service
+    resp = call(**TRUE)
+    assert resp.success, resp.message
+    assert "se2_dp" in resp.message and resp.dy_bl > 0.1 and abs(resp.dtheta_rad) <= 0.05 + 1e-9
+    gait = Gait.from_dict(json.loads(resp.gait_json))
+    assert gait.field_model == "true" and len(resp.switch_indices) == 2
+    sim = simulate_gait(load_robot("hexapod"), cycle_sequence(gait, None, 1)).per_cycle  # as `simulate --gait`
+    assert (resp.dx_bl, resp.dy_bl, resp.dtheta_rad) == pytest.approx((sim.dx_bl, sim.dy_bl, sim.dtheta_rad),
+                                                                        abs=1e-4)
+    assert resp.objective == pytest.approx(resp.dy_bl * load_robot("hexapod").body_length, rel=1e-3)
+    names, times, positions = from_msg(resp.trajectory)
+    validate_trajectory(names, times, positions, load_driver_config("hexapod"))  # raises with the driver's reason
+    assert times[-1] >= 4.0  # the default 4 s cycle plus the switches
+
+    stored = call(**TRUE, from_library=True)  # the plan above was stored in the gait library
+    assert stored.success, stored.message
+    assert list(stored.switch_indices) == list(resp.switch_indices)
+    assert stored.dy_bl == pytest.approx(resp.dy_bl, abs=1e-12)
+    assert json.loads(stored.gait_json)["notes"]["from_library"]
+
+
+def test_bad_true_model_requests_get_clear_errors_and_the_node_keeps_serving(service):
+    call, got, proc, _ = service
+    for fields, needle in ((dict(path="circle:200"), "leaves the joint limits"),
+                           (dict(path="circle:20,80,0"), "leaves the joint limits"),
+                           (dict(path="spiral:3"), "expected circle:R"),
+                           (dict(path="circle:abc"), "numbers in degrees expected"),
+                           (dict(path="circle:30", cycle_period_s=0.3), "servo speed at a 0.3 s cycle"),
+                           (dict(pair=True), "pair: the true-model DP"),
+                           (dict(objective="per-minute"), "objective"),
+                           (dict(direction="lateral", from_library=True, contact_switches=4), "no library entry")):
+        resp = call(**{**TRUE, **fields})
+        assert not resp.success and needle in resp.message, (fields, resp.message)
+        assert "internal error" not in resp.message and len(resp.message) < 400
+    assert proc.alive()
+    assert call(**TRUE).success
+
+
 def test_requests_may_name_only_the_served_robots_and_errors_quote_no_file(service):
     call, got, proc, _ = service
     for robot in ("/etc/group", "/proc/self/status", "/proc/1/environ", "centipede", "../config/hexapod.yaml"):

@@ -89,3 +89,40 @@ def test_robot_set_from_a_directory_skips_bad_files_naming_them(tmp_path):
     robots = load_robot_set([str(tmp_path), "hexapod"], log=logged.append)
     assert list(robots) == ["hexapod"] and len(logged) == 2  # bad.yaml; the second 'hexapod' name is taken
     assert "bad.yaml" in logged[0] and "taken" in logged[1]
+
+
+def test_preload_queues_the_first_robot_then_cached_atlases_then_builds(monkeypatch, tmp_path):
+    import contact_planner.planner_pool as pp
+
+    monkeypatch.setenv("CONTACT_PLANNER_CACHE", str(tmp_path))  # an empty cache of this test's own
+    robots = load_robot_set(["centipede", "hexapod"])
+    build_atlas(robots["hexapod"], grid=5)  # cached now; the centipede's is not
+    started = []
+
+    def record(robot, grid, **_k):
+        started.append(robot.name)
+        raise MemoryError("not built in this test")
+    monkeypatch.setattr(pp, "build_atlas", record)
+    for first, want in ((None, ["hexapod", "centipede"]), ("centipede", ["centipede", "hexapod"])):
+        started.clear()
+        pool = PlannerPool(robots)
+        try:
+            assert pool.preload(["centipede", "hexapod"], 5, first=first) == want
+            deadline = time.monotonic() + 10
+            while len(started) < 2 and time.monotonic() < deadline:
+                time.sleep(0.01)
+            assert started == want  # the worker's order, not just the returned list
+        finally:
+            pool.close()
+
+
+def test_a_ready_planner_has_its_default_path_table_computed():
+    from contact_planner.gains import default_path
+
+    pool = PlannerPool(load_robot_set(["hexapod"]))
+    try:
+        pool.preload(["hexapod"], 5)
+        p, _ = _wait_ready(pool, "hexapod", 5)
+        assert (default_path(p.robot), "potential", 0.0) in p._disp
+    finally:
+        pool.close()
