@@ -27,6 +27,7 @@ driver_node:
     reply_wait_ms: 0.0  # wait for one reply (ms); 0: 4 x the measured read time, at least 5 ms
     missing_after: 3  # consecutive missed replies that mark a servo missing (safe state)
     approach_speed: 0.5  # joint speed of the approach to a trajectory's first point (rad/s)
+    approach_mode: staged  # approach to the first point: staged (feet down, then the body joints, then the leg joints) or direct (all joints together)
     max_trajectory_points: 100000  # larger trajectories are refused
     recovery_period_s: 1.0  # seconds between recovery attempts in the safe state
     comm_window_s: 10.0  # communication errors count towards WARN for this many seconds

@@ -5,7 +5,10 @@ shape, friction, contacts, gait) are not read, so a robot file whose planning
 keys are wrong still drives its servos. Per joint (degrees, as in the YAML):
 `name`, `servo_id`, `zero_offset_deg` (0), `direction` (1 | -1), `min_deg`,
 `max_deg`, and optionally `max_speed_deg_s` and `max_accel_deg_s2` (AX-12A
-defaults below); other keys (kind, leg, stance_deg, ...) belong to the planner.
+defaults below). Of the planner's keys only `kind` and, for `kind: leg`,
+`stance_deg` (the foot-down angle, within the limits) are read: the staged
+approach puts every foot down before the body joints move. Other keys (leg,
+swing_deg, shape_index, ...) belong to the planner.
 """
 
 from __future__ import annotations
@@ -37,6 +40,11 @@ class DriverConfig:
     max_speed: np.ndarray  # (J,) rad/s
     max_accel: np.ndarray  # (J,) rad/s^2
     source: str = "<config>"
+    stance_rad: np.ndarray | None = None  # (J,) foot-down angle of each leg joint (rad), NaN elsewhere; None: no legs
+
+    def stance(self) -> np.ndarray:
+        """(J,) foot-down angle (rad) of the leg joints, NaN for the others (all NaN without leg joints)."""
+        return np.full(len(self.joints), np.nan) if self.stance_rad is None else self.stance_rad
 
     @property
     def names(self) -> list[str]:
@@ -80,6 +88,7 @@ def driver_config_from_dict(data: Any, source: str = "<config>") -> DriverConfig
     cals: list[JointCalibration] = []
     speed: list[float] = []
     accel: list[float] = []
+    stance: list[float] = []
     for i, item in enumerate(items):
         where = f"{source}: joints[{i}]"
         if not isinstance(item, dict):
@@ -104,13 +113,25 @@ def driver_config_from_dict(data: Any, source: str = "<config>") -> DriverConfig
             if v <= 0:
                 raise DriverConfigError(f"{where}.{key}: must be positive, got {v}")
             out.append(math.radians(v))
+        stance.append(_stance(item, where, cals[-1]))
     names = [c.name for c in cals]
     if len(set(names)) != len(names):
         raise DriverConfigError(f"{source}: joints: duplicate joint names")
     ids = [c.servo_id for c in cals]
     if len(set(ids)) != len(ids):
         raise DriverConfigError(f"{source}: joints: duplicate servo ids")
-    return DriverConfig(tuple(cals), np.array(speed), np.array(accel), source)
+    return DriverConfig(tuple(cals), np.array(speed), np.array(accel), source, np.array(stance))
+
+
+def _stance(item: dict, where: str, cal: JointCalibration) -> float:
+    """The foot-down angle (rad) of a `kind: leg` joint, NaN for other joints."""
+    if item.get("kind") != "leg":
+        return math.nan
+    deg = _number(item, "stance_deg", where)
+    if not cal.min_deg <= deg <= cal.max_deg:
+        raise DriverConfigError(f"{where}.stance_deg: {deg} deg is outside the joint limits "
+                                f"[{cal.min_deg}, {cal.max_deg}]")
+    return math.radians(deg)
 
 
 def load_driver_config(robot: str | Path) -> DriverConfig:

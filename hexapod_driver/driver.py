@@ -22,7 +22,7 @@ from .ax12 import JointCalibration
 from .bus import Bus, BusError, PortError
 from .config import DriverConfig, config_from_calibrations
 from .health import COMM_FAULTS, ServoHealth, safe_faults
-from .motion import CommandLimiter, Trajectory, TrajectoryError, approach_time, speed_report
+from .motion import APPROACH_MODES, Approach, CommandLimiter, Trajectory, TrajectoryError, plan_approach, speed_report
 
 SAFE_POLICIES = ("hold", "torque_off")
 ACCEPTED, REJECTED, STARTED, FINISHED, ABORTED, STOPPED = range(6)  # ExecutionStatus.msg
@@ -49,10 +49,13 @@ class Execution:
     traj: Trajectory
     cols: np.ndarray  # the trajectory's joints as indices into the driver's order
     accepted: float
-    approach_s: float
-    q_from: np.ndarray  # (len(cols),) command at acceptance
+    approach: Approach  # from the command at acceptance to the first point, over the trajectory's joints
     started: bool = False
     note: str = ""
+
+    @property
+    def approach_s(self) -> float:
+        return self.approach.duration_s
 
     @property
     def start(self) -> float:
@@ -78,9 +81,11 @@ class DriverCore:
     def __init__(self, bus: Bus, config: DriverConfig | list[JointCalibration], safe_policy: str = "hold",
                  return_delay_us: float | None = 0.0, write_angle_limits: bool = False, missing_after: int = 3,
                  recovery_period_s: float = 1.0, comm_window_s: float = 10.0, approach_speed: float = 0.5,
-                 log=print):
+                 approach_mode: str = "staged", log=print):
         if safe_policy not in SAFE_POLICIES:
             raise ValueError(f"safe policy must be one of {SAFE_POLICIES}, got {safe_policy!r}")
+        if approach_mode not in APPROACH_MODES:
+            raise ValueError(f"approach mode must be one of {APPROACH_MODES}, got {approach_mode!r}")
         if not isinstance(config, DriverConfig):
             config = config_from_calibrations(list(config))
         self.config = config
@@ -95,6 +100,7 @@ class DriverCore:
         self.recovery_period_s = recovery_period_s
         self.comm_window_s = comm_window_s
         self.approach_speed = approach_speed
+        self.approach_mode = approach_mode  # motion.plan_approach: staged (feet down, body, legs) or direct
         self.log = log
         self.lock = threading.RLock()
         self.health = {c.name: ServoHealth(c.name, c.servo_id) for c in config.joints}
@@ -272,12 +278,12 @@ class DriverCore:
                 self._event(ABORTED, ex.traj, now, f"replaced by {traj.traj_id} while stopping", start=ex.start)
             self.stopping, self._stop_traj = None, None
             cols = np.array([self.index[n] for n in traj.joint_names], dtype=int)
-            q_from = self.limiter.q[cols].copy()
-            approach_s = approach_time(q_from, traj.positions[0], self.approach_speed)
+            approach = plan_approach(self.limiter.q[cols], traj.positions[0], self.approach_speed,
+                                     self.config.stance()[cols], self.approach_mode)
             note = speed_report(traj, self.config)
-            self.execution = Execution(traj, cols, now, approach_s, q_from, note=note)
-            msg = f"approach {approach_s:.2f} s to the first point" + (f"; {note}" if note else "")
-            self._event(ACCEPTED, traj, now, msg, start=now + approach_s, approach_s=approach_s)
+            self.execution = Execution(traj, cols, now, approach, note=note)
+            msg = approach.describe() + (f"; {note}" if note else "")
+            self._event(ACCEPTED, traj, now, msg, start=now + approach.duration_s, approach_s=approach.duration_s)
 
     def _end_execution(self, now: float, why: str) -> None:
         ex = self.execution
@@ -306,8 +312,7 @@ class DriverCore:
         if ex is None:
             return ref
         if now < ex.start:
-            a = (now - ex.accepted) / ex.approach_s if ex.approach_s > 0 else 1.0
-            ref[ex.cols] = ex.q_from + min(max(a, 0.0), 1.0) * (ex.traj.positions[0] - ex.q_from)
+            ref[ex.cols] = ex.approach.at(now - ex.accepted)
             return ref
         if not ex.started:
             ex.started = True

@@ -39,7 +39,7 @@ from .config import load_driver_config
 from .driver import REJECTED, DriverCore, StatusEvent
 from .health import bus_budget, usb_latency_timer_ms
 from .loop import DriverLoop
-from .motion import TrajectoryError, validate_trajectory
+from .motion import APPROACH_MODES, TrajectoryError, validate_trajectory
 from .trajectory_msg import cdr_peek, cdr_to_arrays, from_msg, msg_id, stamp_id
 
 # every parameter: default, type, description, range or choices, live-changeable (else read-only)
@@ -64,6 +64,8 @@ PARAMS: dict[str, Param] = {
     "missing_after": Param(3, INT, "consecutive missed replies that mark a servo missing (safe state)", 1, 50),
     "approach_speed": Param(0.5, FLOAT, "joint speed of the approach to a trajectory's first point (rad/s)",
                             0.01, 6.0),
+    "approach_mode": Param("staged", STRING, "approach to the first point: staged (feet down, then the body "
+                           "joints, then the leg joints) or direct (all joints together)", choices=APPROACH_MODES),
     "max_trajectory_points": Param(100_000, INT, "larger trajectories are refused", 1, 10_000_000),
     "recovery_period_s": Param(1.0, FLOAT, "seconds between recovery attempts in the safe state", 0.05, 60.0),
     "comm_window_s": Param(10.0, FLOAT, "communication errors count towards WARN for this many seconds",
@@ -90,6 +92,7 @@ class DriverNode(Node):
                                write_angle_limits=p["write_angle_limits"], missing_after=p["missing_after"],
                                recovery_period_s=p["recovery_period_s"],
                                comm_window_s=p["comm_window_s"], approach_speed=p["approach_speed"],
+                               approach_mode=p["approach_mode"],
                                log=lambda m: self.get_logger().warn(m))
         log = self.get_logger()
         if self.core.open():
@@ -147,6 +150,7 @@ class DriverNode(Node):
         with core.lock:
             core.safe_policy = self.p["safe_policy"]
             core.approach_speed = self.p["approach_speed"]
+            core.approach_mode = self.p["approach_mode"]
             core.recovery_period_s = self.p["recovery_period_s"]
             core.comm_window_s = self.p["comm_window_s"]
             core.missing_after = self.p["missing_after"]

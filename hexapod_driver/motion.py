@@ -116,6 +116,70 @@ def approach_time(start: np.ndarray, target: np.ndarray, speed: float) -> float:
     return d / speed if d > 1e-6 else 0.0
 
 
+APPROACH_MODES = ("staged", "direct")
+
+
+@dataclass
+class Approach:
+    """The move from the present command to a trajectory's first point: waypoints (S+1, J) rad joined by
+    straight joint-space stages lasting `durations` (S,) s (each > 0), `labels` naming the stages."""
+
+    waypoints: np.ndarray
+    durations: np.ndarray
+    labels: tuple[str, ...] = ()
+
+    @property
+    def duration_s(self) -> float:
+        return float(self.durations.sum())
+
+    def at(self, t: float) -> np.ndarray:
+        """Positions (J,) at t s after the approach began (the first waypoint before, the last after)."""
+        if len(self.durations) == 0 or t >= self.duration_s:
+            return self.waypoints[-1].copy()
+        ends = np.cumsum(self.durations)
+        k = int(np.searchsorted(ends, max(t, 0.0), side="right"))
+        a = (max(t, 0.0) - (ends[k] - self.durations[k])) / self.durations[k]
+        return (1 - a) * self.waypoints[k] + a * self.waypoints[k + 1]
+
+    def describe(self) -> str:
+        parts = ", ".join(f"{lab} {d:.2f} s" for lab, d in zip(self.labels, self.durations, strict=True))
+        return f"approach {self.duration_s:.2f} s to the first point" + (f" ({parts})" if len(self.labels) > 1 else "")
+
+
+def plan_approach(q_from: np.ndarray, q_to: np.ndarray, speed: float, stance: np.ndarray | None = None,
+                  mode: str = "staged") -> Approach:
+    """The approach from q_from to q_to (J,) rad at `speed` rad/s on the joint that moves most in each stage.
+
+    `staged` with leg joints (finite `stance`, their foot-down angles in rad): 1. the leg joints to stance,
+    every foot down, the body joints still; 2. the body joints to their first-point values with every foot
+    down (the widest support, and a body move whose effect on the robot does not depend on the gait);
+    3. the leg joints to their first-point values (contacts change, the body is still). `direct`, no leg
+    joint, or body joints already in place: one straight move of every joint together. Stages that move
+    nothing are left out.
+    """
+    if mode not in APPROACH_MODES:
+        raise ValueError(f"approach mode must be one of {APPROACH_MODES}, got {mode!r}")
+    q_from, q_to = np.asarray(q_from, float), np.asarray(q_to, float)
+    stance = np.full(len(q_from), np.nan) if stance is None else np.asarray(stance, float)
+    legs = np.isfinite(stance)
+    body_moves = approach_time(q_from[~legs], q_to[~legs], speed) > 0
+    if mode == "direct" or not legs.any() or not body_moves:
+        points, labels = [q_to], ["all joints"]
+    else:
+        st = np.where(legs, stance, 0.0)
+        points = [np.where(legs, st, q_from), np.where(legs, st, q_to), q_to]
+        labels = ["feet down", "body joints", "leg joints"]
+    wps, durs, labs = [q_from], [], []
+    for p, lab in zip(points, labels, strict=True):
+        d = approach_time(wps[-1], p, speed)
+        if d > 0:
+            wps.append(p)
+            durs.append(d)
+            labs.append(lab)
+    wps[-1] = q_to  # a stage left out for moving < 1e-6 rad: end exactly on the first point
+    return Approach(np.array(wps), np.array(durs), tuple(labs))
+
+
 class CommandLimiter:
     """Joint commands that respect speed and acceleration limits on every control step.
 

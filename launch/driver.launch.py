@@ -16,7 +16,7 @@ def generate_launch_description():
     args = {
         "port": "/dev/ttyUSB0", "robot": "hexapod", "mock": "false", "control_rate": "50.0",
         "feedback_rate": "10.0", "safe_policy": "hold", "shutdown_policy": "torque_off", "approach_speed": "0.5",
-        "max_trajectory_points": "100000",
+        "approach_mode": "staged", "max_trajectory_points": "100000",
     }
     return LaunchDescription(
         [DeclareLaunchArgument(k, default_value=v) for k, v in args.items()]

@@ -65,3 +65,17 @@ def test_duplicate_keys_and_unknown_files_are_refused_naming_the_file(tmp_path):
         load_driver_config(path)
     with pytest.raises(DriverConfigError, match="unknown robot"):
         load_driver_config("no_such_robot")
+
+
+def test_leg_joints_give_their_stance_angle_for_the_staged_approach():
+    cfg = load_driver_config("hexapod")
+    st = cfg.stance()
+    assert math.isnan(st[0]) and math.isnan(st[1])  # body joints
+    assert st[2:] == pytest.approx([0.0] * 6)  # the legs' stance_deg: 0
+    base = {"name": "j", "servo_id": 1, "min_deg": -10, "max_deg": 60, "kind": "leg"}
+    assert driver_config_from_dict({"joints": [dict(base, stance_deg=30)]}).stance()[0] == pytest.approx(
+        math.radians(30))
+    for item, needle in ((base, r"joints\[0\].stance_deg: missing"),
+                         (dict(base, stance_deg=90), "outside the joint limits")):
+        with pytest.raises(DriverConfigError, match=needle):
+            driver_config_from_dict({"joints": [item]}, "x.yaml")

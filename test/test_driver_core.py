@@ -14,7 +14,7 @@ from hexapod_driver.config import load_driver_config
 from hexapod_driver.driver import ABORTED, ACCEPTED, FINISHED, REJECTED, STARTED, STOPPED, DriverCore
 from hexapod_driver.health import bus_budget
 from hexapod_driver.loop import DriverLoop
-from hexapod_driver.motion import CommandLimiter, TrajectoryError, validate_trajectory
+from hexapod_driver.motion import CommandLimiter, TrajectoryError, plan_approach, validate_trajectory
 
 CFG = load_driver_config("hexapod")
 DT = 0.02
@@ -71,7 +71,8 @@ def test_approach_then_run_then_finish_with_calibrated_goals(core):
     tr = validate_trajectory(names, [0.1, 0.3], [[0.3, -0.5], [0.3, -0.5]], CFG, traj_id="5.000000001")
     core.accept(tr, now=100.0)
     ev = core.drain_events()
-    assert ev[0].state == ACCEPTED and ev[0].approach_s == pytest.approx(0.5)  # 0.5 rad at 1 rad/s
+    # staged: the foot is down already (stance 0), body_joint_2 0.5 rad at 1 rad/s, then leg_R1 0.3 rad
+    assert ev[0].state == ACCEPTED and ev[0].approach_s == pytest.approx(0.8)
     q = run(core, 100.0, 100.5)
     speed = np.abs(np.diff(q, axis=0)) / DT
     assert speed.max() <= 1.0 + 1e-9 + CFG.max_accel.max() * DT  # the approach speed (plus the limiter's settling)
@@ -84,6 +85,42 @@ def test_approach_then_run_then_finish_with_calibrated_goals(core):
     assert ax12.deg_to_ticks(0) == sent[1][0]  # joints the trajectory does not name hold
     assert core.bus.tables[4][30] | core.bus.tables[4][31] << 8 == sent[4][0]
     assert sent[4][1] == ax12.speed_units_from_rad_s(CFG.max_speed[3])  # moving speed = the joint's limit
+
+
+def test_staged_approach_puts_the_feet_down_moves_the_body_then_the_legs(core):
+    names = CFG.names  # body_joint_1, body_joint_2, leg_L1 .. leg_R3
+    body, legs = slice(0, 2), slice(2, 8)
+    first = np.array([0.0, 0.6, 0.4, 0.4, 0.0, 0.4, 0.0, 0.0])  # a body bend and three lifted legs
+    core.accept(validate_trajectory(names, [0.0, 0.2], [first, first], CFG, traj_id="6.1"), now=0.0)
+    run(core, 0.0, 2.0)  # 0.6 + 0.4 s: ends with the legs of `first` lifted, then the trajectory runs
+    lifted = np.array([0.0, 0.0, 0.3, 0.0, 0.3, 0.0, 0.3, 0.3])  # now three other legs up, the body straight
+    core.accept(validate_trajectory(names, [0.0, 0.2], [lifted, lifted], CFG, traj_id="6.2"), now=2.0)
+    acc = core.drain_events()[-1]
+    assert acc.state == ACCEPTED and acc.approach_s == pytest.approx(0.4 + 0.6 + 0.3)
+    assert "feet down 0.40 s, body joints 0.60 s, leg joints 0.30 s" in acc.message
+    q = run(core, 2.0, 2.0 + 1.3 + 0.1, dt=0.01)
+    t = 2.0 + 0.01 * np.arange(len(q))
+    st1, st2 = (t > 2.05) & (t < 2.35), (t > 2.5) & (t < 2.95)
+    assert np.ptp(q[st1, body], axis=0).max() < 1e-9 and q[st1, legs].max() > 0.05  # legs go down, body still
+    assert np.abs(q[st2, legs]).max() < 1e-9 and np.ptp(q[st2, 1]) > 0.3  # every foot down while the body moves
+    st3 = (t > 3.05) & (t < 3.25)
+    assert np.ptp(q[st3, body], axis=0).max() < 1e-9 and np.ptp(q[st3, legs]) > 0.1  # then the legs lift
+    assert q[-1] == pytest.approx(lifted, abs=1e-6)
+
+
+def test_plan_approach_modes_and_stage_durations():
+    stance = np.array([np.nan, 0.0, 0.1])
+    a = plan_approach(np.array([0.0, 0.2, 0.1]), np.array([0.5, 0.4, 0.1]), 1.0, stance)
+    assert a.labels == ("feet down", "body joints", "leg joints") and a.durations == pytest.approx([0.2, 0.5, 0.4])
+    assert a.at(0.1) == pytest.approx([0.0, 0.1, 0.1]) and a.at(0.45) == pytest.approx([0.25, 0.0, 0.1])
+    assert a.at(-1.0) == pytest.approx([0.0, 0.2, 0.1]) and a.at(5.0) == pytest.approx([0.5, 0.4, 0.1])
+    d = plan_approach(np.array([0.0, 0.2, 0.1]), np.array([0.5, 0.4, 0.1]), 1.0, stance, mode="direct")
+    assert d.labels == ("all joints",) and d.duration_s == pytest.approx(0.5)
+    assert d.at(0.25) == pytest.approx([0.25, 0.3, 0.1])
+    none = plan_approach(np.zeros(3), np.zeros(3), 1.0, stance)
+    assert none.duration_s == 0.0 and none.at(0.0) == pytest.approx(np.zeros(3))
+    with pytest.raises(ValueError, match="approach mode"):
+        plan_approach(np.zeros(3), np.zeros(3), 1.0, stance, mode="sideways")
 
 
 @settings(max_examples=60, deadline=None)

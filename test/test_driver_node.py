@@ -101,7 +101,9 @@ def test_trajectory_runs_with_approach_and_status(driver):
     driver.send([(0.2, q), (0.4, q)], stamp=(7, 5))
     tid = "7.000000005"
     acc = driver.wait_state(tid, ExecutionStatus.ACCEPTED)
-    assert acc.approach_s == pytest.approx(0.4 / 2.0, rel=1e-6) and acc.points == 2
+    # staged: the feet are down (stance 0); the body joints 0.3 rad at 2 rad/s, then leg_R1 0.4 rad
+    assert acc.approach_s == pytest.approx(0.3 / 2.0 + 0.4 / 2.0, rel=1e-6) and acc.points == 2
+    assert "body joints 0.15 s, leg joints 0.20 s" in acc.message
     started = driver.wait_state(tid, ExecutionStatus.STARTED)
     t_acc = acc.header.stamp.sec + acc.header.stamp.nanosec * 1e-9
     t0 = started.start_stamp.sec + started.start_stamp.nanosec * 1e-9
