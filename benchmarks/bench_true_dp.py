@@ -3,11 +3,13 @@
     python benchmarks/bench_true_dp.py [--samples 48] [--steps 8] [--kmax 6] [--bound 0.05] [--radius-deg R]
 
 Prints: the segment table's build time (all patterns x segments on the full
-simulator core), the DP time for the whole front K = 0..Kmax with the start
-pattern in the state ("exact"), carried as a label ("label"), and the label
-pass followed by the exact closure for the starts it found ("hybrid"), the ratios,
-and per K the true-model values (BL per cycle, simulated rotation) of both,
-next to the fast planner's constrained optimum simulated on the same table.
+simulator core), the DP time for the whole front K = 0..Kmax in each closure
+mode, in one run: "exact" (the default: label passes and a bound on the start
+patterns), "states" (the start pattern in the state, the reference the exact
+mode must equal), "label" (the start carried as a label: not exact) and
+"hybrid"; the largest |exact - states| over the front; and per K the
+true-model values (BL per cycle, rotation) next to the fast planner's
+constrained optimum evaluated on the same table.
 """
 
 from __future__ import annotations
@@ -34,7 +36,7 @@ def main() -> None:
     ap.add_argument("--bound", type=float, default=0.05, help="|rotation| per cycle (rad)")
     ap.add_argument("--radius-deg", type=float, default=None)
     ap.add_argument("--directions", default="lateral,forward")
-    ap.add_argument("--skip-exact", action="store_true", help="only the label closure (quick)")
+    ap.add_argument("--skip-states", action="store_true", help="without the slow start-in-state reference")
     args = ap.parse_args()
     planner = Planner("hexapod")
     robot = planner.robot
@@ -48,22 +50,21 @@ def main() -> None:
           f"{args.steps} steps per segment; segment table in {t_table:.2f} s")
     for direction in args.directions.split(","):
         c = direction_weights(direction)
-        t0 = time.perf_counter()
-        lab_front = se2_dp.solve_front(table, c, args.kmax, bound=args.bound, closure="label")
-        t_label = time.perf_counter() - t0
-        t0 = time.perf_counter()
-        hyb_front = se2_dp.solve_front(table, c, args.kmax, bound=args.bound, closure="hybrid")
-        t_hybrid = time.perf_counter() - t0
-        if args.skip_exact:
-            ex_front, t_exact = None, float("nan")
-        else:
+        fronts, times = {}, {}
+        for mode in ("exact", "states", "label", "hybrid"):
+            if mode == "states" and args.skip_states:
+                continue
             t0 = time.perf_counter()
-            ex_front = se2_dp.solve_front(table, c, args.kmax, bound=args.bound, closure="exact")
-            t_exact = time.perf_counter() - t0
-        print(f"\n{direction}: DP front K = 0..{args.kmax}, |rotation| <= {args.bound} rad: "
-              f"exact closure {t_exact:.2f} s, label {t_label:.2f} s, hybrid {t_hybrid:.2f} s; exact / label "
-              f"{t_exact / t_label:.1f}x, exact / hybrid {t_exact / t_hybrid:.1f}x")
-        print(" K  fast(pred -> true)        true DP exact (BL, rad)   label (BL, rad)  hybrid (BL, rad)  label bound")
+            fronts[mode] = se2_dp.solve_front(table, c, args.kmax, bound=args.bound, closure=mode)
+            times[mode] = time.perf_counter() - t0
+        lab_front, hyb_front, ex_front = fronts["label"], fronts["hybrid"], fronts["exact"]
+        passes = ex_front[0].info.get("passes", 0)
+        diff = (max(abs(e.value - r.value) for e, r in zip(ex_front, fronts["states"], strict=True)
+                    if np.isfinite(r.value)) / bl if "states" in fronts else float("nan"))
+        print(f"\n{direction}: DP front K = 0..{args.kmax}, |rotation| <= {args.bound} rad, M = {args.samples}: "
+              + ", ".join(f"{m} {t:.2f} s" for m, t in times.items())
+              + f"; exact used {passes} label passes; max |exact - states| = {diff:.1e} BL")
+        print(" K  fast(pred -> true)        exact (BL, rad)           label (BL, rad)  hybrid (BL, rad)  label bound")
         for k in range(2, args.kmax + 1):
             try:
                 fast = planner.plan(PlanRequest(direction=direction, contact_switches=k, samples=args.samples,
@@ -74,7 +75,7 @@ def main() -> None:
             except ValueError as exc:
                 fast_txt = f"({exc})"[:24]
             le = lab_front[k]
-            ee = ex_front[k] if ex_front else None
+            ee = ex_front[k]
             ex_txt = f"{ee.value / bl:6.3f} ({ee.end[2]:+.3f})" if ee and ee.labels is not None else "  -"
             lab_txt = f"{le.value / bl:6.3f} ({le.end[2]:+.3f})" if le.labels is not None else "  -"
             he = hyb_front[k]

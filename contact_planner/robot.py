@@ -109,6 +109,13 @@ class RobotModel:
     gait_samples: int
     joints: tuple[JointSpec, ...] = ()
     source: str = ""
+    servo_no_load_rpm: float = 59.0  # body-joint servo no-load speed (AX-12A at 12 V)
+    servo_speed_margin: float = 0.5  # usable fraction of it (YAML servo.speed_margin)
+
+    @property
+    def servo_speed_limit(self) -> float:
+        """Largest body-joint speed a gait may ask for, rad/s (no-load speed times the margin)."""
+        return self.servo_no_load_rpm * 2 * math.pi / 60 * self.servo_speed_margin
 
     @property
     def body_length(self) -> float:
@@ -243,12 +250,17 @@ def robot_from_dict(data: Any, source: str = "<robot>") -> RobotModel:
         raise rd.fail("gait.radius_deg", "the default gait circle leaves the joint limits")
 
     joints = _read_joints(rd, legs, n_joints) if "joints" in data else ()
+    no_load_rpm = rd.positive("servo.no_load_rpm", 59.0)
+    speed_margin = rd.positive("servo.speed_margin", 0.5)
+    if speed_margin > 1:
+        raise rd.fail("servo.speed_margin", f"a fraction of the no-load speed (0 < margin <= 1), got {speed_margin}")
     robot = RobotModel(
         name=name, n_segments=n_seg, segment_length=seg_len, leg_length=leg_len,
         shape_names=tuple(names), basis=basis, shape_range=shape_range,
         joint_limit=joint_limit, grid=grid, friction=Friction(model, along, across),
         legs=tuple(legs), patterns=patterns, mirror_legs=mirror, min_stance=min_stance,
         gait_radius=radius, gait_samples=samples, joints=joints, source=source,
+        servo_no_load_rpm=no_load_rpm, servo_speed_margin=speed_margin,
     )
     robot.mirror_patterns()  # raises if the pattern set is not mirror-closed
     return robot

@@ -3,8 +3,8 @@
 `TrueModelPlanner` keeps one robot's segment tables (per path, steps, load
 model) and plans a gait on a fixed closed shape path:
 1. T = segments.segment_table (the simulator core, all patterns x segments);
-2. the exact-K-switch DP on the composed displacement (solvers.se2_dp; hybrid
-   ring closure for the request, label closure for re-aims), patterns
+2. the exact-K-switch DP on the composed displacement (solvers.se2_dp, exact
+   ring closure), patterns
    masked per segment by the `stable` margin (loads.stable_mask);
 3. the chosen labelling re-simulated with step refinement (segments.simulate_labels):
    if the simulated |rotation| exceeds the bound (the table's step size), the
@@ -138,7 +138,7 @@ class TrueModelPlanner:
 
     def plan(self, path, direction: str = "lateral", switches: int = 6, max_rotation: float | None = 0.05,
              stable: float | None = None, loads: str = "equal", objective: str = "per-cycle",
-             period_s: float = 4.0, switch_s: float = 0.4, closure: str = "hybrid",
+             period_s: float = 4.0, switch_s: float = 0.4, closure: str = "exact",
              direction_tol_deg: float = 2.0, aim_iterations: int = 6, tighten_attempts: int = 4) -> TrueModelPlan:
         """Best gait with at most `switches` switches on `path` (see the module doc)."""
         if isinstance(switches, bool) or not isinstance(switches, (int, np.integer)) or switches < 0:

@@ -88,12 +88,21 @@ def _broken(data, path, value):
         (("legs",), [{"name": "L1", "segment": 9, "side": "left"}], "legs[0].segment"),
         (("legs",), [{"name": "L1", "segment": 1, "side": "left"}], "legs"),
         (("contacts", "exclude"), [["L9"]], "contacts.exclude[0]"),
+        (("servo", "speed_margin"), 1.5, "servo.speed_margin"),
+        (("servo", "no_load_rpm"), 0, "servo.no_load_rpm"),
     ],
 )
 def test_malformed_yaml_names_the_key(hexapod_yaml, path, value, needle):
     with pytest.raises(RobotConfigError) as err:
         robot_from_dict(_broken(hexapod_yaml, path, value), source="bad.yaml")
     assert f"'{needle}'" in str(err.value) and "bad.yaml" in str(err.value)
+
+
+def test_servo_speed_limit_comes_from_the_yaml(hexapod_yaml):
+    robot = robot_from_dict(hexapod_yaml)
+    assert robot.servo_speed_limit == pytest.approx(59 * 2 * np.pi / 60 * 0.5)  # config/hexapod.yaml
+    faster = robot_from_dict(_broken(hexapod_yaml, ("servo", "speed_margin"), 0.8))
+    assert faster.servo_speed_limit == pytest.approx(robot.servo_speed_limit * 1.6)
 
 
 def test_rules_that_leave_no_pattern(hexapod_yaml):

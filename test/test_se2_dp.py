@@ -59,6 +59,39 @@ def test_dp_equals_brute_force_when_headings_sit_on_the_bins(seed, bound):
             assert bound is None or abs(end[2]) <= bound + 1e-12
 
 
+@pytest.mark.parametrize("seed", range(8))
+@pytest.mark.parametrize("few_starts", [0, 6])
+def test_exact_closure_equals_brute_force_with_many_starts(seed, few_starts):
+    """The fast exact closure (label passes and a bound on the start patterns, few_starts=0: split
+    down to single starts) reaches the brute-force optimum with more patterns than switches."""
+    rng = np.random.default_rng(300 + seed)
+    n, m, kmax = 5, 6, 3
+    t = random_table(rng, n, m, grid=0.01)
+    c = np.array([np.cos(0.7 * seed), np.sin(0.7 * seed)])
+    ref = brute(t, c, kmax, 0.12)
+    t_, a, b, ok = se2_dp._prepare(t, c, None)
+    front = se2_dp._front_exact(t_, a, b, ok, kmax, 0.12, 0.01, np.arange(n), c, few_starts=few_starts)
+    for k in range(kmax + 1):
+        best = max(e.value for e in front[: k + 1])
+        assert best == pytest.approx(ref[k], abs=1e-12), (k, best, ref)
+
+
+def test_label_closure_misses_what_the_exact_closure_finds():
+    """An instance where the label closure is beaten: the exact mode is not the label mode renamed."""
+    worse = 0
+    for seed in range(30):
+        rng = np.random.default_rng(500 + seed)
+        t = random_table(rng, 5, 6, grid=0.01)
+        c = np.array([0.0, 1.0])
+        lab = se2_dp.solve_front(t, c, 3, bound=0.12, bin_width=0.01, closure="label")
+        ex = se2_dp.solve_front(t, c, 3, bound=0.12, bin_width=0.01, closure="exact")
+        states = se2_dp.solve_front(t, c, 3, bound=0.12, bin_width=0.01, closure="states")
+        for e_l, e_x, e_s in zip(lab, ex, states, strict=True):
+            assert e_x.value == pytest.approx(e_s.value, abs=1e-12)
+            worse += e_l.value < e_x.value - 1e-9
+    assert worse > 0
+
+
 @pytest.mark.parametrize("seed", range(4))
 def test_heading_state_matters_and_fine_bins_find_the_optimum(seed):
     """Continuous headings: with fine bins the DP reaches the brute-force optimum; the value ignoring

@@ -70,6 +70,24 @@ def test_path_search_keeps_the_seed_or_improves_and_stays_admissible(planner):
     assert np.abs(p.shapes(tau)).max() <= planner.robot.joint_limit
 
 
+@pytest.mark.parametrize("period_s", [4.0, 2.0])
+def test_boundary_scale_puts_a_path_on_the_active_limit(planner, period_s):
+    """At a 4 s cycle the joint limit binds the widest ellipse, at 2 s the servo speed: the scaled path is
+    admissible and a hair larger is not."""
+    from contact_planner.path import ShapePath
+
+    robot = planner.robot
+    p = ShapePath.ellipse(0.5, 0.3, 24, centre=(0.2, -0.1), rotation=0.4)
+    x = path_search.path_vector(p, 2)
+    s, which = path_search.boundary_scale(robot, p, period_s)
+    assert which == ("joint limit" if period_s == 4.0 else "servo speed")
+    inside = path_search.admissibility(robot, path_search.vector_path(path_search.scaled(x, s * (1 - 1e-9)), 24),
+                                       period_s)
+    outside = path_search.admissibility(robot, path_search.vector_path(path_search.scaled(x, s * (1 + 1e-6)), 24),
+                                        period_s)
+    assert inside["ok"] and not outside["ok"]
+
+
 def test_model_sweep_reports_each_models_optimum_and_its_simulated_cycle(planner):
     from contact_planner.model_sweep import sweep_models
 

@@ -15,6 +15,10 @@ within one bin: the better one survives), which is where the DP is
 approximate. The ring is closed by the start pattern s: one more switch at
 sample 0 if the last pattern differs. The rotation bound is checked on the
 exact heading at the end. The whole front k = 0..Kmax comes out of one pass.
+Closure modes: "states" keeps s in the state (N times the work); "exact"
+gives the same optimum from a few passes without it (_front_exact says why);
+"label" carries s with each state's best path (one pass, not exact);
+"hybrid" adds the "states" pass for the starts the label pass found.
 
 Pruning (stated): a state whose heading can no longer come back within the
 bound (its |theta| exceeds bound + the largest rotation the remaining
@@ -34,7 +38,7 @@ from . import ring_dp
 from .base import Solution, switches_of
 
 NEG = -np.inf
-CLOSURES = ("exact", "label", "hybrid")
+CLOSURES = ("exact", "states", "label", "hybrid")
 
 
 @dataclass
@@ -191,7 +195,8 @@ def solve_front(table: np.ndarray, direction: np.ndarray, kmax: int, bound: floa
     start frame). bound: |net rotation| <= bound (rad), None for free.
     bin_width: heading bin (rad); default bound / 2, or 0.02 without a bound.
     allowed: (N, M) bool, patterns permitted per segment (e.g. statically stable).
-    closure: "exact" keeps the start pattern in the state (N times the work);
+    closure: "exact" (default) is the optimum of "states", which keeps the start
+    pattern in the state (N times the work), from a few label passes;
     "label" carries it with each state's best path (fast; the returned value
     is still the exact composed value of the returned labels, and
     info["closure_free_bound"] bounds what the exact closure could add).
@@ -203,7 +208,7 @@ def solve_front(table: np.ndarray, direction: np.ndarray, kmax: int, bound: floa
         raise ValueError(f"the number of switches must be within 0..{m} (samples), got {kmax}")
     if bound is not None and not (math.isfinite(bound) and bound > 0):
         raise ValueError(f"the rotation bound must be a positive number of radians, got {bound}")
-    cap = max_patterns if closure == "exact" else max_patterns * 16
+    cap = max_patterns if closure == "states" else max_patterns * 16
     if n > cap:
         raise ValueError(f"the true-model DP with {closure} closure handles at most {cap} patterns (have {n}); "
                          "pre-select patterns (se2_dp.preselect) or use the fast model")
@@ -216,7 +221,10 @@ def solve_front(table: np.ndarray, direction: np.ndarray, kmax: int, bound: floa
     starts = usable[ok[usable, 0]]
     if len(starts) == 0:
         return [FrontEntry(k, None, NEG, info={"infeasible": True}) for k in range(kmax + 1)]
-    out = _front(t, a, b, ok, kmax, bound, bw, starts, closure != "exact", direction)
+    if closure == "exact":
+        out = _front_exact(t, a, b, ok, kmax, bound, bw, starts, direction)
+    else:
+        out = _front(t, a, b, ok, kmax, bound, bw, starts, closure != "states", direction)
     if closure == "hybrid":  # the exact closure for the starts and last patterns the label pass found
         cand = {int(e.labels[j]) for e in out if e.labels is not None for j in (0, -1)}
         cand_starts = np.array(sorted(cand & set(starts.tolist())))
@@ -234,8 +242,12 @@ def solve_front(table: np.ndarray, direction: np.ndarray, kmax: int, bound: floa
     return out
 
 
-def _front(t, a, b, ok, kmax, bound, bw, starts, label, direction) -> list[FrontEntry]:
-    """One DP pass (label or exact closure) and the backtracked best labelling per exact switch count."""
+def _front(t, a, b, ok, kmax, bound, bw, starts, label, direction, wrap=None) -> list[FrontEntry]:
+    """One DP pass (label or exact closure) and the backtracked best labelling per exact switch count.
+
+    wrap: a list that receives, per k, the best open value of a path with at most k
+    switches inside that ends in one of `starts` (the bound of _front_exact).
+    """
     out = [FrontEntry(k, None, NEG, info={"infeasible": True}) for k in range(kmax + 1)]
     v, th, sr, choices, half = _run(t, a, b, ok, kmax, bound, bw, starts, keep=label, label_start=label)
     total, feas = _closing(v, th, sr, kmax, bound)
@@ -243,6 +255,11 @@ def _front(t, a, b, ok, kmax, bound, bw, starts, label, direction) -> list[Front
     # closure-free bound: the best path with at most k switches inside, the one at sample 0 not counted
     inside = np.where(np.isfinite(v) & ((np.abs(th) <= bound) if bound is not None else True), v, NEG)
     open_best = np.maximum.accumulate(inside.max(axis=(0, 1, 3)))
+    if wrap is not None:  # per final pattern I and k: the best open path with at most k switches inside
+        per = inside.max(axis=(0, 3))  # (N, kmax + 1)
+        if per.shape[1] > 1:
+            per[:, 1] = NEG  # one switch inside never ends where it started
+        wrap.append(np.maximum.accumulate(per, axis=1))
     best = {}
     for k in range(kmax + 1):
         sel = np.where(total == k, vals, NEG)
@@ -258,6 +275,64 @@ def _front(t, a, b, ok, kmax, bound, bw, starts, label, direction) -> list[Front
         value, end = compose_value(t, labels, direction)
         out[k] = FrontEntry(k, labels, value, end, {"dp_value": dp_value, "start_pattern": s,
                                                     "closure_free_bound": float(open_best[k])})
+    return out
+
+
+def _at_most(front: list[FrontEntry]) -> np.ndarray:
+    return np.maximum.accumulate(np.array([e.value for e in front]))
+
+
+def _front_exact(t, a, b, ok, kmax, bound, bw, starts, direction, few_starts: int = 6) -> list[FrontEntry]:
+    """The exact ring closure by label passes and a bound on the start patterns (branch and bound).
+
+    Why it is exact (for the same heading bins as the start-in-state DP, "states"):
+    - a labelling whose pattern changes at sample 0 (first != last) is found by
+      the label pass over all starts: a path that beats its prefix in a state
+      ends, with its suffix, with the same inside switches and a closure of at
+      most one switch, so it is feasible for the same at-most-k and no worse;
+    - a labelling with first == last (its first arc wraps round sample 0) has no
+      closure switch, so for a set S of start patterns the best open path that
+      starts and ends in S bounds it; S is split until the bound is below the
+      best found, or S has at most `few_starts` live starts, which the
+      start-in-state DP then solves exactly in one pass.
+    info["passes"] counts label passes, a start-in-state pass counting one per start.
+    """
+    wrap: list = []
+    out = _front(t, a, b, ok, kmax, bound, bw, starts, True, direction, wrap)
+    best = _at_most(out)
+    stack = [(np.asarray(starts), wrap[0])]  # start set and its per-pattern bound (N, kmax + 1)
+    passes = 1
+
+    def beaten(ub):
+        tol = 1e-12 * (1 + np.abs(np.where(np.isfinite(best), best, 0.0)))
+        return ~np.isfinite(ub) | (ub <= best + tol)
+
+    while stack:
+        s_set, per = stack.pop()
+        live = s_set[~beaten(per[s_set]).all(1)]  # starts whose wrap round sample 0 could still win
+        if len(live) == 0 or len(s_set) == 1:
+            continue  # nothing better can wrap with these starts (or the one-start pass was exact)
+        if len(live) <= few_starts:  # the start-in-state DP on the few live starts: exact for them
+            for k, e in enumerate(_front(t, a, b, ok, kmax, bound, bw, live, False, direction)):
+                if e.value > out[k].value:
+                    out[k] = e
+            best = _at_most(out)
+            passes += len(live)
+            continue
+        order = live[np.argsort(-per[live].max(1))]
+        for part in (order[::2], order[1::2]):  # the two most promising starts go apart
+            if len(part) == 0:
+                continue
+            w: list = []
+            sub = _front(t, a, b, ok, kmax, bound, bw, part, True, direction, w)
+            passes += 1
+            for k, e in enumerate(sub):
+                if e.value > out[k].value:
+                    out[k] = e
+            best = _at_most(out)
+            stack.append((part, np.minimum(per, w[0])))
+    for e in out:
+        e.info["passes"] = passes
     return out
 
 
