@@ -78,6 +78,22 @@ def plan_prediction(c: CycleDisplacement) -> tuple[float, float, float]:
     return float(c.predicted_dx_bl), float(c.predicted_dy_bl), float(c.predicted_dtheta_rad)
 
 
+class PoseArrivals:
+    """Count of poses received and the longest wall-clock interval between two arrivals (s): tells a
+    motion-capture gap at the source from one in delivery or in this node's executor."""
+
+    def __init__(self) -> None:
+        self.n, self.last, self.longest = 0, math.nan, 0.0
+
+    def add(self, t: float) -> None:
+        if self.n:
+            self.longest = max(self.longest, t - self.last)
+        self.n, self.last = self.n + 1, t
+
+    def __str__(self) -> str:
+        return f"{self.n} received, longest interval between arrivals {self.longest:.3f} s"
+
+
 class EvaluationNode(Node):
     def __init__(self):
         super().__init__("evaluation_node")
@@ -95,6 +111,7 @@ class EvaluationNode(Node):
         self.plans: OrderedDict[str, GaitPlan] = OrderedDict()
         self.run_reports: list[CycleReport] = []
         self._warned: dict[str, tuple[float, int]] = {}
+        self._rx = PoseArrivals()
         sensor = QoSProfile(depth=POSE_QUEUE, reliability=ReliabilityPolicy.BEST_EFFORT)
         latched = QoSProfile(depth=PLANS_KEPT, reliability=ReliabilityPolicy.RELIABLE,
                              durability=DurabilityPolicy.TRANSIENT_LOCAL)
@@ -142,10 +159,12 @@ class EvaluationNode(Node):
         self.publish(out)
         run = self.eval.run
         self.run_reports = []
+        self._rx = PoseArrivals()
         self.get_logger().info(f"run {msg.trajectory_id} started at {start:.3f}: {len(run.edges) - 1} cycles "
                                f"({src})")
 
     def on_pose(self, msg: PoseStamped) -> None:
+        self._rx.add(time.monotonic())
         p, o = msg.pose.position, msg.pose.orientation
         out, why = self.eval.add_pose(to_s(msg.header.stamp), (p.x, p.y, p.z), (o.x, o.y, o.z, o.w),
                                       now=self.now_s())
@@ -183,7 +202,8 @@ class EvaluationNode(Node):
             m = mean_valid(self.run_reports)
             self.get_logger().info(f"run {reports[-1].gait_id} done: mean over {m['cycles']} valid of "
                                    f"{len(self.run_reports)} cycles: dx {m['dx_bl']:+.3f} BL, "
-                                   f"dy {m['dy_bl']:+.3f} BL, dtheta {m['dtheta_rad']:+.3f} rad")
+                                   f"dy {m['dy_bl']:+.3f} BL, dtheta {m['dtheta_rad']:+.3f} rad; "
+                                   f"poses since its start: {self._rx}")
             self.run_reports = []
 
 

@@ -26,7 +26,7 @@ from geometry_msgs.msg import Point, PoseStamped
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
 from rclpy.node import Node
-from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
+from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 from std_msgs.msg import ColorRGBA
 from visualization_msgs.msg import Marker, MarkerArray
@@ -61,6 +61,9 @@ PARAMETERS = {
 STEP_RATE_HZ = 10.0  # how often queued joint samples are stepped (one batch each: 8 samples cost 3x one)
 PUBLISH_RATE_HZ = 30.0  # how often due frames are sent (frames keep their 1/rate_hz grid of stamps)
 IDLE_S = 0.5  # without joint states for this long the robot holds and frames run up to now
+POSE_QOS = QoSProfile(depth=240, reliability=ReliabilityPolicy.BEST_EFFORT)  # best effort as a mocap driver;
+# deep enough for the burst sent after a stall (2 s at 120 Hz)
+STALL_WARN_S = 0.25  # a frame timer later than this is logged (the process was starved)
 MAX_BACKLOG_S = 10.0  # frames further behind than this are dropped (a starved process catches up)
 
 GREEN = ColorRGBA(r=0.1, g=0.8, b=0.2, a=1.0)
@@ -91,10 +94,11 @@ class SimRobotNode(Node):
         self.pending: list[tuple[float, list[str], list[float]]] = []
         self.last_stamp = -math.inf
         self.last_rx = -math.inf
+        self._last_frame_call = time.monotonic()
         self.next_frame = self.now_s()
         self._warned_unknown: set[str] = set()
         topic = g("pose_topic") or f"/vrpn_mocap/{g('rigid_body')}/pose"
-        self.pub_pose = self.create_publisher(PoseStamped, topic, qos_profile_sensor_data)
+        self.pub_pose = self.create_publisher(PoseStamped, topic, POSE_QOS)
         self.pub_markers = self.create_publisher(MarkerArray, "~/markers", 5)
         joints, stepper, frames = (MutuallyExclusiveCallbackGroup() for _ in range(3))
         self.create_subscription(JointState, "joint_states", self.on_joints,
@@ -147,6 +151,11 @@ class SimRobotNode(Node):
         """Capture frames on a fixed 1/rate grid up to the time the processed joint samples cover
         (up to now when no joint states came for IDLE_S: the robot holds), then publish the due ones."""
         now = self.now_s()
+        late = time.monotonic() - self._last_frame_call
+        self._last_frame_call += late
+        if late > STALL_WARN_S:
+            self.get_logger().warn(f"frame timer ran {late:.3f} s after its previous run (period "
+                                   f"{1 / PUBLISH_RATE_HZ:.3f} s): this process was starved", throttle_duration_sec=5.0)
         with self.lock:
             idle = not self.pending and time.monotonic() - self.last_rx > IDLE_S
             limit = now if idle else min(now, self.buffer.latest)

@@ -12,6 +12,8 @@ Fixtures (helpers in ros_support.py):
 """
 
 import os
+import re
+import shutil
 import sys
 from pathlib import Path
 
@@ -21,7 +23,7 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from ros_support import NodeProcess, RosClient, isolate_ros_domain, stop_all_started  # noqa: E402
+from ros_support import LOG_DIR, NodeProcess, RosClient, isolate_ros_domain, stop_all_started  # noqa: E402
 
 SHELL_ROS_DOMAIN_ID = os.environ.get("ROS_DOMAIN_ID")
 ROS_DOMAIN_ID = isolate_ros_domain()
@@ -32,10 +34,6 @@ def _atlas_cache(tmp_path_factory):
     os.environ["CONTACT_PLANNER_CACHE"] = str(tmp_path_factory.mktemp("atlas-cache"))
     os.environ.setdefault("MPLBACKEND", "Agg")
     yield
-
-
-def pytest_sessionfinish(session, exitstatus):
-    stop_all_started()
 
 
 @pytest.fixture(scope="module")
@@ -69,20 +67,54 @@ def _node_factory():
 
 
 @pytest.fixture
-def start_node():
+def start_node(request):
     start, started = _node_factory()
     try:
         yield start
     finally:
         for p in started:
             p.stop()
+        keep_logs_of_failed(request, started)
 
 
 @pytest.fixture(scope="module")
-def start_node_module():
+def start_node_module(request):
     start, started = _node_factory()
+    failed_before = request.session.testsfailed
     try:
         yield start
     finally:
         for p in started:
             p.stop()
+        if request.session.testsfailed > failed_before:
+            keep_logs_of_failed(request, started, force=True)
+
+
+def pytest_sessionfinish(session, exitstatus):
+    stop_all_started()
+
+
+_CALL_FAILED = pytest.StashKey[bool]()
+NODE_LOG_TAIL = 6000  # characters of each node's log shown with a failed test
+
+
+@pytest.hookimpl(hookwrapper=True)
+def pytest_runtest_makereport(item, call):
+    outcome = yield
+    report = outcome.get_result()
+    if report.when == "call":
+        item.stash[_CALL_FAILED] = report.failed
+
+
+def keep_logs_of_failed(request, procs, force: bool = False) -> None:
+    """After a failed test: its nodes' logs (complete, the processes stopped) are printed (pytest shows them
+    under "Captured stdout teardown") and copied to log/failed/<test>/, so a failure seen once in many runs
+    can be read afterwards (force: a module-scoped fixture after a failure in its module)."""
+    if not (force or request.node.stash.get(_CALL_FAILED, False)):
+        return
+    keep = LOG_DIR / "failed" / re.sub(r"[^A-Za-z0-9_.-]+", "_", request.node.nodeid)[-150:]
+    keep.mkdir(parents=True, exist_ok=True)
+    for p in procs:
+        if p.log_path.is_file():
+            shutil.copy(p.log_path, keep / p.log_path.name)
+            print(f"----- {p.log_path.name} (last {NODE_LOG_TAIL} characters) -----\n{p.log(NODE_LOG_TAIL)}")
