@@ -129,7 +129,7 @@ class ExecutorNode(Node):
             self.declare_parameter(k, v)
         self.planners: dict[str, Planner] = {}
         if self.get_parameter("preload").value:  # the atlas now, not under the first goal (CPU while the bus runs)
-            self.planner("")
+            self.planner("").warm_up()
         self._cond = threading.Condition()
         self._runs: dict[str, _Run] = {}
         self._joints: JointState | None = None

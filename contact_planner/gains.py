@@ -12,7 +12,11 @@ c . D (N, M), in metres (or radians for "turn"). Every solver takes it.
 
 from __future__ import annotations
 
+import hashlib
+import json
 import math
+import os
+from pathlib import Path
 
 import numpy as np
 
@@ -74,6 +78,45 @@ def displacement_table(atlas: Atlas, path: ShapePath, field: str = "potential", 
     v = path.velocity(tau)  # (M, q, 2)
     integrand = np.einsum("mqnij,mqj->nmqi", a, v)
     return (integrand * wq[None, None, :, None]).sum(2) * dtau / 2
+
+
+TABLE_VERSION = 1  # of the stored tables: bump when displacement_table's numbers change
+
+
+def table_cache_file(atlas: Atlas, path: ShapePath, field: str = "potential") -> Path | None:
+    """Where the displacement table of (atlas, path, field) is stored: beside the atlas's cache file
+    (None for an atlas without one). The name hashes the path, the field model and TABLE_VERSION."""
+    if not atlas.cache_path:
+        return None
+    spec = json.dumps({"v": TABLE_VERSION, "path": path.to_dict(), "field": field}, sort_keys=True)
+    f = Path(atlas.cache_path)
+    return f.with_name(f"{f.stem}-table-{hashlib.sha256(spec.encode()).hexdigest()[:16]}.npy")
+
+
+def cached_displacement_table(atlas: Atlas, path: ShapePath, field: str = "potential") -> np.ndarray:
+    """displacement_table, loaded from its cache file when stored there, else computed and stored.
+
+    A start-up saving: loading takes milliseconds where computing imports scipy's interpolation (about
+    0.3 s) and takes 0.1 s for the hexapod, 3 s for the centipede."""
+    f = table_cache_file(atlas, path, field)
+    want = (len(atlas.patterns), path.samples, 3)
+    if f is not None and f.is_file():
+        try:
+            disp = np.load(f, allow_pickle=False)
+        except (OSError, ValueError):
+            disp = None  # unreadable: compute and overwrite
+        if disp is not None and disp.shape == want and np.isfinite(disp).all():
+            return disp
+    disp = displacement_table(atlas, path, field)
+    if f is not None:
+        tmp = f.with_name(f"{f.name}.{os.getpid()}.tmp")
+        try:
+            with open(tmp, "wb") as out:
+                np.save(out, disp, allow_pickle=False)
+            os.replace(tmp, f)  # whole files only, also with several writers
+        except OSError:
+            tmp.unlink(missing_ok=True)
+    return disp
 
 
 def gains_table(disp: np.ndarray, direction: str | np.ndarray) -> np.ndarray:

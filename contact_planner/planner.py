@@ -19,7 +19,14 @@ import numpy as np
 from . import gait as gaitmod
 from .connection import Atlas, build_atlas
 from .displacement import Displacement
-from .gains import FIELD_MODELS, default_path, direction_weights, displacement_table, gains_table
+from .gains import (
+    FIELD_MODELS,
+    cached_displacement_table,
+    default_path,
+    direction_weights,
+    displacement_table,
+    gains_table,
+)
 from .gait import Gait
 from .path import ShapePath
 from .request import PlanningError, PlanRequest
@@ -82,13 +89,17 @@ class Planner:
         self.noise_info: dict[float, dict] = {}
 
     def warm_up(self) -> None:
-        """Compute the default path's displacement table now (the first plan of most requests needs it).
+        """The default path's displacement table now (the first plan of most requests needs it), loaded
+        from beside the atlas cache when stored there (gains.cached_displacement_table).
 
         A default path the atlas cannot serve is left to the requests, which say why."""
-        try:
-            self.displacements(default_path(self.robot))
-        except ValueError:
-            pass
+        path = default_path(self.robot)
+        key = (path, "potential", 0.0)
+        if key not in self._disp:
+            try:
+                self._disp[key] = cached_displacement_table(self.atlas, path)
+            except ValueError:
+                pass
 
     def path(self, request: PlanRequest) -> ShapePath:
         """The request's shape path (default: the robot's circle), checked against the atlas and joint limits."""

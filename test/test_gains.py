@@ -45,3 +45,26 @@ def test_gains_weight_the_displacement():
     assert np.allclose(gains_table(d, "90"), d[..., 1], atol=1e-12)
     with pytest.raises(ValueError):
         displacement_table(_quadratic_atlas()[0], ShapePath.circle(2.0, 8))  # leaves the grid
+
+
+def test_cached_table_is_the_computed_one_loaded_from_beside_the_atlas(tmp_path, monkeypatch):
+    import contact_planner.gains as gains
+
+    atlas, _ = _quadratic_atlas()
+    path = ShapePath.circle(0.9, 24)
+    assert gains.table_cache_file(atlas, path) is None  # no atlas cache file: nothing stored
+    atlas.cache_path = str(tmp_path / "atlas-synthetic-0123.npz")
+    f = gains.table_cache_file(atlas, path)
+    assert f.parent == tmp_path and f.name.startswith("atlas-synthetic-0123-table-")
+    assert f != gains.table_cache_file(atlas, ShapePath.circle(0.9, 25)) != gains.table_cache_file(atlas, path, "line")
+    computed = gains.cached_displacement_table(atlas, path)
+    assert f.is_file() and np.array_equal(computed, displacement_table(atlas, path))
+
+    def no_compute(*_a):
+        raise AssertionError("computed although stored")
+    monkeypatch.setattr(gains, "displacement_table", no_compute)
+    assert np.array_equal(gains.cached_displacement_table(atlas, path), computed)  # loaded
+    monkeypatch.undo()
+    f.write_bytes(b"not a table")
+    assert np.array_equal(gains.cached_displacement_table(atlas, path), computed)  # unreadable: computed again
+    assert np.array_equal(np.load(f), computed)
