@@ -41,7 +41,7 @@ evaluation_node:
     max_jump_m: 0.05  # a cycle with a larger position change between consecutive poses is invalid (m)
     max_jump_rad: 0.5  # a cycle with a larger heading change between consecutive poses is invalid (rad)
     max_clock_offset_s: 1.0  # poses stamped further from the node's clock are rejected (s)
-    settle_s: 0.5  # after a cycle's end, wait this long for a later pose before reporting it (s)
+    settle_s: 0.5  # a cycle no pose completed is reported once poses stopped arriving this long after its end (s)
     cycles_per_trajectory: 1  # without a GaitPlan: the trajectory's duration is split into this many cycles
 sim_robot_node:
   ros__parameters:

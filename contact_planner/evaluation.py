@@ -82,7 +82,8 @@ class EvaluationLimits:
     max_jump_m: float = 0.05  # largest position change between consecutive poses
     max_jump_rad: float = 0.5  # largest heading change between consecutive poses
     max_clock_offset_s: float = 1.0  # poses stamped further from the node's clock are rejected
-    settle_s: float = 0.5  # after a cycle's end, wait this long for a later pose before reporting
+    settle_s: float = 0.5  # a cycle whose end no pose has reached yet is reported once the stream has been
+    # silent this long after its end (a stream that is alive but late is waited for up to max_clock_offset_s)
 
     def __post_init__(self):
         for k, v in self.__dict__.items():
@@ -148,6 +149,7 @@ class RunEvaluator:
         self._p: list[tuple[float, float, float]] = []  # u, v (m), unwrapped yaw (rad)
         self._jumps: list[tuple[float, float, str]] = []  # (t0, t1] between consecutive poses
         self._points: list[tuple[float, str]] = []  # NaN poses and out-of-order stamps
+        self._arrival = -math.inf  # node-clock time the last pose inside the clock window arrived (s)
         self.run: _Run | None = None
         self.rejected = {"clock": 0, "order": 0, "nan": 0}
 
@@ -197,6 +199,7 @@ class RunEvaluator:
             self.rejected["clock"] += 1
             return [], (f"clock: pose stamped {t - now:+.3f} s from the node's clock "
                         f"(limit {self.limits.max_clock_offset_s} s)")
+        self._arrival = t if now is None else now
         if self._t and t <= self._t[-1]:
             self.rejected["order"] += 1
             self._points.append((self._t[-1], "out-of-order stamp"))
@@ -222,7 +225,8 @@ class RunEvaluator:
         return out, ""
 
     def tick(self, now: float) -> list[CycleReport]:
-        """Report cycles that ended more than settle_s before `now` even if no later pose came."""
+        """Report the cycles no pose has completed: once `now` is settle_s past a cycle's end and no pose has
+        arrived for settle_s (the stream stopped), or max_clock_offset_s past it (the stream is too late)."""
         return self._complete(now=now)
 
     # -- internals --------------------------------------------------------------------------------------------
@@ -235,7 +239,7 @@ class RunEvaluator:
         while not run.done:
             k = run.next_cycle
             end = run.edges[k + 1] if run.stop_t is None else min(run.edges[k + 1], run.stop_t)
-            ready = latest >= end or force or (now is not None and now >= end + self.limits.settle_s)
+            ready = latest >= end or force or (now is not None and self._given_up(end, now))
             if not ready:
                 break
             out.append(self._report(run, k, end))
@@ -244,6 +248,12 @@ class RunEvaluator:
         if run.done:
             self.run = None
         return out
+
+    def _given_up(self, end: float, now: float) -> bool:
+        """No pose can still complete a cycle that ended at `end` (node clock `now`, s)."""
+        lim = self.limits
+        silent = now - self._arrival >= lim.settle_s
+        return now >= end + lim.settle_s and (silent or now >= end + max(lim.settle_s, lim.max_clock_offset_s))
 
     def _pose_at(self, t_arr: np.ndarray, t: float) -> tuple[float, float, float] | None:
         """Interpolated pose at t, or the nearest pose within max_gap_s when t is not bracketed."""

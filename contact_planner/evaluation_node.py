@@ -37,6 +37,8 @@ from .node_main import run_node
 from .robot import load_robot
 
 PLANS_KEPT = 16
+TICK_S = 0.1  # period of the timer that reports cycles whose poses never came (s)
+STARVED_TICKS = 3  # a tick later than this many periods follows a stall of this process
 POSE_QUEUE = 240  # poses queued while a callback runs (2 s at 120 Hz)
 END_STATES = {ExecutionStatus.FINISHED: "finished", ExecutionStatus.ABORTED: "aborted",
               ExecutionStatus.STOPPED: "stopped"}
@@ -49,7 +51,8 @@ PARAMETERS = {
     "max_jump_m": (0.05, "a cycle with a larger position change between consecutive poses is invalid (m)"),
     "max_jump_rad": (0.5, "a cycle with a larger heading change between consecutive poses is invalid (rad)"),
     "max_clock_offset_s": (1.0, "poses stamped further from the node's clock are rejected (s)"),
-    "settle_s": (0.5, "after a cycle's end, wait this long for a later pose before reporting it (s)"),
+    "settle_s": (0.5, "a cycle no pose has completed is reported once the poses have stopped arriving for this "
+                      "long after its end (a late but live stream is waited for up to max_clock_offset_s) (s)"),
     "cycles_per_trajectory": (1, "without a GaitPlan: the trajectory's duration is split into this many cycles"),
 }
 
@@ -119,7 +122,8 @@ class EvaluationNode(Node):
         self.create_subscription(GaitPlan, "planned_gait", self.on_plan, latched)
         self.create_subscription(ExecutionStatus, "execution_status", self.on_status, 50)
         self.pub = self.create_publisher(CycleDisplacement, "gait_evaluation", 50)
-        self.create_timer(0.1, self.on_timer)
+        self._last_tick = time.monotonic()
+        self.create_timer(TICK_S, self.on_timer)
 
     def now_s(self) -> float:
         return self.get_clock().now().nanoseconds * 1e-9
@@ -185,6 +189,12 @@ class EvaluationNode(Node):
             self._warned[kind] = (last, count + 1)
 
     def on_timer(self) -> None:
+        """Report cycles given up on (RunEvaluator.tick); not right after this node was starved: the poses
+        queued meanwhile are taken first (the executor would run this timer before them)."""
+        t = time.monotonic()
+        late, self._last_tick = t - self._last_tick, t
+        if late > STARVED_TICKS * TICK_S:
+            return
         self.publish(self.eval.tick(self.now_s()))
 
     def publish(self, reports: list[CycleReport]) -> None:

@@ -180,6 +180,56 @@ def test_silent_mocap_still_reports_each_cycle_invalid():
     assert all("no motion-capture poses" in r.reason and math.isnan(r.dx_bl) for r in reports[2:])
 
 
+@pytest.mark.parametrize("lag", [0.0, 0.8, 2.5])
+def test_a_late_stream_is_waited_for_and_a_stopped_one_is_not(lag):
+    """Poses delivered `lag` s after their stamps (a loaded machine, a slow mocap link), ticks every 0.1 s:
+    every cycle is valid and reported when its last pose arrives, not settle_s after its end; when the
+    stream stops, the rest is reported settle_s after the last arrival; a stream later than
+    max_clock_offset_s is not waited for beyond it."""
+    limits = EvaluationLimits(settle_s=0.5, max_clock_offset_s=3.0)
+    ev = RunEvaluator(BL, limits=limits)
+    ev.start_run("g", T0, np.arange(7.0))
+    stamps = _stamps(T0 - 3.0, T0 + 4.2)  # streaming before the run starts; the capture stops in cycle 4
+    reports, when = [], {}
+    next_tick = T0
+    for t in stamps:
+        now = t + lag
+        while next_tick <= now:
+            for r in ev.tick(next_tick):
+                reports.append(r)
+                when[r.index] = next_tick
+            next_tick += 0.1
+        pos, q = spatial_pose(*_truth_pose(t), "z")
+        for r in ev.add_pose(t, pos, q, now=now)[0]:
+            reports.append(r)
+            when[r.index] = now
+    for _ in range(100):
+        for r in ev.tick(next_tick):
+            reports.append(r)
+            when[r.index] = next_tick
+        next_tick += 0.1
+    assert [r.index for r in reports] == list(range(6))
+    assert [r.valid for r in reports] == [True] * 4 + [False] * 2, [r.reason for r in reports]
+    for k in range(4):
+        assert when[k] == pytest.approx(T0 + k + 1 + lag, abs=0.01)
+    silent_at = T0 + 4.2 + lag + limits.settle_s  # the stream stopped: the open cycles are given up then
+    assert when[4] == pytest.approx(max(silent_at, T0 + 5 + limits.settle_s), abs=0.11)
+    assert "gap" in reports[4].reason and "no motion-capture poses" in reports[5].reason
+
+
+def test_a_stream_that_arrives_but_never_reaches_the_end_is_given_up_at_the_clock_window():
+    limits = EvaluationLimits(settle_s=0.5, max_clock_offset_s=2.0)
+    ev = RunEvaluator(BL, limits=limits)
+    ev.start_run("g", T0, np.arange(3.0))
+    pos, q = spatial_pose(*_truth_pose(T0), "z")
+    # a capture that repeats one stamp (inside the clock window): poses keep arriving, none reaches the end
+    for now in np.arange(T0 + 0.9, T0 + 2.85, 0.05):
+        ev.add_pose(T0 + 0.9, pos, q, now=now)
+    assert ev.tick(T0 + 2.45) == []  # cycle 0 ended at T0 + 1 and poses still arrive: waited for
+    out = ev.tick(T0 + 3.01)  # end + max_clock_offset_s: no pose inside the window can reach the end any more
+    assert [r.index for r in out] == [0] and not out[0].valid and ev.rejected["order"] > 30
+
+
 def test_stop_mid_run_reports_the_partial_cycle_invalid_and_no_later_ones():
     ev = RunEvaluator(BL)
     ev.start_run("g", T0, np.arange(6.0))
@@ -241,7 +291,9 @@ def test_evaluation_node_flags_exactly_the_bad_cycles_of_a_run(ros_function, sta
     pose_pub = node.create_publisher(PoseStamped, "/mocap/pose", best_effort)
     plan_pub = node.create_publisher(GaitPlan, "planned_gait", gait_plan_qos())
     status_pub = node.create_publisher(ExecutionStatus, "execution_status", 10)
-    proc = start_node("evaluation_node", {"pose_topic": "/mocap/pose", "max_gap_s": 0.2, "max_clock_offset_s": 5.0},
+    # settle_s 2: a stall of this test process (the publisher) up to 2 s is not taken for a silent capture
+    proc = start_node("evaluation_node", {"pose_topic": "/mocap/pose", "max_gap_s": 0.2, "max_clock_offset_s": 5.0,
+                                          "settle_s": 2.0},
                       client=ros, topic="gait_evaluation")
     ros.wait_until(lambda: min(p.get_subscription_count() for p in (pose_pub, plan_pub, status_pub)) > 0, 30,
                    "the evaluation node's subscriptions")
