@@ -274,7 +274,6 @@ def test_a_new_run_ends_the_previous_one():
 # -- the node, as installed, over the real rclpy (private ROS domain from conftest) ------------------------------
 
 
-@pytest.mark.realtime
 def test_evaluation_node_flags_exactly_the_bad_cycles_of_a_run(ros_function, start_node):
     from geometry_msgs.msg import PoseStamped
     from rclpy.qos import QoSProfile, ReliabilityPolicy

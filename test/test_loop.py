@@ -109,7 +109,6 @@ def run_goal(client, cancel_after_feedback: int | None = None, timeout: float = 
     return rfut.result().result, feedback
 
 
-@pytest.mark.realtime
 def test_action_executes_and_measured_cycles_agree_with_the_offline_simulation(chain):
     client, _ = chain
     r, feedback = run_goal(client, **GOAL)

@@ -169,7 +169,6 @@ def test_sim_robot_node_track_matches_simulate_trajectory_in_both_up_axes(latera
     assert all(p.alive() for p in procs)
 
 
-@pytest.mark.realtime
 def test_mock_driver_sim_robot_and_evaluation_measure_what_the_offline_simulation_predicts(
         lateral, ros_function, start_node):
     """The chain without the planner: driver (in-memory servos) -> joint_states -> sim robot -> mocap pose ->
