@@ -29,14 +29,16 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from hexapod_driver.emulator import EMULATED_MISSING_AFTER, EMULATED_REPLY_WAIT_MS
+
 from .loop_table import table
 from .processes import Child, free_domain, node_exe, ros_args
 
 ROOT = Path(__file__).resolve().parent.parent
 AGREEMENT = 0.10  # measured vs offline-simulated mean cycle, relative to the simulated displacement
 SIM_LATENCY_TIMER_MS = 4.0  # the emulator's pty has no USB latency timer; the driver tunes the wait down
-SIM_REPLY_WAIT_MS = 20.0  # the emulator is Python on the same loaded cores: a reply can take 10 ms
-SIM_MISSING_AFTER = 10  # failed reads in a row before an emulated servo counts as missing (3 on hardware)
+SIM_REPLY_WAIT_MS = EMULATED_REPLY_WAIT_MS  # the emulator is Python on the same loaded cores
+SIM_MISSING_AFTER = EMULATED_MISSING_AFTER  # failed reads in a row before an emulated servo counts as missing
 EMULATOR_NICE = -10  # emulator and driver: the emulated servos answer within the reply wait on a loaded machine
 SIM_MAX_GAP_S = 1.0  # evaluation's gap limit for the simulated capture: its gaps are this machine's scheduling
 SIM_MOCAP_HZ = 60.0  # simulated capture rate (the paper's 120 Hz costs a loaded 2-core machine twice the CPU)

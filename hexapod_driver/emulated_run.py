@@ -14,7 +14,7 @@ from dataclasses import dataclass, field
 from .bus import DynamixelBus
 from .config import DriverConfig
 from .driver import STATE_NAMES, DriverCore, StatusEvent
-from .emulator import EmulatedBus
+from .emulator import EMULATED_MISSING_AFTER, EMULATED_REPLY_WAIT_MS, EmulatedBus
 from .loop import DriverLoop
 from .motion import Trajectory
 
@@ -34,11 +34,11 @@ def play_on_emulator(traj: Trajectory, config: DriverConfig, control_rate: float
     """Run `traj` to its end on an emulated chain of `config`'s servos; torque off at the end."""
     with EmulatedBus([c.servo_id for c in config.joints]) as emu:
         bus = DynamixelBus(emu.device, latency_timer_ms=4.0)
-        core = DriverCore(bus, config, log=lambda m: log(f"driver: {m}"))
+        bus.set_reply_wait_ms(EMULATED_REPLY_WAIT_MS)  # the emulator shares this process and its cores
+        core = DriverCore(bus, config, log=lambda m: log(f"driver: {m}"), missing_after=EMULATED_MISSING_AFTER)
         core.open()
         for w in core.startup():
             log(f"driver: {w}")
-        core.tune_reply_wait()
         errors: list[float] = []
         events: list[StatusEvent] = []
 

@@ -20,6 +20,12 @@ import tty
 from . import ax12
 from .servo_model import ServoModel
 
+# Driver settings for this emulator. It is Python on the computer's own cores, not hardware: on a loaded
+# 2-core machine a reply takes 10 ms and more, and the emulator (or the driver) can be starved for about
+# 0.3 s (measured at load average 8-11: up to 11 status reads in a row unanswered, at reply wait 20 ms).
+EMULATED_REPLY_WAIT_MS = 20.0  # per-read reply wait (hardware: measured, a few ms)
+EMULATED_MISSING_AFTER = 25  # failed reads in a row before an emulated servo counts as missing (hardware: 3)
+
 
 class EmulatedBus:
     """A chain of emulated AX-12A servos on a pty; `device` is the path to open."""

@@ -15,7 +15,7 @@ from trajectory_msgs.msg import JointTrajectory
 from contact_planner_interfaces.msg import ExecutionStatus
 from hexapod_driver import ax12
 from hexapod_driver.config import load_driver_config
-from hexapod_driver.emulator import EmulatorProcess
+from hexapod_driver.emulator import EMULATED_MISSING_AFTER, EmulatorProcess
 from hexapod_driver.trajectory_msg import to_msg
 
 CFG = load_driver_config("hexapod")
@@ -286,7 +286,8 @@ def test_the_readme_service_example_moves_the_emulated_servos(ros_function, star
     from contact_planner_interfaces.srv import PlanGait
 
     with EmulatorProcess(list(range(1, 9))) as emu:
-        d = Driver(ros_function, start_node, emu, {"approach_speed": 2.0}, ns="/readme")
+        d = Driver(ros_function, start_node, emu, {"approach_speed": 2.0, "missing_after": EMULATED_MISSING_AFTER},
+                   ns="/readme")  # a loaded machine may starve the emulator: not the finding here
         start_node("planner_node", {"grid": 11, "robots": "hexapod"}, client=ros_function, service="/readme/plan_gait",
                    extra_args=["-r", "__ns:=/readme"], log_name="planner_node_readme")
         client = ros_function.node.create_client(PlanGait, "/readme/plan_gait")
