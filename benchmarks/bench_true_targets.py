@@ -1,13 +1,19 @@
 """Issue 11's targets on the hexapod, measured: true-model DP on circles and CMA-ES free paths.
 
-    python benchmarks/bench_true_targets.py [--budget 120] [--out FILE.json] [--skip-search]
+    python benchmarks/bench_true_targets.py [--budget 120] [--gaits DIR] [--skip-search] [--paths FILE]
+    python benchmarks/bench_true_targets.py --replay config/gaits
+    python benchmarks/bench_true_targets.py --limits
 
 Every number is one simulated cycle (segments.simulate_labels, step refined to
 1e-4 BL) of the returned gait: K <= 6 switches, |rotation| <= 0.05 rad per
-cycle, 4 s cycle within the joint limits and the servo speed limit
-(path_search.admissibility), with and without `stable 0` (every stance
-statically stable). The fast planner's constrained optimum on the same circle
-is simulated alongside; gaits and paths go to --out.
+cycle, 4 s cycle within the joint limits and the servo speed limit of the
+robot YAML (path_search.admissibility), with and without `stable 0` (every
+stance statically stable), next to the issue's target. --gaits DIR writes each
+case's gait (what `simulate --gait FILE` replays); --paths FILE plans the free
+cases on given paths (JSON {"<case>|<direction>": path dict}) instead of
+searching; --replay DIR re-simulates stored gaits (simulate.simulate_gait);
+--limits prints the DP value on circles up to and beyond the joint limit and
+at more switches (what binds).
 """
 
 from __future__ import annotations
@@ -16,68 +22,115 @@ import argparse
 import json
 import math
 import time
+from pathlib import Path
 
 from contact_planner import path_search
-from contact_planner.gait import robot_labels
+from contact_planner.beyond import TARGETS, limit_sweep, replay
+from contact_planner.gains import direction_weights
+from contact_planner.gait import Gait
 from contact_planner.path import ShapePath
 from contact_planner.planner import Planner
-from contact_planner.request import PlanRequest
-from contact_planner.segments import simulate_labels
+from contact_planner.solvers import se2_dp
 from contact_planner.true_model import TrueModelPlanner
+from contact_planner.true_requests import plan_gait
+
+HEAD = (f"{'case':22s} {'direction':9s} {'target':>6s} {'BL/cyc':>7s} {'met':>4s} {'rot rad':>8s} {'dir deg':>7s} "
+        f"{'margin m':>8s} {'time s':>7s}  path")
 
 
-def row(name, plan, robot, t, adm=None):
+def row(case, direction, plan, t, robot, period_s=4.0):
     s = plan.simulated
-    print(f"{name:34s} {plan.along_bl:7.3f} {s['dtheta_rad']:+8.4f} {plan.direction_error_deg:+7.2f} "
-          f"{plan.stability['min_margin_m']:+8.4f} {plan.stability['stable_fraction']:6.2f} {t:7.1f}"
-          + ("" if adm is None else f"  joint {math.degrees(adm['max_joint_rad']):.0f} deg, "
-             f"{adm['max_rate_rad_s']:.2f}/{adm['speed_limit_rad_s']:.2f} rad/s"), flush=True)
-    return {"name": name, **plan.to_dict(robot), "time_s": t}
+    target = TARGETS.get((case, direction))
+    adm = path_search.admissibility(robot, plan.path, period_s, limit_margin_deg=0.0)
+    met = "" if target is None else ("yes" if plan.along_bl >= target else "no")
+    print(f"{case:22s} {direction:9s} {target or 0:6.3f} {plan.along_bl:7.3f} {met:>4s} {s['dtheta_rad']:+8.4f} "
+          f"{plan.direction_error_deg:+7.2f} {plan.stability['min_margin_m']:+8.4f} {t:7.1f}  "
+          f"{plan.path.describe()}; joint {math.degrees(adm['max_joint_rad']):.1f} deg, "
+          f"{adm['max_rate_rad_s']:.2f}/{adm['speed_limit_rad_s']:.2f} rad/s", flush=True)
+
+
+def save(tp, plan, case, gaits, t):
+    if not gaits:
+        return
+    g = plan_gait(tp, plan, solver="se2_dp" + ("+cma" if case.startswith("free") else ""), solve_time_s=t)
+    g.notes.update({"case": case, "period_s": 4.0, "max_rotation": 0.05, "switches": 6})
+    name = case.replace(",", "").replace(" ", "-")
+    Path(gaits).mkdir(parents=True, exist_ok=True)
+    g.save(Path(gaits) / f"{tp.robot.name}-{plan.direction}-{name}.json")
+
+
+def cmd_replay(robot, folder):
+    print(f"{'file':44s} {'target':>6s} {'BL/cyc':>7s} {'recorded':>8s} {'rot rad':>8s} {'dir deg':>7s} limits")
+    for f in sorted(Path(folder).glob(f"{robot.name}-*.json")):
+        g = Gait.load(f)
+        r = replay(robot, g)
+        target = TARGETS.get((str(g.notes.get("case")), g.direction))
+        print(f"{f.name:44s} {target or 0:6.3f} {r['along_bl']:7.3f} {r['recorded_bl'] or float('nan'):8.3f} "
+              f"{r['rotation_rad']:+8.4f} {r['direction_error_deg']:+7.2f} joint {r['joint_deg']:.1f} deg, "
+              f"{r['rate_rad_s']:.2f}/{r['speed_limit_rad_s']:.2f} rad/s, {'inside' if r['admissible'] else 'OUTSIDE'}")
+
+
+def cmd_limits(robot, tp):
+    print("DP value (BL/cycle, exact closure, |rotation| <= 0.05) on centred circles, K = 6:")
+    for r in limit_sweep(robot, tp, (60, 75, 88, 100, 120, 150)):
+        print(f"  radius {r['radius_deg']:3d} deg ({'inside' if r['inside_limits'] else 'beyond'} the joint limit): "
+              f"lateral {r['lateral']:.3f}, forward {r['forward']:.3f}")
+    path = ShapePath.circle(math.radians(88), robot.gait_samples)
+    table, _ = tp.table(path)
+    for direction in ("lateral", "forward"):
+        front = se2_dp.solve_front(table, direction_weights(direction), 12, bound=0.05)
+        free = se2_dp.solve_front(table, direction_weights(direction), 6, bound=None)[6]
+        print(f"  circle 88 {direction}: K = 6 {front[6].value / robot.body_length:.3f}, K = 8 "
+              f"{front[8].value / robot.body_length:.3f}, K = 12 {front[12].value / robot.body_length:.3f}; "
+              f"K = 6 without the rotation bound {free.value / robot.body_length:.3f}")
 
 
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--budget", type=float, default=120.0, help="path search seconds per case")
-    ap.add_argument("--out", default="true_targets.json")
+    ap.add_argument("--gaits", default="", help="write each case's gait JSON to this folder")
+    ap.add_argument("--paths", default="", help="plan the free cases on these paths instead of searching")
     ap.add_argument("--skip-search", action="store_true")
+    ap.add_argument("--replay", default="", help="re-simulate the gaits of this folder and stop")
+    ap.add_argument("--limits", action="store_true", help="what binds: circles beyond the joint limit, more K")
     args = ap.parse_args()
-    fast = Planner("hexapod")
-    robot = fast.robot
+    robot = Planner("hexapod").robot
     tp = TrueModelPlanner(robot, steps=8)
-    out = []
-    print(f"{'case':34s} {'BL/cyc':>7s} {'rot rad':>8s} {'dir deg':>7s} {'margin m':>8s} {'stable':>6s} {'time s':>7s}")
+    if args.replay:
+        cmd_replay(robot, args.replay)
+        return
+    if args.limits:
+        cmd_limits(robot, tp)
+        return
+    print(HEAD)
     for direction in ("lateral", "forward"):
-        for k_fast in (6,):
-            g = fast.plan(PlanRequest(direction=direction, contact_switches=k_fast, max_rotation=0.05)).gait
-            sim = simulate_labels(robot, g.path, robot.patterns, robot_labels(robot, g))
-            along = sim["dy_bl"] if direction == "lateral" else sim["dx_bl"]
-            print(f"{'fast planner circle 60, ' + direction:34s} {along:7.3f} {sim['dtheta_rad']:+8.4f}")
         for radius in (60, 90):
             path = ShapePath.circle(math.radians(radius), 48)
-            for stable in (None, 0.0):
-                t0 = time.perf_counter()
-                plan = tp.plan(path, direction, 6, 0.05, stable=stable)
-                name = f"true DP circle {radius}, {direction}" + (", stable 0" if stable is not None else "")
-                out.append(row(name, plan, robot, time.perf_counter() - t0,
-                               path_search.admissibility(robot, path)))
-    if not args.skip_search:
-        for direction in ("lateral", "forward"):
-            for stable in (None, 0.0):
-                t0 = time.perf_counter()
+            t0 = time.perf_counter()
+            plan = tp.plan(path, direction, 6, 0.05)
+            t = time.perf_counter() - t0
+            row(f"circle {radius}", direction, plan, t, robot)
+            save(tp, plan, f"circle {radius}", args.gaits, t)
+    if args.skip_search:
+        return
+    given = json.loads(Path(args.paths).read_text()) if args.paths else {}
+    for direction in ("lateral", "forward"):
+        for stable in (None, 0.0):
+            case = "free" + (", stable 0" if stable is not None else "")
+            t0 = time.perf_counter()
+            if given:
+                path = ShapePath.from_dict(given[f"{case}|{direction}"])
+                note = "given path"
+            else:
                 res = path_search.search(robot, direction, 6, 0.05, stable=stable, budget_s=args.budget)
-                plan = tp.plan(res["path"], direction, 6, 0.05, stable=stable)
-                seed = tp.plan(res["seed_path"], direction, 6, 0.05, stable=stable)
-                print(f"  (search: {res['evaluations']} paths in {res['search_s']:.0f} s, coarse "
-                      f"{res['seed_coarse_bl']:.3f} -> {res['coarse_bl']:.3f}; seed circle at full resolution "
-                      f"{seed.along_bl:.3f})")
-                name = f"free path, {direction}" + (", stable 0" if stable is not None else "")
-                d = row(name, plan, robot, time.perf_counter() - t0, res["admissibility"])
-                d["path"] = plan.path.to_dict()
-                d["search"] = {k: v for k, v in res.items() if k not in ("path", "seed_path")}
-                out.append(d)
-    with open(args.out, "w") as f:
-        json.dump(out, f, indent=1, default=float)
-    print(f"gaits and paths: {args.out}")
+                path = res["path"]
+                note = (f"search: {res['evaluations']} paths in {res['search_s']:.0f} s, coarse "
+                        f"{res['seed_coarse_bl']:.3f} -> {res['coarse_bl']:.3f}")
+            plan = tp.plan(path, direction, 6, 0.05, stable=stable)
+            t = time.perf_counter() - t0
+            row(case, direction, plan, t, robot)
+            print(f"  ({note})")
+            save(tp, plan, case, args.gaits, t)
 
 
 if __name__ == "__main__":

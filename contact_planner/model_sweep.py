@@ -9,7 +9,7 @@ from . import loads as loadmod
 from . import segments
 from .solvers import se2_dp
 from .solvers.base import switches_of
-from .true_model import true_planner
+from .true_requests import true_planner
 
 
 def sweep_models(planner, request, kmin: int, kmax: int, models: tuple[str, ...] = ("potential", "line", "true")

@@ -143,10 +143,10 @@ class Planner:
 
     def plan(self, request: PlanRequest) -> PlanResult:
         """The best gait (and partner) for a request; PlanningError for what cannot be planned."""
-        from . import true_model
+        from . import true_requests
 
-        if true_model.needs_true_model(request):
-            return true_model.plan_request(self, request)
+        if true_requests.needs_true_model(request):
+            return true_requests.plan_request(self, request)
         path = self.path(request)
         disp = self.displacements(path, request.field_model, request.contact_noise)
         g = gains_table(disp, direction_weights(request.direction))

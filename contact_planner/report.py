@@ -9,7 +9,9 @@ the direction of travel is attributed to the curl-free approximation
 (potential vs line), the linearisation of the connection (line vs simulation
 without rotation) and the rotation during the cycle (the rest). `reproduce`
 runs the named steps: study (per robot and direction), paper_checks,
-centipede_hypothesis, robustness_study, make_figures, report_markdown.
+centipede_hypothesis, robustness_study, make_figures, report_markdown, and
+beyond.beyond_the_paper (true-model DP on circles, the library's free-path
+gaits re-simulated, the DP value up to and beyond the joint limit).
 """
 
 from __future__ import annotations
@@ -22,6 +24,7 @@ import numpy as np
 
 from . import figures
 from . import gait as gm
+from .beyond import beyond_the_paper
 from .displacement import Displacement
 from .gains import direction_weights
 from .planner import Planner
@@ -258,6 +261,11 @@ def reproduce(out: str | Path, grid: int | None = None, cycles: int = 5, noise: 
     rob = robustness_study(hexa, noise, trials)
     figs = make_figures(out, hexa, studies)
     lines = report_markdown(hexa, cent, studies, checks, hyp_text, rob, figs)
+    t1 = time.perf_counter()
+    beyond_lines, beyond = beyond_the_paper(hexa.robot, log=log)
+    log(f"beyond the paper in {time.perf_counter() - t1:.1f} s")
+    at = lines.index(DEPARTURES[0])
+    lines[at:at] = beyond_lines
     (out / "report.md").write_text("\n".join(lines) + "\n")
     noisy = {k: {**rob[k], "mean": rob[k]["mean"].to_dict(), "std": rob[k]["std"].to_dict()}
              for k in ("nominal", "robust")}
@@ -268,6 +276,7 @@ def reproduce(out: str | Path, grid: int | None = None, cycles: int = 5, noise: 
         "studies": [{"robot": st["robot"], "direction": st["direction"],
                      "rows": [_row_summary(r) for r in st["rows"]]} for st in studies],
         "robustness": {"p": noise, **noisy, "pays": rob["pays"]},
+        "beyond_the_paper": beyond,
         "time_s": time.perf_counter() - t0,
     }
     (out / "summary.json").write_text(json.dumps(summary, indent=2))

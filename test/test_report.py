@@ -21,7 +21,8 @@ def test_reproduce_writes_report_and_figures(tmp_path):
     assert proc.returncode == 0, proc.stderr[-3000:]
     report = (out / "report.md").read_text()
     for heading in ("### hexapod forward", "### hexapod lateral", "### centipede lateral", "## Checks",
-                    "## The centipede hypothesis", "## Robustness under execution noise"):
+                    "## The centipede hypothesis", "## Robustness under execution noise",
+                    "## Beyond the paper: planning on the true model"):
         assert heading in report
     summary = json.loads((out / "summary.json").read_text())
     expected = {"connection_field": (1760, 462), "gaits": (1650, 550), "displacement": (1650, 440),
@@ -36,3 +37,10 @@ def test_reproduce_writes_report_and_figures(tmp_path):
     assert all(r["convergence_bl"] < 1e-4 for r in rows)
     assert len(summary["checks"]) == 4 and all(c["pass"] for c in summary["checks"]), summary["checks"]
     assert "supported" in report and isinstance(summary["centipede_hypothesis"]["supported"], bool)
+    beyond = summary["beyond_the_paper"]
+    cases = {(r["case"], r["direction"]) for r in beyond["rows"]}
+    assert {("circle 60", "lateral"), ("circle 90", "forward"), ("free", "lateral"), ("free", "forward")} <= cases
+    for r in beyond["rows"]:
+        assert abs(r["rotation_rad"]) <= 0.05 + 1e-9 and abs(r["direction_error_deg"]) <= 2.0, r
+        if "recorded_bl" in r:  # a library gait replays to the value recorded when it was planned
+            assert r["admissible"] and abs(r["along_bl"] - r["recorded_bl"]) < 1e-4, r

@@ -60,10 +60,10 @@ def test_dp_equals_brute_force_when_headings_sit_on_the_bins(seed, bound):
 
 
 @pytest.mark.parametrize("seed", range(8))
-@pytest.mark.parametrize("few_starts", [0, 6])
+@pytest.mark.parametrize("few_starts", [0, 3, 5])
 def test_exact_closure_equals_brute_force_with_many_starts(seed, few_starts):
-    """The fast exact closure (label passes and a bound on the start patterns, few_starts=0: split
-    down to single starts) reaches the brute-force optimum with more patterns than switches."""
+    """The fast exact closure (label passes and a bound on the start patterns; start sets halved, or one
+    pass per live start when at most few_starts are live) reaches the brute-force optimum."""
     rng = np.random.default_rng(300 + seed)
     n, m, kmax = 5, 6, 3
     t = random_table(rng, n, m, grid=0.01)
@@ -90,6 +90,25 @@ def test_label_closure_misses_what_the_exact_closure_finds():
             assert e_x.value == pytest.approx(e_s.value, abs=1e-12)
             worse += e_l.value < e_x.value - 1e-9
     assert worse > 0
+
+
+def test_exact_closure_cut_short_reports_the_gap():
+    """Stopped after the first pass, the exact closure says how much a wrapping labelling could still add."""
+    for seed in range(30):
+        rng = np.random.default_rng(500 + seed)
+        t = random_table(rng, 5, 6, grid=0.01)
+        c = np.array([0.0, 1.0])
+        t_, a, b, ok = se2_dp._prepare(t, c, None)
+        full = se2_dp._front_exact(t_, a, b, ok, 3, 0.12, 0.01, np.arange(5), c)
+        cut = se2_dp._front_exact(t_, a, b, ok, 3, 0.12, 0.01, np.arange(5), c, max_passes=1)
+        assert full[0].info["closure_gap"] == 0.0
+        fa, ca = se2_dp._at_most(full), se2_dp._at_most(cut)
+        with np.errstate(invalid="ignore"):
+            missed = float(np.max(np.where(np.isfinite(fa), fa - ca, 0.0)))
+        assert cut[0].info["closure_gap"] >= missed - 1e-12
+        if missed > 1e-9:
+            return
+    pytest.fail("no instance where the first pass misses")
 
 
 @pytest.mark.parametrize("seed", range(4))

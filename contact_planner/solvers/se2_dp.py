@@ -127,27 +127,30 @@ def _run(t, a, b, ok, kmax, bound, bw, starts, keep=False, label_start=False):
         src_b = src_a - 1
         va = np.where(hi, NEG, cur)
         vb = np.where(hi, cur, NEG)
-        ia = np.clip(src_a, 0, w_old - 1)[None, :, None, :]
-        ib = np.clip(src_b, 0, w_old - 1)[None, :, None, :]
-        ga = np.take_along_axis(va, np.broadcast_to(ia, (ns, n, k1, len(q))), 3)
-        gb = np.take_along_axis(vb, np.broadcast_to(ib, (ns, n, k1, len(q))), 3)
+        ga, ta, sa = _gather_bins(np.stack([va, nth, csr]), np.clip(src_a, 0, w_old - 1))
+        gb, tb, sb = _gather_bins(np.stack([vb, nth, csr]), np.clip(src_b, 0, w_old - 1))
         ga[np.broadcast_to(((src_a < 0) | (src_a >= w_old))[None, :, None, :], ga.shape)] = NEG
         gb[np.broadcast_to(((src_b < 0) | (src_b >= w_old))[None, :, None, :], gb.shape)] = NEG
         took = gb > ga
-        ta = np.take_along_axis(nth, np.broadcast_to(ia, ga.shape), 3)
-        tb = np.take_along_axis(nth, np.broadcast_to(ib, gb.shape), 3)
         if keep:
             choices.append((~switch, arg, took, lo, a0, n0))
         v = np.where(took, gb, ga)
         th = np.where(took, tb, ta)
-        sr = np.where(took, np.take_along_axis(csr, np.broadcast_to(ib, gb.shape), 3),
-                      np.take_along_axis(csr, np.broadcast_to(ia, ga.shape), 3))
+        sr = np.where(took, sb, sa).astype(np.int32)
         a0, a1 = n0, n1
     vf = np.full((ns, n, k1, nb), NEG)
     tf = np.zeros((ns, n, k1, nb))
     sf = np.zeros((ns, n, k1, nb), np.int32)
     vf[..., a0:a1], tf[..., a0:a1], sf[..., a0:a1] = v, th, sr
     return vf, tf, sf, choices, half
+
+
+def _gather_bins(x: np.ndarray, src: np.ndarray) -> np.ndarray:
+    """y[c, s, i, k, q] = x[c, s, i, k, src[i, q]]: the bin axis re-indexed per pattern (one flat take)."""
+    nc, ns, n, k1, w = x.shape
+    flat = (np.arange(n)[:, None] * w + src).ravel()
+    y = x.transpose(2, 4, 0, 1, 3).reshape(n * w, nc * ns * k1)[flat]
+    return y.reshape(n, src.shape[1], nc, ns, k1).transpose(2, 3, 0, 4, 1)
 
 
 def _closing(v, th, sr, kmax, bound):
@@ -282,7 +285,8 @@ def _at_most(front: list[FrontEntry]) -> np.ndarray:
     return np.maximum.accumulate(np.array([e.value for e in front]))
 
 
-def _front_exact(t, a, b, ok, kmax, bound, bw, starts, direction, few_starts: int = 6) -> list[FrontEntry]:
+def _front_exact(t, a, b, ok, kmax, bound, bw, starts, direction, few_starts: int = 3,
+                 max_passes: int = 48, max_s: float = 20.0) -> list[FrontEntry]:
     """The exact ring closure by label passes and a bound on the start patterns (branch and bound).
 
     Why it is exact (for the same heading bins as the start-in-state DP, "states"):
@@ -293,10 +297,13 @@ def _front_exact(t, a, b, ok, kmax, bound, bw, starts, direction, few_starts: in
     - a labelling with first == last (its first arc wraps round sample 0) has no
       closure switch, so for a set S of start patterns the best open path that
       starts and ends in S bounds it; S is split until the bound is below the
-      best found, or S has at most `few_starts` live starts, which the
-      start-in-state DP then solves exactly in one pass.
-    info["passes"] counts label passes, a start-in-state pass counting one per start.
+      best found or S is one start, where the label pass is the exact DP (at
+      most `few_starts` live starts get one pass each).
+    info["passes"] counts the label passes ("states" costs one per start);
+    after `max_passes` or `max_s` seconds the search stops and info["closure_gap"] (m) says how much
+    a wrapping labelling could still add (0 when the closure is exact).
     """
+    t0 = time.perf_counter()
     wrap: list = []
     out = _front(t, a, b, ok, kmax, bound, bw, starts, True, direction, wrap)
     best = _at_most(out)
@@ -307,20 +314,21 @@ def _front_exact(t, a, b, ok, kmax, bound, bw, starts, direction, few_starts: in
         tol = 1e-12 * (1 + np.abs(np.where(np.isfinite(best), best, 0.0)))
         return ~np.isfinite(ub) | (ub <= best + tol)
 
+    gap = 0.0
     while stack:
         s_set, per = stack.pop()
         live = s_set[~beaten(per[s_set]).all(1)]  # starts whose wrap round sample 0 could still win
         if len(live) == 0 or len(s_set) == 1:
             continue  # nothing better can wrap with these starts (or the one-start pass was exact)
-        if len(live) <= few_starts:  # the start-in-state DP on the few live starts: exact for them
-            for k, e in enumerate(_front(t, a, b, ok, kmax, bound, bw, live, False, direction)):
-                if e.value > out[k].value:
-                    out[k] = e
-            best = _at_most(out)
-            passes += len(live)
+        if passes >= max_passes or time.perf_counter() - t0 > max_s:
+            ub = per[live].max(0)
+            with np.errstate(invalid="ignore"):  # inf when only a wrapping labelling could be feasible
+                d = np.where(np.isfinite(ub), ub - best, 0.0)
+            gap = max(gap, float(np.max(d)))
             continue
         order = live[np.argsort(-per[live].max(1))]
-        for part in (order[::2], order[1::2]):  # the two most promising starts go apart
+        parts = [order[i:i + 1] for i in range(len(order))] if len(live) <= few_starts else [order[::2], order[1::2]]
+        for part in parts:  # one pass per start when few are live, else the two most promising go apart
             if len(part) == 0:
                 continue
             w: list = []
@@ -333,6 +341,7 @@ def _front_exact(t, a, b, ok, kmax, bound, bw, starts, direction, few_starts: in
             stack.append((part, np.minimum(per, w[0])))
     for e in out:
         e.info["passes"] = passes
+        e.info["closure_gap"] = gap
     return out
 
 
