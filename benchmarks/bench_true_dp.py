@@ -7,7 +7,9 @@ simulator core), the DP time for the whole front K = 0..Kmax in each closure
 mode, in one run: "exact" (the default: label passes and a bound on the start
 patterns), "states" (the start pattern in the state, the reference the exact
 mode must equal), "label" (the start carried as a label: not exact) and
-"hybrid"; the largest |exact - states| over the front; and per K the
+"hybrid"; exact - states over the front (zero when the headings sit on the
+bins, as the tests check; off the bins the bins decide which paths compete in
+either mode, so they can differ by a bin's effect either way); and per K the
 true-model values (BL per cycle, rotation) next to the fast planner's
 constrained optimum evaluated on the same table.
 """
@@ -59,11 +61,12 @@ def main() -> None:
             times[mode] = time.perf_counter() - t0
         lab_front, hyb_front, ex_front = fronts["label"], fronts["hybrid"], fronts["exact"]
         passes = ex_front[0].info.get("passes", 0)
-        diff = (max(abs(e.value - r.value) for e, r in zip(ex_front, fronts["states"], strict=True)
-                    if np.isfinite(r.value)) / bl if "states" in fronts else float("nan"))
+        d = [(e.value - r.value) / bl for e, r in zip(ex_front, fronts.get("states", []), strict=False)
+             if np.isfinite(r.value)]
+        diff = f"{min(d):+.1e} .. {max(d):+.1e}" if d else "n/a"
         print(f"\n{direction}: DP front K = 0..{args.kmax}, |rotation| <= {args.bound} rad, M = {args.samples}: "
               + ", ".join(f"{m} {t:.2f} s" for m, t in times.items())
-              + f"; exact used {passes} label passes; max |exact - states| = {diff:.1e} BL")
+              + f"; exact used {passes} label passes; exact - states over the front {diff} BL")
         print(" K  fast(pred -> true)        exact (BL, rad)           label (BL, rad)  hybrid (BL, rad)  label bound")
         for k in range(2, args.kmax + 1):
             try:

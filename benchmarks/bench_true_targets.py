@@ -24,7 +24,7 @@ import math
 import time
 from pathlib import Path
 
-from contact_planner import path_search
+from contact_planner import loads, path_search
 from contact_planner.beyond import TARGETS, limit_sweep, replay
 from contact_planner.gains import direction_weights
 from contact_planner.gait import Gait
@@ -80,9 +80,13 @@ def cmd_limits(robot, tp):
     for direction in ("lateral", "forward"):
         front = se2_dp.solve_front(table, direction_weights(direction), 12, bound=0.05)
         free = se2_dp.solve_front(table, direction_weights(direction), 6, bound=None)[6]
+        allowed = loads.stable_mask(robot, path, 0.0)
+        st = se2_dp.solve_front(table, direction_weights(direction), 6, bound=0.05, allowed=allowed)[6]
         print(f"  circle 88 {direction}: K = 6 {front[6].value / robot.body_length:.3f}, K = 8 "
               f"{front[8].value / robot.body_length:.3f}, K = 12 {front[12].value / robot.body_length:.3f}; "
-              f"K = 6 without the rotation bound {free.value / robot.body_length:.3f}")
+              f"K = 6 without the rotation bound {free.value / robot.body_length:.3f}; K = 6 stable 0 "
+              f"{st.value / robot.body_length:.3f} ({allowed.mean():.0%} of pattern-segments stable, "
+              f"{(allowed.sum(0) > 0).all()} every segment has one)")
 
 
 def main() -> None:

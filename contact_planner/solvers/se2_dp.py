@@ -289,7 +289,9 @@ def _front_exact(t, a, b, ok, kmax, bound, bw, starts, direction, few_starts: in
                  max_passes: int = 48, max_s: float = 20.0) -> list[FrontEntry]:
     """The exact ring closure by label passes and a bound on the start patterns (branch and bound).
 
-    Why it is exact (for the same heading bins as the start-in-state DP, "states"):
+    Why it is the optimum of the start-in-state DP ("states") when the headings sit
+    on the bins (off the bins both are bin-approximate and can differ by a bin's
+    effect either way: measured 0 .. +2.2e-4 BL on the hexapod's circles):
     - a labelling whose pattern changes at sample 0 (first != last) is found by
       the label pass over all starts: a path that beats its prefix in a state
       ends, with its suffix, with the same inside switches and a closure of at
