@@ -113,11 +113,13 @@ PROJECTIONS = ("shrink", "boundary", "penalty")
 
 
 def search(robot: RobotModel, direction: str = "lateral", switches: int = 6, max_rotation: float = 0.05,
-           stable: float | None = None, budget_s: float = 120.0, harmonics: int = 2, samples: int = 48,
+           stable: float | None = None, budget_s: float = 120.0, harmonics: int | None = None, samples: int = 48,
            search_samples: int = 24, search_steps: int = 4, period_s: float = 4.0, sigma0: float = 0.15,
            seed: int = 0, progress: bool = True, loads: str = "equal", start=None,
            projection: str = "boundary", popsize: int | None = None) -> dict:
     """CMA-ES over Fourier paths (see module doc); returns the best path, its score and the search log.
+
+    harmonics: of the Fourier path; default 3 for mostly forward requests, else 2.
 
     projection: how a candidate meets the limits. "boundary" (default): every
     candidate is scaled about its centre onto the admissible boundary
@@ -137,6 +139,8 @@ def search(robot: RobotModel, direction: str = "lateral", switches: int = 6, max
         raise ValueError(f"the time budget must be positive, got {budget_s}")
     if projection not in PROJECTIONS:
         raise ValueError(f"unknown projection {projection!r} (expected {', '.join(PROJECTIONS)})")
+    if harmonics is None:  # measured, 120 s each: forward 0.496 / 0.487 with 3 against 0.450 / 0.444 with 2;
+        harmonics = 3 if abs(c[0]) > abs(c[1]) else 2  # lateral 0.693 / 0.689 with 2 against 0.577 with 3
     bl = robot.body_length
     t_start = time.perf_counter()
     seed_path = (start.with_samples(search_samples) if start is not None
