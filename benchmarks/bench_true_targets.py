@@ -10,7 +10,8 @@ cycle, 4 s cycle within the joint limits and the servo speed limit of the
 robot YAML (path_search.admissibility), with and without `stable 0` (every
 stance statically stable), next to the issue's target. --gaits DIR writes each
 case's gait (what `simulate --gait FILE` replays); --paths FILE plans the free
-cases on given paths (JSON {"<case>|<direction>": path dict}) instead of
+cases on given paths (JSON {"<case>|<direction>": {"path": path dict,
+"found_by": how}}) instead of
 searching; --replay DIR re-simulates stored gaits (simulate.simulate_gait);
 --limits prints the DP value on circles up to and beyond the joint limit and
 at more switches (what binds).
@@ -49,11 +50,13 @@ def row(case, direction, plan, t, robot, period_s=4.0):
           f"{adm['max_rate_rad_s']:.2f}/{adm['speed_limit_rad_s']:.2f} rad/s", flush=True)
 
 
-def save(tp, plan, case, gaits, t):
+def save(tp, plan, case, gaits, t, found_by=""):
     if not gaits:
         return
     g = plan_gait(tp, plan, solver="se2_dp" + ("+cma" if case.startswith("free") else ""), solve_time_s=t)
     g.notes.update({"case": case, "period_s": 4.0, "max_rotation": 0.05, "switches": 6})
+    if found_by:
+        g.notes["found_by"] = found_by
     name = case.replace(",", "").replace(" ", "-")
     Path(gaits).mkdir(parents=True, exist_ok=True)
     g.save(Path(gaits) / f"{tp.robot.name}-{plan.direction}-{name}.json")
@@ -123,8 +126,9 @@ def main() -> None:
             case = "free" + (", stable 0" if stable is not None else "")
             t0 = time.perf_counter()
             if given:
-                path = ShapePath.from_dict(given[f"{case}|{direction}"])
-                note = "given path"
+                entry = given[f"{case}|{direction}"]
+                path = ShapePath.from_dict(entry.get("path", entry))
+                note = f"given path: {entry.get('found_by', 'no origin given')}"
             else:
                 res = path_search.search(robot, direction, 6, 0.05, stable=stable, budget_s=args.budget)
                 path = res["path"]
@@ -134,7 +138,7 @@ def main() -> None:
             t = time.perf_counter() - t0
             row(case, direction, plan, t, robot)
             print(f"  ({note})")
-            save(tp, plan, case, args.gaits, t)
+            save(tp, plan, case, args.gaits, t, note)
 
 
 if __name__ == "__main__":

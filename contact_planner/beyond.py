@@ -86,7 +86,9 @@ def beyond_the_paper(robot: RobotModel, folder: Path | None = None, log=print) -
         if not case.startswith("free"):
             continue  # the circles are planned above
         r = replay(robot, gait)
-        rows.append({"case": case, "direction": gait.direction, **r, "source": f"config/gaits/{f.name}"})
+        found = gait.notes.get("found_by")
+        rows.append({"case": case, "direction": gait.direction, **r,
+                     "source": f"config/gaits/{f.name}" + (f" ({found})" if found else "")})
         log(f"beyond the paper: {case} {gait.direction} {r['along_bl']:.3f} BL/cycle ({f.name})")
     sweep = limit_sweep(robot, tp)
     lines = ["## Beyond the paper: planning on the true model", "",
