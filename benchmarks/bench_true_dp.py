@@ -11,7 +11,8 @@ mode must equal), "label" (the start carried as a label: not exact) and
 bins, as the tests check; off the bins the bins decide which paths compete in
 either mode, so they can differ by a bin's effect either way); and per K the
 true-model values (BL per cycle, rotation) next to the fast planner's
-constrained optimum evaluated on the same table.
+constrained optimum evaluated on the same table; and the plan's own solve (per
+cycle: only the at-most-Kmax entry made exact) in the exact and states modes.
 """
 
 from __future__ import annotations
@@ -67,6 +68,15 @@ def main() -> None:
         print(f"\n{direction}: DP front K = 0..{args.kmax}, |rotation| <= {args.bound} rad, M = {args.samples}: "
               + ", ".join(f"{m} {t:.2f} s" for m, t in times.items())
               + f"; exact used {passes} label passes; exact - states over the front {diff} BL")
+        solves = {}
+        for mode in ("exact", "states"):
+            if mode == "states" and args.skip_states:
+                continue
+            t0 = time.perf_counter()
+            sol = se2_dp.solve(table, direction, args.kmax, args.bound, closure=mode)
+            solves[mode] = (time.perf_counter() - t0, sol.objective / bl)
+        print(f"the plan's solve (per cycle, at most {args.kmax} switches: only that entry made exact): "
+              + ", ".join(f"{m} {t:.2f} s ({v:.4f} BL)" for m, (t, v) in solves.items()))
         print(" K  fast(pred -> true)        exact (BL, rad)           label (BL, rad)  hybrid (BL, rad)  label bound")
         for k in range(2, args.kmax + 1):
             try:

@@ -76,6 +76,21 @@ def test_exact_closure_equals_brute_force_with_many_starts(seed, few_starts):
         assert best == pytest.approx(ref[k], abs=1e-12), (k, best, ref)
 
 
+@pytest.mark.parametrize("seed", range(6))
+def test_exact_closure_at_one_switch_count_is_exact_there(seed):
+    """exact_at=[kmax] (what a per-cycle solve asks for): that entry is the brute-force optimum, the others
+    are feasible and at least the label closure's."""
+    rng = np.random.default_rng(700 + seed)
+    t = random_table(rng, 5, 6, grid=0.01)
+    c = np.array([np.cos(0.5 * seed), np.sin(0.5 * seed)])
+    ref = brute(t, c, 3, 0.12)
+    one = se2_dp.solve_front(t, c, 3, bound=0.12, bin_width=0.01, exact_at=[3])
+    lab = se2_dp.solve_front(t, c, 3, bound=0.12, bin_width=0.01, closure="label")
+    assert one[3].value == pytest.approx(ref[3], abs=1e-12)
+    for e, e_l in zip(one, lab, strict=True):
+        assert e_l.value - 1e-12 <= e.value <= ref[e.switches] + 1e-12
+
+
 def test_label_closure_misses_what_the_exact_closure_finds():
     """An instance where the label closure is beaten: the exact mode is not the label mode renamed."""
     worse = 0

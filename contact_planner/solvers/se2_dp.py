@@ -191,7 +191,8 @@ def compose_value(t: np.ndarray, labels: np.ndarray, direction: np.ndarray) -> t
 
 def solve_front(table: np.ndarray, direction: np.ndarray, kmax: int, bound: float | None = None,
                 bin_width: float | None = None, allowed: np.ndarray | None = None,
-                max_patterns: int = 64, closure: str = "exact") -> list[FrontEntry]:
+                max_patterns: int = 64, closure: str = "exact", exact_at: list[int] | None = None
+                ) -> list[FrontEntry]:
     """Best labelling with at most k switches for k = 0..kmax (k = 1 is impossible on a ring).
 
     direction: (2,) or (3,) weights; only x, y are used (unit vector in the
@@ -203,6 +204,8 @@ def solve_front(table: np.ndarray, direction: np.ndarray, kmax: int, bound: floa
     "label" carries it with each state's best path (fast; the returned value
     is still the exact composed value of the returned labels, and
     info["closure_free_bound"] bounds what the exact closure could add).
+    exact_at: the switch counts whose at-most-k entry the exact closure must make
+    exact (default all; the others are at least the label closure's values).
     """
     t, a, b, ok = _prepare(table, direction, allowed)
     n, m, _ = t.shape
@@ -225,7 +228,7 @@ def solve_front(table: np.ndarray, direction: np.ndarray, kmax: int, bound: floa
     if len(starts) == 0:
         return [FrontEntry(k, None, NEG, info={"infeasible": True}) for k in range(kmax + 1)]
     if closure == "exact":
-        out = _front_exact(t, a, b, ok, kmax, bound, bw, starts, direction)
+        out = _front_exact(t, a, b, ok, kmax, bound, bw, starts, direction, exact_at=exact_at)
     else:
         out = _front(t, a, b, ok, kmax, bound, bw, starts, closure != "states", direction)
     if closure == "hybrid":  # the exact closure for the starts and last patterns the label pass found
@@ -286,7 +289,7 @@ def _at_most(front: list[FrontEntry]) -> np.ndarray:
 
 
 def _front_exact(t, a, b, ok, kmax, bound, bw, starts, direction, few_starts: int = 3,
-                 max_passes: int = 48, max_s: float = 20.0) -> list[FrontEntry]:
+                 max_passes: int = 48, max_s: float = 20.0, exact_at: list[int] | None = None) -> list[FrontEntry]:
     """The exact ring closure by label passes and a bound on the start patterns (branch and bound).
 
     Why it is the optimum of the start-in-state DP ("states") when the headings sit
@@ -301,6 +304,7 @@ def _front_exact(t, a, b, ok, kmax, bound, bw, starts, direction, few_starts: in
       starts and ends in S bounds it; S is split until the bound is below the
       best found or S is one start, where the label pass is the exact DP (at
       most `few_starts` live starts get one pass each).
+    Only the at-most-k entries of `exact_at` (default all k) are made exact.
     info["passes"] counts the label passes ("states" costs one per start);
     after `max_passes` or `max_s` seconds the search stops and info["closure_gap"] (m) says how much
     a wrapping labelling could still add (0 when the closure is exact).
@@ -312,9 +316,11 @@ def _front_exact(t, a, b, ok, kmax, bound, bw, starts, direction, few_starts: in
     stack = [(np.asarray(starts), wrap[0])]  # start set and its per-pattern bound (N, kmax + 1)
     passes = 1
 
+    cols = np.arange(kmax + 1) if exact_at is None else np.asarray(exact_at, int)
+
     def beaten(ub):
         tol = 1e-12 * (1 + np.abs(np.where(np.isfinite(best), best, 0.0)))
-        return ~np.isfinite(ub) | (ub <= best + tol)
+        return (~np.isfinite(ub) | (ub <= best + tol))[..., cols]
 
     gap = 0.0
     while stack:
@@ -323,9 +329,9 @@ def _front_exact(t, a, b, ok, kmax, bound, bw, starts, direction, few_starts: in
         if len(live) == 0 or len(s_set) == 1:
             continue  # nothing better can wrap with these starts (or the one-start pass was exact)
         if passes >= max_passes or time.perf_counter() - t0 > max_s:
-            ub = per[live].max(0)
+            ub = per[live].max(0)[cols]
             with np.errstate(invalid="ignore"):  # inf when only a wrapping labelling could be feasible
-                d = np.where(np.isfinite(ub), ub - best, 0.0)
+                d = np.where(np.isfinite(ub), ub - best[cols], 0.0)
             gap = max(gap, float(np.max(d)))
             continue
         order = live[np.argsort(-per[live].max(1))]
@@ -365,7 +371,9 @@ def solve(table: np.ndarray, direction: np.ndarray | str, switches: int, bound: 
         if direction.strip().lower() == "turn":
             return _turn(table, switches, allowed, t0)
         direction = direction_weights(direction)
-    front = solve_front(table, direction, switches, bound, bin_width, allowed, closure=closure)
+    # per cycle only the at-most-`switches` entry decides; per second every entry of the front does
+    front = solve_front(table, direction, switches, bound, bin_width, allowed, closure=closure,
+                        exact_at=[int(switches)] if objective == "per-cycle" else None)
     best, best_score = None, NEG
     for e in front:
         if e.labels is None:
@@ -385,7 +393,8 @@ def solve(table: np.ndarray, direction: np.ndarray | str, switches: int, bound: 
     assert best.labels is not None and best.end is not None  # entries without a gait score -inf
     return Solution(best.labels, float(best_score), "se2_dp", time.perf_counter() - t0,
                     {"value_m": best.value, "end": best.end.tolist(), "bound": bound, **best.info,
-                     "front_m": [e.value for e in front]})
+                     "front_m": [e.value for e in front],
+                     "front_exact_at": "all" if objective != "per-cycle" or closure != "exact" else [int(switches)]})
 
 
 def _turn(table, switches, allowed, t0):
