@@ -13,7 +13,7 @@ Subscribes to
 and publishes every cycle that began on `gait_evaluation` (contact_planner_interfaces/CycleDisplacement),
 invalid ones with their reason (gap, NaN, jump, out-of-order stamps, no poses, run ended). Poses stamped
 further than `max_clock_offset_s` from the node's clock are rejected with a throttled warning.
-All callbacks are in one mutually exclusive group (the evaluator is not shared between threads).
+All callbacks are short and run on one thread (a SingleThreadedExecutor: the evaluator is not shared).
 """
 
 from __future__ import annotations
@@ -218,7 +218,7 @@ class EvaluationNode(Node):
 
 
 def main(args=None) -> None:
-    sys.exit(run_node(EvaluationNode, args))
+    sys.exit(run_node(EvaluationNode, args, threads=1))
 
 
 if __name__ == "__main__":

@@ -5,8 +5,10 @@
   the spin within `POLL_S`, later ones are ignored (logged), so a second Ctrl-C from a launcher cannot
   interrupt the shutdown sequence (when run_node returns, both signals are ignored: the process is
   meant to exit);
-- initialises rclpy, builds the node, spins it with a MultiThreadedExecutor (`threads` workers: give
-  long callbacks their own callback group and the parameter services stay responsive);
+- initialises rclpy, builds the node, spins it with a MultiThreadedExecutor (`threads` >= 2 workers: give
+  long callbacks their own callback group and the parameter services stay responsive) or, for
+  `threads=1`, a SingleThreadedExecutor (a node whose callbacks are all short and in one group: no
+  thread hand-over, whose delays a loaded machine turns into seconds of late callbacks);
 - a callback that raises is logged with its traceback and the node keeps spinning;
 - always calls `node.destroy_node()` (override it for a node's own cleanup: it runs once, after the
   spin stopped, with the context still up) and `rclpy.try_shutdown()`;
@@ -28,7 +30,7 @@ import traceback
 from collections.abc import Callable, Sequence
 
 import rclpy
-from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
+from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 
@@ -111,7 +113,8 @@ def run_node(make_node: Callable[[], Node], args: Sequence[str] | None = None, *
                 code = 1
             else:
                 name = node.get_name()
-                executor = MultiThreadedExecutor(num_threads=max(2, threads))
+                executor = (SingleThreadedExecutor() if threads <= 1
+                            else MultiThreadedExecutor(num_threads=threads))
                 executor.add_node(node)
         while executor is not None and not stop and context.ok():
             try:

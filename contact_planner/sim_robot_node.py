@@ -2,8 +2,9 @@
 
 Subscribes to `joint_states` (sensor_msgs/JointState: the driver's present positions, so servo lag and
 feedback sampling are part of the run). Samples are queued on arrival and stepped in batches
-(contact_planner.sim_robot.SimRobot.advance, 50 Hz), so a slow step never loses samples; the track
-carries the samples' stamps (header stamp, else arrival). Publishes
+(contact_planner.sim_robot.SimRobot.advance, 10 Hz, from the frame timer: the node runs on one thread),
+so a slow step never loses samples; the track carries the samples' stamps (header stamp, else
+arrival). Publishes
 - the rigid body's pose as a motion-capture driver would (geometry_msgs/PoseStamped, best-effort sensor
   QoS, `frame_id`, default `/vrpn_mocap/<rigid_body>/pose`): frames on a fixed 1/rate_hz grid, each
   stamped with its capture time and the pose the track has at that time, sent once the joint samples
@@ -24,7 +25,6 @@ import time
 
 from geometry_msgs.msg import Point, PoseStamped
 from rcl_interfaces.msg import ParameterDescriptor
-from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
@@ -90,7 +90,7 @@ class SimRobotNode(Node):
         self.buffer = TrackBuffer(self.sim.pose)
         self.track: list[tuple[float, float]] = []  # for the markers
         self.track_points = max(2, int(g("track_points")))
-        self.lock = threading.Lock()  # guards pending, buffer, last_rx
+        self.lock = threading.Lock()  # guards pending, buffer, last_rx (one thread now; kept for safety)
         self.pending: list[tuple[float, list[str], list[float]]] = []
         self.last_stamp = -math.inf
         self.last_rx = -math.inf
@@ -100,14 +100,14 @@ class SimRobotNode(Node):
         topic = g("pose_topic") or f"/vrpn_mocap/{g('rigid_body')}/pose"
         self.pub_pose = self.create_publisher(PoseStamped, topic, POSE_QOS)
         self.pub_markers = self.create_publisher(MarkerArray, "~/markers", 5)
-        joints, stepper, frames = (MutuallyExclusiveCallbackGroup() for _ in range(3))
+        # one thread (SingleThreadedExecutor): joint samples are queued on arrival, the frame timer steps
+        # them (every 1/STEP_RATE_HZ) and then captures and sends frames
         self.create_subscription(JointState, "joint_states", self.on_joints,
-                                 QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE),
-                                 callback_group=joints)
-        self.create_timer(1.0 / STEP_RATE_HZ, self.on_step, callback_group=stepper)
-        self.create_timer(1.0 / min(rate, PUBLISH_RATE_HZ), self.on_frame, callback_group=frames)
+                                 QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE))
+        self._last_step = -math.inf
+        self.create_timer(1.0 / min(rate, PUBLISH_RATE_HZ), self.on_frame)
         if g("marker_rate_hz") > 0:
-            self.create_timer(1.0 / g("marker_rate_hz"), self.on_markers, callback_group=stepper)
+            self.create_timer(1.0 / g("marker_rate_hz"), self.on_markers)
         self.get_logger().info(f"simulated {robot.name} on {topic} at {rate:g} Hz, {self.up}-up, frame {self.frame}")
 
     def now_s(self) -> float:
@@ -150,6 +150,9 @@ class SimRobotNode(Node):
     def on_frame(self) -> None:
         """Capture frames on a fixed 1/rate grid up to the time the processed joint samples cover
         (up to now when no joint states came for IDLE_S: the robot holds), then publish the due ones."""
+        if time.monotonic() - self._last_step >= 1.0 / STEP_RATE_HZ:
+            self._last_step = time.monotonic()
+            self.on_step()
         now = self.now_s()
         late = time.monotonic() - self._last_frame_call
         self._last_frame_call += late
@@ -182,7 +185,7 @@ class SimRobotNode(Node):
         return m
 
     def on_markers(self) -> None:
-        segs, feet, stance = self.sim.segments(), self.sim.feet(), self.sim.stance.copy()  # same group as on_step
+        segs, feet, stance = self.sim.segments(), self.sim.feet(), self.sim.stance.copy()  # same thread as on_step
         track = list(self.track)
         stamp = self.get_clock().now().to_msg()
         up, h = self.up, self.height
@@ -198,7 +201,7 @@ class SimRobotNode(Node):
 
 
 def main(args=None) -> None:
-    sys.exit(run_node(SimRobotNode, args, threads=2))
+    sys.exit(run_node(SimRobotNode, args, threads=1))
 
 
 if __name__ == "__main__":
