@@ -90,6 +90,10 @@ def _request(args: argparse.Namespace, **fixed: Any):
     given.pop("robot", None)
     if "stable_margin" in given:  # --stable MARGIN
         given["stable"] = True
+    if "path" in given:  # --path fourier:FILE: the file's path, inline
+        from .path import ShapePath
+
+        given["path"] = ShapePath.spec_from_file(given["path"])
     return PlanRequest(**{**given, **fixed})
 
 

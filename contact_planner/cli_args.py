@@ -41,8 +41,9 @@ def build_parser(commands: Mapping[str, Callable[[argparse.Namespace], int]],
         sp.add_argument("--field", dest="field_model", choices=FIELD_MODELS, default=None,
                         help="gains model: potential differences (paper, default), line integral of the "
                              "connection, or true: the DP on the full simulator's SE(2) segments")
-        sp.add_argument("--path", default=None, help="shape path: circle:R[,c1,c2] | ellipse:A,B[,c1,c2[,phi]] "
-                                                     "(degrees; default: the robot's circle)")
+        sp.add_argument("--path", default=None, help="shape path: circle:R[,c1,c2] | ellipse:A,B[,c1,c2[,phi]] | "
+                                                     "fourier:C1,S1,C2,S2[,...][;c1,c2] | fourier:FILE (a gait "
+                                                     "file's path) (degrees; default: the robot's circle)")
         sp.add_argument("--samples", type=int, default=None, help="shapes on the gait path (default: robot YAML)")
         sp.add_argument("--grid", type=int, default=None, help="atlas grid points per axis")
         sp.add_argument("--json", action="store_true")

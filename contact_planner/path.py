@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -74,22 +75,57 @@ class ShapePath:
 
     @classmethod
     def from_spec(cls, spec: str, samples: int) -> ShapePath:
-        """"circle:R[,c1,c2]" or "ellipse:A,B[,c1,c2[,phi]]", all in degrees."""
+        """"circle:R[,c1,c2]", "ellipse:A,B[,c1,c2[,phi]]" or "fourier:C1,S1,C2,S2[,...][;c1,c2]" (4 numbers per
+        harmonic), all in degrees. A file is never read here (see `spec_from_file`)."""
         text = str(spec).strip().lower()
         if len(text) > MAX_SPEC_CHARS:
             raise ValueError(f"path spec longer than {MAX_SPEC_CHARS} characters")
         kind, _, rest = text.partition(":")
+        centre_text = ""
+        if kind == "fourier":
+            rest, _, centre_text = rest.partition(";")
         try:
+            centre_f = [math.radians(float(v)) for v in centre_text.split(",")] if centre_text.strip() else [0.0, 0.0]
             nums = [math.radians(float(v)) for v in rest.split(",")] if rest.strip() else []
         except ValueError:
             raise ValueError(f"path spec {text[:40]!r}: numbers in degrees expected") from None
         if kind == "circle" and len(nums) in (1, 3):
             return cls.circle(nums[0], samples, (nums[1], nums[2]) if len(nums) == 3 else (0.0, 0.0))
+        if kind == "fourier" and nums and len(nums) % 4 == 0 and len(centre_f) == 2:
+            return cls.fourier(np.reshape(nums, (-1, 4)), samples, (centre_f[0], centre_f[1]))
         if kind == "ellipse" and len(nums) in (2, 4, 5):
             centre = (nums[2], nums[3]) if len(nums) >= 4 else (0.0, 0.0)
             return cls.ellipse(nums[0], nums[1], samples, centre, nums[4] if len(nums) == 5 else 0.0)
-        raise ValueError(f"path spec {text[:40]!r}: expected circle:R[,c1,c2] or ellipse:A,B[,c1,c2[,phi]] "
-                         f"(degrees)")
+        raise ValueError(f"path spec {text[:40]!r}: expected circle:R[,c1,c2], ellipse:A,B[,c1,c2[,phi]] or "
+                         f"fourier:C1,S1,C2,S2[,...][;c1,c2] (degrees)")
+
+    def to_spec(self) -> str:
+        """The from_spec text of this path (degrees; Fourier coefficients to 1e-9 deg)."""
+        deg = lambda v: f"{math.degrees(v):.9g}"  # noqa: E731
+        centre = ",".join(deg(c) for c in self.centre)
+        if self.kind == "circle":
+            return f"circle:{deg(self.radius)},{centre}"
+        if self.kind == "ellipse":
+            return f"ellipse:{deg(self.semi_axes[0])},{deg(self.semi_axes[1])},{centre},{deg(self.rotation)}"
+        return "fourier:" + ",".join(deg(v) for h in self.harmonics for v in h) + f";{centre}"
+
+    @classmethod
+    def spec_from_file(cls, spec: str) -> str:
+        """"fourier:FILE" (a gait file, JSON or YAML, or a file holding one path) -> the path's from_spec text;
+        any other spec unchanged. For the command line: requests over the network never name files."""
+        import yaml
+
+        kind, _, name = str(spec).strip().partition(":")
+        if kind.lower() != "fourier" or not name or not Path(name).is_file():
+            return spec
+        try:
+            data = yaml.safe_load(Path(name).read_text())
+        except (OSError, UnicodeDecodeError, yaml.YAMLError) as exc:
+            raise ValueError(f"path file {name}: cannot be read as JSON or YAML ({type(exc).__name__})") from None
+        d = data.get("path", data) if isinstance(data, dict) else None
+        if not isinstance(d, dict):
+            raise ValueError(f"path file {name}: no path (a gait file, or a mapping with kind and samples)")
+        return cls.from_dict(d).to_spec()
 
     # ------------------------------------------------------------------ geometry
     def coefficients(self) -> tuple[np.ndarray, np.ndarray]:

@@ -2,6 +2,7 @@
 
 import json
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -11,6 +12,8 @@ from contact_planner.displacement import Displacement
 from contact_planner.gait import Gait
 from contact_planner.path import ShapePath
 from contact_planner.request import PlanningError, PlanRequest
+
+ROOT = Path(__file__).resolve().parent.parent
 
 
 def test_defaults_live_in_the_request():
@@ -113,6 +116,33 @@ def test_ellipse_spec_in_degrees():
     assert ShapePath.from_spec("circle:60", 48) == ShapePath.circle(math.radians(60), 48)
     with pytest.raises(ValueError):
         ShapePath.from_spec("circle:60,1", 48)
+
+
+def test_fourier_spec_inline_and_from_a_gait_file(tmp_path):
+    """fourier:C1,S1,C2,S2[,...][;c1,c2] (degrees) and, on the command line, fourier:FILE naming a gait file:
+    the path is the file's, resampled to the request's samples; a request never reads a file."""
+    f = ShapePath.from_spec("fourier:10,50,40,-5,0,8,3,0;5,-2", 36)
+    assert f.kind == "fourier" and f.samples == 36
+    assert np.allclose(np.degrees(f.harmonics), [[10, 50, 40, -5], [0, 8, 3, 0]]) and np.allclose(
+        np.degrees(f.centre), [5, -2])
+    for p in (f, ShapePath.circle(math.radians(55), 48, (0.1, -0.05)),
+              ShapePath.ellipse(0.9, 0.4, 24, (0.0, 0.1), 0.3)):
+        q = ShapePath.from_spec(p.to_spec(), p.samples)
+        assert q.kind == p.kind and np.allclose(q.shapes(), p.shapes(), atol=1e-10)
+    gait_file = ROOT / "config" / "gaits" / "hexapod-lateral-free.json"
+    stored = ShapePath.from_dict(json.loads(gait_file.read_text())["path"])
+    spec = ShapePath.spec_from_file(f"fourier:{gait_file}")
+    assert spec.startswith("fourier:") and len(spec) <= rq.MAX_STRING_CHARS
+    assert np.allclose(ShapePath.from_spec(spec, stored.samples).shapes(), stored.shapes(), atol=1e-10)
+    assert ShapePath.spec_from_file("circle:60") == "circle:60"  # not a file spec: unchanged
+    bad = tmp_path / "nopath.yaml"
+    bad.write_text("just: text\n")
+    with pytest.raises(ValueError, match="missing or malformed|no path"):
+        ShapePath.spec_from_file(f"fourier:{bad}")
+    with pytest.raises(ValueError):  # the planner side: a file name is not a spec
+        ShapePath.from_spec(f"fourier:{gait_file}", 48)
+    with pytest.raises(ValueError):
+        ShapePath.from_spec("fourier:10,50,40", 48)  # not 4 numbers per harmonic
 
 
 def test_displacement_compose_is_the_se2_product():
