@@ -25,7 +25,7 @@ import math
 import time
 from pathlib import Path
 
-from contact_planner import loads, path_search
+from contact_planner import loads, path_refine, path_search
 from contact_planner.beyond import TARGETS, limit_sweep, replay
 from contact_planner.gains import direction_weights
 from contact_planner.gait import Gait
@@ -94,7 +94,9 @@ def cmd_limits(robot, tp):
 
 def main() -> None:
     ap = argparse.ArgumentParser()
-    ap.add_argument("--budget", type=float, default=120.0, help="path search seconds per case")
+    ap.add_argument("--budget", type=float, default=120.0,
+                    help="seconds per free case: CMA-ES search and refinement (path_refine.optimise)")
+    ap.add_argument("--refine", type=float, default=0.0, help="with --paths: refine each given path this long (s)")
     ap.add_argument("--gaits", default="", help="write each case's gait JSON to this folder")
     ap.add_argument("--paths", default="", help="plan the free cases on these paths instead of searching")
     ap.add_argument("--skip-search", action="store_true")
@@ -129,12 +131,19 @@ def main() -> None:
                 entry = given[f"{case}|{direction}"]
                 path = ShapePath.from_dict(entry.get("path", entry))
                 note = f"given path: {entry.get('found_by', 'no origin given')}"
+                plan = tp.plan(path, direction, 6, 0.05, stable=stable)
+                if args.refine > 0:
+                    start = plan.along_bl
+                    plan, rep = path_refine.refine(tp, plan, stable=stable, budget_s=args.refine)
+                    note += (f"; refined {start:.3f} -> {plan.along_bl:.3f} in {rep['refine_s']:.0f} s "
+                             f"({len(rep['rounds']) - 1} rounds, {rep['harmonics']} harmonics)")
             else:
-                res = path_search.search(robot, direction, 6, 0.05, stable=stable, budget_s=args.budget)
-                path = res["path"]
-                note = (f"search: {res['evaluations']} paths in {res['search_s']:.0f} s, coarse "
-                        f"{res['seed_coarse_bl']:.3f} -> {res['coarse_bl']:.3f}")
-            plan = tp.plan(path, direction, 6, 0.05, stable=stable)
+                plan, rep = path_refine.optimise(tp, direction, 6, 0.05, stable=stable, budget_s=args.budget)
+                ref = rep.get("refine", {})
+                note = (f"path_refine.optimise, {args.budget:.0f} s: CMA-ES {rep['evaluations']} paths in "
+                        f"{rep['search_s']:.0f} s (coarse {rep['seed_coarse_bl']:.3f} -> {rep['coarse_bl']:.3f}), "
+                        f"planned {rep['found_full_bl']:.3f}, refined -> {ref.get('refined_bl', float('nan')):.3f} "
+                        f"in {ref.get('refine_s', 0.0):.0f} s ({len(ref.get('rounds', [0])) - 1} rounds)")
             t = time.perf_counter() - t0
             row(case, direction, plan, t, robot)
             print(f"  ({note})")

@@ -162,6 +162,29 @@ def segment_tables(robot: RobotModel, paths: list, patterns: np.ndarray | None =
     return out
 
 
+def labelled_cycles(robot: RobotModel, paths: list, patterns: np.ndarray, labels: np.ndarray, steps: int = 4,
+                    loads: str = "equal") -> np.ndarray:
+    """One cycle (P, 3) (m, m, rad; start frame) of each path under one labelling, in one batched solve.
+
+    labels (M,) index `patterns` per segment; every path has M samples and is
+    stepped as segment_table does (`steps` equal steps of tau per segment,
+    midpoint body velocity, exact exponential).
+    """
+    ps = [as_path(p) for p in paths]
+    lab = np.asarray(labels, int)
+    m = len(lab)
+    if any(p.samples != m for p in ps):
+        raise ValueError(f"every path needs {m} samples (one per label)")
+    edges = 2 * np.pi * np.arange(m * steps + 1) / (m * steps)
+    mid = 0.5 * (edges[1:] + edges[:-1])
+    stance = np.asarray(patterns, bool)[np.repeat(lab, steps)]  # (M * steps, legs)
+    r = np.concatenate([p.shapes(mid) for p in ps])
+    rdot = np.concatenate([p.velocity(mid) for p in ps])
+    xi = body_velocity_batch(robot, r, rdot, np.tile(stance, (len(ps), 1)), loads=loads)
+    st = se2_steps(xi, np.tile(np.diff(edges), len(ps))).reshape(len(ps), m * steps, 3)
+    return compose_along(st, axis=1)
+
+
 def converged_table(robot: RobotModel, path: PathLike | np.ndarray, patterns: np.ndarray | None = None,
                     tol_bl: float = 1e-5, start_steps: int = 4, max_steps: int = 64,
                     loads: str = "equal") -> tuple[np.ndarray, int, float]:

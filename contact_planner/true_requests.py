@@ -47,7 +47,7 @@ def library_key(planner, request, path_text: str) -> dict:
 
 def plan_request(planner, request):
     """Planner.plan for the requests of `needs_true_model` (a PlanResult with the true-model gait)."""
-    from . import library, path_search
+    from . import library, path_refine, path_search
     from .planner import PlanResult
     from .request import DEFAULT_BUDGET_S, PlanningError
 
@@ -82,44 +82,34 @@ def plan_request(planner, request):
     if path_text == "optimise":
         budget = request.budget_s if request.budget_s is not None else DEFAULT_BUDGET_S
         try:
-            res = path_search.search(robot, request.direction, request.contact_switches,
-                                     request.max_rotation if request.max_rotation is not None else 0.05,
-                                     stable=stable, budget_s=budget, samples=samples,
-                                     period_s=request.cycle_period_s, loads=request.load_model)
+            plan, search_info = path_refine.optimise(
+                tp, request.direction, request.contact_switches, request.max_rotation, stable=stable,
+                loads=request.load_model, objective=request.objective, period_s=request.cycle_period_s,
+                switch_s=request.switch_duration_s, budget_s=budget, samples=samples)
+        except PlanningError:
+            raise
         except ValueError as exc:
             raise PlanningError(f"path: {exc}") from None
-        path = res["path"]
-        search_info = {k: v for k, v in res.items() if k not in ("path", "seed_path")}
-        seed_path = res["seed_path"]
     else:
-        path = planner.path(request) if path_text != "default" else planner.path(request)
+        path = planner.path(request)
         adm = path_search.admissibility(robot, path, request.cycle_period_s, limit_margin_deg=0.0)
         if not adm["ok"]:
             raise PlanningError(f"path: {path.describe()} exceeds the joint limits or the servo speed at a "
                                 f"{request.cycle_period_s} s cycle (joint {np.degrees(adm['max_joint_rad']):.0f} of "
                                 f"{np.degrees(adm['joint_limit_rad']):.0f} deg, {adm['max_rate_rad_s']:.2f} of "
                                 f"{adm['speed_limit_rad_s']:.2f} rad/s)")
-    def run(p):
         try:
-            return tp.plan(p, request.direction, request.contact_switches, request.max_rotation, stable=stable,
-                           loads=request.load_model, objective=request.objective, period_s=request.cycle_period_s,
-                           switch_s=request.switch_duration_s)
+            plan = tp.plan(path, request.direction, request.contact_switches, request.max_rotation,
+                           stable=stable, loads=request.load_model, objective=request.objective,
+                           period_s=request.cycle_period_s, switch_s=request.switch_duration_s)
         except PlanningError:
             raise
         except ValueError as exc:
             raise PlanningError(f"field_model true: {exc}") from None
-
-    plan = run(path)
-    if search_info is not None:  # the search scored coarse tables: keep the seed circle if it plans better
-        seed_plan = run(seed_path)
-        search_info["seed_full_bl"] = seed_plan.along_bl
-        search_info["found_full_bl"] = plan.along_bl
-        if seed_plan.along_bl > plan.along_bl and abs(seed_plan.direction_error_deg) <= 2.0:
-            plan = seed_plan
-            search_info["kept"] = "seed circle (the search found nothing better at full resolution)"
     dt = time.perf_counter() - t0
     path = plan.path  # the start phase may have moved (a Fourier path then)
-    gait = plan_gait(tp, plan, request.objective, "se2_dp" + ("+cma" if search_info else ""), dt)
+    solver = "se2_dp" + ("+cma" if search_info else "") + ("+slsqp" if search_info and "refine" in search_info else "")
+    gait = plan_gait(tp, plan, request.objective, solver, dt)
     report = gait.notes["true_model"]
     report["fast_model_prediction"] = _fast_prediction(planner, path, plan.labels)
     if search_info:
