@@ -1,6 +1,7 @@
-"""Issue 11's targets on the hexapod, measured: true-model DP on circles and CMA-ES free paths.
+"""Issue 11's targets on the hexapod, measured: true-model DP on circles and free paths.
 
-    python benchmarks/bench_true_targets.py [--budget 120] [--gaits DIR] [--skip-search] [--paths FILE]
+    python benchmarks/bench_true_targets.py [--budget 120] [--gaits DIR] [--skip-search] [--cases LIST]
+    python benchmarks/bench_true_targets.py --paths FILE [--refine S]
     python benchmarks/bench_true_targets.py --replay config/gaits
     python benchmarks/bench_true_targets.py --limits
 
@@ -8,13 +9,16 @@ Every number is one simulated cycle (segments.simulate_labels, step refined to
 1e-4 BL) of the returned gait: K <= 6 switches, |rotation| <= 0.05 rad per
 cycle, 4 s cycle within the joint limits and the servo speed limit of the
 robot YAML (path_search.admissibility), with and without `stable 0` (every
-stance statically stable), next to the issue's target. --gaits DIR writes each
+stance statically stable), next to the issue's target. A free case is
+path_refine.optimise within --budget seconds (CMA-ES search, then refinement
+with the contacts fixed); --cases runs only the named free cases ("free|forward",
+"free, stable 0|lateral", comma-separated). --gaits DIR writes each
 case's gait (what `simulate --gait FILE` replays); --paths FILE plans the free
 cases on given paths (JSON {"<case>|<direction>": {"path": path dict,
-"found_by": how}}) instead of
-searching; --replay DIR re-simulates stored gaits (simulate.simulate_gait);
---limits prints the DP value on circles up to and beyond the joint limit and
-at more switches (what binds).
+"found_by": how}}) instead of searching, refined for --refine S seconds;
+--replay DIR re-simulates stored gaits (simulate.simulate_gait); --limits
+prints the DP value on circles up to and beyond the joint limit and at more
+switches (what binds).
 """
 
 from __future__ import annotations
@@ -100,6 +104,8 @@ def main() -> None:
     ap.add_argument("--gaits", default="", help="write each case's gait JSON to this folder")
     ap.add_argument("--paths", default="", help="plan the free cases on these paths instead of searching")
     ap.add_argument("--skip-search", action="store_true")
+    ap.add_argument("--cases", default="", help="only these free cases, e.g. 'free|forward,free, stable 0|lateral' "
+                    "(no circles)")
     ap.add_argument("--replay", default="", help="re-simulate the gaits of this folder and stop")
     ap.add_argument("--limits", action="store_true", help="what binds: circles beyond the joint limit, more K")
     args = ap.parse_args()
@@ -111,8 +117,12 @@ def main() -> None:
     if args.limits:
         cmd_limits(robot, tp)
         return
+    only = {c.strip() for c in args.cases.split(",") if c.strip()} if args.cases else None
+    if only:  # "free, stable 0|lateral" contains a comma: rejoin the pieces that are not cases
+        only = set(args.cases.replace("free, stable 0", "free; stable 0").split(","))
+        only = {c.strip().replace("free; stable 0", "free, stable 0") for c in only}
     print(HEAD)
-    for direction in ("lateral", "forward"):
+    for direction in ("lateral", "forward") if not only else ():
         for radius in (60, 90):
             path = ShapePath.circle(math.radians(radius), 48)
             t0 = time.perf_counter()
@@ -126,6 +136,8 @@ def main() -> None:
     for direction in ("lateral", "forward"):
         for stable in (None, 0.0):
             case = "free" + (", stable 0" if stable is not None else "")
+            if only and f"{case}|{direction}" not in only:
+                continue
             t0 = time.perf_counter()
             if given:
                 entry = given[f"{case}|{direction}"]

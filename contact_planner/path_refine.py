@@ -40,10 +40,11 @@ from . import path_search, segments
 from .kinematics import foot_kinematics
 from .robot import RobotModel
 
-REFINE_LIMIT_MARGIN_DEG = 0.1  # refined paths stay this far inside the joint limit (deg): more than a 6-harmonic
-# path can rise between the 360 constraint phases (about 0.03 deg), so the trajectory never reaches the limit
-REFINE_HARMONICS = (4, 6)  # Fourier harmonics of refined paths: rounds at 4 until one gains too little, then at 6
-# (measured from the stored free paths, 100 s: lateral 0.836 at 4 against 0.800 at 6; forward 0.571 at 4, 0.595 at 6)
+REFINE_LIMIT_MARGIN_DEG = 0.1  # refined paths stay this far inside the joint limit (deg): room for the rise of a
+# path between the 360 constraint phases (then checked on admissibility's 720; tests check 20000)
+REFINE_HARMONICS = (4, 6, 8)  # Fourier harmonics of refined paths: rounds at 4 until one gains too little, then 6,
+# then 8 (path.MAX_HARMONICS). Measured from stored paths, 100 s: lateral 0.836 at 4 against 0.800 at 6 alone;
+# forward 0.571 at 4, 0.595 at 6; forward stable 0: 0.543 at 4 and 6, 0.750 at 8
 ROTATION_SHARE = 0.98  # SLSQP keeps |rotation| within this share of the bound (the re-simulation is finer)
 DIRECTION_TOL_DEG = 1.9  # SLSQP's heading tolerance; the plan's own check is 2 deg
 SEARCH_SHARE = 0.5  # share of an `optimise` budget the CMA-ES search gets; refinement has the rest

@@ -102,11 +102,22 @@ def scaled(x: np.ndarray, s: float) -> np.ndarray:
 
 
 def widest_circle(robot: RobotModel, samples: int, harmonics: int = 1, period_s: float = 4.0,
-                  fraction: float = 0.97) -> ShapePath:
-    """The centred circle at `fraction` of the largest admissible radius (joint limit and servo speed)."""
-    a = admissibility(robot, ShapePath.circle(1.0, samples), period_s)
+                  fraction: float = 0.97, turns: int = 1) -> ShapePath:
+    """The centred circle traversed `turns` times per cycle, r = R (sin(turns tau), cos(turns tau)), at
+    `fraction` of the largest admissible radius (joint limit and servo speed), as a Fourier path."""
+    if not 1 <= turns <= harmonics:
+        raise ValueError(f"a circle traversed {turns} times needs at least {turns} harmonics")
+    h = np.zeros((harmonics, 4))
+    h[turns - 1] = (0.0, 1.0, 1.0, 0.0)  # (C1, S1, C2, S2): r1 = sin(turns tau), r2 = cos(turns tau)
+    unit = ShapePath.fourier(h, samples)
+    a = admissibility(robot, unit, period_s)
     radius = fraction * min(a["joint_limit_rad"] / a["max_joint_rad"], a["speed_limit_rad_s"] / a["max_rate_rad_s"])
-    return vector_path(path_vector(ShapePath.circle(radius, samples), harmonics), samples)
+    return ShapePath.fourier(h * radius, samples)
+
+
+SEED_TURNS = (1, 2)  # seeds: the widest circle traversed once or twice per cycle, the better by the search score
+# (measured, forward, 120 s: from the double circle 0.771 BL/cycle against 0.533 from the single one;
+# three times: 0.463)
 
 
 PROJECTIONS = ("shrink", "boundary", "penalty")
@@ -143,9 +154,7 @@ def search(robot: RobotModel, direction: str = "lateral", switches: int = 6, max
         harmonics = 3 if abs(c[0]) > abs(c[1]) else 2  # lateral 0.693 / 0.689 with 2 against 0.577 with 3
     bl = robot.body_length
     t_start = time.perf_counter()
-    seed_path = (start.with_samples(search_samples) if start is not None
-                 else widest_circle(robot, search_samples, harmonics, period_s))
-    evals = []
+    evals: list[float] = []
 
     def project(x) -> np.ndarray | None:
         if projection == "penalty":
@@ -182,6 +191,13 @@ def search(robot: RobotModel, direction: str = "lateral", switches: int = 6, max
         v = value(y)
         return v + float(np.sum((np.asarray(x) - y) ** 2)), v, y
 
+    if start is not None:
+        seeds = [start.with_samples(search_samples)]
+    else:
+        seeds = [widest_circle(robot, search_samples, harmonics, period_s, turns=t) for t in SEED_TURNS
+                 if t <= harmonics]
+    seed_scores = [score(path_vector(p, harmonics))[1] for p in seeds]
+    seed_path = seeds[int(np.argmin(seed_scores))]
     x0 = path_vector(seed_path, harmonics)
     opts = {"seed": seed + 1, "verbose": -9, "maxfevals": 10**6}
     if popsize:
@@ -210,6 +226,7 @@ def search(robot: RobotModel, direction: str = "lateral", switches: int = 6, max
                   f"(coarse), {time.perf_counter() - t_start:.0f}/{budget_s:.0f} s", file=sys.stderr, flush=True)
     best = vector_path(best_x, samples)
     return {"path": best, "seed_path": seed_path.with_samples(samples), "coarse_bl": -best_f,
-            "seed_coarse_bl": -evals[0], "evaluations": len(evals),
+            "seed_coarse_bl": -evals[0], "evaluations": len(evals), "seed": seed_path.describe(),
+            "seed_scores_bl": [-v for v in seed_scores],
             "generations": gen, "search_s": time.perf_counter() - t_start,
             "admissibility": admissibility(robot, best, period_s)}

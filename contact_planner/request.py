@@ -33,7 +33,7 @@ DEFAULT_TRAJECTORY_DT = 0.02
 DEFAULT_CYCLES = 1  # PlanGait: cycles in the trajectory
 DEFAULT_PAIR_CYCLES = 4  # with a pair: gait, partner, partner, gait
 DEFAULT_EXECUTE_CYCLES = 5  # ExecuteGait: the paper's protocol
-DEFAULT_BUDGET_S = 60.0
+DEFAULT_BUDGET_S = 120.0  # path "optimise": CMA-ES 60 s, refinement 60 s (issue 11 measured at this budget)
 
 MAX_SAMPLES = 720
 MAX_CONSTRAINED_SAMPLES = 120  # with a drift bound: the exact DP measured 26 s at 240 samples, 0.02 rad

@@ -63,11 +63,27 @@ def test_path_search_keeps_the_seed_or_improves_and_stays_admissible(planner):
     res = path_search.search(planner.robot, "lateral", 4, 0.05, budget_s=4.0, search_samples=16, samples=16,
                              progress=False)
     assert res["coarse_bl"] >= res["seed_coarse_bl"] - 1e-12
+    assert len(res["seed_scores_bl"]) == 2 and res["seed_coarse_bl"] == max(res["seed_scores_bl"])
     assert res["admissibility"]["ok"]
     p = res["path"]
     assert p.kind == "fourier" and p.samples == 16
     tau = np.linspace(0, 2 * np.pi, 50)
     assert np.abs(p.shapes(tau)).max() <= planner.robot.joint_limit
+
+
+@pytest.mark.parametrize("turns", [1, 2, 3])
+def test_widest_circle_traversed_turns_times_is_on_the_admissible_boundary(planner, turns):
+    robot = planner.robot
+    p = path_search.widest_circle(robot, 48, 3, turns=turns, fraction=1.0)
+    tau = np.linspace(0, 2 * np.pi, 7, endpoint=False)
+    np.testing.assert_allclose(p.shapes(tau), p.shapes(tau + 2 * np.pi / turns), atol=1e-12)  # period 2 pi / turns
+    radius = np.linalg.norm(p.shapes(tau), axis=-1)
+    np.testing.assert_allclose(radius, radius[0], rtol=1e-12)  # a centred circle
+    x = path_search.path_vector(p, 3)
+    assert path_search.admissibility(robot, path_search.vector_path(path_search.scaled(x, 1 - 1e-6), 48))["ok"]
+    assert not path_search.admissibility(robot, path_search.vector_path(path_search.scaled(x, 1 + 1e-6), 48))["ok"]
+    with pytest.raises(ValueError, match="harmonics"):
+        path_search.widest_circle(robot, 48, 1, turns=2)
 
 
 @pytest.mark.parametrize("period_s", [4.0, 2.0])
