@@ -57,7 +57,7 @@ def row(case, direction, plan, t, robot, period_s=4.0):
 def save(tp, plan, case, gaits, t, found_by=""):
     if not gaits:
         return
-    g = plan_gait(tp, plan, solver="se2_dp" + ("+cma" if case.startswith("free") else ""), solve_time_s=t)
+    g = plan_gait(tp, plan, solver="se2_dp" + ("+slsqp" if case.startswith("free") else ""), solve_time_s=t)
     g.notes.update({"case": case, "period_s": 4.0, "max_rotation": 0.05, "switches": 6})
     if found_by:
         g.notes["found_by"] = found_by
@@ -151,11 +151,15 @@ def main() -> None:
                              f"({len(rep['rounds']) - 1} rounds, {rep['harmonics']} harmonics)")
             else:
                 plan, rep = path_refine.optimise(tp, direction, 6, 0.05, stable=stable, budget_s=args.budget)
-                ref = rep.get("refine", {})
-                note = (f"path_refine.optimise, {args.budget:.0f} s: CMA-ES {rep['evaluations']} paths in "
-                        f"{rep['search_s']:.0f} s (coarse {rep['seed_coarse_bl']:.3f} -> {rep['coarse_bl']:.3f}), "
-                        f"planned {rep['found_full_bl']:.3f}, refined -> {ref.get('refined_bl', float('nan')):.3f} "
-                        f"in {ref.get('refine_s', 0.0):.0f} s ({len(ref.get('rounds', [0])) - 1} rounds)")
+                arms = "; ".join(
+                    f"arm {i + 1} ({a['seed']}): "
+                    + (f"CMA-ES {a['evaluations']} paths in {a['search_s']:.0f} s, " if "evaluations" in a else "")
+                    + f"planned {a.get('found_full_bl', a['seed_full_bl']):.3f}, refined {a['along_bl']:.3f} in "
+                    f"{a.get('refine', {}).get('refine_s', 0.0):.0f} s"
+                    for i, a in enumerate(rep["arms"]))
+                more = rep.get("refine_more", {})
+                note = (f"path_refine.optimise, {args.budget:.0f} s: {arms}; arm {rep['arm'] + 1} refined on to "
+                        f"{plan.along_bl:.3f} in {more.get('refine_s', 0.0):.0f} s")
             t = time.perf_counter() - t0
             row(case, direction, plan, t, robot)
             print(f"  ({note})")

@@ -22,9 +22,11 @@ visits is kept, so a run stopped by the budget or ending in a failed line
 search still gives an admissible path. The DP then re-labels the refined path
 (TrueModelPlanner.plan, with all its checks: exact re-simulation, rotation
 bound, direction); rounds go on while one gains more than `tol_bl` and the
-budget lasts. `optimise` is the whole free-path pipeline: the CMA-ES search
-(path_search.search) for SEARCH_SHARE of the budget, the plan on its path
-(or on the seed circle, whichever is better), then `refine`.
+budget lasts. `optimise` is the whole free-path pipeline, one arm per seed
+circle (path_search.widest_circle traversed once and twice per cycle): the
+plan on the seed (or, with search_share > 0, a CMA-ES search,
+path_search.search, first), then `refine`; the best arm is refined for the
+rest of the budget.
 """
 
 from __future__ import annotations
@@ -42,18 +44,23 @@ from .robot import RobotModel
 
 REFINE_LIMIT_MARGIN_DEG = 0.1  # refined paths stay this far inside the joint limit (deg): room for the rise of a
 # path between the 360 constraint phases (then checked on admissibility's 720; tests check 20000)
-REFINE_HARMONICS = (4, 6, 8)  # Fourier harmonics of refined paths: rounds at 4 until one gains too little, then 6,
-# then 8 (path.MAX_HARMONICS). Measured from stored paths, 100 s: lateral 0.836 at 4 against 0.800 at 6 alone;
-# forward 0.571 at 4, 0.595 at 6; forward stable 0: 0.543 at 4 and 6, 0.750 at 8
+REFINE_HARMONICS = (8,)  # Fourier harmonics of refined paths (path.MAX_HARMONICS). Measured, refinement from the
+# double circle, 50 s: lateral 1.063 BL/cycle at 8; forward stable 0 0.749 at 8 in 19 s, the same through 4, 6, 8 in
+# 44 s; from the stored lateral path: 4 then 6 0.836, 6 alone 0.800
 ROTATION_SHARE = 0.98  # SLSQP keeps |rotation| within this share of the bound (the re-simulation is finer)
 DIRECTION_TOL_DEG = 1.9  # SLSQP's heading tolerance; the plan's own check is 2 deg
-SEARCH_SHARE = 0.5  # share of an `optimise` budget the CMA-ES search gets; refinement has the rest
+ARMS_SHARE = 0.5  # share of an `optimise` budget the seed arms get (equally); the best arm is refined for the rest
+SEARCH_SHARE = 0.0  # share of an arm the CMA-ES search gets before the refinement (0: the arm plans its seed).
+# Measured, 120 s, hexapod: with 0.5 (and refinement 4, 6, 8) lateral 0.775-0.987, forward 0.770, stable 0
+# lateral 0.688-0.741, forward 0.549-0.575; the refinement does the work (from the seed circles themselves, see
+# REFINE_HARMONICS), so the default gives the search's time to it
 FD_STEP = 1e-5  # rad, forward-difference step on the coefficients
 DENSE = 360  # phases of the linear joint and speed constraints
 FEASIBLE_TOL = 1e-5  # violation of a nonlinear constraint (BL, rad, m) a kept point may have: SLSQP's iterates
 # sit on their active constraints to about this; the plan's own checks have more room (2 deg, the bound, below)
 STABLE_PAD = 2e-5  # m: the stability constraint asks this much more than `stable`, so kept points meet `stable`
 STABLE_STEPS = 8  # points per segment of the stability constraint (as TrueModelPlanner.plan checks)
+MAX_OPTIMISE_PATTERNS = 64  # `optimise` plans every arm's paths over all patterns; beyond this, refused
 
 
 class _OutOfTime(Exception):
@@ -115,6 +122,7 @@ def refine_labelled(robot: RobotModel, labels: np.ndarray, x0: np.ndarray, headi
     shift = np.zeros(3) if bias is None else np.asarray(bias, float)
     memo: dict = {}
     best: dict = {"along": -math.inf, "x": None, "evaluations": 0}
+    relax = {"g": 0.0}  # subtracted from the nonlinear constraints (set from the start below)
 
     def evaluate(x: np.ndarray):
         key = x.tobytes()
@@ -132,6 +140,7 @@ def refine_labelled(robot: RobotModel, labels: np.ndarray, x0: np.ndarray, headi
         g = np.stack(cons, -1)
         if stable is not None:
             g = np.concatenate([g, stance_margins(robot, paths, lab) - stable - STABLE_PAD], -1)
+        g = g - relax["g"]
         out = (along[0], (along[1:] - along[0]) / FD_STEP, g[0], (g[1:] - g[0]).T / FD_STEP)
         memo.clear()
         memo[key] = out
@@ -140,11 +149,18 @@ def refine_labelled(robot: RobotModel, labels: np.ndarray, x0: np.ndarray, headi
             best.update(along=float(along[0]), x=x.copy())
         return out
 
+    # a start outside a padded constraint (a plan within 2 deg but beyond 1.9, a margin below the pad, a fixed
+    # path on the joint limit) is feasible by its own value: such a constraint is relaxed to it, no further
+    x0 = np.asarray(x0, float)
+    b = np.maximum(b, a @ x0)
     constraints = [{"type": "ineq", "fun": lambda x: b - a @ x, "jac": lambda x: -a},
                    {"type": "ineq", "fun": lambda x: evaluate(x)[2], "jac": lambda x: evaluate(x)[3]}]
     outcome = "stopped at the time budget"
     try:
-        res = minimize(lambda x: -evaluate(x)[0], np.asarray(x0, float), jac=lambda x: -evaluate(x)[1],
+        relax["g"] = np.minimum(evaluate(x0)[2], 0.0)
+        memo.clear()
+        best.update(along=-math.inf, x=None)
+        res = minimize(lambda x: -evaluate(x)[0], x0, jac=lambda x: -evaluate(x)[1],
                        constraints=constraints, method="SLSQP", options={"maxiter": maxiter, "ftol": 1e-7})
         outcome = str(res.message)
     except _OutOfTime:
@@ -193,8 +209,8 @@ def refine(tp, plan, harmonics: int | tuple[int, ...] = REFINE_HARMONICS, *, max
                            "s": time.perf_counter() - t0})
             break
         path = path_search.vector_path(x, best.path.samples)
-        s, _ = path_search.boundary_scale(robot, path, period_s, limit_margin_deg=0.0)
-        if s < 1:  # the dense grid of the constraints let a sliver through: back onto the limits
+        s, _ = path_search.boundary_scale(robot, path, period_s, limit_margin_deg=limit_margin_deg)
+        if s < 1:  # the 360 phases of the constraints let a sliver through: back onto the limits (720 phases)
             path = path_search.vector_path(path_search.scaled(x, s * (1 - 1e-9)), best.path.samples)
         try:
             new = tp.plan(path, plan.direction, plan.switches, max_rotation, stable=stable, loads=loads,
@@ -226,29 +242,64 @@ def refine(tp, plan, harmonics: int | tuple[int, ...] = REFINE_HARMONICS, *, max
 def optimise(tp, direction: str = "lateral", switches: int = 6, max_rotation: float | None = 0.05,
              stable: float | None = None, loads: str = "equal", objective: str = "per-cycle",
              period_s: float = 4.0, switch_s: float = 0.4, budget_s: float = 120.0, samples: int = 48,
-             progress: bool = True, **search_kw):
-    """Free-path gait: CMA-ES search, plan, refinement (module doc). Returns (plan, report)."""
+             progress: bool = True, start=None, search_share: float = SEARCH_SHARE, **search_kw):
+    """Free-path gait (module doc): one arm per seed (the widest circle traversed once, and twice, per cycle;
+    or `start`), each (with search_share > 0) a CMA-ES search, the plan and its refinement in an equal share
+    of ARMS_SHARE of the budget; the best arm's plan is refined for the rest. Returns (plan, report)."""
     robot = tp.robot
+    n_pat = len(robot.patterns)
+    if n_pat > MAX_OPTIMISE_PATTERNS:
+        raise ValueError(f"the free-path search is for robots with at most {MAX_OPTIMISE_PATTERNS} contact patterns: "
+                         f"{robot.name} has {n_pat}, and every candidate path is planned over all of them (the "
+                         f"centipede's segment table alone takes about a minute per path); plan on a fixed path "
+                         f"(circle:, ellipse:, fourier:) or list fewer patterns in the robot YAML (contacts:)")
     t0 = time.perf_counter()
-    res = path_search.search(robot, direction, switches, max_rotation if max_rotation is not None else 0.05,
-                             stable=stable, budget_s=SEARCH_SHARE * budget_s, samples=samples, period_s=period_s,
-                             loads=loads, progress=progress, **search_kw)
+    seeds = ([("the given path", start)] if start is not None else
+             [(f"the widest circle traversed {t} time{'s' if t > 1 else ''} per cycle",
+               path_search.widest_circle(robot, samples, 2, period_s, turns=t)) for t in path_search.SEED_TURNS])
+    score = (lambda p: p.per_second_bl) if objective == "per-second" else (lambda p: p.along_bl)
 
     def run(p):
         return tp.plan(p, direction, switches, max_rotation, stable=stable, loads=loads, objective=objective,
                        period_s=period_s, switch_s=switch_s)
 
-    report = {k: v for k, v in res.items() if k not in ("path", "seed_path")}
-    plan = run(res["path"])
-    seed_plan = run(res["seed_path"])  # the search scored coarse tables: keep the seed if it plans better
-    report.update(seed_full_bl=seed_plan.along_bl, found_full_bl=plan.along_bl)
-    if seed_plan.along_bl > plan.along_bl and abs(seed_plan.direction_error_deg) <= 2.0:
-        plan = seed_plan
-        report["kept"] = "seed circle (the search found nothing better at full resolution)"
+    arms: list[dict] = []
+    best = None
+    for i, (label, seed) in enumerate(seeds):
+        share = (ARMS_SHARE * budget_s - (time.perf_counter() - t0)) / (len(seeds) - i)
+        t_arm = time.perf_counter()
+        if search_share > 0:
+            res = path_search.search(robot, direction, switches,
+                                     max_rotation if max_rotation is not None else 0.05, stable=stable,
+                                     budget_s=search_share * share, samples=samples, period_s=period_s,
+                                     loads=loads, progress=progress, start=seed, **search_kw)
+            arm = {k: v for k, v in res.items() if k not in ("path", "seed_path")}
+            plan = run(res["path"])
+            seed_plan = run(res["seed_path"])  # the search scored coarse tables: keep the seed if it plans better
+            arm.update(seed_full_bl=seed_plan.along_bl, found_full_bl=plan.along_bl)
+            if seed_plan.along_bl > plan.along_bl and abs(seed_plan.direction_error_deg) <= 2.0:
+                plan = seed_plan
+                arm["kept"] = "seed (the search found nothing better at full resolution)"
+        else:
+            plan = run(seed.with_samples(samples))
+            arm = {"seed_full_bl": plan.along_bl}
+        arm["seed"] = label
+        left = share - (time.perf_counter() - t_arm)
+        if left > 0:
+            plan, arm["refine"] = refine(tp, plan, max_rotation=max_rotation, stable=stable, loads=loads,
+                                         objective=objective, period_s=period_s, switch_s=switch_s,
+                                         budget_s=left, progress=progress)
+        arm["along_bl"] = plan.along_bl
+        arms.append(arm)
+        if best is None or score(plan) > score(best[0]):
+            best = (plan, i)
+    assert best is not None
+    plan, chosen = best
+    report = {**arms[chosen], "arms": arms, "arm": chosen}
     left = budget_s - (time.perf_counter() - t0)
     if left > 0:
-        plan, report["refine"] = refine(tp, plan, max_rotation=max_rotation, stable=stable, loads=loads,
-                                        objective=objective, period_s=period_s, switch_s=switch_s,
-                                        budget_s=left, progress=progress)
+        plan, report["refine_more"] = refine(tp, plan, max_rotation=max_rotation, stable=stable, loads=loads,
+                                             objective=objective, period_s=period_s, switch_s=switch_s,
+                                             budget_s=left, progress=progress)
     report["total_s"] = time.perf_counter() - t0
     return plan, report

@@ -108,7 +108,8 @@ def plan_request(planner, request):
             raise PlanningError(f"field_model true: {exc}") from None
     dt = time.perf_counter() - t0
     path = plan.path  # the start phase may have moved (a Fourier path then)
-    solver = "se2_dp" + ("+cma" if search_info else "") + ("+slsqp" if search_info and "refine" in search_info else "")
+    info = search_info or {}
+    solver = "se2_dp" + ("+cma" if "evaluations" in info else "") + ("+slsqp" if "refine" in info else "")
     gait = plan_gait(tp, plan, request.objective, solver, dt)
     report = gait.notes["true_model"]
     report["fast_model_prediction"] = _fast_prediction(planner, path, plan.labels)

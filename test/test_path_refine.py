@@ -91,3 +91,10 @@ def test_refinement_refuses_a_turning_request(robot, tp):
     start = tp.plan(ShapePath.circle(math.radians(60), 24), "turn", 4, None)
     with pytest.raises(ValueError, match="travel directions"):
         path_refine.refine(tp, start, progress=False)
+
+
+def test_optimise_refuses_a_robot_with_too_many_patterns_with_the_reason():
+    centipede = load_robot("centipede")
+    assert len(centipede.patterns) > path_refine.MAX_OPTIMISE_PATTERNS
+    with pytest.raises(ValueError, match="at most 64 contact patterns: centipede has"):
+        path_refine.optimise(TrueModelPlanner(centipede), "lateral", 6, budget_s=5.0, progress=False)

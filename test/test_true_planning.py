@@ -114,3 +114,22 @@ def test_model_sweep_reports_each_models_optimum_and_its_simulated_cycle(planner
         assert r["true"]["simulated_bl"] == pytest.approx(r["true"]["value_bl"], abs=1e-6)
         assert r["potential"]["simulated_bl"] != pytest.approx(r["potential"]["value_bl"], abs=1e-3)
         assert r["true"]["switches_used"] <= r["switches"]
+
+
+def test_path_optimise_request_runs_both_seed_arms_and_returns_a_replayable_gait(planner, library_dir):
+    """PlanGait path "optimise" (what /plan_gait serves): both seed arms run inside the budget, the gait
+    replays to its reported value and stays inside the limits."""
+    from contact_planner.path import ShapePath
+
+    req = PlanRequest(direction="lateral", contact_switches=4, field_model="true", path="optimise", budget_s=8.0,
+                      samples=16, max_rotation=0.05)
+    res = planner.plan(req)
+    g = res.gait
+    info = g.notes["true_model"]["path_search"]
+    assert len(info["arms"]) == 2 and info["arm"] in (0, 1)
+    assert info["total_s"] < 8.0 + 6.0  # the budget, and the last plan's checks
+    assert g.notes["true_model"]["along_bl"] >= max(a["along_bl"] for a in info["arms"]) - 1e-12
+    sim = simulate_gait(planner.robot, g, cycles=1).info["cycle_single"]
+    assert sim.dy_bl == pytest.approx(g.predicted.dy_bl, abs=1e-4) and abs(sim.dtheta_rad) <= 0.05
+    path = ShapePath.from_dict(g.to_dict()["path"])
+    assert path_search.admissibility(planner.robot, path, 4.0, limit_margin_deg=0.0)["ok"]
