@@ -24,7 +24,7 @@ import numpy as np
 
 KINDS = ("circle", "ellipse", "fourier")
 MAX_HARMONICS = 8
-MAX_SPEC_CHARS = 256
+MAX_SPEC_CHARS = 640  # a fourier: spec of MAX_HARMONICS harmonics at 9 digits: 34 numbers of <= 16 chars
 
 
 @dataclass(frozen=True)

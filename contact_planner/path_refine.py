@@ -186,13 +186,14 @@ def refine(tp, plan, harmonics: int | tuple[int, ...] = REFINE_HARMONICS, *, max
     robot = tp.robot
     t0 = time.perf_counter()
     deadline = t0 + budget_s
+    plan_s = float(sum(plan.timings.values()))  # how long one plan takes: the rounds leave time for theirs
     best = plan
     score = (lambda p: p.per_second_bl) if objective == "per-second" else (lambda p: p.along_bl)
     rounds: list[dict] = [{"round": 0, "along_bl": plan.along_bl, "s": 0.0}]
     schedule = [int(harmonics)] if isinstance(harmonics, (int, np.integer)) else [int(h) for h in harmonics]
     level = 0
     for k in range(1, max_rounds + 1):
-        if time.perf_counter() > deadline:
+        if time.perf_counter() > deadline - plan_s:
             break
         h = max(schedule[level], len(best.path.coefficients()[0]))
         x0 = path_search.path_vector(best.path, h)
@@ -202,7 +203,8 @@ def refine(tp, plan, harmonics: int | tuple[int, ...] = REFINE_HARMONICS, *, max
                          fine["dtheta_rad"]]) - coarse
         x, info = refine_labelled(robot, best.labels, x0, heading, bias=bias,
                                   max_rotation=max_rotation, stable=stable, loads=loads, period_s=period_s,
-                                  limit_margin_deg=limit_margin_deg, steps=steps, deadline=deadline,
+                                  limit_margin_deg=limit_margin_deg, steps=steps,
+                                  deadline=deadline - plan_s,  # leaves the round's plan inside the budget
                                   maxiter=maxiter)
         if x is None:
             rounds.append({"round": k, "note": f"no admissible point ({info['slsqp']})",
@@ -219,6 +221,7 @@ def refine(tp, plan, harmonics: int | tuple[int, ...] = REFINE_HARMONICS, *, max
             rounds.append({"round": k, "note": f"the DP found no gait on the refined path: {exc}",
                            "s": time.perf_counter() - t0})
             break
+        plan_s = max(plan_s, float(sum(new.timings.values())))
         on_course = abs(new.direction_error_deg) <= 2.0
         gain = score(new) - score(best)
         rounds.append({"round": k, "harmonics": h, "labelled_bl": info["along_bl"], "along_bl": new.along_bl,

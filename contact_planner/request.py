@@ -15,7 +15,8 @@ Ranges (inclusive unless marked):
   switch_duration_s 0..MAX_SWITCH_DURATION; trajectory_dt MIN_DT..MAX_DT
 - the trajectory of the executed cycles at most MAX_TRAJECTORY_POINTS set-points
 - stable_margin 0..MAX_STABLE_MARGIN m; budget_s (0, MAX_BUDGET_S]
-- strings at most MAX_STRING_CHARS characters; errors quote at most QUOTE_CHARS of them
+- strings at most MAX_STRING_CHARS characters (path: MAX_PATH_CHARS); errors quote at most QUOTE_CHARS
+  of them
 """
 
 from __future__ import annotations
@@ -24,6 +25,8 @@ import math
 from collections.abc import Mapping
 from dataclasses import dataclass, fields, replace
 from typing import Any
+
+from .path import MAX_SPEC_CHARS
 
 DEFAULT_DIRECTION = "forward"
 DEFAULT_SWITCHES = 6
@@ -50,6 +53,7 @@ MAX_TRAJECTORY_POINTS = 200_000
 MAX_STABLE_MARGIN = 0.5
 MAX_BUDGET_S = 600.0
 MAX_STRING_CHARS = 256
+MAX_PATH_CHARS = MAX_SPEC_CHARS  # path.py: a fourier: spec of 8 harmonics
 QUOTE_CHARS = 40
 MAX_MIN_ARC = MAX_SAMPLES
 MAX_FORBIDDEN = 4096
@@ -99,11 +103,12 @@ def _integer(name: str, v: Any, lo: int, hi: int) -> int:
     return int(v)
 
 
-def _string(name: str, v: Any, choices: tuple[str, ...] | None = None) -> str:
+def _string(name: str, v: Any, choices: tuple[str, ...] | None = None,
+            max_chars: int = MAX_STRING_CHARS) -> str:
     if not isinstance(v, str):
         raise _bad(name, f"must be a string, got {quote(v)}")
-    if len(v) > MAX_STRING_CHARS:
-        raise _bad(name, f"at most {MAX_STRING_CHARS} characters, got {len(v)}: {quote(v)}")
+    if len(v) > max_chars:
+        raise _bad(name, f"at most {max_chars} characters, got {len(v)}: {quote(v)}")
     if choices is not None and v not in choices:
         raise _bad(name, f"expected one of {', '.join(choices)}, got {quote(v)}")
     return v
@@ -199,7 +204,7 @@ class PlanRequest:
             raise _bad("cycles", f"the trajectory would have about {points:.3g} set-points (cycles x "
                                  f"(cycle_period_s + switches x switch_duration_s) / trajectory_dt); "
                                  f"the cap is {MAX_TRAJECTORY_POINTS}")
-        _string("path", self.path)
+        _string("path", self.path, max_chars=MAX_PATH_CHARS)
         if self.path.strip() and self.path.strip() != "optimise":
             from .path import ShapePath
 

@@ -132,7 +132,7 @@ def test_fourier_spec_inline_and_from_a_gait_file(tmp_path):
     gait_file = ROOT / "config" / "gaits" / "hexapod-lateral-free.json"
     stored = ShapePath.from_dict(json.loads(gait_file.read_text())["path"])
     spec = ShapePath.spec_from_file(f"fourier:{gait_file}")
-    assert spec.startswith("fourier:") and len(spec) <= rq.MAX_STRING_CHARS
+    assert spec.startswith("fourier:") and len(spec) <= rq.MAX_PATH_CHARS
     assert np.allclose(ShapePath.from_spec(spec, stored.samples).shapes(), stored.shapes(), atol=1e-10)
     assert ShapePath.spec_from_file("circle:60") == "circle:60"  # not a file spec: unchanged
     bad = tmp_path / "nopath.yaml"
@@ -167,3 +167,15 @@ def test_old_gait_files_with_radius_still_load(tmp_path):
     assert g.path == ShapePath.circle(1.0, 4) and g.predicted == Displacement(0.1, 0.2, 0.0)
     back = Gait.from_dict(json.loads(g.to_json()))
     assert back.path == g.path and back.to_dict()["radius_rad"] == 1.0
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_every_fourier_spec_fits_a_request_and_longer_paths_are_refused(seed):
+    rng = np.random.default_rng(seed)
+    scale = rng.choice([1e-7, 1e-3, 1.0], size=(8, 4))  # tiny and large coefficients: the longest numbers
+    p = ShapePath.fourier(-rng.uniform(0.1, 1.0, (8, 4)) * scale, 48, (-1e-6, -0.3))
+    spec = p.to_spec()
+    assert len(spec) <= rq.MAX_PATH_CHARS
+    assert PlanRequest(path=spec).path == spec
+    with pytest.raises(PlanningError, match=f"at most {rq.MAX_PATH_CHARS} characters"):
+        PlanRequest(path=spec + "," + "1" * (rq.MAX_PATH_CHARS - len(spec)))
