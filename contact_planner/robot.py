@@ -17,6 +17,7 @@ from typing import Any, ClassVar
 
 import numpy as np
 
+from .physics.spec import PhysicsSpec, read_physics
 from .robot_yaml import KeyReader, RobotConfigError, read_yaml
 
 CONFIG_DIR = Path(__file__).resolve().parent.parent / "config"
@@ -111,6 +112,7 @@ class RobotModel:
     source: str = ""
     servo_no_load_rpm: float = 59.0  # body-joint servo no-load speed (AX-12A at 12 V)
     servo_speed_margin: float = 0.5  # usable fraction of it (YAML servo.speed_margin)
+    physics: PhysicsSpec = PhysicsSpec()  # the rigid-body world's parameters (YAML physics:)
 
     @property
     def servo_speed_limit(self) -> float:
@@ -261,6 +263,7 @@ def robot_from_dict(data: Any, source: str = "<robot>") -> RobotModel:
         legs=tuple(legs), patterns=patterns, mirror_legs=mirror, min_stance=min_stance,
         gait_radius=radius, gait_samples=samples, joints=joints, source=source,
         servo_no_load_rpm=no_load_rpm, servo_speed_margin=speed_margin,
+        physics=read_physics(rd, leg_len),
     )
     robot.mirror_patterns()  # raises if the pattern set is not mirror-closed
     return robot

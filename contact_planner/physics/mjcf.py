@@ -1,0 +1,175 @@
+"""MJCF text of a robot model: a chain of box segments on yaw hinges, one lift-hinge leg per foot.
+
+Frames: the world is z up with the floor at z = 0; a segment's body frame has x towards the head, y
+to the left, its origin at the segment's midpoint at mid-height. Segment 0 (the head) is the root;
+segment k+1 hangs on a hinge at its head end about -z, so the hinge angle is joint k = heading of
+segment k minus heading of segment k+1 (robot.py's convention). A leg's hinge axis is +x on the left
+and -x on the right, so a positive angle lifts the foot outwards on both sides (the trajectories'
+joint frame). Actuators are AX-12A position servos (physics.spec), named and ordered as the robot's
+joints (trajectory.joint_specs).
+
+`ideal=True` writes the project's quasi-static assumptions instead: the head on planar joints (x, y,
+yaw) at the stance height, so the body stays level; each foot on a vertical slide pressed down by a
+force actuator (the rollout sets it to the weight over the stance feet, equal loads) and lifted at
+once in swing; no belly contact.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from xml.sax.saxutils import quoteattr
+
+from ..robot import BodyJoint, LegJoint, RobotModel
+from ..trajectory import joint_specs
+
+GRAVITY = 9.81  # m/s^2
+
+
+@dataclass(frozen=True)
+class Layout:
+    """What the rollout needs to know of a generated model (names in MuJoCo's namespace)."""
+
+    joint_names: tuple[str, ...]  # actuated joints, in the robot's joint order (= position actuators)
+    segment_bodies: tuple[str, ...]
+    foot_geoms: tuple[str, ...]  # in the robot's leg order
+    belly_geoms: tuple[str, ...]
+    press_actuators: tuple[str, ...]  # ideal mode: one force actuator per leg, leg order
+    weight_n: float
+    stance_height_m: float  # height of the segments' mid-plane with every foot down
+
+
+def _f(*v: float) -> str:
+    return " ".join(f"{x:.6g}" for x in v)
+
+
+def robot_mjcf(robot: RobotModel, ideal: bool = False) -> tuple[str, Layout]:
+    """The MJCF text of `robot` (full rigid-body or the idealised mode) and its layout."""
+    ph = robot.physics
+    specs = joint_specs(robot)
+    legs_of = {s.leg: s for s in specs if isinstance(s, LegJoint)}
+    body_of = {s.shape_index: s for s in specs if isinstance(s, BodyJoint)}
+    length, width, height = robot.segment_length, ph.segment_width_m, ph.segment_height_m
+    mu = ph.mu if ph.mu is not None else 0.5 * (robot.friction.along + robot.friction.across)
+    offset = min(ph.shoulder_offset_m, robot.leg_length)
+    z0 = ph.foot_radius_m + ph.leg_drop_m
+    masses = [ph.segment_mass_kg * (ph.head_mass_factor if k == 0 else 1.0) for k in range(robot.n_segments)]
+    weight = GRAVITY * (sum(masses) + ph.leg_mass_kg * len(robot.legs))
+    speed = robot.servo_no_load_rpm * 2 * math.pi / 60  # rad/s
+    damping = ph.stall_torque_nm / speed  # back-EMF: torque falls to zero at the no-load speed
+    servo = (f'kp="{ph.servo_kp_nm_per_rad:.6g}" forcelimited="true" '
+             f'forcerange="{_f(-ph.stall_torque_nm, ph.stall_torque_nm)}"')
+    joint_attr = f'damping="{damping:.6g}" armature="{ph.armature_kg_m2:.6g}" limited="true"'
+
+    feet, bellies, presses, segs = [], [], [], []
+    actuators, sensors = [], []
+
+    def segment(k: int, indent: str) -> list[str]:
+        name = f"segment_{k + 1}"
+        segs.append(name)
+        out = []
+        if k == 0:
+            if ideal:
+                out += [f'{indent}<joint name="root_x" type="slide" axis="1 0 0"/>',
+                        f'{indent}<joint name="root_y" type="slide" axis="0 1 0"/>',
+                        f'{indent}<joint name="root_yaw" type="hinge" axis="0 0 1"/>']
+            else:
+                out.append(f'{indent}<freejoint name="root"/>')
+        else:
+            js = body_of[k - 1]
+            jn = js.name
+            out.append(f'{indent}<joint name={quoteattr(jn)} type="hinge" axis="0 0 -1" pos="{_f(length / 2, 0, 0)}" '
+                       f'range="{_f(math.radians(js.min_deg), math.radians(js.max_deg))}" {joint_attr}/>')
+        belly = f"{name}_box"
+        bellies.append(belly)
+        contact = 'contype="0" conaffinity="0"' if ideal else 'contype="0" conaffinity="1"'
+        out.append(f'{indent}<geom name="{belly}" type="box" size="{_f(length / 2, width / 2, height / 2)}" '
+                   f'mass="{masses[k]:.6g}" rgba="0.85 0.55 0.2 1" {contact}/>')
+        out.append(f'{indent}<site name="{name}_frame" pos="0 0 0" size="0.002"/>')
+        out.append(f'{indent}<site name="{belly}_touch" type="box" pos="{_f(0, 0, -height / 2)}" '
+                   f'size="{_f(length / 2 + 0.002, width / 2 + 0.002, 0.004)}" rgba="0 0 0 0"/>')
+        for leg in robot.legs:
+            if leg.segment != k:
+                continue
+            spec = legs_of.get(leg.name)
+            side = leg.side
+            foot = f"foot_{leg.name}"
+            feet.append(foot)
+            tip = (0.0, side * (robot.leg_length - offset), -ph.leg_drop_m)
+            if ideal:
+                out.append(f'{indent}<body name="leg_{leg.name}_body" pos="{_f(0, side * robot.leg_length, 0)}">')
+                out.append(f'{indent}  <joint name="press_{leg.name}" type="slide" axis="0 0 1" '
+                           f'range="{_f(-0.01, 0.02)}" limited="true" damping="2"/>')
+                tip = (0.0, 0.0, -ph.leg_drop_m)
+                presses.append(f"press_{leg.name}")
+            else:
+                if spec is None:
+                    raise ValueError(f"leg {leg.name} has no joint in the robot's joints")
+                out.append(f'{indent}<body name="leg_{leg.name}_body" pos="{_f(0, side * offset, 0)}">')
+                out.append(f'{indent}  <joint name={quoteattr(spec.name)} type="hinge" axis="{_f(side, 0, 0)}" '
+                           f'range="{_f(math.radians(spec.min_deg), math.radians(spec.max_deg))}" {joint_attr}/>')
+            out.append(f'{indent}  <geom type="capsule" fromto="{_f(0, 0, 0, *tip)}" size="0.003" '
+                       f'mass="{ph.leg_mass_kg:.6g}" contype="0" conaffinity="0" rgba="0.3 0.3 0.3 1"/>')
+            out.append(f'{indent}  <geom name="{foot}" type="sphere" pos="{_f(*tip)}" size="{ph.foot_radius_m:.6g}" '
+                       f'mass="0.001" contype="0" conaffinity="1" rgba="0.1 0.6 0.2 1"/>')
+            out.append(f'{indent}  <site name="{foot}_touch" type="sphere" pos="{_f(*tip)}" '
+                       f'size="{ph.foot_radius_m * 1.6:.6g}" rgba="0 0 0 0"/>')
+            out.append(f"{indent}</body>")
+        if k + 1 < robot.n_segments:
+            out.append(f'{indent}<body name="segment_{k + 2}" pos="{_f(-length, 0, 0)}">')
+            out += segment(k + 1, indent + "  ")
+            out.append(f"{indent}</body>")
+        return out
+
+    chain = segment(0, "      ")
+    feet.sort(key=[f"foot_{leg.name}" for leg in robot.legs].index)  # the robot's leg order
+    presses.sort(key=[f"press_{leg.name}" for leg in robot.legs].index)
+    names = []
+    for s in specs:
+        if isinstance(s, BodyJoint) or not ideal:
+            lo, hi = math.radians(s.min_deg), math.radians(s.max_deg)
+            actuators.append(f'    <position name={quoteattr(s.name)} joint={quoteattr(s.name)} {servo} '
+                             f'ctrlrange="{_f(lo, hi)}" ctrllimited="true"/>')
+            names.append(s.name)
+    for p in presses:
+        actuators.append(f'    <motor name="{p}" joint="{p}" ctrlrange="{_f(-weight, weight)}" ctrllimited="true"/>')
+    for seg in segs:
+        sensors += [f'    <framepos objtype="site" objname="{seg}_frame"/>',
+                    f'    <framexaxis objtype="site" objname="{seg}_frame"/>',
+                    f'    <framezaxis objtype="site" objname="{seg}_frame"/>']
+    for foot in feet:
+        sensors += [f'    <touch site="{foot}_touch"/>', f'    <framelinvel objtype="geom" objname="{foot}"/>']
+    for belly in bellies:
+        sensors.append(f'    <touch site="{belly}_touch"/>')
+    for n in names:
+        sensors.append(f"    <actuatorfrc actuator={quoteattr(n)}/>")
+
+    xml = "\n".join([
+        f"<mujoco model={quoteattr(robot.name)}>",
+        '  <compiler angle="radian" autolimits="true"/>',
+        f'  <option timestep="{ph.timestep_s:.6g}" integrator="implicitfast" cone="elliptic" '
+        f'impratio="{ph.impratio:.6g}" gravity="0 0 {-GRAVITY}"/>',
+        "  <default>",
+        f'    <geom friction="{mu:.6g} 0.005 0.0001" solref="{ph.solref_timeconst_s:.6g} 1" condim="3"/>',
+        "  </default>",
+        "  <visual><global offwidth=\"1280\" offheight=\"720\"/></visual>",
+        "  <asset>",
+        '    <texture name="grid" type="2d" builtin="checker" width="512" height="512" '
+        'rgb1="0.82 0.82 0.82" rgb2="0.7 0.7 0.7"/>',
+        '    <material name="floor" texture="grid" texrepeat="10 10" texuniform="true"/>',
+        "  </asset>",
+        "  <worldbody>",
+        '    <light pos="0 0 3" dir="0 0 -1" directional="true"/>',
+        '    <geom name="floor" type="plane" size="0 0 0.05" material="floor" contype="1" conaffinity="1"/>',
+        f'    <body name="segment_1" pos="{_f(0, 0, z0)}">',
+        *chain,
+        "    </body>",
+        "  </worldbody>",
+        "  <actuator>", *actuators, "  </actuator>",
+        "  <sensor>", *sensors, "  </sensor>",
+        "</mujoco>",
+    ])
+    layout = Layout(joint_names=tuple(names), segment_bodies=tuple(segs), foot_geoms=tuple(feet),
+                    belly_geoms=tuple(bellies), press_actuators=tuple(presses), weight_n=weight,
+                    stance_height_m=z0)
+    return xml, layout
