@@ -255,35 +255,126 @@ def cmd_demo(args: argparse.Namespace) -> int:
     return run_demo(args.robot, _request(args, switch_duration_s=DEMO_SWITCH_DURATION_S))
 
 
-def cmd_simulate(args: argparse.Namespace) -> int:
-    from .gait import Gait, cycle_sequence, predicted_sequence, sequence_names
-    from .simulate import simulate_gait, simulate_noisy
+def _sequence(args: argparse.Namespace, planner):
+    """The executed cycles of --gait FILE or of a plan: (gait, partner, sequence)."""
+    from .gait import Gait, cycle_sequence
 
-    planner = _planner(args)
     if args.gait:
         gait = Gait.load(args.gait)
         if gait.robot != planner.robot.name:
             raise UsageError(f"the gait is for {gait.robot!r}, not {planner.robot.name!r}")
-        partner = None
-        seq = cycle_sequence(gait, None, _request(args, pair=False).cycles)
-    else:
-        if args.contact_switches is None:
-            raise UsageError("give --switches K or --gait FILE")
-        res = planner.plan(_request(args))
-        gait, partner, seq = res.gait, res.partner, res.sequence
-    sim = simulate_gait(planner.robot, seq)
+        return gait, None, cycle_sequence(gait, None, _request(args, pair=False).cycles)
+    if args.contact_switches is None:
+        raise UsageError("give --switches K or --gait FILE")
+    res = planner.plan(_request(args))
+    return res.gait, res.partner, res.sequence
+
+
+def cmd_trajectory(args: argparse.Namespace) -> int:
+    """Write the joint set-points `simulate` and the driver would execute to CSV."""
+    from .trajectory import sequence_trajectory
+    from .trajectory_csv import write_csv
+
+    if not args.out.endswith(".csv"):
+        raise UsageError(f"--out must name a .csv file, got {args.out!r}")
+    planner = _planner(args)
+    _, _, seq = _sequence(args, planner)
+    req = _request(args, pair=False, cycles=0)
+    traj = sequence_trajectory(planner.robot, seq, req.cycle_period_s, req.switch_duration_s, req.trajectory_dt)
+    path = write_csv(args.out, traj)
+    print(json.dumps({"out": str(path), "set_points": int(len(traj.times)), "cycles": len(seq),
+                      "joints": traj.joint_names}) if args.json else
+          f"written {path}: {len(traj.times)} set-points, {len(seq)} cycles, joints {', '.join(traj.joint_names)}")
+    return 0
+
+
+def _physics(args: argparse.Namespace, robot, traj) -> dict:
+    """The MuJoCo rollout of traj (and its video): the JSON block and the printed lines."""
+    from .physics.rollout import rollout
+
+    rec = None
+    if args.video:
+        from .physics.video import VIDEO_SUFFIXES, FrameRecorder
+
+        if not args.video.lower().endswith(VIDEO_SUFFIXES):
+            raise UsageError(f"--video must end in {' or '.join(VIDEO_SUFFIXES)}, got {args.video!r}")
+        rec = FrameRecorder()
+    run = rollout(robot, traj, ideal=args.ideal, settle_s=args.settle_s, frames=rec)
+    out = run.to_dict()
+    if rec is not None:
+        out["video"] = str(rec.write(args.video))
+        rec.close()
+    return out
+
+
+def _print_physics(ph: dict) -> None:
+    name = "MuJoCo (ideal)" if ph["engine"] == "mujoco-ideal" else "MuJoCo"
+    print(f"{name:<10} {fmt_displacement(_disp(ph['per_cycle']))} per cycle, mean of {len(ph['cycles'])} cycles in "
+          f"the start frame; max tilt {ph['max_tilt_deg']:.1f} deg{' TIPPED' if ph['tipped'] else ''} "
+          f"({ph['wall_s']:.1f} s, {ph['real_time_factor']:.0f}x real time)")
+    for i, c in enumerate(ph["cycles"]):
+        print(f"  cycle {i + 1}: {fmt_displacement(_disp(c['displacement']))}  tilt {c['max_tilt_deg']:4.1f} deg, "
+              f"lifted foot loaded {100 * c['lifted_loaded_share']:3.0f} % of the time, belly "
+              f"{100 * c['belly_contact_share']:3.0f} %, slip {c['slip_mm_s']:5.1f} mm/s, saturated "
+              f"{100 * c['saturation_share']:3.0f} %, load vs equal {c['load_error_equal']:.2f} W")
+    if "video" in ph:
+        print(f"video      {ph['video']}")
+
+
+def _disp(d: dict):
+    from .displacement import Displacement
+
+    return Displacement.from_dict(d)
+
+
+def cmd_simulate(args: argparse.Namespace) -> int:
+    from .gait import predicted_sequence, sequence_names
+    from .simulate import simulate_gait, simulate_noisy, simulate_trajectory
+    from .trajectory import sequence_trajectory
+
+    if args.ideal and args.engine != "mujoco":
+        raise UsageError("--ideal needs --engine mujoco")
+    if args.video and args.engine != "mujoco":
+        raise UsageError("--video needs --engine mujoco")
+    if not (math.isfinite(args.settle_s) and 0 <= args.settle_s <= 10):
+        raise UsageError(f"--settle must be in [0, 10] s, got {args.settle_s}")
+    planner = _planner(args)
+    robot = planner.robot
+    if args.trajectory:
+        if args.gait or args.contact_switches is not None:
+            raise UsageError("--trajectory replaces --gait and --switches")
+        from .trajectory_csv import read_csv
+
+        traj = read_csv(args.trajectory, robot)
+        qs = simulate_trajectory(robot, traj.joint_names, traj.times, traj.positions)
+        out: dict[str, Any] = {"trajectory": args.trajectory, "simulated": qs["displacement"].to_dict()}
+        if args.engine == "mujoco":
+            out["mujoco"] = _physics(args, robot, traj)
+        if args.json:
+            print(json.dumps(out, indent=2))
+            return 0
+        print(f"quasi-static {fmt_displacement(qs['displacement'])} over the trajectory ({len(traj.times)} set-points)")
+        if "mujoco" in out:
+            _print_physics(out["mujoco"])
+        return 0
+    gait, partner, seq = _sequence(args, planner)
+    sim = simulate_gait(robot, seq)
     out = {"predicted": gait.predicted.to_dict(), "predicted_sequence": predicted_sequence(seq).to_dict(),
            "sequence": sequence_names(seq, partner), **sim.to_dict(),
            "first_cycle": sim.info["cycle_single"].to_dict(), "gait": gait.to_dict()}
     if partner is not None:
         out["partner_predicted"] = partner.predicted.to_dict()
     if args.noise is not None:
-        noisy = simulate_noisy(planner.robot, gait, args.noise, args.trials, cycles=len(seq), seed=args.seed)
+        noisy = simulate_noisy(robot, gait, args.noise, args.trials, cycles=len(seq), seed=args.seed)
         out["noise"] = {**noisy, "mean": noisy["mean"].to_dict(), "std": noisy["std"].to_dict()}
+    if args.engine == "mujoco":
+        req = _request(args, pair=False, cycles=0)
+        traj = sequence_trajectory(robot, seq, req.cycle_period_s, req.switch_duration_s, req.trajectory_dt)
+        out["mujoco"] = _physics(args, robot, traj)
     if args.plot:
         from . import figures
 
-        figures.body_tracks(Path(args.plot), [{"pose": sim.pose, "body_length": planner.robot.body_length,
+        figures.body_tracks(Path(args.plot), [{"pose": sim.pose, "body_length": robot.body_length,
                                                "label": f"{gait.robot} {gait.direction}",
                                                "cycle_ends": np.arange(0, len(sim.pose),
                                                                        sim.info["steps_per_cycle"])}])
@@ -295,7 +386,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     print(f"predicted  {fmt_displacement(gait.predicted)} per cycle ({gait.field_model} model)")
     print(f"sequence   {fmt_sequence(seq, partner)} (A gait, B partner)")
     print(f"simulated  {fmt_displacement(sim.per_cycle)} per cycle, mean of {len(seq)} cycles in the start frame "
-          f"({sim.steps_per_segment} steps per segment, halving the step changes it by "
+          f"(quasi-static, {sim.steps_per_segment} steps per segment, halving the step changes it by "
           f"{sim.convergence_bl:.1e} BL)")
     for i, c in enumerate(sim.cycles):
         print(f"  cycle {i + 1}: {fmt_displacement(c)}")
@@ -303,6 +394,8 @@ def cmd_simulate(args: argparse.Namespace) -> int:
         n = noisy
         print(f"noise p={n['p']} ({n['trials']} trials): mean {fmt_displacement(n['mean'])}, "
               f"std {fmt_displacement(n['std'])}")
+    if "mujoco" in out:
+        _print_physics(out["mujoco"])
     return 0
 
 
@@ -315,6 +408,7 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
 
 
 COMMANDS = {"atlas": cmd_atlas, "plan": cmd_plan, "sweep": cmd_sweep, "simulate": cmd_simulate,
+            "trajectory": cmd_trajectory,
             "reproduce": cmd_reproduce, "demo": cmd_demo, "emulate-bus": cmd_emulate_bus}
 
 

@@ -35,6 +35,14 @@ def build_parser(commands: Mapping[str, Callable[[argparse.Namespace], int]],
     a.add_argument("--no-cache", action="store_true", help="rebuild and do not write the cache")
     a.set_defaults(func=commands["atlas"])
 
+    def timing(sp):
+        sp.add_argument("--period", dest="cycle_period_s", type=_float, default=None, metavar="S",
+                        help="body motion per cycle, s (default 4)")
+        sp.add_argument("--switch-duration", dest="switch_duration_s", type=_float, default=None, metavar="S",
+                        help="time of each contact switch, s (default 0.4)")
+        sp.add_argument("--dt", dest="trajectory_dt", type=_float, default=None, metavar="S",
+                        help="set-point interval, s (default 0.02)")
+
     def common(sp):
         sp.add_argument("--robot", default="hexapod", help="hexapod | centipede | PATH.yaml")
         sp.add_argument("--direction", default=None, help="forward (default) | lateral | turn | heading in degrees")
@@ -109,7 +117,28 @@ def build_parser(commands: Mapping[str, Callable[[argparse.Namespace], int]],
     si.add_argument("--trials", type=int, default=10)
     si.add_argument("--seed", type=int, default=0)
     si.add_argument("--plot", help="write the simulated body track to FILE.png")
+    si.add_argument("--trajectory", help="simulate joint set-points from FILE.csv (as `trajectory --out` writes)")
+    si.add_argument("--engine", choices=("quasistatic", "mujoco"), default="quasistatic",
+                    help="quasistatic: the planner's full model; mujoco: the rigid-body world of the robot YAML "
+                         "(its cycles beside the quasi-static ones)")
+    si.add_argument("--ideal", action="store_true",
+                    help="with --engine mujoco: the idealised world (level body, equal prescribed loads)")
+    timing(si)
+    si.add_argument("--settle", dest="settle_s", type=_float, default=0.5, metavar="S",
+                    help="with --engine mujoco: seconds standing on the first set-point before the run")
+    si.add_argument("--video", help="with --engine mujoco: write the run to FILE.mp4 or FILE.gif")
     si.set_defaults(func=commands["simulate"])
+
+    tj = sub.add_parser("trajectory", help="write the joint set-points of a gait (or a plan) to CSV")
+    common(tj)
+    tj.add_argument("--switches", dest="contact_switches", type=int, default=None)
+    tj.add_argument("--gait", help="a gait file (JSON or YAML) instead of planning")
+    tj.add_argument("--cycles", type=int, default=None,
+                    help="executed cycles (default 1, or 4 = gait partner partner gait with --pair)")
+    tj.add_argument("--pair", action="store_true", help="the gait and its partner: gait, partner, partner, gait")
+    timing(tj)
+    tj.add_argument("--out", required=True, help="FILE.csv: header time_s, joint names; radians, joint frame")
+    tj.set_defaults(func=commands["trajectory"])
 
     rp = sub.add_parser("reproduce", help="the paper's results: tables, report.md and figures")
     rp.add_argument("--out", default="out/reproduce")

@@ -6,3 +6,8 @@ it, `rollout` plays joint set-points through it and measures each cycle (displac
 lifted-foot loading, slip, torque saturation, load shares). Only `world`, `rollout` and `video`
 import mujoco.
 """
+
+import os
+
+# Off-screen rendering through Mesa's EGL (no X server); MuJoCo reads this when it is first imported.
+os.environ.setdefault("MUJOCO_GL", "egl")

@@ -24,6 +24,7 @@ from ..robot import BodyJoint, LegJoint, RobotModel
 from ..trajectory import joint_specs
 
 GRAVITY = 9.81  # m/s^2
+FOOT_MASS_KG = 0.001  # the foot sphere (the leg link carries the leg's mass)
 
 
 @dataclass(frozen=True)
@@ -54,7 +55,7 @@ def robot_mjcf(robot: RobotModel, ideal: bool = False) -> tuple[str, Layout]:
     offset = min(ph.shoulder_offset_m, robot.leg_length)
     z0 = ph.foot_radius_m + ph.leg_drop_m
     masses = [ph.segment_mass_kg * (ph.head_mass_factor if k == 0 else 1.0) for k in range(robot.n_segments)]
-    weight = GRAVITY * (sum(masses) + ph.leg_mass_kg * len(robot.legs))
+    weight = GRAVITY * (sum(masses) + (ph.leg_mass_kg + FOOT_MASS_KG) * len(robot.legs))
     speed = robot.servo_no_load_rpm * 2 * math.pi / 60  # rad/s
     damping = ph.stall_torque_nm / speed  # back-EMF: torque falls to zero at the no-load speed
     servo = (f'kp="{ph.servo_kp_nm_per_rad:.6g}" forcelimited="true" '
@@ -111,7 +112,7 @@ def robot_mjcf(robot: RobotModel, ideal: bool = False) -> tuple[str, Layout]:
             out.append(f'{indent}  <geom type="capsule" fromto="{_f(0, 0, 0, *tip)}" size="0.003" '
                        f'mass="{ph.leg_mass_kg:.6g}" contype="0" conaffinity="0" rgba="0.3 0.3 0.3 1"/>')
             out.append(f'{indent}  <geom name="{foot}" type="sphere" pos="{_f(*tip)}" size="{ph.foot_radius_m:.6g}" '
-                       f'mass="0.001" contype="0" conaffinity="1" rgba="0.1 0.6 0.2 1"/>')
+                       f'mass="{FOOT_MASS_KG}" contype="0" conaffinity="1" rgba="0.1 0.6 0.2 1"/>')
             out.append(f'{indent}  <site name="{foot}_touch" type="sphere" pos="{_f(*tip)}" '
                        f'size="{ph.foot_radius_m * 1.6:.6g}" rgba="0 0 0 0"/>')
             out.append(f"{indent}</body>")

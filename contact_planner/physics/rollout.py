@@ -151,11 +151,11 @@ def _cycle_metrics(robot: RobotModel, world: MujocoWorld, traj: JointTrajectoryA
                    cmd_down: np.ndarray) -> list[CycleMetrics]:
     w = world.layout.weight_n
     share = parts["foot_load"] / w  # (T, F)
-    lifted = ~world.stance_of(q)  # commanded up (past half the swing)
+    lifted = np.asarray(~world.stance_of(q), bool)  # commanded up (past half the swing)
     loaded = share > LOADED_SHARE
-    lifted_loaded = (lifted & loaded).any(1)
+    lifted_loaded: np.ndarray = np.asarray(lifted & loaded, bool).any(1)
     lifted_load = (share * lifted).sum(1)
-    belly = (parts["belly_load"] / w > BELLY_SHARE).any(1)
+    belly: np.ndarray = np.asarray(parts["belly_load"] / w > BELLY_SHARE, bool).any(1)
     slip_speed = np.linalg.norm(parts["foot_vel"][..., :2], axis=-1)  # (T, F) m/s
     slip = np.where(loaded, slip_speed, np.nan)
     sat = np.abs(parts["actuator_force"]) >= SATURATED * robot.physics.stall_torque_nm
