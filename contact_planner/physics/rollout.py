@@ -153,9 +153,9 @@ def _cycle_metrics(robot: RobotModel, world: MujocoWorld, traj: JointTrajectoryA
     share = parts["foot_load"] / w  # (T, F)
     lifted = np.asarray(~world.stance_of(q), bool)  # commanded up (past half the swing)
     loaded = share > LOADED_SHARE
-    lifted_loaded: np.ndarray = np.asarray(lifted & loaded, bool).any(1)
+    lifted_loaded = np.asarray((lifted & loaded).any(1), dtype=bool)
     lifted_load = (share * lifted).sum(1)
-    belly: np.ndarray = np.asarray(parts["belly_load"] / w > BELLY_SHARE, bool).any(1)
+    belly = np.asarray((parts["belly_load"] / w > BELLY_SHARE).any(1), dtype=bool)
     slip_speed = np.linalg.norm(parts["foot_vel"][..., :2], axis=-1)  # (T, F) m/s
     slip = np.where(loaded, slip_speed, np.nan)
     sat = np.abs(parts["actuator_force"]) >= SATURATED * robot.physics.stall_torque_nm
