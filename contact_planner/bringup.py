@@ -9,6 +9,10 @@ it executes each run through the action and prints, per gait, the predicted,
 offline-simulated and measured displacement per cycle and their means. With
 `--hardware` it talks to the real port and the motion-capture topic on the
 shell's ROS domain and starts neither the emulator nor the simulated robot.
+`--world` chooses the simulated robot's world: `mujoco` (default: the rigid-body
+world of the robot YAML; the loop then also plays the executed set-points through
+an offline MuJoCo run and shows its cycles, tilt and tipping beside the
+quasi-static ones) or `quasistatic` (the planner's own model).
 
 Ctrl-C (or SIGTERM) cancels the running goal (the driver ramps to hold), then
 stops the nodes in order, the driver last of them (it applies its
@@ -64,6 +68,7 @@ class RunOutcome:
     feedback: list = field(default_factory=list)
     error: str = ""
     agreement: float | None = None
+    physics: list[dict] | None = None  # offline MuJoCo run of the executed set-points, per cycle
 
 
 def runs_from_args(args: argparse.Namespace) -> list[RunSpec]:
@@ -91,7 +96,23 @@ def start_chain(args: argparse.Namespace, env: dict[str, str], log_dir: Path) ->
     ids = [c.servo_id for c in load_driver_config(args.robot).joints]
     emulator = None
     port = args.port
-    if not args.hardware:
+    sim = {"robot": args.robot, "pose_topic": args.mocap_topic, "up_axis": args.up_axis, "rate_hz": SIM_MOCAP_HZ,
+           "engine": args.world}
+    if not args.hardware and args.world == "mujoco":
+        # the simulated robot serves the bus: its MuJoCo actuators are the servos the driver commands
+        link = log_dir / "ax12_bus"
+        if link.is_symlink():
+            link.unlink()
+        emulator = Child("sim_robot_node", [node_exe("sim_robot_node"), *ros_args({**sim, "bus_link": str(link)})],
+                         env, log_dir, nice=EMULATOR_NICE)
+        deadline = time.monotonic() + 60.0
+        while not link.exists():
+            if not emulator.alive() or time.monotonic() > deadline:
+                emulator.wait(2)
+                raise RuntimeError(f"the simulated robot's bus did not start:\n{emulator.tail()}")
+            time.sleep(0.05)
+        port = str(link)
+    elif not args.hardware:
         link = log_dir / "ax12_bus"
         emulator = Child("emulator", [sys.executable, "-m", "contact_planner.cli", "emulate-bus",
                                       "--ids", ",".join(map(str, ids)), "--link", str(link)], env, log_dir,
@@ -110,16 +131,16 @@ def start_chain(args: argparse.Namespace, env: dict[str, str], log_dir: Path) ->
                    nice=0 if args.hardware else EMULATOR_NICE)]
     ev = {"robot": args.robot, "pose_topic": args.mocap_topic, "up_axis": args.up_axis}
     if not args.hardware:
-        nodes.append(Child("sim_robot_node", [node_exe("sim_robot_node"), *ros_args(
-            {"robot": args.robot, "pose_topic": args.mocap_topic, "up_axis": args.up_axis, "rate_hz": SIM_MOCAP_HZ})],
-            env, log_dir))
+        if args.world != "mujoco":
+            nodes.append(Child("sim_robot_node", [node_exe("sim_robot_node"), *ros_args(sim)], env, log_dir))
         ev["max_gap_s"] = SIM_MAX_GAP_S
     nodes.append(Child("evaluation_node", [node_exe("evaluation_node"), *ros_args(ev)], env, log_dir))
     return nodes, emulator
 
 
 def stop_chain(nodes: list[Child], emulator: Child | None, say, args=None) -> None:
-    """The nodes first (driver last: its shutdown policy needs the bus), then the emulator.
+    """The nodes first (driver last: its shutdown policy needs the bus), then the emulator (or the
+    simulated robot that serves the bus).
 
     On the emulated bus the servos' torque is read back once the driver has gone, and reported.
     """
@@ -255,6 +276,23 @@ def execute(node, client, spec: RunSpec, args, say, interrupted: threading.Event
     return out
 
 
+def offline_physics(args: argparse.Namespace, spec: RunSpec, gait_json: str) -> list[dict] | None:
+    """The executed set-points (the result's gait at the loop's timing) through an offline MuJoCo run:
+    per cycle dx, dy (BL), dtheta (rad) in the cycle's start frame, max tilt (deg), tipped."""
+    from .execution import build_execution, result_from_json
+    from .physics.rollout import rollout
+    from .robot import load_robot
+
+    robot = load_robot(args.robot)
+    try:
+        ex = build_execution(robot, result_from_json(robot, gait_json), cycles=spec.cycles,
+                             cycle_period_s=args.period, switch_duration_s=args.switch_duration)
+    except ValueError:
+        return None
+    run = rollout(robot, ex.trajectory)
+    return [{**c.displacement.to_dict(), "max_tilt_deg": c.max_tilt_deg, "tipped": c.tipped} for c in run.cycles]
+
+
 def _wait_future(fut, timeout: float, interrupted: threading.Event | None) -> bool:
     done = threading.Event()
     fut.add_done_callback(lambda _f: done.set())
@@ -297,7 +335,7 @@ def cmd_loop(args: argparse.Namespace) -> int:
     log_dir = Path(args.log_dir)
     log_dir.mkdir(parents=True, exist_ok=True)
     mode = f"hardware: port {args.port}, motion capture {args.mocap_topic}" if args.hardware else \
-        "emulated AX-12A bus, simulated robot and motion capture"
+        f"emulated AX-12A bus, simulated robot ({args.world} world) and motion capture"
     say(f"loop: {args.robot} on ROS domain {domain} ({mode}); logs in {log_dir}/")
 
     interrupted, spin_stop = threading.Event(), threading.Event()
@@ -332,6 +370,8 @@ def cmd_loop(args: argparse.Namespace) -> int:
             outcomes.append(out)
             if out.result is not None and len(out.result.simulated):
                 r = out.result
+                if args.world == "mujoco" and not args.hardware:
+                    out.physics = offline_physics(args, spec, r.gait_json)
                 text, agree = table(out)
                 say(f"{args.robot} {spec.label} (gait {r.gait_id}): {r.message}")
                 say(text)
@@ -384,6 +424,8 @@ def add_parser(sub) -> None:
     lo.add_argument("--period", type=float, default=4.0, help="body motion per cycle, s")
     lo.add_argument("--switch-duration", type=float, default=0.4, help="per contact switch, s")
     lo.add_argument("--grid", type=int, default=None, help="atlas grid for the planner (default: robot YAML)")
+    lo.add_argument("--world", choices=("mujoco", "quasistatic"), default="mujoco",
+                    help="the simulated robot: the MuJoCo rigid-body world (default) or the quasi-static model")
     lo.add_argument("--hardware", action="store_true",
                     help="the real robot: --port and --mocap-topic, no emulator and no simulated robot")
     lo.add_argument("--port", default="/dev/ttyUSB0", help="servo bus device (with --hardware)")

@@ -56,7 +56,8 @@ def planar_pose(position, quaternion, up: str = "z") -> tuple[float, float, floa
     return float(p[2]), float(p[0]), math.atan2(fwd[0], fwd[2])
 
 
-def _qmul(a, b):
+def quaternion_product(a, b):
+    """Hamilton product a b of quaternions given as (x, y, z, w)."""
     ax, ay, az, aw = a
     bx, by, bz, bw = b
     return (aw * bx + ax * bw + ay * bz - az * by, aw * by - ax * bz + ay * bw + az * bx,
@@ -71,7 +72,7 @@ def spatial_pose(u: float, v: float, yaw: float, up: str = "z", height: float = 
     if up == "z":
         return (u, v, height), (0.0, 0.0, math.sin(h), math.cos(h))
     # y up: body x -> world z, body y -> world x, body z -> world y, then the yaw about world y
-    return (v, height, u), _qmul((0.0, math.sin(h), 0.0, math.cos(h)), (-0.5, -0.5, -0.5, 0.5))
+    return (v, height, u), quaternion_product((0.0, math.sin(h), 0.0, math.cos(h)), (-0.5, -0.5, -0.5, 0.5))
 
 
 @dataclass(frozen=True)

@@ -1,5 +1,6 @@
-"""The loop's report: per gait, predicted, offline-simulated and measured displacement per cycle
-(body frame of each cycle's start; BL, BL, rad), their means, and the measured-vs-simulated agreement."""
+"""The loop's report: per gait, predicted, offline-simulated (quasi-static, and MuJoCo where the loop ran
+its world) and measured displacement per cycle (body frame of each cycle's start; BL, BL, rad), their
+means, and the agreement of the measured mean cycle with the offline run of the world it was measured in."""
 
 from __future__ import annotations
 
@@ -27,26 +28,38 @@ def table(out: Any) -> tuple[str, float | None]:
     sim = list(r.simulated)
     meas = {int(m.cycle_index): m for m in r.measured}
     n = len(sim)
-    head = "          predicted (BL, BL, rad)       simulated (BL, BL, rad)       measured (BL, BL, rad)"
-    sub = "  cycle    dx        dy        dth         dx        dy        dth         dx        dy        dth"
-    lines = [head, sub]
+    phys = getattr(out, "physics", None) or None
+    head = "          predicted (BL, BL, rad)       quasi-static (BL, BL, rad)    "
+    head += "MuJoCo offline (BL, BL, rad)  " if phys else ""
+    head += "measured (BL, BL, rad)"
+    sub = "  cycle" + "    dx        dy        dth      " * (4 if phys else 3)
+    lines = [head, sub.rstrip()]
     for k, s in enumerate(sim):
         pred = (s.predicted_dx_bl, s.predicted_dy_bl, s.predicted_dtheta_rad)
         m = meas.get(k)
         mv = _row(m) if m is not None else None
         flag = "" if m is None or m.valid else f"  invalid: {m.reason}"
-        lines.append(f"  {k + 1:>5}  {_fmt3(pred)}   {_fmt3(_row(s))}   {_fmt3(mv)}{flag}")
+        cols = [_fmt3(pred), _fmt3(_row(s))]
+        if phys:
+            p = phys[k] if k < len(phys) else None
+            cols.append(_fmt3((p["dx_bl"], p["dy_bl"], p["dtheta_rad"]) if p else None))
+            if p:
+                flag += f"  tilt {p['max_tilt_deg']:.1f} deg" + (" TIPPED" if p["tipped"] else "")
+        lines.append(f"  {k + 1:>5}  " + "   ".join(cols) + f"   {_fmt3(mv)}{flag}")
     mean = lambda rows: tuple(sum(v[i] for v in rows) / len(rows) for i in range(3)) if rows else None  # noqa: E731
     p_mean = mean([(s.predicted_dx_bl, s.predicted_dy_bl, s.predicted_dtheta_rad) for s in sim])
     s_mean = mean([_row(s) for s in sim])
+    ph_mean = mean([(p["dx_bl"], p["dy_bl"], p["dtheta_rad"]) for p in phys]) if phys else None
     valid = [_row(m) for m in meas.values() if m.valid]
     m_mean = mean(valid)
-    lines.append(f"  {'mean':>5}  {_fmt3(p_mean)}   {_fmt3(s_mean)}   {_fmt3(m_mean)}")
+    cols = [_fmt3(p_mean), _fmt3(s_mean)] + ([_fmt3(ph_mean)] if phys else [])
+    lines.append(f"  {'mean':>5}  " + "   ".join(cols) + f"   {_fmt3(m_mean)}")
     agree = None
-    if m_mean is not None and s_mean is not None and len(valid) == n:
-        agree = agreement(s_mean, m_mean)
-        lines.append(f"  measured vs simulated mean cycle: |difference| = {agree:.1%} of the simulated "
-                     f"displacement ({math.hypot(m_mean[0] - s_mean[0], m_mean[1] - s_mean[1]):.4f} BL)")
+    ref, ref_name = (ph_mean, "MuJoCo offline") if ph_mean is not None else (s_mean, "quasi-static")
+    if m_mean is not None and ref is not None and len(valid) == n:
+        agree = agreement(ref, m_mean)
+        lines.append(f"  measured vs {ref_name} mean cycle: |difference| = {agree:.1%} of the {ref_name} "
+                     f"displacement ({math.hypot(m_mean[0] - ref[0], m_mean[1] - ref[1]):.4f} BL)")
     elif n:
         lines.append(f"  measured {len(valid)} valid of {n} cycles")
     return "\n".join(lines), agree

@@ -21,7 +21,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .evaluation import UP_AXES, spatial_pose
+from .evaluation import UP_AXES, quaternion_product, spatial_pose
 from .kinematics import foot_kinematics, midpoint_coefficients, segment_headings
 from .robot import RobotModel
 from .simulate import compose_track, set_point_steps, shape_and_stance
@@ -182,12 +182,14 @@ class MocapModel:
         if self.dropout_rate_hz > 0 and self._rng.random() < 1 - math.exp(-self.dropout_rate_hz * dt):
             self._dropout_until = t + self.dropout_s
             return
-        x, y, th = (float(v) for v in pose)
+        x, y, th = (float(v) for v in pose[:3])
         if self.noise_m > 0:
             x, y = x + self._rng.normal(0, self.noise_m), y + self._rng.normal(0, self.noise_m)
         if self.noise_rad > 0:
             th += self._rng.normal(0, self.noise_rad)
         pos, quat = spatial_pose(x, y, th, self.up, self.height_m)
+        if len(pose) >= 5:  # the body's up axis leans by (x, y) in the plane: a tilted body
+            quat = quaternion_product(tilt_quaternion(float(pose[3]), float(pose[4]), self.up), quat)
         self._queue.append((t, pos, quat))
 
     def due(self, now: float) -> list[tuple[float, tuple, tuple]]:
@@ -196,6 +198,19 @@ class MocapModel:
         while self._queue and self._queue[0][0] + self.latency_s <= now:
             out.append(self._queue.popleft())
         return out
+
+
+def tilt_quaternion(nx: float, ny: float, up: str = "z") -> tuple[float, float, float, float]:
+    """Quaternion (x, y, z, w) turning the world's up axis onto the unit vector whose components along
+    the plane's (forward, left) axes are (nx, ny) (an upward vector: its up component is positive)."""
+    nz = math.sqrt(max(0.0, 1.0 - nx * nx - ny * ny))
+    axis = np.array([-ny, nx, 0.0]) if up == "z" else np.array([nx, 0.0, -ny])  # up x n in world axes
+    s = float(np.linalg.norm(axis))
+    if s < 1e-12:
+        return (0.0, 0.0, 0.0, 1.0)
+    half = 0.5 * math.atan2(s, nz)
+    a = axis / s * math.sin(half)
+    return (float(a[0]), float(a[1]), float(a[2]), math.cos(half))
 
 
 def plane_to_world(pts, up: str = "z", height: float = 0.0) -> np.ndarray:

@@ -1,8 +1,17 @@
-"""sim_robot_node: a simulated robot on the quasi-static model, seen by a simulated motion capture.
+"""sim_robot_node: a simulated robot, seen by a simulated motion capture.
 
-Subscribes to `joint_states` (sensor_msgs/JointState: the driver's present positions, so servo lag and
+`engine` chooses the robot's world: `mujoco` (default: the rigid-body world generated from the robot
+YAML, contact_planner.physics; the pose carries the body's tilt), `mujoco-ideal` (the same world held
+to the planner's assumptions: level body, equal prescribed loads) or `quasistatic` (the planner's own
+full model, contact_planner.sim_robot.SimRobot).
+With `bus_link` set (a path) and a MuJoCo engine, the node also is the robot's servo chain: an emulated
+AX-12A bus on a pty, linked at that path, whose servos are the world's actuators
+(contact_planner.physics.bus_world.WorldBus: the driver's goal writes drive them, their joint angles are
+what it reads back), so servo lag, torque limits and the bus are one model; the world then steps with
+the wall clock and `joint_states` is not needed. Otherwise it
+subscribes to `joint_states` (sensor_msgs/JointState: the driver's present positions, so servo lag and
 feedback sampling are part of the run). Samples are queued on arrival and stepped in batches
-(contact_planner.sim_robot.SimRobot.advance, 10 Hz, from the frame timer: the node runs on one thread),
+(`advance`, 10 Hz, from the frame timer: the node runs on one thread),
 so a slow step never loses samples; the track carries the samples' stamps (header stamp, else
 arrival). Publishes
 - the rigid body's pose as a motion-capture driver would (geometry_msgs/PoseStamped, best-effort sensor
@@ -19,9 +28,11 @@ arrival). Publishes
 from __future__ import annotations
 
 import math
+import os
 import sys
 import threading
 import time
+from typing import TYPE_CHECKING
 
 from geometry_msgs.msg import Point, PoseStamped
 from rcl_interfaces.msg import ParameterDescriptor
@@ -38,8 +49,18 @@ from .node_main import run_node
 from .robot import load_robot
 from .sim_robot import MocapModel, SimRobot, TrackBuffer, plane_to_world
 
+if TYPE_CHECKING:
+    from .physics.bus_world import WorldBus
+    from .physics.sim import MujocoSimRobot
+
+ENGINES = ("mujoco", "mujoco-ideal", "quasistatic")
 PARAMETERS = {
     "robot": ("hexapod", "robot name or YAML path"),
+    "engine": ("mujoco", "the simulated world: mujoco (rigid body), mujoco-ideal (level body, equal loads) or "
+                         "quasistatic (the planner's full model)"),
+    "bus_link": ("", "MuJoCo engines: also serve the robot's AX-12A bus on a pty linked at this path, its servos "
+                     "the world's actuators (empty: follow joint_states)"),
+    "feedback_period_s": (0.1, "MuJoCo engines on joint_states: the driver's feedback period per servo (s)"),
     "rigid_body": ("hexapod", "motion-capture rigid body name (pose topic /vrpn_mocap/<rigid_body>/pose)"),
     "pose_topic": ("", "pose topic; empty: /vrpn_mocap/<rigid_body>/pose"),
     "frame_id": ("world", "frame of the pose and the markers"),
@@ -52,8 +73,8 @@ PARAMETERS = {
     "dropout_rate_hz": (0.0, "expected motion-capture dropouts per second"),
     "dropout_s": (0.2, "length of each dropout (s)"),
     "seed": (0, "seed of the noise and dropouts"),
-    "stance_tolerance_deg": (2.0, "a leg is in stance within this angle of its stance angle (deg)"),
-    "substeps": (4, "integration steps between two joint samples"),
+    "stance_tolerance_deg": (2.0, "quasistatic engine: a leg is in stance within this angle of its stance angle (deg)"),
+    "substeps": (4, "quasistatic engine: integration steps between two joint samples"),
     "marker_rate_hz": (10.0, "rate of the MarkerArray (Hz); 0: none"),
     "track_points": (2000, "points of the track kept for the markers"),
 }
@@ -81,13 +102,31 @@ class SimRobotNode(Node):
         rate = float(g("rate_hz"))
         if not (rate > 0 and math.isfinite(rate)):
             raise ValueError(f"rate_hz must be positive, got {rate}")
-        self.sim = SimRobot(robot, math.radians(g("stance_tolerance_deg")), int(g("substeps")))
+        engine = str(g("engine"))
+        if engine not in ENGINES:
+            raise ValueError(f"engine must be one of {', '.join(ENGINES)}, got {engine[:40]!r}")
+        self.sim: SimRobot | MujocoSimRobot | WorldBus  # the robot drawn by the markers
+        self.stepper: SimRobot | MujocoSimRobot | None = None  # stepped on joint_states
+        self.bus: WorldBus | None = None
+        if engine == "quasistatic":
+            if g("bus_link"):
+                raise ValueError("bus_link needs a MuJoCo engine (the quasi-static model has no servos)")
+            self.sim = self.stepper = SimRobot(robot, math.radians(g("stance_tolerance_deg")), int(g("substeps")))
+        elif g("bus_link"):
+            from .physics.bus_world import WorldBus
+
+            self.sim = self.bus = WorldBus(robot, link=str(g("bus_link")), ideal=engine == "mujoco-ideal").start()
+        else:
+            from .physics.sim import MujocoSimRobot
+
+            self.sim = self.stepper = MujocoSimRobot(robot, ideal=engine == "mujoco-ideal",
+                                                     feedback_period_s=float(g("feedback_period_s")))
         self.mocap = MocapModel(up=parse_up_axis(g("up_axis")), height_m=g("height_m"), noise_m=g("noise_m"),
                                 noise_rad=g("noise_rad"), latency_s=g("latency_s"),
                                 dropout_rate_hz=g("dropout_rate_hz"), dropout_s=g("dropout_s"), seed=int(g("seed")))
         self.frame, self.up, self.height = g("frame_id"), parse_up_axis(g("up_axis")), float(g("height_m"))
         self.rate = rate
-        self.buffer = TrackBuffer(self.sim.pose)
+        self.buffer = TrackBuffer(tuple(self.sim.pose) + ((0.0, 0.0) if engine != "quasistatic" else ()))
         self.track: list[tuple[float, float]] = []  # for the markers
         self.track_points = max(2, int(g("track_points")))
         self.lock = threading.Lock()  # guards pending, buffer, last_rx (one thread now; kept for safety)
@@ -108,7 +147,8 @@ class SimRobotNode(Node):
         self.create_timer(1.0 / min(rate, PUBLISH_RATE_HZ), self.on_frame)
         if g("marker_rate_hz") > 0:
             self.create_timer(1.0 / g("marker_rate_hz"), self.on_markers)
-        self.get_logger().info(f"simulated {robot.name} on {topic} at {rate:g} Hz, {self.up}-up, frame {self.frame}")
+        self.get_logger().info(f"simulated {robot.name} ({engine}) on {topic} at {rate:g} Hz, {self.up}-up, "
+                               f"frame {self.frame}")
 
     def now_s(self) -> float:
         return self.get_clock().now().nanoseconds * 1e-9
@@ -126,14 +166,25 @@ class SimRobotNode(Node):
             self.last_rx = time.monotonic()
 
     def on_step(self) -> None:
-        """Step the model through the queued samples in one batch; the track gets their stamps."""
+        """Step the model through the queued samples in one batch; the track gets their stamps.
+        (With the bus served here the world steps on its own: take the track it recorded.)"""
+        if self.bus is not None:
+            rows = self.bus.take_track()
+            with self.lock:
+                self.buffer.extend(rows)
+                self.last_rx = time.monotonic()
+            if len(rows):
+                self.track += [(float(x), float(y)) for x, y in rows[:: self.bus.substeps, 1:3]]
+                del self.track[:-self.track_points]
+            return
         with self.lock:
             batch, self.pending = self.pending, []
         if not batch:
             return
         unknown: list[str] = []
         try:
-            rows = self.sim.advance(batch, unknown)
+            assert self.stepper is not None  # set whenever the bus is not served here
+            rows = self.stepper.advance(batch, unknown)
         except ValueError as exc:
             self.get_logger().warn(f"joint states ignored: {exc}", throttle_duration_sec=5.0)
             return
@@ -198,6 +249,15 @@ class SimRobotNode(Node):
             arr.append(self._marker("track", Marker.LINE_STRIP, plane_to_world(track, up, 0.0), 0.004,
                                     ColorRGBA(r=0.9, g=0.5, b=0.1, a=1.0), stamp))
         self.pub_markers.publish(MarkerArray(markers=arr))
+
+
+    def destroy_node(self):
+        if self.bus is not None:
+            self.bus.stop()
+            link = self.bus.link
+            if link and os.path.islink(link) and os.readlink(link) == self.bus.device:
+                os.unlink(link)
+        return super().destroy_node()
 
 
 def main(args=None) -> None:

@@ -122,6 +122,11 @@ class EmulatedBus:
             if s.error_bits & 4:
                 s.set(ax12.PRESENT_TEMPERATURE, 75)
 
+    def step_servos(self, dt: float) -> None:
+        """Advance every servo by dt seconds (called with the lock held); a physics world overrides it."""
+        for s in self.servos.values():
+            s.step(dt)
+
     # ---------------------------------------------------------------- protocol
     def _run(self) -> None:
         while not self._stop.is_set():
@@ -131,8 +136,7 @@ class EmulatedBus:
                 return
             now = time.monotonic()
             with self.lock:
-                for s in self.servos.values():
-                    s.step(now - self._last)
+                self.step_servos(now - self._last)
             self._last = now
             if not ready:
                 continue

@@ -3,8 +3,8 @@
 `rollout(robot, traj)` places the robot at the trajectory's first set-point, lets it settle for
 `settle_s` holding it, takes that pose as the start frame, then plays the set-points (linear between
 them; the ideal mode's stance changes at the set-point, at once) with 1 ms physics steps. Per cycle
-(the trajectory's `cycle_start_s`): the displacement in the start frame (BL, rad; as simulate.py:
-differences of start-frame poses), the largest segment tilt, the share of time a lifted foot (its
+(the trajectory's `cycle_start_s`): the displacement in the body frame at the cycle's start (BL, rad;
+as the evaluation measures it; the run's mean cycle is in the start frame, as simulate.py's), the largest segment tilt, the share of time a lifted foot (its
 set-point past half its swing) carries more than LOADED_SHARE of the weight, the mean load the lifted
 feet carry, the share of time the belly touches the ground, the mean slip speed of the loaded feet,
 the share of servo-time at the stall torque, and how far the stance feet's loads are from the
@@ -175,9 +175,9 @@ def _cycle_metrics(robot: RobotModel, world: MujocoWorld, traj: JointTrajectoryA
     out = []
     for a, b in zip(bounds[:-1], bounds[1:], strict=True):
         sel = (t >= a) & (t <= b)
-        pa = np.array([np.interp(a, t, pose[:, i]) for i in range(3)])
-        pb = np.array([np.interp(b, t, pose[:, i]) for i in range(3)])
-        d = Displacement.from_pose(pb[0] - pa[0], pb[1] - pa[1], pb[2] - pa[2], robot.body_length)
+        pa, pb = (Displacement.from_pose(*(np.interp(x, t, pose[:, i]) for i in range(3)), robot.body_length)
+                  for x in (a, b))
+        d = pa.inverse().compose(pb)  # in the body frame at the cycle's start, as the evaluation measures
         max_tilt = float(tilt_deg[sel].max())
         belly_share = float(belly[sel].mean())
         slip_sel = slip[sel]

@@ -144,3 +144,16 @@ class MujocoWorld:
 
     def sensors(self) -> np.ndarray:
         return self.data.sensordata.copy()
+
+    def foot_positions(self) -> np.ndarray:
+        """World foot positions (legs, 2) m, in the robot's leg order."""
+        ids = [self.model.geom(n).id for n in self.layout.foot_geoms]
+        return self.data.geom_xpos[ids, :2].copy()
+
+    def segment_ends(self) -> np.ndarray:
+        """World segment end points (segments, 2, 2) m, head end first, head to tail."""
+        parts = self.rows.split(self.sensors())
+        mid, ax = parts["seg_pos"][0, :, :2], parts["seg_x"][0, :, :2]
+        ax = ax / np.maximum(np.linalg.norm(ax, axis=-1, keepdims=True), 1e-12)
+        half = 0.5 * self.robot.segment_length * ax
+        return np.stack([mid + half, mid - half], 1)
