@@ -277,9 +277,11 @@ def execute(node, client, spec: RunSpec, args, say, interrupted: threading.Event
 
 
 def offline_physics(args: argparse.Namespace, spec: RunSpec, gait_json: str) -> list[dict] | None:
-    """The executed set-points (the result's gait at the loop's timing) through an offline MuJoCo run:
-    per cycle dx, dy (BL), dtheta (rad) in the cycle's start frame, max tilt (deg), tipped."""
+    """The executed set-points (the result's gait at the loop's timing, through the driver's command limiter
+    at its control rate) in an offline MuJoCo run: per cycle dx, dy (BL), dtheta (rad) in the cycle's start
+    frame, max tilt (deg), tipped."""
     from .execution import build_execution, result_from_json
+    from .physics.driven import driven_trajectory
     from .physics.rollout import rollout
     from .robot import load_robot
 
@@ -289,7 +291,7 @@ def offline_physics(args: argparse.Namespace, spec: RunSpec, gait_json: str) -> 
                              cycle_period_s=args.period, switch_duration_s=args.switch_duration)
     except ValueError:
         return None
-    run = rollout(robot, ex.trajectory)
+    run = rollout(robot, driven_trajectory(robot, ex.trajectory))  # the goals as the driver writes them
     return [{**c.displacement.to_dict(), "max_tilt_deg": c.max_tilt_deg, "tipped": c.tipped} for c in run.cycles]
 
 

@@ -1,9 +1,10 @@
-"""The closed loop end to end: real rclpy, driver_node on the pty emulator through the real dynamixel-sdk,
-sim_robot_node (the quasi-static model on the reported joint angles, simulated motion capture),
+"""The closed loop end to end: real rclpy, driver_node through the real dynamixel-sdk on the bus that
+sim_robot_node serves (its MuJoCo world's actuators are the servos; simulated motion capture),
 evaluation_node and executor_node; goals through the execute_gait action. Short runs on a coarse grid.
 `contact-planner loop` itself (the README's first command) is run once, short, and interrupted once.
 """
 
+import argparse
 import math
 import os
 import re
@@ -18,7 +19,6 @@ import pytest
 import yaml
 from rclpy.action import ActionClient
 from rclpy.qos import qos_profile_sensor_data
-from ros_support import NODE_DIR
 from sensor_msgs.msg import JointState
 
 from contact_planner.bringup import (
@@ -28,11 +28,12 @@ from contact_planner.bringup import (
     SIM_MOCAP_HZ,
     SIM_REPLY_WAIT_MS,
     SINGLE_THREADED_MATH,
+    RunSpec,
     in_spin,
+    offline_physics,
 )
 from contact_planner.robot import resolve_robot_path
 from contact_planner_interfaces.action import ExecuteGait
-from hexapod_driver.config import load_driver_config
 
 ROOT = Path(__file__).resolve().parent.parent
 POSE = "/vrpn_mocap/hexapod/pose"
@@ -43,44 +44,33 @@ GOAL = dict(robot="hexapod", direction="lateral", contact_switches=4, cycles=2, 
 @pytest.fixture(scope="module")
 def chain(ros, start_node_module, tmp_path_factory):
     link = tmp_path_factory.mktemp("bus") / "ax12"
-    ids = ",".join(str(c.servo_id) for c in load_driver_config("hexapod").joints)
     env = SINGLE_THREADED_MATH
     # the executor first (as the loop does): its atlas is built before the bus runs beside it
     client = ActionClient(ros.node, ExecuteGait, "execute_gait")
     client.spin_executor = ros.executor  # goals are sent from its thread (see bringup.in_spin)
     procs = [start_node_module("executor_node", {"grid": 11}, ready=client.server_is_ready, timeout=120, env=env)]
-    # the emulator in its own process (as `contact-planner loop` runs it), stopped after the nodes
-    emu = subprocess.Popen([str(NODE_DIR / "contact-planner"), "emulate-bus", "--ids", ids, "--link", str(link)],
-                           stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, stdin=subprocess.DEVNULL)
+    # the simulated robot serves the bus (its MuJoCo actuators are the servos), as `contact-planner loop` runs
+    # it; stopped after the driver (the driver's shutdown policy needs the bus)
+    procs.append(start_node_module("sim_robot_node", {"robot": "hexapod", "pose_topic": POSE, "rate_hz": SIM_MOCAP_HZ,
+                                                      "engine": "mujoco", "bus_link": str(link)},
+                                   client=ros, topic=POSE, env=env))
+    procs.append(start_node_module("driver_node", {"port": str(link), "latency_timer_ms": 4.0,
+                                                   "reply_wait_ms": SIM_REPLY_WAIT_MS,
+                                                   "missing_after": SIM_MISSING_AFTER},
+                                   client=ros, topic="joint_states"))
+    if os.geteuid() == 0:  # the bus and the driver at a higher priority, as the loop runs them
+        for p in procs[1:]:
+            os.setpriority(os.PRIO_PROCESS, p.proc.pid, EMULATOR_NICE)
+    procs.append(start_node_module("evaluation_node", {"robot": "hexapod", "pose_topic": POSE,
+                                                       "max_gap_s": SIM_MAX_GAP_S},
+                                   client=ros, topic="gait_evaluation", env=env))
+    joints = []
+    ros.node.create_subscription(JointState, "joint_states", joints.append, qos_profile_sensor_data)
     try:
-        deadline = time.monotonic() + 30
-        while not link.exists():
-            assert emu.poll() is None and time.monotonic() < deadline, "the emulated bus did not start"
-            time.sleep(0.05)
-        procs.append(start_node_module("driver_node", {"port": str(link), "latency_timer_ms": 4.0,
-                                                       "reply_wait_ms": SIM_REPLY_WAIT_MS,
-                                                       "missing_after": SIM_MISSING_AFTER},
-                                       client=ros, topic="joint_states"))
-        if os.geteuid() == 0:  # emulator and driver at a higher priority, as the loop runs them
-            for pid in (emu.pid, procs[-1].proc.pid):
-                os.setpriority(os.PRIO_PROCESS, pid, EMULATOR_NICE)
-        procs.append(start_node_module("sim_robot_node", {"robot": "hexapod", "pose_topic": POSE,
-                                                          "rate_hz": SIM_MOCAP_HZ}, client=ros, topic=POSE, env=env))
-        procs.append(start_node_module("evaluation_node", {"robot": "hexapod", "pose_topic": POSE,
-                                                           "max_gap_s": SIM_MAX_GAP_S},
-                                       client=ros, topic="gait_evaluation", env=env))
-        joints = []
-        ros.node.create_subscription(JointState, "joint_states", joints.append, qos_profile_sensor_data)
         yield client, joints
     finally:
-        for p in reversed(procs):  # the driver last of the nodes (its shutdown policy needs the bus)
+        for p in reversed(procs):  # the driver before the simulated robot that serves its bus
             p.stop()
-        emu.terminate()
-        try:
-            emu.wait(10)
-        except subprocess.TimeoutExpired:
-            emu.kill()
-            emu.wait()
 
 
 def run_goal(client, cancel_after_feedback: int | None = None, timeout: float = 120.0, **fields):
@@ -109,7 +99,9 @@ def run_goal(client, cancel_after_feedback: int | None = None, timeout: float = 
     return rfut.result().result, feedback
 
 
-def test_action_executes_and_measured_cycles_agree_with_the_offline_simulation(chain):
+def test_action_executes_and_measured_cycles_agree_with_the_offline_physics(chain):
+    """The MuJoCo world behind the bus, measured through its capture, against an offline MuJoCo run of
+    the same set-points (the quasi-static cycles are reported beside them)."""
     client, _ = chain
     r, feedback = run_goal(client, **GOAL)
     assert r.success, r.message
@@ -118,14 +110,19 @@ def test_action_executes_and_measured_cycles_agree_with_the_offline_simulation(c
     assert len(r.simulated) == 2 and len(r.measured) == 2
     # every cycle is reported; one the (simulated, CPU-starved) capture missed says why, and is left out
     assert all(m.valid or m.reason for m in r.measured)
-    pairs = [(s, m) for s, m in zip(r.simulated, r.measured, strict=True) if m.valid]
+    physics = offline_physics(argparse.Namespace(robot="hexapod", period=GOAL["cycle_period_s"],
+                                                 switch_duration=GOAL["switch_duration_s"]),
+                              RunSpec("lateral", "lateral", False, GOAL["contact_switches"], GOAL["cycles"]),
+                              r.gait_json)
+    assert physics is not None and len(physics) == 2
+    pairs = [(p, m) for p, m in zip(physics, r.measured, strict=True) if m.valid]
     assert pairs, [m.reason for m in r.measured]
-    for s, m in pairs:  # lateral travel: the measured cycle has the prediction's sign
-        assert math.copysign(1, m.dy_bl) == math.copysign(1, s.predicted_dy_bl)
-    # the mean measured cycle within 10 % of the mean offline-simulated one (servo lag, 10 Hz joint sampling)
+    for p, m in pairs:  # lateral travel, as the offline run goes
+        assert math.copysign(1, m.dy_bl) == math.copysign(1, p["dy_bl"])
+    # the mean measured cycle within 10 % of the offline run's (the driver's ramps, the approach, scheduling)
     ms = [sum(v) / len(pairs) for v in zip(*[(m.dx_bl, m.dy_bl) for _, m in pairs], strict=True)]
-    ss = [sum(v) / len(pairs) for v in zip(*[(s.dx_bl, s.dy_bl) for s, _ in pairs], strict=True)]
-    assert math.hypot(ms[0] - ss[0], ms[1] - ss[1]) <= 0.10 * math.hypot(*ss), (ss, ms)
+    ps = [sum(v) / len(pairs) for v in zip(*[(p["dx_bl"], p["dy_bl"]) for p, _ in pairs], strict=True)]
+    assert math.hypot(ms[0] - ps[0], ms[1] - ps[1]) <= 0.10 * math.hypot(*ps), (ps, ms)
 
 
 def test_cancel_mid_run_stops_the_robot_and_returns_partial_results(chain):
@@ -155,8 +152,8 @@ def test_rejected_gait_fails_with_the_drivers_reason(chain, tmp_path):
 
 
 def _loop_cmd(*extra):
-    return [sys.executable, "-m", "contact_planner.cli", "loop", "--direction", "forward", "--switches", "4",
-            "--cycles", "2", "--period", "3", "--switch-duration", "0.3", "--grid", "11", *extra]
+    return [sys.executable, "-m", "contact_planner.cli", "loop", "--direction", "lateral", "--no-pair",
+            "--switches", "4", "--cycles", "2", "--period", "3", "--switch-duration", "0.3", "--grid", "11", *extra]
 
 
 def test_the_loop_command_prints_the_table_and_exits_0(tmp_path):

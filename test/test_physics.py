@@ -158,3 +158,78 @@ def test_simulate_command_runs_both_engines_and_writes_a_video(tmp_path, capsys)
     assert np.isfinite(out["mujoco"]["per_cycle"]["dx_bl"]) and "simulated" in out
     assert cli.main(["simulate", "--switches", "2", "--ideal"]) == 2  # --ideal needs --engine mujoco
     assert cli.main(["simulate", "--switches", "2", "--engine", "mujoco", "--video", "x.avi"]) == 2
+
+
+@pytest.fixture(scope="module")
+def five_leg_gait(hexapod):
+    """A lateral gait on stances of five legs or more (statically stable: it does not tip in MuJoCo)."""
+    data = read_yaml(hexapod.source)
+    robot = robot_from_dict({**data, "contacts": {**data["contacts"], "min_stance": 5}}, source=hexapod.source)
+    res = Planner(robot, grid=11).plan(PlanRequest(direction="lateral", contact_switches=4))
+    return robot, sequence_trajectory(robot, cycle_sequence(res.gait, None, 2), 4.0, 0.4, 0.02)
+
+
+def test_joint_state_follower_rebuilds_round_robin_feedback(five_leg_gait):
+    """The node's MuJoCo engine on joint_states: each joint read every 0.1 s in turn (the driver's round
+    robin), published at 50 Hz; on a statically stable gait the track ends within 10 % of the offline run
+    of the set-points. (On gaits that tip, 10 Hz feedback loses the timing that decides how they fall: the
+    default lateral pair differs by about 16 %, which is why the loop serves the bus from the world.)"""
+    from contact_planner.physics.sim import MujocoSimRobot
+
+    hexapod, traj = five_leg_gait
+    ref = rollout(hexapod, traj, settle_s=0.3)
+    assert not ref.tipped and math.hypot(ref.per_cycle.dx_bl, ref.per_cycle.dy_bl) > 0.05
+    t = np.arange(0.0, traj.times[-1] + 0.6, 0.02)
+    q = np.zeros((len(t), len(traj.joint_names)))
+    for j in range(q.shape[1]):
+        reads = np.arange(j * 0.1 / q.shape[1], t[-1] + 1, 0.1)
+        q[:, j] = np.interp(reads, traj.times, traj.positions[:, j])[np.searchsorted(reads, t, side="right") - 1]
+    sim = MujocoSimRobot(hexapod, feedback_period_s=0.1)
+    samples = [(float(a), traj.joint_names, list(b)) for a, b in zip(t, q, strict=True)]
+    rows = np.vstack([r for r in (sim.advance(samples[i:i + 5]) for i in range(0, len(samples), 5)) if len(r)])
+    assert rows.shape[1] == 6 and np.all(np.diff(rows[:, 0]) > 0)
+    end = np.interp(traj.times[-1], rows[:, 0], rows[:, 1]), np.interp(traj.times[-1], rows[:, 0], rows[:, 2])
+    start = rows[0, 1:3]
+    c, s = math.cos(rows[0, 3]), math.sin(rows[0, 3])
+    d = np.array([c * (end[0] - start[0]) + s * (end[1] - start[1]),
+                  -s * (end[0] - start[0]) + c * (end[1] - start[1])]) / hexapod.body_length / len(ref.cycles)
+    want = np.array([ref.per_cycle.dx_bl, ref.per_cycle.dy_bl])
+    assert np.linalg.norm(d - want) < 0.10 * np.linalg.norm(want), (d, want)
+
+
+def test_world_bus_is_the_servo_chain_of_the_physics(hexapod):
+    """Goal writes through the real dynamixel-sdk move the MuJoCo joints; present positions are theirs;
+    torque off lets the joint go; the body's track is recorded."""
+    import time
+
+    from contact_planner.physics.bus_world import WorldBus
+    from hexapod_driver import ax12
+    from hexapod_driver.bus import DynamixelBus
+
+    with WorldBus(hexapod) as emu:
+        bus = DynamixelBus(emu.device, latency_timer_ms=4.0)
+        bus.open()
+        try:
+            cal = {c.name: c for c in emu.calib}
+            body = cal["body_joint_1"]
+            bus.write(body.servo_id, ax12.GOAL_POSITION, body.to_ticks(math.radians(40)))
+            deadline = time.monotonic() + 10.0
+            got = 0.0
+            while time.monotonic() < deadline:  # about 0.3 s at the servo's speed; longer on a loaded machine
+                got = body.from_ticks(bus.read(body.servo_id, ax12.PRESENT_POSITION)[0])
+                if abs(math.degrees(got) - 40) < 3.0:  # within the servo's compliance under load
+                    break
+                time.sleep(0.05)
+            assert abs(math.degrees(got) - 40) < 3.0, math.degrees(got)
+            jid = emu.world.model.joint("body_joint_1").qposadr[0]
+            assert abs(emu.world.data.qpos[jid] - got) < math.radians(0.6)  # the reported angle is the joint's
+            assert bus.read(body.servo_id, ax12.TORQUE_ENABLE)[0] == 1  # a goal write turned the torque on
+            rows = emu.take_track()
+            assert len(rows) > 10 and np.all(np.diff(rows[:, 0]) > 0) and np.isfinite(rows).all()
+            before = len(emu.take_track())
+            bus.write(body.servo_id, ax12.TORQUE_ENABLE, 0)  # torque off: the actuator lets go
+            time.sleep(0.3)
+            assert emu.world.model.actuator_forcerange[emu.world.model.actuator("body_joint_1").id].tolist() == [0, 0]
+            assert before == 0 and len(emu.take_track()) > 10  # rows keep coming, each taken once
+        finally:
+            bus.close()

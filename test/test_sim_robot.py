@@ -136,7 +136,8 @@ def test_sim_robot_node_track_matches_simulate_trajectory_in_both_up_axes(latera
     ros.node.create_subscription(MarkerArray, "/sim_robot_z/markers", markers.append, 5)
     pub = ros.node.create_publisher(JointState, "joint_states",
                                     QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE))
-    procs = [start_node("sim_robot_node", {"rigid_body": f"sim_{up}", "up_axis": up, "height_m": 0.04},
+    procs = [start_node("sim_robot_node", {"rigid_body": f"sim_{up}", "up_axis": up, "height_m": 0.04,
+                                           "engine": "quasistatic"},
                         client=ros, topic=f"/vrpn_mocap/sim_{up}/pose", log_name=f"sim_robot_node_{up}",
                         extra_args=("-r", f"__node:=sim_robot_{up}"))
              for up in poses]
@@ -190,7 +191,7 @@ def test_mock_driver_sim_robot_and_evaluation_measure_what_the_offline_simulatio
     plan_pub = ros.node.create_publisher(GaitPlan, "planned_gait", gait_plan_qos())
     traj_pub = ros.node.create_publisher(JointTrajectory, "joint_trajectory", 10)
     start_node("driver_node", {"mock": True}, client=ros, topic="joint_states")
-    start_node("sim_robot_node", {}, client=ros, topic="/vrpn_mocap/hexapod/pose")
+    start_node("sim_robot_node", {"engine": "quasistatic"}, client=ros, topic="/vrpn_mocap/hexapod/pose")
     # the simulated capture arrives late when this machine is overloaded (the stepping needs about a fifth of a
     # core): its stamps stay right, so the evaluation may accept old stamps here
     start_node("evaluation_node", {"max_clock_offset_s": 10.0}, client=ros, topic="gait_evaluation")

@@ -28,7 +28,7 @@ from ..robot import RobotModel
 from .rollout import RECORD_EVERY
 from .world import MujocoWorld, planar_pose
 
-MAX_CATCH_UP_S = 0.1
+MAX_CATCH_UP_S = 0.3
 SETTLE_S = 0.3
 TRACK_KEEP = 20000  # rows (100 s at 5 ms)
 

@@ -4,7 +4,8 @@
 `settle_s` holding it, takes that pose as the start frame, then plays the set-points (linear between
 them; the ideal mode's stance changes at the set-point, at once) with 1 ms physics steps. Per cycle
 (the trajectory's `cycle_start_s`): the displacement in the body frame at the cycle's start (BL, rad;
-as the evaluation measures it; the run's mean cycle is in the start frame, as simulate.py's), the largest segment tilt, the share of time a lifted foot (its
+as the evaluation measures it; the run's mean cycle is in the start frame, as simulate.py's), the
+largest segment tilt, the share of time a lifted foot (its
 set-point past half its swing) carries more than LOADED_SHARE of the weight, the mean load the lifted
 feet carry, the share of time the belly touches the ground, the mean slip speed of the loaded feet,
 the share of servo-time at the stall torque, and how far the stance feet's loads are from the
@@ -175,8 +176,8 @@ def _cycle_metrics(robot: RobotModel, world: MujocoWorld, traj: JointTrajectoryA
     out = []
     for a, b in zip(bounds[:-1], bounds[1:], strict=True):
         sel = (t >= a) & (t <= b)
-        pa, pb = (Displacement.from_pose(*(np.interp(x, t, pose[:, i]) for i in range(3)), robot.body_length)
-                  for x in (a, b))
+        pa, pb = (Displacement.from_pose(float(np.interp(x, t, pose[:, 0])), float(np.interp(x, t, pose[:, 1])),
+                                         float(np.interp(x, t, pose[:, 2])), robot.body_length) for x in (a, b))
         d = pa.inverse().compose(pb)  # in the body frame at the cycle's start, as the evaluation measures
         max_tilt = float(tilt_deg[sel].max())
         belly_share = float(belly[sel].mean())

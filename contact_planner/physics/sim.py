@@ -117,7 +117,7 @@ class MujocoSimRobot:
                     rows.append(self._row(float(times[k])))
             self._t_sim = float(times[-1])
             self.stance = self.world.stance_of(goals[-1])
-            for j, kn in enumerate(self._knots):  # history behind the simulated time, the last knot kept
+            for kn in self._knots:  # history behind the simulated time, the last knot kept
                 old = sum(1 for k in kn if k[0] < self._t_sim - KEEP_S)
                 del kn[: min(old, len(kn) - 1)]
         return np.array(rows) if rows else np.zeros((0, 6))
