@@ -362,7 +362,8 @@ def cmd_loop(args: argparse.Namespace) -> int:
         more, emulator = start_chain(args, env, log_dir)
         nodes += more
         (log_dir / "pids").write_text(" ".join(str(c.proc.pid) for c in [*nodes, emulator] if c) + "\n")
-        wait_ready(node, chain_ready(node, args), nodes, args.ready_timeout, interrupted)
+        wait_ready(node, chain_ready(node, args), nodes + ([emulator] if emulator else []), args.ready_timeout,
+                   interrupted)
         say(f"loop: chain ready in {time.monotonic() - t_start:.1f} s")
         for spec in runs:
             if interrupted.is_set():

@@ -402,7 +402,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
 def cmd_reproduce(args: argparse.Namespace) -> int:
     from .report import reproduce
 
-    summary = reproduce(args.out, grid=args.grid, cycles=args.cycles, trials=args.trials)
+    summary = reproduce(args.out, grid=args.grid, cycles=args.cycles, trials=args.trials, physics=args.physics)
     print(f"written {summary['report']} and {len(summary['figures'])} figures in {summary['time_s']:.0f} s")
     return 0
 

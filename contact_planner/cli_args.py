@@ -145,6 +145,8 @@ def build_parser(commands: Mapping[str, Callable[[argparse.Namespace], int]],
     rp.add_argument("--grid", type=int, default=None, help="atlas grid for both robots (default: their YAML)")
     rp.add_argument("--cycles", type=int, default=5)
     rp.add_argument("--trials", type=int, default=6)
+    rp.add_argument("--no-physics", dest="physics", action="store_false",
+                    help="leave out the reality-gap section (the gaits in the MuJoCo world, about a minute)")
     rp.set_defaults(func=commands["reproduce"])
 
     de = sub.add_parser("demo", help="plan a gait and play it on an emulated AX-12A bus (the default run)")

@@ -24,7 +24,7 @@ import numpy as np
 
 from . import figures
 from . import gait as gm
-from .beyond import beyond_the_paper
+from .beyond import beyond_the_paper, gaits_dir
 from .displacement import Displacement
 from .gains import direction_weights
 from .planner import Planner
@@ -246,8 +246,9 @@ def _row_summary(r: dict) -> dict:
 
 
 def reproduce(out: str | Path, grid: int | None = None, cycles: int = 5, noise: float = 0.1, trials: int = 6,
-              log=print) -> dict:
-    """The whole reproduction: studies, checks, hypothesis, robustness, figures, report.md, summary.json."""
+              log=print, physics: bool = True) -> dict:
+    """The whole reproduction: studies, checks, hypothesis, robustness, figures, report.md, summary.json;
+    with `physics`, the reality-gap section (the gaits in the MuJoCo world)."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
@@ -264,6 +265,14 @@ def reproduce(out: str | Path, grid: int | None = None, cycles: int = 5, noise: 
     t1 = time.perf_counter()
     beyond_lines, beyond = beyond_the_paper(hexa.robot, log=log)
     log(f"beyond the paper in {time.perf_counter() - t1:.1f} s")
+    gap_rows: list[dict] = []
+    if physics:
+        from .physics.gap import reality_gap_section
+
+        t2 = time.perf_counter()
+        gap_lines, gap_rows = reality_gap_section({"hexapod": hexa, "centipede": cent}, gaits_dir(), log=log)
+        beyond_lines += gap_lines
+        log(f"reality gap in {time.perf_counter() - t2:.1f} s")
     at = lines.index(DEPARTURES[0])
     lines[at:at] = beyond_lines
     (out / "report.md").write_text("\n".join(lines) + "\n")
@@ -277,6 +286,7 @@ def reproduce(out: str | Path, grid: int | None = None, cycles: int = 5, noise: 
                      "rows": [_row_summary(r) for r in st["rows"]]} for st in studies],
         "robustness": {"p": noise, **noisy, "pays": rob["pays"]},
         "beyond_the_paper": beyond,
+        "reality_gap": gap_rows,
         "time_s": time.perf_counter() - t0,
     }
     (out / "summary.json").write_text(json.dumps(summary, indent=2))

@@ -6,8 +6,9 @@ to the planner's assumptions: level body, equal prescribed loads) or `quasistati
 full model, contact_planner.sim_robot.SimRobot).
 With `bus_link` set (a path) and a MuJoCo engine, the node also is the robot's servo chain: an emulated
 AX-12A bus on a pty, linked at that path, whose servos are the world's actuators
-(contact_planner.physics.bus_world.WorldBus: the driver's goal writes drive them, their joint angles are
-what it reads back), so servo lag, torque limits and the bus are one model; the world then steps with
+(contact_planner.physics.bus_world.WorldBus, in a child process of its own so that the node never delays
+a reply: the driver's goal writes drive them, their joint angles are what it reads back), so servo lag,
+torque limits and the bus are one model; the world then steps with
 the wall clock and `joint_states` is not needed. Otherwise it
 subscribes to `joint_states` (sensor_msgs/JointState: the driver's present positions, so servo lag and
 feedback sampling are part of the run). Samples are queued on arrival and stepped in batches
@@ -50,7 +51,7 @@ from .robot import load_robot
 from .sim_robot import MocapModel, SimRobot, TrackBuffer, plane_to_world
 
 if TYPE_CHECKING:
-    from .physics.bus_world import WorldBus
+    from .physics.bus_world import WorldBusProcess
     from .physics.sim import MujocoSimRobot
 
 ENGINES = ("mujoco", "mujoco-ideal", "quasistatic")
@@ -105,17 +106,17 @@ class SimRobotNode(Node):
         engine = str(g("engine"))
         if engine not in ENGINES:
             raise ValueError(f"engine must be one of {', '.join(ENGINES)}, got {engine[:40]!r}")
-        self.sim: SimRobot | MujocoSimRobot | WorldBus  # the robot drawn by the markers
+        self.sim: SimRobot | MujocoSimRobot | WorldBusProcess  # the robot drawn by the markers
         self.stepper: SimRobot | MujocoSimRobot | None = None  # stepped on joint_states
-        self.bus: WorldBus | None = None
+        self.bus: WorldBusProcess | None = None
         if engine == "quasistatic":
             if g("bus_link"):
                 raise ValueError("bus_link needs a MuJoCo engine (the quasi-static model has no servos)")
             self.sim = self.stepper = SimRobot(robot, math.radians(g("stance_tolerance_deg")), int(g("substeps")))
         elif g("bus_link"):
-            from .physics.bus_world import WorldBus
+            from .physics.bus_world import WorldBusProcess
 
-            self.sim = self.bus = WorldBus(robot, link=str(g("bus_link")), ideal=engine == "mujoco-ideal").start()
+            self.sim = self.bus = WorldBusProcess(robot, link=str(g("bus_link")), ideal=engine == "mujoco-ideal")
         else:
             from .physics.sim import MujocoSimRobot
 
@@ -144,6 +145,7 @@ class SimRobotNode(Node):
         self.create_subscription(JointState, "joint_states", self.on_joints,
                                  QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE))
         self._last_step = -math.inf
+        self._lost_checked, self._lost_reported = time.monotonic(), 0.0
         self.create_timer(1.0 / min(rate, PUBLISH_RATE_HZ), self.on_frame)
         if g("marker_rate_hz") > 0:
             self.create_timer(1.0 / g("marker_rate_hz"), self.on_markers)
@@ -170,6 +172,13 @@ class SimRobotNode(Node):
         (With the bus served here the world steps on its own: take the track it recorded.)"""
         if self.bus is not None:
             rows = self.bus.take_track()
+            if time.monotonic() - self._lost_checked > 5.0:
+                self._lost_checked = time.monotonic()
+                lost = self.bus.lost_s
+                if lost > self._lost_reported + 0.05:
+                    self.get_logger().warn(f"the physics world lost {lost:.2f} s of simulated time in all: its "
+                                           "process was starved (the robot stood still meanwhile)")
+                    self._lost_reported = lost
             with self.lock:
                 self.buffer.extend(rows)
                 self.last_rx = time.monotonic()

@@ -49,6 +49,10 @@ class EmulatedBus:
         self.master, self.slave = os.openpty()
         tty.setraw(self.slave)
         self.device = os.ttyname(self.slave)
+        self.make_link()
+
+    def make_link(self) -> None:
+        """Point `link` (if any) at the present pty, atomically."""
         if self.link:
             tmp = f"{self.link}.tmp"
             if os.path.lexists(tmp):

@@ -195,8 +195,9 @@ class NodeProcess:
     """
 
     def __init__(self, executable: str, params: Mapping[str, Any] | None = None, *, extra_args=(),
-                 log_name: str | None = None, env: Mapping[str, str] | None = None):
+                 log_name: str | None = None, env: Mapping[str, str] | None = None, nice: int = 0):
         self.exe = Path(executable) if "/" in executable else NODE_DIR / executable
+        self.nice = nice if os.geteuid() == 0 or nice >= 0 else 0  # raising a priority needs root
         args = [*ros_args(params)[1:], *extra_args]  # extra_args: more ROS arguments (-r remaps)
         self.cmd = [str(self.exe), *(["--ros-args", *args] if args else [])]
         self.log_path = LOG_DIR / f"test_{log_name or executable}.log"
@@ -209,8 +210,15 @@ class NodeProcess:
         assert self.exe.is_file(), f"{self.exe} missing: run tools/setup.sh"
         LOG_DIR.mkdir(exist_ok=True)
         with open(self.log_path, "w") as log:
+            nice = self.nice
+
+            def pre() -> None:  # in the child, before its threads exist: every thread gets the priority
+                _die_with_parent()
+                if nice:
+                    os.nice(nice)
+
             self.proc = subprocess.Popen(self.cmd, stdout=log, stderr=subprocess.STDOUT, env=self.env,
-                                         stdin=subprocess.DEVNULL, preexec_fn=_die_with_parent)
+                                         stdin=subprocess.DEVNULL, preexec_fn=pre)
         _started.append(self)
         conds = [c for c in (ready,
                              (lambda: client.has_service(service)) if service else None,

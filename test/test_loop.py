@@ -51,16 +51,14 @@ def chain(ros, start_node_module, tmp_path_factory):
     procs = [start_node_module("executor_node", {"grid": 11}, ready=client.server_is_ready, timeout=120, env=env)]
     # the simulated robot serves the bus (its MuJoCo actuators are the servos), as `contact-planner loop` runs
     # it; stopped after the driver (the driver's shutdown policy needs the bus)
+    # (the bus and the driver at a higher priority, as the loop runs them)
     procs.append(start_node_module("sim_robot_node", {"robot": "hexapod", "pose_topic": POSE, "rate_hz": SIM_MOCAP_HZ,
                                                       "engine": "mujoco", "bus_link": str(link)},
-                                   client=ros, topic=POSE, env=env))
+                                   client=ros, topic=POSE, env=env, nice=EMULATOR_NICE))
     procs.append(start_node_module("driver_node", {"port": str(link), "latency_timer_ms": 4.0,
                                                    "reply_wait_ms": SIM_REPLY_WAIT_MS,
                                                    "missing_after": SIM_MISSING_AFTER},
-                                   client=ros, topic="joint_states"))
-    if os.geteuid() == 0:  # the bus and the driver at a higher priority, as the loop runs them
-        for p in procs[1:]:
-            os.setpriority(os.PRIO_PROCESS, p.proc.pid, EMULATOR_NICE)
+                                   client=ros, topic="joint_states", nice=EMULATOR_NICE))
     procs.append(start_node_module("evaluation_node", {"robot": "hexapod", "pose_topic": POSE,
                                                        "max_gap_s": SIM_MAX_GAP_S},
                                    client=ros, topic="gait_evaluation", env=env))

@@ -53,7 +53,8 @@ class WorldBus(EmulatedBus):
         self.world.reset(q0, pose=start)
         self.world.step(int(round(SETTLE_S / self.world.model.opt.timestep)))
         present = {c.servo_id: c.to_ticks(float(v)) for c, v in zip(self.calib, q0, strict=True)}
-        super().__init__([c.servo_id for c in self.calib], present=present, link=link)
+        super().__init__([c.servo_id for c in self.calib], present=present, link=None)
+        self._want_link = link  # made in start(), once the chain answers (a driver may open it at once)
         for c in self.calib:  # torque off at power-up, like the servos
             self.servos[c.servo_id].set(ax12.TORQUE_ENABLE, 0)
         self.q_goal = q0.copy()
@@ -77,6 +78,12 @@ class WorldBus(EmulatedBus):
         self._mid = robot.n_segments // 2
         self._steps = 0
         self._record(self._sim_mono)
+
+    def start(self) -> WorldBus:
+        super().start()
+        self.link = self._want_link
+        self.make_link()
+        return self
 
     def _record(self, mono: float) -> None:
         parts = self.world.rows.split(self.world.sensors())
@@ -142,3 +149,97 @@ class WorldBus(EmulatedBus):
         """World segment end points (segments, 2, 2) m, head to tail."""
         with self.lock:
             return self.world.segment_ends()
+
+
+def _serve(conn, robot_source: str, link: str | None, ideal: bool) -> None:
+    """Child process of WorldBusProcess: run a WorldBus and answer `conn`'s calls (take_track, feet,
+    segments, stance, lost_s, stop)."""
+    import os
+
+    from ..robot import load_robot
+
+    try:
+        os.nice(-10)  # a servo chain answers on time however busy the computer is (where allowed)
+    except OSError:
+        pass
+    try:
+        bus = WorldBus(load_robot(robot_source), link=link, ideal=ideal).start()
+    except Exception as exc:  # noqa: BLE001 - handed back to the parent
+        conn.send((False, exc))
+        return
+    conn.send((True, bus.device))
+    while True:
+        try:
+            name = conn.recv()
+        except (EOFError, OSError):
+            bus.stop()
+            return
+        if name == "stop":
+            bus.stop()
+            conn.send((True, None))
+            return
+        try:
+            value = bus.stance.copy() if name == "stance" else bus.lost_s if name == "lost_s" else getattr(bus, name)()
+            conn.send((True, value))
+        except Exception as exc:  # noqa: BLE001 - handed back to the parent
+            conn.send((False, exc))
+
+
+class WorldBusProcess:
+    """A WorldBus in a child process (its own interpreter and GIL, as a real servo chain would be), so the
+    ROS node beside it never delays a reply; the track, feet, segments and stance over a pipe."""
+
+    substeps = WorldBus.substeps
+
+    def __init__(self, robot: RobotModel, link: str | None = None, ideal: bool = False, timeout_s: float = 60.0):
+        import multiprocessing
+
+        ctx = multiprocessing.get_context("spawn")
+        self._conn, child = ctx.Pipe()
+        self._lock = threading.Lock()
+        self._proc = ctx.Process(target=_serve, args=(child, robot.source, link, ideal), daemon=True)
+        self._proc.start()
+        if not self._conn.poll(timeout_s):
+            self._proc.kill()
+            raise RuntimeError(f"the physics bus did not start within {timeout_s:.0f} s")
+        ok, value = self._conn.recv()
+        if not ok:
+            raise value
+        self.device, self.link = value, link
+        self.robot = robot
+        self.stance = np.ones(len(robot.legs), bool)
+        self.pose = np.zeros(3)  # the start pose; the track has the rest
+
+    def _ask(self, name: str):
+        with self._lock:
+            self._conn.send(name)
+            ok, value = self._conn.recv()
+        if not ok:
+            raise value
+        return value
+
+    def take_track(self) -> np.ndarray:
+        rows = self._ask("take_track")
+        self.stance = self._ask("stance")
+        return rows
+
+    def feet(self) -> np.ndarray:
+        return self._ask("feet")
+
+    def segments(self) -> np.ndarray:
+        return self._ask("segments")
+
+    @property
+    def lost_s(self) -> float:
+        return float(self._ask("lost_s"))
+
+    def stop(self) -> None:
+        if self._proc.is_alive():
+            try:
+                self._ask("stop")
+            except (EOFError, OSError, BrokenPipeError):
+                pass
+            self._proc.join(5)
+        if self._proc.is_alive():
+            self._proc.kill()
+            self._proc.join(5)
