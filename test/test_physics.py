@@ -233,3 +233,17 @@ def test_world_bus_is_the_servo_chain_of_the_physics(hexapod):
             assert before == 0 and len(emu.take_track()) > 10  # rows keep coming, each taken once
         finally:
             bus.close()
+
+
+def test_reality_gap_rows_put_both_engines_side_by_side(hexapod, default_plans):
+    from contact_planner.physics.gap import GapCase, markdown, measure
+
+    seq, _ = default_plans["forward"]
+    row = measure(GapCase("paper forward, K 6", hexapod, seq[:2], "forward", source="planned now"))
+    qs = simulate_gait(hexapod, seq[:2]).per_cycle
+    assert row["quasistatic"]["along_bl"] == pytest.approx(qs.dx_bl) and row["quasistatic"]["off_axis_bl"] == \
+        pytest.approx(qs.dy_bl)
+    assert abs(row["ideal"]["along_bl"] - qs.dx_bl) < 0.05 * qs.dx_bl  # the ideal world is the planner's model
+    assert row["tipped"] and row["max_tilt_deg"] > TIP_DEG and row["lifted_loaded_share"] > 0.2
+    lines = markdown([row])
+    assert len(lines) == 3 and "(tipped)" in lines[2] and f"{row['mujoco']['along_bl']:+.3f}" in lines[2]

@@ -17,7 +17,7 @@ def test_reproduce_writes_report_and_figures(tmp_path):
     # the robots' default grids: the checks against the paper are asserted on them
     out = tmp_path / "rep"
     proc = subprocess.run([sys.executable, "-m", "contact_planner.cli", "reproduce", "--out", str(out),
-                           "--trials", "2"], capture_output=True, text=True, timeout=1200)
+                           "--trials", "2", "--no-physics"], capture_output=True, text=True, timeout=1200)
     assert proc.returncode == 0, proc.stderr[-3000:]
     report = (out / "report.md").read_text()
     for heading in ("### hexapod forward", "### hexapod lateral", "### centipede lateral", "## Checks",
@@ -25,6 +25,7 @@ def test_reproduce_writes_report_and_figures(tmp_path):
                     "## Beyond the paper: planning on the true model"):
         assert heading in report
     summary = json.loads((out / "summary.json").read_text())
+    assert summary["reality_gap"] == [] and "## The reality gap" not in report  # left out (test_physics has it)
     expected = {"connection_field": (1760, 462), "gaits": (1650, 550), "displacement": (1650, 440),
                 "tracks": (660, 660)}
     assert set(summary["figures"]) == set(expected)
