@@ -276,10 +276,11 @@ def execute(node, client, spec: RunSpec, args, say, interrupted: threading.Event
     return out
 
 
-def offline_physics(args: argparse.Namespace, spec: RunSpec, gait_json: str) -> list[dict] | None:
+def offline_physics(args: argparse.Namespace, spec: RunSpec, gait_json: str,
+                    strip_dir: Path | None = None) -> list[dict] | None:
     """The executed set-points (the result's gait at the loop's timing, through the driver's command limiter
     at its control rate) in an offline MuJoCo run: per cycle dx, dy (BL), dtheta (rad) in the cycle's start
-    frame, max tilt (deg), tipped."""
+    frame, max tilt (deg), tipped. With `strip_dir`, eight PNG frames of the run spread over it go there."""
     from .execution import build_execution, result_from_json
     from .physics.driven import driven_trajectory
     from .physics.rollout import rollout
@@ -291,7 +292,17 @@ def offline_physics(args: argparse.Namespace, spec: RunSpec, gait_json: str) -> 
                              cycle_period_s=args.period, switch_duration_s=args.switch_duration)
     except ValueError:
         return None
-    run = rollout(robot, driven_trajectory(robot, ex.trajectory))  # the goals as the driver writes them
+    rec = None
+    if strip_dir is not None:
+        from .physics.video import FrameRecorder
+
+        rec = FrameRecorder(fps=2.0)
+    run = rollout(robot, driven_trajectory(robot, ex.trajectory), frames=rec)  # the goals as the driver writes them
+    if rec is not None and strip_dir is not None:
+        try:
+            rec.write_strip(strip_dir)
+        finally:
+            rec.close()
     return [{**c.displacement.to_dict(), "max_tilt_deg": c.max_tilt_deg, "tipped": c.tipped} for c in run.cycles]
 
 
@@ -374,7 +385,9 @@ def cmd_loop(args: argparse.Namespace) -> int:
             if out.result is not None and len(out.result.simulated):
                 r = out.result
                 if args.world == "mujoco" and not args.hardware:
-                    out.physics = offline_physics(args, spec, r.gait_json)
+                    strip = log_dir / "frames" / spec.label.replace(" ", "-")
+                    out.physics = offline_physics(args, spec, r.gait_json, strip_dir=strip)
+                    say(f"  frames of the offline MuJoCo run: {strip}/frame_00.png ...")
                 text, agree = table(out)
                 say(f"{args.robot} {spec.label} (gait {r.gait_id}): {r.message}")
                 say(text)
