@@ -100,16 +100,19 @@ def refine_labelled(robot: RobotModel, labels: np.ndarray, x0: np.ndarray, headi
                     max_rotation: float | None = 0.05, stable: float | None = None, loads: str = "equal",
                     period_s: float = 4.0, limit_margin_deg: float = REFINE_LIMIT_MARGIN_DEG, steps: int = 4,
                     deadline: float = math.inf, maxiter: int = 60,
-                    bias: np.ndarray | None = None) -> tuple[np.ndarray | None, dict]:
+                    bias: np.ndarray | None = None, cancel=None) -> tuple[np.ndarray | None, dict]:
     """SLSQP on the search vector with the labels fixed (module doc); heading: requested travel, rad.
 
     bias: (dx, dy, dtheta) (m, m, rad, start frame) added to every cycle computed on `steps` steps per
     segment: the finer simulation less the coarse one at x0, so constraints hold on the finer model to
     first order while SLSQP evaluates the cheap one.
     Returns the best feasible vector visited (None if none was) and its along-travel (BL per cycle,
-    on `steps` steps per segment) with SLSQP's own outcome.
+    on `steps` steps per segment) with SLSQP's own outcome. cancel: a threading.Event checked at every
+    evaluation (request.PlanningCancelled once set, through SLSQP).
     """
     from scipy.optimize import minimize
+
+    from .true_model import check_cancel
 
     lab = np.asarray(labels, int)
     m, d = len(lab), len(x0)
@@ -128,6 +131,7 @@ def refine_labelled(robot: RobotModel, labels: np.ndarray, x0: np.ndarray, headi
         key = x.tobytes()
         if key in memo:
             return memo[key]
+        check_cancel(cancel)
         if time.perf_counter() > deadline:
             raise _OutOfTime
         xs = np.vstack([x, x + FD_STEP * np.eye(d)])
@@ -171,14 +175,17 @@ def refine_labelled(robot: RobotModel, labels: np.ndarray, x0: np.ndarray, headi
 def refine(tp, plan, harmonics: int | tuple[int, ...] = REFINE_HARMONICS, *, max_rotation: float | None = 0.05,
            stable: float | None = None, loads: str = "equal", objective: str = "per-cycle", period_s: float = 4.0,
            switch_s: float = 0.4, budget_s: float = 60.0, limit_margin_deg: float = REFINE_LIMIT_MARGIN_DEG,
-           steps: int = 2, tol_bl: float = 1e-3, max_rounds: int = 12, maxiter: int = 20, progress: bool = True):
+           steps: int = 2, tol_bl: float = 1e-3, max_rounds: int = 12, maxiter: int = 20, progress: bool = True,
+           cancel=None):
     """Rounds of refine_labelled and the DP from a true-model plan (module doc): (best plan, report).
 
     tp: a true_model.TrueModelPlanner; plan: its TrueModelPlan for a travel direction; the other
     arguments as TrueModelPlanner.plan; harmonics: the Fourier harmonics of the refined path, or a schedule
     of them (the next when a round gains less than tol_bl). The report lists every round (BL per cycle, s).
+    cancel: a threading.Event; once set, request.PlanningCancelled is raised (nothing is returned).
     """
-    from .true_model import _requested_heading
+    from .request import PlanningCancelled
+    from .true_model import _requested_heading, check_cancel
 
     heading = _requested_heading(plan.direction)
     if heading is None:
@@ -193,6 +200,7 @@ def refine(tp, plan, harmonics: int | tuple[int, ...] = REFINE_HARMONICS, *, max
     schedule = [int(harmonics)] if isinstance(harmonics, (int, np.integer)) else [int(h) for h in harmonics]
     level = 0
     for k in range(1, max_rounds + 1):
+        check_cancel(cancel)
         if time.perf_counter() > deadline - plan_s:
             break
         h = max(schedule[level], len(best.path.coefficients()[0]))
@@ -205,7 +213,7 @@ def refine(tp, plan, harmonics: int | tuple[int, ...] = REFINE_HARMONICS, *, max
                                   max_rotation=max_rotation, stable=stable, loads=loads, period_s=period_s,
                                   limit_margin_deg=limit_margin_deg, steps=steps,
                                   deadline=deadline - plan_s,  # leaves the round's plan inside the budget
-                                  maxiter=maxiter)
+                                  maxiter=maxiter, cancel=cancel)
         if x is None:
             rounds.append({"round": k, "note": f"no admissible point ({info['slsqp']})",
                            "s": time.perf_counter() - t0})
@@ -216,7 +224,9 @@ def refine(tp, plan, harmonics: int | tuple[int, ...] = REFINE_HARMONICS, *, max
             path = path_search.vector_path(path_search.scaled(x, s * (1 - 1e-9)), best.path.samples)
         try:
             new = tp.plan(path, plan.direction, plan.switches, max_rotation, stable=stable, loads=loads,
-                          objective=objective, period_s=period_s, switch_s=switch_s)
+                          objective=objective, period_s=period_s, switch_s=switch_s, cancel=cancel)
+        except PlanningCancelled:
+            raise
         except ValueError as exc:
             rounds.append({"round": k, "note": f"the DP found no gait on the refined path: {exc}",
                            "s": time.perf_counter() - t0})
@@ -245,10 +255,12 @@ def refine(tp, plan, harmonics: int | tuple[int, ...] = REFINE_HARMONICS, *, max
 def optimise(tp, direction: str = "lateral", switches: int = 6, max_rotation: float | None = 0.05,
              stable: float | None = None, loads: str = "equal", objective: str = "per-cycle",
              period_s: float = 4.0, switch_s: float = 0.4, budget_s: float = 120.0, samples: int = 48,
-             progress: bool = True, start=None, search_share: float = SEARCH_SHARE, **search_kw):
+             progress: bool = True, start=None, search_share: float = SEARCH_SHARE, cancel=None, **search_kw):
     """Free-path gait (module doc): one arm per seed (the widest circle traversed once, and twice, per cycle;
     or `start`), each (with search_share > 0) a CMA-ES search, the plan and its refinement in an equal share
-    of ARMS_SHARE of the budget; the best arm's plan is refined for the rest. Returns (plan, report)."""
+    of ARMS_SHARE of the budget; the best arm's plan is refined for the rest. Returns (plan, report).
+    cancel: a threading.Event checked throughout (search, plans, refinement): once set,
+    request.PlanningCancelled is raised and nothing is returned (the arms' plans are discarded)."""
     robot = tp.robot
     n_pat = len(robot.patterns)
     if n_pat > MAX_OPTIMISE_PATTERNS:
@@ -264,7 +276,7 @@ def optimise(tp, direction: str = "lateral", switches: int = 6, max_rotation: fl
 
     def run(p):
         return tp.plan(p, direction, switches, max_rotation, stable=stable, loads=loads, objective=objective,
-                       period_s=period_s, switch_s=switch_s)
+                       period_s=period_s, switch_s=switch_s, cancel=cancel)
 
     arms: list[dict] = []
     best = None
@@ -275,7 +287,7 @@ def optimise(tp, direction: str = "lateral", switches: int = 6, max_rotation: fl
             res = path_search.search(robot, direction, switches,
                                      max_rotation if max_rotation is not None else 0.05, stable=stable,
                                      budget_s=search_share * share, samples=samples, period_s=period_s,
-                                     loads=loads, progress=progress, start=seed, **search_kw)
+                                     loads=loads, progress=progress, start=seed, cancel=cancel, **search_kw)
             arm = {k: v for k, v in res.items() if k not in ("path", "seed_path")}
             plan = run(res["path"])
             seed_plan = run(res["seed_path"])  # the search scored coarse tables: keep the seed if it plans better
@@ -291,7 +303,7 @@ def optimise(tp, direction: str = "lateral", switches: int = 6, max_rotation: fl
         if left > 0:
             plan, arm["refine"] = refine(tp, plan, max_rotation=max_rotation, stable=stable, loads=loads,
                                          objective=objective, period_s=period_s, switch_s=switch_s,
-                                         budget_s=left, progress=progress)
+                                         budget_s=left, progress=progress, cancel=cancel)
         arm["along_bl"] = plan.along_bl
         arms.append(arm)
         if best is None or score(plan) > score(best[0]):
@@ -303,6 +315,6 @@ def optimise(tp, direction: str = "lateral", switches: int = 6, max_rotation: fl
     if left > 0:
         plan, report["refine_more"] = refine(tp, plan, max_rotation=max_rotation, stable=stable, loads=loads,
                                              objective=objective, period_s=period_s, switch_s=switch_s,
-                                             budget_s=left, progress=progress)
+                                             budget_s=left, progress=progress, cancel=cancel)
     report["total_s"] = time.perf_counter() - t0
     return plan, report

@@ -127,7 +127,7 @@ def search(robot: RobotModel, direction: str = "lateral", switches: int = 6, max
            stable: float | None = None, budget_s: float = 120.0, harmonics: int | None = None, samples: int = 48,
            search_samples: int = 24, search_steps: int = 4, period_s: float = 4.0, sigma0: float = 0.15,
            seed: int = 0, progress: bool = True, loads: str = "equal", start=None,
-           projection: str = "boundary", popsize: int | None = None) -> dict:
+           projection: str = "boundary", popsize: int | None = None, cancel=None) -> dict:
     """CMA-ES over Fourier paths (see module doc); returns the best path, its score and the search log.
 
     harmonics: of the Fourier path; default 3 for mostly forward requests, else 2.
@@ -140,8 +140,11 @@ def search(robot: RobotModel, direction: str = "lateral", switches: int = 6, max
     only inadmissible candidates are scaled onto it; "penalty": inadmissible
     candidates score a penalty. CMA-ES is told the projected score plus the
     squared distance of the projection (keeps its mean near the admissible set).
+    cancel: a threading.Event checked at every candidate (request.PlanningCancelled once set).
     """
     import cma
+
+    from .true_model import check_cancel
 
     c = direction_weights(direction)
     if abs(c[2]) > 0:
@@ -211,6 +214,7 @@ def search(robot: RobotModel, direction: str = "lateral", switches: int = 6, max
         xs = es.ask()
         fs = []
         for x in xs:
+            check_cancel(cancel)
             if time.perf_counter() - t_start > budget_s:
                 fs.append(1e3)
                 continue

@@ -10,6 +10,7 @@ arcs that pick the same pattern, and then reports fewer).
 from __future__ import annotations
 
 import math
+import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -141,14 +142,22 @@ class Planner:
         disp = self.displacements(path, request.field_model, request.contact_noise)
         return gains_table(disp, direction_weights(request.direction))
 
-    def plan(self, request: PlanRequest) -> PlanResult:
-        """The best gait (and partner) for a request; PlanningError for what cannot be planned."""
-        from . import true_requests
+    def plan(self, request: PlanRequest, cancel: threading.Event | None = None) -> PlanResult:
+        """The best gait (and partner) for a request; PlanningError for what cannot be planned.
 
+        cancel: set from another thread to stop the planning: `request.PlanningCancelled` is raised
+        (nothing is returned, nothing stored in the gait library). The true-model and free-path
+        planning check it between their steps (a path search at every candidate, well under a second
+        on the hexapod); the fast planning before and after its displacement table and solve."""
+        from . import true_requests
+        from .true_model import check_cancel
+
+        check_cancel(cancel)
         if true_requests.needs_true_model(request):
-            return true_requests.plan_request(self, request)
+            return true_requests.plan_request(self, request, cancel)
         path = self.path(request)
         disp = self.displacements(path, request.field_model, request.contact_noise)
+        check_cancel(cancel)
         g = gains_table(disp, direction_weights(request.direction))
         stable = self._stable_mask(request, path)
         if stable is not None:  # unstable (pattern, segment) cells get a gain no optimum takes while it can avoid it
@@ -166,6 +175,7 @@ class Planner:
         else:
             sol = ring_dp.solve_k(g, arcs_for_switches(request.contact_switches, path.samples), cons)
         dt = time.perf_counter() - t0
+        check_cancel(cancel)
         gait = gaitmod.make_gait(self.robot, request.direction, request.field_model, path, disp, sol.labels,
                                  sol.objective, sol.solver, dt, request.switch_penalty or 0.0)
         if request.constrained:

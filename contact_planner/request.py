@@ -68,6 +68,10 @@ class PlanningError(ValueError):
     """A request the planner refuses (bad or out of range); adapters answer it as a bad request."""
 
 
+class PlanningCancelled(PlanningError):
+    """The caller cancelled the planning (`Planner.plan`'s `cancel` event was set): nothing is returned."""
+
+
 def quote(text: object, limit: int = QUOTE_CHARS) -> str:
     """repr of at most `limit` characters of a value (long strings are cut and marked)."""
     s = str(text)

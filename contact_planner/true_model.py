@@ -23,6 +23,7 @@ Units: BL per cycle for displacements, rad for rotation, degrees for headings.
 from __future__ import annotations
 
 import math
+import threading
 import time
 from dataclasses import dataclass, field
 from typing import Any
@@ -68,6 +69,14 @@ class TrueModelPlan:
                 "direction_error_deg": self.direction_error_deg, "direction_note": self.direction_note,
                 "rotation_bound": self.rotation_bound, "stability": self.stability, "timings": self.timings,
                 "front_bl": self.front_bl, **self.info}
+
+
+def check_cancel(cancel: threading.Event | None) -> None:
+    """Raise request.PlanningCancelled once `cancel` is set (the planning loops call it between their steps)."""
+    if cancel is not None and cancel.is_set():
+        from .request import PlanningCancelled
+
+        raise PlanningCancelled("planning cancelled")
 
 
 def rft_schedule() -> tuple[float, ...]:
@@ -139,16 +148,22 @@ class TrueModelPlanner:
     def plan(self, path, direction: str = "lateral", switches: int = 6, max_rotation: float | None = 0.05,
              stable: float | None = None, loads: str = "equal", objective: str = "per-cycle",
              period_s: float = 4.0, switch_s: float = 0.4, closure: str = "exact",
-             direction_tol_deg: float = 2.0, aim_iterations: int = 6, tighten_attempts: int = 4) -> TrueModelPlan:
-        """Best gait with at most `switches` switches on `path` (see the module doc)."""
+             direction_tol_deg: float = 2.0, aim_iterations: int = 6, tighten_attempts: int = 4,
+             cancel: threading.Event | None = None) -> TrueModelPlan:
+        """Best gait with at most `switches` switches on `path` (see the module doc).
+
+        cancel: checked between the steps (table, every DP and re-simulation): once set,
+        request.PlanningCancelled is raised."""
         if isinstance(switches, bool) or not isinstance(switches, (int, np.integer)) or switches < 0:
             raise ValueError(f"switches must be a non-negative integer, got {switches!r}")
         if switches == 1:
             raise ValueError("a closed gait cycle cannot have exactly one contact switch (use 0 or >= 2)")
         if max_rotation is not None and not (math.isfinite(max_rotation) and max_rotation > 0):
             raise ValueError(f"max_rotation must be a positive number of radians, got {max_rotation}")
+        check_cancel(cancel)
         p = segments.as_path(path)
         t_tab, t_table = self.table(p, loads)
+        check_cancel(cancel)
         allowed = None
         if stable is not None:
             allowed = loadmod.stable_mask(self.robot, p, float(stable))
@@ -167,7 +182,7 @@ class TrueModelPlanner:
             sol, sim, used_bound = self._solve_checked(t_tab, p, direction if aim is None else aim, switches,
                                                        max_rotation, allowed, objective, period_s, switch_s,
                                                        closure if _it == 0 or closure != "hybrid" else "label",
-                                                       loads, tighten_attempts)
+                                                       loads, tighten_attempts, cancel)
             d = np.array([sim["dx_bl"], sim["dy_bl"]])
             if phi_req is None:
                 best = (sim["dtheta_rad"], sol, sim, used_bound, 0.0)
@@ -239,11 +254,12 @@ class TrueModelPlanner:
         )
 
     def _solve_checked(self, table, path, aim, switches, bound, allowed, objective, period_s, switch_s,
-                       closure, loads, attempts):
+                       closure, loads, attempts, cancel=None):
         """DP, then the exact re-simulation; tighten the bound while the simulated rotation breaks it."""
         used = bound
         direction = aim if isinstance(aim, str) else np.array([math.cos(aim), math.sin(aim), 0.0])
         for _ in range(max(1, attempts)):
+            check_cancel(cancel)
             sol = _solve(table, direction, switches, used, allowed, objective, period_s, switch_s, closure)
             sim = segments.simulate_labels(self.robot, path, self.robot.patterns, sol.labels, loads=loads)
             if bound is None or abs(sim["dtheta_rad"]) <= bound:

@@ -45,8 +45,10 @@ def library_key(planner, request, path_text: str) -> dict:
         loads=request.load_model, objective=request.objective, period_s=request.cycle_period_s, path=path_text)
 
 
-def plan_request(planner, request):
-    """Planner.plan for the requests of `needs_true_model` (a PlanResult with the true-model gait)."""
+def plan_request(planner, request, cancel=None):
+    """Planner.plan for the requests of `needs_true_model` (a PlanResult with the true-model gait).
+
+    cancel: a threading.Event (Planner.plan): once set, request.PlanningCancelled; nothing is stored."""
     from . import library, path_refine, path_search
     from .planner import PlanResult
     from .request import DEFAULT_BUDGET_S, PlanningError
@@ -85,7 +87,7 @@ def plan_request(planner, request):
             plan, search_info = path_refine.optimise(
                 tp, request.direction, request.contact_switches, request.max_rotation, stable=stable,
                 loads=request.load_model, objective=request.objective, period_s=request.cycle_period_s,
-                switch_s=request.switch_duration_s, budget_s=budget, samples=samples)
+                switch_s=request.switch_duration_s, budget_s=budget, samples=samples, cancel=cancel)
         except PlanningError:
             raise
         except ValueError as exc:
@@ -101,12 +103,15 @@ def plan_request(planner, request):
         try:
             plan = tp.plan(path, request.direction, request.contact_switches, request.max_rotation,
                            stable=stable, loads=request.load_model, objective=request.objective,
-                           period_s=request.cycle_period_s, switch_s=request.switch_duration_s)
+                           period_s=request.cycle_period_s, switch_s=request.switch_duration_s, cancel=cancel)
         except PlanningError:
             raise
         except ValueError as exc:
             raise PlanningError(f"field_model true: {exc}") from None
     dt = time.perf_counter() - t0
+    from .true_model import check_cancel
+
+    check_cancel(cancel)  # a cancel that came during the last step: nothing is stored or returned
     path = plan.path  # the start phase may have moved (a Fourier path then)
     info = search_info or {}
     solver = "se2_dp" + ("+cma" if "evaluations" in info else "") + ("+slsqp" if "refine" in info else "")
