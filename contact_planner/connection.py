@@ -13,8 +13,6 @@ from __future__ import annotations
 
 import hashlib
 import json
-import os
-import re
 import sys
 import time
 from collections.abc import Callable
@@ -24,6 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from . import rft
+from .cache import cache_dir, cache_file
 from .helmholtz import GridPotential
 from .kinematics import FootKinematics, foot_kinematics
 from .robot import MAX_GRID, RobotModel
@@ -60,15 +59,13 @@ class Atlas:
 
     def save(self, path: str | Path) -> None:
         """The one atlas .npz schema (cache and `atlas --out`): the fields above plus a `units` note."""
-        path = Path(path)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_name(path.name + f".tmp{os.getpid()}.npz")
-        np.savez_compressed(
-            tmp, robot=self.robot, legs=np.array(self.legs), shape_names=np.array(self.shape_names, dtype=str),
+        from .cache import write_atomic
+
+        write_atomic(path, lambda f: np.savez_compressed(  # never leave a half-written file
+            f, robot=self.robot, legs=np.array(self.legs), shape_names=np.array(self.shape_names, dtype=str),
             patterns=self.patterns, ax1=self.ax1, ax2=self.ax2, A=self.A, P=self.P, residual=self.residual,
             fit=self.fit, build_time_s=self.build_time_s, solves=self.solves, units=np.array(UNITS),
-        )
-        os.replace(tmp, path)  # never leave a half-written file
+        ))
 
     @classmethod
     def load(cls, path: str | Path) -> Atlas:
@@ -82,24 +79,10 @@ class Atlas:
             )
 
 
-def cache_dir() -> Path:
-    """Atlas cache folder: $CONTACT_PLANNER_CACHE, else $XDG_CACHE_HOME/contact_planner."""
-    env = os.environ.get("CONTACT_PLANNER_CACHE")
-    if env:
-        return Path(env)
-    base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
-    return Path(base) / "contact_planner"
-
-
 def cache_path(robot: RobotModel, key: str) -> Path:
-    """The cache file of an atlas: its hash and the robot's name reduced to [A-Za-z0-9_-] (at most 40
-    characters), always directly inside cache_dir() whatever the name holds (/, .., NUL, ...)."""
-    safe = re.sub(r"[^A-Za-z0-9_-]+", "_", robot.name)[:40].strip("_") or "robot"
-    folder = cache_dir().resolve()
-    path = folder / f"atlas-{safe}-{re.sub(r'[^0-9a-f]', '', key)[:64]}.npz"
-    if path.parent != folder:  # cannot happen with the names above; never write elsewhere
-        raise ValueError(f"atlas cache path {path} is outside {folder}")
-    return path
+    """The cache file of an atlas: `atlas-<safe robot name>-<hash>.npz` directly inside cache_dir()
+    whatever the name holds (/, .., NUL, ...): cache.cache_file."""
+    return cache_file(cache_dir(), ("atlas", robot.name), key, ".npz")
 
 
 def atlas_key(robot: RobotModel, grid: int, fit: str, directions: int) -> str:

@@ -12,14 +12,12 @@ c . D (N, M), in metres (or radians for "turn"). Every solver takes it.
 
 from __future__ import annotations
 
-import hashlib
-import json
 import math
-import os
 from pathlib import Path
 
 import numpy as np
 
+from . import cache
 from .connection import Atlas
 from .path import ShapePath
 from .robot import RobotModel
@@ -85,12 +83,13 @@ TABLE_VERSION = 1  # of the stored tables: bump when displacement_table's number
 
 def table_cache_file(atlas: Atlas, path: ShapePath, field: str = "potential") -> Path | None:
     """Where the displacement table of (atlas, path, field) is stored: beside the atlas's cache file
-    (None for an atlas without one). The name hashes the path, the field model and TABLE_VERSION."""
+    (None for an atlas without one), named by cache.cache_file `<atlas file stem>-table-<hash>.npy`, the
+    hash of the atlas file's name, the path, the field model and TABLE_VERSION."""
     if not atlas.cache_path:
         return None
-    spec = json.dumps({"v": TABLE_VERSION, "path": path.to_dict(), "field": field}, sort_keys=True)
     f = Path(atlas.cache_path)
-    return f.with_name(f"{f.stem}-table-{hashlib.sha256(spec.encode()).hexdigest()[:16]}.npy")
+    digest = cache.key({"v": TABLE_VERSION, "atlas": f.name, "path": path.to_dict(), "field": field}, 32)
+    return cache.cache_file(f.parent, (f.stem, "table"), digest, ".npy")
 
 
 def cached_displacement_table(atlas: Atlas, path: ShapePath, field: str = "potential") -> np.ndarray:
@@ -109,13 +108,10 @@ def cached_displacement_table(atlas: Atlas, path: ShapePath, field: str = "poten
             return disp
     disp = displacement_table(atlas, path, field)
     if f is not None:
-        tmp = f.with_name(f"{f.name}.{os.getpid()}.tmp")
         try:
-            with open(tmp, "wb") as out:
-                np.save(out, disp, allow_pickle=False)
-            os.replace(tmp, f)  # whole files only, also with several writers
+            cache.write_atomic(f, lambda out: np.save(out, disp, allow_pickle=False))  # whole files only
         except OSError:
-            tmp.unlink(missing_ok=True)
+            pass  # a read-only cache only costs the recomputation
     return disp
 
 

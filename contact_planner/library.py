@@ -17,7 +17,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .connection import cache_dir
+from . import cache
+from .cache import cache_dir
 from .robot import RobotModel
 
 KEY_FIELDS = ("direction", "switches", "max_rotation", "stable", "loads", "objective", "period_s", "path")
@@ -38,22 +39,17 @@ def request_key(robot: RobotModel, **fields) -> dict:
 
 
 def _file(key: dict, folder: Path) -> Path:
-    h = hashlib.sha256(json.dumps(key, sort_keys=True).encode()).hexdigest()[:20]
-    return folder / f"{key['robot']}-{key.get('direction', 'x')}-{h}.json"
+    """`<robot>-<direction>-<hash of the key>.json` (cache.cache_file: sanitised, inside `folder`)."""
+    return cache.cache_file(folder, (key["robot"], key.get("direction", "x")), cache.key(key), ".json")
 
 
 def store(robot: RobotModel, key: dict, path_dict: dict, stance: np.ndarray, report: dict,
           folder: str | Path | None = None) -> Path:
     """Write one library entry (atomic rename); returns its file."""
-    d = library_dir(folder)
-    d.mkdir(parents=True, exist_ok=True)
-    f = _file(key, d)
+    f = _file(key, library_dir(folder))
     entry = {"key": key, "path": path_dict, "legs": list(robot.leg_names),
              "stance": np.asarray(stance, bool).astype(int).tolist(), "report": report}
-    tmp = f.with_suffix(".tmp")
-    tmp.write_text(json.dumps(entry, indent=1, default=float))
-    tmp.replace(f)
-    return f
+    return cache.write_text_atomic(f, json.dumps(entry, indent=1, default=float))
 
 
 def lookup(key: dict, folder: str | Path | None = None) -> dict | None:
@@ -64,9 +60,9 @@ def lookup(key: dict, folder: str | Path | None = None) -> dict | None:
     try:
         entry = json.loads(f.read_text())
     except (OSError, json.JSONDecodeError) as exc:
-        raise ValueError(f"gait library entry {f} is unreadable: {exc}") from None
+        raise ValueError(f"gait library entry {f.name} is unreadable ({type(exc).__name__})") from None
     if entry.get("key") != key:
-        raise ValueError(f"gait library entry {f} does not match its key")
+        raise ValueError(f"gait library entry {f.name} does not match its key")
     return entry
 
 

@@ -114,28 +114,22 @@ class TrueModelPlanner:
 
     def _cached_table(self, p, loads: str) -> np.ndarray:
         """The segment table from the disk cache (connection.cache_dir()/segments), computed and stored if absent."""
-        import hashlib
-        import json
-
-        from .connection import cache_dir
+        from . import cache
 
         payload = {"robot": self.robot.cache_key(), "path": self._path_key(p).hex(), "steps": self.steps,
                    "loads": loads, "eps": list(rft_schedule()), "tipping_share": loadmod.TIPPING_SHARE, "version": 2}
-        h = hashlib.sha256(json.dumps(payload, sort_keys=True, default=str).encode()).hexdigest()[:20]
-        f = cache_dir() / "segments" / f"{self.robot.name}-{h}.npy"
+        f = cache.cache_file(cache.cache_dir() / "segments", ("segments", self.robot.name), cache.key(payload),
+                             ".npy")
         if f.exists():
             try:
-                t = np.load(f)
+                t = np.load(f, allow_pickle=False)
                 if t.shape == (len(self.robot.patterns), p.samples, 3):
                     return t
             except (OSError, ValueError):
                 pass
         t = segments.segment_table(self.robot, p, steps=self.steps, loads=loads)
         try:
-            f.parent.mkdir(parents=True, exist_ok=True)
-            tmp = f.with_name(f.name + ".tmp.npy")
-            np.save(tmp, t)
-            tmp.replace(f)
+            cache.write_atomic(f, lambda out: np.save(out, t, allow_pickle=False))
         except OSError:
             pass  # a read-only cache only costs the recomputation
         return t
