@@ -23,9 +23,9 @@ import numpy as np
 
 from . import trajectory
 from .displacement import KEYS, Displacement
-from .gait import Gait, cycle_sequence
+from .gait import Gait, check_gait_dict, cycle_sequence, robot_labels
 from .planner import Planner, PlanResult
-from .request import DEFAULT_TRAJECTORY_DT, PlanRequest
+from .request import DEFAULT_TRAJECTORY_DT, MAX_CYCLES, MAX_STRING_CHARS, PlanRequest, quote
 from .robot import RobotModel
 from .simulate import simulate_trajectory
 from .trajectory import JointTrajectoryArray
@@ -86,25 +86,76 @@ def plan_execution(planner: Planner, request: PlanRequest) -> Execution:
     return build_execution(planner.robot, planner.plan(request))
 
 
+MAX_GAIT_JSON_CHARS = 1_000_000  # a replayed gait (a true-model gait with its report is about 20 kB)
+
+
+def _no_constant(name: str):
+    raise ValueError(f"{name} is not a number JSON allows")
+
+
 def result_from_json(robot: RobotModel, text: str) -> PlanResult:
-    """A gait (and partner, under `pair.partner`) as `PlanGait` returns it in `gait_json`."""
+    """A gait (and partner, under `pair.partner`) as `PlanGait` returns it in `gait_json`, checked with the
+    strictness of a robot file: at most MAX_GAIT_JSON_CHARS, plain JSON (no NaN / Infinity), every field
+    typed and finite (gait.check_gait_dict), the robot's name and leg names, its contact patterns.
+    ValueError naming the field (`gait_json.<field>`), never quoting the input at length."""
+    if not isinstance(text, str):
+        raise ValueError("gait_json: expected a string")
+    if len(text) > MAX_GAIT_JSON_CHARS:
+        raise ValueError(f"gait_json: at most {MAX_GAIT_JSON_CHARS} characters, got {len(text)}")
     try:
-        d = json.loads(text)
+        d = json.loads(text, parse_constant=_no_constant)
+    except RecursionError:
+        raise ValueError("gait_json: nested too deeply to be a gait") from None
     except json.JSONDecodeError as exc:
-        raise ValueError(f"gait_json is not JSON: {exc}") from None
+        raise ValueError(f"gait_json is not JSON: {exc.msg} at character {exc.pos}") from None
+    except ValueError as exc:  # NaN / Infinity, an integer of thousands of digits
+        raise ValueError(f"gait_json: {str(exc)[:120]}") from None
     if not isinstance(d, dict):
         raise ValueError("gait_json must be a JSON object (a Gait)")
-    gait = Gait.from_dict(d)
-    if gait.robot != robot.name or list(gait.legs) != list(robot.leg_names):
-        raise ValueError(f"gait_json is a gait for {gait.robot!r} with legs {gait.legs}, not for {robot.name!r}")
+    check_gait_dict(d, "gait_json", robot.leg_names, known=("cycles", "sequence", "predicted_sequence", "pair"))
+    if d.get("robot") != robot.name:
+        raise ValueError(f"gait_json.robot: a gait for {quote(d.get('robot'))}, not for {robot.name!r}")
+    cycles = d.get("cycles", 0)
+    if cycles is not None:
+        _checked_int(cycles, "gait_json.cycles", 0, MAX_CYCLES)
     pair = d.get("pair")
-    request = PlanRequest(robot=robot.name, direction=gait.direction, pair=bool(pair),
-                          cycles=int(d.get("cycles", 0) or 0))
+    if pair is not None and not isinstance(pair, dict):
+        raise ValueError("gait_json.pair: expected a mapping with kind and partner (or null)")
     if pair:
-        partner = Gait.from_dict(pair["partner"])
+        check_gait_dict(pair.get("partner"), "gait_json.pair.partner", robot.leg_names, known=())
+        if pair["partner"].get("robot") != robot.name:
+            raise ValueError(f"gait_json.pair.partner.robot: not {robot.name!r}")
+        if not isinstance(pair.get("kind", ""), str) or len(pair.get("kind", "")) > MAX_STRING_CHARS:
+            raise ValueError("gait_json.pair.kind: expected a short string")
+    gait = _robot_gait(robot, Gait.from_dict(d), "gait_json")
+    request = PlanRequest(robot=robot.name, direction=gait.direction, pair=bool(pair), cycles=int(cycles or 0))
+    if pair:
+        partner = _robot_gait(robot, Gait.from_dict(pair["partner"]), "gait_json.pair.partner")
         return PlanResult(request, gait, partner, pair.get("kind", ""),
                           {k: v for k, v in pair.items() if k not in ("kind", "partner", "predicted_per_pair")})
     return PlanResult(request, gait)
+
+
+def _checked_int(v, name: str, lo: int, hi: int) -> int:
+    if isinstance(v, bool) or not isinstance(v, int) or not lo <= v <= hi:
+        raise ValueError(f"{name}: expected an integer in [{lo}, {hi}]")
+    return v
+
+
+def _robot_gait(robot: RobotModel, gait: Gait, name: str) -> Gait:
+    """The gait if its direction is one the planner knows and its patterns are the robot's (ValueError)."""
+    from .gains import direction_weights
+
+    try:
+        direction_weights(gait.direction)
+    except ValueError:
+        raise ValueError(f"{name}.direction: {quote(gait.direction)} is not a direction") from None
+    try:
+        robot_labels(robot, gait)
+    except (ValueError, IndexError):
+        raise ValueError(f"{name}.patterns: not contact patterns of {robot.name} (a stance needs its "
+                         f"minimum of stance legs)") from None
+    return gait
 
 
 def simulate_execution(ex: Execution, substeps: int = 2) -> list[dict[str, float]]:

@@ -24,9 +24,134 @@ import numpy as np
 import yaml
 
 from .displacement import Displacement
-from .path import ShapePath
+from .path import MAX_HARMONICS, ShapePath
 from .robot import RobotModel, match_rows
 from .solvers.base import arcs_of, switches_of
+
+MAX_GAIT_SAMPLES = 720  # request.MAX_SAMPLES
+MAX_GAIT_PATTERNS = 4096
+MAX_GAIT_TEXT = 256  # characters of a gait's string fields
+NOTE_KEYS = 64
+
+
+class GaitFormatError(ValueError):
+    """A gait mapping (file or gait_json) that is not a gait; the message names the field."""
+
+
+def _field(where: str, key: str) -> str:
+    return f"{where}.{key}" if where else key
+
+
+def _num(v, name: str, lo: float = -math.inf, hi: float = math.inf) -> float:
+    if isinstance(v, bool) or not isinstance(v, (int, float)):
+        raise GaitFormatError(f"{name}: expected a number, got {type(v).__name__}")
+    x = float(v)
+    if not math.isfinite(x) or not lo <= x <= hi:
+        raise GaitFormatError(f"{name}: expected a finite number in [{lo:g}, {hi:g}], got {x:g}")
+    return x
+
+
+def _int(v, name: str, lo: int, hi: int) -> int:
+    if isinstance(v, bool) or not isinstance(v, int):
+        raise GaitFormatError(f"{name}: expected an integer, got {type(v).__name__}")
+    if not lo <= v <= hi:
+        raise GaitFormatError(f"{name}: expected an integer in [{lo}, {hi}], got {v if abs(v) < 10**9 else 'huge'}")
+    return v
+
+
+def _str(v, name: str) -> str:
+    if not isinstance(v, str) or len(v) > MAX_GAIT_TEXT:
+        raise GaitFormatError(f"{name}: expected a string of at most {MAX_GAIT_TEXT} characters")
+    return v
+
+
+def _list(v, name: str, n: int | None = None, hi: int = MAX_GAIT_PATTERNS) -> list:
+    if not isinstance(v, list):
+        raise GaitFormatError(f"{name}: expected a list, got {type(v).__name__}")
+    if (n is not None and len(v) != n) or len(v) > hi:
+        raise GaitFormatError(f"{name}: expected {n if n is not None else f'at most {hi}'} entries, got {len(v)}")
+    return v
+
+
+def check_path_dict(d, name: str) -> None:
+    """A gait's `path` mapping: kind, samples and finite parameters of the right shape (GaitFormatError)."""
+    if not isinstance(d, dict):
+        raise GaitFormatError(f"{name}: expected a mapping")
+    kind = d.get("kind")
+    if kind not in ("circle", "ellipse", "fourier"):
+        raise GaitFormatError(f"{name}.kind: expected circle, ellipse or fourier")
+    _int(d.get("samples"), f"{name}.samples", 4, MAX_GAIT_SAMPLES)
+    if "centre_rad" in d:
+        for k, v in enumerate(_list(d["centre_rad"], f"{name}.centre_rad", 2)):
+            _num(v, f"{name}.centre_rad[{k}]", -math.pi, math.pi)
+    if kind == "circle":
+        _num(d.get("radius_rad"), f"{name}.radius_rad", 0.0, math.pi)
+    elif kind == "ellipse":
+        for k, v in enumerate(_list(d.get("semi_axes_rad"), f"{name}.semi_axes_rad", 2)):
+            _num(v, f"{name}.semi_axes_rad[{k}]", 0.0, math.pi)
+        if "rotation_rad" in d:
+            _num(d["rotation_rad"], f"{name}.rotation_rad", -2 * math.pi, 2 * math.pi)
+    else:
+        hs = _list(d.get("harmonics_rad"), f"{name}.harmonics_rad", hi=MAX_HARMONICS)
+        for k, h in enumerate(hs):
+            for j, v in enumerate(_list(h, f"{name}.harmonics_rad[{k}]", 4)):
+                _num(v, f"{name}.harmonics_rad[{k}][{j}]", -math.pi, math.pi)
+
+
+DERIVED_KEYS = ("samples", "radius_rad", "switch_indices", "switch_shapes_rad", "arcs", "switches")
+
+
+def check_gait_dict(d, where: str = "", legs: tuple[str, ...] | list[str] | None = None,
+                    known: tuple[str, ...] | None = None) -> None:
+    """A gait mapping as Gait.to_dict writes it, checked field by field (GaitFormatError naming the field):
+    types, finite numbers, sizes, labels within the patterns and the samples; with `legs` (a robot's leg
+    names) the gait's legs must be exactly those and every pattern one bool per leg; with `known`, a key
+    that is neither a Gait field, one of DERIVED_KEYS nor in `known` is refused."""
+    if not isinstance(d, dict):
+        raise GaitFormatError(f"{where or 'gait'}: expected a mapping")
+    if known is not None:
+        allowed = {f.name for f in fields(Gait)} | set(DERIVED_KEYS) | set(known)
+        unknown = [k for k in d if k not in allowed]
+        if unknown:
+            k = unknown[0]
+            name = k[:40] if isinstance(k, str) else "?"
+            raise GaitFormatError(f"{_field(where, name)}: unknown field ({len(unknown)} unknown)")
+    for key in ("robot", "direction", "field_model", "solver"):
+        if key in d:
+            _str(d[key], _field(where, key))
+    if "path" in d:
+        check_path_dict(d["path"], _field(where, "path"))
+        samples = d["path"]["samples"]
+    else:  # older files: a centred circle from samples and radius_rad
+        samples = _int(d.get("samples"), _field(where, "samples"), 4, MAX_GAIT_SAMPLES)
+        _num(d.get("radius_rad"), _field(where, "radius_rad"), 0.0, math.pi)
+    if "samples" in d and _int(d["samples"], _field(where, "samples"), 4, MAX_GAIT_SAMPLES) != samples:
+        raise GaitFormatError(f"{_field(where, 'samples')}: {d['samples']} differs from the path's {samples}")
+    names = _list(d.get("legs"), _field(where, "legs"), hi=64)
+    for k, n in enumerate(names):
+        _str(n, f"{_field(where, 'legs')}[{k}]")
+    if legs is not None and list(names) != list(legs):
+        raise GaitFormatError(f"{_field(where, 'legs')}: expected the robot's legs {list(legs)}")
+    pats = _list(d.get("patterns"), _field(where, "patterns"))
+    if not pats:
+        raise GaitFormatError(f"{_field(where, 'patterns')}: expected at least one pattern")
+    for k, p in enumerate(pats):
+        row = _list(p, f"{_field(where, 'patterns')}[{k}]", len(names))
+        if not all(isinstance(v, bool) for v in row):
+            raise GaitFormatError(f"{_field(where, 'patterns')}[{k}]: expected true/false per leg")
+    labels = _list(d.get("labels"), _field(where, "labels"), samples, MAX_GAIT_SAMPLES)
+    for k, v in enumerate(labels):
+        _int(v, f"{_field(where, 'labels')}[{k}]", 0, len(pats) - 1)
+    pred = d.get("predicted")
+    if not isinstance(pred, dict):
+        raise GaitFormatError(f"{_field(where, 'predicted')}: expected a mapping with dx_bl, dy_bl, dtheta_rad")
+    for key in ("dx_bl", "dy_bl", "dtheta_rad"):
+        _num(pred.get(key), f"{_field(where, 'predicted')}.{key}")
+    for key in ("objective", "solve_time_s", "switch_penalty"):
+        if key in d:
+            _num(d[key], _field(where, key))
+    if "notes" in d and (not isinstance(d["notes"], dict) or len(d["notes"]) > NOTE_KEYS):
+        raise GaitFormatError(f"{_field(where, 'notes')}: expected a mapping of at most {NOTE_KEYS} entries")
 
 
 @dataclass
@@ -102,6 +227,7 @@ class Gait:
         missing = keys - set(data) - {"switch_penalty", "notes"}
         if missing:
             raise ValueError(f"gait file lacks {sorted(missing)}")
+        check_gait_dict(d)
         try:
             data["path"] = ShapePath.from_dict(data["path"])
             data["predicted"] = Displacement.from_dict(data["predicted"])
