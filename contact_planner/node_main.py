@@ -10,6 +10,9 @@
   `threads=1`, a SingleThreadedExecutor (a node whose callbacks are all short and in one group: no
   thread hand-over, whose delays a loaded machine turns into seconds of late callbacks);
 - a callback that raises is logged with its traceback and the node keeps spinning;
+- a node with work to finish before it is destroyed (an action goal to cancel and answer) defines
+  `on_stop_request() -> Callable[[], bool]`: called once after the signal, the executor keeps spinning
+  while the returned callable says busy, for at most DRAIN_SHARE of `shutdown_timeout_s` from the signal;
 - always calls `node.destroy_node()` (override it for a node's own cleanup: it runs once, after the
   spin stopped, with the context still up) and `rclpy.try_shutdown()`;
 - exits within `shutdown_timeout_s` of the signal whatever the node's constructor, a callback or a
@@ -35,6 +38,7 @@ from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 
 POLL_S = 0.1  # longest spin_once wait: how long a signal can go unnoticed (s)
+DRAIN_SHARE = 0.6  # of shutdown_timeout_s: how long a node's on_stop_request work may keep the spin going
 
 
 class StopRequest:
@@ -124,6 +128,17 @@ def run_node(make_node: Callable[[], Node], args: Sequence[str] | None = None, *
             except Exception:  # a failed callback: log it, keep serving
                 msg = traceback.format_exc()
                 (node.get_logger().error if node else print)(f"callback raised:\n{msg}")
+        drain = getattr(node, "on_stop_request", None) if stop and executor is not None else None
+        if drain is not None and context.ok():  # the node's running work ends while the executor still spins
+            busy = drain()
+            end = (stop.at or time.monotonic()) + DRAIN_SHARE * shutdown_timeout_s
+            while busy() and time.monotonic() < end and context.ok():
+                try:
+                    executor.spin_once(timeout_sec=POLL_S)
+                except (ExternalShutdownException, KeyboardInterrupt):
+                    break
+                except Exception:
+                    node.get_logger().error(f"callback raised:\n{traceback.format_exc()}")
     except (ExternalShutdownException, KeyboardInterrupt):
         pass
     finally:

@@ -1,16 +1,21 @@
 """executor_node as installed: the execute_gait action against a scripted driver and evaluation (real rclpy).
 
 The scripted driver answers each trajectory on execution_status as the contract says (ACCEPTED, STARTED,
-FINISHED; or REJECTED with a reason) and serves ~/stop; the scripted evaluation publishes one
-CycleDisplacement per cycle at the GaitPlan's cycle times. The whole chain with the real driver, the
-emulated bus and the simulated robot is in test_loop.py.
+FINISHED; or REJECTED with a reason), publishes joint_states and serves ~/stop; the scripted evaluation
+publishes one CycleDisplacement per cycle at the GaitPlan's cycle times. Faults are injected into both:
+a driver that goes silent mid-gait, an evaluation that stops or reports invalid cycles. The whole chain
+with the real driver, the emulated bus and the simulated robot is in test_loop.py.
 """
 
+import signal
 import threading
 import time
 
 import pytest
 from rclpy.action import ActionClient
+from rclpy.qos import qos_profile_sensor_data
+from ros_support import ROOT, RosClient
+from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory
 
@@ -19,6 +24,7 @@ from contact_planner.executor_node import gait_plan_qos, stamp_id
 from contact_planner_interfaces.action import ExecuteGait
 from contact_planner_interfaces.msg import CycleDisplacement, ExecutionStatus, GaitPlan
 
+APPROACH_S = 0.6  # the scripted driver's approach before STARTED
 GOAL = dict(robot="hexapod", direction="lateral", contact_switches=2, cycle_period_s=0.6, switch_duration_s=0.1,
             cycles=3)
 
@@ -28,7 +34,13 @@ class ScriptedDriver:
 
     def __init__(self, node):
         self.node, self.reject, self.stops = node, "", 0
+        self.fault = ""  # "silent": everything stops 0.5 s into the run; "no_capture": no cycles from cycle 1;
+        # "invalid": every cycle invalid (NaN)
+        self.trajectories: list[str] = []  # ids of the non-empty trajectories received
+        self.silent = threading.Event()
         self.pub = node.create_publisher(ExecutionStatus, "execution_status", 10)
+        self.pub_joints = node.create_publisher(JointState, "joint_states", qos_profile_sensor_data)
+        node.create_timer(0.05, self.on_joint_timer)
         self.pub_cycle = node.create_publisher(CycleDisplacement, "gait_evaluation", 10)
         self.plans: dict[str, GaitPlan] = {}
         node.create_subscription(GaitPlan, "planned_gait", lambda m: self.plans.__setitem__(m.gait_id, m),
@@ -37,11 +49,15 @@ class ScriptedDriver:
         node.create_service(Trigger, "/driver_node/stop", self.on_stop)
         self._stop = threading.Event()
 
-    def status(self, tid, state, message="", start=None):
-        m = ExecutionStatus(state=state, trajectory_id=tid, message=message)
+    def status(self, tid, state, message="", start=None, approach_s=0.0):
+        m = ExecutionStatus(state=state, trajectory_id=tid, message=message, approach_s=approach_s)
         if start is not None:
             m.start_stamp = start
         self.pub.publish(m)
+
+    def on_joint_timer(self):
+        if not self.silent.is_set():
+            self.pub_joints.publish(JointState(name=["body_joint_1"], position=[0.0]))
 
     def on_stop(self, _req, resp):
         self.stops += 1
@@ -53,6 +69,7 @@ class ScriptedDriver:
         if not msg.points:
             self._stop.set()
             return
+        self.trajectories.append(stamp_id(msg.header.stamp))
         threading.Thread(target=self.run, args=(msg,), daemon=True).start()
 
     def run(self, msg):
@@ -61,19 +78,30 @@ class ScriptedDriver:
             self.status(tid, ExecutionStatus.REJECTED, self.reject)
             return
         self._stop.clear()
-        self.status(tid, ExecutionStatus.ACCEPTED)
+        self.status(tid, ExecutionStatus.ACCEPTED, approach_s=APPROACH_S)
+        if self._stop.wait(APPROACH_S):
+            self.status(tid, ExecutionStatus.STOPPED, "stop requested")
+            return
         start = self.node.get_clock().now()
         self.status(tid, ExecutionStatus.STARTED, start=start.to_msg())
         deadline = time.monotonic() + 2.0
         while tid not in self.plans and time.monotonic() < deadline:
             time.sleep(0.01)
         bounds = list(self.plans[tid].cycle_start_s)
+        if self.fault == "silent":  # a driver killed 0.5 s into the run: no status, no joint states
+            time.sleep(0.5)
+            self.silent_since = time.monotonic()
+            self.silent.set()
+            return
         for k in range(len(bounds) - 1):
             if self._stop.wait(bounds[k + 1] - bounds[k]):
                 self.status(tid, ExecutionStatus.STOPPED, "stop requested")
                 return
             c = CycleDisplacement(gait_id=tid, cycle_index=k, dx_bl=0.01 * k, dy_bl=0.1, valid=True)
-            self.pub_cycle.publish(c)
+            if self.fault == "invalid":
+                c.dx_bl, c.dy_bl, c.valid, c.reason = float("nan"), float("nan"), False, "no motion-capture poses"
+            if not (self.fault == "no_capture" and k >= 1):
+                self.pub_cycle.publish(c)
         self.status(tid, ExecutionStatus.FINISHED)
 
 
@@ -82,12 +110,18 @@ def action(ros, start_node_module):
     driver = ScriptedDriver(ros.node)
     client = ActionClient(ros.node, ExecuteGait, "execute_gait")
     client.spin_executor = ros.executor  # goals are sent from its thread (see bringup.in_spin)
-    start_node_module("executor_node", {"grid": 11, "status_timeout_s": 3.0},
-                      ready=lambda: client.server_is_ready())
+    proc = start_node_module("executor_node", {"grid": 11, "status_timeout_s": 3.0, "measure_timeout_s": 1.0},
+                             ready=lambda: client.server_is_ready())
+    driver.proc = proc
     return client, driver
 
 
-def run_goal(client, cancel_after_feedback: int | None = None, **fields):
+def cycles_of(feedback):
+    """The per-cycle feedback (not the planning / approach / progress / capture notes)."""
+    return [f for f in feedback if f.state in ("running", "finished")]
+
+
+def run_goal(client, cancel_after_feedback: int | None = None, cancel_after_s: float | None = None, **fields):
     feedback = []
     fut = in_spin(client.spin_executor, client.send_goal_async, ExecuteGait.Goal(**fields),
                   feedback_callback=lambda f: feedback.append(f.feedback))
@@ -98,8 +132,12 @@ def run_goal(client, cancel_after_feedback: int | None = None, **fields):
     assert handle.accepted
     if cancel_after_feedback is not None:  # cancel once that many cycles were reported
         deadline = time.monotonic() + 30.0
-        while len(feedback) < cancel_after_feedback and time.monotonic() < deadline:
+        while len(cycles_of(feedback)) < cancel_after_feedback and time.monotonic() < deadline:
             time.sleep(0.02)
+        in_spin(client.spin_executor, handle.cancel_goal_async)
+    if cancel_after_s is not None:
+        time.sleep(cancel_after_s)
+        run_goal.cancelled_at = time.monotonic()
         in_spin(client.spin_executor, handle.cancel_goal_async)
     rfut = in_spin(client.spin_executor, handle.get_result_async)
     done2 = threading.Event()
@@ -114,8 +152,10 @@ def test_action_succeeds_with_feedback_per_cycle_and_all_three_displacements(act
     res, feedback = run_goal(client, **GOAL)
     r = res.result
     assert r.success, r.message
-    assert [f.cycle_index for f in feedback] == [1, 2, 3]
-    assert all(f.has_measurement for f in feedback)
+    assert "3 valid, 0 invalid" in r.message
+    assert [f.cycle_index for f in cycles_of(feedback)] == [1, 2, 3]
+    assert all(f.has_measurement for f in cycles_of(feedback))
+    assert {"planning", "moving"} <= {f.state for f in feedback}  # progress while planning and within cycles
     assert [m.cycle_index for m in r.measured] == [0, 1, 2] and r.measured[2].dx_bl == pytest.approx(0.02)
     assert len(r.simulated) == 3 and all(s.dy_bl > 0.05 for s in r.simulated)  # lateral: travels left
     assert r.predicted.dy_bl > 0.05 and r.simulated[0].predicted_dy_bl == pytest.approx(r.predicted.dy_bl)
@@ -130,7 +170,7 @@ def test_rejected_gait_fails_with_the_drivers_reason(action):
     finally:
         driver.reject = ""
     assert not res.result.success and "beyond its limit 60.0 deg" in res.result.message
-    assert not feedback
+    assert not cycles_of(feedback)
 
 
 def test_cancel_calls_the_drivers_stop_and_returns_partial_results(action):
@@ -167,7 +207,7 @@ def test_true_model_goal_executes_and_its_prediction_is_the_offline_simulation(a
     res, feedback = run_goal(client, **TRUE_GOAL)
     r = res.result
     assert r.success, r.message
-    assert [f.cycle_index for f in feedback] == [1] and len(r.measured) == 1
+    assert [f.cycle_index for f in cycles_of(feedback)] == [1] and len(r.measured) == 1
     gait = Gait.from_dict(json.loads(r.gait_json))
     assert gait.field_model == "true" and gait.solver.startswith("se2_dp")
     sim = simulate_gait(load_robot("hexapod"), cycle_sequence(gait, None, 1)).per_cycle
@@ -185,6 +225,188 @@ def test_bad_true_model_goal_is_refused_with_the_reason(action):
                            (dict(path="spiral:3"), "expected circle:R")):
         res, feedback = run_goal(client, **{**TRUE_GOAL, **fields})
         assert not res.result.success and "bad goal" in res.result.message and needle in res.result.message
-        assert not feedback
+        assert not cycles_of(feedback)
     res, _ = run_goal(client, **GOAL)
     assert res.result.success, res.result.message
+
+
+def test_progress_feedback_during_the_approach(action):
+    client, _ = action
+    res, feedback = run_goal(client, **{**GOAL, "cycles": 1})
+    assert res.result.success, res.result.message
+    approach = [f for f in feedback if f.state == "approaching"]
+    assert approach and all(-APPROACH_S - 0.5 < f.elapsed_s < 0.5 for f in approach), [f.elapsed_s for f in approach]
+
+
+def test_a_driver_that_goes_silent_mid_gait_aborts_the_goal_within_about_a_second(action):
+    client, driver = action
+    driver.fault = "silent"
+    try:
+        res, feedback = run_goal(client, **{**GOAL, "cycles": 5})
+        took = time.monotonic() - driver.silent_since
+    finally:
+        driver.fault = ""
+        driver.silent.clear()
+    r = res.result
+    assert not r.success and "the driver stopped reporting" in r.message, r.message
+    assert took < 1.0 + 1.5, f"answered {took:.1f} s after the driver went silent"
+
+
+def test_invalid_measured_cycles_are_no_success_and_the_message_counts_them(action):
+    client, driver = action
+    driver.fault = "invalid"
+    try:
+        res, feedback = run_goal(client, **GOAL)
+    finally:
+        driver.fault = ""
+    r = res.result
+    assert not r.success and "0 valid, 3 invalid, 0 not reported" in r.message, r.message
+    assert any(f.state.startswith("capture stopped") for f in feedback)
+
+
+def test_a_capture_that_stops_fails_the_goal_and_the_feedback_says_when(action):
+    client, driver = action
+    driver.fault = "no_capture"
+    try:
+        res, feedback = run_goal(client, **GOAL)
+    finally:
+        driver.fault = ""
+    r = res.result
+    assert not r.success and "1 valid, 0 invalid, 2 not reported" in r.message, r.message
+    stopped = [f for f in feedback if f.state.startswith("capture stopped")]
+    assert len(stopped) == 1 and "cycle 1 was not reported" in stopped[0].state, [f.state for f in feedback]
+    assert [f.has_measurement for f in cycles_of(feedback)] == [True, False, False]
+
+
+OPTIMISE_GOAL = dict(robot="hexapod", direction="lateral", contact_switches=4, field_model="true", path="optimise",
+                     budget_s=15.0, samples=24, cycles=1)
+
+
+def test_cancel_while_planning_stops_the_planning_and_sends_nothing(action):
+    client, driver = action
+    before = list(driver.trajectories)
+    res, feedback = run_goal(client, cancel_after_s=2.0, **OPTIMISE_GOAL)
+    took = time.monotonic() - run_goal.cancelled_at
+    r = res.result
+    assert not r.success and "canceled while planning: nothing was sent" in r.message, r.message
+    assert took < 2.5, f"the canceled plan answered {took:.1f} s after the cancel"
+    time.sleep(0.5)
+    assert driver.trajectories == before
+    assert any(f.state == "planning" for f in feedback)
+
+
+def test_a_second_goal_while_one_runs_is_rejected_and_the_reason_logged(action):
+    client, driver = action
+    feedback = []
+    fut = in_spin(client.spin_executor, client.send_goal_async, ExecuteGait.Goal(**{**GOAL, "cycles": 5}),
+                  feedback_callback=lambda f: feedback.append(f.feedback))
+    done = threading.Event()
+    fut.add_done_callback(lambda _f: done.set())
+    assert done.wait(60.0) and fut.result().accepted
+    first = fut.result()
+    try:
+        fut2 = in_spin(client.spin_executor, client.send_goal_async, ExecuteGait.Goal(**GOAL))
+        done2 = threading.Event()
+        fut2.add_done_callback(lambda _f: done2.set())
+        assert done2.wait(30.0)
+        assert not fut2.result().accepted
+    finally:
+        in_spin(client.spin_executor, first.cancel_goal_async)
+        rfut = in_spin(client.spin_executor, first.get_result_async)
+        done3 = threading.Event()
+        rfut.add_done_callback(lambda _f: done3.set())
+        assert done3.wait(30.0)
+    RosClient.wait_until(lambda: "goal rejected: another goal is running" in driver.proc.log(100_000), 5.0,
+                         "the rejection's reason in the executor's log")
+
+
+def test_goals_name_only_served_robots_and_messages_disclose_no_paths(action):
+    client, _ = action
+    for name in ("/etc/passwd", "/proc/self/environ", "walker", "../config/hexapod.yaml"):
+        res, _ = run_goal(client, **{**GOAL, "robot": name})
+        m = res.result.message
+        assert not res.result.success and "is not served by executor_node" in m, m
+        assert str(ROOT) not in m and "install" not in m and "root:" not in m, m
+
+
+def test_bad_gait_json_at_the_action_is_a_field_error_and_a_replay_is_not_echoed(action):
+    import json
+
+    client, _ = action
+    res, _ = run_goal(client, **GOAL)
+    good = res.result.gait_json
+    g = json.loads(good)
+    tried = [("[" * 10**7, "gait_json"), (json.dumps({**g, "pair": "x"}), "gait_json.pair"),
+             (json.dumps({**g, "cycles": [1]}), "gait_json.cycles"), (json.dumps({**g, "cycles": "abc"}),
+                                                                       "gait_json.cycles"),
+             (json.dumps({**g, "samples": "MARK"}).replace('"MARK"', "Infinity"), "gait_json"),
+             (json.dumps({**g, "patterns": [["x"] * 6] * 6}), "gait_json.patterns"),
+             (json.dumps({**g, "predicted": {**g["predicted"], "dx_bl": "MARK"}}).replace('"MARK"', "NaN"),
+              "gait_json"),
+             (good[:-1] + ', "pad": "' + "x" * 10**7 + '"}', "gait_json")]
+    for text, field in tried:
+        assert text != good
+        res, _ = run_goal(client, **{**GOAL, "gait_json": text})
+        m = res.result.message
+        assert not res.result.success and m.startswith("bad goal: ") and field in m and len(m) < 300, m[:300]
+        assert "internal error" not in m
+    res, _ = run_goal(client, **{**GOAL, "gait_json": good})
+    assert res.result.success, res.result.message
+    assert res.result.gait_json == ""  # the client has it: not echoed back
+
+
+def _signal_goal(ros, start_node, fields, sig, double=False, when="running"):
+    """A second executor (its own action name) given a goal, signalled while it runs or plans."""
+    client = ActionClient(ros.node, ExecuteGait, "sig/execute_gait")
+    client.spin_executor = ros.executor
+    topics = ("joint_trajectory", "execution_status", "joint_states", "gait_evaluation", "planned_gait")
+    remaps = [a for t in topics for a in ("-r", f"{t}:=/{t}")]  # in /sig: only the action (and the node) moved
+    proc = start_node("executor_node", {"grid": 11, "status_timeout_s": 3.0, "measure_timeout_s": 1.0,
+                                        "stop_service": "/driver_node/stop"},
+                      extra_args=["-r", "__ns:=/sig", *remaps],
+                      log_name=f"executor_signal_{when}", ready=lambda: client.server_is_ready(), timeout=60)
+    feedback = []
+    fut = in_spin(client.spin_executor, client.send_goal_async, ExecuteGait.Goal(**fields),
+                  feedback_callback=lambda f: feedback.append(f.feedback))
+    done = threading.Event()
+    fut.add_done_callback(lambda _f: done.set())
+    assert done.wait(60.0) and fut.result().accepted
+    rfut = in_spin(client.spin_executor, fut.result().get_result_async)
+    want = {"running": lambda: cycles_of(feedback), "planning": lambda: any(f.state == "planning" for f in feedback)}
+    RosClient.wait_until(want[when], 30.0, f"the goal {when}")
+    sent = time.monotonic()
+    proc.send_signal(sig)
+    if double:
+        time.sleep(0.05)
+        proc.send_signal(sig)
+    got = threading.Event()
+    rfut.add_done_callback(lambda _f: got.set())
+    answered = got.wait(EXIT_BOUND_S)
+    proc.proc.wait(EXIT_BOUND_S + 5)
+    ended = time.monotonic() - sent
+    return proc, rfut.result().result if answered else None, ended
+
+
+EXIT_BOUND_S = 5.0 + 1.5  # node_main's shutdown bound, with slack for a loaded machine
+
+
+@pytest.mark.parametrize("sig,double", [(signal.SIGINT, False), (signal.SIGINT, True), (signal.SIGTERM, False)])
+def test_a_signal_during_a_goal_stops_the_robot_answers_the_goal_and_exits(action, ros, start_node, sig, double):
+    _, driver = action
+    stops = driver.stops
+    proc, r, ended = _signal_goal(ros, start_node, {**GOAL, "cycles": 5}, sig, double)
+    assert r is not None, f"no result reached the client:\n{proc.log()}"
+    assert not r.success and "executor_node shutting down" in r.message, r.message
+    assert driver.stops == stops + 1
+    assert proc.proc.returncode == 0 and ended < EXIT_BOUND_S, (proc.proc.returncode, ended, proc.log())
+    assert "stopped by signal" in proc.log()
+
+
+def test_a_signal_while_planning_stops_the_planning_answers_and_sends_nothing(action, ros, start_node):
+    _, driver = action
+    before = list(driver.trajectories)
+    proc, r, ended = _signal_goal(ros, start_node, OPTIMISE_GOAL, signal.SIGTERM, when="planning")
+    assert r is not None and "shutting down" in r.message and "nothing was sent" in r.message, proc.log()
+    assert proc.proc.returncode == 0 and ended < EXIT_BOUND_S, (proc.proc.returncode, ended, proc.log())
+    time.sleep(0.5)
+    assert driver.trajectories == before
