@@ -64,10 +64,13 @@ sim_robot_node:
     track_points: 2000  # points of the track kept for the markers
 executor_node:
   ros__parameters:
-    robot: hexapod  # default robot for goals that name none
-    grid: 0  # atlas grid points per shape axis; 0: the robot YAML's
+    robots: [hexapod, centipede]  # read-only; robots served (names, YAML paths or folders); goals name only these
+    robot: hexapod  # default robot for goals that name none (one of robots)
+    grid: 0  # read-only; atlas grid points per shape axis; 0: the robot YAML's
     trajectory_dt: 0.02  # s between joint set-points
-    status_timeout_s: 5.0  # wait this long for the driver's ACCEPTED / STARTED / FINISHED
-    measure_timeout_s: 3.0  # after FINISHED, wait this long for the last measured cycles
-    stop_service: /driver_node/stop  # std_srvs/Trigger called on cancel
-    preload: true  # load (or build) the default robot's atlas at start-up, before serving
+    status_timeout_s: 5.0  # wait this long for the driver's ACCEPTED / STARTED / FINISHED (s)
+    measure_timeout_s: 3.0  # after a cycle's end (and FINISHED), wait this long for its measured cycle (s)
+    driver_silence_s: 1.0  # abort a goal when the driver's execution_status and joint_states are silent this long
+    require_measurement: true  # success needs every cycle measured valid; false: no pose source is "not measured"
+    stop_service: driver_node/stop  # read-only; std_srvs/Trigger called on cancel and shutdown (relative)
+    preload: true  # read-only; load (or build) the default robot's atlas at start-up, before serving

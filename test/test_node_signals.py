@@ -1,4 +1,4 @@
-"""SIGTERM / SIGINT end the planner and evaluation nodes, at any moment, within a bounded time.
+"""SIGTERM / SIGINT end the planner, evaluation and executor nodes, at any moment, within a bounded time.
 
 20 tries per node, in parallel batches: half signalled at staggered moments of start-up (before or
 while rclpy and the node come up), half once the node is up and spinning; plus two SIGINTs 50 ms apart
@@ -76,7 +76,8 @@ def _try_batch(ros, exe, params, batch, t0):
 
 
 @pytest.mark.parametrize("exe,params", [("planner_node", {"grid": 11, "preload": False}),
-                                        ("evaluation_node", {"pose_topic": "/sig_test/pose"})])
+                                        ("evaluation_node", {"pose_topic": "/sig_test/pose"}),
+                                        ("executor_node", {"grid": 11, "preload": False})])
 def test_signals_always_end_the_node(ros, exe, params):
     tries = list(range(TRIES))
     ended = {}

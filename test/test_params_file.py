@@ -9,12 +9,14 @@ PARAMS_FILE = Path(__file__).resolve().parent.parent / "config" / "params.yaml"
 
 def _tables():
     from contact_planner.evaluation_node import PARAMETERS as EV
+    from contact_planner.executor_node import PARAMS as EX
     from contact_planner.planner_node import PARAMS as PL
     from contact_planner.sim_robot_node import PARAMETERS as SR
     from hexapod_driver.driver_node import PARAMS as DR
 
     return {"planner_node": {k: p.default for k, p in PL.items()},
             "driver_node": {k: p.default for k, p in DR.items()},
+            "executor_node": {k: p.default for k, p in EX.items()},
             "evaluation_node": {k: v[0] for k, v in EV.items()},
             "sim_robot_node": {k: v[0] for k, v in SR.items()}}
 
