@@ -31,7 +31,7 @@ from typing import Any
 
 from hexapod_driver.emulator import EMULATED_MISSING_AFTER, EMULATED_REPLY_WAIT_MS
 
-from .loop_table import table
+from .loop_table import motion_check, table
 from .processes import Child, free_domain, node_exe, ros_args
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -76,9 +76,16 @@ def runs_from_args(args: argparse.Namespace) -> list[RunSpec]:
 
 
 # ---------------------------------------------------------------------------- the chain
+def robot_name(robot: str) -> str:
+    """The name goals use for the loop's robot (a package robot's name, or the `name` of its YAML)."""
+    from .robot import load_robot
+
+    return load_robot(robot).name
+
+
 def start_executor(args: argparse.Namespace, env: dict[str, str], log_dir: Path) -> Child:
     """The executor first: it loads (or builds) the atlas before the bus runs beside it."""
-    exe = {"robot": args.robot}
+    exe: dict[str, Any] = {"robots": [args.robot], "robot": robot_name(args.robot)}  # served: this robot only
     if args.grid:
         exe["grid"] = args.grid
     return Child("executor_node", [node_exe("executor_node"), *ros_args(exe)], env, log_dir)
@@ -209,13 +216,17 @@ def execute(node, client, spec: RunSpec, args, say, interrupted: threading.Event
     from contact_planner_interfaces.action import ExecuteGait  # type: ignore[attr-defined]
 
     out = RunOutcome(spec)
-    goal = ExecuteGait.Goal(robot=args.robot, direction=spec.direction, contact_switches=spec.switches,
+    goal = ExecuteGait.Goal(robot=robot_name(args.robot), direction=spec.direction, contact_switches=spec.switches,
                             pair=spec.pair, cycles=spec.cycles, cycle_period_s=args.period,
                             switch_duration_s=args.switch_duration)
 
     def on_feedback(msg):
         f = msg.feedback
         out.feedback.append(f)
+        if f.state.startswith("capture stopped"):
+            say(f"  at {f.elapsed_s:5.1f} s: {f.state}")
+        if f.state not in ("running", "finished"):  # progress (planning, approaching, moving): not printed
+            return
         c = f.last_cycle
         meas = (f"measured dx {c.dx_bl:+.3f} dy {c.dy_bl:+.3f} BL, dtheta {c.dtheta_rad:+.3f} rad"
                 + ("" if c.valid else f" (invalid: {c.reason})")) if f.has_measurement else "no measurement"
@@ -252,6 +263,8 @@ def execute(node, client, spec: RunSpec, args, say, interrupted: threading.Event
     elif len(r.measured) - len(bad) < spec.cycles:  # completed = executed and every cycle measured
         why = f" (cycle {bad[0].cycle_index + 1}: {bad[0].reason})" if bad else ""
         out.error = f"{len(r.measured) - len(bad)} of {spec.cycles} cycles measured{why}"
+    else:
+        out.error = motion_check(r.simulated, r.measured)
     return out
 
 

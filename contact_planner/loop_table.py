@@ -15,6 +15,37 @@ def _fmt3(v) -> str:
     return "   ".join(f"{x:+7.3f}" for x in v) if v is not None else f"{'-':>7}   {'-':>7}   {'-':>7}"
 
 
+MIN_MOTION_SHARE = 0.2  # a run whose measured mean cycle is below this share of the simulated one did not move
+MIN_SIMULATED_BL = 0.005  # simulated mean cycle (BL) above which the motion check applies
+
+
+def measured_share(sim_mean, meas_mean) -> float:
+    """|measured| / |simulated| of the mean cycle's planar displacement (BL): 1 is the simulated distance."""
+    ds = math.hypot(sim_mean[0], sim_mean[1])
+    return math.hypot(meas_mean[0], meas_mean[1]) / ds if ds > 0 else math.inf
+
+
+def _means(simulated, measured):
+    sim = [_row(s) for s in simulated]
+    meas = [_row(m) for m in measured if m.valid]
+    mean = lambda rows: tuple(sum(v[i] for v in rows) / len(rows) for i in range(3)) if rows else None  # noqa: E731
+    return mean(sim), mean(meas)
+
+
+def motion_check(simulated, measured) -> str:
+    """'' or why a run whose measured motion is near zero while the simulation moves is a failure."""
+    s_mean, m_mean = _means(simulated, measured)
+    if s_mean is None or m_mean is None or math.hypot(s_mean[0], s_mean[1]) < MIN_SIMULATED_BL:
+        return ""
+    share = measured_share(s_mean, m_mean)
+    if share >= MIN_MOTION_SHARE:
+        return ""
+    return (f"the measured mean cycle moved {math.hypot(m_mean[0], m_mean[1]):.4f} BL, {share:.1%} of the "
+            f"simulated {math.hypot(s_mean[0], s_mean[1]):.4f} BL (below {MIN_MOTION_SHARE:.0%}): the capture did "
+            f"not see the robot move (is the motion-capture topic the robot's rigid body, is it tracking, did the "
+            f"servos move?)")
+
+
 def agreement(sim_mean, meas_mean) -> float:
     """|measured - simulated| / |simulated| of the mean cycle's planar displacement (BL)."""
     ds = math.hypot(sim_mean[0], sim_mean[1])
@@ -45,7 +76,8 @@ def table(out: Any) -> tuple[str, float | None]:
     agree = None
     if m_mean is not None and s_mean is not None and len(valid) == n:
         agree = agreement(s_mean, m_mean)
-        lines.append(f"  measured vs simulated mean cycle: |difference| = {agree:.1%} of the simulated "
+        lines.append(f"  measured mean cycle: {measured_share(s_mean, m_mean):.1%} of the simulated distance; "
+                     f"|difference| = {agree:.1%} of the simulated "
                      f"displacement ({math.hypot(m_mean[0] - s_mean[0], m_mean[1] - s_mean[1]):.4f} BL)")
     elif n:
         lines.append(f"  measured {len(valid)} valid of {n} cycles")

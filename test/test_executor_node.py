@@ -98,6 +98,8 @@ class ScriptedDriver:
                 self.status(tid, ExecutionStatus.STOPPED, "stop requested")
                 return
             c = CycleDisplacement(gait_id=tid, cycle_index=k, dx_bl=0.01 * k, dy_bl=0.1, valid=True)
+            if self.fault == "frozen":  # a capture that sees a robot that never moves
+                c.dx_bl = c.dy_bl = 0.0
             if self.fault == "invalid":
                 c.dx_bl, c.dy_bl, c.valid, c.reason = float("nan"), float("nan"), False, "no motion-capture poses"
             if not (self.fault == "no_capture" and k >= 1):
@@ -410,3 +412,25 @@ def test_a_signal_while_planning_stops_the_planning_answers_and_sends_nothing(ac
     assert proc.proc.returncode == 0 and ended < EXIT_BOUND_S, (proc.proc.returncode, ended, proc.log())
     time.sleep(0.5)
     assert driver.trajectories == before
+
+
+def test_the_loops_result_check_fails_a_run_whose_capture_never_moves(action, ros):
+    """`contact-planner loop` (and --hardware: the same check) on a run measured valid but motionless."""
+    from argparse import Namespace
+
+    from contact_planner.bringup import RunSpec, execute
+
+    client, driver = action
+    args = Namespace(robot="hexapod", period=GOAL["cycle_period_s"], switch_duration=GOAL["switch_duration_s"])
+    spec = RunSpec("lateral", "lateral", False, GOAL["contact_switches"], GOAL["cycles"])
+    lines = []
+    driver.fault = "frozen"
+    try:
+        out = execute(ros.node, client, spec, args, lines.append, threading.Event(), ros.executor)
+    finally:
+        driver.fault = ""
+    assert out.result is not None and out.result.success, out.result.message  # measured, valid, zero
+    assert "0.0% of the simulated" in out.error and "did not see the robot move" in out.error, out.error
+    assert sum("cycle " in line for line in lines) == GOAL["cycles"]  # one line per cycle, no progress lines
+    out = execute(ros.node, client, spec, args, lines.append, threading.Event(), ros.executor)
+    assert out.error == "", out.error  # the scripted capture that moves passes
