@@ -43,6 +43,7 @@ evaluation_node:
     max_clock_offset_s: 1.0  # poses stamped further from the node's clock are rejected (s)
     settle_s: 0.5  # a cycle no pose completed is reported once poses stopped arriving this long after its end (s)
     cycles_per_trajectory: 1  # without a GaitPlan: the trajectory's duration is split into this many cycles
+    min_servo_motion_rad: 0.02  # once joint_states are heard, a cycle without them or without this joint travel is invalid (rad)
 sim_robot_node:
   ros__parameters:
     robot: hexapod  # robot name or YAML path

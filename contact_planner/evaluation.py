@@ -14,7 +14,11 @@ rotation (rad, unwrapped). Boundary poses are interpolated between the poses
 around them. A cycle is reported invalid, with the reason, when the poses it
 uses have a gap longer than `max_gap_s`, a jump between consecutive poses,
 a NaN pose or an out-of-order stamp inside it, when it has no poses, or when
-the run ended during it. Every planned cycle that began is reported once;
+the run ended during it. Given the servos' reported joint angles (add_joints, the driver's
+joint_states) and `min_servo_motion_rad`, a cycle is also invalid when no joint state came during it
+(the driver stopped reporting) or no joint travelled that far in it (the servos did not move: a frozen
+or dead driver, whose poses would otherwise read as a valid zero displacement); the check applies once
+joint states have been heard. Every planned cycle that began is reported once;
 work per pose is bounded by the cycles it completes (never by its stamp).
 """
 
@@ -138,7 +142,7 @@ class RunEvaluator:
     """
 
     def __init__(self, body_length: float, up: str = "z", limits: EvaluationLimits | None = None,
-                 keep_s: float = 2.0):
+                 keep_s: float = 2.0, min_servo_motion_rad: float = 0.0):
         if not (body_length > 0 and math.isfinite(body_length)):
             raise ValueError(f"body length must be positive, got {body_length}")
         planar_pose((0, 0, 0), (0, 0, 0, 1), up)  # validates up
@@ -152,6 +156,42 @@ class RunEvaluator:
         self._arrival = -math.inf  # node-clock time the last pose inside the clock window arrived (s)
         self.run: _Run | None = None
         self.rejected = {"clock": 0, "order": 0, "nan": 0}
+        if not (math.isfinite(min_servo_motion_rad) and min_servo_motion_rad >= 0):
+            raise ValueError(f"min_servo_motion_rad must be >= 0, got {min_servo_motion_rad}")
+        self.min_servo_motion_rad = float(min_servo_motion_rad)
+        self._jt: list[float] = []  # joint-state stamps (s) and positions (rad), in arrival order
+        self._jq: list[np.ndarray] = []
+
+    def add_joints(self, t: float, positions) -> None:
+        """A joint state of the servos (stamp s, positions rad); ignored unless finite and in order."""
+        q = np.asarray(positions, float)
+        if not math.isfinite(t) or q.ndim != 1 or not q.size or not np.isfinite(q).all():
+            return
+        if self._jt and (t <= self._jt[-1] or q.shape != self._jq[-1].shape):
+            return
+        self._jt.append(t)
+        self._jq.append(q)
+        if len(self._jt) >= 1024:  # keep what the pending cycles can need (amortised: trims in chunks)
+            pending = t if self.run is None else min(t, float(self.run.edges[self.run.next_cycle]))
+            i = bisect.bisect_left(self._jt, pending - self.keep_s)
+            if i > 512:
+                del self._jt[:i], self._jq[:i]
+
+    def _servo_reason(self, a: float, end: float) -> str:
+        """'' or why the servos' joint states say this cycle did not move (see the module doc)."""
+        if not self.min_servo_motion_rad or not self._jt:
+            return ""
+        lo, hi = bisect.bisect_left(self._jt, a), bisect.bisect_right(self._jt, end)
+        if hi <= lo:
+            last = self._jt[-1]
+            when = f"the last {end - last:.2f} s before the cycle's end" if last < end else "the cycle"
+            return f"no joint_states during the cycle (none in {when}: the driver stopped reporting)"
+        q = np.stack(self._jq[lo:hi])
+        travel = float((q.max(0) - q.min(0)).max())
+        if travel < self.min_servo_motion_rad:
+            return (f"no servo motion in the cycle (largest joint travel {travel:.3f} rad < "
+                    f"{self.min_servo_motion_rad:g} rad: servos frozen or the driver stopped)")
+        return ""
 
     # -- runs -------------------------------------------------------------------------------------------------
     def start_run(self, gait_id: str, start: float, cycle_start_s, predicted=None,
@@ -300,6 +340,9 @@ class RunEvaluator:
             n = sum(1 for t, r in self._points if r == kind and a <= t < end)
             if n:
                 reasons.append(f"{n} {kind}{'s' if n > 1 else ''}")
+        servo = self._servo_reason(a, end)
+        if servo:
+            reasons.append(servo)
         if pa is None or pb is None:
             d = NAN3
             if not reasons:

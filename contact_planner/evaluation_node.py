@@ -5,6 +5,8 @@ Subscribes to
   natnet_ros2 publishers),
 - `planned_gait` (contact_planner_interfaces/GaitPlan, transient local): each gait's cycle times and
   per-cycle prediction, by gait_id,
+- `joint_states` (sensor_msgs/JointState, best effort): the servos' angles; once heard, a cycle in which
+  none came or no joint moved `min_servo_motion_rad` is invalid (a dead or frozen driver),
 - `execution_status` (contact_planner_interfaces/ExecutionStatus): a run starts when the driver reports
   STARTED (cycles cut from its start_stamp and the matching plan's cycle_start_s; without a plan the
   trajectory's duration_s split into `cycles_per_trajectory` cycles, predictions NaN) and ends at
@@ -27,7 +29,8 @@ from builtin_interfaces.msg import Time
 from geometry_msgs.msg import PoseStamped
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
+from sensor_msgs.msg import JointState
 
 from contact_planner_interfaces.msg import CycleDisplacement, ExecutionStatus, GaitPlan
 from hexapod_driver.trajectory_msg import duration_from_seconds, seconds_from_duration
@@ -54,6 +57,8 @@ PARAMETERS = {
     "settle_s": (0.5, "a cycle no pose has completed is reported once the poses have stopped arriving for this "
                       "long after its end (a late but live stream is waited for up to max_clock_offset_s) (s)"),
     "cycles_per_trajectory": (1, "without a GaitPlan: the trajectory's duration is split into this many cycles"),
+    "min_servo_motion_rad": (0.02, "once the driver's joint_states are heard, a cycle in which none came or no joint "
+                                   "travelled this far is invalid (the servos did not move); 0: no check (rad)"),
 }
 
 
@@ -110,7 +115,8 @@ class EvaluationNode(Node):
         self.cycles_per_trajectory = int(g("cycles_per_trajectory"))
         if self.cycles_per_trajectory < 1:
             raise ValueError(f"cycles_per_trajectory must be >= 1, got {self.cycles_per_trajectory}")
-        self.eval = RunEvaluator(load_robot(g("robot")).body_length, up=parse_up_axis(g("up_axis")), limits=self.limits)
+        self.eval = RunEvaluator(load_robot(g("robot")).body_length, up=parse_up_axis(g("up_axis")), limits=self.limits,
+                                 min_servo_motion_rad=float(g("min_servo_motion_rad")))
         self.plans: OrderedDict[str, GaitPlan] = OrderedDict()
         self.run_reports: list[CycleReport] = []
         self._warned: dict[str, tuple[float, int]] = {}
@@ -121,6 +127,7 @@ class EvaluationNode(Node):
         self.create_subscription(PoseStamped, g("pose_topic"), self.on_pose, sensor)
         self.create_subscription(GaitPlan, "planned_gait", self.on_plan, latched)
         self.create_subscription(ExecutionStatus, "execution_status", self.on_status, 50)
+        self.create_subscription(JointState, "joint_states", self.on_joints, qos_profile_sensor_data)
         self.pub = self.create_publisher(CycleDisplacement, "gait_evaluation", 50)
         self._last_tick = time.monotonic()
         self.create_timer(TICK_S, self.on_timer)
@@ -166,6 +173,11 @@ class EvaluationNode(Node):
         self._rx = PoseArrivals()
         self.get_logger().info(f"run {msg.trajectory_id} started at {start:.3f}: {len(run.edges) - 1} cycles "
                                f"({src})")
+
+    def on_joints(self, msg: JointState) -> None:
+        """The servos' reported angles (the driver's clock): what says whether a cycle moved them."""
+        t = to_s(msg.header.stamp) or self.now_s()
+        self.eval.add_joints(t, list(msg.position))
 
     def on_pose(self, msg: PoseStamped) -> None:
         self._rx.add(time.monotonic())

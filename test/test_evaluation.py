@@ -271,6 +271,34 @@ def test_a_new_run_ends_the_previous_one():
         ev.start_run("c", T0, [0.0, 1.0, 2.0], predicted=[(0, 0, 0)])
 
 
+def test_cycles_without_servo_motion_or_joint_states_are_invalid_once_joint_states_were_heard():
+    """A driver killed mid-gait: the capture still streams a robot standing still (valid zero cycles before)."""
+    def run(joints):
+        ev = RunEvaluator(BL, min_servo_motion_rad=0.02)
+        ev.start_run("g", T0, np.arange(5.0))  # 4 cycles of 1 s
+        out = []
+        for t in _stamps(T0 - 0.5, T0 + 4.5):
+            q = joints(t)
+            if q is not None and round(t * 120) % 12 == 0:  # 10 Hz joint states
+                ev.add_joints(t, q)
+            pos, quat = spatial_pose(*_truth_pose(t), "z", height=0.05)
+            out += ev.add_pose(t, pos, quat)[0]
+        return out + ev.stop_run("g") + ev.tick(T0 + 20)
+
+    def joints(t):  # cycle 0 moves, cycle 1 holds still (frozen servos), from cycle 2 on the driver is silent
+        rel = t - T0
+        if rel < 1.0:
+            return [0.3 * math.sin(2 * math.pi * rel), 0.1]
+        return [0.0, 0.1] if rel < 2.0 else None
+
+    reports = run(joints)
+    assert [r.valid for r in reports] == [True, False, False, False], [r.reason for r in reports]
+    assert "no servo motion" in reports[1].reason and "no joint_states" in reports[2].reason
+    assert all(r.valid for r in run(lambda t: None))  # never heard: no check (a capture without a driver)
+    with pytest.raises(ValueError):
+        RunEvaluator(BL, min_servo_motion_rad=-1.0)
+
+
 # -- the node, as installed, over the real rclpy (private ROS domain from conftest) ------------------------------
 
 
