@@ -16,9 +16,9 @@ uses have a gap longer than `max_gap_s`, a jump between consecutive poses,
 a NaN pose or an out-of-order stamp inside it, when it has no poses, or when
 the run ended during it. Given the servos' reported joint angles (add_joints, the driver's
 joint_states) and `min_servo_motion_rad`, a cycle is also invalid when no joint state came during it
-(the driver stopped reporting) or no joint travelled that far in it (the servos did not move: a frozen
-or dead driver, whose poses would otherwise read as a valid zero displacement); the check applies once
-joint states have been heard. Every planned cycle that began is reported once;
+or none for JOINT_GAP_S (the driver stopped reporting), or no joint travelled that far in it (the servos
+did not move: a frozen or dead driver, whose poses would otherwise read as a valid zero displacement);
+the check applies once joint states have been heard. Every planned cycle that began is reported once;
 work per pose is bounded by the cycles it completes (never by its stamp).
 """
 
@@ -31,6 +31,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 UP_AXES = ("z", "y")
+JOINT_GAP_S = 1.0  # with the servo check: a cycle with a longer interval without joint states is invalid (s)
 NAN3 = (math.nan, math.nan, math.nan)
 
 
@@ -167,7 +168,9 @@ class RunEvaluator:
         q = np.asarray(positions, float)
         if not math.isfinite(t) or q.ndim != 1 or not q.size or not np.isfinite(q).all():
             return
-        if self._jt and (t <= self._jt[-1] or q.shape != self._jq[-1].shape):
+        if self._jt and q.shape != self._jq[-1].shape:  # another set of joints: a new history
+            self._jt, self._jq = [], []
+        if self._jt and t <= self._jt[-1]:
             return
         self._jt.append(t)
         self._jq.append(q)
@@ -186,6 +189,12 @@ class RunEvaluator:
             last = self._jt[-1]
             when = f"the last {end - last:.2f} s before the cycle's end" if last < end else "the cycle"
             return f"no joint_states during the cycle (none in {when}: the driver stopped reporting)"
+        t = np.array([a, *self._jt[lo:hi], end])
+        gaps = np.diff(t)
+        k = int(np.argmax(gaps))
+        if gaps[k] > JOINT_GAP_S:
+            return (f"joint_states stopped for {gaps[k]:.2f} s at {t[k] - a:+.2f} s into the cycle (the driver stopped "
+                    f"reporting)")
         q = np.stack(self._jq[lo:hi])
         travel = float((q.max(0) - q.min(0)).max())
         if travel < self.min_servo_motion_rad:

@@ -183,6 +183,7 @@ class _Goal:
         self.shutdown = False  # the cancel comes from the node's shutdown
         self.sent = False  # the trajectory went to the driver
         self.capture = ""  # why the measurement stopped ('' while it runs)
+        self.measuring = False  # an evaluation publishes gait_evaluation (seen at the start or during the run)
 
 
 class _Outcome:
@@ -279,7 +280,7 @@ class ExecutorNode(Node):
         gone = self.count_publishers(self.sub_status.topic_name) == 0
         return (f"the driver stopped reporting: no execution_status or joint_states for {quiet:.1f} s"
                 + (" and nothing publishes them (driver_node shut down or killed)" if gone else
-                   " (driver_node stalled?)")
+                   " (driver_node killed or stalled: still in the graph)")
                 + "; the servos hold their last goal, torqued (Protocol 1.0 servos keep it without a driver)")
 
     # ------------------------------------------------------------------ planning
@@ -416,7 +417,7 @@ class ExecutorNode(Node):
             result.message = ("no driver: nothing subscribes to joint_trajectory or publishes execution_status "
                               "(is driver_node running?)")
             return self._end(goal_handle, ctl, result, "failed")
-        measuring = self.count_publishers(self.sub_cycles.topic_name) > 0
+        ctl.measuring = self.count_publishers(self.sub_cycles.topic_name) > 0
         with self._cond:  # a cancel from here on finds the trajectory sent, and stops it
             if ctl.cancel.is_set():
                 result.message = self._cancelled_text(ctl, "after planning: nothing was sent to the driver")
@@ -426,9 +427,12 @@ class ExecutorNode(Node):
             self.pub_traj.publish(trajectory_msg(ex.trajectory, stamp))
         self.get_logger().info(f"execute_gait {gid}: {ex.cycles} cycles of {g.robot} {g.direction}, "
                                f"{ex.duration_s:.1f} s, {len(ex.trajectory.times)} set-points"
-                               + ("" if measuring else "; nothing publishes gait_evaluation: not measured"))
-        outcome = self._follow(goal_handle, ex, run, ctl, measuring)
-        if not ctl.shutdown:  # the offline simulation after the run: never competes with the bus while it moves
+                               + ("" if ctl.measuring else "; nothing publishes gait_evaluation yet"))
+        outcome = self._follow(goal_handle, ex, run, ctl)
+        measuring = ctl.measuring or bool(run.measured)
+        # the offline simulation after the run (never competes with the bus while it moves); not after a failure
+        # or at shutdown, whose answer it would delay by a second or more
+        if outcome.kind != "failed" and not ctl.shutdown:
             sim = execution.simulate_execution(ex)
             result.simulated = [cycle_msg(gid, k, s, p, stamp, True, "offline simulation")
                                 for k, (s, p) in enumerate(zip(sim, ex.predicted, strict=True))]
@@ -501,7 +505,7 @@ class ExecutorNode(Node):
             "the driver did not confirm the stop"
         return _Outcome("canceled", f"{when}: robot stopped ({said}; {driver})")
 
-    def _follow(self, goal_handle, ex: execution.Execution, run: _Run, ctl: _Goal, measuring: bool) -> _Outcome:
+    def _follow(self, goal_handle, ex: execution.Execution, run: _Run, ctl: _Goal) -> _Outcome:
         """Follow the driver through one trajectory (ACCEPTED, the approach, STARTED, cycles, FINISHED)."""
         S = ExecutionStatus
         timeout = self.p["status_timeout_s"]
@@ -509,7 +513,7 @@ class ExecutorNode(Node):
         if why == "cancel":
             return self._cancel(run, ctl, "before the driver accepted the trajectory")
         if not isinstance(first, ExecutionStatus):
-            self._stop(ctl)
+            self._stop(ctl, silent=why != "timeout")
             return _Outcome("failed", why if why != "timeout" else
                             f"the driver did not acknowledge the trajectory on execution_status within {timeout:g} s "
                             f"(is driver_node running?)")
@@ -528,7 +532,7 @@ class ExecutorNode(Node):
             if why == "cancel":
                 return self._cancel(run, ctl, "during the approach")
             if why and why != "timeout":
-                self._stop(ctl)
+                self._stop(ctl, silent=True)
                 return _Outcome("failed", f"during the approach, {why}")
             if started is None and left <= 0:
                 self._stop(ctl)
@@ -546,9 +550,9 @@ class ExecutorNode(Node):
             if why == "cancel":
                 return self._cancel(run, ctl, f"after {sent} of {ex.cycles} cycles")
             if why and why != "timeout":
-                self._stop(ctl)
+                self._stop(ctl, silent=True)
                 return _Outcome("failed", f"after {sent} of {ex.cycles} cycles, {why}")
-            sent = self._feedback(goal_handle, ex, run, ctl, t0, sent, measuring)
+            sent = self._feedback(goal_handle, ex, run, ctl, t0, sent)
             if isinstance(end, ExecutionStatus):
                 break
             if time.monotonic() - last_progress >= FEEDBACK_S:
@@ -564,9 +568,9 @@ class ExecutorNode(Node):
         if end.state != S.FINISHED:
             return _Outcome("failed", f"the driver {STATE_NAMES[end.state]} the trajectory: "
                                       f"{end.message or 'no reason given'}")
-        if measuring:
+        if ctl.measuring:
             self._wait(lambda: len(run.measured) >= ex.cycles, self.p["measure_timeout_s"], ctl)
-        self._feedback(goal_handle, ex, run, ctl, t0, sent, measuring, final=True)
+        self._feedback(goal_handle, ex, run, ctl, t0, sent, final=True)
         return _Outcome("finished")
 
     def now_s(self) -> float:
@@ -580,15 +584,18 @@ class ExecutorNode(Node):
         goal_handle.publish_feedback(ExecuteGait.Feedback(cycle_index=cycles_done, elapsed_s=float(elapsed),
                                                           state=f"capture stopped: {why}", tracking_error_rad=NAN))
 
-    def _feedback(self, goal_handle, ex, run: _Run, ctl: _Goal, t0: float, sent: int, measuring: bool,
-                  final: bool = False) -> int:
+    def _feedback(self, goal_handle, ex, run: _Run, ctl: _Goal, t0: float, sent: int, final: bool = False) -> int:
         """Feedback for each cycle completed since the last: its measurement, or once it is overdue none."""
         elapsed = self.now_s() - t0
         with self._cond:
             measured = dict(run.measured)
         wait = self.p["measure_timeout_s"]
         ends = ex.cycle_start_s[1:]
-        if measuring and not ctl.capture and self.count_publishers(self.sub_cycles.topic_name) == 0:
+        evaluators = self.count_publishers(self.sub_cycles.topic_name)
+        if not ctl.measuring and (evaluators or measured):  # an evaluation discovered after the start
+            ctl.measuring = True
+        measuring = ctl.measuring
+        if measuring and not ctl.capture and evaluators == 0:
             self._capture_stopped(goal_handle, ctl, "nothing publishes gait_evaluation any more (evaluation_node "
                                                     "gone)", sent, elapsed)
         while sent < ex.cycles:
@@ -626,10 +633,13 @@ class ExecutorNode(Node):
                for j, n in enumerate(tr.joint_names) if n in have]
         return float(max(err)) if err else NAN
 
-    def _stop(self, ctl: _Goal) -> str:
-        """Stop the robot: the driver's stop service, or an empty trajectory when it has none; what was done."""
+    def _stop(self, ctl: _Goal, silent: bool = False) -> str:
+        """Stop the robot: the driver's stop service, or an empty trajectory when it has none; what was done.
+
+        silent (the driver stopped reporting): the empty trajectory at once, which a stalled driver takes
+        when it resumes (a service call to a dead driver would only wait)."""
         wait = SHUTDOWN_STOP_WAIT_S if ctl.shutdown else 1.0
-        if self.stop_client.wait_for_service(timeout_sec=wait):
+        if not silent and self.stop_client.wait_for_service(timeout_sec=wait):
             done = threading.Event()
             fut = self.stop_client.call_async(Trigger.Request())
             fut.add_done_callback(lambda _f: done.set())
@@ -637,9 +647,12 @@ class ExecutorNode(Node):
                 self.get_logger().info(f"driver stop: {fut.result().message}")
                 return "the driver's stop service answered"
             self.stop_client.remove_pending_request(fut)
-        self.get_logger().warn("driver stop service unanswered: publishing an empty trajectory")
+        if silent:
+            self.get_logger().warn("the driver is silent: publishing an empty trajectory (a stop when it resumes)")
+        else:
+            self.get_logger().warn("driver stop service unanswered: publishing an empty trajectory")
         self.pub_traj.publish(JointTrajectory())
-        return "stop service unanswered: an empty trajectory was published"
+        return "an empty trajectory was published" + ("" if silent else " (stop service unanswered)")
 
 
 def main(args=None) -> None:

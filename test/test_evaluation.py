@@ -275,9 +275,9 @@ def test_cycles_without_servo_motion_or_joint_states_are_invalid_once_joint_stat
     """A driver killed mid-gait: the capture still streams a robot standing still (valid zero cycles before)."""
     def run(joints):
         ev = RunEvaluator(BL, min_servo_motion_rad=0.02)
-        ev.start_run("g", T0, np.arange(5.0))  # 4 cycles of 1 s
+        ev.start_run("g", T0, np.arange(0.0, 9.0, 2.0))  # 4 cycles of 2 s
         out = []
-        for t in _stamps(T0 - 0.5, T0 + 4.5):
+        for t in _stamps(T0 - 0.5, T0 + 8.5):
             q = joints(t)
             if q is not None and round(t * 120) % 12 == 0:  # 10 Hz joint states
                 ev.add_joints(t, q)
@@ -285,15 +285,16 @@ def test_cycles_without_servo_motion_or_joint_states_are_invalid_once_joint_stat
             out += ev.add_pose(t, pos, quat)[0]
         return out + ev.stop_run("g") + ev.tick(T0 + 20)
 
-    def joints(t):  # cycle 0 moves, cycle 1 holds still (frozen servos), from cycle 2 on the driver is silent
+    def joints(t):  # cycle 0 moves, cycle 1 holds still (frozen servos), the driver is silent from 4.5 s into the run
         rel = t - T0
-        if rel < 1.0:
-            return [0.3 * math.sin(2 * math.pi * rel), 0.1]
-        return [0.0, 0.1] if rel < 2.0 else None
+        if rel < 2.0 or 4.0 <= rel < 4.5:
+            return [0.3 * math.sin(math.pi * rel), 0.1]
+        return [0.0, 0.1] if rel < 4.0 else None
 
     reports = run(joints)
     assert [r.valid for r in reports] == [True, False, False, False], [r.reason for r in reports]
-    assert "no servo motion" in reports[1].reason and "no joint_states" in reports[2].reason
+    assert "no servo motion" in reports[1].reason and "no joint_states" in reports[3].reason
+    assert "joint_states stopped for 1.6" in reports[2].reason  # it moved, then the driver went silent
     assert all(r.valid for r in run(lambda t: None))  # never heard: no check (a capture without a driver)
     with pytest.raises(ValueError):
         RunEvaluator(BL, min_servo_motion_rad=-1.0)

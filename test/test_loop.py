@@ -40,15 +40,29 @@ GOAL = dict(robot="hexapod", direction="lateral", contact_switches=4, cycles=2, 
             switch_duration_s=0.3)
 
 
+def high_swing_robot(folder: Path) -> Path:
+    """A copy of the hexapod (named hexapod_high_swing) whose legs swing to 70 deg; the driver's limit is 60."""
+    data = yaml.safe_load(resolve_robot_path("hexapod").read_text())
+    data["name"] = "hexapod_high_swing"
+    for j in data["joints"]:
+        if j["kind"] == "leg":
+            j["swing_deg"], j["max_deg"] = 70.0, 80.0
+    path = folder / "hexapod_high_swing.yaml"
+    path.write_text(yaml.safe_dump(data))
+    return path
+
+
 @pytest.fixture(scope="module")
 def chain(ros, start_node_module, tmp_path_factory):
     link = tmp_path_factory.mktemp("bus") / "ax12"
+    robots = ["hexapod", str(high_swing_robot(tmp_path_factory.mktemp("robots")))]
     ids = ",".join(str(c.servo_id) for c in load_driver_config("hexapod").joints)
     env = SINGLE_THREADED_MATH
     # the executor first (as the loop does): its atlas is built before the bus runs beside it
     client = ActionClient(ros.node, ExecuteGait, "execute_gait")
     client.spin_executor = ros.executor  # goals are sent from its thread (see bringup.in_spin)
-    procs = [start_node_module("executor_node", {"grid": 11}, ready=client.server_is_ready, timeout=120, env=env)]
+    procs = [start_node_module("executor_node", {"grid": 11, "robots": robots}, ready=client.server_is_ready,
+                               timeout=120, env=env)]
     # the emulator in its own process (as `contact-planner loop` runs it), stopped after the nodes
     emu = subprocess.Popen([str(NODE_DIR / "contact-planner"), "emulate-bus", "--ids", ids, "--link", str(link)],
                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, stdin=subprocess.DEVNULL)
@@ -98,7 +112,8 @@ def run_goal(client, cancel_after_feedback: int | None = None, timeout: float = 
     assert handle.accepted
     if cancel_after_feedback is not None:
         deadline = time.monotonic() + timeout
-        while len(feedback) < cancel_after_feedback and time.monotonic() < deadline:
+        while len([f for f in feedback if f.state in ("running", "finished")]) < cancel_after_feedback \
+                and time.monotonic() < deadline:
             got.wait(0.1)
             got.clear()
         in_spin(client.spin_executor, handle.cancel_goal_async)
@@ -112,9 +127,13 @@ def run_goal(client, cancel_after_feedback: int | None = None, timeout: float = 
 def test_action_executes_and_measured_cycles_agree_with_the_offline_simulation(chain):
     client, _ = chain
     r, feedback = run_goal(client, **GOAL)
-    assert r.success, r.message
-    assert [f.cycle_index for f in feedback] == [1, 2] and all(f.has_measurement for f in feedback)
-    assert all(math.isfinite(f.tracking_error_rad) for f in feedback)
+    n_valid = sum(m.valid for m in r.measured)
+    # success exactly when every cycle was measured valid (a cycle the CPU-starved capture missed fails the goal)
+    assert r.success == (n_valid == 2) and f"measured {n_valid} valid" in r.message, r.message
+    cycles = [f for f in feedback if f.state in ("running", "finished")]
+    assert [f.cycle_index for f in cycles] == [1, 2] and all(f.has_measurement for f in cycles)
+    assert all(math.isfinite(f.tracking_error_rad) for f in cycles)
+    assert {"approaching", "moving"} <= {f.state for f in feedback}
     assert len(r.simulated) == 2 and len(r.measured) == 2
     # every cycle is reported; one the (simulated, CPU-starved) capture missed says why, and is left out
     assert all(m.valid or m.reason for m in r.measured)
@@ -140,18 +159,12 @@ def test_cancel_mid_run_stops_the_robot_and_returns_partial_results(chain):
     assert len(still) >= 3 and max(abs(a - b) for a, b in zip(still[0], still[-1], strict=True)) < 0.01
 
 
-def test_rejected_gait_fails_with_the_drivers_reason(chain, tmp_path):
+def test_rejected_gait_fails_with_the_drivers_reason(chain):
     client, _ = chain
     # the executor plans for a copy of the robot whose legs swing to 70 deg; the driver's limit is 60 deg
-    data = yaml.safe_load(resolve_robot_path("hexapod").read_text())
-    for j in data["joints"]:
-        if j["kind"] == "leg":
-            j["swing_deg"], j["max_deg"] = 70.0, 80.0
-    path = tmp_path / "hexapod_high_swing.yaml"
-    path.write_text(yaml.safe_dump(data))
-    r, feedback = run_goal(client, **{**GOAL, "robot": str(path)})
+    r, feedback = run_goal(client, **{**GOAL, "robot": "hexapod_high_swing"})
     assert not r.success and "rejected" in r.message and "leg_" in r.message, r.message
-    assert not feedback
+    assert not [f for f in feedback if f.state in ("running", "finished")]
 
 
 def _loop_cmd(*extra):
