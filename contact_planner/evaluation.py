@@ -61,6 +61,19 @@ def planar_pose(position, quaternion, up: str = "z") -> tuple[float, float, floa
     return float(p[2]), float(p[0]), math.atan2(fwd[0], fwd[2])
 
 
+def tilt_angle(quaternion, up: str = "z") -> float:
+    """Angle (rad) of the rigid body's up axis (its local z) from the world's vertical `up` axis."""
+    x, y, z, w = (float(c) for c in quaternion)
+    n = x * x + y * y + z * z + w * w
+    if not n > 0:
+        return math.nan
+    if up == "z":
+        c = 1 - 2 * (x * x + y * y) / n  # (R e_z) . e_z
+    else:
+        c = 2 * (y * z - x * w) / n  # (R e_z) . e_y
+    return math.acos(max(-1.0, min(1.0, c)))
+
+
 def quaternion_product(a, b):
     """Hamilton product a b of quaternions given as (x, y, z, w)."""
     ax, ay, az, aw = a
@@ -90,6 +103,8 @@ class EvaluationLimits:
     max_clock_offset_s: float = 1.0  # poses stamped further from the node's clock are rejected
     settle_s: float = 0.5  # a cycle whose end no pose has reached yet is reported once the stream has been
     # silent this long after its end (a stream that is alive but late is waited for up to max_clock_offset_s)
+    max_tilt_rad: float = math.radians(5.0)  # a cycle whose rigid body tilts more is marked tipped (still valid:
+    # it is a measurement; define the rigid body level, its z axis the robot's up)
 
     def __post_init__(self):
         for k, v in self.__dict__.items():
@@ -111,6 +126,8 @@ class CycleReport:
     predicted: tuple[float, float, float]
     valid: bool
     reason: str = ""
+    max_tilt_rad: float = math.nan  # largest tilt of the rigid body's up axis from the world's in the cycle
+    tipped: bool = False  # max_tilt_rad above the limits' max_tilt_rad
 
 
 @dataclass
@@ -153,6 +170,7 @@ class RunEvaluator:
         self.keep_s = max(keep_s, 2 * self.limits.max_gap_s)
         self._t: list[float] = []
         self._p: list[tuple[float, float, float]] = []  # u, v (m), unwrapped yaw (rad)
+        self._tilt: list[float] = []  # rad, the rigid body's up axis from the world's
         self._jumps: list[tuple[float, float, str]] = []  # (t0, t1] between consecutive poses
         self._points: list[tuple[float, str]] = []  # NaN poses and out-of-order stamps
         self._arrival = -math.inf  # node-clock time the last pose inside the clock window arrived (s)
@@ -270,6 +288,7 @@ class RunEvaluator:
                 self._jumps.append((self._t[-1], t, f"jump of {dist:.3f} m, {dyaw:+.2f} rad"))
         self._t.append(t)
         self._p.append((u, v, yaw))
+        self._tilt.append(tilt_angle(quaternion, self.up))
         out = self._complete()
         self._trim()
         return out, ""
@@ -363,8 +382,11 @@ class RunEvaluator:
             bl = run.body_length
             d = ((c * du + s * dv) / bl, (-s * du + c * dv) / bl, pb[2] - pa[2])
         dx, dy, dth = (float(v) for v in d)
+        inside = self._tilt[max(lo, 0):min(hi, len(self._tilt) - 1) + 1]  # the poses the cycle rests on
+        tilt = max(inside) if inside else math.nan
         return CycleReport(run.gait_id, k, a, end, dx, dy, dth, predicted=run.predicted[k],
-                           valid=not reasons, reason="; ".join(reasons))
+                           valid=not reasons, reason="; ".join(reasons), max_tilt_rad=tilt,
+                           tipped=bool(tilt > self.limits.max_tilt_rad))
 
     def _trim(self) -> None:
         """Forget poses and events no pending cycle needs (amortised: trims in chunks)."""
@@ -375,7 +397,7 @@ class RunEvaluator:
             horizon = min(horizon, float(self.run.edges[self.run.next_cycle]) - self.keep_s)
         i = bisect.bisect_left(self._t, horizon)
         if i > 256:
-            del self._t[:i], self._p[:i]
+            del self._t[:i], self._p[:i], self._tilt[:i]
             self._jumps = [j for j in self._jumps if j[1] >= horizon]
             self._points = [p for p in self._points if p[0] >= horizon]
 

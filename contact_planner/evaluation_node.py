@@ -56,6 +56,8 @@ PARAMETERS = {
     "max_clock_offset_s": (1.0, "poses stamped further from the node's clock are rejected (s)"),
     "settle_s": (0.5, "a cycle no pose has completed is reported once the poses have stopped arriving for this "
                       "long after its end (a late but live stream is waited for up to max_clock_offset_s) (s)"),
+    "max_tilt_deg": (5.0, "a cycle in which the rigid body's up axis tilts more from the vertical is marked "
+                          "tipped (deg)"),
     "cycles_per_trajectory": (1, "without a GaitPlan: the trajectory's duration is split into this many cycles"),
     "min_servo_motion_rad": (0.02, "once the driver's joint_states are heard, a cycle in which none came or no joint "
                                    "travelled this far is invalid (the servos did not move); 0: no check (rad)"),
@@ -76,7 +78,8 @@ def cycle_message(r: CycleReport) -> CycleDisplacement:
     m = CycleDisplacement(gait_id=r.gait_id, cycle_index=r.index, start_stamp=to_time(r.start),
                           end_stamp=to_time(r.end), dx_bl=r.dx_bl, dy_bl=r.dy_bl, dtheta_rad=r.dtheta_rad,
                           predicted_dx_bl=r.predicted[0], predicted_dy_bl=r.predicted[1],
-                          predicted_dtheta_rad=r.predicted[2], valid=r.valid, reason=r.reason)
+                          predicted_dtheta_rad=r.predicted[2], valid=r.valid, reason=r.reason,
+                          max_tilt_rad=float(r.max_tilt_rad), tipped=bool(r.tipped))
     m.header.stamp = to_time(r.end)
     return m
 
@@ -111,7 +114,7 @@ class EvaluationNode(Node):
         g = lambda k: self.get_parameter(k).value  # noqa: E731
         self.limits = EvaluationLimits(max_gap_s=g("max_gap_s"), max_jump_m=g("max_jump_m"),
                                        max_jump_rad=g("max_jump_rad"), max_clock_offset_s=g("max_clock_offset_s"),
-                                       settle_s=g("settle_s"))
+                                       settle_s=g("settle_s"), max_tilt_rad=math.radians(g("max_tilt_deg")))
         self.cycles_per_trajectory = int(g("cycles_per_trajectory"))
         if self.cycles_per_trajectory < 1:
             raise ValueError(f"cycles_per_trajectory must be >= 1, got {self.cycles_per_trajectory}")

@@ -398,3 +398,25 @@ def test_up_axis_parameter_values():
     assert parse_up_axis(True) == "y"  # `-p up_axis:=y` arrives as YAML true
     with pytest.raises(ValueError):
         parse_up_axis(False)
+
+
+def test_a_cycle_in_which_the_body_tilts_is_marked_tipped():
+    """Tilt of the rigid body's up axis (z-up and y-up captures); still a measurement, marked tipped."""
+    import math
+
+    from contact_planner.evaluation import EvaluationLimits, RunEvaluator, quaternion_product, spatial_pose
+    from contact_planner.sim_robot import tilt_quaternion
+
+    for up in ("z", "y"):
+        ev = RunEvaluator(0.3, up=up, limits=EvaluationLimits(max_tilt_rad=math.radians(5)))
+        ev.start_run("g", 0.0, [0.0, 1.0, 2.0])
+        out = []
+        for k in range(201):
+            t = k * 0.01
+            lean = math.radians(12) * math.sin(math.pi * (t - 1.0)) if t > 1.0 else math.radians(1)
+            pos, quat = spatial_pose(0.01 * t, 0.0, 0.2, up, 0.05)
+            quat = quaternion_product(tilt_quaternion(math.sin(lean), 0.0, up), quat)
+            out += ev.add_pose(t, pos, quat)[0]
+        assert [r.valid for r in out] == [True, True]
+        assert math.degrees(out[0].max_tilt_rad) == pytest.approx(1.0, abs=0.05) and not out[0].tipped
+        assert math.degrees(out[1].max_tilt_rad) == pytest.approx(12.0, abs=0.1) and out[1].tipped

@@ -15,3 +15,5 @@ float64 predicted_dy_bl
 float64 predicted_dtheta_rad
 bool valid                           # false: the values are not a measurement of this cycle (see reason)
 string reason                        # why not valid (mocap gap, NaN pose, jump, out-of-order stamps, ...)
+float64 max_tilt_rad                 # measured: largest tilt of the body's up axis from the vertical (NaN: unknown)
+bool tipped                          # measured: the body tilted past the evaluation's max_tilt_deg in the cycle
