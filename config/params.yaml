@@ -19,19 +19,20 @@ driver_node:
     mock: false  # use the in-memory bus instead of a port
     control_rate: 50.0  # goal sync writes per second (Hz)
     feedback_rate: 10.0  # status reads per servo per second (Hz, round robin)
-    safe_policy: hold  # on a fault: hold the present pose or torque_off
-    shutdown_policy: torque_off  # at shutdown: torque_off or hold
+    safe_policy: hold  # on a fault: hold the present pose or torque_off (read-only)
+    shutdown_policy: torque_off  # at shutdown: torque_off or hold (read-only)
     return_delay_us: 0.0  # servo return delay to set at start-up (us); negative leaves it
     write_angle_limits: false  # write the joint limits into the servos' CW/CCW limits
     latency_timer_ms: -1.0  # USB latency timer (ms) for the first reply wait; negative: sysfs or 16
     reply_wait_ms: 0.0  # wait for one reply (ms); 0: 4 x the measured read time, at least 5 ms
-    missing_after: 3  # consecutive missed replies that mark a servo missing (safe state)
+    missing_timeout_ms: 10.0  # a servo that answers no read for this long (ms; at least two reads, the second at once) is missing: safe state (read-only)
     approach_speed: 0.5  # joint speed of the approach to a trajectory's first point (rad/s)
     approach_mode: staged  # approach to the first point: staged (feet down, then the body joints, then the leg joints) or direct (all joints together)
-    max_trajectory_points: 100000  # larger trajectories are refused
+    max_trajectory_points: 100000  # larger trajectories are refused (read-only)
+    max_lead_s: 30.0  # a trajectory whose header stamp is further ahead than this (s) is refused (read-only)
     recovery_period_s: 1.0  # seconds between recovery attempts in the safe state
     comm_window_s: 10.0  # communication errors count towards WARN for this many seconds
-    watchdog_s: 0.5  # the node reports STALE when the bus thread has not run for this long (s)
+    watchdog_s: 0.5  # the node reports STALE when the bus thread has not run for this long (s); a gap this long between control steps aborts the running trajectory (stall) (read-only)
 evaluation_node:
   ros__parameters:
     robot: hexapod  # robot name or YAML: body length when a gait has no GaitPlan

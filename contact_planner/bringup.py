@@ -29,19 +29,15 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from hexapod_driver.emulator import EMULATED_MISSING_AFTER, EMULATED_REPLY_WAIT_MS
+from hexapod_driver.emulator import EMULATED_LATENCY_TIMER_MS, SIM_NODE_PARAMS
 
 from .loop_table import table
 from .processes import Child, free_domain, node_exe, ros_args
 
 ROOT = Path(__file__).resolve().parent.parent
 AGREEMENT = 0.10  # measured vs offline-simulated mean cycle, relative to the simulated displacement
-SIM_LATENCY_TIMER_MS = 4.0  # the emulator's pty has no USB latency timer; the driver tunes the wait down
-SIM_REPLY_WAIT_MS = EMULATED_REPLY_WAIT_MS  # the emulator is Python on the same loaded cores
-SIM_MISSING_AFTER = EMULATED_MISSING_AFTER  # failed reads in a row before an emulated servo counts as missing
 EMULATOR_NICE = -10  # emulator and driver: the emulated servos answer within the reply wait on a loaded machine
-SIM_MAX_GAP_S = 1.0  # evaluation's gap limit for the simulated capture: its gaps are this machine's scheduling
-SIM_MOCAP_HZ = 60.0  # simulated capture rate (the paper's 120 Hz costs a loaded 2-core machine twice the CPU)
+# the nodes' settings on the emulated bus and the simulated capture: hexapod_driver.emulator.SIM_NODE_PARAMS
 # numpy's BLAS in every node on one thread: a planner or simulator burst leaves a core to the bus
 SINGLE_THREADED_MATH = {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
 
@@ -104,16 +100,15 @@ def start_chain(args: argparse.Namespace, env: dict[str, str], log_dir: Path) ->
     drv = {"port": port, "robot": args.robot, "shutdown_policy": args.shutdown_policy,
            "feedback_rate": args.feedback_rate}
     if not args.hardware:
-        drv.update(latency_timer_ms=SIM_LATENCY_TIMER_MS, reply_wait_ms=SIM_REPLY_WAIT_MS,
-                   missing_after=SIM_MISSING_AFTER)
+        drv.update(SIM_NODE_PARAMS["driver_node"])
     nodes = [Child("driver_node", [node_exe("driver_node"), *ros_args(drv)], env, log_dir,
                    nice=0 if args.hardware else EMULATOR_NICE)]
     ev = {"robot": args.robot, "pose_topic": args.mocap_topic, "up_axis": args.up_axis}
     if not args.hardware:
         nodes.append(Child("sim_robot_node", [node_exe("sim_robot_node"), *ros_args(
-            {"robot": args.robot, "pose_topic": args.mocap_topic, "up_axis": args.up_axis, "rate_hz": SIM_MOCAP_HZ})],
-            env, log_dir))
-        ev["max_gap_s"] = SIM_MAX_GAP_S
+            {"robot": args.robot, "pose_topic": args.mocap_topic, "up_axis": args.up_axis,
+             **SIM_NODE_PARAMS["sim_robot_node"]})], env, log_dir))
+        ev.update(SIM_NODE_PARAMS["evaluation_node"])
     nodes.append(Child("evaluation_node", [node_exe("evaluation_node"), *ros_args(ev)], env, log_dir))
     return nodes, emulator
 
@@ -145,7 +140,7 @@ def servo_torque(args) -> str:
     from hexapod_driver.config import load_driver_config
 
     joints = load_driver_config(args.robot).joints
-    bus = DynamixelBus(str(Path(args.log_dir) / "ax12_bus"), latency_timer_ms=SIM_LATENCY_TIMER_MS)
+    bus = DynamixelBus(str(Path(args.log_dir) / "ax12_bus"), latency_timer_ms=EMULATED_LATENCY_TIMER_MS)
     try:
         bus.open()
         on = [c.name for c in joints if bus.read(c.servo_id, ax12.TORQUE_ENABLE)[0]]

@@ -70,6 +70,17 @@ def read_bytes(data_len: int) -> int:
     return 8 + 6 + data_len
 
 
+def parse_status(servo_id: int, data: bytes, error_bits: int, stamp: float = 0.0) -> ServoStatus:
+    """The 8 data bytes of a status read (Present Position .. Present Temperature) as a ServoStatus;
+    any other length is a BusError (a malformed reply), never an IndexError."""
+    n = ax12.STATUS_BLOCK[1]
+    if len(data) != n:
+        raise BusError(servo_id, f"status read: reply with {len(data)} data bytes, expected {n}")
+    d = data
+    return ServoStatus(servo_id, d[0] | d[1] << 8, d[2] | d[3] << 8, d[4] | d[5] << 8, d[6], d[7], int(error_bits),
+                       stamp)
+
+
 class Bus:
     """Interface shared by DynamixelBus and MockBus (ticks and raw register values)."""
 
@@ -145,6 +156,7 @@ class DynamixelBus(Bus):
         self.port = _bounded_port_handler(sdk, port, 2.0 * latency + 2.0)
         self.packet = sdk.PacketHandler(1.0)
         self._sync: Any = None  # the SDK's GroupSyncWrite once open
+        self.malformed_replies = 0  # replies with a valid checksum but another id or data length
 
     @property
     def reply_wait_ms(self) -> float:
@@ -221,14 +233,30 @@ class DynamixelBus(Bus):
         _, _, error = self._transfer(servo_id, call, f"write {addr}")
         return int(error)
 
+    def _read_block(self, servo_id: int, addr: int, size: int):
+        """The SDK's readTxRx through its txRxPacket, checking the reply as readTxRx does not: a packet of
+        another servo, or whose length byte is not `size` data bytes (a valid packet, too short or too long),
+        is a corrupt reply. Returns (data, result, error) with exactly `size` data bytes on success."""
+        sdk = self._sdk
+        tx = [0] * 8
+        tx[sdk.protocol1_packet_handler.PKT_ID] = servo_id
+        tx[sdk.protocol1_packet_handler.PKT_LENGTH] = 4
+        tx[sdk.protocol1_packet_handler.PKT_INSTRUCTION] = sdk.INST_READ
+        tx[sdk.protocol1_packet_handler.PKT_PARAMETER0] = addr
+        tx[sdk.protocol1_packet_handler.PKT_PARAMETER0 + 1] = size
+        rx, result, error = self.packet.txRxPacket(self.port, tx)
+        if result != sdk.COMM_SUCCESS:
+            return [], result, 0
+        if len(rx) != size + 6 or rx[2] != servo_id or rx[3] != size + 2:
+            self.malformed_replies += 1
+            return [], sdk.COMM_RX_CORRUPT, 0
+        return rx[5:5 + size], result, rx[4]
+
     def read_status(self, servo_id: int) -> ServoStatus:
         addr, size = ax12.STATUS_BLOCK
         data, _, error = self._transfer(
-            servo_id, lambda: self.packet.readTxRx(self.port, servo_id, addr, size), "status read",
-            self.status_retries)
-        d = list(data)
-        return ServoStatus(servo_id, d[0] | d[1] << 8, d[2] | d[3] << 8, d[4] | d[5] << 8, d[6], d[7], int(error),
-                           time.monotonic())
+            servo_id, lambda: self._read_block(servo_id, addr, size), "status read", self.status_retries)
+        return parse_status(servo_id, bytes(data), int(error), time.monotonic())
 
     def sync_write_goals(self, goals: dict[int, tuple[int, int]]) -> None:
         if not goals:

@@ -29,6 +29,9 @@ from .motion import APPROACH_MODES, Approach, CommandLimiter, Trajectory, Trajec
 from .servo_io import ServoIO
 
 SAFE_POLICIES = ("hold", "torque_off")
+# A servo that has answered no read for this long (s; at least two reads, the second at once) is missing. On
+# hardware a read waits about 5 ms for its reply (4 x the measured read time, at least 5 ms): three reads.
+MISSING_TIMEOUT_S = 0.010
 ACCEPTED, REJECTED, STARTED, FINISHED, ABORTED, STOPPED = range(6)  # ExecutionStatus.msg
 STATE_NAMES = ("accepted", "rejected", "started", "finished", "aborted", "stopped")
 
@@ -83,9 +86,9 @@ class DriverCore(ServoIO):
     """Owns the bus from one thread: start-up, control steps, feedback, faults, recovery, shutdown."""
 
     def __init__(self, bus: Bus, config: DriverConfig | list[JointCalibration], safe_policy: str = "hold",
-                 return_delay_us: float | None = 0.0, write_angle_limits: bool = False, missing_after: int = 3,
+                 return_delay_us: float | None = 0.0, write_angle_limits: bool = False, missing_timeout_s: float = MISSING_TIMEOUT_S,
                  recovery_period_s: float = 1.0, comm_window_s: float = 10.0, approach_speed: float = 0.5,
-                 approach_mode: str = "staged", log=print):
+                 approach_mode: str = "staged", stall_s: float = 0.5, log=print):
         if safe_policy not in SAFE_POLICIES:
             raise ValueError(f"safe policy must be one of {SAFE_POLICIES}, got {safe_policy!r}")
         if approach_mode not in APPROACH_MODES:
@@ -100,11 +103,14 @@ class DriverCore(ServoIO):
         self.safe_policy = safe_policy
         self.return_delay_us = return_delay_us
         self.write_angle_limits = write_angle_limits
-        self.missing_after = missing_after
+        self.missing_timeout_s = missing_timeout_s  # no reply for this long (s, at least 2 reads): missing
         self.recovery_period_s = recovery_period_s
         self.comm_window_s = comm_window_s
         self.approach_speed = approach_speed
         self.approach_mode = approach_mode  # motion.plan_approach: staged (feet down, body, legs) or direct
+        self.stall_s = stall_s  # a gap between control steps longer than this (s) aborts what runs
+        self.stalls = 0
+        self.last_stall: tuple[float, float, str] | None = None  # (monotonic s, gap s, what was done)
         self.log = log
         self.lock = threading.RLock()
         self.health = {c.name: ServoHealth(c.name, c.servo_id) for c in config.joints}
@@ -222,10 +228,14 @@ class DriverCore(ServoIO):
     def control_step(self, now: float) -> dict[int, tuple[int, int]]:
         """Advance the command by one control period and send it (one sync write); returns what was sent."""
         with self.lock:
-            dt = 0.0 if self._last_ctrl is None else min(max(now - self._last_ctrl, 0.0), 0.1)
+            gap = 0.0 if self._last_ctrl is None else max(now - self._last_ctrl, 0.0)
+            dt = min(gap, 0.1)
             self._last_ctrl = now
             if self.safe:
                 return {}
+            if gap > self.stall_s:
+                self._stalled(now, gap)
+                dt = 0.0
             if self._scheduled is not None and now >= self._scheduled[1]:
                 traj, self._scheduled = self._scheduled[0], None
                 self._start(traj, now)
@@ -259,6 +269,26 @@ class DriverCore(ServoIO):
                 return {}
             return goals
 
+    def _stalled(self, now: float, gap: float) -> None:
+        """The control steps stopped for `gap` s (the process was stopped or starved): the servos have
+        reached the last goals sent while the trajectory's clock ran on. Whatever ran is aborted (a goal
+        further along it would be a jump), and the robot holds the last command at rest; the next
+        trajectory approaches from there with the approach ramp."""
+        ex = self.execution or self._stop_traj
+        what = (f"; {ex.traj.traj_id or 'the trajectory'} aborted" if ex is not None else "")
+        reason = f"control stalled for {gap:.2f} s (limit {self.stall_s:g} s){what}; holding the last command"
+        self.stalls += 1
+        self.last_stall = (now, gap, reason)
+        self.log(reason)
+        self._end_execution(now, reason)
+        if self._stop_traj is not None:
+            st = self._stop_traj
+            self._event(ABORTED, st.traj, now, reason, start=st.start, approach_s=st.approach_s)
+        self.stopping, self._stop_traj = None, None
+        self.limiter.reset(self.limiter.q)
+        self.hold = self.limiter.q.copy()
+        self._prev_ref = None
+
     def enter_safe(self, reason: str) -> None:
         with self.lock:
             if not self.safe:
@@ -290,19 +320,32 @@ class DriverCore(ServoIO):
             except BusError:
                 pass
 
-    def shutdown(self, policy: str) -> None:
-        """Stop: 'torque_off' releases every servo, 'hold' keeps the last goals (torque on)."""
+    def shutdown(self, policy: str) -> tuple[bool, str]:
+        """Stop: 'torque_off' releases every servo, 'hold' keeps the last goals (torque on). Returns (done on
+        every servo, what was done): 'shutdown policy torque_off applied to N servos' or what could not be."""
         with self.lock:
-            self._end_execution(time.monotonic(), "driver shutting down")
-            self._drop_scheduled(time.monotonic(), "driver shutting down")
-            if policy == "torque_off" and self.port_ok:
-                for h in self.health.values():
-                    try:  # every servo, answering or not: a write that is lost costs only its timeout
-                        self.bus.write(h.servo_id, ax12.TORQUE_ENABLE, 0)
-                    except PortError:
-                        break
-                    except BusError:
-                        pass
+            self._end_execution(time.monotonic(), f"driver shutting down (shutdown policy {policy})")
+            self._drop_scheduled(time.monotonic(), f"driver shutting down (shutdown policy {policy})")
+            if policy != "torque_off":
+                return True, f"shutdown policy {policy} applied: the servos keep their last goals, torque on"
+            if not self.port_ok:
+                return False, f"shutdown policy torque_off NOT applied: the port is unavailable ({self.safe_reason})"
+            done, failed = 0, []
+            for name in self.order:
+                h = self.health[name]
+                try:  # every servo, answering or not: a write that is lost costs only its timeout
+                    self.bus.write(h.servo_id, ax12.TORQUE_ENABLE, 0)
+                    done += 1
+                except PortError as exc:
+                    rest = len(self.order) - done
+                    return False, (f"shutdown policy torque_off applied to {done} of {len(self.order)} servos; port "
+                                   f"gone ({exc.what}): {rest} not released")
+                except BusError:
+                    failed.append(f"{name} (id {h.servo_id})")
+            if failed:
+                return False, (f"shutdown policy torque_off applied to {done} of {len(self.order)} servos; no answer "
+                               "from " + ", ".join(failed))
+            return True, f"shutdown policy torque_off applied to {done} servos"
 
     # ------------------------------------------------------------- feedback out
     def snapshot(self) -> Snapshot:

@@ -17,6 +17,7 @@ import math
 import sys
 import threading
 import time
+import traceback
 from typing import Any
 
 import rclpy
@@ -31,12 +32,13 @@ from trajectory_msgs.msg import JointTrajectory
 
 from contact_planner import node_params as np_
 from contact_planner.node_params import BOOL, FLOAT, INT, STRING, Param
+from contact_planner.request import quote
 from contact_planner_interfaces.msg import ExecutionStatus
 
 from . import ax12
 from .bus import DynamixelBus, MockBus
 from .config import load_driver_config
-from .driver import REJECTED, DriverCore, StatusEvent
+from .driver import MISSING_TIMEOUT_S, REJECTED, DriverCore, StatusEvent
 from .health import bus_budget, usb_latency_timer_ms
 from .loop import DriverLoop
 from .motion import APPROACH_MODES, TrajectoryError, validate_trajectory
@@ -52,8 +54,9 @@ PARAMS: dict[str, Param] = {
     "control_rate": Param(50.0, FLOAT, "goal sync writes per second (Hz)", 1.0, 500.0),
     "feedback_rate": Param(10.0, FLOAT, "status reads per servo per second (Hz, round robin)", 0.1, 200.0),
     "safe_policy": Param("hold", STRING, "on a fault: hold the present pose or torque_off",
-                         choices=("hold", "torque_off")),
-    "shutdown_policy": Param("torque_off", STRING, "at shutdown: torque_off or hold", choices=("torque_off", "hold")),
+                         choices=("hold", "torque_off"), live=False),
+    "shutdown_policy": Param("torque_off", STRING, "at shutdown: torque_off or hold", choices=("torque_off", "hold"),
+                             live=False),
     "return_delay_us": Param(0.0, FLOAT, "servo return delay to set at start-up (us); negative leaves it",
                              -1.0, 508.0, live=False),
     "write_angle_limits": Param(False, BOOL, "write the joint limits into the servos' CW/CCW limits", live=False),
@@ -61,18 +64,24 @@ PARAMS: dict[str, Param] = {
                               -1.0, 255.0, live=False),
     "reply_wait_ms": Param(0.0, FLOAT, "wait for one reply (ms); 0: 4 x the measured read time, at least 5 ms",
                            0.0, 100.0, live=False),
-    "missing_after": Param(3, INT, "consecutive missed replies that mark a servo missing (safe state)", 1, 50),
+    "missing_timeout_ms": Param(MISSING_TIMEOUT_S * 1e3, FLOAT, "a servo that answers no read for this long (ms; at "
+                                "least two reads, the second at once) is missing: safe state", 1.0, 5000.0, live=False),
     "approach_speed": Param(0.5, FLOAT, "joint speed of the approach to a trajectory's first point (rad/s)",
                             0.01, 6.0),
     "approach_mode": Param("staged", STRING, "approach to the first point: staged (feet down, then the body "
                            "joints, then the leg joints) or direct (all joints together)", choices=APPROACH_MODES),
-    "max_trajectory_points": Param(100_000, INT, "larger trajectories are refused", 1, 10_000_000),
+    "max_trajectory_points": Param(100_000, INT, "larger trajectories are refused", 1, 10_000_000, live=False),
+    "max_lead_s": Param(30.0, FLOAT, "a trajectory whose header stamp is further ahead than this (s) is refused",
+                        0.0, 3600.0, live=False),
     "recovery_period_s": Param(1.0, FLOAT, "seconds between recovery attempts in the safe state", 0.05, 60.0),
     "comm_window_s": Param(10.0, FLOAT, "communication errors count towards WARN for this many seconds",
                            0.1, 3600.0),
-    "watchdog_s": Param(0.5, FLOAT, "the node reports STALE when the bus thread has not run for this long (s)",
-                        0.05, 60.0),
+    "watchdog_s": Param(0.5, FLOAT, "the node reports STALE when the bus thread has not run for this long (s); a "
+                        "gap this long between control steps aborts the running trajectory (stall)", 0.05, 60.0,
+                        live=False),
 }
+# live parameters that change how the robot moves: refused while a trajectory runs, approaches or ramps down
+IDLE_ONLY = ("control_rate", "feedback_rate", "approach_speed", "approach_mode")
 
 
 class DriverNode(Node):
@@ -89,7 +98,8 @@ class DriverNode(Node):
         self.bus = MockBus(ids) if p["mock"] else DynamixelBus(p["port"], p["baudrate"], latency_timer_ms=latency)
         rd = p["return_delay_us"]
         self.core = DriverCore(self.bus, self.config, p["safe_policy"], return_delay_us=None if rd < 0 else rd,
-                               write_angle_limits=p["write_angle_limits"], missing_after=p["missing_after"],
+                               write_angle_limits=p["write_angle_limits"],
+                               missing_timeout_s=p["missing_timeout_ms"] / 1e3, stall_s=p["watchdog_s"],
                                recovery_period_s=p["recovery_period_s"],
                                comm_window_s=p["comm_window_s"], approach_speed=p["approach_speed"],
                                approach_mode=p["approach_mode"],
@@ -143,17 +153,20 @@ class DriverNode(Node):
             new[prm.name] = v
         if not self._ready:
             return SetParametersResult(successful=True)
+        moving = [k for k in new if k in IDLE_ONLY and new[k] != self.p[k]]
+        if moving and not self.loop.idle:
+            return SetParametersResult(successful=False, reason=(
+                f"{', '.join(moving)} cannot change while a trajectory runs ({self.core.snapshot().executing}): "
+                "stop it first (~/stop)"))
         rates = (new.get("control_rate", self.p["control_rate"]), new.get("feedback_rate", self.p["feedback_rate"]))
         self.p.update(new)
         self.loop.set_rates(*rates)
         core = self.core
         with core.lock:
-            core.safe_policy = self.p["safe_policy"]
             core.approach_speed = self.p["approach_speed"]
             core.approach_mode = self.p["approach_mode"]
             core.recovery_period_s = self.p["recovery_period_s"]
             core.comm_window_s = self.p["comm_window_s"]
-            core.missing_after = self.p["missing_after"]
         return SetParametersResult(successful=True)
 
     # ------------------------------------------------- ROS thread: parse, check, hand over
@@ -163,7 +176,20 @@ class DriverNode(Node):
 
     def on_trajectory(self, data: bytes) -> None:
         """A serialized JointTrajectory: size and id from its bytes, arrays by strides (the message is
-        deserialized point by point only if its points differ in shape), then the driver's rules."""
+        deserialized point by point only if its points differ in shape), then the driver's rules. A message
+        that cannot be read is REJECTED with the reason (one log line, no traceback)."""
+        try:
+            self._on_trajectory(data)
+        except Exception as exc:  # noqa: BLE001 - malformed CDR: the reason, not a traceback
+            peek = None
+            try:
+                peek = cdr_peek(data)
+            except Exception:  # noqa: BLE001 - not even the header can be read
+                pass
+            tid = stamp_id(*peek[0]) if peek else "?"
+            self._reject(tid, f"malformed message ({len(data)} bytes): {type(exc).__name__}: {quote(exc, 120)}")
+
+    def _on_trajectory(self, data: bytes) -> None:
         peek = cdr_peek(data)
         cap = self.p["max_trajectory_points"]
         tid = stamp_id(*peek[0]) if peek else "?"
@@ -192,14 +218,18 @@ class DriverNode(Node):
         if why:
             self._reject(tid, why, len(times))
             return
-        self.loop.submit(traj, self._start_at(stamp))
+        ahead_s = self._ahead_s(stamp)
+        if ahead_s > self.p["max_lead_s"]:
+            self._reject(tid, f"start {ahead_s:.3g} s ahead exceeds the maximum lead of {self.p['max_lead_s']:g} s "
+                              "(parameter max_lead_s; stamp 0 starts on arrival)", len(times))
+            return
+        self.loop.submit(traj, time.monotonic() + ahead_s if ahead_s > 0 else None)
 
-    def _start_at(self, stamp: tuple[int, int] | None) -> float | None:
-        """A header stamp in the future (ROS time) as a monotonic start time; None: start on arrival."""
+    def _ahead_s(self, stamp: tuple[int, int] | None) -> float:
+        """How far (s) a header stamp (ROS time) is in the future; 0 for none, a zero or a past stamp."""
         if not stamp or stamp == (0, 0):
-            return None
-        ahead_s = (stamp[0] * 1_000_000_000 + stamp[1] - self.get_clock().now().nanoseconds) / 1e9
-        return time.monotonic() + ahead_s if ahead_s > 0 else None
+            return 0.0
+        return max((stamp[0] * 1_000_000_000 + stamp[1] - self.get_clock().now().nanoseconds) / 1e9, 0.0)
 
     def on_stop(self, request, response):
         snap = self.core.snapshot()
@@ -210,15 +240,32 @@ class DriverNode(Node):
 
     # ------------------------------------------------------------ bus thread
     def _bus_thread(self) -> None:
+        """The loop, restarted after any unexpected exception (safe state, ERROR on diagnostics, the traceback
+        in the log); at the end the shutdown policy, its outcome logged."""
+        def crashed(exc: BaseException) -> None:
+            tb = "".join(traceback.format_exception(exc)).rstrip()
+            self.get_logger().error(f"bus thread error, safe state, restarting the loop "
+                                    f"({self.loop.crashes} so far): {self.loop.last_crash}\n{tb}")
         try:
-            self.loop.run(self._stop)
-        except Exception as exc:  # noqa: BLE001 - reported as STALE by the watchdog, and logged
-            self.get_logger().error(f"bus thread stopped: {type(exc).__name__}: {exc}")
+            self.loop.run_supervised(self._stop, on_crash=crashed)
+        except BaseException as exc:  # noqa: BLE001 - only a non-Exception gets here: reported as STALE
             self._crash = f"{type(exc).__name__}: {exc}"
+            raise
         finally:
             if self._stop.is_set():
-                self.core.shutdown(self.p["shutdown_policy"])
+                self._shutdown_policy()
                 self._thread_done.set()
+
+    def _shutdown_policy(self) -> None:
+        """Apply the shutdown policy, log what was done, publish the last execution events."""
+        complete, outcome = self.core.shutdown(self.p["shutdown_policy"])
+        log = self.get_logger()
+        (log.info if complete else log.error)(outcome)
+        for ev in self.core.drain_events():
+            try:
+                self.publish_status(ev)
+            except Exception:  # noqa: BLE001 - the context may be going down with the node
+                pass
 
     def publish_state(self, js: tuple) -> None:
         names, pos, vel, eff = js
@@ -264,12 +311,20 @@ class DriverNode(Node):
             node.level, node.message = DiagnosticStatus.ERROR, f"port unavailable: {snap.safe_reason}"
         elif snap.safe:
             node.level, node.message = DiagnosticStatus.ERROR, f"safe state: {snap.safe_reason}"
+        elif self.loop.crashes and now - self.loop.last_crash_at < self.p["comm_window_s"]:
+            node.level = DiagnosticStatus.WARN
+            node.message = (f"bus thread restarted {now - self.loop.last_crash_at:.1f} s ago after "
+                            f"{self.loop.last_crash}; {snap.executing}")
+        elif self.core.last_stall is not None and now - self.core.last_stall[0] < self.p["comm_window_s"]:
+            at, _, what = self.core.last_stall
+            node.level, node.message = DiagnosticStatus.WARN, f"{now - at:.1f} s ago: {what}; {snap.executing}"
         else:
             node.level, node.message = DiagnosticStatus.OK, f"ok, {snap.executing}"
         vals = {"safe_state": str(snap.safe), "safe_reason": snap.safe_reason, "port_ok": str(snap.port_ok),
                 "executing": snap.executing, "tracking_error_deg": f"{math.degrees(snap.tracking_error_rad):.2f}",
                 "control_period_p50_ms": f"{p50 * 1e3:.2f}", "control_period_p99_ms": f"{p99 * 1e3:.2f}",
-                "bus_thread_lag_s": f"{lag:.3f}"}
+                "bus_thread_lag_s": f"{lag:.3f}", "bus_thread_restarts": str(self.loop.crashes),
+                "last_bus_thread_error": self.loop.last_crash, "control_stalls": str(self.core.stalls)}
         node.values = [KeyValue(key=k, value=v) for k, v in vals.items()]
         arr.status.append(node)
         for h in snap.health.values():
@@ -302,7 +357,7 @@ class DriverNode(Node):
         alive = self._thread.is_alive()
         if not self._thread_done.wait(timeout_s if alive else 0.0) and self.core.lock.acquire(timeout=1.0):
             try:
-                self.core.shutdown(self.p["shutdown_policy"])
+                self._shutdown_policy()
             finally:
                 self.core.lock.release()
         self.bus.close()

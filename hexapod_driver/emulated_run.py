@@ -14,7 +14,7 @@ from dataclasses import dataclass, field
 from .bus import DynamixelBus
 from .config import DriverConfig
 from .driver import STATE_NAMES, DriverCore, StatusEvent
-from .emulator import EMULATED_MISSING_AFTER, EMULATED_REPLY_WAIT_MS, EmulatedBus
+from .emulator import EMULATED_MISSING_TIMEOUT_MS, EMULATED_REPLY_WAIT_MS, EmulatedBus
 from .loop import DriverLoop
 from .motion import Trajectory
 
@@ -35,7 +35,7 @@ def play_on_emulator(traj: Trajectory, config: DriverConfig, control_rate: float
     with EmulatedBus([c.servo_id for c in config.joints]) as emu:
         bus = DynamixelBus(emu.device, latency_timer_ms=4.0)
         bus.set_reply_wait_ms(EMULATED_REPLY_WAIT_MS)  # the emulator shares this process and its cores
-        core = DriverCore(bus, config, log=lambda m: log(f"driver: {m}"), missing_after=EMULATED_MISSING_AFTER)
+        core = DriverCore(bus, config, log=lambda m: log(f"driver: {m}"), missing_timeout_s=EMULATED_MISSING_TIMEOUT_MS / 1e3)
         core.open()
         for w in core.startup():
             log(f"driver: {w}")

@@ -6,7 +6,7 @@ read, write, reg write / action, reset and sync write, checks checksums,
 honours the status return level and the return delay time, moves Present
 Position toward Goal Position at the Moving Speed, and drops the torque limit
 on an alarm-shutdown fault. Faults are injected per servo: no reply,
-corrupted checksum, error bits (overload, overheating, ...), or gone.
+corrupted checksum, a too-short reply, error bits (overload, overheating, ...), or gone.
 """
 
 from __future__ import annotations
@@ -24,7 +24,17 @@ from .servo_model import ServoModel
 # 2-core machine a reply takes 10 ms and more, and the emulator (or the driver) can be starved for about
 # 0.3 s (measured at load average 8-11: up to 11 status reads in a row unanswered, at reply wait 20 ms).
 EMULATED_REPLY_WAIT_MS = 20.0  # per-read reply wait (hardware: measured, a few ms)
-EMULATED_MISSING_AFTER = 25  # failed reads in a row before an emulated servo counts as missing (hardware: 3)
+EMULATED_MISSING_TIMEOUT_MS = 500.0  # no reply for this long: an emulated servo is missing (hardware: 10 ms)
+EMULATED_LATENCY_TIMER_MS = 4.0  # a pty has no USB latency timer; the first reply wait is 2 x this + 2 ms
+# The one place of the settings for nodes on this emulator (`contact-planner loop` and `ros2 launch ... sim:=true`):
+# the driver's reply wait and missing timeout above; a 60 Hz simulated capture (the paper's 120 Hz costs a
+# loaded 2-core machine twice the CPU) whose gaps are this machine's scheduling (evaluation's max gap 1 s).
+SIM_NODE_PARAMS: dict[str, dict[str, float]] = {
+    "driver_node": {"latency_timer_ms": EMULATED_LATENCY_TIMER_MS, "reply_wait_ms": EMULATED_REPLY_WAIT_MS,
+                    "missing_timeout_ms": EMULATED_MISSING_TIMEOUT_MS},
+    "sim_robot_node": {"rate_hz": 60.0},
+    "evaluation_node": {"max_gap_s": 1.0},
+}
 
 
 class EmulatedBus:
@@ -110,7 +120,7 @@ class EmulatedBus:
             return [t for t in self.sync_stamps if t >= since]
 
     def inject(self, sid: int, **faults) -> None:
-        """Set faults: no_reply, corrupt, gone (bool), error_bits (int); overload/overheating trip the alarm."""
+        """Set faults: no_reply, corrupt, short_reply, gone (bool), error_bits (int); overload/overheating trip the alarm."""
         with self.lock:
             s = self.servos[sid]
             for k, v in faults.items():
@@ -189,12 +199,14 @@ class EmulatedBus:
                 reply = self._execute(s, inst, params)
             level = s.get(ax12.STATUS_RETURN_LEVEL)
             delay = s.get(ax12.RETURN_DELAY_TIME) * 2e-6
-            no_reply, corrupt = s.no_reply, s.corrupt
+            no_reply, corrupt, short = s.no_reply, s.corrupt, s.short_reply
         if reply is None or no_reply:
             return
         if inst != ax12.INST_PING and (level == 0 or (level == 1 and inst != ax12.INST_READ)):
             return
         err, data = reply
+        if short and inst == ax12.INST_READ:
+            data = data[:len(data) // 2]
         out = bytearray([0xFF, 0xFF, sid, len(data) + 2, err & 0x7F, *data])
         out.append(~sum(out[2:]) & 0xFF)
         if corrupt:

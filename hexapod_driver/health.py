@@ -44,6 +44,7 @@ class ServoHealth:
     servo_id: int
     status: ServoStatus | None = None
     consecutive_errors: int = 0
+    failing_since: float | None = None  # monotonic s of the first failed read in a row (None: answering)
     faults: list[str] = field(default_factory=list)
     missing: bool = False
     recoveries: int = 0

@@ -11,6 +11,7 @@ periods. Execution events go to `on_status` from the loop's thread.
 
 from __future__ import annotations
 
+import math
 import threading
 import time
 from collections import deque
@@ -39,6 +40,9 @@ class DriverLoop:
         now = clock()
         self._next_ctrl = self._next_fb = self._next_state = now
         self._last_ctrl: float | None = None
+        self.crashes = 0  # unexpected exceptions survived by run_supervised
+        self.last_crash = ""
+        self.last_crash_at = -math.inf
 
     def set_rates(self, control_rate: float, feedback_rate: float) -> None:
         """Change the rates (Hz; feedback per servo); takes effect from the next slot."""
@@ -109,6 +113,34 @@ class DriverLoop:
             for ev in core.drain_events():
                 self.on_status(ev)
         return min(self._next_ctrl, self._next_fb) - self.clock()
+
+    def run_supervised(self, stop: threading.Event, on_crash: Callable[[BaseException], None] | None = None,
+                       backoff_s: float = 0.1, max_backoff_s: float = 2.0) -> None:
+        """`run` until `stop`; an unexpected exception (a bug, a malformed reply the bus did not catch, a
+        failing callback) puts the core in its safe state with the reason, goes to `on_crash`, and the
+        loop runs again after a backoff (doubling up to `max_backoff_s`, reset after 10 s without one)."""
+        wait = backoff_s
+        while not stop.is_set():
+            try:
+                self.run(stop)
+                return
+            except Exception as exc:  # noqa: BLE001 - the loop must survive anything; the reason is kept
+                now = self.clock()
+                wait = backoff_s if now - self.last_crash_at > 10.0 else min(2 * wait, max_backoff_s)
+                self.crashes += 1
+                self.last_crash_at = now
+                self.last_crash = f"{type(exc).__name__}: {exc}"
+                try:
+                    self.core.enter_safe(f"bus thread error ({self.last_crash}); restarted")
+                except Exception:  # noqa: BLE001 - the safe state itself failed (the port): recovery retries it
+                    pass
+                if on_crash is not None:
+                    try:
+                        on_crash(exc)
+                    except Exception:  # noqa: BLE001 - reporting must not end the loop either
+                        pass
+                stop.wait(wait)
+                self._next_ctrl = self._next_fb = self._next_state = self.clock()
 
     def run(self, stop: threading.Event, until: Callable[[], bool] | None = None,
             timeout_s: float | None = None) -> None:

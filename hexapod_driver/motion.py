@@ -12,6 +12,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from contact_planner.request import quote
+
 from .ax12 import JointCalibration
 from .config import DriverConfig
 
@@ -65,7 +67,8 @@ def validate_trajectory(joint_names: Sequence[str], times, positions,
         raise TrajectoryError("duplicate joint names")
     unknown = [n for n in names if n not in cal]
     if unknown:
-        raise TrajectoryError(f"unknown joints {unknown[:8]} (known: {sorted(cal)})")
+        shown = ", ".join(quote(n) for n in unknown[:4]) + (f" and {len(unknown) - 4} more" if len(unknown) > 4 else "")
+        raise TrajectoryError(f"unknown joints {shown} (known: {', '.join(sorted(cal))})")
     t = np.asarray(times, float)
     if t.ndim != 1 or len(t) == 0:
         raise TrajectoryError("no points")

@@ -38,7 +38,7 @@ class ServoIO:
     _prev_ref: np.ndarray | None
     return_delay_us: float | None
     write_angle_limits: bool
-    missing_after: int
+    missing_timeout_s: float
     recovery_period_s: float
     safe: bool
     safe_reason: str
@@ -197,7 +197,7 @@ class ServoIO:
         except BusError as exc:
             self._comm_failure(name, exc, now)
             return h
-        h.status, h.consecutive_errors = st, 0
+        h.status, h.consecutive_errors, h.failing_since = st, 0, None
         h.faults = st.faults
         if COMM_FAULTS & set(h.faults):
             h.comm_error(now)
@@ -217,14 +217,20 @@ class ServoIO:
         self.tracking_error_rad = err
 
     def _comm_failure(self, name: str, exc: BusError, now: float) -> None:
+        """A failed transfer: the servo is missing once it has failed every read (at least two, the second
+        at once) for `missing_timeout_s` since the first failure; else it is read again at once."""
         h = self.health[name]
         h.comm_error(now)
         h.consecutive_errors += 1
         h.message = str(exc)
-        if h.consecutive_errors >= self.missing_after:
+        if h.failing_since is None:
+            h.failing_since = now
+        silent_s = now - h.failing_since
+        if h.consecutive_errors >= 2 and silent_s >= self.missing_timeout_s - 1e-9:  # (a clock tick: ns)
             if not h.missing:
                 h.missing = True
-                self.enter_safe(f"{name} (id {h.servo_id}) stopped answering ({exc.what})")
+                self.enter_safe(f"{name} (id {h.servo_id}) stopped answering: no reply for {silent_s * 1e3:.0f} ms "
+                                f"({h.consecutive_errors} reads; {exc.what})")
         else:
             self._reread = name  # read it again at once: a dead servo is found within a few slots
 
@@ -266,7 +272,7 @@ class ServoIO:
                 try:
                     if h.missing:
                         self.bus.ping(h.servo_id, retries=0)
-                        h.missing, h.consecutive_errors = False, 0
+                        h.missing, h.consecutive_errors, h.failing_since = False, 0, None
                         h.message = "answering again"
                     st = self.bus.read_status(h.servo_id)
                     h.status, h.faults = st, st.faults

@@ -23,6 +23,7 @@ class ServoModel:
     registered: tuple[int, bytes] | None = None
     no_reply: bool = False
     corrupt: bool = False
+    short_reply: bool = False  # answer reads with half the data asked for (a valid packet, checksum right)
     gone: bool = False
     error_bits: int = 0  # injected (sticky) error bits
 

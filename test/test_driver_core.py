@@ -2,6 +2,7 @@
 
 import math
 import threading
+import time
 
 import numpy as np
 import pytest
@@ -171,15 +172,18 @@ def test_a_new_trajectory_replaces_the_running_one(core):
 
 def test_vanished_servo_is_found_within_three_reads_and_recovered(core):
     core.bus.missing.add(5)
-    for k in range(8):
-        core.feedback_step(float(k) * 0.01)
+    t = 0.0
+    for _ in range(8):
+        core.feedback_step(t)
         if core.health["leg_L2"].consecutive_errors:
             break
+        t += 0.0125  # 10 reads per servo per second, round robin over 8
     reads = 0
-    while not core.safe and reads < 5:  # the servo that missed is read again at once
-        core.feedback_step(1.0)
+    while not core.safe and reads < 5:  # the servo that missed is read again at once (each read waits 5 ms)
+        t += 0.005
+        core.feedback_step(t)
         reads += 1
-    assert core.safe and "stopped answering" in core.safe_reason and reads == 2
+    assert core.safe and "stopped answering: no reply for 10 ms" in core.safe_reason and reads == 2
     assert core.health["leg_L2"].missing
     with pytest.raises(TrajectoryError, match="safe state"):
         core.accept(validate_trajectory(["body_joint_1"], [1.0], [[0.0]], CFG, traj_id="x"), 2.0)
@@ -256,11 +260,129 @@ def test_port_gone_then_back(core):
     assert core.control_step(2.1)  # goals flow again
 
 
-@pytest.mark.parametrize("policy,torque", [("torque_off", 0), ("hold", 1)])
-def test_shutdown_policy(core, policy, torque):
+@pytest.mark.parametrize("policy,torque,said", [
+    ("torque_off", 0, "shutdown policy torque_off applied to 8 servos"),
+    ("hold", 1, "shutdown policy hold applied: the servos keep their last goals, torque on")])
+def test_shutdown_policy(core, policy, torque, said):
     assert all(t[24] == 1 for t in core.bus.tables.values())
-    core.shutdown(policy)
+    assert core.shutdown(policy) == (True, said)
     assert all(t[24] == torque for t in core.bus.tables.values())
+
+
+def test_shutdown_says_what_it_could_not_do(core):
+    core.bus.missing.add(5)
+    done, said = core.shutdown("torque_off")
+    assert not done and said == "shutdown policy torque_off applied to 7 of 8 servos; no answer from leg_L2 (id 5)"
+    core.bus.port_gone = True
+    core.control_step(0.0)
+    assert core.shutdown("torque_off") == (False, "shutdown policy torque_off NOT applied: the port is unavailable "
+                                                  "(port gone: mock port gone)")
+
+
+@pytest.mark.parametrize("read_ms", [1.0, 5.0, 20.0, 60.0])
+def test_missing_is_decided_by_time_without_a_reply_not_by_a_count(read_ms):
+    """The same timeout holds whatever a read costs: missing once no read has answered for the timeout
+    (at least two reads), however many reads that takes."""
+    bus = MockBus([c.servo_id for c in CFG.joints])
+    bus.open()
+    core = DriverCore(bus, CFG, "hold", log=lambda m: None, missing_timeout_s=0.050)
+    core.startup()
+    bus.missing.add(5)
+    t, first = 0.0, None
+    for _ in range(1000):
+        core.feedback_step(t)
+        if first is None and core.health["leg_L2"].consecutive_errors:
+            first = t
+        if core.safe:
+            break
+        t += read_ms / 1e3 if first is not None else 0.0125
+    assert core.safe and core.health["leg_L2"].missing
+    waited = t - first
+    assert waited >= 0.050 - 1e-9 and waited < 0.050 + read_ms / 1e3 + 1e-9
+    assert core.health["leg_L2"].consecutive_errors == max(2, math.ceil(0.050 / (read_ms / 1e3) - 1e-9) + 1)
+
+
+def test_a_long_silence_between_two_reads_that_then_answer_is_not_missing(core):
+    """A starved reader (the machine, not the servo) that misses once and reads again later: answering."""
+    core.bus.missing.add(5)
+    t = 0.0
+    while not core.health["leg_L2"].consecutive_errors:
+        core.feedback_step(t)
+        t += 0.0125
+    core.bus.missing.clear()
+    core.feedback_step(t + 0.3)  # the reread comes 0.3 s later and is answered
+    assert not core.safe and core.health["leg_L2"].failing_since is None
+
+
+class FlakyBus(MockBus):
+    """A MockBus whose status read raises something a bus never should (a parser bug) `times` times."""
+
+    def __init__(self, ids, exc: Exception, times: int = 1):
+        super().__init__(ids)
+        self.exc, self.times = exc, times
+
+    def read_status(self, servo_id):
+        if self.times > 0:
+            self.times -= 1
+            raise self.exc
+        return super().read_status(servo_id)
+
+
+def test_an_unexpected_exception_in_the_loop_is_the_safe_state_and_the_loop_runs_on():
+    bus = FlakyBus([c.servo_id for c in CFG.joints], IndexError("list index out of range"), times=0)
+    bus.open()
+    core = DriverCore(bus, CFG, "hold", log=lambda m: None, recovery_period_s=0.2)
+    core.startup()
+    bus.times = 1
+    states, crashes = [], []
+    loop = DriverLoop(core, 50.0, 10.0, on_state=states.append)
+    stop = threading.Event()
+    th = threading.Thread(target=loop.run_supervised, args=(stop, crashes.append), kwargs={"backoff_s": 0.05})
+    th.start()
+    try:
+        deadline = time.monotonic() + 5
+        while not crashes and time.monotonic() < deadline:
+            time.sleep(0.01)
+        assert crashes and isinstance(crashes[0], IndexError)
+        assert core.safe and "bus thread error (IndexError: list index out of range)" in core.safe_reason
+        n = len(states)
+        while (core.safe or len(states) <= n) and time.monotonic() < deadline:  # runs on and recovers
+            time.sleep(0.02)
+        assert th.is_alive() and len(states) > n and not core.safe
+        assert loop.crashes == 1 and loop.last_crash == "IndexError: list index out of range"
+    finally:
+        stop.set()
+        loop.wake()
+        th.join(5)
+    assert not th.is_alive()
+
+
+def test_a_stalled_control_step_aborts_what_runs_and_holds_without_a_jump(core):
+    """Control steps stop for 2 s mid-trajectory (the process stopped), then resume."""
+    q = np.array([[0.5 * math.sin(k / 10)] for k in range(200)])
+    tr = validate_trajectory(["body_joint_1"], [0.02 * (k + 1) for k in range(200)], q, CFG, traj_id="S")
+    core.accept(tr, 0.0)
+    run(core, 0.0, 1.5)
+    before = core.limiter.q.copy()
+    goals = [core.control_step(3.5), core.control_step(3.52), core.control_step(3.54)]
+    assert np.allclose(core.limiter.q, before)  # held where the last command was, at rest
+    ticks = [g[1][0] for g in goals]
+    assert max(ticks) - min(ticks) == 0
+    ev = core.drain_events()
+    aborted = [e for e in ev if e.state == ABORTED and e.traj_id == "S"]
+    assert aborted and "control stalled for 2.02 s" in aborted[0].message and core.execution is None
+    assert core.stalls == 1 and not core.safe
+    tr2 = validate_trajectory(["body_joint_1"], [0.5], [[0.0]], CFG, traj_id="T")
+    core.accept(tr2, 3.6)  # the next one approaches from there with the approach ramp
+    assert core.execution.approach_s > 0 and (ACCEPTED, "T") in states(core)
+
+
+def test_a_short_gap_is_not_a_stall(core):
+    tr = validate_trajectory(["body_joint_1"], [1.0, 2.0], [[0.2], [0.2]], CFG, traj_id="G")
+    core.accept(tr, 0.0)
+    run(core, 0.0, 0.5)
+    core.control_step(0.5 + core.stall_s * 0.9)
+    assert core.execution is not None and core.stalls == 0
 
 
 def test_torque_off_safe_policy():

@@ -15,7 +15,7 @@ from trajectory_msgs.msg import JointTrajectory
 from contact_planner_interfaces.msg import ExecutionStatus
 from hexapod_driver import ax12
 from hexapod_driver.config import load_driver_config
-from hexapod_driver.emulator import EMULATED_MISSING_AFTER, EmulatorProcess
+from hexapod_driver.emulator import EMULATED_MISSING_TIMEOUT_MS, EmulatorProcess
 from hexapod_driver.trajectory_msg import to_msg
 
 CFG = load_driver_config("hexapod")
@@ -37,8 +37,8 @@ class Driver:
         self.stop_client = n.create_client(Trigger, f"{ns}/driver_node/stop")
         self.param_client = n.create_client(SetParameters, f"{ns}/driver_node/set_parameters")
         # the emulator shares 2 busy cores: a reply can take 50 ms, so wait 20 ms and call a servo missing
-        # after 8 misses in a row (160 ms); control_rate is an integer on purpose
-        base = {"port": emu.device, "latency_timer_ms": 4.0, "reply_wait_ms": 20.0, "missing_after": 8,
+        # after 160 ms without a reply; control_rate is an integer on purpose
+        base = {"port": emu.device, "latency_timer_ms": 4.0, "reply_wait_ms": 20.0, "missing_timeout_ms": 160.0,
                 "control_rate": 50, "feedback_rate": 20.0}
         self.proc = start_node("driver_node", {**base, **params}, client=ros, ready=lambda: len(self.states) > 0,
                                log_name="driver_node" + ns.replace("/", "_"),
@@ -286,7 +286,8 @@ def test_the_readme_service_example_moves_the_emulated_servos(ros_function, star
     from contact_planner_interfaces.srv import PlanGait
 
     with EmulatorProcess(list(range(1, 9))) as emu:
-        d = Driver(ros_function, start_node, emu, {"approach_speed": 2.0, "missing_after": EMULATED_MISSING_AFTER},
+        d = Driver(ros_function, start_node, emu, {"approach_speed": 2.0,
+                                                    "missing_timeout_ms": EMULATED_MISSING_TIMEOUT_MS},
                    ns="/readme")  # a loaded machine may starve the emulator: not the finding here
         start_node("planner_node", {"grid": 11, "robots": "hexapod"}, client=ros_function, service="/readme/plan_gait",
                    extra_args=["-r", "__ns:=/readme"], log_name="planner_node_readme")

@@ -21,18 +21,11 @@ from rclpy.qos import qos_profile_sensor_data
 from ros_support import NODE_DIR
 from sensor_msgs.msg import JointState
 
-from contact_planner.bringup import (
-    EMULATOR_NICE,
-    SIM_MAX_GAP_S,
-    SIM_MISSING_AFTER,
-    SIM_MOCAP_HZ,
-    SIM_REPLY_WAIT_MS,
-    SINGLE_THREADED_MATH,
-    in_spin,
-)
+from contact_planner.bringup import EMULATOR_NICE, SINGLE_THREADED_MATH, in_spin
 from contact_planner.robot import resolve_robot_path
 from contact_planner_interfaces.action import ExecuteGait
 from hexapod_driver.config import load_driver_config
+from hexapod_driver.emulator import SIM_NODE_PARAMS
 
 ROOT = Path(__file__).resolve().parent.parent
 POSE = "/vrpn_mocap/hexapod/pose"
@@ -57,17 +50,15 @@ def chain(ros, start_node_module, tmp_path_factory):
         while not link.exists():
             assert emu.poll() is None and time.monotonic() < deadline, "the emulated bus did not start"
             time.sleep(0.05)
-        procs.append(start_node_module("driver_node", {"port": str(link), "latency_timer_ms": 4.0,
-                                                       "reply_wait_ms": SIM_REPLY_WAIT_MS,
-                                                       "missing_after": SIM_MISSING_AFTER},
+        procs.append(start_node_module("driver_node", {"port": str(link), **SIM_NODE_PARAMS["driver_node"]},
                                        client=ros, topic="joint_states"))
         if os.geteuid() == 0:  # emulator and driver at a higher priority, as the loop runs them
             for pid in (emu.pid, procs[-1].proc.pid):
                 os.setpriority(os.PRIO_PROCESS, pid, EMULATOR_NICE)
         procs.append(start_node_module("sim_robot_node", {"robot": "hexapod", "pose_topic": POSE,
-                                                          "rate_hz": SIM_MOCAP_HZ}, client=ros, topic=POSE, env=env))
+                                                          **SIM_NODE_PARAMS["sim_robot_node"]}, client=ros, topic=POSE, env=env))
         procs.append(start_node_module("evaluation_node", {"robot": "hexapod", "pose_topic": POSE,
-                                                           "max_gap_s": SIM_MAX_GAP_S},
+                                                           **SIM_NODE_PARAMS["evaluation_node"]},
                                        client=ros, topic="gait_evaluation", env=env))
         joints = []
         ros.node.create_subscription(JointState, "joint_states", joints.append, qos_profile_sensor_data)
