@@ -38,6 +38,8 @@ ALL = list(range(1, 9))
 FAULTS = {
     "no reply": (lambda e: e.inject(SID, no_reply=True), lambda e: e.inject(SID, no_reply=False)),
     "bad checksum": (lambda e: e.inject(SID, corrupt=True), lambda e: e.inject(SID, corrupt=False)),
+    "short reply (valid packet, 4 of 8 bytes)": (lambda e: e.inject(SID, short_reply=True),
+                                                 lambda e: e.inject(SID, short_reply=False)),
     "overload": (lambda e: e.inject(SID, error_bits=32), lambda e: e.inject(SID, error_bits=0)),
     "overheating": (lambda e: e.inject(SID, error_bits=4), lambda e: (e.inject(SID, error_bits=0),
                                                                       e.set_register(SID, ax12.PRESENT_TEMPERATURE,
@@ -124,6 +126,7 @@ def main() -> None:
             wait = args.reply_wait_ms
             bus.set_reply_wait_ms(wait)
         loop = DriverLoop(core, 1 / PERIOD_S, 10.0)
+        print(f"missing after {core.missing_timeout_s * 1e3:g} ms without a reply (at least 2 reads)")
         print(f"measured read {med:.2f} ms, reply wait {wait:.1f} ms, load average {os.getloadavg()[0]:.1f}")
         for name in FAULTS:
             rows.append(measure(emu, core, loop, name))

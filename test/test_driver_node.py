@@ -156,6 +156,103 @@ def test_stop_service_ramps_down(driver):
     driver.wait_state("10.000000001", ExecutionStatus.STOPPED, timeout=5)
 
 
+def test_hostile_trajectories_get_a_short_reason_and_the_node_serves_on(driver):
+    """A 100 kB joint name is quoted shortly; a malformed message is REJECTED with the reason (no
+    traceback); a start 2^31-1 s ahead is refused with the maximum lead time."""
+    from rclpy.serialization import serialize_message
+
+    long_name = "x" * 100_000
+    driver.send([(0.2, [0.0])], names=[long_name], stamp=(13, 1))
+    m = driver.wait_state("13.000000001", ExecutionStatus.REJECTED)
+    assert "unknown joints" in m.message and "(100000 characters)" in m.message and len(m.message) < 400
+    good = serialize_message(to_msg(["body_joint_1"], [0.2], [[0.0]], stamp=(13, 2)))
+    broken = bytearray(good)
+    broken[28:32] = (0x7FFFFFF0).to_bytes(4, "little")  # the first name's length: far past the end
+    driver.pub.publish(bytes(broken))
+    driver.pub.publish(bytes(good[:30]))  # truncated in the names
+    bad = driver.ros.wait_until(lambda: [x for x in driver.status if x.state == ExecutionStatus.REJECTED
+                                         and "malformed message" in x.message], 5, "malformed messages refused")
+    assert all(len(x.message) < 300 for x in bad)
+    driver.send([(0.2, [0.0])], names=["body_joint_1"], stamp=(2**31 - 1, 0))
+    far = driver.wait_state(f"{2**31 - 1}.000000000", ExecutionStatus.REJECTED)
+    assert "exceeds the maximum lead of 30 s (parameter max_lead_s" in far.message
+    assert "Traceback" not in driver.proc.log(200_000) and driver.proc.alive()
+    assert "x" * 100 not in driver.proc.log(400_000)  # nor whole in the log
+    driver.send([(0.2, [0.05])], names=["body_joint_1"], stamp=(13, 3))  # and it still moves
+    driver.wait_state("13.000000003", ExecutionStatus.FINISHED)
+
+
+def test_safety_parameters_are_read_only_and_motion_ones_wait_for_idle(driver):
+    for name, value, kind in [("shutdown_policy", "hold", ParameterType.PARAMETER_STRING),
+                              ("safe_policy", "torque_off", ParameterType.PARAMETER_STRING),
+                              ("max_trajectory_points", 10_000_000, ParameterType.PARAMETER_INTEGER),
+                              ("missing_timeout_ms", 5000.0, ParameterType.PARAMETER_DOUBLE),
+                              ("watchdog_s", 60.0, ParameterType.PARAMETER_DOUBLE),
+                              ("max_lead_s", 3600.0, ParameterType.PARAMETER_DOUBLE)]:
+        r = driver.set_param(name, value, kind)
+        assert not r.successful and "read-only" in r.reason.lower(), name
+    slow = [(0.5 + 0.5 * k, pose(body_joint_1=0.3 * math.sin(k))) for k in range(12)]
+    driver.send(slow, stamp=(14, 1))
+    driver.wait_state("14.000000001", ExecutionStatus.STARTED)
+    for name, value, kind in [("approach_speed", 6.0, ParameterType.PARAMETER_DOUBLE),
+                              ("control_rate", 5.0, ParameterType.PARAMETER_DOUBLE),
+                              ("approach_mode", "direct", ParameterType.PARAMETER_STRING)]:
+        r = driver.set_param(name, value, kind)
+        assert not r.successful and "while a trajectory runs" in r.reason, name
+    assert driver.set_param("comm_window_s", 10.0, ParameterType.PARAMETER_DOUBLE).successful  # diagnostics only
+    driver.ros.call(driver.stop_client, Trigger.Request())
+    driver.wait_state("14.000000001", ExecutionStatus.STOPPED, timeout=5)
+    driver.ros.wait_until(lambda: driver.set_param("approach_speed", 2.0, ParameterType.PARAMETER_DOUBLE).successful,
+                          5, "approach_speed settable once idle")
+
+
+def test_a_too_short_reply_is_a_counted_error_and_the_bus_thread_lives(driver):
+    """A valid but too-short status reply (the issue's IndexError): counted, missing, safe state, ERROR on
+    diagnostics (not STALE), joint_states go on; recovered once the servo answers properly."""
+    emu = driver.emu
+    emu.inject(4, short_reply=True)  # leg_R1
+    driver.ros.wait_until(lambda: (d := driver.diag("leg_R1")) and d.level == DiagnosticStatus.ERROR
+                          and "not answering" in d.message, 8, "leg_R1 missing")
+    bus = driver.diag("bus")
+    assert bus.level == DiagnosticStatus.ERROR and "stopped answering" in bus.message
+    n = len(driver.states)
+    time.sleep(0.5)
+    assert len(driver.states) > n and driver.proc.alive()
+    emu.inject(4, short_reply=False)
+    driver.ros.wait_until(lambda: driver.diag("bus").level == DiagnosticStatus.OK, 8, "recovered")
+    assert "IndexError" not in driver.proc.log(200_000)
+
+
+def test_a_stopped_driver_aborts_on_resume_without_a_jump(ros_function, start_node):
+    """SIGSTOP for 2 s mid-trajectory, then SIGCONT: the trajectory is aborted with the stall, the goals
+    stay where they were, diagnostics WARN about the stall."""
+    with EmulatorProcess(list(range(1, 9))) as emu:
+        d = Driver(ros_function, start_node, emu, {"approach_speed": 2.0}, ns="/stall")
+        _stall_then_resume(d)
+        d.proc.stop()
+        d.close()
+
+
+def _stall_then_resume(driver) -> None:
+    slow = [(0.5 + 0.25 * k, pose(body_joint_1=0.4 * math.sin(k / 2))) for k in range(30)]
+    driver.send(slow, stamp=(15, 1))
+    driver.wait_state("15.000000001", ExecutionStatus.STARTED)
+    time.sleep(0.5)
+    driver.proc.send_signal(signal.SIGSTOP)
+    try:
+        before = {i: driver.emu.goal(i) for i in range(1, 9)}
+        time.sleep(2.0)
+    finally:
+        driver.proc.send_signal(signal.SIGCONT)
+    ab = driver.wait_state("15.000000001", ExecutionStatus.ABORTED)
+    assert "control stalled for" in ab.message
+    time.sleep(0.3)
+    after = {i: driver.emu.goal(i) for i in range(1, 9)}
+    assert max(abs(after[i] - before[i]) for i in before) <= 2  # ticks: no jump along the trajectory
+    driver.ros.wait_until(lambda: (b := driver.diag("bus")) and b.level == DiagnosticStatus.WARN
+                          and "control stalled" in b.message, 5, "stall on diagnostics")
+
+
 def test_parameters_are_checked_and_live(driver):
     ok = driver.set_param("feedback_rate", 40, ParameterType.PARAMETER_INTEGER)  # an integer for a float
     assert ok.successful, ok.reason
@@ -165,7 +262,7 @@ def test_parameters_are_checked_and_live(driver):
     assert rate > 30  # joint_states follow the new feedback rate (was 20 Hz)
     bad = driver.set_param("control_rate", -5.0, ParameterType.PARAMETER_DOUBLE)
     assert not bad.successful and "control_rate" in bad.reason
-    bad = driver.set_param("safe_policy", "bogus", ParameterType.PARAMETER_STRING)
+    bad = driver.set_param("approach_mode", "bogus", ParameterType.PARAMETER_STRING)
     assert not bad.successful and "one of" in bad.reason
     ro = driver.set_param("port", "/dev/null", ParameterType.PARAMETER_STRING)
     assert not ro.successful and "read-only" in ro.reason.lower()
@@ -212,6 +309,8 @@ def test_sigterm_applies_the_shutdown_policy(ros_function, start_node, policy, t
         d.proc.send_signal(signal.SIGTERM)
         assert d.proc.proc.wait(10) == 0
         assert all(emu.register(i, ax12.TORQUE_ENABLE) == torque_after for i in range(1, 9))
+        said = "applied to 8 servos" if policy == "torque_off" else "the servos keep their last goals"
+        assert f"shutdown policy {policy} {'' if policy == 'torque_off' else 'applied: '}{said}" in d.proc.log()
 
 
 def test_two_sigints_50_ms_apart_still_turn_torque_off(ros_function, start_node):
@@ -245,7 +344,7 @@ def test_port_gone_is_reported_refused_and_recovered(ros_function, start_node, t
         d.close()
 
 
-def test_watchdog_reports_a_dead_bus_thread_and_shutdown_still_applies_the_policy():
+def test_a_failing_bus_loop_is_the_safe_state_reported_and_restarted():
     import rclpy
     from rclpy.parameter import Parameter
 
@@ -257,13 +356,26 @@ def test_watchdog_reports_a_dead_bus_thread_and_shutdown_still_applies_the_polic
         node = DriverNode(context=ctx, parameter_overrides=[Parameter("mock", value=True)])
         assert node.diagnostics().status[0].level == DiagnosticStatus.OK
 
+        step = node.loop.step
+        calls = []
+
         def boom():
-            raise RuntimeError("injected failure")
+            calls.append(1)
+            if len(calls) == 1:
+                raise RuntimeError("injected failure")
+            return step()
         node.loop.step = boom
-        node._thread.join(5)
+        deadline = time.monotonic() + 5
+        while node.loop.crashes == 0 and time.monotonic() < deadline:
+            time.sleep(0.01)
         st = node.diagnostics().status[0]
-        assert st.level == DiagnosticStatus.STALE and "injected failure" in st.message
-        node.destroy_node()  # the bus thread is gone: the policy is applied from here
+        assert st.level == DiagnosticStatus.ERROR and "bus thread error (RuntimeError: injected failure)" in st.message
+        while len(calls) < 20 and time.monotonic() < deadline:  # restarted: the loop runs again
+            time.sleep(0.01)
+        assert node._thread.is_alive() and len(calls) >= 20
+        vals = {kv.key: kv.value for kv in node.diagnostics().status[0].values}
+        assert vals["bus_thread_restarts"] == "1" and "injected failure" in vals["last_bus_thread_error"]
+        node.destroy_node()  # the policy is applied at shutdown
         assert all(t[ax12.TORQUE_ENABLE[0]] == 0 for t in node.bus.tables.values())
     finally:
         ctx.try_shutdown()
