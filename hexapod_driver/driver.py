@@ -86,7 +86,8 @@ class DriverCore(ServoIO):
     """Owns the bus from one thread: start-up, control steps, feedback, faults, recovery, shutdown."""
 
     def __init__(self, bus: Bus, config: DriverConfig | list[JointCalibration], safe_policy: str = "hold",
-                 return_delay_us: float | None = 0.0, write_angle_limits: bool = False, missing_timeout_s: float = MISSING_TIMEOUT_S,
+                 return_delay_us: float | None = 0.0, write_angle_limits: bool = False,
+                 missing_timeout_s: float = MISSING_TIMEOUT_S,
                  recovery_period_s: float = 1.0, comm_window_s: float = 10.0, approach_speed: float = 0.5,
                  approach_mode: str = "staged", stall_s: float = 0.5, log=print):
         if safe_policy not in SAFE_POLICIES:

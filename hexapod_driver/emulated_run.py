@@ -35,7 +35,8 @@ def play_on_emulator(traj: Trajectory, config: DriverConfig, control_rate: float
     with EmulatedBus([c.servo_id for c in config.joints]) as emu:
         bus = DynamixelBus(emu.device, latency_timer_ms=4.0)
         bus.set_reply_wait_ms(EMULATED_REPLY_WAIT_MS)  # the emulator shares this process and its cores
-        core = DriverCore(bus, config, log=lambda m: log(f"driver: {m}"), missing_timeout_s=EMULATED_MISSING_TIMEOUT_MS / 1e3)
+        core = DriverCore(bus, config, log=lambda m: log(f"driver: {m}"),
+                          missing_timeout_s=EMULATED_MISSING_TIMEOUT_MS / 1e3)
         core.open()
         for w in core.startup():
             log(f"driver: {w}")

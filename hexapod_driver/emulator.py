@@ -120,7 +120,8 @@ class EmulatedBus:
             return [t for t in self.sync_stamps if t >= since]
 
     def inject(self, sid: int, **faults) -> None:
-        """Set faults: no_reply, corrupt, short_reply, gone (bool), error_bits (int); overload/overheating trip the alarm."""
+        """Set faults: no_reply, corrupt, short_reply, gone (bool), error_bits (int); overload/overheating trip
+        the alarm."""
         with self.lock:
             s = self.servos[sid]
             for k, v in faults.items():

@@ -56,7 +56,8 @@ def chain(ros, start_node_module, tmp_path_factory):
             for pid in (emu.pid, procs[-1].proc.pid):
                 os.setpriority(os.PRIO_PROCESS, pid, EMULATOR_NICE)
         procs.append(start_node_module("sim_robot_node", {"robot": "hexapod", "pose_topic": POSE,
-                                                          **SIM_NODE_PARAMS["sim_robot_node"]}, client=ros, topic=POSE, env=env))
+                                                          **SIM_NODE_PARAMS["sim_robot_node"]},
+                                       client=ros, topic=POSE, env=env))
         procs.append(start_node_module("evaluation_node", {"robot": "hexapod", "pose_topic": POSE,
                                                            **SIM_NODE_PARAMS["evaluation_node"]},
                                        client=ros, topic="gait_evaluation", env=env))
