@@ -217,35 +217,13 @@ def _sweep_models(planners, req, lo: int, hi: int, models: tuple[str, ...], as_j
 
 
 def cmd_emulate_bus(args: argparse.Namespace) -> int:
-    import os
-    import signal
-    import threading
-
-    from hexapod_driver.emulator import EmulatedBus, parse_ids
+    from hexapod_driver.emulator import parse_ids, serve
 
     ids = parse_ids(args.ids)
     link = Path(args.link).absolute() if args.link else None
     if link is not None and (link.exists() or link.is_symlink()) and not link.is_symlink():
         raise UsageError(f"--link {link}: exists and is not a symlink")
-    emu = EmulatedBus(ids).start()
-    if link is not None:  # a fixed name for the pty (a stale link of an earlier run is replaced)
-        tmp = link.with_name(f".{link.name}.{os.getpid()}")
-        tmp.symlink_to(emu.device)
-        tmp.replace(link)
-    print(emu.device, flush=True)
-    print(f"emulating AX-12A ids {ids} (Protocol 1.0) on {emu.device}{f' (link {link})' if link else ''}; "
-          "Ctrl-C to stop", file=sys.stderr)
-    stop = threading.Event()
-    signal.signal(signal.SIGTERM, lambda *_: stop.set())
-    try:
-        stop.wait(args.duration if args.duration > 0 else None)
-    except KeyboardInterrupt:
-        pass
-    finally:
-        if link is not None and link.is_symlink() and os.readlink(link) == emu.device:
-            link.unlink()
-        emu.stop()
-    return 0
+    return serve(ids, str(link) if link else None, args.duration)
 
 
 def cmd_demo(args: argparse.Namespace) -> int:

@@ -12,6 +12,8 @@
 - a callback that raises is logged with its traceback and the node keeps spinning;
 - always calls `node.destroy_node()` (override it for a node's own cleanup: it runs once, after the
   spin stopped, with the context still up) and `rclpy.try_shutdown()`;
+- stops as on a signal when its parent process is gone (a launch killed with SIGKILL, or one whose
+  SIGTERM did not reach its children): no node outlives the launch that started it;
 - exits within `shutdown_timeout_s` of the signal whatever the node's constructor, a callback or a
   thread is doing (a watchdog armed by the signal calls `os._exit(1)` if the orderly shutdown has not
   finished by then).
@@ -37,6 +39,14 @@ from rclpy.signals import SignalHandlerOptions
 POLL_S = 0.1  # longest spin_once wait: how long a signal can go unnoticed (s)
 
 
+def _say(text: str) -> None:
+    """One line to stderr that cannot fail (a launch that is gone leaves a broken pipe behind)."""
+    try:
+        os.write(2, text.encode())
+    except OSError:
+        pass
+
+
 class StopRequest:
     """Set from a signal handler: a flag and its time only (no locks, no threads, no ROS calls)."""
 
@@ -48,7 +58,7 @@ class StopRequest:
         if self.signum is None:
             self.signum, self.at = signum, time.monotonic()
         else:  # already shutting down: never interrupt the cleanup
-            os.write(2, f"[node_main] signal {signum} ignored: shutting down\n".encode())
+            _say(f"[node_main] signal {signum} ignored: shutting down\n")
 
     def __bool__(self) -> bool:
         return self.signum is not None
@@ -71,11 +81,15 @@ class _Watchdog(threading.Thread):
             self.armed_at = time.monotonic()
 
     def run(self) -> None:
+        parent = os.getppid()
         while not self.cancelled:
+            if not self.stop and os.getppid() != parent:  # the launch (or shell) that started us is gone
+                self.stop(signal.SIGHUP, None)
+                _say(f"[node_main] {self.node_name}: parent process {parent} gone: stopping\n")
             t0 = self.stop.at if self.stop.at is not None else self.armed_at
             if t0 is not None and time.monotonic() - t0 > self.timeout_s:
-                os.write(2, f"[node_main] {self.node_name}: shutdown not finished {self.timeout_s:.1f} s after "
-                            "the stop request: exiting\n".encode())
+                _say(f"[node_main] {self.node_name}: shutdown not finished {self.timeout_s:.1f} s after "
+                     "the stop request: exiting\n")
                 os._exit(1)
             time.sleep(0.05)
 
@@ -147,5 +161,5 @@ def run_node(make_node: Callable[[], Node], args: Sequence[str] | None = None, *
             for s in (signal.SIGINT, signal.SIGTERM):  # the process is ending: a late signal must not
                 signal.signal(s, signal.SIG_IGN)        # kill it (interpreter exit resets Python handlers)
     if stop and node is not None:
-        print(f"[{name}] stopped by signal {stop.signum}", file=sys.stderr, flush=True)
+        _say(f"[{name}] stopped by signal {stop.signum}\n")
     return code

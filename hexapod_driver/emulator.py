@@ -361,6 +361,67 @@ class EmulatorProcess:
         self.stop()
 
 
+def serve(ids: list[int], link: str | None = None, duration_s: float = 0.0, quiet_s: float = 1.0,
+          linger_s: float = 10.0, poll_s: float = 0.05) -> int:
+    """`contact-planner emulate-bus`: serve an emulated chain until a stop, then outlive the driver.
+
+    SIGINT, SIGTERM or the parent's exit (a launch that is gone) do not end it at once: the chain answers
+    on until nobody has written to it for `quiet_s` (the driver has applied its shutdown policy and let go
+    of the port), at most `linger_s`, so a launch's Ctrl-C, which signals every process together, still
+    lets the driver turn the torque off. At exit it prints the servos' torque (stderr) and removes the link.
+    """
+    import signal
+    import sys
+
+    try:  # a servo chain is hardware that answers on time however busy the computer is
+        os.nice(-10)
+    except OSError:
+        pass
+    emu = EmulatedBus(ids, link=link).start()
+    parent = os.getppid()
+    stop_at: list[float] = []
+
+    def say(text: str) -> None:  # stderr may be a broken pipe once a launch is gone: never fail on it
+        try:
+            print(text, file=sys.stderr, flush=True)
+        except OSError:
+            pass
+
+    def on_signal(signum, _frame) -> None:
+        if not stop_at:
+            stop_at.append(time.monotonic())
+            say(f"emulate-bus: signal {signum}: answering until the bus is quiet for {quiet_s:g} s "
+                f"(at most {linger_s:g} s)")
+
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, on_signal)
+    print(emu.device, flush=True)
+    say(f"emulating AX-12A ids {ids} (Protocol 1.0) on {emu.device}{f' (link {link})' if link else ''}; "
+        "Ctrl-C to stop")
+    t0 = time.monotonic()
+    seen, last_rx = emu.bytes_in, t0
+    while True:
+        time.sleep(poll_s)
+        now = time.monotonic()
+        if emu.bytes_in != seen:
+            seen, last_rx = emu.bytes_in, now
+        if not stop_at and (os.getppid() != parent or (duration_s > 0 and now - t0 >= duration_s)):
+            stop_at.append(now)
+            if os.getppid() != parent:
+                say("emulate-bus: parent process gone: stopping once the bus is quiet")
+        if stop_at and (now - max(stop_at[0], last_rx) >= quiet_s or now - stop_at[0] >= linger_s
+                        or duration_s > 0 and now - t0 >= duration_s):
+            break
+    with emu.lock:
+        on = [sid for sid, sv in emu.servos.items() if sv.get(ax12.TORQUE_ENABLE)]
+    emu.stop()
+    if link and os.path.islink(link) and os.readlink(link) == emu.device:
+        os.unlink(link)
+    say(f"emulate-bus: at exit torque off on all {len(ids)} servos" if not on else
+        f"emulate-bus: at exit torque ON on ids {on}")
+    return 0
+
+
 def parse_ids(text: str) -> list[int]:
     """'1..8' or '1,2,5' -> ids."""
     ids: list[int] = []

@@ -1,55 +1,92 @@
-"""The whole loop on a robot computer with apt ROS: `ros2 launch contact_planner bringup.launch.py`.
+"""The whole loop with `ros2 launch contact_planner bringup.launch.py [sim:=true] [namespace:=NS] [robot:=...]`.
 
-sim:=true (default) also starts the emulated AX-12A bus (`contact-planner emulate-bus --link`, the
-driver's port is the link) and the simulated robot that publishes the motion-capture pose;
-sim:=false drives the real bus on `port` and evaluates the poses on `mocap_topic` (start the
-motion-capture driver yourself, see docs/hardware.md). `params_file` (default: the installed
-config/params.yaml) holds every node's parameters; port, robot and mocap_topic override it.
-Then execute a gait through the action, e.g. with `contact-planner loop --hardware` on the same domain.
+sim:=true (default) also starts the emulated AX-12A bus (`contact-planner emulate-bus --link`, a link of its
+own per launch, the driver's port) and the simulated robot that publishes the motion-capture pose, and gives
+the driver, the simulated capture and the evaluation the emulator's settings (hexapod_driver.emulator.
+SIM_NODE_PARAMS, the same as `contact-planner loop`). sim:=false drives the real bus on `port` and evaluates the
+poses on `mocap_topic` (start the motion-capture driver yourself, see docs/hardware.md). `params_file`
+(default: the installed config/params.yaml) holds every node's parameters; port, robot and mocap_topic
+override it. `robot:=<robot YAML>` is served by the planner and the executor. Every name is relative: with
+`namespace:=hx` the topics, services and the action are under /hx (the executor stops /hx/driver_node/stop).
+
+Send goals while the launch runs, from another shell on the same ROS domain (not `contact-planner loop`,
+which starts a second chain of its own):
+
+    ros2 action send_goal --feedback /execute_gait contact_planner_interfaces/action/ExecuteGait \
+        "{robot: hexapod, direction: lateral, contact_switches: 6, pair: true, cycles: 2}"
+
+(with a namespace: /hx/execute_gait). Ctrl-C stops every node; the driver applies its shutdown policy
+("shutdown policy torque_off applied to 8 servos" in its log) while the emulator answers on until the bus
+is quiet. A launch killed by SIGTERM or SIGKILL leaves no node behind: each node (node_main) and the
+emulator stop when their parent process is gone.
 On the PyPI route (no launch packages) `contact-planner loop` starts the same processes itself.
 """
 
 import os
+import tempfile
 
-from ament_index_python.packages import get_package_share_directory
+from ament_index_python.packages import get_package_prefix, get_package_share_directory
 from launch import LaunchDescription
-from launch.actions import DeclareLaunchArgument, ExecuteProcess, TimerAction
-from launch.conditions import IfCondition, UnlessCondition
-from launch.substitutions import LaunchConfiguration, PythonExpression
+from launch.actions import DeclareLaunchArgument, ExecuteProcess, OpaqueFunction, RegisterEventHandler
+from launch.event_handlers import OnProcessIO
 from launch_ros.actions import Node
 
-EMULATED_PORT = "/tmp/contact_planner_ax12_bus"
-SERVO_IDS = "1..8"
+from hexapod_driver.config import load_driver_config
+from hexapod_driver.emulator import SIM_NODE_PARAMS
+
+PACKAGE_ROBOTS = ["hexapod", "centipede"]  # planner_node's default `robots`
+
+
+def _chain(context):
+    cfg = context.launch_configurations
+    sim = cfg["sim"].strip().lower() in ("true", "1", "yes")
+    robot, ns, params = cfg["robot"], cfg["namespace"].strip("/"), cfg["params_file"]
+    mocap = cfg["mocap_topic"]
+    link = cfg["link"] or os.path.join(tempfile.gettempdir(), f"contact_planner_ax12_{os.getpid()}")
+    common = {"robot": robot}
+
+    def node(executable, extra=None):
+        sim_params = SIM_NODE_PARAMS.get(executable, {}) if sim else {}
+        return Node(package="contact_planner", executable=executable, name=executable, namespace=ns,
+                    output="screen", parameters=[params, {**common, **sim_params, **(extra or {})}])
+
+    driver = node("driver_node", {"port": link if sim else cfg["port"]})
+    others = [node("executor_node", {"stop_service": "driver_node/stop"}),
+              node("planner_node", {"robots": list(dict.fromkeys([*PACKAGE_ROBOTS, robot]))}),
+              node("evaluation_node", {"pose_topic": mocap})]
+    if not sim:
+        return [driver, *others]
+    ids = ",".join(str(c.servo_id) for c in load_driver_config(robot).joints)
+    exe = os.path.join(get_package_prefix("contact_planner"), "lib", "contact_planner", "contact-planner")
+    # the emulator answers on after Ctrl-C until the driver has let go of the bus (emulator.serve); launch's
+    # SIGTERM comes after sigterm_timeout, later than the emulator's own limit
+    emulator = ExecuteProcess(cmd=[exe, "emulate-bus", "--ids", ids, "--link", link], name="emulator",
+                              output="screen", sigterm_timeout="15", sigkill_timeout="5")
+    started = []
+
+    def on_device(_event):  # the emulator prints its device once the bus answers: then the driver opens it
+        if started:
+            return None
+        started.append(True)
+        return [driver]
+
+    return [emulator, RegisterEventHandler(OnProcessIO(target_action=emulator, on_stdout=on_device)),
+            *others, node("sim_robot_node", {"pose_topic": mocap})]
 
 
 def generate_launch_description():
     share = get_package_share_directory("contact_planner")
-    sim, robot = LaunchConfiguration("sim"), LaunchConfiguration("robot")
-    params, mocap = LaunchConfiguration("params_file"), LaunchConfiguration("mocap_topic")
-    port = PythonExpression(["'", EMULATED_PORT, "' if '", sim, "' == 'true' else '", LaunchConfiguration("port"),
-                             "'"])
-    common = {"robot": robot}
-
-    def node(executable, extra=None, condition=None):
-        return Node(package="contact_planner", executable=executable, name=executable, output="screen",
-                    parameters=[params, {**common, **(extra or {})}], condition=condition)
-
-    emulator = ExecuteProcess(cmd=["contact-planner", "emulate-bus", "--ids", LaunchConfiguration("servo_ids"),
-                                   "--link", EMULATED_PORT], output="screen", condition=IfCondition(sim))
-    driver = node("driver_node", {"port": port})
     return LaunchDescription([
         DeclareLaunchArgument("sim", default_value="true", description="emulated bus and simulated robot"),
-        DeclareLaunchArgument("robot", default_value="hexapod"),
+        DeclareLaunchArgument("robot", default_value="hexapod", description="robot name or robot YAML path"),
+        DeclareLaunchArgument("namespace", default_value="", description="namespace of every node and name"),
         DeclareLaunchArgument("port", default_value="/dev/ttyUSB0", description="servo bus (sim:=false)"),
-        DeclareLaunchArgument("mocap_topic", default_value="/vrpn_mocap/hexapod/pose"),
-        DeclareLaunchArgument("servo_ids", default_value=SERVO_IDS, description="emulated servo ids (sim:=true)"),
+        DeclareLaunchArgument("mocap_topic", default_value="vrpn_mocap/hexapod/pose",
+                              description="PoseStamped of the robot (relative: in the namespace; a real "
+                                          "motion-capture driver's topic is absolute, e.g. /vrpn_mocap/hexapod/pose)"),
+        DeclareLaunchArgument("link", default_value="",
+                              description="emulated bus link path (sim:=true; default: one per launch in the "
+                                          "temporary folder)"),
         DeclareLaunchArgument("params_file", default_value=os.path.join(share, "config", "params.yaml")),
-        emulator,
-        # the driver opens the port at start-up: give the emulator a moment to create its link
-        TimerAction(period=1.0, actions=[driver], condition=IfCondition(sim)),
-        node("driver_node", {"port": port}, UnlessCondition(sim)),
-        node("executor_node"),
-        node("planner_node"),
-        node("sim_robot_node", {"pose_topic": mocap}, IfCondition(sim)),
-        node("evaluation_node", {"pose_topic": mocap}),
+        OpaqueFunction(function=_chain),
     ])

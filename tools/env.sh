@@ -14,4 +14,10 @@ if [ "${1:-}" != "--no-install" ] && [ -f "$_cp_root/install/setup.bash" ]; then
   source "$_cp_root/install/setup.bash"
   export PATH="$_cp_root/install/contact_planner/lib/contact_planner:$PATH"
 fi
+if [ "${1:-}" != "--no-install" ] && [ -f "$_cp_root/ws-tools/install/setup.bash" ]; then
+  # the ros2 CLI's workspace (tools/setup.sh step 4): composition_interfaces for ros2 launch
+  set +u
+  # shellcheck source=/dev/null
+  source "$_cp_root/ws-tools/install/setup.bash"
+fi
 unset _cp_root

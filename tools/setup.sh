@@ -44,4 +44,15 @@ if [ ! -f install/setup.bash ] || [ "$(cat build/.stamp 2>/dev/null || true)" !=
     || { tail -n 60 "$ROOT/log/colcon-build.log" >&2; log "colcon build failed (log/colcon-build.log)"; exit 1; }
   echo "$stamp" > build/.stamp
 fi
+# 4. the real `ros2` command line and `ros2 launch` (developers' machines and CI hold ../shared/ros2-tools; a
+#    robot computer with apt ROS has them already): installed into the venv once per version of the tools
+TOOLS="$ROOT/../shared/ros2-tools"
+if [ -f "$TOOLS/install.sh" ]; then
+  tools_stamp="$(cat "$TOOLS/install.sh" "$TOOLS"/wheels/*.whl requirements.lock 2>/dev/null | sha256sum | cut -d' ' -f1)"
+  if [ ! -f ws-tools/install/setup.bash ] || [ "$(cat ws-tools/.stamp 2>/dev/null || true)" != "$tools_stamp" ]; then
+    log "installing the ros2 CLI and ros2 launch from $TOOLS"
+    bash "$TOOLS/install.sh" "$VENV" "$ROOT/ws-tools" >&2
+    echo "$tools_stamp" > ws-tools/.stamp
+  fi
+fi
 log "ready"
