@@ -22,6 +22,17 @@
   <exec_depend>python3-matplotlib</exec_depend>
   <exec_depend>python3-tqdm</exec_depend>
   <exec_depend>python3-serial</exec_depend>
+  <exec_depend>builtin_interfaces</exec_depend>
+  <exec_depend>rcl_interfaces</exec_depend>
+  <exec_depend>ament_index_python</exec_depend>
+  <!-- the AX-12A bus (hexapod_driver.bus): ros-jazzy-dynamixel-sdk, or `pip install dynamixel-sdk` -->
+  <exec_depend>dynamixel_sdk</exec_depend>
+  <!-- CMA-ES of the free-path search (path_search): no Debian package; rosdep installs it with pip -->
+  <exec_depend>python3-cma-pip</exec_depend>
+  <!-- launch/*.launch.py: `ros2 launch contact_planner bringup.launch.py` -->
+  <exec_depend>launch</exec_depend>
+  <exec_depend>launch_ros</exec_depend>
+  <exec_depend>ros2launch</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
 

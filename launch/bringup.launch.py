@@ -6,7 +6,8 @@ the driver, the simulated capture and the evaluation the emulator's settings (he
 SIM_NODE_PARAMS, the same as `contact-planner loop`). sim:=false drives the real bus on `port` and evaluates the
 poses on `mocap_topic` (start the motion-capture driver yourself, see docs/hardware.md). `params_file`
 (default: the installed config/params.yaml) holds every node's parameters; port, robot and mocap_topic
-override it. `robot:=<robot YAML>` is served by the planner and the executor. Every name is relative: with
+override it. `robot:=<robot YAML>` is served by the planner. `enclaves:=/contact_planner` runs each node in its
+SROS2 enclave /contact_planner/<node> (docs/hardware.md, isolating a robot). Every name is relative: with
 `namespace:=hx` the topics, services and the action are under /hx (the executor stops /hx/driver_node/stop).
 
 Send goals while the launch runs, from another shell on the same ROS domain (not `contact-planner loop`,
@@ -45,10 +46,13 @@ def _chain(context):
     link = cfg["link"] or os.path.join(tempfile.gettempdir(), f"contact_planner_ax12_{os.getpid()}")
     common = {"robot": robot}
 
+    enclaves = cfg["enclaves"].rstrip("/")
+
     def node(executable, extra=None):
         sim_params = SIM_NODE_PARAMS.get(executable, {}) if sim else {}
         return Node(package="contact_planner", executable=executable, name=executable, namespace=ns,
-                    output="screen", parameters=[params, {**common, **sim_params, **(extra or {})}])
+                    output="screen", parameters=[params, {**common, **sim_params, **(extra or {})}],
+                    ros_arguments=["--enclave", f"{enclaves}/{executable}"] if enclaves else None)
 
     driver = node("driver_node", {"port": link if sim else cfg["port"]})
     others = [node("executor_node", {"stop_service": "driver_node/stop"}),
@@ -87,6 +91,9 @@ def generate_launch_description():
         DeclareLaunchArgument("link", default_value="",
                               description="emulated bus link path (sim:=true; default: one per launch in the "
                                           "temporary folder)"),
+        DeclareLaunchArgument("enclaves", default_value="",
+                              description="SROS2: each node runs in the enclave <enclaves>/<node name> "
+                                          "(e.g. /contact_planner; docs/hardware.md); empty: none"),
         DeclareLaunchArgument("params_file", default_value=os.path.join(share, "config", "params.yaml")),
         OpaqueFunction(function=_chain),
     ])
