@@ -2,8 +2,9 @@
 
 mock:=true uses the in-memory bus; port:=/dev/pts/N talks to `contact-planner emulate-bus`. Integers for
 the floating-point rates (control_rate:=100) are accepted. Ctrl-C (and the launcher's second SIGINT)
-leaves the shutdown policy intact.
-(Written against the standard launch API; the launch packages are not on these machines' PyPI.)
+leaves the shutdown policy intact: the log says "shutdown policy torque_off applied to 8 servos". The
+safety parameters (safe_policy, shutdown_policy, max_trajectory_points, ...) are read-only once running:
+set them here. Checked with the real `ros2 launch` (tools/setup.sh installs it from ../shared/ros2-tools).
 """
 
 from launch import LaunchDescription
