@@ -218,9 +218,8 @@ class DynamixelBus(Bus):
 
     def read(self, servo_id: int, reg: tuple[int, int]) -> tuple[int, int]:
         addr, size = reg
-        fn = self.packet.read1ByteTxRx if size == 1 else self.packet.read2ByteTxRx
-        value, _, error = self._transfer(servo_id, lambda: fn(self.port, servo_id, addr), f"read {addr}")
-        return int(value), int(error)
+        data, _, error = self._transfer(servo_id, lambda: self._read_block(servo_id, addr, size), f"read {addr}")
+        return int(data[0] if size == 1 else data[0] | data[1] << 8), int(error)
 
     def write(self, servo_id: int, reg: tuple[int, int], value: int) -> int:
         addr, size = reg

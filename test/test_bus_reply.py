@@ -122,6 +122,27 @@ def test_fuzzed_replies_give_a_status_or_a_bus_error(chunks, retry):
 
 
 @settings(max_examples=200, deadline=None)
+@given(st.lists(chunk, max_size=4), st.sampled_from([(24, 1), (30, 2)]))
+def test_fuzzed_replies_to_a_register_read_give_its_value_or_a_bus_error(chunks, reg):
+    """The same for one register (torque enable: 1 byte, goal position: 2 bytes)."""
+    bus, _ = bus_with([b"".join(chunks)])
+    try:
+        value, error = bus.read(SID, reg)
+    except BusError as exc:
+        assert exc.servo_id == SID
+    else:
+        assert 0 <= value < 256 ** reg[1] and error <= 0x7F
+
+
+def test_a_register_reply_of_the_wrong_length_is_refused():
+    bus, _ = bus_with([packet(SID, b"\x01\x02\x03")])  # 3 bytes to a 1-byte read
+    with pytest.raises(BusError):
+        bus.read(SID, (24, 1))
+    bus, _ = bus_with([packet(SID, b"\x10\x02")])
+    assert bus.read(SID, (30, 2)) == (0x0210, 0)
+
+
+@settings(max_examples=200, deadline=None)
 @given(st.binary(max_size=20).filter(lambda g: b"\xff" not in g), st.binary(min_size=8, max_size=8),
        st.lists(st.integers(0, 0xFD).filter(lambda i: i != SID), max_size=2))
 def test_a_valid_reply_after_garbage_and_other_ids_is_found(garbage, data, others):
