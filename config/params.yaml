@@ -32,7 +32,8 @@ driver_node:
     max_lead_s: 30.0  # a trajectory whose header stamp is further ahead than this (s) is refused (read-only)
     recovery_period_s: 1.0  # seconds between recovery attempts in the safe state
     comm_window_s: 10.0  # communication errors count towards WARN for this many seconds
-    watchdog_s: 0.5  # the node reports STALE when the bus thread has not run for this long (s); a gap this long between control steps aborts the running trajectory (stall) (read-only)
+    watchdog_s: 0.5  # the node reports STALE when the bus thread has not run for this long (s) (read-only)
+    stall_s: 1.0  # a gap this long between two control steps (s: the process was stopped or starved) aborts the running trajectory and holds the last command (read-only)
 evaluation_node:
   ros__parameters:
     robot: hexapod  # robot name or YAML: body length when a gait has no GaitPlan

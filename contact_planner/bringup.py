@@ -29,14 +29,14 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from hexapod_driver.emulator import EMULATED_LATENCY_TIMER_MS, SIM_NODE_PARAMS
+from hexapod_driver.emulator import EMULATED_LATENCY_TIMER_MS, EMULATED_NICE, SIM_NODE_PARAMS
 
 from .loop_table import table
 from .processes import Child, free_domain, node_exe, ros_args
 
 ROOT = Path(__file__).resolve().parent.parent
 AGREEMENT = 0.10  # measured vs offline-simulated mean cycle, relative to the simulated displacement
-EMULATOR_NICE = -10  # emulator and driver: the emulated servos answer within the reply wait on a loaded machine
+EMULATOR_NICE = EMULATED_NICE  # emulator and driver: the emulated servos answer within the reply wait when loaded
 # the nodes' settings on the emulated bus and the simulated capture: hexapod_driver.emulator.SIM_NODE_PARAMS
 # numpy's BLAS in every node on one thread: a planner or simulator burst leaves a core to the bus
 SINGLE_THREADED_MATH = {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}

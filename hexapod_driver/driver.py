@@ -32,6 +32,9 @@ SAFE_POLICIES = ("hold", "torque_off")
 # A servo that has answered no read for this long (s; at least two reads, the second at once) is missing. On
 # hardware a read waits about 5 ms for its reply (4 x the measured read time, at least 5 ms): three reads.
 MISSING_TIMEOUT_S = 0.010
+# A gap this long between two control steps (s) is a stall: the process was stopped (SIGSTOP) or starved far
+# beyond a loaded machine's hiccups (0.3-0.7 s measured at load 5-11 without a raised priority).
+STALL_S = 1.0
 ACCEPTED, REJECTED, STARTED, FINISHED, ABORTED, STOPPED = range(6)  # ExecutionStatus.msg
 STATE_NAMES = ("accepted", "rejected", "started", "finished", "aborted", "stopped")
 
@@ -89,7 +92,7 @@ class DriverCore(ServoIO):
                  return_delay_us: float | None = 0.0, write_angle_limits: bool = False,
                  missing_timeout_s: float = MISSING_TIMEOUT_S,
                  recovery_period_s: float = 1.0, comm_window_s: float = 10.0, approach_speed: float = 0.5,
-                 approach_mode: str = "staged", stall_s: float = 0.5, log=print):
+                 approach_mode: str = "staged", stall_s: float = STALL_S, log=print):
         if safe_policy not in SAFE_POLICIES:
             raise ValueError(f"safe policy must be one of {SAFE_POLICIES}, got {safe_policy!r}")
         if approach_mode not in APPROACH_MODES:

@@ -38,7 +38,7 @@ from contact_planner_interfaces.msg import ExecutionStatus
 from . import ax12
 from .bus import DynamixelBus, MockBus
 from .config import load_driver_config
-from .driver import MISSING_TIMEOUT_S, REJECTED, DriverCore, StatusEvent
+from .driver import MISSING_TIMEOUT_S, REJECTED, STALL_S, DriverCore, StatusEvent
 from .health import bus_budget, usb_latency_timer_ms
 from .loop import DriverLoop
 from .motion import APPROACH_MODES, TrajectoryError, validate_trajectory
@@ -76,9 +76,10 @@ PARAMS: dict[str, Param] = {
     "recovery_period_s": Param(1.0, FLOAT, "seconds between recovery attempts in the safe state", 0.05, 60.0),
     "comm_window_s": Param(10.0, FLOAT, "communication errors count towards WARN for this many seconds",
                            0.1, 3600.0),
-    "watchdog_s": Param(0.5, FLOAT, "the node reports STALE when the bus thread has not run for this long (s); a "
-                        "gap this long between control steps aborts the running trajectory (stall)", 0.05, 60.0,
-                        live=False),
+    "watchdog_s": Param(0.5, FLOAT, "the node reports STALE when the bus thread has not run for this long (s)",
+                        0.05, 60.0, live=False),
+    "stall_s": Param(STALL_S, FLOAT, "a gap this long between two control steps (s: the process was stopped or "
+                     "starved) aborts the running trajectory and holds the last command", 0.1, 60.0, live=False),
 }
 # live parameters that change how the robot moves: refused while a trajectory runs, approaches or ramps down
 IDLE_ONLY = ("control_rate", "feedback_rate", "approach_speed", "approach_mode")
@@ -99,7 +100,7 @@ class DriverNode(Node):
         rd = p["return_delay_us"]
         self.core = DriverCore(self.bus, self.config, p["safe_policy"], return_delay_us=None if rd < 0 else rd,
                                write_angle_limits=p["write_angle_limits"],
-                               missing_timeout_s=p["missing_timeout_ms"] / 1e3, stall_s=p["watchdog_s"],
+                               missing_timeout_s=p["missing_timeout_ms"] / 1e3, stall_s=p["stall_s"],
                                recovery_period_s=p["recovery_period_s"],
                                comm_window_s=p["comm_window_s"], approach_speed=p["approach_speed"],
                                approach_mode=p["approach_mode"],

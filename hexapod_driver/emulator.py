@@ -25,6 +25,7 @@ from .servo_model import ServoModel
 # 0.3 s (measured at load average 8-11: up to 11 status reads in a row unanswered, at reply wait 20 ms).
 EMULATED_REPLY_WAIT_MS = 20.0  # per-read reply wait (hardware: measured, a few ms)
 EMULATED_MISSING_TIMEOUT_MS = 500.0  # no reply for this long: an emulated servo is missing (hardware: 10 ms)
+EMULATED_NICE = -10  # emulator and driver: the emulated servos answer within the reply wait on a loaded machine
 EMULATED_LATENCY_TIMER_MS = 4.0  # a pty has no USB latency timer; the first reply wait is 2 x this + 2 ms
 # The one place of the settings for nodes on this emulator (`contact-planner loop` and `ros2 launch ... sim:=true`):
 # the driver's reply wait and missing timeout above; a 60 Hz simulated capture (the paper's 120 Hz costs a
@@ -374,7 +375,7 @@ def serve(ids: list[int], link: str | None = None, duration_s: float = 0.0, quie
     import sys
 
     try:  # a servo chain is hardware that answers on time however busy the computer is
-        os.nice(-10)
+        os.nice(EMULATED_NICE)
     except OSError:
         pass
     emu = EmulatedBus(ids, link=link).start()

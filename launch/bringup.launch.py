@@ -33,7 +33,7 @@ from launch.event_handlers import OnProcessIO
 from launch_ros.actions import Node
 
 from hexapod_driver.config import load_driver_config
-from hexapod_driver.emulator import SIM_NODE_PARAMS
+from hexapod_driver.emulator import EMULATED_NICE, SIM_NODE_PARAMS
 
 PACKAGE_ROBOTS = ["hexapod", "centipede"]  # planner_node's default `robots`
 
@@ -48,13 +48,16 @@ def _chain(context):
 
     enclaves = cfg["enclaves"].rstrip("/")
 
-    def node(executable, extra=None):
+    def node(executable, extra=None, prefix=None):
         sim_params = SIM_NODE_PARAMS.get(executable, {}) if sim else {}
         return Node(package="contact_planner", executable=executable, name=executable, namespace=ns,
                     output="screen", parameters=[params, {**common, **sim_params, **(extra or {})}],
-                    ros_arguments=["--enclave", f"{enclaves}/{executable}"] if enclaves else None)
+                    ros_arguments=["--enclave", f"{enclaves}/{executable}"] if enclaves else None, prefix=prefix)
 
-    driver = node("driver_node", {"port": link if sim else cfg["port"]})
+    # on the emulated bus the driver runs at the emulator's raised priority, as in `contact-planner loop` (where
+    # that is not permitted, nice says so and runs it at the normal one)
+    driver = node("driver_node", {"port": link if sim else cfg["port"]},
+                  prefix=f"nice -n {EMULATED_NICE}" if sim else None)
     others = [node("executor_node", {"stop_service": "driver_node/stop"}),
               node("planner_node", {"robots": list(dict.fromkeys([*PACKAGE_ROBOTS, robot]))}),
               node("evaluation_node", {"pose_topic": mocap})]

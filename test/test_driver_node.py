@@ -188,6 +188,7 @@ def test_safety_parameters_are_read_only_and_motion_ones_wait_for_idle(driver):
                               ("max_trajectory_points", 10_000_000, ParameterType.PARAMETER_INTEGER),
                               ("missing_timeout_ms", 5000.0, ParameterType.PARAMETER_DOUBLE),
                               ("watchdog_s", 60.0, ParameterType.PARAMETER_DOUBLE),
+                              ("stall_s", 60.0, ParameterType.PARAMETER_DOUBLE),
                               ("max_lead_s", 3600.0, ParameterType.PARAMETER_DOUBLE)]:
         r = driver.set_param(name, value, kind)
         assert not r.successful and "read-only" in r.reason.lower(), name
