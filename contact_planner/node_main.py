@@ -13,7 +13,8 @@
 - always calls `node.destroy_node()` (override it for a node's own cleanup: it runs once, after the
   spin stopped, with the context still up) and `rclpy.try_shutdown()`;
 - stops as on a signal when its parent process is gone (a launch killed with SIGKILL, or one whose
-  SIGTERM did not reach its children): no node outlives the launch that started it;
+  SIGTERM did not reach its children): no node outlives the launch that started it
+  (`CONTACT_PLANNER_KEEP_ORPHANS=1` keeps a node running, e.g. one started with `nohup ... &`);
 - exits within `shutdown_timeout_s` of the signal whatever the node's constructor, a callback or a
   thread is doing (a watchdog armed by the signal calls `os._exit(1)` if the orderly shutdown has not
   finished by then).
@@ -81,9 +82,9 @@ class _Watchdog(threading.Thread):
             self.armed_at = time.monotonic()
 
     def run(self) -> None:
-        parent = os.getppid()
+        parent = None if os.environ.get("CONTACT_PLANNER_KEEP_ORPHANS") == "1" else os.getppid()
         while not self.cancelled:
-            if not self.stop and os.getppid() != parent:  # the launch (or shell) that started us is gone
+            if parent is not None and not self.stop and os.getppid() != parent:  # our launch (or shell) is gone
                 self.stop(signal.SIGHUP, None)
                 _say(f"[node_main] {self.node_name}: parent process {parent} gone: stopping\n")
             t0 = self.stop.at if self.stop.at is not None else self.armed_at

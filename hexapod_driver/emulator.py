@@ -22,9 +22,11 @@ from .servo_model import ServoModel
 
 # Driver settings for this emulator. It is Python on the computer's own cores, not hardware: on a loaded
 # 2-core machine a reply takes 10 ms and more, and the emulator (or the driver) can be starved for about
-# 0.3 s (measured at load average 8-11: up to 11 status reads in a row unanswered, at reply wait 20 ms).
+# 0.3 s (measured at load average 8-11: up to 11 status reads in a row unanswered, at reply wait 20 ms), and
+# about 0.5 s when other emulators and drivers at the same raised priority share the cores (load 5-7: three
+# safe states in 3 minutes of `ros2 launch ... sim:=true` at a 500 ms timeout, none at 1000 ms).
 EMULATED_REPLY_WAIT_MS = 20.0  # per-read reply wait (hardware: measured, a few ms)
-EMULATED_MISSING_TIMEOUT_MS = 500.0  # no reply for this long: an emulated servo is missing (hardware: 10 ms)
+EMULATED_MISSING_TIMEOUT_MS = 1000.0  # no reply for this long: an emulated servo is missing (hardware: 10 ms)
 EMULATED_NICE = -10  # emulator and driver: the emulated servos answer within the reply wait on a loaded machine
 EMULATED_LATENCY_TIMER_MS = 4.0  # a pty has no USB latency timer; the first reply wait is 2 x this + 2 ms
 # The one place of the settings for nodes on this emulator (`contact-planner loop` and `ros2 launch ... sim:=true`):

@@ -50,7 +50,8 @@ def _chain(context):
 
     def node(executable, extra=None, prefix=None):
         sim_params = SIM_NODE_PARAMS.get(executable, {}) if sim else {}
-        return Node(package="contact_planner", executable=executable, name=executable, namespace=ns,
+        return Node(package="contact_planner", executable=executable, name=executable, exec_name=executable,
+                    namespace=ns,
                     output="screen", parameters=[params, {**common, **sim_params, **(extra or {})}],
                     ros_arguments=["--enclave", f"{enclaves}/{executable}"] if enclaves else None, prefix=prefix)
 

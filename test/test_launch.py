@@ -183,11 +183,22 @@ def test_a_launch_killed_by_sigterm_leaves_no_node_behind(ros, tmp_path):
         launch.close()
 
 
-def test_a_node_stops_when_its_parent_is_killed(tmp_path):
-    """node_main's parent watch, without launch: the shell that started driver_node is SIGKILLed."""
+def _gone(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return True
+    return Path(f"/proc/{pid}/stat").read_text().split()[2] == "Z"
+
+
+@pytest.mark.parametrize("keep", [False, True])
+def test_a_node_stops_when_its_parent_is_killed(tmp_path, keep):
+    """node_main's parent watch, without launch: the shell that started driver_node is SIGKILLed; with
+    CONTACT_PLANNER_KEEP_ORPHANS=1 the node runs on."""
     node = ROOT / "install" / "contact_planner" / "lib" / "contact_planner" / "driver_node"
+    env = dict(_env(tmp_path), CONTACT_PLANNER_KEEP_ORPHANS="1" if keep else "0")
     sh = subprocess.Popen(["bash", "-c", f"{node} --ros-args -p mock:=true -r __ns:=/orphan & echo $!; wait"],
-                          stdout=subprocess.PIPE, text=True, env=_env(tmp_path), start_new_session=True)
+                          stdout=subprocess.PIPE, text=True, env=env, start_new_session=True)
     assert sh.stdout is not None
     pid = int(sh.stdout.readline())
     try:
@@ -195,17 +206,10 @@ def test_a_node_stops_when_its_parent_is_killed(tmp_path):
         os.kill(pid, 0)  # running
         sh.kill()
         sh.wait(5)
-        deadline = time.monotonic() + 10
-        while time.monotonic() < deadline:
-            try:
-                os.kill(pid, 0)
-            except ProcessLookupError:
-                break
-            if Path(f"/proc/{pid}/stat").read_text().split()[2] == "Z":
-                break
+        deadline = time.monotonic() + (4 if keep else 10)
+        while not _gone(pid) and time.monotonic() < deadline:
             time.sleep(0.1)
-        else:
-            raise AssertionError("driver_node still running 10 s after its parent was killed")
+        assert _gone(pid) != keep, f"keep={keep}: driver_node {'gone' if keep else 'still running'} after its parent"
     finally:
         try:
             os.kill(pid, signal.SIGKILL)
