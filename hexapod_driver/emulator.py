@@ -23,8 +23,9 @@ from .servo_model import ServoModel
 # Driver settings for this emulator. It is Python on the computer's own cores, not hardware: on a loaded
 # 2-core machine a reply takes 10 ms and more, and the emulator (or the driver) can be starved for about
 # 0.3 s (measured at load average 8-11: up to 11 status reads in a row unanswered, at reply wait 20 ms), and
-# about 0.5 s when other emulators and drivers at the same raised priority share the cores (load 5-7: three
-# safe states in 3 minutes of `ros2 launch ... sim:=true` at a 500 ms timeout, none at 1000 ms).
+# up to 0.85 s when other emulators and drivers at the same raised priority share the cores (load 5-8, the
+# chain's own longest pause, printed at exit; three safe states in 3 minutes of `ros2 launch ... sim:=true`
+# at a 500 ms timeout, none at 1000 ms).
 EMULATED_REPLY_WAIT_MS = 20.0  # per-read reply wait (hardware: measured, a few ms)
 EMULATED_MISSING_TIMEOUT_MS = 1000.0  # no reply for this long: an emulated servo is missing (hardware: 10 ms)
 EMULATED_NICE = -10  # emulator and driver: the emulated servos answer within the reply wait on a loaded machine
@@ -57,6 +58,7 @@ class EmulatedBus:
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self._last = time.monotonic()
+        self.longest_pause_s = 0.0  # longest time between two passes of the serving loop (s): starvation
 
     def _open_pty(self) -> None:
         self.master, self.slave = os.openpty()
@@ -144,6 +146,7 @@ class EmulatedBus:
             except (OSError, ValueError):
                 return
             now = time.monotonic()
+            self.longest_pause_s = max(self.longest_pause_s, now - self._last)
             with self.lock:
                 for s in self.servos.values():
                     s.step(now - self._last)
@@ -422,6 +425,8 @@ def serve(ids: list[int], link: str | None = None, duration_s: float = 0.0, quie
         os.unlink(link)
     say(f"emulate-bus: at exit torque off on all {len(ids)} servos" if not on else
         f"emulate-bus: at exit torque ON on ids {on}")
+    say(f"emulate-bus: longest pause of the chain {emu.longest_pause_s:.3f} s (its loop ticks every "
+        f"{emu.tick_s * 1e3:g} ms)")
     return 0
 
 

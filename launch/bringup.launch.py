@@ -58,7 +58,7 @@ def _chain(context):
     # on the emulated bus the driver runs at the emulator's raised priority, as in `contact-planner loop` (where
     # that is not permitted, nice says so and runs it at the normal one)
     driver = node("driver_node", {"port": link if sim else cfg["port"]},
-                  prefix=f"nice -n {EMULATED_NICE}" if sim else None)
+                  prefix=f"nice -n {EMULATED_NICE}" if sim and cfg["driver_nice"] == "true" else None)
     others = [node("executor_node", {"stop_service": "driver_node/stop"}),
               node("planner_node", {"robots": list(dict.fromkeys([*PACKAGE_ROBOTS, robot]))}),
               node("evaluation_node", {"pose_topic": mocap})]
@@ -95,6 +95,8 @@ def generate_launch_description():
         DeclareLaunchArgument("link", default_value="",
                               description="emulated bus link path (sim:=true; default: one per launch in the "
                                           "temporary folder)"),
+        DeclareLaunchArgument("driver_nice", default_value="false",
+                              description="sim:=true: run the driver at the emulator's raised priority"),
         DeclareLaunchArgument("enclaves", default_value="",
                               description="SROS2: each node runs in the enclave <enclaves>/<node name> "
                                           "(e.g. /contact_planner; docs/hardware.md); empty: none"),

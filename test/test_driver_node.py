@@ -307,8 +307,12 @@ def test_sigterm_applies_the_shutdown_policy(ros_function, start_node, policy, t
     with EmulatorProcess(list(range(1, 9))) as emu:
         d = _started_driver(ros_function, start_node, emu, shutdown_policy=policy)
         assert all(emu.register(i, ax12.TORQUE_ENABLE) == 1 for i in range(1, 9))
+        d.send([(0.5 + 0.5 * k, pose(body_joint_1=0.2 * math.sin(k))) for k in range(20)], stamp=(16, 1))
+        d.wait_state("16.000000001", ExecutionStatus.STARTED)
         d.proc.send_signal(signal.SIGTERM)
         assert d.proc.proc.wait(10) == 0
+        ab = d.wait_state("16.000000001", ExecutionStatus.ABORTED)  # the running trajectory is answered
+        assert ab.message == f"driver shutting down (shutdown policy {policy})"
         assert all(emu.register(i, ax12.TORQUE_ENABLE) == torque_after for i in range(1, 9))
         said = "applied to 8 servos" if policy == "torque_off" else "the servos keep their last goals"
         assert f"shutdown policy {policy} {'' if policy == 'torque_off' else 'applied: '}{said}" in d.proc.log()
