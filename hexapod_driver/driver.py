@@ -324,9 +324,11 @@ class DriverCore(ServoIO):
             except BusError:
                 pass
 
-    def shutdown(self, policy: str) -> tuple[bool, str]:
-        """Stop: 'torque_off' releases every servo, 'hold' keeps the last goals (torque on). Returns (done on
-        every servo, what was done): 'shutdown policy torque_off applied to N servos' or what could not be."""
+    def shutdown(self, policy: str, patience_s: float = 1.0) -> tuple[bool, str]:
+        """Stop: 'torque_off' releases every servo, 'hold' keeps the last goals (torque on). A servo whose
+        write got no answer is written again until `patience_s` has passed (a late reply is not a servo that
+        kept its torque). Returns (done on every servo, what was done): 'shutdown policy torque_off applied to
+        N servos' or what could not be done."""
         with self.lock:
             self._end_execution(time.monotonic(), f"driver shutting down (shutdown policy {policy})")
             self._drop_scheduled(time.monotonic(), f"driver shutting down (shutdown policy {policy})")
@@ -334,18 +336,26 @@ class DriverCore(ServoIO):
                 return True, f"shutdown policy {policy} applied: the servos keep their last goals, torque on"
             if not self.port_ok:
                 return False, f"shutdown policy torque_off NOT applied: the port is unavailable ({self.safe_reason})"
-            done, failed = 0, []
-            for name in self.order:
-                h = self.health[name]
-                try:  # every servo, answering or not: a write that is lost costs only its timeout
-                    self.bus.write(h.servo_id, ax12.TORQUE_ENABLE, 0)
-                    done += 1
-                except PortError as exc:
-                    rest = len(self.order) - done
-                    return False, (f"shutdown policy torque_off applied to {done} of {len(self.order)} servos; port "
-                                   f"gone ({exc.what}): {rest} not released")
-                except BusError:
-                    failed.append(f"{name} (id {h.servo_id})")
+            done, todo = 0, list(self.order)
+            end = time.monotonic() + patience_s
+            while todo:
+                failed = []
+                for name in todo:
+                    h = self.health[name]
+                    try:  # every servo, answering or not: a write that is lost costs only its timeout
+                        self.bus.write(h.servo_id, ax12.TORQUE_ENABLE, 0)
+                        done += 1
+                    except PortError as exc:
+                        rest = len(self.order) - done
+                        return False, (f"shutdown policy torque_off applied to {done} of {len(self.order)} servos; "
+                                       f"port gone ({exc.what}): {rest} not released")
+                    except BusError:
+                        failed.append(name)
+                todo = failed
+                if not todo or time.monotonic() >= end:
+                    break
+                time.sleep(0.02)  # a starved chain: give it a moment before the next round
+            failed = [f"{n} (id {self.health[n].servo_id})" for n in todo]
             if failed:
                 return False, (f"shutdown policy torque_off applied to {done} of {len(self.order)} servos; no answer "
                                "from " + ", ".join(failed))

@@ -10,7 +10,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from hexapod_driver import ax12
-from hexapod_driver.bus import MockBus, read_bytes, sync_write_bytes
+from hexapod_driver.bus import BusError, MockBus, read_bytes, sync_write_bytes
 from hexapod_driver.config import load_driver_config
 from hexapod_driver.driver import ABORTED, ACCEPTED, FINISHED, REJECTED, STARTED, STOPPED, DriverCore
 from hexapod_driver.health import bus_budget
@@ -267,6 +267,20 @@ def test_shutdown_policy(core, policy, torque, said):
     assert all(t[24] == 1 for t in core.bus.tables.values())
     assert core.shutdown(policy) == (True, said)
     assert all(t[24] == torque for t in core.bus.tables.values())
+
+
+def test_shutdown_writes_again_to_a_servo_whose_answer_was_lost(core):
+    bus = core.bus
+    write, lost = bus.write, [5, 5]
+
+    def flaky(sid, reg, value):
+        if sid in lost:
+            lost.remove(sid)
+            raise BusError(sid, "write 24: [TxRxResult] There is no status packet!")
+        return write(sid, reg, value)
+    bus.write = flaky
+    assert core.shutdown("torque_off") == (True, "shutdown policy torque_off applied to 8 servos")
+    assert all(t[24] == 0 for t in bus.tables.values())
 
 
 def test_shutdown_says_what_it_could_not_do(core):
