@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import inspect
 import os
-import re
 import signal
 import subprocess
 import sys
@@ -131,12 +130,11 @@ def test_sim_launch_executes_a_gait_from_the_cli_and_turns_the_torque_off_on_ctr
         launch.proc.wait(40)  # (its exit code is an executor's own: two SIGINTs, issue of the executor)
         out = launch.output()
         assert "shutdown policy torque_off applied to 8 servos" in out, out[-3000:]
+        # the emulator outlived the driver: its servos' state at its exit shows the driver's torque-off writes
+        # (launch relays the processes' output and exits asynchronously: their order in it proves nothing)
         assert "emulate-bus: at exit torque off on all 8 servos" in out, out[-3000:]
         assert "port gone" not in out
         assert f"(link {tempfile.gettempdir()}/contact_planner_ax12_{launch.proc.pid})" in out  # one per launch
-        driver_done = re.search(r"\[INFO\] \[driver_node-\d+\]: process has finished", out)
-        emulator_done = re.search(r"\[INFO\] \[emulator-\d+\]: process has finished", out)
-        assert driver_done and emulator_done and driver_done.start() < emulator_done.start()  # emulator last
     finally:
         launch.close()
 
