@@ -324,14 +324,20 @@ class DriverCore(ServoIO):
             except BusError:
                 pass
 
+    def end_all(self, why: str) -> None:
+        """ABORT what runs and what is scheduled, with `why` (the events are queued)."""
+        with self.lock:
+            now = time.monotonic()
+            self._end_execution(now, why)
+            self._drop_scheduled(now, why)
+
     def shutdown(self, policy: str, patience_s: float = 1.0) -> tuple[bool, str]:
         """Stop: 'torque_off' releases every servo, 'hold' keeps the last goals (torque on). A servo whose
         write got no answer is written again until `patience_s` has passed (a late reply is not a servo that
         kept its torque). Returns (done on every servo, what was done): 'shutdown policy torque_off applied to
         N servos' or what could not be done."""
         with self.lock:
-            self._end_execution(time.monotonic(), f"driver shutting down (shutdown policy {policy})")
-            self._drop_scheduled(time.monotonic(), f"driver shutting down (shutdown policy {policy})")
+            self.end_all(f"driver shutting down (shutdown policy {policy})")
             if policy != "torque_off":
                 return True, f"shutdown policy {policy} applied: the servos keep their last goals, torque on"
             if not self.port_ok:

@@ -24,6 +24,7 @@ import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
+from rclpy.duration import Duration
 from rclpy.node import Node
 from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import JointState
@@ -258,14 +259,23 @@ class DriverNode(Node):
                 self._thread_done.set()
 
     def _shutdown_policy(self) -> None:
-        """Apply the shutdown policy, log what was done, publish the last execution events."""
-        complete, outcome = self.core.shutdown(self.p["shutdown_policy"])
-        log = self.get_logger()
-        (log.info if complete else log.error)(outcome)
-        for ev in self.core.drain_events():
+        """Answer what runs (ABORTED, published first: delivered while the torque goes off), apply the shutdown
+        policy and log what was done."""
+        policy = self.p["shutdown_policy"]
+        self.core.end_all(f"driver shutting down (shutdown policy {policy})")
+        events = self.core.drain_events()
+        for ev in events:
             try:
                 self.publish_status(ev)
             except Exception:  # noqa: BLE001 - the context may be going down with the node
+                pass
+        complete, outcome = self.core.shutdown(policy)
+        log = self.get_logger()
+        (log.info if complete else log.error)(outcome)
+        if events:
+            try:  # reliable delivery of the answers before the node goes
+                self.pub_status.wait_for_all_acked(Duration(seconds=0.5))
+            except Exception:  # noqa: BLE001 - as above
                 pass
 
     def publish_state(self, js: tuple) -> None:
