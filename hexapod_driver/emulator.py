@@ -6,7 +6,7 @@ read, write, reg write / action, reset and sync write, checks checksums,
 honours the status return level and the return delay time, moves Present
 Position toward Goal Position at the Moving Speed, and drops the torque limit
 on an alarm-shutdown fault. Faults are injected per servo: no reply,
-corrupted checksum, error bits (overload, overheating, ...), or gone.
+corrupted checksum, a too-short reply, error bits (overload, overheating, ...), or gone.
 """
 
 from __future__ import annotations
@@ -22,9 +22,23 @@ from .servo_model import ServoModel
 
 # Driver settings for this emulator. It is Python on the computer's own cores, not hardware: on a loaded
 # 2-core machine a reply takes 10 ms and more, and the emulator (or the driver) can be starved for about
-# 0.3 s (measured at load average 8-11: up to 11 status reads in a row unanswered, at reply wait 20 ms).
+# 0.3 s (measured at load average 8-11: up to 11 status reads in a row unanswered, at reply wait 20 ms), and
+# up to 0.85 s when other emulators and drivers at the same raised priority share the cores (load 5-8, the
+# chain's own longest pause, printed at exit; three safe states in 3 minutes of `ros2 launch ... sim:=true`
+# at a 500 ms timeout, none at 1000 ms).
 EMULATED_REPLY_WAIT_MS = 20.0  # per-read reply wait (hardware: measured, a few ms)
-EMULATED_MISSING_AFTER = 25  # failed reads in a row before an emulated servo counts as missing (hardware: 3)
+EMULATED_MISSING_TIMEOUT_MS = 1000.0  # no reply for this long: an emulated servo is missing (hardware: 10 ms)
+EMULATED_NICE = -10  # emulator and driver: the emulated servos answer within the reply wait on a loaded machine
+EMULATED_LATENCY_TIMER_MS = 4.0  # a pty has no USB latency timer; the first reply wait is 2 x this + 2 ms
+# The one place of the settings for nodes on this emulator (`contact-planner loop` and `ros2 launch ... sim:=true`):
+# the driver's reply wait and missing timeout above; a 60 Hz simulated capture (the paper's 120 Hz costs a
+# loaded 2-core machine twice the CPU) whose gaps are this machine's scheduling (evaluation's max gap 1 s).
+SIM_NODE_PARAMS: dict[str, dict[str, float]] = {
+    "driver_node": {"latency_timer_ms": EMULATED_LATENCY_TIMER_MS, "reply_wait_ms": EMULATED_REPLY_WAIT_MS,
+                    "missing_timeout_ms": EMULATED_MISSING_TIMEOUT_MS},
+    "sim_robot_node": {"rate_hz": 60.0},
+    "evaluation_node": {"max_gap_s": 1.0},
+}
 
 
 class EmulatedBus:
@@ -44,6 +58,7 @@ class EmulatedBus:
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self._last = time.monotonic()
+        self.longest_pause_s = 0.0  # longest time between two passes of the serving loop (s): starvation
 
     def _open_pty(self) -> None:
         self.master, self.slave = os.openpty()
@@ -114,7 +129,8 @@ class EmulatedBus:
             return [t for t in self.sync_stamps if t >= since]
 
     def inject(self, sid: int, **faults) -> None:
-        """Set faults: no_reply, corrupt, gone (bool), error_bits (int); overload/overheating trip the alarm."""
+        """Set faults: no_reply, corrupt, short_reply, gone (bool), error_bits (int); overload/overheating trip
+        the alarm."""
         with self.lock:
             s = self.servos[sid]
             for k, v in faults.items():
@@ -139,6 +155,7 @@ class EmulatedBus:
             except (OSError, ValueError):
                 return
             now = time.monotonic()
+            self.longest_pause_s = max(self.longest_pause_s, now - self._last)
             with self.lock:
                 self.step_servos(now - self._last)
             self._last = now
@@ -197,12 +214,14 @@ class EmulatedBus:
                 reply = self._execute(s, inst, params)
             level = s.get(ax12.STATUS_RETURN_LEVEL)
             delay = s.get(ax12.RETURN_DELAY_TIME) * 2e-6
-            no_reply, corrupt = s.no_reply, s.corrupt
+            no_reply, corrupt, short = s.no_reply, s.corrupt, s.short_reply
         if reply is None or no_reply:
             return
         if inst != ax12.INST_PING and (level == 0 or (level == 1 and inst != ax12.INST_READ)):
             return
         err, data = reply
+        if short and inst == ax12.INST_READ:
+            data = data[:len(data) // 2]
         out = bytearray([0xFF, 0xFF, sid, len(data) + 2, err & 0x7F, *data])
         out.append(~sum(out[2:]) & 0xFF)
         if corrupt:
@@ -354,6 +373,69 @@ class EmulatorProcess:
 
     def __exit__(self, *exc) -> None:
         self.stop()
+
+
+def serve(ids: list[int], link: str | None = None, duration_s: float = 0.0, quiet_s: float = 1.0,
+          linger_s: float = 10.0, poll_s: float = 0.05) -> int:
+    """`contact-planner emulate-bus`: serve an emulated chain until a stop, then outlive the driver.
+
+    SIGINT, SIGTERM or the parent's exit (a launch that is gone) do not end it at once: the chain answers
+    on until nobody has written to it for `quiet_s` (the driver has applied its shutdown policy and let go
+    of the port), at most `linger_s`, so a launch's Ctrl-C, which signals every process together, still
+    lets the driver turn the torque off. At exit it prints the servos' torque (stderr) and removes the link.
+    """
+    import signal
+    import sys
+
+    try:  # a servo chain is hardware that answers on time however busy the computer is
+        os.nice(EMULATED_NICE)
+    except OSError:
+        pass
+    emu = EmulatedBus(ids, link=link).start()
+    parent = os.getppid()
+    stop_at: list[float] = []
+
+    def say(text: str) -> None:  # stderr may be a broken pipe once a launch is gone: never fail on it
+        try:
+            print(text, file=sys.stderr, flush=True)
+        except OSError:
+            pass
+
+    def on_signal(signum, _frame) -> None:
+        if not stop_at:
+            stop_at.append(time.monotonic())
+            say(f"emulate-bus: signal {signum}: answering until the bus is quiet for {quiet_s:g} s "
+                f"(at most {linger_s:g} s)")
+
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, on_signal)
+    print(emu.device, flush=True)
+    say(f"emulating AX-12A ids {ids} (Protocol 1.0) on {emu.device}{f' (link {link})' if link else ''}; "
+        "Ctrl-C to stop")
+    t0 = time.monotonic()
+    seen, last_rx = emu.bytes_in, t0
+    while True:
+        time.sleep(poll_s)
+        now = time.monotonic()
+        if emu.bytes_in != seen:
+            seen, last_rx = emu.bytes_in, now
+        if not stop_at and (os.getppid() != parent or (duration_s > 0 and now - t0 >= duration_s)):
+            stop_at.append(now)
+            if os.getppid() != parent:
+                say("emulate-bus: parent process gone: stopping once the bus is quiet")
+        if stop_at and (now - max(stop_at[0], last_rx) >= quiet_s or now - stop_at[0] >= linger_s
+                        or duration_s > 0 and now - t0 >= duration_s):
+            break
+    with emu.lock:
+        on = [sid for sid, sv in emu.servos.items() if sv.get(ax12.TORQUE_ENABLE)]
+    emu.stop()
+    if link and os.path.islink(link) and os.readlink(link) == emu.device:
+        os.unlink(link)
+    say(f"emulate-bus: at exit torque off on all {len(ids)} servos" if not on else
+        f"emulate-bus: at exit torque ON on ids {on}")
+    say(f"emulate-bus: longest pause of the chain {emu.longest_pause_s:.3f} s (its loop ticks every "
+        f"{emu.tick_s * 1e3:g} ms)")
+    return 0
 
 
 def parse_ids(text: str) -> list[int]:

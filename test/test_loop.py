@@ -21,19 +21,10 @@ from rclpy.action import ActionClient
 from rclpy.qos import qos_profile_sensor_data
 from sensor_msgs.msg import JointState
 
-from contact_planner.bringup import (
-    EMULATOR_NICE,
-    SIM_MAX_GAP_S,
-    SIM_MISSING_AFTER,
-    SIM_MOCAP_HZ,
-    SIM_REPLY_WAIT_MS,
-    SINGLE_THREADED_MATH,
-    RunSpec,
-    in_spin,
-    offline_physics,
-)
+from contact_planner.bringup import EMULATOR_NICE, SINGLE_THREADED_MATH, RunSpec, in_spin, offline_physics
 from contact_planner.robot import resolve_robot_path
 from contact_planner_interfaces.action import ExecuteGait
+from hexapod_driver.emulator import SIM_NODE_PARAMS
 
 ROOT = Path(__file__).resolve().parent.parent
 POSE = "/vrpn_mocap/hexapod/pose"
@@ -66,15 +57,13 @@ def chain(ros, start_node_module, tmp_path_factory):
     # the simulated robot serves the bus (its MuJoCo actuators are the servos), as `contact-planner loop` runs
     # it; stopped after the driver (the driver's shutdown policy needs the bus)
     # (the bus and the driver at a higher priority, as the loop runs them)
-    procs.append(start_node_module("sim_robot_node", {"robot": "hexapod", "pose_topic": POSE, "rate_hz": SIM_MOCAP_HZ,
-                                                      "engine": "mujoco", "bus_link": str(link)},
+    procs.append(start_node_module("sim_robot_node", {"robot": "hexapod", "pose_topic": POSE, "engine": "mujoco",
+                                                      "bus_link": str(link), **SIM_NODE_PARAMS["sim_robot_node"]},
                                    client=ros, topic=POSE, env=env, nice=EMULATOR_NICE))
-    procs.append(start_node_module("driver_node", {"port": str(link), "latency_timer_ms": 4.0,
-                                                   "reply_wait_ms": SIM_REPLY_WAIT_MS,
-                                                   "missing_after": SIM_MISSING_AFTER},
+    procs.append(start_node_module("driver_node", {"port": str(link), **SIM_NODE_PARAMS["driver_node"]},
                                    client=ros, topic="joint_states", nice=EMULATOR_NICE))
     procs.append(start_node_module("evaluation_node", {"robot": "hexapod", "pose_topic": POSE,
-                                                       "max_gap_s": SIM_MAX_GAP_S},
+                                                       **SIM_NODE_PARAMS["evaluation_node"]},
                                    client=ros, topic="gait_evaluation", env=env))
     joints = []
     ros.node.create_subscription(JointState, "joint_states", joints.append, qos_profile_sensor_data)

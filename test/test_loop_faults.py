@@ -17,17 +17,11 @@ from rclpy.qos import qos_profile_sensor_data
 from ros_support import NODE_DIR, NodeProcess
 from sensor_msgs.msg import JointState
 
-from contact_planner.bringup import (
-    SIM_MAX_GAP_S,
-    SIM_MISSING_AFTER,
-    SIM_MOCAP_HZ,
-    SIM_REPLY_WAIT_MS,
-    SINGLE_THREADED_MATH,
-    in_spin,
-)
+from contact_planner.bringup import SINGLE_THREADED_MATH, in_spin
 from contact_planner_interfaces.action import ExecuteGait
 from contact_planner_interfaces.msg import CycleDisplacement
 from hexapod_driver.config import load_driver_config
+from hexapod_driver.emulator import SIM_NODE_PARAMS
 
 POSE = "/vrpn_mocap/hexapod/pose"
 GOAL = dict(robot="hexapod", direction="lateral", contact_switches=4, cycles=4, cycle_period_s=3.0,
@@ -57,13 +51,13 @@ def chain(ros, executor, tmp_path):
         while not link.exists():
             assert emu.poll() is None and time.monotonic() < deadline, "the emulated bus did not start"
             time.sleep(0.05)
-        procs["driver"] = NodeProcess("driver_node", {"port": str(link), "latency_timer_ms": 4.0,
-                                                      "reply_wait_ms": SIM_REPLY_WAIT_MS,
-                                                      "missing_after": SIM_MISSING_AFTER},
+        procs["driver"] = NodeProcess("driver_node", {"port": str(link), **SIM_NODE_PARAMS["driver_node"]},
                                       log_name="driver_node_faults").start(ros, topic="joint_states")
-        procs["sim"] = NodeProcess("sim_robot_node", {"robot": "hexapod", "pose_topic": POSE, "rate_hz": SIM_MOCAP_HZ},
+        # the simulated robot on joint_states (MuJoCo): killing it must not stop the bus
+        procs["sim"] = NodeProcess("sim_robot_node", {"robot": "hexapod", "pose_topic": POSE,
+                                                      **SIM_NODE_PARAMS["sim_robot_node"]},
                                    env=ENV, log_name="sim_robot_node_faults").start(ros, topic=POSE)
-        ev = {"robot": "hexapod", "pose_topic": POSE, "max_gap_s": SIM_MAX_GAP_S}
+        ev = {"robot": "hexapod", "pose_topic": POSE, **SIM_NODE_PARAMS["evaluation_node"]}
         procs["evaluation"] = NodeProcess("evaluation_node", ev, env=ENV, log_name="evaluation_node_faults").start(
             ros, topic="gait_evaluation")
         yield executor, procs
