@@ -262,7 +262,7 @@ class SimRobotNode(Node):
 
     def destroy_node(self):
         if self.bus is not None:
-            self.bus.stop()
+            self.bus.stop(quiet_s=1.0, linger_s=10.0)  # the driver may still be turning the torque off
             link = self.bus.link
             if link and os.path.islink(link) and os.readlink(link) == self.bus.device:
                 os.unlink(link)

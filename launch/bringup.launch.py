@@ -1,7 +1,10 @@
-"""The whole loop with `ros2 launch contact_planner bringup.launch.py [sim:=true] [namespace:=NS] [robot:=...]`.
+"""The whole loop with `ros2 launch contact_planner bringup.launch.py [sim:=true] [world:=mujoco] [namespace:=NS]
+[robot:=...]`.
 
-sim:=true (default) also starts the emulated AX-12A bus (`contact-planner emulate-bus --link`, a link of its
-own per launch, the driver's port) and the simulated robot that publishes the motion-capture pose, and gives
+sim:=true (default) also starts the simulated robot that publishes the motion-capture pose and an emulated
+AX-12A bus (a link of its own per launch, the driver's port): with world:=mujoco (default) the simulated robot
+serves the bus itself, its MuJoCo actuators the servos; with world:=quasistatic `contact-planner emulate-bus
+--link` emulates the servos and the simulated robot steps the planner's quasi-static model. It gives
 the driver, the simulated capture and the evaluation the emulator's settings (hexapod_driver.emulator.
 SIM_NODE_PARAMS, the same as `contact-planner loop`). sim:=false drives the real bus on `port` and evaluates the
 poses on `mocap_topic` (start the motion-capture driver yourself, see docs/hardware.md). `params_file`
@@ -64,6 +67,23 @@ def _chain(context):
               node("evaluation_node", {"pose_topic": mocap})]
     if not sim:
         return [driver, *others]
+    world = cfg["world"].strip().lower()
+    if world not in ("mujoco", "quasistatic"):
+        raise RuntimeError(f"world must be mujoco or quasistatic, got {world[:40]!r}")
+    if world == "mujoco":
+        # the simulated robot serves the bus itself: its MuJoCo actuators are the servos the driver commands;
+        # it answers on after Ctrl-C until the driver has let go of the bus
+        sim_robot = node("sim_robot_node", {"pose_topic": mocap, "engine": "mujoco", "bus_link": link})
+        started_w = []
+
+        def on_world(event):  # it logs "simulated <robot> (mujoco) on ..." once the bus answers
+            if started_w or b"simulated " not in event.text:
+                return None
+            started_w.append(True)
+            return [driver]
+
+        return [sim_robot, RegisterEventHandler(OnProcessIO(target_action=sim_robot, on_stdout=on_world,
+                                                            on_stderr=on_world)), *others]
     ids = ",".join(str(c.servo_id) for c in load_driver_config(robot).joints)
     exe = os.path.join(get_package_prefix("contact_planner"), "lib", "contact_planner", "contact-planner")
     # the emulator answers on after Ctrl-C until the driver has let go of the bus (emulator.serve); launch's
@@ -79,7 +99,7 @@ def _chain(context):
         return [driver]
 
     return [emulator, RegisterEventHandler(OnProcessIO(target_action=emulator, on_stdout=on_device)),
-            *others, node("sim_robot_node", {"pose_topic": mocap})]
+            *others, node("sim_robot_node", {"pose_topic": mocap, "engine": "quasistatic"})]
 
 
 def generate_launch_description():
@@ -87,6 +107,10 @@ def generate_launch_description():
     return LaunchDescription([
         DeclareLaunchArgument("sim", default_value="true", description="emulated bus and simulated robot"),
         DeclareLaunchArgument("robot", default_value="hexapod", description="robot name or robot YAML path"),
+        DeclareLaunchArgument("world", default_value="mujoco",
+                              description="sim:=true: the simulated robot's world, mujoco (it serves the bus, its "
+                                          "actuators the servos) or quasistatic (the emulator's servos, the "
+                                          "planner's model)"),
         DeclareLaunchArgument("namespace", default_value="", description="namespace of every node and name"),
         DeclareLaunchArgument("port", default_value="/dev/ttyUSB0", description="servo bus (sim:=false)"),
         DeclareLaunchArgument("mocap_topic", default_value="vrpn_mocap/hexapod/pose",

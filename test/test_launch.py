@@ -117,7 +117,7 @@ def _executor_watches_its_parent() -> bool:
 
 
 def test_sim_launch_executes_a_gait_from_the_cli_and_turns_the_torque_off_on_ctrl_c(ros, tmp_path):
-    launch = Launch(tmp_path, "sim:=true", f"params_file:={_params_file(tmp_path)}")
+    launch = Launch(tmp_path, "sim:=true", "world:=quasistatic", f"params_file:={_params_file(tmp_path)}")
     try:
         _wait_action(ros, "execute_gait", launch, timeout=180)
         goal = "{robot: hexapod, direction: forward, contact_switches: 4, pair: false, cycles: 1, cycle_period_s: 3.0}"
@@ -139,6 +139,27 @@ def test_sim_launch_executes_a_gait_from_the_cli_and_turns_the_torque_off_on_ctr
         launch.close()
 
 
+def test_sim_launch_in_the_mujoco_world_executes_a_gait_and_turns_the_torque_off(ros, tmp_path):
+    """world:=mujoco (the default): the simulated robot serves the bus, its MuJoCo actuators the servos; it
+    answers on after Ctrl-C until the driver has turned the torque off."""
+    launch = Launch(tmp_path, "sim:=true", f"params_file:={_params_file(tmp_path)}")
+    try:
+        _wait_action(ros, "execute_gait", launch, timeout=180)
+        goal = "{robot: hexapod, direction: lateral, contact_switches: 4, pair: false, cycles: 1, cycle_period_s: 3.0}"
+        sent = subprocess.run(_shell("ros2 action send_goal --feedback /execute_gait "
+                                     f"contact_planner_interfaces/action/ExecuteGait '{goal}'"),
+                              env=_env(launch.log_dir), capture_output=True, text=True, timeout=180)
+        assert "Goal finished with status: SUCCEEDED" in sent.stdout, sent.stdout[-3000:] + sent.stderr[-2000:]
+        assert "(mujoco)" in launch.output() and "emulate-bus" not in launch.output()
+        os.killpg(launch.pgid, signal.SIGINT)  # a terminal's Ctrl-C: every process of the launch at once
+        launch.proc.wait(40)
+        out = launch.output()
+        assert "shutdown policy torque_off applied to 8 servos" in out, out[-3000:]
+        assert "world bus: at exit torque off on all 8 servos" in out, out[-3000:]
+    finally:
+        launch.close()
+
+
 def test_a_launch_killed_by_sigterm_leaves_no_node_behind(ros, tmp_path):
     """ros2 launch exits on SIGTERM without signalling its children (launch's own warning: 'orphaned
     processes'); every node and the emulator notice their parent is gone and stop, the driver after
@@ -148,7 +169,7 @@ def test_a_launch_killed_by_sigterm_leaves_no_node_behind(ros, tmp_path):
 
     robot = tmp_path / "my_hexapod.yaml"
     robot.write_text((ROOT / "config" / "hexapod.yaml").read_text())
-    launch = Launch(tmp_path, "sim:=true", "namespace:=lt", f"robot:={robot}",
+    launch = Launch(tmp_path, "sim:=true", "world:=quasistatic", "namespace:=lt", f"robot:={robot}",
                     f"params_file:={_params_file(tmp_path)}")
     try:
         _wait_action(ros, "/lt/execute_gait", launch, timeout=180)

@@ -155,9 +155,12 @@ def _serve(conn, robot_source: str, link: str | None, ideal: bool) -> None:
     """Child process of WorldBusProcess: run a WorldBus and answer `conn`'s calls (take_track, feet,
     segments, stance, lost_s, stop)."""
     import os
+    import signal
+    import sys
 
     from ..robot import load_robot
 
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # a terminal's Ctrl-C is the parent's to handle: it says stop
     try:
         os.nice(-10)  # a servo chain answers on time however busy the computer is (where allowed)
     except OSError:
@@ -174,8 +177,24 @@ def _serve(conn, robot_source: str, link: str | None, ideal: bool) -> None:
         except (EOFError, OSError):
             bus.stop()
             return
-        if name == "stop":
+        if isinstance(name, tuple) and name[0] == "stop":  # ("stop", quiet_s, linger_s)
+            _, quiet_s, linger_s = name
+            t0 = time.monotonic()
+            seen, last = bus.bytes_in, t0
+            while time.monotonic() - t0 < linger_s:  # answer on until the driver has let go of the bus
+                time.sleep(0.05)
+                if bus.bytes_in != seen:
+                    seen, last = bus.bytes_in, time.monotonic()
+                elif time.monotonic() - last >= quiet_s:
+                    break
+            with bus.lock:
+                on = [sid for sid, sv in bus.servos.items() if sv.get(ax12.TORQUE_ENABLE)]
             bus.stop()
+            try:  # the servos' state at exit shows what the driver left them in
+                print(f"world bus: at exit torque off on all {len(bus.servos)} servos" if not on else
+                      f"world bus: at exit torque ON on ids {on}", file=sys.stderr, flush=True)
+            except OSError:
+                pass
             conn.send((True, None))
             return
         try:
@@ -210,7 +229,7 @@ class WorldBusProcess:
         self.stance = np.ones(len(robot.legs), bool)
         self.pose = np.zeros(3)  # the start pose; the track has the rest
 
-    def _ask(self, name: str):
+    def _ask(self, name):
         with self._lock:
             self._conn.send(name)
             ok, value = self._conn.recv()
@@ -233,10 +252,12 @@ class WorldBusProcess:
     def lost_s(self) -> float:
         return float(self._ask("lost_s"))
 
-    def stop(self) -> None:
+    def stop(self, quiet_s: float = 0.0, linger_s: float = 0.0) -> None:
+        """Stop the chain; with linger_s > 0 it first answers on until nobody wrote to it for quiet_s
+        (the driver has applied its shutdown policy), at most linger_s."""
         if self._proc.is_alive():
             try:
-                self._ask("stop")
+                self._ask(("stop", quiet_s, linger_s))
             except (EOFError, OSError, BrokenPipeError):
                 pass
             self._proc.join(5)
