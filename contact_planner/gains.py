@@ -51,22 +51,40 @@ def direction_weights(direction: str) -> np.ndarray:
     return np.array([math.cos(phi), math.sin(phi), 0.0])
 
 
+GRID_TOL = 1e-9  # rad: a path this close to the atlas boundary is on it (rounding of shifted Fourier paths)
+
+
+def path_outside_grid(atlas: Atlas, path: ShapePath) -> str:
+    """'' when the path lies on the atlas grid (its boundary included, within GRID_TOL), else the reason."""
+    lim = np.minimum(-np.array([atlas.ax1[0], atlas.ax2[0]]), [atlas.ax1[-1], atlas.ax2[-1]])
+    reach = path.max_abs()  # exact for circles, dense sampling otherwise
+    if np.all(reach <= lim + GRID_TOL):
+        return ""
+    return (f"the gait path (reaching {reach[0]:.3f}, {reach[1]:.3f} rad) leaves the atlas grid "
+            f"(+-{lim[0]:.3f}, +-{lim[1]:.3f} rad)")
+
+
+def _on_grid(atlas: Atlas, r: np.ndarray) -> np.ndarray:
+    """Shapes (..., 2) moved onto the grid where rounding put them outside it (by at most GRID_TOL)."""
+    return np.clip(r, [atlas.ax1[0], atlas.ax2[0]], [atlas.ax1[-1], atlas.ax2[-1]])
+
+
 def displacement_table(atlas: Atlas, path: ShapePath, field: str = "potential", nodes: int = 8) -> np.ndarray:
-    """Body-frame displacement (N, M, 3) of each path segment under each pattern (m, m, rad)."""
+    """Body-frame displacement (N, M, 3) of each path segment under each pattern (m, m, rad).
+
+    A path on the atlas boundary is inside it (the interpolation is clamped to the grid there)."""
     if field not in FIELD_MODELS:
         raise ValueError(f"unknown field model {field!r} (expected one of {', '.join(FIELD_MODELS)})")
-    lim = np.array([atlas.ax1[-1], atlas.ax2[-1]])
-    reach = path.max_abs()
-    if np.any(reach > lim + 1e-12):
-        raise ValueError(f"the gait path (reaching {reach[0]:.3f}, {reach[1]:.3f} rad) leaves the atlas grid "
-                         f"(+-{lim[0]:.3f}, +-{lim[1]:.3f} rad)")
+    why = path_outside_grid(atlas, path)
+    if why:
+        raise ValueError(why)
     from scipy.interpolate import RegularGridInterpolator  # ~0.3 s to import: not on the nodes' start-up path
 
     n = len(atlas.patterns)
     if field == "potential":
         values = np.moveaxis(atlas.P, 0, 2).reshape(len(atlas.ax1), len(atlas.ax2), n * 3)
         interp = RegularGridInterpolator((atlas.ax1, atlas.ax2), values, method="cubic")
-        p = interp(path.shapes()).reshape(path.samples, n, 3).transpose(1, 0, 2)
+        p = interp(_on_grid(atlas, path.shapes())).reshape(path.samples, n, 3).transpose(1, 0, 2)
         return np.roll(p, -1, axis=1) - p
     # line integral: Gauss-Legendre in tau over each segment
     x, wq = np.polynomial.legendre.leggauss(nodes)
@@ -74,7 +92,7 @@ def displacement_table(atlas: Atlas, path: ShapePath, field: str = "potential", 
     tau = path.tau[:, None] + (x[None, :] + 1) * dtau / 2  # (M, q)
     values = np.moveaxis(atlas.A, 0, 2).reshape(len(atlas.ax1), len(atlas.ax2), n * 6)
     interp = RegularGridInterpolator((atlas.ax1, atlas.ax2), values, method="cubic")
-    a = interp(path.shapes(tau)).reshape(path.samples, len(x), n, 3, 2)
+    a = interp(_on_grid(atlas, path.shapes(tau))).reshape(path.samples, len(x), n, 3, 2)
     v = path.velocity(tau)  # (M, q, 2)
     integrand = np.einsum("mqnij,mqj->nmqi", a, v)
     return (integrand * wq[None, None, :, None]).sum(2) * dtau / 2

@@ -26,6 +26,7 @@ from .gains import (
     direction_weights,
     displacement_table,
     gains_table,
+    path_outside_grid,
 )
 from .gait import Gait
 from .path import ShapePath
@@ -112,8 +113,8 @@ class Planner:
         if np.any(joints > self.robot.joint_limit + 1e-9):
             raise PlanningError(f"path: {path.describe()} leaves the joint limits "
                                 f"(+-{np.degrees(self.robot.joint_limit):.0f} deg)")
-        lim = np.array([self.atlas.ax1[-1], self.atlas.ax2[-1]])
-        if np.any(path.max_abs() > lim + 1e-12):
+        if path_outside_grid(self.atlas, path):
+            lim = np.array([self.atlas.ax1[-1], self.atlas.ax2[-1]])
             raise PlanningError(f"path: {path.describe()} leaves the atlas grid (+-{np.degrees(lim[0]):.0f}, "
                                 f"+-{np.degrees(lim[1]):.0f} deg)")
         return path

@@ -24,10 +24,10 @@ def needs_true_model(request) -> bool:
 
 def _fast_prediction(planner, path, labels) -> dict:
     """The fast models' predictions (sum of segment displacements) on the path, where the atlas covers it."""
+    from .gains import path_outside_grid
     from .gait import predicted_displacement
 
-    lim = np.array([planner.atlas.ax1[-1], planner.atlas.ax2[-1]])
-    if np.any(path.max_abs() > lim + 1e-12):
+    if path_outside_grid(planner.atlas, path):
         return {"note": "the path leaves the atlas grid: no fast-model prediction"}
     out = {}
     for model in ("potential", "line"):

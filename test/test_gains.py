@@ -68,3 +68,20 @@ def test_cached_table_is_the_computed_one_loaded_from_beside_the_atlas(tmp_path,
     f.write_bytes(b"not a table")
     assert np.array_equal(gains.cached_displacement_table(atlas, path), computed)  # unreadable: computed again
     assert np.array_equal(np.load(f), computed)
+
+
+@pytest.mark.parametrize("shift", range(1, 48))
+def test_a_path_on_the_atlas_boundary_is_inside_it(shift):
+    """The circle of the grid's own radius, started at another sample (a Fourier path whose samples round
+    a few 1e-16 rad beyond the boundary, as the true model's re-aimed paths do): both field models give the
+    circle's own table, shifted."""
+    from contact_planner.true_model import shifted_path
+
+    atlas, _ = _quadratic_atlas()
+    circle = ShapePath.circle(float(atlas.ax1[-1]), 48)
+    moved = shifted_path(circle, shift)
+    for field in ("potential", "line"):
+        d = displacement_table(atlas, moved, field)
+        assert np.allclose(d, np.roll(displacement_table(atlas, circle, field), -shift, axis=1), atol=1e-9)
+    with pytest.raises(ValueError, match="leaves the atlas grid"):  # beyond the boundary is still outside
+        displacement_table(atlas, ShapePath.circle(float(atlas.ax1[-1]) + 1e-6, 48))

@@ -133,3 +133,14 @@ def test_path_optimise_request_runs_both_seed_arms_and_returns_a_replayable_gait
     assert sim.dy_bl == pytest.approx(g.predicted.dy_bl, abs=1e-4) and abs(sim.dtheta_rad) <= 0.05
     path = ShapePath.from_dict(g.to_dict()["path"])
     assert path_search.admissibility(planner.robot, path, 4.0, limit_margin_deg=0.0)["ok"]
+
+
+def test_readme_target_case_on_the_atlas_boundary_plans(planner, library_dir):
+    """Issue 11's target case as the README gives it (circle 90 = the atlas's own range, lateral, K 6,
+    |rotation| <= 0.05 rad): the re-aimed path lies on the atlas boundary, inside it, and plans with the
+    fast-model predictions beside it."""
+    res = planner.plan(PlanRequest(direction="lateral", contact_switches=6, field_model="true", max_rotation=0.05,
+                                   path="circle:90"))
+    g = res.gait
+    assert abs(g.predicted.dtheta_rad) <= 0.05 and g.predicted.dy_bl > 0.5
+    assert set(g.notes["true_model"]["fast_model_prediction"]) == {"potential", "line"}
