@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from .connection import Atlas
-from .path import ShapePath
+from .path import ShapePath, plain_decimal
 from .robot import RobotModel
 
 NAMED_DIRECTIONS = {"forward": (1.0, 0.0, 0.0), "lateral": (0.0, 1.0, 0.0), "turn": (0.0, 0.0, 1.0)}
@@ -41,13 +41,11 @@ def direction_weights(direction: str) -> np.ndarray:
     if text.startswith("heading:"):
         text = text.split(":", 1)[1]
     try:
-        phi = math.radians(float(text))
-    except ValueError:
+        phi = math.radians(plain_decimal(text, what="heading (degrees)"))
+    except ValueError as exc:
         raise ValueError(
-            f"unknown direction {direction!r}: expected forward, lateral, turn or a heading angle in degrees"
-        ) from None
-    if not math.isfinite(phi):
-        raise ValueError(f"direction angle must be finite, got {direction!r}")
+            f"unknown direction {text[:40]!r}: expected forward, lateral, turn or a heading angle in degrees "
+            f"({exc})") from None
     return np.array([math.cos(phi), math.sin(phi), 0.0])
 
 

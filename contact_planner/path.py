@@ -16,6 +16,7 @@ runs from r_j to r_{j+1 mod samples}). Kinds:
 from __future__ import annotations
 
 import math
+import re
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -25,6 +26,29 @@ import numpy as np
 KINDS = ("circle", "ellipse", "fourier")
 MAX_HARMONICS = 8
 MAX_SPEC_CHARS = 640  # a fourier: spec of MAX_HARMONICS harmonics at 9 digits: 34 numbers of <= 16 chars
+MAX_SPEC_DEG = 360.0  # every number of a path spec (and a heading) lies in [-360, 360] degrees
+_DECIMAL = re.compile(r"[+-]?(?:[0-9]+(?:\.[0-9]*)?|\.[0-9]+)")  # ASCII digits only: no exponent, no _, no inf
+
+
+def plain_decimal(text: str, lo: float = -MAX_SPEC_DEG, hi: float = MAX_SPEC_DEG, what: str = "number") -> float:
+    """A plain ASCII decimal ("30", "-12.5", ".5") within [lo, hi]; ValueError naming `what` otherwise.
+
+    Stricter than float(): no exponent ("1e300"), no digit separators ("6_0"), no non-ASCII digits
+    ("３０", "٦٠"), no inf or nan, at most 32 characters."""
+    t = str(text).strip()
+    if len(t) > 32 or not _DECIMAL.fullmatch(t):
+        raise ValueError(f"{what} {t[:40]!r}: a plain decimal number expected (ASCII digits, optional sign and "
+                         f"point, no exponent)")
+    v = float(t)
+    if not lo <= v <= hi:
+        raise ValueError(f"{what} {t!r} out of range [{lo:g}, {hi:g}]")
+    return v
+
+
+def _deg_text(v: float) -> str:
+    """A plain decimal of v rad in degrees to 1e-9 deg (what plain_decimal reads back)."""
+    text = f"{math.degrees(v):.9f}".rstrip("0").rstrip(".")
+    return "0" if text in ("-0", "") else text
 
 
 @dataclass(frozen=True)
@@ -76,7 +100,8 @@ class ShapePath:
     @classmethod
     def from_spec(cls, spec: str, samples: int) -> ShapePath:
         """"circle:R[,c1,c2]", "ellipse:A,B[,c1,c2[,phi]]" or "fourier:C1,S1,C2,S2[,...][;c1,c2]" (4 numbers per
-        harmonic), all in degrees. A file is never read here (see `spec_from_file`)."""
+        harmonic), all in degrees: plain ASCII decimals in [-360, 360] (`plain_decimal`). A file is never read
+        here (see `spec_from_file`)."""
         text = str(spec).strip().lower()
         if len(text) > MAX_SPEC_CHARS:
             raise ValueError(f"path spec longer than {MAX_SPEC_CHARS} characters")
@@ -85,10 +110,11 @@ class ShapePath:
         if kind == "fourier":
             rest, _, centre_text = rest.partition(";")
         try:
-            centre_f = [math.radians(float(v)) for v in centre_text.split(",")] if centre_text.strip() else [0.0, 0.0]
-            nums = [math.radians(float(v)) for v in rest.split(",")] if rest.strip() else []
-        except ValueError:
-            raise ValueError(f"path spec {text[:40]!r}: numbers in degrees expected") from None
+            deg = lambda v: math.radians(plain_decimal(v, what="number"))  # noqa: E731
+            centre_f = [deg(v) for v in centre_text.split(",")] if centre_text.strip() else [0.0, 0.0]
+            nums = [deg(v) for v in rest.split(",")] if rest.strip() else []
+        except ValueError as exc:
+            raise ValueError(f"path spec {text[:40]!r}: numbers in degrees expected ({exc})") from None
         if kind == "circle" and len(nums) in (1, 3):
             return cls.circle(nums[0], samples, (nums[1], nums[2]) if len(nums) == 3 else (0.0, 0.0))
         if kind == "fourier" and nums and len(nums) % 4 == 0 and len(centre_f) == 2:
@@ -100,8 +126,8 @@ class ShapePath:
                          f"fourier:C1,S1,C2,S2[,...][;c1,c2] (degrees)")
 
     def to_spec(self) -> str:
-        """The from_spec text of this path (degrees; Fourier coefficients to 1e-9 deg)."""
-        deg = lambda v: f"{math.degrees(v):.9g}"  # noqa: E731
+        """The from_spec text of this path (plain decimals in degrees, to 1e-9 deg)."""
+        deg = _deg_text
         centre = ",".join(deg(c) for c in self.centre)
         if self.kind == "circle":
             return f"circle:{deg(self.radius)},{centre}"

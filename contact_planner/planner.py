@@ -31,7 +31,7 @@ from .gains import (
 )
 from .gait import Gait
 from .path import ShapePath
-from .request import PlanningError, PlanRequest
+from .request import PlanningError, PlanRequest, check_work
 from .robot import RobotModel, load_robot
 from .solvers import Constraints, potts, ring_dp
 
@@ -154,6 +154,8 @@ class Planner:
         from .true_model import check_cancel
 
         check_cancel(cancel)
+        samples = request.samples if request.samples is not None else self.robot.gait_samples
+        check_work(request, len(self.robot.patterns), samples)  # before any table is computed
         if true_requests.needs_true_model(request):
             return true_requests.plan_request(self, request, cancel)
         path = self.path(request)

@@ -13,7 +13,12 @@ Ranges (inclusive unless marked):
 - max_rotation MIN_MAX_ROTATION..2 pi rad; max_drift MIN_MAX_DRIFT..MAX_MAX_DRIFT BL (None: unbounded)
 - contact_noise 0..MAX_CONTACT_NOISE; cycle_period_s MIN_PERIOD..MAX_PERIOD;
   switch_duration_s 0..MAX_SWITCH_DURATION; trajectory_dt MIN_DT..MAX_DT
-- the trajectory of the executed cycles at most MAX_TRAJECTORY_POINTS set-points
+- the trajectory of the executed cycles at most MAX_TRAJECTORY_POINTS set-points: the driver's own cap
+  (hexapod_driver.motion.DEFAULT_MAX_POINTS), checked here on an upper bound of the count, before any work
+- the work of a plan (`check_work`, before any table is computed): patterns x samples at most MAX_CELLS;
+  with contact_noise, stance sets x samples at most MAX_NOISE_CELLS (robust.py)
+- numbers inside strings (direction headings, path specs) plain ASCII decimals in [-360, 360] degrees
+  (path.plain_decimal: no exponent, no digit separators, no non-ASCII digits)
 - stable_margin 0..MAX_STABLE_MARGIN m; budget_s (0, MAX_BUDGET_S]
 - strings at most MAX_STRING_CHARS characters (path: MAX_PATH_CHARS); errors quote at most QUOTE_CHARS
   of them
@@ -25,6 +30,8 @@ import math
 from collections.abc import Mapping
 from dataclasses import dataclass, fields, replace
 from typing import Any
+
+from hexapod_driver.motion import DEFAULT_MAX_POINTS
 
 from .path import MAX_SPEC_CHARS
 
@@ -49,7 +56,11 @@ MAX_CONTACT_NOISE = 0.2
 MIN_PERIOD, MAX_PERIOD = 0.2, 120.0
 MAX_SWITCH_DURATION = 10.0
 MIN_DT, MAX_DT = 0.001, 1.0
-MAX_TRAJECTORY_POINTS = 200_000
+MAX_TRAJECTORY_POINTS = DEFAULT_MAX_POINTS  # the driver's cap (100 000): one number, checked before any work
+MAX_CELLS = 60_000  # patterns x samples of one plan: hexapod 40 x 720 (fast 2.8 s), centipede 794 x 75
+# (true model at the default 60 samples measured 4 min, 2.4 GB; fast model at 720 would be about 20 x the 48's)
+MAX_NOISE_CELLS = 64 * 240  # stance sets x samples with contact_noise (hexapod 64 sets: 180 samples 0.5 s;
+# 720 samples measured 50.8 s and 230 MB)
 MAX_STABLE_MARGIN = 0.5
 MAX_BUDGET_S = 600.0
 MAX_STRING_CHARS = 256
@@ -197,17 +208,16 @@ class PlanRequest:
         if (self.max_rotation is not None or self.max_drift is not None) and self.switch_penalty is not None:
             raise _bad("switch_penalty", "drift bounds go with a number of switches, not with a switch penalty")
         _number("contact_noise", self.contact_noise, 0.0, MAX_CONTACT_NOISE)
-        period = _number("cycle_period_s", self.cycle_period_s, MIN_PERIOD, MAX_PERIOD)
-        switch = _number("switch_duration_s", self.switch_duration_s, 0.0, MAX_SWITCH_DURATION)
-        cycles = _integer("cycles", self.cycles, 1, MAX_CYCLES)
-        dt = _number("trajectory_dt", self.trajectory_dt, MIN_DT, MAX_DT)
-        # set-points of the executed cycles (a lower bound: the trajectory builder counts them exactly)
-        switches = k if self.switch_penalty is None else 0
-        points = cycles * (period + switches * switch) / dt
+        _number("cycle_period_s", self.cycle_period_s, MIN_PERIOD, MAX_PERIOD)
+        _number("switch_duration_s", self.switch_duration_s, 0.0, MAX_SWITCH_DURATION)
+        _integer("cycles", self.cycles, 1, MAX_CYCLES)
+        _number("trajectory_dt", self.trajectory_dt, MIN_DT, MAX_DT)
+        points = self.max_trajectory_points()
         if points > MAX_TRAJECTORY_POINTS:
-            raise _bad("cycles", f"the trajectory would have about {points:.3g} set-points (cycles x "
-                                 f"(cycle_period_s + switches x switch_duration_s) / trajectory_dt); "
-                                 f"the cap is {MAX_TRAJECTORY_POINTS}")
+            raise _bad("cycles", f"the trajectory could have up to {points} set-points (cycles x (cycle_period_s "
+                                 f"+ switches x switch_duration_s) / trajectory_dt, and one per arc); the driver's "
+                                 f"cap is {MAX_TRAJECTORY_POINTS}: fewer cycles, a shorter period or a longer "
+                                 f"trajectory_dt")
         _string("path", self.path, max_chars=MAX_PATH_CHARS)
         if self.path.strip() and self.path.strip() != "optimise":
             from .path import ShapePath
@@ -236,6 +246,16 @@ class PlanRequest:
         _bool("report_true_model", self.report_true_model)
 
     # ------------------------------------------------------------------ derived
+    def max_trajectory_points(self) -> int:
+        """Upper bound of the set-points of the executed cycles (trajectory.sequence_trajectory's count):
+        1 + arcs x (2 ceil(switch / 2 dt) + 1) + cycles x period / dt, arcs = cycles x (switches + 1).
+        A switch-penalty plan's switches come from its solve (a fast one): counted 0 here, and exactly by
+        the trajectory builder before any set-point is made."""
+        switches = int(self.contact_switches) if self.switch_penalty is None else 0
+        arcs = int(self.cycles) * (switches + 1)
+        n_half = max(1, math.ceil(self.switch_duration_s / 2 / self.trajectory_dt)) if self.switch_duration_s > 0 else 0
+        return 1 + arcs * (2 * n_half + 1) + math.ceil(self.cycles * self.cycle_period_s / self.trajectory_dt)
+
     @property
     def constrained(self) -> bool:
         return self.max_rotation is not None or self.max_drift is not None
@@ -254,7 +274,9 @@ class PlanRequest:
         """From a mapping or a message with the same field names (PlanGait request, ExecuteGait goal).
 
         Zero / empty / False take the default (as the .srv documents), except
-        `contact_switches` (0 is one pattern all round) and the booleans.
+        `contact_switches` (0 is one pattern all round) and the booleans. A request that sets none of the
+        planning fields (every one zero, empty or false; `robot` aside) is the default gait (forward,
+        DEFAULT_SWITCHES switches), not a 0-switch plan.
         Negative or NaN values are kept, so that validation refuses them.
         Unknown names (publish, full_response, gait_json) are ignored; `defaults`
         overrides this class's defaults, e.g. {"cycles": DEFAULT_EXECUTE_CYCLES}.
@@ -277,7 +299,19 @@ class PlanRequest:
                 out[f.name] = tuple(tuple(p) for p in v)
             else:
                 out[f.name] = v
+        if all(get(f.name, None) in (None, "", 0, False) for f in fields(cls) if f.name != "robot"):
+            out["contact_switches"] = base["contact_switches"]  # the empty request: the default gait
         return cls(**out)
+
+
+def check_work(request: PlanRequest, patterns: int, samples: int) -> None:
+    """PlanningError with the reason when a plan of `patterns` contact patterns on `samples` path samples
+    would exceed MAX_CELLS (the tables and DPs grow with their product); called before any work."""
+    cells = int(patterns) * int(samples)
+    if cells > MAX_CELLS:
+        raise _bad("samples", f"{patterns} contact patterns x {samples} samples = {cells} table cells, at most "
+                              f"{MAX_CELLS} per plan (at most {MAX_CELLS // max(1, int(patterns))} samples for this "
+                              f"robot)")
 
 
 def _bool(name: str, v: Any) -> None:

@@ -23,7 +23,7 @@ import numpy as np
 from .connection import Atlas, build_atlas
 from .gains import displacement_table
 from .path import ShapePath
-from .request import PlanningError
+from .request import MAX_NOISE_CELLS, PlanningError
 from .robot import RobotModel
 
 TAIL_MASS = 1e-4
@@ -73,6 +73,10 @@ def expected_displacement_table(robot: RobotModel, atlas: Atlas, path: ShapePath
     if len(sets) > MAX_NOISE_SETS:
         raise PlanningError(f"contact_noise: {p:g} on {robot.name} reaches {len(sets)} stance sets, each needing "
                             f"its own connection atlas (at most {MAX_NOISE_SETS}); use a smaller noise")
+    if len(sets) * path.samples > MAX_NOISE_CELLS:
+        raise PlanningError(f"contact_noise: {p:g} on {robot.name} reaches {len(sets)} stance sets; x {path.samples} "
+                            f"samples that is {len(sets) * path.samples} table cells, at most {MAX_NOISE_CELLS} "
+                            f"(at most {MAX_NOISE_CELLS // len(sets)} samples with this noise)")
     standing = sets.sum(1) >= 2
     sub = dataclasses.replace(robot, patterns=sets[standing])
     sub_atlas = build_atlas(sub, grid=len(atlas.ax1), fit=atlas.fit, progress=progress)

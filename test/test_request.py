@@ -16,6 +16,13 @@ from contact_planner.request import PlanningError, PlanRequest
 ROOT = Path(__file__).resolve().parent.parent
 
 
+@pytest.fixture(scope="module")
+def hexapod_planner():
+    from contact_planner.planner import Planner
+
+    return Planner("hexapod", grid=11)
+
+
 def test_defaults_live_in_the_request():
     r = PlanRequest()
     assert (r.cycle_period_s, r.switch_duration_s, r.trajectory_dt) == (4.0, 0.4, 0.02)
@@ -70,7 +77,10 @@ def test_from_fields_treats_zero_and_empty_as_default():
         gait_json = ""
 
     r = PlanRequest.from_fields(Msg())
-    assert r == PlanRequest(contact_switches=0)  # 0 switches is a real value: one pattern all round
+    assert r == PlanRequest()  # the empty request is the default gait, not a 0-switch plan
+    m0 = Msg()
+    m0.direction = "lateral"
+    assert PlanRequest.from_fields(m0).contact_switches == 0  # named fields: 0 switches is one pattern all round
     assert PlanRequest.from_fields(Msg(), {"cycles": rq.DEFAULT_EXECUTE_CYCLES}).cycles == 5
     m = Msg()
     m.switch_penalty, m.direction = -1.0, "lateral"
@@ -179,3 +189,78 @@ def test_every_fourier_spec_fits_a_request_and_longer_paths_are_refused(seed):
     assert PlanRequest(path=spec).path == spec
     with pytest.raises(PlanningError, match=f"at most {rq.MAX_PATH_CHARS} characters"):
         PlanRequest(path=spec + "," + "1" * (rq.MAX_PATH_CHARS - len(spec)))
+
+
+@pytest.mark.parametrize("fields,name", [
+    (dict(direction="1e300"), "direction"), (dict(direction="1e2"), "direction"), (dict(direction="３０"), "direction"),
+    (dict(direction="٣٠"), "direction"), (dict(direction="3_0"), "direction"), (dict(direction="inf"), "direction"),
+    (dict(direction="nan"), "direction"), (dict(direction="400"), "direction"), (dict(direction="0x1e"), "direction"),
+    (dict(path="circle:٦٠"), "path"), (dict(path="circle:6_0"), "path"), (dict(path="circle:1e300"), "path"),
+    (dict(path="circle:６０"), "path"), (dict(path="circle:6e1"), "path"), (dict(path="circle:infinity"), "path"),
+    (dict(path="ellipse:60,30,0,0,1e3"), "path"), (dict(path="circle:60,٠,0"), "path"),
+    (dict(path="fourier:1,2,3,4;1e1,0"), "path"), (dict(path="circle:361"), "path"),
+])
+def test_numbers_in_strings_are_plain_ascii_decimals_within_range(fields, name):
+    with pytest.raises(PlanningError, match=f"^{name}:"):
+        PlanRequest(**fields)
+
+
+def test_plain_decimals_are_read_as_before():
+    from contact_planner.gains import direction_weights
+
+    for text, deg in (("30", 30.0), ("-12.5", -12.5), (" +.5 ", 0.5), ("360", 360.0), ("heading:45.", 45.0)):
+        w = direction_weights(text)
+        assert w[0] == pytest.approx(math.cos(math.radians(deg))) and w[1] == pytest.approx(math.sin(math.radians(deg)))
+    assert ShapePath.from_spec("circle:60.5,-1,+2", 8) == ShapePath.circle(math.radians(60.5), 8,
+                                                                           (math.radians(-1), math.radians(2)))
+
+
+@pytest.mark.parametrize("seed", range(8))
+def test_to_spec_writes_plain_decimals_that_read_back(seed):
+    rng = np.random.default_rng(seed)
+    p = ShapePath.fourier(rng.normal(0, 1, (3, 4)) * rng.choice([1e-9, 1e-4, 1.0], size=(3, 4)), 24,
+                          tuple(rng.normal(0, 0.1, 2)))
+    spec = p.to_spec()
+    assert "e" not in spec.split(":", 1)[1]  # 1e-09 would be refused by the strict reader
+    back = ShapePath.from_spec(spec, 24)
+    assert np.abs(back.shapes() - p.shapes()).max() < 1e-9
+
+
+def test_one_set_point_cap_the_drivers_checked_before_any_work():
+    from hexapod_driver.motion import DEFAULT_MAX_POINTS
+
+    assert rq.MAX_TRAJECTORY_POINTS == DEFAULT_MAX_POINTS == 100_000
+    # issue 20's request: about 198 000 set-points passed the former 200 000 cap and the driver refused it
+    fields = dict(cycles=99, cycle_period_s=40.0, trajectory_dt=0.02, contact_switches=0)
+    with pytest.raises(PlanningError, match="^cycles: .*driver's cap is 100000"):
+        PlanRequest(**fields)
+    assert PlanRequest(**{**fields, "cycles": 49}).max_trajectory_points() <= DEFAULT_MAX_POINTS
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_the_set_point_bound_is_an_upper_bound_of_the_trajectory(seed, hexapod_planner):
+    from contact_planner.execution import build_execution
+
+    rng = np.random.default_rng(seed)
+    req = PlanRequest(direction=str(rng.choice(["forward", "lateral", "30"])),
+                      contact_switches=int(rng.choice([0, 2, 4, 6])), cycles=int(rng.integers(1, 6)),
+                      pair=bool(rng.integers(2)), cycle_period_s=float(rng.uniform(0.5, 6)),
+                      switch_duration_s=float(rng.choice([0.0, 0.13, 0.4, 1.1])),
+                      trajectory_dt=float(rng.uniform(0.005, 0.1)), report_true_model=False)
+    ex = build_execution(hexapod_planner.robot, hexapod_planner.plan(req))
+    n = len(ex.trajectory.times)
+    assert n <= req.max_trajectory_points() <= n + 2 * req.cycles * (req.contact_switches + 1) * (
+        2 * max(1, math.ceil(req.switch_duration_s / 2 / req.trajectory_dt)) + 1)
+
+
+def test_the_work_of_a_request_is_bounded_before_computing(hexapod_planner):
+    import time
+
+    t0 = time.perf_counter()
+    with pytest.raises(PlanningError, match="^contact_noise: .*64 stance sets.*at most 240 samples"):
+        hexapod_planner.plan(PlanRequest(contact_noise=0.2, samples=720))  # measured 50.8 s and 230 MB before
+    with pytest.raises(PlanningError, match="^samples: 794 contact patterns x 720 samples.*at most 75 samples"):
+        rq.check_work(PlanRequest(samples=720), 794, 720)  # the centipede
+    assert time.perf_counter() - t0 < 2.0
+    rq.check_work(PlanRequest(samples=720), 40, 720)  # the hexapod's whole range stays open
+    rq.check_work(PlanRequest(), 794, 60)  # the centipede's default
