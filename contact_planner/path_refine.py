@@ -32,7 +32,6 @@ rest of the budget.
 from __future__ import annotations
 
 import math
-import sys
 import time
 
 import numpy as np
@@ -175,14 +174,16 @@ def refine_labelled(robot: RobotModel, labels: np.ndarray, x0: np.ndarray, headi
 def refine(tp, plan, harmonics: int | tuple[int, ...] = REFINE_HARMONICS, *, max_rotation: float | None = 0.05,
            stable: float | None = None, loads: str = "equal", objective: str = "per-cycle", period_s: float = 4.0,
            switch_s: float = 0.4, budget_s: float = 60.0, limit_margin_deg: float = REFINE_LIMIT_MARGIN_DEG,
-           steps: int = 2, tol_bl: float = 1e-3, max_rounds: int = 12, maxiter: int = 20, progress: bool = True,
-           cancel=None):
+           steps: int = 2, tol_bl: float = 1e-3, max_rounds: int = 12, maxiter: int = 20, progress=True,
+           cancel=None, on_best=None):
     """Rounds of refine_labelled and the DP from a true-model plan (module doc): (best plan, report).
 
     tp: a true_model.TrueModelPlanner; plan: its TrueModelPlan for a travel direction; the other
     arguments as TrueModelPlanner.plan; harmonics: the Fourier harmonics of the refined path, or a schedule
     of them (the next when a round gains less than tol_bl). The report lists every round (BL per cycle, s).
     cancel: a threading.Event; once set, request.PlanningCancelled is raised (nothing is returned).
+    progress: True (lines on stderr), False, or a callable taking each line; on_best(plan): called with
+    each better plan as it is found.
     """
     from .request import PlanningCancelled
     from .true_model import _requested_heading, check_cancel
@@ -238,12 +239,13 @@ def refine(tp, plan, harmonics: int | tuple[int, ...] = REFINE_HARMONICS, *, max
                        "direction_error_deg": new.direction_error_deg,
                        "rotation_rad": float(new.simulated["dtheta_rad"]), "evaluations": info["evaluations"],
                        "slsqp": info["slsqp"], "s": time.perf_counter() - t0})
-        if progress:
-            print(f"[path refine {plan.direction}] round {k}, {h} harmonics: {new.along_bl:.3f} BL/cycle (labels "
-                  f"fixed {info['along_bl']:.3f}), {time.perf_counter() - t0:.0f}/{budget_s:.0f} s",
-                  file=sys.stderr, flush=True)
+        path_search.say(progress, f"[path refine {plan.direction}] round {k}, {h} harmonics: {new.along_bl:.3f} "
+                                  f"BL/cycle (labels fixed {info['along_bl']:.3f}), "
+                                  f"{time.perf_counter() - t0:.0f}/{budget_s:.0f} s")
         if on_course and gain > 0:
             best = new
+            if on_best is not None:
+                on_best(best)
         if not (on_course and gain >= tol_bl):  # this level has converged: the next harmonics, or stop
             if level + 1 == len(schedule):
                 break
@@ -255,12 +257,15 @@ def refine(tp, plan, harmonics: int | tuple[int, ...] = REFINE_HARMONICS, *, max
 def optimise(tp, direction: str = "lateral", switches: int = 6, max_rotation: float | None = 0.05,
              stable: float | None = None, loads: str = "equal", objective: str = "per-cycle",
              period_s: float = 4.0, switch_s: float = 0.4, budget_s: float = 120.0, samples: int = 48,
-             progress: bool = True, start=None, search_share: float = SEARCH_SHARE, cancel=None, **search_kw):
+             progress=True, start=None, search_share: float = SEARCH_SHARE, cancel=None, on_best=None,
+             **search_kw):
     """Free-path gait (module doc): one arm per seed (the widest circle traversed once, and twice, per cycle;
     or `start`), each (with search_share > 0) a CMA-ES search, the plan and its refinement in an equal share
     of ARMS_SHARE of the budget; the best arm's plan is refined for the rest. Returns (plan, report).
     cancel: a threading.Event checked throughout (search, plans, refinement): once set,
-    request.PlanningCancelled is raised and nothing is returned (the arms' plans are discarded)."""
+    request.PlanningCancelled is raised and nothing is returned (the arms' plans are discarded);
+    on_best(plan) is called with every plan better than all before it (a caller keeps the best so far);
+    progress: as refine."""
     robot = tp.robot
     n_pat = len(robot.patterns)
     if n_pat > MAX_OPTIMISE_PATTERNS:
@@ -275,8 +280,17 @@ def optimise(tp, direction: str = "lateral", switches: int = 6, max_rotation: fl
     score = (lambda p: p.per_second_bl) if objective == "per-second" else (lambda p: p.along_bl)
 
     def run(p):
-        return tp.plan(p, direction, switches, max_rotation, stable=stable, loads=loads, objective=objective,
-                       period_s=period_s, switch_s=switch_s, cancel=cancel)
+        return offer(tp.plan(p, direction, switches, max_rotation, stable=stable, loads=loads,
+                             objective=objective, period_s=period_s, switch_s=switch_s, cancel=cancel))
+
+    best_so_far: list = []
+
+    def offer(p):  # on_best with plans better than every one before (the arms' refinements included)
+        if on_best is not None and abs(p.direction_error_deg) <= 2.0 and (
+                not best_so_far or score(p) > score(best_so_far[0])):
+            best_so_far[:] = [p]
+            on_best(p)
+        return p
 
     arms: list[dict] = []
     best = None
@@ -303,7 +317,7 @@ def optimise(tp, direction: str = "lateral", switches: int = 6, max_rotation: fl
         if left > 0:
             plan, arm["refine"] = refine(tp, plan, max_rotation=max_rotation, stable=stable, loads=loads,
                                          objective=objective, period_s=period_s, switch_s=switch_s,
-                                         budget_s=left, progress=progress, cancel=cancel)
+                                         budget_s=left, progress=progress, cancel=cancel, on_best=offer)
         arm["along_bl"] = plan.along_bl
         arms.append(arm)
         if best is None or score(plan) > score(best[0]):
@@ -315,6 +329,6 @@ def optimise(tp, direction: str = "lateral", switches: int = 6, max_rotation: fl
     if left > 0:
         plan, report["refine_more"] = refine(tp, plan, max_rotation=max_rotation, stable=stable, loads=loads,
                                              objective=objective, period_s=period_s, switch_s=switch_s,
-                                             budget_s=left, progress=progress, cancel=cancel)
+                                             budget_s=left, progress=progress, cancel=cancel, on_best=offer)
     report["total_s"] = time.perf_counter() - t0
     return plan, report

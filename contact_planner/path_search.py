@@ -24,6 +24,7 @@ from __future__ import annotations
 import math
 import sys
 import time
+from collections.abc import Callable
 
 import numpy as np
 
@@ -123,10 +124,18 @@ SEED_TURNS = (1, 2)  # seeds: the widest circle traversed once or twice per cycl
 PROJECTIONS = ("shrink", "boundary", "penalty")
 
 
+def say(progress, text: str) -> None:
+    """A progress line: to `progress(text)` when it is callable (a node's log), to stderr when it is True."""
+    if callable(progress):
+        progress(text)
+    elif progress:
+        print(text, file=sys.stderr, flush=True)
+
+
 def search(robot: RobotModel, direction: str = "lateral", switches: int = 6, max_rotation: float = 0.05,
            stable: float | None = None, budget_s: float = 120.0, harmonics: int | None = None, samples: int = 48,
            search_samples: int = 24, search_steps: int = 4, period_s: float = 4.0, sigma0: float = 0.15,
-           seed: int = 0, progress: bool = True, loads: str = "equal", start=None,
+           seed: int = 0, progress: bool | Callable[[str], None] = True, loads: str = "equal", start=None,
            projection: str = "boundary", popsize: int | None = None, cancel=None) -> dict:
     """CMA-ES over Fourier paths (see module doc); returns the best path, its score and the search log.
 
@@ -225,9 +234,8 @@ def search(robot: RobotModel, direction: str = "lateral", switches: int = 6, max
                 best_f, best_x = v, y
         es.tell(xs, fs)
         gen += 1
-        if progress:
-            print(f"[path search {direction}] generation {gen}: {len(evals)} paths, best {-best_f:.3f} BL/cycle "
-                  f"(coarse), {time.perf_counter() - t_start:.0f}/{budget_s:.0f} s", file=sys.stderr, flush=True)
+        say(progress, f"[path search {direction}] generation {gen}: {len(evals)} paths, best {-best_f:.3f} "
+                      f"BL/cycle (coarse), {time.perf_counter() - t_start:.0f}/{budget_s:.0f} s")
     best = vector_path(best_x, samples)
     return {"path": best, "seed_path": seed_path.with_samples(samples), "coarse_bl": -best_f,
             "seed_coarse_bl": -evals[0], "evaluations": len(evals), "seed": seed_path.describe(),

@@ -143,13 +143,16 @@ class Planner:
         disp = self.displacements(path, request.field_model, request.contact_noise)
         return gains_table(disp, direction_weights(request.direction))
 
-    def plan(self, request: PlanRequest, cancel: threading.Event | None = None) -> PlanResult:
+    def plan(self, request: PlanRequest, cancel: threading.Event | None = None, progress=True,
+             on_best=None) -> PlanResult:
         """The best gait (and partner) for a request; PlanningError for what cannot be planned.
 
         cancel: set from another thread to stop the planning: `request.PlanningCancelled` is raised
         (nothing is returned, nothing stored in the gait library). The true-model and free-path
         planning check it between their steps (a path search at every candidate, well under a second
-        on the hexapod); the fast planning before and after its displacement table and solve."""
+        on the hexapod); the fast planning before and after its displacement table and solve.
+        progress (True: stderr, False, or a callable taking each line) and on_best(TrueModelPlan): a path
+        search's progress and its better plans as they are found (true_requests.plan_request)."""
         from . import true_requests
         from .true_model import check_cancel
 
@@ -157,7 +160,7 @@ class Planner:
         samples = request.samples if request.samples is not None else self.robot.gait_samples
         check_work(request, len(self.robot.patterns), samples)  # before any table is computed
         if true_requests.needs_true_model(request):
-            return true_requests.plan_request(self, request, cancel)
+            return true_requests.plan_request(self, request, cancel, progress, on_best)
         path = self.path(request)
         disp = self.displacements(path, request.field_model, request.contact_noise)
         check_cancel(cancel)

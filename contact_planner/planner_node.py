@@ -1,9 +1,14 @@
-"""planner_node: the /plan_gait service; publishes the planned joint trajectory for the driver.
+"""planner_node: the /plan_gait service (fast plans) and the plan_gait_long action (plans of minutes).
 
 A thin ROS adapter: request -> `PlanRequest` -> `Planner.plan` -> `execution.build_execution`.
-With `publish`, the GaitPlan goes out on `planned_gait` (transient local) and
-the trajectory on `joint_trajectory` (both stamped with the gait id), and the
-response leaves the trajectory and gait JSON out unless `full_response`.
+/plan_gait plans only, unless `publish`: then the GaitPlan goes out on `planned_gait` (transient local)
+and the trajectory on `joint_trajectory` (both stamped with the gait id) and THE DRIVER EXECUTES IT (the
+robot moves); the response leaves the trajectory and gait JSON out unless `full_response`. Path
+"optimise" (a free-path search of up to 600 s) is refused there with the reason: it runs on the
+`plan_gait_long` action (PlanGaitLong), in a worker process of its own (`planner_pool.LongPlan`) under
+its own callback group, with feedback (the best value so far, the time left), its progress in the ROS log,
+and cancel (the result is the best gait so far). One long goal at a time (a second is rejected, the reason
+logged); a fast /plan_gait meanwhile keeps its latency (benchmarks/bench_plan_latency.py).
 
 Serves only the robots of the `robots` parameter (loaded at start-up; a request names one, never a
 file). Their atlases are built or loaded in the background (`preload`, `planner_pool`); a request
@@ -17,15 +22,20 @@ Parameters: see PARAMS (descriptors with ranges; read-only ones cannot change on
 
 from __future__ import annotations
 
+import json
+import math
 import sys
+import threading
 import time
 import traceback
 
 from rcl_interfaces.msg import SetParametersResult
-from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
+from rclpy.action import ActionServer, CancelResponse, GoalResponse
+from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
 from rclpy.node import Node
 from trajectory_msgs.msg import JointTrajectory
 
+from contact_planner_interfaces.action import PlanGaitLong
 from contact_planner_interfaces.msg import GaitPlan
 from contact_planner_interfaces.srv import PlanGait
 from hexapod_driver.config import DriverConfig, DriverConfigError, load_driver_config
@@ -37,11 +47,13 @@ from .execution import build_execution
 from .executor_node import gait_plan_msg, gait_plan_qos, stamp_id, trajectory_msg
 from .node_main import run_node
 from .node_params import Param
-from .planner_pool import AtlasBuilding, PlannerPool, load_robot_set
-from .request import MAX_DT, MIN_DT, PlanningError, PlanRequest, quote
+from .planner_pool import AtlasBuilding, LongPlan, PlannerPool, load_robot_set
+from .request import DEFAULT_BUDGET_S, MAX_DT, MIN_DT, PlanningError, PlanRequest, quote
 from .robot import MAX_GRID, RobotConfigError
 
 SUBSCRIBER_WAIT_S = 2.0  # with publish: wait this long for a trajectory subscriber to match
+FEEDBACK_S = 1.0  # plan_gait_long: feedback at least this often (and at every better gait)
+THREADS = 4  # executor threads: /plan_gait, a long goal's execute, the action's goal/cancel and parameters
 
 PARAMS = {
     "robots": Param(["hexapod", "centipede"], np_.STRINGS,
@@ -80,10 +92,15 @@ class PlannerNode(Node):
         self.pub = self.create_publisher(JointTrajectory, "joint_trajectory", 10)
         self.pub_plan = self.create_publisher(GaitPlan, "planned_gait", gait_plan_qos())
         srv = self.create_service(PlanGait, "plan_gait", self.on_plan, callback_group=MutuallyExclusiveCallbackGroup())
+        self._long_lock = threading.Lock()
+        self._long_busy = False
+        self.long = ActionServer(self, PlanGaitLong, "plan_gait_long", execute_callback=self.on_long,
+                                 goal_callback=self.on_long_goal, cancel_callback=lambda _: CancelResponse.ACCEPT,
+                                 callback_group=ReentrantCallbackGroup())
         if self.p["preload"]:
             order = self.pool.preload(self.pool.names(), self.p["grid"], first=self.p["robot"])
             log.info(f"atlases queued: {', '.join(order)} (the default robot first, then cached ones)")
-        log.info(f"serving {srv.srv_name} for {', '.join(self.pool.names()) or 'no robots'}"
+        log.info(f"serving {srv.srv_name} and plan_gait_long for {', '.join(self.pool.names()) or 'no robots'}"
                  + (" (atlases loading in the background)" if self.p["preload"] else ""))
 
     # ------------------------------------------------------------ parameters
@@ -126,9 +143,13 @@ class PlannerNode(Node):
         try:
             request = PlanRequest.from_fields(req, {"trajectory_dt": self.p["trajectory_dt"],
                                                     "report_true_model": self.p["report_true_model"]})
+            if request.path.strip() == "optimise":
+                raise PlanningError("path: 'optimise' is a search of minutes (budget_s); /plan_gait serves the fast "
+                                    "plans: send it to the plan_gait_long action (feedback, cancel with the best so "
+                                    "far)")
             name = request.robot or self.p["robot"]
             p = self.pool.get(name, self.p["grid"])
-            res = p.plan(request)
+            res = p.plan(request, progress=log.info)
             ex = build_execution(p.robot, res)
             stamp = self.get_clock().now().to_msg()
             traj = trajectory_msg(ex.trajectory, stamp)
@@ -153,6 +174,7 @@ class PlannerNode(Node):
         resp.success, resp.message = True, f"{len(g.switch_indices)} switches, solver {g.solver}{note}"
         resp.objective = float(g.objective)
         resp.dx_bl, resp.dy_bl, resp.dtheta_rad = g.predicted.dx_bl, g.predicted.dy_bl, g.predicted.dtheta_rad
+        resp.dx_m, resp.dy_m = g.predicted.dx_bl * p.robot.body_length, g.predicted.dy_bl * p.robot.body_length
         resp.switch_indices = [int(j) for j in g.switch_indices]
         resp.solve_time_s = float(g.solve_time_s)
         resp.gait_id = stamp_id(stamp)
@@ -172,13 +194,116 @@ class PlannerNode(Node):
                  f"({resp.dx_bl:+.3f}, {resp.dy_bl:+.3f}) BL, {resp.dtheta_rad:+.3f} rad per cycle")
         return resp
 
+    # ------------------------------------------------------------ long plans (action)
+    def on_long_goal(self, goal) -> GoalResponse:
+        with self._long_lock:
+            if self._long_busy:
+                self.get_logger().warn("plan_gait_long: goal rejected: a long plan is running (one at a time; "
+                                       "cancel it or wait for its result)")
+                return GoalResponse.REJECT
+            self._long_busy = True
+        return GoalResponse.ACCEPT
+
+    def on_long(self, goal_handle) -> PlanGaitLong.Result:
+        try:
+            return self._run_long(goal_handle)
+        finally:
+            with self._long_lock:
+                self._long_busy = False
+
+    def _run_long(self, goal_handle) -> PlanGaitLong.Result:
+        log = self.get_logger()
+        result = PlanGaitLong.Result()
+        t0 = time.monotonic()
+        try:
+            request = PlanRequest.from_fields(goal_handle.request, {"trajectory_dt": self.p["trajectory_dt"]})
+            name = request.robot or self.p["robot"]
+            p = self.pool.get(name, self.p["grid"])  # the atlas is ready (cached): the worker loads it
+        except Exception as exc:  # PlanningError, AtlasBuilding, RobotConfigError: the reason
+            result.message = str(exc) if isinstance(exc, (PlanningError, RobotConfigError)) else \
+                f"internal error: {type(exc).__name__} (logged by planner_node)"
+            log.warn(f"plan_gait_long refused: {result.message}")
+            goal_handle.abort()
+            return result
+        budget = (request.budget_s or DEFAULT_BUDGET_S) if request.path.strip() == "optimise" else math.nan
+        fb = PlanGaitLong.Feedback(stage="starting", time_left_s=budget, best_along_bl=math.nan,
+                                   best_along_m=math.nan)
+        lp = LongPlan(p.robot, len(p.atlas.ax1), request)
+        log.info(f"plan_gait_long: {name} {request.direction}, path {request.path or 'default'}"
+                 + (f", budget {budget:.0f} s" if math.isfinite(budget) else ""))
+        done = None
+        last_fb = 0.0
+        try:
+            while done is None:
+                if goal_handle.is_cancel_requested:
+                    lp.cancel()
+                if not rclpy_ok(self):
+                    lp.cancel()
+                changed = False
+                for ev in lp.events(0.2):
+                    if ev.kind == "log":
+                        log.info(f"plan_gait_long: {ev.text}")
+                        fb.message = ev.text[:200]
+                        fb.stage = ("searching" if "[path search" in ev.text else
+                                    "refining" if "[path refine" in ev.text else "planning")
+                    elif ev.kind == "best":
+                        fb.has_best, fb.best_along_bl = True, ev.along_bl
+                        fb.best_along_m = ev.along_bl * p.robot.body_length
+                        changed = True
+                    else:
+                        done = ev
+                now = time.monotonic()
+                if done is None and (changed or now - last_fb >= FEEDBACK_S):
+                    fb.elapsed_s = now - t0
+                    fb.time_left_s = max(0.0, budget - fb.elapsed_s) if math.isfinite(budget) else math.nan
+                    if fb.stage == "starting" and fb.elapsed_s > 1.0:
+                        fb.stage = "planning"
+                    goal_handle.publish_feedback(fb)
+                    last_fb = now
+        finally:
+            lp.close()
+        result.cancelled = bool(done.cancelled)
+        res = done.result
+        if res is None:
+            result.message = done.text
+            log.warn(f"plan_gait_long: {'cancelled' if done.cancelled else 'failed'}: {done.text}")
+            if done.cancelled and goal_handle.is_cancel_requested:
+                goal_handle.canceled()
+            else:
+                goal_handle.abort()
+            return result
+        g = res.gait
+        result.success = True
+        result.message = (f"{'cancelled after ' if done.cancelled else ''}{time.monotonic() - t0:.1f} s: "
+                          f"{len(g.switch_indices)} switches, solver {g.solver}"
+                          + (" (the best gait found before the cancel)" if done.cancelled else ""))
+        result.objective = float(g.objective)
+        result.dx_bl, result.dy_bl, result.dtheta_rad = g.predicted.dx_bl, g.predicted.dy_bl, g.predicted.dtheta_rad
+        result.dx_m, result.dy_m = g.predicted.dx_bl * p.robot.body_length, g.predicted.dy_bl * p.robot.body_length
+        result.switch_indices = [int(j) for j in g.switch_indices]
+        result.solve_time_s = float(g.solve_time_s)
+        result.gait_json = json.dumps(res.to_dict())  # as PlanGait's: execute_gait replays it
+        log.info(f"plan_gait_long: {result.message}, predicted ({result.dx_bl:+.3f}, {result.dy_bl:+.3f}) BL, "
+                 f"{result.dtheta_rad:+.3f} rad per cycle")
+        if done.cancelled and goal_handle.is_cancel_requested:
+            goal_handle.canceled()
+        else:
+            goal_handle.succeed()
+        return result
+
     def destroy_node(self) -> None:
+        self.long.destroy()
         self.pool.close()
         super().destroy_node()
 
 
+def rclpy_ok(node: Node) -> bool:
+    """False once the node's context is shutting down (a long plan is then cancelled)."""
+    return node.context.ok()
+
+
 def main(args=None) -> None:
-    sys.exit(run_node(PlannerNode, args))
+    sys.exit(run_node(PlannerNode, args, threads=THREADS))
 
 
 if __name__ == "__main__":

@@ -11,10 +11,14 @@ rebuild a load). `preload` queues the given first robot, then the robots whose a
 load: well under a second), then those to build, so one slow build (the centipede's, about a minute)
 never delays a robot that loads. Before a planner is marked ready its default path's displacement
 table is computed (this imports scipy's interpolation), so the first plan does not pay for it.
+`LongPlan(robot, grid, request)` runs one long plan (a path search of minutes) in a worker process of
+its own, with progress, the best gait so far, and cancel (see its doc).
 """
 
 from __future__ import annotations
 
+import math
+import os
 import queue
 import threading
 import time
@@ -201,3 +205,134 @@ class PlannerPool:
                 del self._builds[k]
             how = "loaded from the cache" if atlas.from_cache else "built"
             self.log(f"atlas for {k[0]} (grid {k[1]}) {how} in {time.perf_counter() - t0:.1f} s: ready")
+
+
+# ---------------------------------------------------------------------- long plans
+LONG_PLAN_NICE = 5  # the worker process yields the cores to the fast plans and the rest of the chain
+_BLAS_THREADS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
+
+
+@dataclass
+class LongPlanEvent:
+    """What a long plan reports: kind "log" (text), "best" (along_bl, value_bl: the best gait so far, BL per
+    cycle along the request and in the objective's units), or "done" (result: a PlanResult or None, text: the
+    error when there is none, cancelled)."""
+
+    kind: str
+    text: str = ""
+    along_bl: float = math.nan
+    value_bl: float = math.nan
+    result: object = None
+    cancelled: bool = False
+
+
+class LongPlan:
+    """One plan (a path search of up to MAX_BUDGET_S, or any request) in a worker process of its own.
+
+    The process (spawned, niced by LONG_PLAN_NICE, one BLAS thread) builds its planner from the atlas
+    cache, plans with `Planner.plan(request, cancel, progress, on_best)` and reports LongPlanEvents: its
+    progress lines, every better gait, and at the end the PlanResult. `cancel()` stops it at its next
+    check (well under a second on the hexapod); the result is then the best gait found so far (not stored
+    in the gait library), or none. A minutes-long search thus never holds the caller's interpreter: the
+    fast plans of the same node keep their latency. `close()` ends the process (terminate, then kill);
+    the worker also exits by itself when its parent is gone.
+    """
+
+    def __init__(self, robot: RobotModel, grid: int, request, nice: int = LONG_PLAN_NICE):
+        import multiprocessing as mp
+
+        ctx = mp.get_context("spawn")  # never fork a process that runs DDS threads
+        self._events = ctx.Queue()
+        self._cancel = ctx.Event()
+        self.started = time.monotonic()
+        saved = {k: os.environ.get(k) for k in _BLAS_THREADS}
+        for k in _BLAS_THREADS:
+            os.environ.setdefault(k, "1")
+        try:
+            self._proc = ctx.Process(target=_long_plan_main, name="long-plan", daemon=True,
+                                     args=(robot, int(grid), request, self._events, self._cancel, int(nice),
+                                           os.getpid()))
+            self._proc.start()
+        finally:
+            for k, v in saved.items():
+                if v is None:
+                    os.environ.pop(k, None)
+        self.done = False
+
+    def cancel(self) -> None:
+        self._cancel.set()
+
+    def events(self, timeout: float = 0.2) -> list[LongPlanEvent]:
+        """The events reported since the last call (waits up to `timeout` for the first one). A worker that
+        died without a result gives a "done" event with the reason."""
+        out: list[LongPlanEvent] = []
+        try:
+            out.append(self._events.get(timeout=timeout))
+            while True:
+                out.append(self._events.get_nowait())
+        except queue.Empty:
+            pass
+        if any(e.kind == "done" for e in out):
+            self.done = True
+        elif not self.done and not self._proc.is_alive() and self._events.empty():
+            self.done = True
+            out.append(LongPlanEvent("done", text=f"the planning process ended without a result (exit code "
+                                                  f"{self._proc.exitcode})"))
+        return out
+
+    def close(self, timeout: float = 2.0) -> None:
+        self._cancel.set()
+        self._proc.join(timeout)
+        if self._proc.is_alive():
+            self._proc.terminate()
+            self._proc.join(timeout)
+        if self._proc.is_alive():
+            self._proc.kill()
+            self._proc.join(timeout)
+        self._events.close()
+
+
+def _long_plan_main(robot, grid, request, events, cancel, nice, parent) -> None:
+    """The worker process of LongPlan (module level: spawn imports it)."""
+    import traceback
+
+    from . import true_requests
+    from .request import PlanningCancelled
+
+    def orphan_watch() -> None:
+        while os.getppid() == parent:
+            time.sleep(0.5)
+        os._exit(3)  # the node is gone: nobody wants the result
+
+    threading.Thread(target=orphan_watch, daemon=True).start()
+    try:
+        os.nice(nice)
+    except OSError:
+        pass
+    best: list = []
+    t0 = time.perf_counter()
+
+    def on_best(plan) -> None:
+        best[:] = [plan]
+        value = plan.per_second_bl if request.objective == "per-second" else plan.along_bl
+        events.put(LongPlanEvent("best", along_bl=float(plan.along_bl), value_bl=float(value)))
+
+    try:
+        planner = Planner(robot, grid=grid)
+        events.put(LongPlanEvent("log", text=f"planning {robot.name} {request.direction} in a worker process "
+                                             f"(pid {os.getpid()})"))
+        res = planner.plan(request, cancel, progress=lambda text: events.put(LongPlanEvent("log", text=text)),
+                           on_best=on_best)
+        events.put(LongPlanEvent("done", result=res))
+    except PlanningCancelled:
+        if best:
+            res = true_requests.result_of_plan(planner, request, best[0], time.perf_counter() - t0, store=False)
+            events.put(LongPlanEvent("done", result=res, cancelled=True,
+                                     text="cancelled: the best gait found so far"))
+        else:
+            events.put(LongPlanEvent("done", cancelled=True, text="cancelled before any gait was found"))
+    except (PlanningError, RobotConfigError) as exc:
+        events.put(LongPlanEvent("done", text=str(exc)))
+    except Exception as exc:  # MemoryError included: answered, the node keeps serving
+        events.put(LongPlanEvent("log", text=traceback.format_exc()))
+        events.put(LongPlanEvent("done", text=f"internal error: {type(exc).__name__}: {quote(exc, 200)}"))

@@ -45,12 +45,13 @@ def library_key(planner, request, path_text: str) -> dict:
         loads=request.load_model, objective=request.objective, period_s=request.cycle_period_s, path=path_text)
 
 
-def plan_request(planner, request, cancel=None):
+def plan_request(planner, request, cancel=None, progress=True, on_best=None):
     """Planner.plan for the requests of `needs_true_model` (a PlanResult with the true-model gait).
 
-    cancel: a threading.Event (Planner.plan): once set, request.PlanningCancelled; nothing is stored."""
+    cancel: a threading.Event (Planner.plan): once set, request.PlanningCancelled; nothing is stored.
+    progress, on_best: the path search's progress lines (True: stderr, or a callable) and its better plans
+    as found (path_refine.optimise; `result_of_plan` turns one into a PlanResult, e.g. after a cancel)."""
     from . import library, path_refine, path_search
-    from .planner import PlanResult
     from .request import DEFAULT_BUDGET_S, PlanningError
 
     robot = planner.robot
@@ -87,7 +88,8 @@ def plan_request(planner, request, cancel=None):
             plan, search_info = path_refine.optimise(
                 tp, request.direction, request.contact_switches, request.max_rotation, stable=stable,
                 loads=request.load_model, objective=request.objective, period_s=request.cycle_period_s,
-                switch_s=request.switch_duration_s, budget_s=budget, samples=samples, cancel=cancel)
+                switch_s=request.switch_duration_s, budget_s=budget, samples=samples, cancel=cancel,
+                progress=progress, on_best=on_best)
         except PlanningError:
             raise
         except ValueError as exc:
@@ -112,15 +114,29 @@ def plan_request(planner, request, cancel=None):
     from .true_model import check_cancel
 
     check_cancel(cancel)  # a cancel that came during the last step: nothing is stored or returned
+    return result_of_plan(planner, request, plan, dt, search_info)
+
+
+def result_of_plan(planner, request, plan: TrueModelPlan, solve_time_s: float, search_info: dict | None = None,
+                   store: bool = True):
+    """The PlanResult of a true-model plan (its Gait with the fast-model predictions beside it); stored in the
+    gait library unless `store` is false (a best-so-far plan of a cancelled search)."""
+    from . import library
+    from .planner import PlanResult
+
+    tp = true_planner(planner)
     path = plan.path  # the start phase may have moved (a Fourier path then)
     info = search_info or {}
     solver = "se2_dp" + ("+cma" if "evaluations" in info else "") + ("+slsqp" if "refine" in info else "")
-    gait = plan_gait(tp, plan, request.objective, solver, dt)
+    gait = plan_gait(tp, plan, request.objective, solver, solve_time_s)
     report = gait.notes["true_model"]
     report["fast_model_prediction"] = _fast_prediction(planner, path, plan.labels)
     if search_info:
         report["path_search"] = search_info
-    library.store(robot, key, path.to_dict(), robot.patterns[plan.labels], {**report, "gait": gait.to_dict()})
+    if store:
+        key = library_key(planner, request, request.path.strip() or "default")
+        library.store(planner.robot, key, path.to_dict(), planner.robot.patterns[plan.labels],
+                      {**report, "gait": gait.to_dict()})
     return PlanResult(request, gait)
 
 

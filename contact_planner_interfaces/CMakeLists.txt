@@ -14,6 +14,7 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/GaitPlan.msg"
   "srv/PlanGait.srv"
   "action/ExecuteGait.action"
+  "action/PlanGaitLong.action"
   DEPENDENCIES builtin_interfaces std_msgs trajectory_msgs action_msgs
 )
 
