@@ -10,6 +10,7 @@ planner_node:
     grid: 0  # atlas grid points per axis (0: each robot's default, else at least 5); a change builds the atlases anew
     trajectory_dt: 0.02  # trajectory set-point spacing (s)
     planner_cache: 4  # ready planners kept (robot x grid; least recently used dropped)
+    long_plan_nice: 10  # niceness added to a plan_gait_long worker process (0..19: higher keeps the fast plans' latency, lower gives the search more CPU on a loaded machine)
     report_true_model: false  # also simulate each fast-model plan's cycle on the full quasi-static model (in gait_json; about 0.15 s per plan on the hexapod)
 driver_node:
   ros__parameters:

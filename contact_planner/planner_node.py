@@ -47,7 +47,7 @@ from .execution import build_execution
 from .executor_node import gait_plan_msg, gait_plan_qos, stamp_id, trajectory_msg
 from .node_main import run_node
 from .node_params import Param
-from .planner_pool import AtlasBuilding, LongPlan, PlannerPool, load_robot_set
+from .planner_pool import LONG_PLAN_NICE, AtlasBuilding, LongPlan, PlannerPool, load_robot_set
 from .request import DEFAULT_BUDGET_S, MAX_DT, MIN_DT, PlanningError, PlanRequest, quote
 from .robot import MAX_GRID, RobotConfigError
 
@@ -67,6 +67,9 @@ PARAMS = {
     "trajectory_dt": Param(0.02, np_.FLOAT, "trajectory set-point spacing (s)", MIN_DT, MAX_DT),
     "report_true_model": Param(False, np_.BOOL, "also simulate each fast-model plan's cycle on the full "
                                "quasi-static model (in gait_json; about 0.15 s per plan on the hexapod)"),
+    "long_plan_nice": Param(LONG_PLAN_NICE, np_.INT, "niceness added to a plan_gait_long worker process (0..19: "
+                            "higher keeps the fast plans' latency, lower gives the search more CPU on a loaded "
+                            "machine)", 0, 19),
     "planner_cache": Param(4, np_.INT, "ready planners kept (robot x grid; least recently used dropped)", 1, 32,
                            live=False),
 }
@@ -228,7 +231,7 @@ class PlannerNode(Node):
         budget = (request.budget_s or DEFAULT_BUDGET_S) if request.path.strip() == "optimise" else math.nan
         fb = PlanGaitLong.Feedback(stage="starting", time_left_s=budget, best_along_bl=math.nan,
                                    best_along_m=math.nan)
-        lp = LongPlan(p.robot, len(p.atlas.ax1), request)
+        lp = LongPlan(p.robot, len(p.atlas.ax1), request, nice=self.p["long_plan_nice"])
         log.info(f"plan_gait_long: {name} {request.direction}, path {request.path or 'default'}"
                  + (f", budget {budget:.0f} s" if math.isfinite(budget) else ""))
         done = None

@@ -208,7 +208,7 @@ class PlannerPool:
 
 
 # ---------------------------------------------------------------------- long plans
-LONG_PLAN_NICE = 5  # the worker process yields the cores to the fast plans and the rest of the chain
+LONG_PLAN_NICE = 10  # the worker process yields the cores to the fast plans and the rest of the chain
 _BLAS_THREADS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
 
 
