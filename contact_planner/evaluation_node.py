@@ -25,13 +25,13 @@ from collections import OrderedDict
 
 from builtin_interfaces.msg import Time
 from geometry_msgs.msg import PoseStamped
-from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
 from contact_planner_interfaces.msg import CycleDisplacement, ExecutionStatus, GaitPlan
 from hexapod_driver.trajectory_msg import duration_from_seconds, seconds_from_duration
 
+from . import node_params as np_
 from .evaluation import CycleReport, EvaluationLimits, RunEvaluator, mean_valid, parse_up_axis
 from .node_main import run_node
 from .robot import load_robot
@@ -55,6 +55,7 @@ PARAMETERS = {
                       "long after its end (a late but live stream is waited for up to max_clock_offset_s) (s)"),
     "cycles_per_trajectory": (1, "without a GaitPlan: the trajectory's duration is split into this many cycles"),
 }
+PARAMS = np_.from_pairs(PARAMETERS, up_axis={"yaml_true": "y"})
 
 
 def to_time(t: float) -> Time:
@@ -100,10 +101,8 @@ class PoseArrivals:
 class EvaluationNode(Node):
     def __init__(self):
         super().__init__("evaluation_node")
-        for k, (v, doc) in PARAMETERS.items():
-            self.declare_parameter(k, v, ParameterDescriptor(description=doc, read_only=True,
-                                                             dynamic_typing=k == "up_axis"))
-        g = lambda k: self.get_parameter(k).value  # noqa: E731
+        values = np_.declare(self, PARAMS)  # node_params: types kept, integers for floats, read-only
+        g = values.__getitem__
         self.limits = EvaluationLimits(max_gap_s=g("max_gap_s"), max_jump_m=g("max_jump_m"),
                                        max_jump_rad=g("max_jump_rad"), max_clock_offset_s=g("max_clock_offset_s"),
                                        settle_s=g("settle_s"))

@@ -24,7 +24,6 @@ import threading
 import time
 
 from geometry_msgs.msg import Point, PoseStamped
-from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
@@ -33,6 +32,7 @@ from visualization_msgs.msg import Marker, MarkerArray
 
 from hexapod_driver.trajectory_msg import duration_from_seconds, seconds_from_duration
 
+from . import node_params as np_
 from .evaluation import parse_up_axis
 from .node_main import run_node
 from .robot import load_robot
@@ -57,6 +57,7 @@ PARAMETERS = {
     "marker_rate_hz": (10.0, "rate of the MarkerArray (Hz); 0: none"),
     "track_points": (2000, "points of the track kept for the markers"),
 }
+PARAMS = np_.from_pairs(PARAMETERS, up_axis={"yaml_true": "y"})
 
 STEP_RATE_HZ = 10.0  # how often queued joint samples are stepped (one batch each: 8 samples cost 3x one)
 PUBLISH_RATE_HZ = 30.0  # how often due frames are sent (frames keep their 1/rate_hz grid of stamps)
@@ -73,10 +74,8 @@ GREY = ColorRGBA(r=0.6, g=0.6, b=0.6, a=1.0)
 class SimRobotNode(Node):
     def __init__(self):
         super().__init__("sim_robot_node")
-        for k, (v, doc) in PARAMETERS.items():
-            self.declare_parameter(k, v, ParameterDescriptor(description=doc, read_only=True,
-                                                             dynamic_typing=k == "up_axis"))
-        g = lambda k: self.get_parameter(k).value  # noqa: E731
+        values = np_.declare(self, PARAMS)  # node_params: types kept, integers for floats, read-only
+        g = values.__getitem__
         robot = load_robot(g("robot"))
         rate = float(g("rate_hz"))
         if not (rate > 0 and math.isfinite(rate)):
