@@ -8,24 +8,31 @@ PARAMS_FILE = Path(__file__).resolve().parent.parent / "config" / "params.yaml"
 
 
 def _tables():
-    from contact_planner.evaluation_node import PARAMETERS as EV
-    from contact_planner.planner_node import PARAMS as PL
-    from contact_planner.sim_robot_node import PARAMETERS as SR
-    from hexapod_driver.driver_node import PARAMS as DR
+    from contact_planner.node_params import node_tables
 
-    return {"planner_node": {k: p.default for k, p in PL.items()},
-            "driver_node": {k: p.default for k, p in DR.items()},
-            "evaluation_node": {k: v[0] for k, v in EV.items()},
-            "sim_robot_node": {k: v[0] for k, v in SR.items()}}
+    return {node: {k: p.default for k, p in tab.items()} for node, tab in node_tables().items()}
 
 
 def test_params_file_holds_every_parameter_at_its_default():
     data = yaml.safe_load(PARAMS_FILE.read_text())
+    assert set(data) == {"planner_node", "driver_node", "evaluation_node", "sim_robot_node", "executor_node"}
     for node, table in _tables().items():
         got = data[node]["ros__parameters"]
         assert got == table, node
         for k, v in table.items():  # same types too (a float default written as 1 would declare an integer)
             assert type(got[k]) is type(v), (node, k)
+
+
+def test_params_file_marks_exactly_the_read_only_parameters():
+    from contact_planner.node_params import node_tables, params_yaml
+
+    text = PARAMS_FILE.read_text()
+    assert text == params_yaml(node_tables())  # regenerate: python -m contact_planner.node_params
+    tables = node_tables()
+    for node, tab in tables.items():  # each parameter's line, in its node's section, marked iff read-only
+        section = text.split(f"{node}:\n", 1)[1].split("\n", len(tab) + 1)[1:len(tab) + 1]
+        for line, (name, p) in zip(section, tab.items(), strict=True):
+            assert line.strip().startswith(f"{name}:") and line.endswith("[read-only]") == (not p.live), line
 
 
 def test_planner_node_starts_from_the_params_file(ros, start_node):
