@@ -73,6 +73,7 @@ def cycle_message(r: CycleReport) -> CycleDisplacement:
                           end_stamp=to_time(r.end), dx_bl=r.dx_bl, dy_bl=r.dy_bl, dtheta_rad=r.dtheta_rad,
                           predicted_dx_bl=r.predicted[0], predicted_dy_bl=r.predicted[1],
                           predicted_dtheta_rad=r.predicted[2], valid=r.valid, reason=r.reason)
+    m.header.frame_id = CycleDisplacement.FRAME_ID  # the body frame at the cycle's start
     m.header.stamp = to_time(r.end)
     return m
 

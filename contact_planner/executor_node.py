@@ -137,6 +137,7 @@ def cycle_msg(gait_id: str, index: int, value: dict, predicted: dict | None, sta
     value = value.to_dict() if hasattr(value, "to_dict") else value
     predicted = predicted.to_dict() if hasattr(predicted, "to_dict") else predicted
     m = CycleDisplacement(gait_id=gait_id, cycle_index=int(index), valid=valid, reason=reason)
+    m.header.frame_id = CycleDisplacement.FRAME_ID  # the body frame at the cycle's start
     if stamp is not None:
         m.header.stamp = stamp
     m.dx_bl, m.dy_bl, m.dtheta_rad = (float(value[k]) for k in ("dx_bl", "dy_bl", "dtheta_rad"))
