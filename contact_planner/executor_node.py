@@ -305,8 +305,8 @@ class ExecutorNode(Node):
             res = execution.result_from_json(robot, goal.gait_json)
             return execution.build_execution(robot, res, req.cycles, req.cycle_period_s, req.switch_duration_s,
                                              req.trajectory_dt)
-        p = self.planner(name)
-        return execution.build_execution(p.robot, p.plan(req, cancel))
+        p = self.planner(name)  # a path search's progress goes to the ROS log
+        return execution.build_execution(p.robot, p.plan(req, cancel, progress=self.get_logger().info))
 
     # ------------------------------------------------------------------ action
     def on_goal(self, _goal) -> GoalResponse:
