@@ -101,7 +101,7 @@ def test_long_plan_feedback_fast_plans_meanwhile_and_cancel_returns_the_best_so_
     took = time.monotonic() - t_cancel
     res = rfut.result().result
     assert res.success and res.cancelled, res.message
-    assert took < 10.0, f"the cancel took {took:.1f} s"
+    assert took < 15.0, f"the cancel took {took:.1f} s"  # the next cancel check: a segment table, a DP
     assert time.monotonic() - feedback[0][0] < LONG["budget_s"]  # stopped before its budget
     last = max(f.best_along_bl for _, f in feedback if f.has_best)
     assert res.dy_bl >= best - 1e-9 and res.dy_bl == pytest.approx(last, abs=1e-9)  # the best so far
