@@ -67,8 +67,15 @@ def test_refinement_gains_travel_and_keeps_every_check(robot, tp, stable):
     """On the circle of radius 60 deg (lateral, K = 4) one budget of refinement moves the path and gains
     travel; the result is a plan: re-simulated, inside the limits, on course, within the rotation bound."""
     start = tp.plan(ShapePath.circle(math.radians(60), 24), "lateral", 4, 0.05, stable=stable)
-    best, rep = path_refine.refine(tp, start, 3, stable=stable, budget_s=25.0, max_rounds=2, progress=False)
+    better, lines = [], []
+    best, rep = path_refine.refine(tp, start, 3, stable=stable, budget_s=25.0, max_rounds=2, progress=lines.append,
+                                   on_best=better.append)
     assert best.along_bl > start.along_bl + 0.02, rep
+    # every better plan reported as found (the best so far for a caller), the progress lines to the callable
+    assert better and better[-1] is best and all(
+        b.along_bl > a.along_bl for a, b in zip([start, *better[:-1]], better, strict=True))
+    assert 1 <= len(lines) <= len(rep["rounds"]) - 1  # a line per round that planned
+    assert all(t.startswith("[path refine lateral] round") for t in lines)
     assert rep["rounds"][0]["along_bl"] == start.along_bl and len(rep["rounds"]) >= 2
     adm = path_search.admissibility(robot, best.path, 4.0, limit_margin_deg=0.0)
     assert adm["ok"], adm
