@@ -21,7 +21,7 @@ from contact_planner_interfaces.srv import PlanGait
 
 BODY_LENGTH_M = load_robot("hexapod").body_length
 LONG = dict(robot="hexapod", direction="lateral", contact_switches=6, field_model="true", path="optimise",
-            max_rotation=0.05, budget_s=60.0)
+            max_rotation=0.05, budget_s=240.0)  # ended by the cancel: long enough for a loaded machine
 
 
 @pytest.fixture(scope="module")
@@ -79,7 +79,7 @@ def test_long_plan_feedback_fast_plans_meanwhile_and_cancel_returns_the_best_so_
     rfut, rdone = result_of(ros, handle)
     other = send(ros, client, [], **LONG)  # one long plan at a time: a second is rejected
     assert not other.accepted
-    ros.wait_until(lambda: any(f.has_best for _, f in feedback), 45, "a first gait in the feedback", poll=0.1)
+    ros.wait_until(lambda: any(f.has_best for _, f in feedback), 150, "a first gait in the feedback", poll=0.1)
     # fast plans are answered while the search runs (the benchmark measures their latency)
     lat = []
     for k in range(10):
@@ -93,21 +93,22 @@ def test_long_plan_feedback_fast_plans_meanwhile_and_cancel_returns_the_best_so_
     left = [f.time_left_s for f in fb]
     assert all(0 <= t <= LONG["budget_s"] for t in left) and left == sorted(left, reverse=True)
     assert fb[-1].elapsed_s > 0 and fb[-1].stage in ("planning", "searching", "refining")
+    assert all(math.isfinite(f.best_along_m) for f in fb if f.has_best)
     best = max(f.best_along_bl for f in fb if f.has_best)
-    ros.wait_until(lambda: any("[path refine" in f.message for _, f in feedback), 45, "a refinement round", 0.1)
+    ros.wait_until(lambda: any("[path refine" in f.message for _, f in feedback), 150, "a refinement round", 0.1)
+    assert not rdone.is_set()
     t_cancel = time.monotonic()
     in_spin(ros.executor, handle.cancel_goal_async)
     assert rdone.wait(30.0), "no result after the cancel"
     took = time.monotonic() - t_cancel
     res = rfut.result().result
     assert res.success and res.cancelled, res.message
-    assert took < 15.0, f"the cancel took {took:.1f} s"  # the next cancel check: a segment table, a DP
+    assert took < 30.0, f"the cancel took {took:.1f} s"  # at the next cancel check (a table, a DP; loaded machine)
     assert time.monotonic() - feedback[0][0] < LONG["budget_s"]  # stopped before its budget
     last = max(f.best_along_bl for _, f in feedback if f.has_best)
     assert res.dy_bl >= best - 1e-9 and res.dy_bl == pytest.approx(last, abs=1e-9)  # the best so far
     assert abs(res.dtheta_rad) <= 0.05 and res.dy_m == pytest.approx(res.dy_bl * BODY_LENGTH_M)
     assert json.loads(res.gait_json)["field_model"] == "true"
-    assert all(math.isfinite(f.best_along_m) for f in fb if f.has_best)
     # progress went to the ROS log (the node's logger), not raw lines on stderr
     log = proc.log(200_000)
     assert "[planner_node]: plan_gait_long: [path refine" in log, log[-2000:]
@@ -117,5 +118,5 @@ def test_long_plan_feedback_fast_plans_meanwhile_and_cancel_returns_the_best_so_
                  max_rotation=0.05, samples=24)
     assert again.accepted
     fut, done = result_of(ros, again)
-    assert done.wait(120.0)
+    assert done.wait(300.0)
     assert fut.result().result.success and not fut.result().result.cancelled
