@@ -97,6 +97,7 @@ class PlannerNode(Node):
         srv = self.create_service(PlanGait, "plan_gait", self.on_plan, callback_group=MutuallyExclusiveCallbackGroup())
         self._long_lock = threading.Lock()
         self._long_busy = False
+        self._long_plan: LongPlan | None = None
         self.long = ActionServer(self, PlanGaitLong, "plan_gait_long", execute_callback=self.on_long,
                                  goal_callback=self.on_long_goal, cancel_callback=lambda _: CancelResponse.ACCEPT,
                                  callback_group=ReentrantCallbackGroup())
@@ -231,7 +232,14 @@ class PlannerNode(Node):
         budget = (request.budget_s or DEFAULT_BUDGET_S) if request.path.strip() == "optimise" else math.nan
         fb = PlanGaitLong.Feedback(stage="starting", time_left_s=budget, best_along_bl=math.nan,
                                    best_along_m=math.nan)
-        lp = LongPlan(p.robot, len(p.atlas.ax1), request, nice=self.p["long_plan_nice"])
+        try:
+            lp = LongPlan(p.robot, len(p.atlas.ax1), request, nice=self.p["long_plan_nice"])
+        except Exception as exc:  # no worker process (out of memory, process limit): the reason, keep serving
+            result.message = f"could not start the planning process: {type(exc).__name__}: {quote(exc, 200)}"
+            log.error(f"plan_gait_long: {result.message}")
+            goal_handle.abort()
+            return result
+        self._long_plan = lp
         log.info(f"plan_gait_long: {name} {request.direction}, path {request.path or 'default'}"
                  + (f", budget {budget:.0f} s" if math.isfinite(budget) else ""))
         done = None
@@ -264,6 +272,7 @@ class PlannerNode(Node):
                     goal_handle.publish_feedback(fb)
                     last_fb = now
         finally:
+            self._long_plan = None
             lp.close()
         result.cancelled = bool(done.cancelled)
         res = done.result
@@ -295,6 +304,9 @@ class PlannerNode(Node):
         return result
 
     def destroy_node(self) -> None:
+        lp = self._long_plan
+        if lp is not None:  # shutting down during a long plan: end its worker now (bounded)
+            lp.close(timeout=1.0)
         self.long.destroy()
         self.pool.close()
         super().destroy_node()
