@@ -120,3 +120,35 @@ def test_long_plan_feedback_fast_plans_meanwhile_and_cancel_returns_the_best_so_
     fut, done = result_of(ros, again)
     assert done.wait(300.0)
     assert fut.result().result.success and not fut.result().result.cancelled
+
+
+def test_sigterm_during_a_long_plan_ends_the_node_and_its_worker(ros_function, start_node):
+    import os
+    import re
+    import signal
+
+    ros = ros_function
+    client = ActionClient(ros.node, PlanGaitLong, "plan_gait_long")
+    proc = start_node("planner_node", {"grid": 11, "robots": ["hexapod"]}, client=ros, service="plan_gait",
+                      log_name="planner_node_long_sigterm")
+    ros.wait_until(client.server_is_ready, 30, "the plan_gait_long action server")
+    srv = ros.node.create_client(PlanGait, "plan_gait")
+    ros.wait_until(lambda: ros.call(srv, PlanGait.Request(robot="hexapod", direction="lateral", contact_switches=2),
+                                    timeout=60).success, 180, "the hexapod atlas", poll=0.2)
+    handle = send(ros, client, [], **LONG)
+    assert handle.accepted
+    pid = ros.wait_until(lambda: re.findall(r"worker process \(pid (\d+)\)", proc.log(200_000)), 120,
+                         "the worker process", poll=0.2)
+    worker = int(pid[-1])
+    os.kill(worker, 0)  # running
+    t0 = time.monotonic()
+    code = proc.stop(signal.SIGTERM, timeout=15.0)
+    assert code == 0 and time.monotonic() - t0 < 10.0, (code, proc.log())
+
+    def gone():
+        try:
+            os.kill(worker, 0)
+        except ProcessLookupError:
+            return True
+        return False
+    ros.wait_until(gone, 5.0, "the worker process to end")
