@@ -1,10 +1,9 @@
 """Fast /plan_gait latency alone and while a long plan (plan_gait_long, path optimise) runs, side by side.
 
-The installed planner_node on a private ROS domain (localhost only): `--calls` warm /plan_gait calls
-(hexapod, lateral, 6 switches; client round trip) with nothing else running; then a plan_gait_long goal
-(path optimise, `--budget` s) and, once it reports its first gait, the same calls again for at least
-`--during` s while it searches;
-then the goal is cancelled: the time to its result and the best value it returns. Target: hexapod p95
+The installed planner_node on a private ROS domain (localhost only): warm /plan_gait calls for
+`--during` s (at least `--calls`; hexapod, lateral, 6 switches; client round trip) with nothing else
+running in the node; then a plan_gait_long goal (path optimise, `--budget` s) and, once it reports its
+first gait, the same calls again for `--during` s while it searches; then the goal is cancelled: the time to its result and the best value it returns. Target: hexapod p95
 under 50 ms during the search. The node, its worker process and this script share the machine's cores:
 the numbers include that load (and whatever else runs).
 
@@ -63,7 +62,8 @@ def main() -> int:
     ap.add_argument("--domain", type=int, default=None, help="ROS domain (default: a free one)")
     ap.add_argument("--grid", type=int, default=None)
     ap.add_argument("--nice", type=int, default=None, help="planner_node's long_plan_nice (default: its own)")
-    ap.add_argument("--during", type=float, default=30.0, help="seconds of fast calls during the search (at least)")
+    ap.add_argument("--during", type=float, default=30.0,
+                    help="seconds of fast calls (at least), alone and during the search")
     args = ap.parse_args()
     os.environ["ROS_DOMAIN_ID"] = str(args.domain if args.domain is not None else free_domain(set()))
     os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
@@ -82,7 +82,7 @@ def main() -> int:
         if not client.wait_for_service(timeout_sec=60):
             raise RuntimeError("planner_node did not come up")
         plan_until_ready(cl, client, "hexapod")
-        alone = fast_calls(cl, client, args.calls)
+        alone = fast_calls(cl, client, args.calls, args.during)  # the same length of time: a fair sample
 
         action = ActionClient(cl.node, PlanGaitLong, "plan_gait_long")
         if not action.wait_for_server(timeout_sec=30):
