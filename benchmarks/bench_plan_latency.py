@@ -3,9 +3,10 @@
 The installed planner_node on a private ROS domain (localhost only): warm /plan_gait calls for
 `--during` s (at least `--calls`; hexapod, lateral, 6 switches; client round trip) with nothing else
 running in the node; then a plan_gait_long goal (path optimise, `--budget` s) and, once it reports its
-first gait, the same calls again for `--during` s while it searches; then the goal is cancelled: the time to its result and the best value it returns. Target: hexapod p95
-under 50 ms during the search. The node, its worker process and this script share the machine's cores:
-the numbers include that load (and whatever else runs).
+first gait, the same calls again for `--during` s while it searches; then the goal is cancelled: the
+time to its result and the best value it returns. Target: hexapod p95 under 50 ms during the search. The
+node, its worker process and this script share the machine's cores: the numbers include that load (and
+whatever else runs).
 
     python benchmarks/bench_plan_latency.py [--calls 50] [--during 30] [--budget 120] [--domain N] [--grid N]
 """

@@ -46,6 +46,7 @@ evaluation_node:
     max_clock_offset_s: 1.0  # poses stamped further from the node's clock are rejected (s) [read-only]
     settle_s: 0.5  # a cycle no pose has completed is reported once the poses have stopped arriving for this long after its end (a late but live stream is waited for up to max_clock_offset_s) (s) [read-only]
     cycles_per_trajectory: 1  # without a GaitPlan: the trajectory's duration is split into this many cycles [read-only]
+    min_servo_motion_rad: 0.02  # once the driver's joint_states are heard, a cycle in which none came or no joint travelled this far is invalid (the servos did not move); 0: no check (rad) [read-only]
 sim_robot_node:
   ros__parameters:
     robot: hexapod  # robot name or YAML path [read-only]
