@@ -27,7 +27,6 @@ from collections import OrderedDict
 
 from builtin_interfaces.msg import Time
 from geometry_msgs.msg import PoseStamped
-from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 from sensor_msgs.msg import JointState
@@ -35,6 +34,7 @@ from sensor_msgs.msg import JointState
 from contact_planner_interfaces.msg import CycleDisplacement, ExecutionStatus, GaitPlan
 from hexapod_driver.trajectory_msg import duration_from_seconds, seconds_from_duration
 
+from . import node_params as np_
 from .evaluation import CycleReport, EvaluationLimits, RunEvaluator, mean_valid, parse_up_axis
 from .node_main import run_node
 from .robot import load_robot
@@ -62,6 +62,7 @@ PARAMETERS = {
     "min_servo_motion_rad": (0.02, "once the driver's joint_states are heard, a cycle in which none came or no joint "
                                    "travelled this far is invalid (the servos did not move); 0: no check (rad)"),
 }
+PARAMS = np_.from_pairs(PARAMETERS, up_axis={"yaml_true": "y"})
 
 
 def to_time(t: float) -> Time:
@@ -80,6 +81,7 @@ def cycle_message(r: CycleReport) -> CycleDisplacement:
                           predicted_dx_bl=r.predicted[0], predicted_dy_bl=r.predicted[1],
                           predicted_dtheta_rad=r.predicted[2], valid=r.valid, reason=r.reason,
                           max_tilt_rad=float(r.max_tilt_rad), tipped=bool(r.tipped))
+    m.header.frame_id = CycleDisplacement.FRAME_ID  # the body frame at the cycle's start
     m.header.stamp = to_time(r.end)
     return m
 
@@ -108,10 +110,8 @@ class PoseArrivals:
 class EvaluationNode(Node):
     def __init__(self):
         super().__init__("evaluation_node")
-        for k, (v, doc) in PARAMETERS.items():
-            self.declare_parameter(k, v, ParameterDescriptor(description=doc, read_only=True,
-                                                             dynamic_typing=k == "up_axis"))
-        g = lambda k: self.get_parameter(k).value  # noqa: E731
+        values = np_.declare(self, PARAMS)  # node_params: types kept, integers for floats, read-only
+        g = values.__getitem__
         self.limits = EvaluationLimits(max_gap_s=g("max_gap_s"), max_jump_m=g("max_jump_m"),
                                        max_jump_rad=g("max_jump_rad"), max_clock_offset_s=g("max_clock_offset_s"),
                                        settle_s=g("settle_s"), max_tilt_rad=math.radians(g("max_tilt_deg")))

@@ -137,6 +137,7 @@ def cycle_msg(gait_id: str, index: int, value: dict, predicted: dict | None, sta
     value = value.to_dict() if hasattr(value, "to_dict") else value
     predicted = predicted.to_dict() if hasattr(predicted, "to_dict") else predicted
     m = CycleDisplacement(gait_id=gait_id, cycle_index=int(index), valid=valid, reason=reason)
+    m.header.frame_id = CycleDisplacement.FRAME_ID  # the body frame at the cycle's start
     if stamp is not None:
         m.header.stamp = stamp
     m.dx_bl, m.dy_bl, m.dtheta_rad = (float(value[k]) for k in ("dx_bl", "dy_bl", "dtheta_rad"))
@@ -305,8 +306,8 @@ class ExecutorNode(Node):
             res = execution.result_from_json(robot, goal.gait_json)
             return execution.build_execution(robot, res, req.cycles, req.cycle_period_s, req.switch_duration_s,
                                              req.trajectory_dt)
-        p = self.planner(name)
-        return execution.build_execution(p.robot, p.plan(req, cancel))
+        p = self.planner(name)  # a path search's progress goes to the ROS log
+        return execution.build_execution(p.robot, p.plan(req, cancel, progress=self.get_logger().info))
 
     # ------------------------------------------------------------------ action
     def on_goal(self, _goal) -> GoalResponse:

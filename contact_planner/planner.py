@@ -27,10 +27,11 @@ from .gains import (
     direction_weights,
     displacement_table,
     gains_table,
+    path_outside_grid,
 )
 from .gait import Gait
 from .path import ShapePath
-from .request import PlanningError, PlanRequest
+from .request import PlanningError, PlanRequest, check_work
 from .robot import RobotModel, load_robot
 from .solvers import Constraints, potts, ring_dp
 
@@ -113,8 +114,8 @@ class Planner:
         if np.any(joints > self.robot.joint_limit + 1e-9):
             raise PlanningError(f"path: {path.describe()} leaves the joint limits "
                                 f"(+-{np.degrees(self.robot.joint_limit):.0f} deg)")
-        lim = np.array([self.atlas.ax1[-1], self.atlas.ax2[-1]])
-        if np.any(path.max_abs() > lim + 1e-12):
+        if path_outside_grid(self.atlas, path):
+            lim = np.array([self.atlas.ax1[-1], self.atlas.ax2[-1]])
             raise PlanningError(f"path: {path.describe()} leaves the atlas grid (+-{np.degrees(lim[0]):.0f}, "
                                 f"+-{np.degrees(lim[1]):.0f} deg)")
         return path
@@ -142,19 +143,24 @@ class Planner:
         disp = self.displacements(path, request.field_model, request.contact_noise)
         return gains_table(disp, direction_weights(request.direction))
 
-    def plan(self, request: PlanRequest, cancel: threading.Event | None = None) -> PlanResult:
+    def plan(self, request: PlanRequest, cancel: threading.Event | None = None, progress=True,
+             on_best=None) -> PlanResult:
         """The best gait (and partner) for a request; PlanningError for what cannot be planned.
 
         cancel: set from another thread to stop the planning: `request.PlanningCancelled` is raised
         (nothing is returned, nothing stored in the gait library). The true-model and free-path
         planning check it between their steps (a path search at every candidate, well under a second
-        on the hexapod); the fast planning before and after its displacement table and solve."""
+        on the hexapod); the fast planning before and after its displacement table and solve.
+        progress (True: stderr, False, or a callable taking each line) and on_best(TrueModelPlan): a path
+        search's progress and its better plans as they are found (true_requests.plan_request)."""
         from . import true_requests
         from .true_model import check_cancel
 
         check_cancel(cancel)
+        samples = request.samples if request.samples is not None else self.robot.gait_samples
+        check_work(request, len(self.robot.patterns), samples)  # before any table is computed
         if true_requests.needs_true_model(request):
-            return true_requests.plan_request(self, request, cancel)
+            return true_requests.plan_request(self, request, cancel, progress, on_best)
         path = self.path(request)
         disp = self.displacements(path, request.field_model, request.contact_noise)
         check_cancel(cancel)

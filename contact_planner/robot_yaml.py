@@ -10,6 +10,15 @@ from typing import Any
 import yaml
 
 MAX_FILE_BYTES = 1_000_000
+QUOTE_CHARS = 40  # messages quote at most this much of a user's text
+
+
+def quote(text: object, limit: int = QUOTE_CHARS) -> str:
+    """repr of at most `limit` characters of a value (long strings are cut and marked)."""
+    s = str(text)
+    if len(s) > limit:
+        return repr(s[:limit]) + f"... ({len(s)} characters)"
+    return repr(s)
 
 
 class RobotConfigError(ValueError):

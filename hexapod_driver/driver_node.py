@@ -33,7 +33,7 @@ from trajectory_msgs.msg import JointTrajectory
 
 from contact_planner import node_params as np_
 from contact_planner.node_params import BOOL, FLOAT, INT, STRING, Param
-from contact_planner.request import quote
+from contact_planner.robot_yaml import quote
 from contact_planner_interfaces.msg import ExecutionStatus
 
 from . import ax12

@@ -12,7 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from contact_planner.request import quote
+from contact_planner.robot_yaml import quote
 
 from .ax12 import JointCalibration
 from .config import DriverConfig
