@@ -112,11 +112,25 @@ def cmd_plan(args: argparse.Namespace) -> int:
             direction_weights=direction_weights(request.direction), field=np.array(request.field_model),
             units=np.array("gains: m along the direction (rad for turn); shapes: rad; segment j: shape j -> j+1"),
         )
+    verified = None
+    if args.verify:
+        from .physics.verify import expected, verify
+
+        verified = verify(planner.robot, result.sequence, request.cycle_period_s, request.switch_duration_s,
+                          request.trajectory_dt)
     if args.json:
-        print(json.dumps(result.to_dict(), indent=2))
+        out = result.to_dict()
+        if verified is not None:
+            out["verified"], out["expected"] = verified, expected(verified)
+        print(json.dumps(out, indent=2))
         return 0
     print(describe_gait(result.gait))
     _print_true_model(result.gait.notes.get("true_model"), planner.robot.body_length)
+    if verified is not None:
+        print(f"MuJoCo     {fmt_displacement(_disp(verified['per_cycle']))} per cycle, mean of {verified['cycles']} "
+              f"cycles from rest; max tilt {verified['max_tilt_deg']:.1f} deg{' TIPPED' if verified['tipped'] else ''}"
+              f"; the prediction is {verified['prediction_error']:.0%} off "
+              f"({'confirmed' if verified['confirmed'] else 'NOT confirmed'}: within 15 % and upright)")
     if "drift_constraint" in result.gait.notes:
         dc = result.gait.notes["drift_constraint"]
         print(f"  bounds     {dc['bounds']} achieved {dc['achieved']} ({result.gait.solver})")

@@ -93,6 +93,9 @@ def build_parser(commands: Mapping[str, Callable[[argparse.Namespace], int]],
     pl.add_argument("--from-library", dest="from_library", action="store_true", default=None,
                     help="serve the stored true-model gait of this request (planned once before)")
     pl.add_argument("--dump-problem", help="write the gains table the solver used to FILE.npz")
+    pl.add_argument("--verify", choices=("mujoco",), default=None,
+                    help="play the executed cycles (a single gait: 5 of them) in the MuJoCo world; the JSON gets "
+                         "`verified` and `expected` (the physics' mean cycle) beside `predicted`")
     pl.set_defaults(func=commands["plan"])
 
     sw = sub.add_parser("sweep", help="best predicted displacement against the number of switches")

@@ -247,3 +247,15 @@ def test_reality_gap_rows_put_both_engines_side_by_side(hexapod, default_plans):
     assert row["tipped"] and row["max_tilt_deg"] > TIP_DEG and row["lifted_loaded_share"] > 0.2
     lines = markdown([row])
     assert len(lines) == 3 and "(tipped)" in lines[2] and f"{row['mujoco']['along_bl']:+.3f}" in lines[2]
+
+
+def test_plan_verify_mujoco_reports_the_physics_beside_the_prediction(capsys):
+    rc = cli.main(["plan", "--switches", "4", "--direction", "forward", "--grid", "11", "--verify", "mujoco", "--json"])
+    assert rc == 0
+    out = json.loads(capsys.readouterr().out)
+    v = out["verified"]
+    assert v["engine"] == "mujoco" and v["cycles"] == 5 and len(v["cycle_metrics"]) == 5
+    assert out["expected"] == v["per_cycle"]
+    assert v["predicted_per_cycle"]["dx_bl"] == pytest.approx(out["predicted"]["dx_bl"])
+    # this gait tips (lifted feet loaded, tilt over 5 deg): never confirmed, whatever its distance
+    assert v["tipped"] and not v["confirmed"]
