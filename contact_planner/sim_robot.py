@@ -28,6 +28,21 @@ from .simulate import compose_track, set_point_steps, shape_and_stance
 from .trajectory import joint_specs
 
 
+def take_sample(q: np.ndarray, col: dict[str, int], names, positions, unknown: list[str] | None = None) -> list[int]:
+    """Write a joint sample's finite positions into q (in place, by name); the columns written. Names not in
+    `col` go to `unknown`."""
+    written = []
+    for n, v in zip(names, positions, strict=True):
+        j = col.get(n)
+        if j is None:
+            if unknown is not None:
+                unknown.append(n)
+        elif math.isfinite(v):
+            q[j] = v
+            written.append(j)
+    return written
+
+
 class SimRobot:
     """Planar pose of a robot whose joints follow the samples given to update()."""
 
@@ -65,13 +80,7 @@ class SimRobot:
         """
         rows, times = [], []
         for t, names, positions in samples:
-            for n, v in zip(names, positions, strict=True):
-                j = self._col.get(n)
-                if j is None:
-                    if unknown is not None:
-                        unknown.append(n)
-                elif math.isfinite(v):
-                    self.q[j] = v
+            take_sample(self.q, self._col, names, positions, unknown)
             if not np.isnan(self.q).any():
                 rows.append(self.q.copy())
                 times.append(float(t))

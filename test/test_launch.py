@@ -110,6 +110,17 @@ def _wait_action(ros, name: str, launch: Launch, timeout: float) -> None:
     client.destroy()
 
 
+def _send_goal(launch, direction: str):
+    """`ros2 action send_goal` of one 3 s cycle, 4 switches; asserts it SUCCEEDED; the completed process."""
+    goal = (f"{{robot: hexapod, direction: {direction}, contact_switches: 4, pair: false, cycles: 1, "
+            "cycle_period_s: 3.0}")
+    sent = subprocess.run(_shell("ros2 action send_goal --feedback /execute_gait "
+                                 f"contact_planner_interfaces/action/ExecuteGait '{goal}'"),
+                          env=_env(launch.log_dir), capture_output=True, text=True, timeout=180)
+    assert "Goal finished with status: SUCCEEDED" in sent.stdout, sent.stdout[-3000:] + sent.stderr[-2000:]
+    return sent
+
+
 def _executor_watches_its_parent() -> bool:
     from contact_planner import executor_node
 
@@ -120,11 +131,7 @@ def test_sim_launch_executes_a_gait_from_the_cli_and_turns_the_torque_off_on_ctr
     launch = Launch(tmp_path, "sim:=true", "world:=quasistatic", f"params_file:={_params_file(tmp_path)}")
     try:
         _wait_action(ros, "execute_gait", launch, timeout=180)
-        goal = "{robot: hexapod, direction: forward, contact_switches: 4, pair: false, cycles: 1, cycle_period_s: 3.0}"
-        sent = subprocess.run(_shell("ros2 action send_goal --feedback /execute_gait "
-                                     f"contact_planner_interfaces/action/ExecuteGait '{goal}'"),
-                              env=_env(launch.log_dir), capture_output=True, text=True, timeout=180)
-        assert "Goal finished with status: SUCCEEDED" in sent.stdout, sent.stdout[-3000:] + sent.stderr[-2000:]
+        sent = _send_goal(launch, "forward")
         assert "1 cycles executed, 1 measured" in sent.stdout
         os.killpg(launch.pgid, signal.SIGINT)  # a terminal's Ctrl-C: every process of the launch at once
         launch.proc.wait(40)  # (its exit code is an executor's own: two SIGINTs, issue of the executor)
@@ -145,11 +152,7 @@ def test_sim_launch_in_the_mujoco_world_executes_a_gait_and_turns_the_torque_off
     launch = Launch(tmp_path, "sim:=true", f"params_file:={_params_file(tmp_path)}")
     try:
         _wait_action(ros, "execute_gait", launch, timeout=180)
-        goal = "{robot: hexapod, direction: lateral, contact_switches: 4, pair: false, cycles: 1, cycle_period_s: 3.0}"
-        sent = subprocess.run(_shell("ros2 action send_goal --feedback /execute_gait "
-                                     f"contact_planner_interfaces/action/ExecuteGait '{goal}'"),
-                              env=_env(launch.log_dir), capture_output=True, text=True, timeout=180)
-        assert "Goal finished with status: SUCCEEDED" in sent.stdout, sent.stdout[-3000:] + sent.stderr[-2000:]
+        _send_goal(launch, "lateral")
         assert "(mujoco)" in launch.output() and "emulate-bus" not in launch.output()
         os.killpg(launch.pgid, signal.SIGINT)  # a terminal's Ctrl-C: every process of the launch at once
         launch.proc.wait(40)

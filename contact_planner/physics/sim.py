@@ -19,6 +19,7 @@ import math
 import numpy as np
 
 from ..robot import RobotModel
+from ..sim_robot import take_sample
 from .rollout import RECORD_EVERY
 from .world import MujocoWorld, planar_pose
 
@@ -83,14 +84,8 @@ class MujocoSimRobot:
         """
         for t, names, positions in samples:
             t = float(t)
-            for n, v in zip(names, positions, strict=True):
-                j = self._col.get(n)
-                if j is None:
-                    if unknown is not None:
-                        unknown.append(n)
-                elif math.isfinite(v):
-                    self.q[j] = v
-                    self._add(t, j, float(v))
+            for j in take_sample(self.q, self._col, names, positions, unknown):
+                self._add(t, j, float(self.q[j]))
             self._latest = max(self._latest, t)
             self.samples += 1
             if self._t_first is None and not np.isnan(self.q).any():
