@@ -25,9 +25,12 @@ LONG = dict(robot="hexapod", direction="lateral", contact_switches=6, field_mode
 
 
 @pytest.fixture(scope="module")
-def node(ros, start_node_module):
+def node(ros, start_node_module, tmp_path_factory):
     client = ActionClient(ros.node, PlanGaitLong, "plan_gait_long")
-    proc = start_node_module("planner_node", {"grid": 11, "robots": ["hexapod"]}, client=ros, service="plan_gait")
+    # a cache of its own: the gaits this module plans go into a gait library no other test reads
+    cache = {"CONTACT_PLANNER_CACHE": str(tmp_path_factory.mktemp("plan-long-cache"))}
+    proc = start_node_module("planner_node", {"grid": 11, "robots": ["hexapod"]}, client=ros, service="plan_gait",
+                             env=cache)
     srv = ros.node.create_client(PlanGait, "plan_gait")
 
     def call(timeout=60.0, **fields):
@@ -122,17 +125,19 @@ def test_long_plan_feedback_fast_plans_meanwhile_and_cancel_returns_the_best_so_
     assert fut.result().result.success and not fut.result().result.cancelled
 
 
-def test_sigterm_during_a_long_plan_ends_the_node_and_its_worker(ros_function, start_node):
+def test_sigterm_during_a_long_plan_ends_the_node_and_its_worker(ros_function, start_node, tmp_path):
     import os
     import re
     import signal
 
     ros = ros_function
-    client = ActionClient(ros.node, PlanGaitLong, "plan_gait_long")
-    proc = start_node("planner_node", {"grid": 11, "robots": ["hexapod"]}, client=ros, service="plan_gait",
-                      log_name="planner_node_long_sigterm")
+    ns = "/long_sigterm"  # apart from the module's node (same domain)
+    client = ActionClient(ros.node, PlanGaitLong, f"{ns}/plan_gait_long")
+    proc = start_node("planner_node", {"grid": 11, "robots": ["hexapod"]}, client=ros, service=f"{ns}/plan_gait",
+                      log_name="planner_node_long_sigterm", extra_args=["-r", f"__ns:={ns}"],
+                      env={"CONTACT_PLANNER_CACHE": str(tmp_path)})
     ros.wait_until(client.server_is_ready, 30, "the plan_gait_long action server")
-    srv = ros.node.create_client(PlanGait, "plan_gait")
+    srv = ros.node.create_client(PlanGait, f"{ns}/plan_gait")
     ros.wait_until(lambda: ros.call(srv, PlanGait.Request(robot="hexapod", direction="lateral", contact_switches=2),
                                     timeout=60).success, 180, "the hexapod atlas", poll=0.2)
     handle = send(ros, client, [], **LONG)
