@@ -29,6 +29,10 @@
   <exec_depend>dynamixel_sdk</exec_depend>
   <!-- CMA-ES of the free-path search (path_search): no Debian package; rosdep installs it with pip -->
   <exec_depend>python3-cma-pip</exec_depend>
+  <!-- the MuJoCo world (contact_planner.physics): no Debian package; rosdep's pip key, or `pip install mujoco` -->
+  <exec_depend>python3-mujoco-pip</exec_depend>
+  <!-- videos of a MuJoCo run (physics.video) -->
+  <exec_depend>python3-imageio</exec_depend>
   <!-- launch/*.launch.py: `ros2 launch contact_planner bringup.launch.py` -->
   <exec_depend>launch</exec_depend>
   <exec_depend>launch_ros</exec_depend>

@@ -132,7 +132,7 @@ def test_sim_launch_executes_a_gait_from_the_cli_and_turns_the_torque_off_on_ctr
     try:
         _wait_action(ros, "execute_gait", launch, timeout=180)
         sent = _send_goal(launch, "forward")
-        assert "1 cycles executed, 1 measured" in sent.stdout
+        assert "1 cycles executed; measured 1 valid" in sent.stdout, sent.stdout[-2000:]
         os.killpg(launch.pgid, signal.SIGINT)  # a terminal's Ctrl-C: every process of the launch at once
         launch.proc.wait(40)  # (its exit code is an executor's own: two SIGINTs, issue of the executor)
         out = launch.output()
