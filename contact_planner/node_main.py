@@ -20,13 +20,16 @@
   (`CONTACT_PLANNER_KEEP_ORPHANS=1` keeps a node running, e.g. one started with `nohup ... &`);
 - exits within `shutdown_timeout_s` of the signal whatever the node's constructor, a callback or a
   thread is doing (a watchdog armed by the signal calls `os._exit(1)` if the orderly shutdown has not
-  finished by then).
+  finished by then), and `faulthandler` (a C thread that needs no GIL) dumps every thread's stack and
+  exits with code 1 `HARD_SLACK_S` later, should a call that holds the GIL keep even the watchdog from
+  running, or the interpreter's exit hang after `run_node` returned.
 Returns the exit code: 0 after a signal or an external shutdown, 1 if the node could not be built
 (the reason on one line of stderr).
 """
 
 from __future__ import annotations
 
+import faulthandler
 import os
 import signal
 import sys
@@ -42,6 +45,7 @@ from rclpy.signals import SignalHandlerOptions
 
 POLL_S = 0.1  # longest spin_once wait: how long a signal can go unnoticed (s)
 DRAIN_SHARE = 0.6  # of shutdown_timeout_s: how long a node's on_stop_request work may keep the spin going
+HARD_SLACK_S = 0.5  # after shutdown_timeout_s: faulthandler's exit, the bound that needs no Python thread (s)
 
 
 def _say(text: str) -> None:
@@ -52,16 +56,29 @@ def _say(text: str) -> None:
         pass
 
 
-class StopRequest:
-    """Set from a signal handler: a flag and its time only (no locks, no threads, no ROS calls)."""
+def _arm_hard_exit(after_s: float) -> None:
+    """The last resort: faulthandler's C thread dumps all stacks to stderr and `_exit(1)`s in `after_s`.
 
-    def __init__(self) -> None:
+    Armed once, at the stop request; it stays armed through the interpreter's exit (the process is ending)."""
+    try:
+        faulthandler.dump_traceback_later(after_s, exit=True, file=sys.__stderr__ or 2)
+    except (RuntimeError, ValueError, OSError, AttributeError):  # no usable stderr: the watchdog thread remains
+        pass
+
+
+class StopRequest:
+    """Set from a signal handler: a flag and its time, and the hard exit armed (no locks, no ROS calls)."""
+
+    def __init__(self, hard_exit_s: float | None = None) -> None:
         self.signum: int | None = None
         self.at: float | None = None  # time.monotonic() of the first signal
+        self.hard_exit_s = hard_exit_s
 
     def __call__(self, signum: int, _frame) -> None:
         if self.signum is None:
             self.signum, self.at = signum, time.monotonic()
+            if self.hard_exit_s is not None:
+                _arm_hard_exit(self.hard_exit_s)
         else:  # already shutting down: never interrupt the cleanup
             _say(f"[node_main] signal {signum} ignored: shutting down\n")
 
@@ -84,6 +101,8 @@ class _Watchdog(threading.Thread):
     def arm(self) -> None:
         if self.armed_at is None:
             self.armed_at = time.monotonic()
+            if not self.stop:  # a signal armed it already
+                _arm_hard_exit(self.timeout_s + HARD_SLACK_S)
 
     def run(self) -> None:
         parent = None if os.environ.get("CONTACT_PLANNER_KEEP_ORPHANS") == "1" else os.getppid()
@@ -113,7 +132,7 @@ def _join_threads(deadline: float) -> bool:
 def run_node(make_node: Callable[[], Node], args: Sequence[str] | None = None, *, threads: int = 2,
              shutdown_timeout_s: float = 5.0) -> int:
     """Run the node built by `make_node` until SIGINT/SIGTERM or an external shutdown (see module doc)."""
-    stop = StopRequest()
+    stop = StopRequest(hard_exit_s=shutdown_timeout_s + HARD_SLACK_S)
     watchdog = _Watchdog(stop, shutdown_timeout_s, getattr(make_node, "__name__", "node"))
     watchdog.start()
     for s in (signal.SIGINT, signal.SIGTERM):

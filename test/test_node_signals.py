@@ -7,6 +7,7 @@ while rclpy and the node come up), half once the node is up and spinning; plus t
 
 import signal
 import subprocess
+import sys
 import threading
 import time
 
@@ -84,3 +85,47 @@ def test_signals_always_end_the_node(ros, exe, params):
     for b in range(0, TRIES, BATCH):
         ended.update(_try_batch(ros, exe, params, tries[b:b + BATCH], time.monotonic()))
     print(f"{exe}: signal to exit max {max(ended.values()):.2f} s over {len(ended)} tries")
+
+
+GIL_HOLDING_NODE = '''#!{python}
+"""A node whose cleanup blocks in a C call that holds the GIL (ctypes.PyDLL): no Python thread can run."""
+import ctypes
+import sys
+
+from rclpy.node import Node
+
+from contact_planner.node_main import run_node
+
+
+class GilHolder(Node):
+    def __init__(self):
+        super().__init__("gil_holder")
+
+    def destroy_node(self):
+        print("cleanup: blocking with the GIL held", flush=True)
+        ctypes.PyDLL(None).sleep(60)
+        super().destroy_node()
+
+
+sys.exit(run_node(GilHolder, sys.argv))
+'''
+
+
+def test_a_cleanup_that_holds_the_gil_still_ends_within_the_bound(ros, tmp_path):
+    """The Python watchdog cannot run while a C call holds the GIL: faulthandler's bound ends the process."""
+    script = tmp_path / "gil_holder"
+    script.write_text(GIL_HOLDING_NODE.format(python=sys.executable))
+    script.chmod(0o755)
+    p = NodeProcess(str(script), log_name="signals_gil").start(
+        ready=lambda: "gil_holder" in ros.node.get_node_names())
+    sent = time.monotonic()
+    p.send_signal(signal.SIGTERM)
+    try:
+        p.proc.wait(EXIT_BOUND_S + 5)
+    except subprocess.TimeoutExpired:
+        pytest.fail(f"still running {EXIT_BOUND_S + 5} s after SIGTERM:\n{p.log()}")
+    took = time.monotonic() - sent
+    log = p.log()
+    assert "cleanup: blocking with the GIL held" in log, log
+    assert p.proc.returncode == 1 and took < EXIT_BOUND_S, (p.proc.returncode, took, log)
+    assert "most recent call first" in log and "destroy_node" in log, log  # the stacks, for the bug report
