@@ -1,13 +1,13 @@
 from glob import glob
 
-from setuptools import setup
+from setuptools import find_packages, setup
 
 package_name = "contact_planner"
 
 setup(
     name=package_name,
     version="0.1.0",
-    packages=[package_name, "hexapod_driver"],
+    packages=find_packages(include=[package_name, package_name + ".*", "hexapod_driver", "hexapod_driver.*"]),
     data_files=[
         ("share/ament_index/resource_index/packages", ["resource/" + package_name]),
         ("share/" + package_name, ["package.xml"]),
@@ -27,10 +27,10 @@ setup(
         "console_scripts": [
             "contact-planner = contact_planner.cli:main",
             "driver_node = hexapod_driver.driver_node:main",
-            "planner_node = contact_planner.planner_node:main",
-            "evaluation_node = contact_planner.evaluation_node:main",
-            "sim_robot_node = contact_planner.sim_robot_node:main",
-            "executor_node = contact_planner.executor_node:main",
+            "planner_node = contact_planner.ros.planner_node:main",
+            "evaluation_node = contact_planner.ros.evaluation_node:main",
+            "sim_robot_node = contact_planner.ros.sim_robot_node:main",
+            "executor_node = contact_planner.ros.executor_node:main",
         ],
     },
 )

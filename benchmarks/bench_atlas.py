@@ -15,10 +15,10 @@ import time
 
 import numpy as np
 
-from contact_planner import rft
-from contact_planner.connection import CHUNK_ELEMENTS, build_atlas, fit_directions, grid_axes
-from contact_planner.kinematics import FootKinematics, foot_kinematics
-from contact_planner.robot import load_robot
+from contact_planner.core.robot import load_robot
+from contact_planner.model import rft
+from contact_planner.model.connection import CHUNK_ELEMENTS, build_atlas, fit_directions, grid_axes
+from contact_planner.model.kinematics import FootKinematics, foot_kinematics
 
 
 def main() -> None:

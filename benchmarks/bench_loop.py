@@ -34,7 +34,7 @@ import rclpy  # first: importing it may re-execute this process (the ROS wheels'
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from contact_planner.processes import free_domain, node_exe, ros_args  # noqa: E402
+from contact_planner.ros.processes import free_domain, node_exe, ros_args  # noqa: E402
 
 
 def pct(xs, q) -> float:
@@ -188,7 +188,7 @@ def bench_startup(cl: Client, env: dict, robots: list[str], grid: int | None, wa
 def bench_command(cl: Client, env: dict, commands: int, log_dir: Path) -> None:
     from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
-    from contact_planner.executor_node import duration_msg
+    from contact_planner.ros.executor_node import duration_msg
     from hexapod_driver.config import load_driver_config
     from hexapod_driver.emulator import EmulatedBus
 

@@ -17,11 +17,11 @@ import time
 
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 
-from contact_planner.gait import cycle_sequence  # noqa: E402
+from contact_planner.core.gait import cycle_sequence  # noqa: E402
+from contact_planner.execution.trajectory import sequence_trajectory  # noqa: E402
 from contact_planner.physics.rollout import rollout  # noqa: E402
-from contact_planner.planner import Planner  # noqa: E402
-from contact_planner.request import PlanRequest  # noqa: E402
-from contact_planner.trajectory import sequence_trajectory  # noqa: E402
+from contact_planner.planning.planner import Planner  # noqa: E402
+from contact_planner.planning.request import PlanRequest  # noqa: E402
 
 
 def main() -> None:

@@ -29,8 +29,8 @@ sys.path.insert(0, str(ROOT / "benchmarks"))
 
 from bench_loop import Client, pct, plan_until_ready, start, stop  # noqa: E402
 
-from contact_planner.bringup import in_spin  # noqa: E402
-from contact_planner.processes import free_domain  # noqa: E402
+from contact_planner.ros.closed_loop import in_spin  # noqa: E402
+from contact_planner.ros.processes import free_domain  # noqa: E402
 
 
 def fast_calls(cl: Client, client, calls: int, for_s: float = 0.0) -> list[float]:

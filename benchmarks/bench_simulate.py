@@ -13,12 +13,12 @@ import time
 import numpy as np
 import yaml
 
-from contact_planner.gains import default_path
-from contact_planner.gait import make_gait
-from contact_planner.planner import Planner
-from contact_planner.request import PlanRequest
-from contact_planner.robot import resolve_robot_path, robot_from_dict
-from contact_planner.simulate import cycle_steps, simulate_gait
+from contact_planner.core.gait import make_gait
+from contact_planner.core.robot import resolve_robot_path, robot_from_dict
+from contact_planner.model.simulate import cycle_steps, simulate_gait
+from contact_planner.planning.gains import default_path
+from contact_planner.planning.planner import Planner
+from contact_planner.planning.request import PlanRequest
 
 
 def timed(fn, repeat=3):

@@ -13,8 +13,8 @@ import argparse
 import math
 import time
 
-from contact_planner.planner import Planner
-from contact_planner.request import PlanRequest
+from contact_planner.planning.planner import Planner
+from contact_planner.planning.request import PlanRequest
 from contact_planner.solvers import domain_walls, ring_dp
 
 

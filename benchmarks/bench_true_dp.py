@@ -23,11 +23,11 @@ import time
 
 import numpy as np
 
-from contact_planner import segments
-from contact_planner.gains import direction_weights
-from contact_planner.path import ShapePath
-from contact_planner.planner import Planner
-from contact_planner.request import PlanRequest
+from contact_planner.core.path import ShapePath
+from contact_planner.model import path_elements
+from contact_planner.planning.gains import direction_weights
+from contact_planner.planning.planner import Planner
+from contact_planner.planning.request import PlanRequest
 from contact_planner.solvers import se2_dp
 
 
@@ -46,7 +46,7 @@ def main() -> None:
     radius = robot.gait_radius if args.radius_deg is None else math.radians(args.radius_deg)
     path = ShapePath.circle(radius, args.samples)
     t0 = time.perf_counter()
-    table = segments.segment_table(robot, path, steps=args.steps)
+    table = path_elements.segment_table(robot, path, steps=args.steps)
     t_table = time.perf_counter() - t0
     bl = robot.body_length
     print(f"hexapod: {len(robot.patterns)} patterns, M = {args.samples}, radius {math.degrees(radius):.0f} deg, "
@@ -83,7 +83,7 @@ def main() -> None:
                 fast = planner.plan(PlanRequest(direction=direction, contact_switches=k, samples=args.samples,
                                                 max_rotation=args.bound)).gait
                 idx = fast_labels(robot, fast)
-                end = segments.compose_labels(table, idx)
+                end = path_elements.compose_labels(table, idx)
                 fast_txt = f"{fast.objective / bl:6.3f} -> {end[:2] @ c[:2] / bl:6.3f} ({end[2]:+.3f})"
             except ValueError as exc:
                 fast_txt = f"({exc})"[:24]
@@ -98,7 +98,7 @@ def main() -> None:
 
 
 def fast_labels(robot, gait) -> np.ndarray:
-    from contact_planner.gait import robot_labels
+    from contact_planner.core.gait import robot_labels
 
     return robot_labels(robot, gait)
 

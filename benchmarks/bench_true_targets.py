@@ -29,15 +29,16 @@ import math
 import time
 from pathlib import Path
 
-from contact_planner import loads, path_refine, path_search
-from contact_planner.beyond import TARGETS, limit_sweep, replay
-from contact_planner.gains import direction_weights
-from contact_planner.gait import Gait
-from contact_planner.path import ShapePath
-from contact_planner.planner import Planner
+from contact_planner.core.gait import Gait
+from contact_planner.core.path import ShapePath
+from contact_planner.model import loads
+from contact_planner.planning import path_refine, path_search
+from contact_planner.planning.gains import direction_weights
+from contact_planner.planning.planner import Planner
+from contact_planner.planning.true_dispatch import plan_gait
+from contact_planner.planning.true_model import TrueModelPlanner
+from contact_planner.reports.true_model_report import TARGETS, limit_sweep, replay
 from contact_planner.solvers import se2_dp
-from contact_planner.true_model import TrueModelPlanner
-from contact_planner.true_requests import plan_gait
 
 HEAD = (f"{'case':22s} {'direction':9s} {'target':>6s} {'BL/cyc':>7s} {'met':>4s} {'rot rad':>8s} {'dir deg':>7s} "
         f"{'margin m':>8s} {'time s':>7s}  path")

@@ -139,8 +139,8 @@ def load_driver_config(robot: str | Path) -> DriverConfig:
 
     The file is read with the robot files' strict reader (size bound, UTF-8, no duplicate keys or
     aliases; errors name the file and quote no contents), but no planning section is interpreted."""
-    from contact_planner.robot import resolve_robot_path  # file access only
-    from contact_planner.robot_yaml import RobotConfigError, read_yaml
+    from contact_planner.core.robot import resolve_robot_path  # file access only
+    from hexapod_driver.robot_file import RobotConfigError, read_yaml
 
     try:
         path = resolve_robot_path(robot)

@@ -31,10 +31,10 @@ from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory
 
-from contact_planner import node_params as np_
-from contact_planner.node_params import BOOL, FLOAT, INT, STRING, Param
-from contact_planner.robot_yaml import quote
 from contact_planner_interfaces.msg import ExecutionStatus
+from hexapod_driver import node_params as np_
+from hexapod_driver.node_params import BOOL, FLOAT, INT, STRING, Param
+from hexapod_driver.robot_file import quote
 
 from . import ax12
 from .bus import DynamixelBus, MockBus
@@ -377,7 +377,7 @@ class DriverNode(Node):
 def main(args=None) -> None:
     """Spin until SIGINT/SIGTERM (node_main.run_node: later signals are ignored); then stop the bus thread and
     apply the shutdown policy (destroy_node), bounded in time."""
-    from contact_planner.node_main import run_node
+    from hexapod_driver.node_main import run_node
 
     sys.setswitchinterval(0.001)  # the bus thread gets the GIL within 1 ms while the ROS thread parses
     try:

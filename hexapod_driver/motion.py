@@ -12,7 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from contact_planner.robot_yaml import quote
+from hexapod_driver.robot_file import quote
 
 from .ax12 import JointCalibration
 from .config import DriverConfig

@@ -9,10 +9,10 @@ down; its effect depends on the body move only, not on the gait.
 import numpy as np
 import pytest
 
-from contact_planner.execution import build_execution
-from contact_planner.planner import Planner
-from contact_planner.request import PlanRequest
-from contact_planner.sim_robot import SimRobot
+from contact_planner.execution.executed_plan import build_execution
+from contact_planner.execution.sim_robot import SimRobot
+from contact_planner.planning.planner import Planner
+from contact_planner.planning.request import PlanRequest
 from hexapod_driver.config import load_driver_config
 from hexapod_driver.motion import plan_approach
 

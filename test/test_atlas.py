@@ -8,9 +8,9 @@ import sys
 import numpy as np
 import pytest
 
-from contact_planner.connection import Atlas, build_atlas
-from contact_planner.helmholtz import GridPotential
-from contact_planner.robot import load_robot
+from contact_planner.core.robot import load_robot
+from contact_planner.model.connection import Atlas, build_atlas
+from contact_planner.model.helmholtz import GridPotential
 
 FLIP = np.diag([-1.0, 1.0, 1.0])  # A_I'(-r) = diag(-1, 1, 1) A_I(r)
 
@@ -37,7 +37,7 @@ def test_mirror_symmetry_of_connection_and_potentials(name, grid):
 def test_mirror_symmetry_with_anisotropic_friction():
     import dataclasses
 
-    from contact_planner.robot import Friction
+    from contact_planner.core.robot import Friction
 
     base = load_robot("hexapod")
     robot = dataclasses.replace(base, friction=Friction("coulomb", 0.2, 0.5))
@@ -58,7 +58,7 @@ def test_gauge_and_residual(hexapod_atlas):
 
 def test_connection_predicts_small_motions(hexapod_atlas):
     # A is a linear fit: for one pattern, xi(r, rdot) is close to A(r) rdot
-    from contact_planner.connection import body_velocities
+    from contact_planner.model.connection import body_velocities
 
     robot = load_robot("hexapod")
     a = hexapod_atlas

@@ -7,8 +7,8 @@ import pytest
 from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
-from contact_planner.planner import Planner
-from contact_planner.request import PlanRequest
+from contact_planner.planning.planner import Planner
+from contact_planner.planning.request import PlanRequest
 from contact_planner.solvers import constrained
 from contact_planner.solvers.base import labelling_value, switches_of
 

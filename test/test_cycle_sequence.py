@@ -8,12 +8,13 @@ import sys
 import numpy as np
 import pytest
 
-from contact_planner import execution, report
-from contact_planner.gait import cycle_sequence, sequence_names
-from contact_planner.planner import Planner
-from contact_planner.request import PlanRequest
-from contact_planner.simulate import simulate_gait
-from contact_planner.trajectory import plan_trajectory
+from contact_planner.core.gait import cycle_sequence, sequence_names
+from contact_planner.execution import executed_plan
+from contact_planner.execution.trajectory import plan_trajectory
+from contact_planner.model.simulate import simulate_gait
+from contact_planner.planning.planner import Planner
+from contact_planner.planning.request import PlanRequest
+from contact_planner.reports import paper_report
 
 ARGS = ["--grid", "11", "--direction", "lateral", "--switches", "4", "--pair", "--cycles", "4", "--json"]
 EXPECTED = ["gait", "partner", "partner", "gait"]
@@ -53,15 +54,15 @@ def test_every_entry_point_executes_the_same_sequence(planner, result):
     a_sign = math.copysign(1, result.gait.predicted.dtheta_rad)
     assert signs == [a_sign, -a_sign, -a_sign, a_sign]
     # the node's trajectory builder (planner_node and executor_node) and the demo's
-    ex = execution.build_execution(planner.robot, result)
+    ex = executed_plan.build_execution(planner.robot, result)
     assert [p["dtheta_rad"] for p in ex.predicted] == [g.predicted.dtheta_rad for g in result.sequence]
     assert len(ex.cycle_start_s) == 5
     tr = plan_trajectory(planner.robot, result)
     assert np.array_equal(tr.times, ex.trajectory.times) and np.array_equal(tr.positions, ex.trajectory.positions)
-    sim = execution.simulate_execution(ex)
+    sim = executed_plan.simulate_execution(ex)
     assert [math.copysign(1, c["dtheta_rad"]) for c in sim] == signs
     # the report
-    row = report.study(planner, "lateral", n0s=[4])["rows"][0]
+    row = paper_report.study(planner, "lateral", n0s=[4])["rows"][0]
     assert sequence_names(row["sequence"], row["partner"]) == EXPECTED
 
 

@@ -5,7 +5,7 @@ import math
 import pytest
 import yaml
 
-from contact_planner.robot import RobotConfigError, load_robot, resolve_robot_path
+from contact_planner.core.robot import RobotConfigError, load_robot, resolve_robot_path
 from hexapod_driver.config import (
     DEFAULT_MAX_SPEED_DEG_S,
     DriverConfigError,

@@ -68,9 +68,9 @@ def test_cdr_point_count_reads_the_size_without_deserializing():
 
 
 def test_every_planned_trajectory_passes_the_driver_after_the_message_round_trip():
-    from contact_planner.planner import Planner
-    from contact_planner.request import PlanRequest
-    from contact_planner.trajectory import plan_trajectory
+    from contact_planner.execution.trajectory import plan_trajectory
+    from contact_planner.planning.planner import Planner
+    from contact_planner.planning.request import PlanRequest
 
     cfg = load_driver_config("hexapod")
     planner = Planner("hexapod")

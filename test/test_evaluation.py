@@ -8,14 +8,14 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from contact_planner.evaluation import (
+from contact_planner.execution.evaluation import (
     EvaluationLimits,
     RunEvaluator,
     mean_valid,
     planar_pose,
     spatial_pose,
 )
-from contact_planner.simulate import se2_steps
+from contact_planner.model.simulate import se2_steps
 
 
 def _quat_about(axis, angle):
@@ -307,8 +307,8 @@ def test_evaluation_node_flags_exactly_the_bad_cycles_of_a_run(ros_function, sta
     from geometry_msgs.msg import PoseStamped
     from rclpy.qos import QoSProfile, ReliabilityPolicy
 
-    from contact_planner.evaluation_node import to_time
-    from contact_planner.executor_node import gait_plan_qos
+    from contact_planner.ros.evaluation_node import to_time
+    from contact_planner.ros.executor_node import gait_plan_qos
     from contact_planner_interfaces.msg import CycleDisplacement, ExecutionStatus, GaitPlan
 
     ros = ros_function
@@ -392,7 +392,7 @@ def test_evaluation_node_flags_exactly_the_bad_cycles_of_a_run(ros_function, sta
 
 
 def test_up_axis_parameter_values():
-    from contact_planner.evaluation import parse_up_axis
+    from contact_planner.execution.evaluation import parse_up_axis
 
     assert parse_up_axis("z") == "z" and parse_up_axis("Y") == "y"
     assert parse_up_axis(True) == "y"  # `-p up_axis:=y` arrives as YAML true
@@ -404,8 +404,8 @@ def test_a_cycle_in_which_the_body_tilts_is_marked_tipped():
     """Tilt of the rigid body's up axis (z-up and y-up captures); still a measurement, marked tipped."""
     import math
 
-    from contact_planner.evaluation import EvaluationLimits, RunEvaluator, quaternion_product, spatial_pose
-    from contact_planner.sim_robot import tilt_quaternion
+    from contact_planner.execution.evaluation import EvaluationLimits, RunEvaluator, quaternion_product, spatial_pose
+    from contact_planner.execution.sim_robot import tilt_quaternion
 
     for up in ("z", "y"):
         ev = RunEvaluator(0.3, up=up, limits=EvaluationLimits(max_tilt_rad=math.radians(5)))

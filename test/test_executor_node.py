@@ -19,8 +19,8 @@ from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory
 
-from contact_planner.bringup import in_spin
-from contact_planner.executor_node import gait_plan_qos, stamp_id
+from contact_planner.ros.closed_loop import in_spin
+from contact_planner.ros.executor_node import gait_plan_qos, stamp_id
 from contact_planner_interfaces.action import ExecuteGait
 from contact_planner_interfaces.msg import CycleDisplacement, ExecutionStatus, GaitPlan
 
@@ -200,9 +200,9 @@ TRUE_GOAL = dict(robot="hexapod", direction="lateral", contact_switches=2, field
 def test_true_model_goal_executes_and_its_prediction_is_the_offline_simulation(action):
     import json
 
-    from contact_planner.gait import Gait, cycle_sequence
-    from contact_planner.robot import load_robot
-    from contact_planner.simulate import simulate_gait
+    from contact_planner.core.gait import Gait, cycle_sequence
+    from contact_planner.core.robot import load_robot
+    from contact_planner.model.simulate import simulate_gait
 
     client, driver = action
     driver.reject = ""
@@ -418,7 +418,7 @@ def test_the_loops_result_check_fails_a_run_whose_capture_never_moves(action, ro
     """`contact-planner loop` (and --hardware: the same check) on a run measured valid but motionless."""
     from argparse import Namespace
 
-    from contact_planner.bringup import RunSpec, execute
+    from contact_planner.ros.closed_loop import RunSpec, execute
 
     client, driver = action
     args = Namespace(robot="hexapod", period=GOAL["cycle_period_s"], switch_duration=GOAL["switch_duration_s"])

@@ -3,9 +3,9 @@
 import numpy as np
 import pytest
 
-from contact_planner.connection import Atlas
-from contact_planner.gains import displacement_table, gains_table
-from contact_planner.path import ShapePath
+from contact_planner.core.path import ShapePath
+from contact_planner.model.connection import Atlas
+from contact_planner.planning.gains import displacement_table, gains_table
 
 
 def _quadratic_atlas():
@@ -48,7 +48,7 @@ def test_gains_weight_the_displacement():
 
 
 def test_cached_table_is_the_computed_one_loaded_from_beside_the_atlas(tmp_path, monkeypatch):
-    import contact_planner.gains as gains
+    import contact_planner.planning.gains as gains
 
     atlas, _ = _quadratic_atlas()
     path = ShapePath.circle(0.9, 24)
@@ -75,7 +75,7 @@ def test_a_path_on_the_atlas_boundary_is_inside_it(shift):
     """The circle of the grid's own radius, started at another sample (a Fourier path whose samples round
     a few 1e-16 rad beyond the boundary, as the true model's re-aimed paths do): both field models give the
     circle's own table, shifted."""
-    from contact_planner.true_model import shifted_path
+    from contact_planner.planning.true_model import shifted_path
 
     atlas, _ = _quadratic_atlas()
     circle = ShapePath.circle(float(atlas.ax1[-1]), 48)

@@ -7,10 +7,10 @@ import sys
 import numpy as np
 import pytest
 
-from contact_planner.gait import Gait, rotation_partner_shape_map
-from contact_planner.planner import Planner
-from contact_planner.request import PlanRequest
-from contact_planner.robot import load_robot
+from contact_planner.core.gait import Gait, rotation_partner_shape_map
+from contact_planner.core.robot import load_robot
+from contact_planner.planning.planner import Planner
+from contact_planner.planning.request import PlanRequest
 from contact_planner.solvers import brute, ring_dp
 
 
@@ -22,7 +22,7 @@ def hexapod():
 @pytest.mark.parametrize("field", ["potential", "line"])
 def test_antisymmetric_partner_mirrors_y_and_theta(hexapod, field):
     r = hexapod.plan(PlanRequest(direction="lateral", contact_switches=4, field_model=field))
-    from contact_planner import gait as gm
+    from contact_planner.core import gait as gm
 
     disp = hexapod.displacements(r.gait.path, field)
     lab2 = gm.mirror_labels(hexapod.robot, gm.robot_labels(hexapod.robot, r.gait))
@@ -167,9 +167,9 @@ def test_cli_plan_with_constraints():
 def test_rotation_partner_map_at_the_body_velocity_level(name):
     # left-right + front-back mirror maps xi(r, rdot, I) to (-x, -y, theta); time reversal then flips
     # all three, giving the partner's (x, y, -theta)
-    from contact_planner import rft
-    from contact_planner.gait import _leg_map_front_back_lr
-    from contact_planner.kinematics import foot_kinematics
+    from contact_planner.core.gait import _leg_map_front_back_lr
+    from contact_planner.model import rft
+    from contact_planner.model.kinematics import foot_kinematics
 
     robot = load_robot(name)
     t = rotation_partner_shape_map(robot)

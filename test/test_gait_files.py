@@ -3,10 +3,10 @@
 import numpy as np
 import pytest
 
-from contact_planner import loads
-from contact_planner.beyond import gaits_dir, replay
-from contact_planner.gait import Gait, robot_labels
-from contact_planner.robot import load_robot
+from contact_planner.core.gait import Gait, robot_labels
+from contact_planner.core.robot import load_robot
+from contact_planner.model import loads
+from contact_planner.reports.true_model_report import gaits_dir, replay
 
 FILES = sorted(gaits_dir().glob("*.json"))
 

@@ -122,7 +122,7 @@ def _send_goal(launch, direction: str):
 
 
 def _executor_watches_its_parent() -> bool:
-    from contact_planner import executor_node
+    from contact_planner.ros import executor_node
 
     return "run_node" in inspect.getsource(executor_node.main)
 

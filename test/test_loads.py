@@ -3,10 +3,10 @@
 import numpy as np
 import pytest
 
-from contact_planner import loads
-from contact_planner.kinematics import foot_kinematics
-from contact_planner.path import ShapePath
-from contact_planner.robot import load_robot
+from contact_planner.core.path import ShapePath
+from contact_planner.core.robot import load_robot
+from contact_planner.model import loads
+from contact_planner.model.kinematics import foot_kinematics
 
 
 @pytest.fixture(scope="module")
@@ -61,7 +61,7 @@ def test_three_feet_with_the_com_outside_tip_and_are_rejected_under_stable(robot
 
 
 def test_static_load_shares_feed_the_simulator(robot):
-    from contact_planner.simulate import body_velocity_batch
+    from contact_planner.model.simulate import body_velocity_batch
 
     r = np.array([[0.4, -0.3]] * 2)
     rdot = np.array([[1.0, 0.5]] * 2)

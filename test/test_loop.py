@@ -21,8 +21,8 @@ from rclpy.action import ActionClient
 from rclpy.qos import qos_profile_sensor_data
 from sensor_msgs.msg import JointState
 
-from contact_planner.bringup import EMULATOR_NICE, SINGLE_THREADED_MATH, RunSpec, in_spin, offline_physics
-from contact_planner.robot import resolve_robot_path
+from contact_planner.core.robot import resolve_robot_path
+from contact_planner.ros.closed_loop import EMULATOR_NICE, SINGLE_THREADED_MATH, RunSpec, in_spin, offline_physics
 from contact_planner_interfaces.action import ExecuteGait
 from hexapod_driver.emulator import SIM_NODE_PARAMS
 

@@ -17,7 +17,7 @@ from rclpy.qos import qos_profile_sensor_data
 from ros_support import NODE_DIR, NodeProcess
 from sensor_msgs.msg import JointState
 
-from contact_planner.bringup import SINGLE_THREADED_MATH, in_spin
+from contact_planner.ros.closed_loop import SINGLE_THREADED_MATH, in_spin
 from contact_planner_interfaces.action import ExecuteGait
 from contact_planner_interfaces.msg import CycleDisplacement
 from hexapod_driver.config import load_driver_config

@@ -15,8 +15,9 @@ from rcl_interfaces.msg import ParameterType, ParameterValue
 from rcl_interfaces.srv import DescribeParameters, GetParameters, SetParameters
 from rclpy.parameter import parameter_value_to_python
 
-from contact_planner import node_params as np_
-from contact_planner.node_params import FLOAT, Param
+from contact_planner.ros.params_file import node_tables
+from hexapod_driver import node_params as np_
+from hexapod_driver.node_params import FLOAT, Param
 
 NODE_ARGS = {  # what each node needs to start here (no hardware, no atlas wait)
     "planner_node": {"preload": False, "robots": ["hexapod"]},
@@ -46,7 +47,7 @@ def floats_with_integers(table: dict[str, Param]) -> dict[str, int]:
 
 @pytest.mark.parametrize("node", sorted(NODE_ARGS))
 def test_integers_for_floats_keep_the_double_type_on_every_node(node, ros, start_node, tmp_path):
-    table = np_.node_tables()[node]
+    table = node_tables()[node]
     ints = floats_with_integers(table)
     assert ints, f"{node} has float parameters"
     cli_name, *file_names = sorted(ints)

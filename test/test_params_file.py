@@ -8,7 +8,7 @@ PARAMS_FILE = Path(__file__).resolve().parent.parent / "config" / "params.yaml"
 
 
 def _tables():
-    from contact_planner.node_params import node_tables
+    from contact_planner.ros.params_file import node_tables
 
     return {node: {k: p.default for k, p in tab.items()} for node, tab in node_tables().items()}
 
@@ -24,10 +24,10 @@ def test_params_file_holds_every_parameter_at_its_default():
 
 
 def test_params_file_marks_exactly_the_read_only_parameters():
-    from contact_planner.node_params import node_tables, params_yaml
+    from contact_planner.ros.params_file import node_tables, params_yaml
 
     text = PARAMS_FILE.read_text()
-    assert text == params_yaml(node_tables())  # regenerate: python -m contact_planner.node_params
+    assert text == params_yaml(node_tables())  # regenerate: python -m contact_planner.ros.params_file
     tables = node_tables()
     for node, tab in tables.items():  # each parameter's line, in its node's section, marked iff read-only
         section = text.split(f"{node}:\n", 1)[1].split("\n", len(tab) + 1)[1:len(tab) + 1]

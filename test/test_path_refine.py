@@ -6,10 +6,11 @@ import math
 import numpy as np
 import pytest
 
-from contact_planner import loads, path_refine, path_search, segments
-from contact_planner.path import ShapePath
-from contact_planner.robot import load_robot
-from contact_planner.true_model import TrueModelPlanner
+from contact_planner.core.path import ShapePath
+from contact_planner.core.robot import load_robot
+from contact_planner.model import loads, path_elements
+from contact_planner.planning import path_refine, path_search
+from contact_planner.planning.true_model import TrueModelPlanner
 
 
 @pytest.fixture(scope="module")
@@ -33,10 +34,10 @@ def test_labelled_cycles_equal_the_segment_table_composed(robot, seed):
     rng = np.random.default_rng(seed)
     paths = [_random_path(rng, 12)[1] for _ in range(3)]
     labels = rng.integers(0, len(robot.patterns), 12)
-    got = segments.labelled_cycles(robot, paths, robot.patterns, labels, steps=3)
+    got = path_elements.labelled_cycles(robot, paths, robot.patterns, labels, steps=3)
     for p, g in zip(paths, got, strict=True):
-        table = segments.segment_table(robot, p, steps=3)
-        np.testing.assert_allclose(g, segments.compose_labels(table, labels), atol=1e-12)
+        table = path_elements.segment_table(robot, p, steps=3)
+        np.testing.assert_allclose(g, path_elements.compose_labels(table, labels), atol=1e-12)
 
 
 @pytest.mark.parametrize("seed", range(6))
@@ -82,7 +83,7 @@ def test_refinement_gains_travel_and_keeps_every_check(robot, tp, stable):
     fine = best.path.shapes(np.linspace(0, 2 * np.pi, 20000)) @ robot.basis.T  # finer than any trajectory
     assert np.abs(fine).max() <= robot.joint_limit
     assert abs(best.simulated["dtheta_rad"]) <= 0.05 and abs(best.direction_error_deg) <= 2.0
-    sim = segments.simulate_labels(robot, best.path, robot.patterns, best.labels)
+    sim = path_elements.simulate_labels(robot, best.path, robot.patterns, best.labels)
     assert sim["dy_bl"] == pytest.approx(best.simulated["dy_bl"], abs=1e-9)
     if stable is not None:
         assert best.stability["min_margin_m"] >= 0 and best.stability["stable_fraction"] == 1.0

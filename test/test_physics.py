@@ -7,17 +7,17 @@ import numpy as np
 import pytest
 
 from contact_planner import cli
-from contact_planner.gait import cycle_sequence
-from contact_planner.kinematics import segment_headings
+from contact_planner.core.gait import cycle_sequence
+from contact_planner.core.robot import RobotConfigError, load_robot, robot_from_dict
+from contact_planner.execution.trajectory import JointTrajectoryArray, joint_specs, sequence_trajectory
+from contact_planner.model.kinematics import segment_headings
+from contact_planner.model.simulate import simulate_gait
 from contact_planner.physics.mjcf import robot_mjcf
 from contact_planner.physics.rollout import TIP_DEG, rollout
 from contact_planner.physics.world import MujocoWorld, planar_pose, tilt
-from contact_planner.planner import Planner
-from contact_planner.request import PlanRequest
-from contact_planner.robot import RobotConfigError, load_robot, robot_from_dict
-from contact_planner.robot_yaml import read_yaml
-from contact_planner.simulate import simulate_gait
-from contact_planner.trajectory import JointTrajectoryArray, joint_specs, sequence_trajectory
+from contact_planner.planning.planner import Planner
+from contact_planner.planning.request import PlanRequest
+from hexapod_driver.robot_file import read_yaml
 
 mujoco = pytest.importorskip("mujoco")
 

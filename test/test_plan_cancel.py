@@ -5,9 +5,9 @@ import time
 
 import pytest
 
-from contact_planner import library
-from contact_planner.planner import Planner
-from contact_planner.request import PlanningCancelled, PlanningError, PlanRequest
+from contact_planner.planning import library
+from contact_planner.planning.planner import Planner
+from contact_planner.planning.request import PlanningCancelled, PlanningError, PlanRequest
 
 
 @pytest.fixture(scope="module")

@@ -14,8 +14,8 @@ import time
 import pytest
 from rclpy.action import ActionClient
 
-from contact_planner.bringup import in_spin
-from contact_planner.robot import load_robot
+from contact_planner.core.robot import load_robot
+from contact_planner.ros.closed_loop import in_spin
 from contact_planner_interfaces.action import PlanGaitLong
 from contact_planner_interfaces.srv import PlanGait
 

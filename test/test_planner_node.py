@@ -7,7 +7,7 @@ import time
 import pytest
 from trajectory_msgs.msg import JointTrajectory
 
-from contact_planner.executor_node import gait_plan_qos
+from contact_planner.ros.executor_node import gait_plan_qos
 from contact_planner_interfaces.msg import GaitPlan
 from contact_planner_interfaces.srv import PlanGait
 
@@ -99,9 +99,9 @@ TRUE = dict(robot="hexapod", direction="lateral", contact_switches=2, field_mode
 
 
 def test_true_model_plan_equals_the_offline_simulation_and_the_driver_accepts_it(service):
-    from contact_planner.gait import Gait, cycle_sequence
-    from contact_planner.robot import load_robot
-    from contact_planner.simulate import simulate_gait
+    from contact_planner.core.gait import Gait, cycle_sequence
+    from contact_planner.core.robot import load_robot
+    from contact_planner.model.simulate import simulate_gait
     from hexapod_driver.config import load_driver_config
     from hexapod_driver.motion import validate_trajectory
     from hexapod_driver.trajectory_msg import from_msg
@@ -176,7 +176,7 @@ def _set(ros, set_client, name, value):
 def test_parameters_have_descriptors_and_refuse_bad_values(ros, service):
     from rcl_interfaces.srv import DescribeParameters
 
-    from contact_planner.planner_node import PARAMS
+    from contact_planner.ros.planner_node import PARAMS
 
     call, got, proc, _ = service
     get_c, set_c, desc_c = _param_clients(ros)

@@ -4,10 +4,10 @@ import time
 
 import pytest
 
-from contact_planner.connection import build_atlas
-from contact_planner.planner_pool import AtlasBuilding, PlannerPool, load_robot_set
-from contact_planner.request import PlanningError
-from contact_planner.robot import load_robot
+from contact_planner.core.robot import load_robot
+from contact_planner.model.connection import build_atlas
+from contact_planner.planning.planner_pool import AtlasBuilding, PlannerPool, load_robot_set
+from contact_planner.planning.request import PlanningError
 
 
 def _wait_ready(pool, name, grid, timeout=120):
@@ -23,7 +23,7 @@ def _wait_ready(pool, name, grid, timeout=120):
 
 
 def test_build_atlas_reports_progress_up_to_one_and_a_raise_aborts(monkeypatch):
-    import contact_planner.connection as connection
+    import contact_planner.model.connection as connection
 
     robot = load_robot("hexapod")
     monkeypatch.setattr(connection, "CHUNK_ELEMENTS", 25 * 4 * 6 * 10)  # batches of 10 of the 40 patterns
@@ -59,7 +59,7 @@ def test_pool_serves_only_its_robots_and_builds_off_the_callers_thread():
 
 
 def test_failed_build_is_reported_once_then_retried(monkeypatch):
-    import contact_planner.planner_pool as pp
+    import contact_planner.planning.planner_pool as pp
 
     calls = []
 
@@ -92,7 +92,7 @@ def test_robot_set_from_a_directory_skips_bad_files_naming_them(tmp_path):
 
 
 def test_preload_queues_the_first_robot_then_cached_atlases_then_builds(monkeypatch, tmp_path):
-    import contact_planner.planner_pool as pp
+    import contact_planner.planning.planner_pool as pp
 
     monkeypatch.setenv("CONTACT_PLANNER_CACHE", str(tmp_path))  # an empty cache of this test's own
     robots = load_robot_set(["centipede", "hexapod"])
@@ -117,7 +117,7 @@ def test_preload_queues_the_first_robot_then_cached_atlases_then_builds(monkeypa
 
 
 def test_a_ready_planner_has_its_default_path_table_computed():
-    from contact_planner.gains import default_path
+    from contact_planner.planning.gains import default_path
 
     pool = PlannerPool(load_robot_set(["hexapod"]))
     try:

@@ -7,18 +7,18 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from contact_planner import request as rq
-from contact_planner.displacement import Displacement
-from contact_planner.gait import Gait
-from contact_planner.path import ShapePath
-from contact_planner.request import PlanningError, PlanRequest
+from contact_planner.core.displacement import Displacement
+from contact_planner.core.gait import Gait
+from contact_planner.core.path import ShapePath
+from contact_planner.planning import request as rq
+from contact_planner.planning.request import PlanningError, PlanRequest
 
 ROOT = Path(__file__).resolve().parent.parent
 
 
 @pytest.fixture(scope="module")
 def hexapod_planner():
-    from contact_planner.planner import Planner
+    from contact_planner.planning.planner import Planner
 
     return Planner("hexapod", grid=11)
 
@@ -206,7 +206,7 @@ def test_numbers_in_strings_are_plain_ascii_decimals_within_range(fields, name):
 
 
 def test_plain_decimals_are_read_as_before():
-    from contact_planner.gains import direction_weights
+    from contact_planner.planning.gains import direction_weights
 
     for text, deg in (("30", 30.0), ("-12.5", -12.5), (" +.5 ", 0.5), ("360", 360.0), ("heading:45.", 45.0)):
         w = direction_weights(text)
@@ -239,7 +239,7 @@ def test_one_set_point_cap_the_drivers_checked_before_any_work():
 
 @pytest.mark.parametrize("seed", range(6))
 def test_the_set_point_bound_is_an_upper_bound_of_the_trajectory(seed, hexapod_planner):
-    from contact_planner.execution import build_execution
+    from contact_planner.execution.executed_plan import build_execution
 
     rng = np.random.default_rng(seed)
     req = PlanRequest(direction=str(rng.choice(["forward", "lateral", "30"])),

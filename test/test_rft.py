@@ -5,9 +5,9 @@ import dataclasses
 import numpy as np
 import pytest
 
-from contact_planner import rft
-from contact_planner.kinematics import foot_kinematics
-from contact_planner.robot import Friction, load_robot
+from contact_planner.core.robot import Friction, load_robot
+from contact_planner.model import rft
+from contact_planner.model.kinematics import foot_kinematics
 
 
 def _random_problem(robot, n, seed, friction=None):

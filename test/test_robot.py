@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 import yaml
 
-from contact_planner.kinematics import foot_kinematics, segment_headings
-from contact_planner.robot import RobotConfigError, load_robot, resolve_robot_path, robot_from_dict
+from contact_planner.core.robot import RobotConfigError, load_robot, resolve_robot_path, robot_from_dict
+from contact_planner.model.kinematics import foot_kinematics, segment_headings
 
 
 @pytest.fixture(scope="module")

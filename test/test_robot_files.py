@@ -7,8 +7,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from contact_planner import connection
-from contact_planner.robot import MAX_GRID, RobotConfigError, load_robot
+from contact_planner.core.robot import MAX_GRID, RobotConfigError, load_robot
+from contact_planner.model import connection
 
 CONFIG = Path(__file__).resolve().parent.parent / "config"
 HEXAPOD = (CONFIG / "hexapod.yaml").read_text()

@@ -3,9 +3,9 @@
 import numpy as np
 import pytest
 
-from contact_planner.planner import Planner
-from contact_planner.request import PlanRequest
-from contact_planner.robust import hamming_radius, realised_sets, transition_weights
+from contact_planner.planning.contact_noise import hamming_radius, realised_sets, transition_weights
+from contact_planner.planning.planner import Planner
+from contact_planner.planning.request import PlanRequest
 from contact_planner.solvers import domain_walls
 
 
@@ -42,7 +42,7 @@ def test_robust_optimum_beats_nominal_under_noise(planner):
     robust = planner.plan(PlanRequest(direction="lateral", contact_switches=4, contact_noise=p))
     g_noisy = planner.gains(robust.request)
     g_nom = planner.gains(nominal.request)
-    from contact_planner.gait import robot_labels
+    from contact_planner.core.gait import robot_labels
 
     lab_n = robot_labels(planner.robot, nominal.gait)
     lab_r = robot_labels(planner.robot, robust.gait)

@@ -5,11 +5,11 @@ import itertools
 import numpy as np
 import pytest
 
-from contact_planner import segments
-from contact_planner.gait import make_gait
-from contact_planner.path import ShapePath
-from contact_planner.robot import load_robot
-from contact_planner.simulate import simulate_gait
+from contact_planner.core.gait import make_gait
+from contact_planner.core.path import ShapePath
+from contact_planner.core.robot import load_robot
+from contact_planner.model import path_elements
+from contact_planner.model.simulate import simulate_gait
 from contact_planner.solvers import se2_dp
 from contact_planner.solvers.base import switches_of
 
@@ -24,7 +24,7 @@ def brute(t, c, kmax, bound=None, allowed=None):
         k = len(switches_of(lab))
         if k > kmax:
             continue
-        end = segments.compose_labels(t, lab)
+        end = path_elements.compose_labels(t, lab)
         if bound is not None and abs(end[2]) > bound:
             continue
         v = float(end[:2] @ c)
@@ -54,7 +54,7 @@ def test_dp_equals_brute_force_when_headings_sit_on_the_bins(seed, bound):
         assert e.value == pytest.approx(ref[e.switches], abs=1e-12), (e.switches, e.value, ref)
         if e.labels is not None:  # the value is the returned labels' own composed displacement
             assert len(switches_of(e.labels)) <= e.switches
-            end = segments.compose_labels(t, e.labels)
+            end = path_elements.compose_labels(t, e.labels)
             assert float(end[:2] @ c) == pytest.approx(e.value, abs=1e-12)
             assert bound is None or abs(end[2]) <= bound + 1e-12
 
@@ -192,7 +192,7 @@ def test_bad_input_is_refused():
 
 def test_sampled_path_is_the_circle_it_samples():
     circle = ShapePath.circle(1.0, 12)
-    sp = segments.SampledPath(circle.shapes())
+    sp = path_elements.SampledPath(circle.shapes())
     tau = np.linspace(0, 2 * np.pi, 37)
     assert np.abs(sp.shapes(tau) - circle.shapes(tau)).max() < 1e-12
     assert np.abs(sp.velocity(tau) - circle.velocity(tau)).max() < 1e-12
@@ -202,7 +202,7 @@ def test_sampled_path_is_the_circle_it_samples():
 def hexapod_table():
     robot = load_robot("hexapod")
     path = ShapePath.circle(robot.gait_radius, 24)
-    return robot, path, segments.segment_table(robot, path, steps=4)
+    return robot, path, path_elements.segment_table(robot, path, steps=4)
 
 
 @pytest.mark.parametrize("direction", [(0.0, 1.0), (1.0, 0.0)])

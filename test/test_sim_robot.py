@@ -6,12 +6,12 @@ import time
 import numpy as np
 import pytest
 
-from contact_planner.evaluation import planar_pose
-from contact_planner.planner import Planner
-from contact_planner.request import PlanRequest
-from contact_planner.sim_robot import MocapModel, SimRobot, TrackBuffer, plane_to_world
-from contact_planner.simulate import simulate_trajectory
-from contact_planner.trajectory import gait_trajectory
+from contact_planner.execution.evaluation import planar_pose
+from contact_planner.execution.sim_robot import MocapModel, SimRobot, TrackBuffer, plane_to_world
+from contact_planner.execution.trajectory import gait_trajectory
+from contact_planner.model.simulate import simulate_trajectory
+from contact_planner.planning.planner import Planner
+from contact_planner.planning.request import PlanRequest
 
 
 @pytest.fixture(scope="module")
@@ -178,7 +178,7 @@ def test_mock_driver_sim_robot_and_evaluation_measure_what_the_offline_simulatio
     lateral gait over four runs: lateral +5 to +10 %, rotation within 5 %); the bound here is 15 %."""
     from trajectory_msgs.msg import JointTrajectory
 
-    from contact_planner.executor_node import gait_plan_qos
+    from contact_planner.ros.executor_node import gait_plan_qos
     from contact_planner_interfaces.msg import CycleDisplacement, ExecutionStatus, GaitPlan
     from hexapod_driver.trajectory_msg import to_msg
 

@@ -7,12 +7,12 @@ import sys
 import numpy as np
 import pytest
 
-from contact_planner import gait as gm
-from contact_planner import rft
-from contact_planner.kinematics import foot_kinematics
-from contact_planner.planner import Planner
-from contact_planner.request import PlanRequest
-from contact_planner.simulate import body_velocity_batch, compose_track, path_steps, simulate_gait
+from contact_planner.core import gait as gm
+from contact_planner.model import rft
+from contact_planner.model.kinematics import foot_kinematics
+from contact_planner.model.simulate import body_velocity_batch, compose_track, path_steps, simulate_gait
+from contact_planner.planning.planner import Planner
+from contact_planner.planning.request import PlanRequest
 
 
 @pytest.fixture(scope="module")
@@ -104,8 +104,8 @@ def test_cli_simulate_json(tmp_path):
 
 
 def test_simulating_the_joint_trajectory_matches_the_gait(planner):
-    from contact_planner.simulate import simulate_trajectory
-    from contact_planner.trajectory import gait_trajectory
+    from contact_planner.execution.trajectory import gait_trajectory
+    from contact_planner.model.simulate import simulate_trajectory
 
     robot = planner.robot
     g = planner.plan(PlanRequest(direction="lateral", contact_switches=4)).gait

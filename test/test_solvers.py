@@ -150,7 +150,7 @@ def test_exact_k_with_forbidden_transitions_equals_brute_force(g, data):
 
 
 def test_lift_first_unsafe_transitions():
-    from contact_planner.robot import load_robot
+    from contact_planner.core.robot import load_robot
     from contact_planner.solvers.chain_dp import lift_first_unsafe
 
     robot = load_robot("hexapod")

@@ -3,9 +3,9 @@
 import numpy as np
 import pytest
 
-from contact_planner.planner import Planner
-from contact_planner.request import PlanRequest
-from contact_planner.trajectory import gait_trajectory, joint_specs
+from contact_planner.execution.trajectory import gait_trajectory, joint_specs
+from contact_planner.planning.planner import Planner
+from contact_planner.planning.request import PlanRequest
 
 
 @pytest.fixture(scope="module")

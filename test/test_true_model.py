@@ -3,11 +3,11 @@
 import numpy as np
 import pytest
 
-from contact_planner.gait import make_gait
-from contact_planner.path import ShapePath
-from contact_planner.robot import load_robot
-from contact_planner.simulate import simulate_gait
-from contact_planner.true_model import TrueModelPlanner
+from contact_planner.core.gait import make_gait
+from contact_planner.core.path import ShapePath
+from contact_planner.core.robot import load_robot
+from contact_planner.model.simulate import simulate_gait
+from contact_planner.planning.true_model import TrueModelPlanner
 
 
 @pytest.fixture(scope="module")
@@ -40,7 +40,7 @@ def test_heading_request_is_met_within_two_degrees(setup):
     assert abs(res.travel_heading_deg - 30.0) == pytest.approx(abs(res.direction_error_deg), abs=1e-9)
     assert abs(res.simulated["dtheta_rad"]) <= 0.05
     # a moved start phase is the same closed path: the gait's path and labels simulate to the reported cycle
-    from contact_planner.segments import simulate_labels
+    from contact_planner.model.path_elements import simulate_labels
 
     again = simulate_labels(robot, res.path, robot.patterns, res.labels)
     assert again["dx_bl"] == pytest.approx(res.simulated["dx_bl"], abs=1e-12)
@@ -48,7 +48,7 @@ def test_heading_request_is_met_within_two_degrees(setup):
 
 
 def test_shifted_path_is_the_same_curve_started_later():
-    from contact_planner.true_model import shifted_path
+    from contact_planner.planning.true_model import shifted_path
 
     p = ShapePath.ellipse(0.9, 0.5, 24, centre=(0.1, -0.2), rotation=0.3)
     q = shifted_path(p, 5)

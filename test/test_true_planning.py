@@ -3,10 +3,10 @@
 import numpy as np
 import pytest
 
-from contact_planner import path_search
-from contact_planner.planner import Planner
-from contact_planner.request import PlanningError, PlanRequest
-from contact_planner.simulate import simulate_gait
+from contact_planner.model.simulate import simulate_gait
+from contact_planner.planning import path_search
+from contact_planner.planning.planner import Planner
+from contact_planner.planning.request import PlanningError, PlanRequest
 
 
 @pytest.fixture(scope="module")
@@ -90,7 +90,7 @@ def test_widest_circle_traversed_turns_times_is_on_the_admissible_boundary(plann
 def test_boundary_scale_puts_a_path_on_the_active_limit(planner, period_s):
     """At a 4 s cycle the joint limit binds the widest ellipse, at 2 s the servo speed: the scaled path is
     admissible and a hair larger is not."""
-    from contact_planner.path import ShapePath
+    from contact_planner.core.path import ShapePath
 
     robot = planner.robot
     p = ShapePath.ellipse(0.5, 0.3, 24, centre=(0.2, -0.1), rotation=0.4)
@@ -105,7 +105,7 @@ def test_boundary_scale_puts_a_path_on_the_active_limit(planner, period_s):
 
 
 def test_model_sweep_reports_each_models_optimum_and_its_simulated_cycle(planner):
-    from contact_planner.model_sweep import sweep_models
+    from contact_planner.reports.model_sweep import sweep_models
 
     rows = sweep_models(planner, PlanRequest(robot="hexapod", direction="lateral"), 2, 3, ("potential", "true"))
     assert [r["switches"] for r in rows] == [2, 3]
@@ -119,7 +119,7 @@ def test_model_sweep_reports_each_models_optimum_and_its_simulated_cycle(planner
 def test_path_optimise_request_runs_both_seed_arms_and_returns_a_replayable_gait(planner, library_dir):
     """PlanGait path "optimise" (what /plan_gait serves): both seed arms run inside the budget, the gait
     replays to its reported value and stays inside the limits."""
-    from contact_planner.path import ShapePath
+    from contact_planner.core.path import ShapePath
 
     req = PlanRequest(direction="lateral", contact_switches=4, field_model="true", path="optimise", budget_s=8.0,
                       samples=16, max_rotation=0.05)

@@ -20,13 +20,12 @@ import time
 
 import numpy as np
 
+from contact_planner.core.robot import RobotModel
+from contact_planner.physics.rollout import RECORD_EVERY
+from contact_planner.physics.world import MujocoWorld, planar_pose
 from hexapod_driver import ax12
 from hexapod_driver.config import load_driver_config
 from hexapod_driver.emulator import EmulatedBus
-
-from ..robot import RobotModel
-from .rollout import RECORD_EVERY
-from .world import MujocoWorld, planar_pose
 
 MAX_CATCH_UP_S = 0.3
 SETTLE_S = 0.3
@@ -158,7 +157,7 @@ def _serve(conn, robot_source: str, link: str | None, ideal: bool) -> None:
     import signal
     import sys
 
-    from ..robot import load_robot
+    from contact_planner.core.robot import load_robot
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # a terminal's Ctrl-C is the parent's to handle: it says stop
     try:

@@ -10,11 +10,10 @@ from __future__ import annotations
 
 import numpy as np
 
+from contact_planner.core.robot import RobotModel
+from contact_planner.execution.trajectory import JointTrajectoryArray
 from hexapod_driver.config import load_driver_config
 from hexapod_driver.motion import CommandLimiter
-
-from ..robot import RobotModel
-from ..trajectory import JointTrajectoryArray
 
 DEFAULT_CONTROL_RATE_HZ = 50.0  # driver_node's control_rate default
 HOLD_EPS_S = 1e-4

@@ -22,13 +22,13 @@ from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
-from ..displacement import Displacement
-from ..kinematics import foot_kinematics
-from ..loads import static_loads
-from ..robot import RobotModel
-from ..simulate import shape_and_stance
-from ..trajectory import JointTrajectoryArray
-from .world import MujocoWorld, planar_pose, tilt
+from contact_planner.core.displacement import Displacement
+from contact_planner.core.robot import RobotModel
+from contact_planner.execution.trajectory import JointTrajectoryArray
+from contact_planner.model.kinematics import foot_kinematics
+from contact_planner.model.loads import static_loads
+from contact_planner.model.simulate import shape_and_stance
+from contact_planner.physics.world import MujocoWorld, planar_pose, tilt
 
 TIP_DEG = 5.0  # a cycle whose largest segment tilt exceeds this is tipped
 LOADED_SHARE = 0.02  # a foot carrying more than this share of the weight is loaded

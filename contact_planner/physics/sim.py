@@ -18,10 +18,10 @@ import math
 
 import numpy as np
 
-from ..robot import RobotModel
-from ..sim_robot import take_sample
-from .rollout import RECORD_EVERY
-from .world import MujocoWorld, planar_pose
+from contact_planner.core.robot import RobotModel
+from contact_planner.execution.sim_robot import take_sample
+from contact_planner.physics.rollout import RECORD_EVERY
+from contact_planner.physics.world import MujocoWorld, planar_pose
 
 SETTLE_S = 0.3
 MAX_GAP_S = 0.5

@@ -11,11 +11,11 @@ from __future__ import annotations
 
 import math
 
-from ..displacement import Displacement
-from ..gait import Gait, predicted_sequence
-from ..robot import RobotModel
-from ..trajectory import sequence_trajectory
-from .rollout import rollout
+from contact_planner.core.displacement import Displacement
+from contact_planner.core.gait import Gait, predicted_sequence
+from contact_planner.core.robot import RobotModel
+from contact_planner.execution.trajectory import sequence_trajectory
+from contact_planner.physics.rollout import rollout
 
 VERIFY_CYCLES = 5
 AGREE = 0.15  # a prediction within this share of the MuJoCo displacement is confirmed

@@ -13,10 +13,10 @@ import math
 import mujoco
 import numpy as np
 
-from ..kinematics import midpoint_coefficients
-from ..robot import BodyJoint, LegJoint, RobotModel
-from ..trajectory import joint_specs
-from .mjcf import robot_mjcf
+from contact_planner.core.robot import BodyJoint, LegJoint, RobotModel
+from contact_planner.execution.trajectory import joint_specs
+from contact_planner.model.kinematics import midpoint_coefficients
+from contact_planner.physics.mjcf import robot_mjcf
 
 LIFT_FORCE_N = 0.5  # ideal mode: upward force on a lifted foot's slide (its mass is 1 g)
 START_CLEARANCE_M = 0.0005  # the robot is placed this far above its stance height, then settles

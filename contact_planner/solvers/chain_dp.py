@@ -14,7 +14,7 @@ import time
 
 import numpy as np
 
-from .base import Constraints, Solution, check_gains, labelling_value
+from contact_planner.solvers.base import Constraints, Solution, check_gains, labelling_value
 
 NEG = -np.inf
 

@@ -20,8 +20,8 @@ import time
 
 import numpy as np
 
-from . import ring_dp
-from .base import Solution, check_gains, labelling_value
+from contact_planner.solvers import ring_dp
+from contact_planner.solvers.base import Solution, check_gains, labelling_value
 
 NEG = -np.inf
 

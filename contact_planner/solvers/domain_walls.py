@@ -13,7 +13,7 @@ import time
 
 import numpy as np
 
-from .base import Solution, check_gains, labels_from_arcs
+from contact_planner.solvers.base import Solution, check_gains, labels_from_arcs
 
 
 def couplings(gains: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -6,7 +6,7 @@ import time
 
 import numpy as np
 
-from .base import Constraints, Solution, check_gains
+from contact_planner.solvers.base import Constraints, Solution, check_gains
 
 
 def solve(gains: np.ndarray, constraints: Constraints | None = None) -> Solution:

@@ -12,7 +12,7 @@ import time
 
 import numpy as np
 
-from .base import Constraints, Solution, check_gains, labelling_value
+from contact_planner.solvers.base import Constraints, Solution, check_gains, labelling_value
 
 
 def solve(gains: np.ndarray, penalty: float, constraints: Constraints | None = None) -> Solution:

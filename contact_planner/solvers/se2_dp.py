@@ -34,8 +34,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from . import ring_dp
-from .base import Solution, switches_of
+from contact_planner.solvers import ring_dp
+from contact_planner.solvers.base import Solution, switches_of
 
 NEG = -np.inf
 CLOSURES = ("exact", "states", "label", "hybrid")
@@ -181,7 +181,7 @@ def _backtrack(state, choices):
 
 
 def compose_value(t: np.ndarray, labels: np.ndarray, direction: np.ndarray) -> tuple[float, np.ndarray]:
-    from ..segments import compose_labels
+    from contact_planner.model.path_elements import compose_labels
 
     end = compose_labels(t, labels)
     c = np.asarray(direction, float)[:2]
@@ -366,7 +366,7 @@ def solve(table: np.ndarray, direction: np.ndarray | str, switches: int, bound: 
     """
     t0 = time.perf_counter()
     if isinstance(direction, str):
-        from ..gains import direction_weights
+        from contact_planner.planning.gains import direction_weights
 
         if direction.strip().lower() == "turn":
             return _turn(table, switches, allowed, t0)

@@ -1,0 +1,176 @@
+"""The `contact-planner` argument parser: flags named after the PlanRequest fields they set (dest)."""
+
+from __future__ import annotations
+
+import argparse
+import math
+from collections.abc import Callable, Mapping
+
+from contact_planner.planning.request import CONSTRAINT_METHODS, FIELD_MODELS
+
+
+def _float(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
+    if not math.isfinite(v):
+        raise argparse.ArgumentTypeError(f"must be finite, got {text!r}")
+    return v
+
+
+def build_parser(commands: Mapping[str, Callable[[argparse.Namespace], int]],
+                 description: str = "") -> argparse.ArgumentParser:
+    """The `contact-planner` argument parser; each sub-command's `func` is taken from `commands`."""
+    p = argparse.ArgumentParser(prog="contact-planner", description=description)
+    sub = p.add_subparsers(dest="command", required=True)
+
+    a = sub.add_parser("atlas", help="build or load the connection atlas and print a summary")
+    a.add_argument("--robot", default="hexapod", help="hexapod | centipede | PATH.yaml")
+    a.add_argument("--grid", type=int, default=None, help="grid points per shape axis (default: robot YAML)")
+    a.add_argument("--fit", choices=["lsq", "axes"], default="lsq",
+                   help="connection fit: least squares over directions, or the paper's two axes")
+    a.add_argument("--out", help="write the atlas arrays to FILE.npz")
+    a.add_argument("--json", action="store_true", help="print the summary as JSON")
+    a.add_argument("--no-cache", action="store_true", help="rebuild and do not write the cache")
+    a.set_defaults(func=commands["atlas"])
+
+    def timing(sp):
+        sp.add_argument("--period", dest="cycle_period_s", type=_float, default=None, metavar="S",
+                        help="body motion per cycle, s (default 4)")
+        sp.add_argument("--switch-duration", dest="switch_duration_s", type=_float, default=None, metavar="S",
+                        help="time of each contact switch, s (default 0.4)")
+        sp.add_argument("--dt", dest="trajectory_dt", type=_float, default=None, metavar="S",
+                        help="set-point interval, s (default 0.02)")
+
+    def common(sp):
+        sp.add_argument("--robot", default="hexapod", help="hexapod | centipede | PATH.yaml")
+        sp.add_argument("--direction", default=None, help="forward (default) | lateral | turn | heading in degrees")
+        sp.add_argument("--field", dest="field_model", choices=FIELD_MODELS, default=None,
+                        help="gains model: potential differences (paper, default), line integral of the "
+                             "connection, or true: the DP on the full simulator's SE(2) segments")
+        sp.add_argument("--path", default=None, help="shape path: circle:R[,c1,c2] | ellipse:A,B[,c1,c2[,phi]] | "
+                                                     "fourier:C1,S1,C2,S2[,...][;c1,c2] | fourier:FILE (a gait "
+                                                     "file's path) (degrees; default: the robot's circle)")
+        sp.add_argument("--samples", type=int, default=None, help="shapes on the gait path (default: robot YAML)")
+        sp.add_argument("--grid", type=int, default=None, help="atlas grid points per axis")
+        sp.add_argument("--json", action="store_true")
+
+    pl = sub.add_parser("plan", help="plan the best gait")
+    common(pl)
+    pl.add_argument("--switches", dest="contact_switches", type=int, default=None,
+                    help="contact switches per cycle (0 or >= 2)")
+    pl.add_argument("--lambda", dest="switch_penalty", type=_float, default=None,
+                    help="switch penalty: the Potts ground state instead of exactly K switches")
+    pl.add_argument("--pair", action="store_true",
+                    help="add the partner gait: anti-symmetric for forward, rotation-cancelling otherwise")
+    pl.add_argument("--contact-noise", type=_float, default=None, metavar="P",
+                    help="robust planning: each leg ends up in the wrong state with probability P")
+    pl.add_argument("--max-rotation", type=_float, default=None, metavar="RAD",
+                    help="bound on the net rotation per cycle (drift-constrained planning)")
+    pl.add_argument("--max-drift", type=_float, default=None, metavar="BL",
+                    help="bound on the off-axis travel per cycle, body lengths")
+    pl.add_argument("--cycles", type=int, default=None,
+                    help="executed cycles (default 1, or 4 = gait partner partner gait with --pair)")
+    pl.add_argument("--constraint-method", choices=CONSTRAINT_METHODS, default=None,
+                    help="exact: rotation carried in the DP state; lagrangian: multiplier search")
+    pl.add_argument("--forbid-pattern", dest="forbid_patterns", action="append", default=None, metavar="L1,R2,L3",
+                    help="never use this stance pattern (repeatable)")
+    pl.add_argument("--min-arc", type=int, default=None, help="minimum samples between two switches")
+    pl.add_argument("--lift-first", dest="lift_first", action="store_true",
+                    help="forbid switches that would leave fewer legs down than the rules allow if the old "
+                         "legs lifted before the new ones landed")
+    pl.add_argument("--model", dest="field_model", choices=FIELD_MODELS, default=None,
+                    help="same as --field (true: plan on the full quasi-static model)")
+    pl.add_argument("--stable", dest="stable_margin", type=_float, default=None, metavar="MARGIN",
+                    help="only statically stable stances, CoM at least MARGIN m inside the support polygon")
+    pl.add_argument("--load-model", dest="load_model", choices=("equal", "static"), default=None,
+                    help="normal loads: equal (paper) or static force/moment balance (true model)")
+    pl.add_argument("--objective", choices=("per-cycle", "per-second"), default=None,
+                    help="per cycle (BL/cycle) or per second (BL/s, switch time counted)")
+    pl.add_argument("--budget", dest="budget_s", type=_float, default=None, metavar="S",
+                    help="time budget of the free-path search (--path optimise), seconds")
+    pl.add_argument("--from-library", dest="from_library", action="store_true", default=None,
+                    help="serve the stored true-model gait of this request (planned once before)")
+    pl.add_argument("--dump-problem", help="write the gains table the solver used to FILE.npz")
+    pl.add_argument("--verify", choices=("mujoco",), default=None,
+                    help="play the executed cycles (a single gait: 5 of them) in the MuJoCo world; the JSON gets "
+                         "`verified` and `expected` (the physics' mean cycle) beside `predicted`")
+    pl.set_defaults(func=commands["plan"])
+
+    sw = sub.add_parser("sweep", help="best predicted displacement against the number of switches")
+    common(sw)
+    sw.set_defaults(robot="hexapod,centipede")
+    sw.add_argument("--switches", dest="switch_range", default="1..8", help="range A..B")
+    sw.add_argument("--models", default=None, metavar="potential,line,true",
+                    help="the front per model side by side, each optimum simulated")
+    sw.add_argument("--max-rotation", type=_float, default=None, metavar="RAD",
+                    help="with --models: bound on the net rotation per cycle")
+    sw.set_defaults(func=commands["sweep"])
+
+    si = sub.add_parser("simulate", help="plan (or load) a gait and simulate it with the full quasi-static model")
+    common(si)
+    si.add_argument("--switches", dest="contact_switches", type=int, default=None)
+    si.add_argument("--gait", help="simulate a gait file (JSON or YAML) instead of planning")
+    si.add_argument("--cycles", type=int, default=None,
+                    help="executed cycles (default 1, or 4 = gait partner partner gait with --pair)")
+    si.add_argument("--pair", action="store_true",
+                    help="execute the gait and its partner as planned: gait, partner, partner, gait, ...")
+    si.add_argument("--noise", type=_float, default=None, metavar="P", help="execution noise per leg and arc")
+    si.add_argument("--trials", type=int, default=10)
+    si.add_argument("--seed", type=int, default=0)
+    si.add_argument("--plot", help="write the simulated body track to FILE.png")
+    si.add_argument("--trajectory", help="simulate joint set-points from FILE.csv (as `trajectory --out` writes)")
+    si.add_argument("--engine", choices=("quasistatic", "mujoco"), default="quasistatic",
+                    help="quasistatic: the planner's full model; mujoco: the rigid-body world of the robot YAML "
+                         "(its cycles beside the quasi-static ones)")
+    si.add_argument("--ideal", action="store_true",
+                    help="with --engine mujoco: the idealised world (level body, equal prescribed loads)")
+    timing(si)
+    si.add_argument("--settle", dest="settle_s", type=_float, default=0.5, metavar="S",
+                    help="with --engine mujoco: seconds standing on the first set-point before the run")
+    si.add_argument("--video", help="with --engine mujoco: write the run to FILE.mp4 or FILE.gif")
+    si.set_defaults(func=commands["simulate"])
+
+    tj = sub.add_parser("trajectory", help="write the joint set-points of a gait (or a plan) to CSV")
+    common(tj)
+    tj.add_argument("--switches", dest="contact_switches", type=int, default=None)
+    tj.add_argument("--gait", help="a gait file (JSON or YAML) instead of planning")
+    tj.add_argument("--cycles", type=int, default=None,
+                    help="executed cycles (default 1, or 4 = gait partner partner gait with --pair)")
+    tj.add_argument("--pair", action="store_true", help="the gait and its partner: gait, partner, partner, gait")
+    timing(tj)
+    tj.add_argument("--out", required=True, help="FILE.csv: header time_s, joint names; radians, joint frame")
+    tj.set_defaults(func=commands["trajectory"])
+
+    rp = sub.add_parser("reproduce", help="the paper's results: tables, report.md and figures")
+    rp.add_argument("--out", default="out/reproduce")
+    rp.add_argument("--grid", type=int, default=None, help="atlas grid for both robots (default: their YAML)")
+    rp.add_argument("--cycles", type=int, default=5)
+    rp.add_argument("--trials", type=int, default=6)
+    rp.add_argument("--no-physics", dest="physics", action="store_false",
+                    help="leave out the reality-gap section (the gaits in the MuJoCo world, about a minute)")
+    rp.set_defaults(func=commands["reproduce"])
+
+    de = sub.add_parser("demo", help="plan a gait and play it on an emulated AX-12A bus (the default run)")
+    de.add_argument("--robot", default="hexapod")
+    de.add_argument("--direction", default="lateral")
+    de.add_argument("--switches", dest="contact_switches", type=int, default=6)
+    de.add_argument("--no-pair", dest="pair", action="store_false",
+                    help="play the gait alone (default: gait, partner, partner, gait)")
+    de.add_argument("--cycles", type=int, default=None, help="executed cycles (default 4 with the pair, else 1)")
+    de.add_argument("--period", dest="cycle_period_s", type=_float, default=3.0, help="body motion per cycle, s")
+    de.set_defaults(func=commands["demo"])
+
+    em = sub.add_parser("emulate-bus", help="an AX-12A chain on a pseudo-terminal; prints the device path")
+    em.add_argument("--ids", default="1..8", help="servo ids, e.g. 1..8 or 1,2,5")
+    em.add_argument("--duration", type=float, default=0.0, help="seconds to run (0: until Ctrl-C)")
+    em.add_argument("--link", help="also name the pty by this path (a symlink, removed at exit)")
+    em.set_defaults(func=commands["emulate-bus"])
+
+    from contact_planner.cli.calibrate import add_parser as add_calibrate
+    from contact_planner.ros.closed_loop import add_parser as add_loop
+
+    add_loop(sub)
+    add_calibrate(sub)
+    return p

@@ -1,0 +1,1 @@
+"""Values every layer shares: the robot model and its file, shape paths, displacements, gaits, the cache."""

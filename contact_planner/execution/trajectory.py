@@ -1,0 +1,186 @@
+"""Gait -> joint set-point trajectory (ROS-agnostic arrays).
+
+Timeline of one cycle, from path sample 0: the body joints follow the path
+through the samples; where the stance changes, a contact switch with the body
+still (the new stance legs land during the first half of the switch duration,
+then the old ones lift), and so on round to the start. Body motion
+takes `cycle_period_s` per cycle in all; each switch adds `switch_duration_s`.
+The robot therefore never stands on fewer legs than the smaller of the two
+patterns it switches between. Positions are joint angles in rad (joint frame;
+the driver applies servo offsets and signs); names come from the robot YAML.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from contact_planner.core.gait import Gait
+from contact_planner.core.robot import BodyJoint, JointSpec, LegJoint, RobotModel
+from contact_planner.model.kinematics import joint_angles
+from contact_planner.planning.request import (
+    DEFAULT_CYCLE_PERIOD_S,
+    DEFAULT_SWITCH_DURATION_S,
+    DEFAULT_TRAJECTORY_DT,
+    MAX_TRAJECTORY_POINTS,
+    PlanningError,
+)
+
+if TYPE_CHECKING:
+    from contact_planner.planning.planner import PlanResult
+
+DEFAULT_STANCE_DEG = 0.0
+DEFAULT_SWING_DEG = 30.0
+
+
+@dataclass
+class JointTrajectoryArray:
+    """Set-points: times (T,) s from the start; positions (T, J) rad; legs_down (T, legs) bool."""
+
+    joint_names: list[str]
+    times: np.ndarray
+    positions: np.ndarray
+    legs_down: np.ndarray
+    leg_names: list[str]
+    cycle_time_s: float  # mean over the cycles
+    cycle_start_s: np.ndarray  # (cycles + 1,) start of each cycle and the end, s
+
+
+def joint_specs(robot: RobotModel) -> list[JointSpec]:
+    """The robot's joints from its YAML, or defaults (body_joint_k, leg_<name>) where it has none."""
+    if robot.joints:
+        return list(robot.joints)
+    lim = math.degrees(robot.joint_limit)
+    specs: list[JointSpec] = [BodyJoint(f"body_joint_{k + 1}", 0, 0.0, 1, -lim, lim, shape_index=k)
+             for k in range(robot.n_joints)]
+    specs += [LegJoint(f"leg_{leg.name}", 0, 0.0, 1, -10.0, 60.0, leg=leg.name,
+                       stance_deg=DEFAULT_STANCE_DEG, swing_deg=DEFAULT_SWING_DEG) for leg in robot.legs]
+    return specs
+
+
+def gait_trajectory(robot: RobotModel, gait: Gait, cycle_period_s: float = DEFAULT_CYCLE_PERIOD_S,
+                    switch_duration_s: float = DEFAULT_SWITCH_DURATION_S, dt: float = DEFAULT_TRAJECTORY_DT,
+                    cycles: int = 1) -> JointTrajectoryArray:
+    """Joint set-points for `cycles` cycles of one gait (sequence_trajectory of the gait repeated)."""
+    return sequence_trajectory(robot, [gait] * cycles, cycle_period_s, switch_duration_s, dt)
+
+
+def plan_trajectory(robot: RobotModel, result: PlanResult) -> JointTrajectoryArray:
+    """The trajectory a plan request executes: its cycle sequence at the request's timing."""
+    r = result.request
+    return sequence_trajectory(robot, result.sequence, r.cycle_period_s, r.switch_duration_s, r.trajectory_dt)
+
+
+def _runs(stance: np.ndarray, m: int) -> list[tuple[int, int]]:
+    """(first segment, count) of the runs of equal stance in a sequence (C*M, legs), split at cycle ends."""
+    change = np.any(stance[1:] != stance[:-1], axis=1)
+    change[m - 1 :: m] = True  # cycle boundaries
+    starts = np.concatenate([[0], np.flatnonzero(change) + 1])
+    return [(int(a), int(b - a)) for a, b in zip(starts, np.append(starts[1:], len(stance)), strict=True)]
+
+
+def sequence_trajectory(robot: RobotModel, gaits: list[Gait], cycle_period_s: float = DEFAULT_CYCLE_PERIOD_S,
+                        switch_duration_s: float = DEFAULT_SWITCH_DURATION_S,
+                        dt: float = DEFAULT_TRAJECTORY_DT) -> JointTrajectoryArray:
+    """Joint set-points for cycles executed in turn (gait.cycle_sequence), ending where they start.
+
+    Every cycle runs the shared path once from sample 0 (as the simulator does);
+    wherever the stance changes (inside a gait, or from one cycle's gait to the
+    next) the body stops for a switch. The trajectory starts in the stance of
+    the sequence's last segment, so repeating it is seamless. Raises
+    PlanningError beyond MAX_TRAJECTORY_POINTS set-points (counted before any
+    set-point is made).
+    """
+    for name, v in (("cycle_period_s", cycle_period_s), ("trajectory_dt", dt)):
+        if not (math.isfinite(v) and v > 0):
+            raise PlanningError(f"{name} must be positive, got {v}")
+    if not (math.isfinite(switch_duration_s) and switch_duration_s >= 0):
+        raise PlanningError(f"switch_duration_s must be >= 0, got {switch_duration_s}")
+    if not gaits:
+        raise PlanningError("cycles must be >= 1")
+    path = gaits[0].path
+    for g in gaits:
+        if list(g.legs) != list(robot.leg_names):
+            raise PlanningError("the gait's legs do not match the robot's")
+        if g.path != path:
+            raise PlanningError("the gaits of a sequence must share one shape path")
+    specs = joint_specs(robot)
+    legs = list(robot.leg_names)
+    body = [(j, s) for j, s in enumerate(specs) if isinstance(s, BodyJoint)]
+    stance_angle = np.zeros(len(legs))
+    swing_angle = np.zeros(len(legs))
+    leg_col = np.full(len(legs), -1)
+    for j, s in enumerate(specs):
+        if isinstance(s, LegJoint):
+            i = legs.index(s.leg)
+            stance_angle[i], swing_angle[i], leg_col[i] = math.radians(s.stance_deg), math.radians(s.swing_deg), j
+
+    m = path.samples
+    seq = np.concatenate([g.stance() for g in gaits])  # (C*M, legs)
+    runs = _runs(seq, m)
+    seg_time = cycle_period_s / m
+    n_half = max(1, int(math.ceil(switch_duration_s / 2 / dt)))
+    prevs = np.vstack([seq[-1:], seq[[a - 1 for a, _ in runs[1:]]]]) if len(runs) > 1 else seq[-1:]
+    switching = np.any(np.array([seq[a] for a, _ in runs]) != prevs, axis=1) & (switch_duration_s > 0)
+    moves = [max(1, int(math.ceil(count * seg_time / dt))) for _, count in runs]
+    total = 1 + int(switching.sum()) * 2 * n_half + sum(moves)
+    if total > MAX_TRAJECTORY_POINTS:
+        raise PlanningError(f"cycles: the trajectory would have {total} set-points, the cap is "
+                            f"{MAX_TRAJECTORY_POINTS} (fewer cycles, a shorter period or a longer trajectory_dt)")
+
+    t_list: list[np.ndarray] = []
+    q_list: list[np.ndarray] = []
+    down_list: list[np.ndarray] = []
+
+    def emit(times, tau, leg_pos, down):
+        q = np.zeros((len(times), len(specs)))
+        alpha = joint_angles(robot, path.shapes(tau))
+        for j, s in body:
+            q[:, j] = alpha[:, s.shape_index]
+        has = leg_col >= 0
+        q[:, leg_col[has]] = leg_pos[:, has]
+        t_list.append(times)
+        q_list.append(q)
+        down_list.append(down)
+
+    prev = seq[-1]
+    emit(np.zeros(1), np.array([0.0]), np.where(prev, stance_angle, swing_angle)[None], prev[None])
+    t = 0.0
+    cycle_start = []
+    s_half = (np.arange(n_half) + 1) / n_half
+    ease = 0.5 - 0.5 * np.cos(np.pi * s_half)  # smooth start and stop
+    for (start, count), switch, n in zip(runs, switching, moves, strict=True):
+        if start % m == 0:
+            cycle_start.append(t)
+        new = seq[start]
+        tau0 = 2 * np.pi * start / m
+        if switch:
+            half = switch_duration_s / 2
+            land = new & ~prev
+            lift = prev & ~new
+            base = np.where(prev, stance_angle, swing_angle)
+            pos1 = base + np.outer(ease, np.where(land, stance_angle - swing_angle, 0.0))
+            down1 = np.broadcast_to(prev, (n_half, len(legs))).copy()
+            down1[-1] |= land  # landed at the end of the first half
+            mid = np.where(prev | new, stance_angle, swing_angle)
+            pos2 = mid + np.outer(ease, np.where(lift, swing_angle - stance_angle, 0.0))
+            down2 = np.broadcast_to(new, (n_half, len(legs)))  # lifting legs count as up at once
+            times = t + np.concatenate([s_half * half, half + s_half * half])
+            emit(times, np.full(2 * n_half, tau0), np.vstack([pos1, pos2]), np.vstack([down1, down2]))
+            t += switch_duration_s
+        prev = new
+        duration = count * seg_time
+        u = (np.arange(n) + 1) / n
+        tau = tau0 + u * (2 * np.pi * count / m)
+        leg_pos = np.broadcast_to(np.where(new, stance_angle, swing_angle), (n, len(legs)))
+        emit(t + u * duration, tau, leg_pos, np.broadcast_to(new, (n, len(legs))))
+        t += duration
+    cycle_start.append(t)
+    return JointTrajectoryArray(
+        joint_names=[s.name for s in specs], times=np.concatenate(t_list), positions=np.vstack(q_list),
+        legs_down=np.vstack(down_list), leg_names=legs, cycle_time_s=t / len(gaits),
+        cycle_start_s=np.array(cycle_start),
+    )

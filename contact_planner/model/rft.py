@@ -1,0 +1,290 @@
+"""Ground reaction of stance feet and the quasi-static body-velocity solve.
+
+A stance foot i at body-frame position p_i moves with world velocity (expressed
+in the body frame) v_i = [1 0 -p_y; 0 1 p_x] xi + J_i(r) rdot, where
+xi = (v_x, v_y, omega) is the body velocity (m/s, m/s, rad/s) and J_i = dp_i/dr.
+In the foot's segment frame (t along, n across) the scaled velocity is
+u_i = diag(m_t, m_n) [t.v_i, n.v_i] = G_i xi + g_i.
+
+- Coulomb (elliptic, anisotropic) friction: F_i = -N_i R diag(m) u_i / |u_i|,
+  m = (mu_along, mu_across); the force/torque balance is the stationarity
+  condition of the dissipation D(xi) = sum_i N_i |u_i|, which is convex.
+- Viscous drag: F_i = -N_i R diag(c) R^T v_i, m = sqrt(c); D = 1/2 sum N_i |u_i|^2,
+  minimised by one linear solve.
+
+The Coulomb minimiser is computed batched with damped Newton on the smoothed
+dissipation sum N_i sqrt(|u_i|^2 + eps^2), continuation in eps from the viscous
+solution down to eps = EPS_FINAL * scale (scale: the rms foot speed at xi = 0).
+Where no foot sticks the smoothing error vanishes as eps^2; a sticking foot
+contributes an error of order eps in xi.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from contact_planner.core.robot import Friction
+from contact_planner.model.kinematics import FootKinematics
+
+EPS_SCHEDULE = tuple(10.0 ** -k for k in range(1, 10))  # relative eps: 1e-1 .. 1e-9
+# Tie-breaking viscous term (relative): Coulomb balance can be indeterminate
+# (a flat valley of minimisers); DELTA picks the least-dissipating one.
+DELTA = 1e-5
+EPS_FINAL = EPS_SCHEDULE[-1]
+
+
+@dataclass(frozen=True)
+class FootProblem:
+    """Affine foot velocities u = G xi + g and load shares, broadcastable.
+
+    G: (..., F, 2, 3); g: (..., F, 2); w: (..., F) normal load shares (sum 1 over stance).
+    """
+
+    G: np.ndarray
+    g: np.ndarray
+    w: np.ndarray
+
+
+def foot_gains(friction: Friction) -> tuple[float, float]:
+    """Scale (m_t, m_n) applied to (along, across) foot velocity."""
+    if friction.model == "coulomb":
+        return friction.along, friction.across
+    return float(np.sqrt(friction.along)), float(np.sqrt(friction.across))
+
+
+def foot_problem(kin: FootKinematics, rdot: np.ndarray, weights: np.ndarray, friction: Friction) -> FootProblem:
+    """Linear foot-velocity model at shapes kin (batch ...) for shape velocities rdot.
+
+    kin arrays (B..., F, ...); rdot (D..., 2) broadcast against B; weights (W..., F).
+    Batch dimensions broadcast as numpy does.
+    """
+    mt, mn = foot_gains(friction)
+    h = kin.heading
+    t = np.stack([np.cos(h), np.sin(h)], -1)  # (..., F, 2)
+    n = np.stack([-np.sin(h), np.cos(h)], -1)
+    p = kin.pos
+    cross_t = p[..., 0] * t[..., 1] - p[..., 1] * t[..., 0]
+    cross_n = p[..., 0] * n[..., 1] - p[..., 1] * n[..., 0]
+    G = np.stack(
+        [np.concatenate([t, cross_t[..., None]], -1) * mt, np.concatenate([n, cross_n[..., None]], -1) * mn],
+        -2,
+    )  # (..., F, 2, 3)
+    jr = (kin.jac @ np.asarray(rdot, float)[..., None, :, None])[..., 0]  # shape-induced foot velocity
+    g = np.stack([mt * (t * jr).sum(-1), mn * (n * jr).sum(-1)], -1)
+    return FootProblem(G=G, g=g, w=np.asarray(weights, float))
+
+
+def equal_load(stance: np.ndarray) -> np.ndarray:
+    """Normal-load shares (..., F): equal over the stance feet, zero in swing."""
+    stance = np.asarray(stance, float)
+    return stance / np.maximum(stance.sum(-1, keepdims=True), 1.0)
+
+
+def viscous_solve(fp: FootProblem) -> np.ndarray:
+    """Minimiser of 1/2 sum w |G xi + g|^2: the exact viscous body velocity (..., 3)."""
+    G, g, w = fp.G, fp.g, fp.w
+    H = np.einsum("...f,...fai,...faj->...ij", w, G, G)
+    b = -np.einsum("...f,...fai,...fa->...i", w, G, g)
+    return _solve_sym3(H, b)
+
+
+def _solve_sym3(H: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Batched solve of symmetric 3x3 systems by cofactors (..., 3, 3), (..., 3)."""
+    a, bb, c = H[..., 0, 0], H[..., 0, 1], H[..., 0, 2]
+    d, e, f = H[..., 1, 1], H[..., 1, 2], H[..., 2, 2]
+    return _cramer(a, bb, c, d, e, f, b[..., 0], b[..., 1], b[..., 2])
+
+
+def _cramer(a, b, c, d, e, f, r0, r1, r2):
+    """Solve [[a b c][b d e][c e f]] x = r elementwise; returns (..., 3)."""
+    c00 = d * f - e * e
+    c01 = c * e - b * f
+    c02 = b * e - c * d
+    c11 = a * f - c * c
+    c12 = b * c - a * e
+    c22 = a * d - b * b
+    det = a * c00 + b * c01 + c * c02
+    det = np.where(np.abs(det) > 0, det, np.finfo(float).tiny)
+    x0 = (c00 * r0 + c01 * r1 + c02 * r2) / det
+    x1 = (c01 * r0 + c11 * r1 + c12 * r2) / det
+    x2 = (c02 * r0 + c12 * r1 + c22 * r2) / det
+    return np.stack([x0, x1, x2], -1)
+
+
+def dissipation(fp: FootProblem, xi: np.ndarray, eps: float | np.ndarray = 0.0) -> np.ndarray:
+    """Smoothed Coulomb dissipation sum w sqrt(|u|^2 + eps^2) (...,)."""
+    u = np.einsum("...fai,...i->...fa", fp.G, xi) + fp.g
+    return (fp.w * np.sqrt((u * u).sum(-1) + np.square(eps)[..., None])).sum(-1)
+
+
+def coulomb_solve(
+    fp: FootProblem, eps_schedule: tuple[float, ...] = EPS_SCHEDULE, newton_per_stage: int = 30,
+    tol: float = 1e-11, delta: float = DELTA, balance_tol: float = 1e-8,
+) -> tuple[np.ndarray, dict]:
+    """Batched quasi-static Coulomb body velocity (..., 3) by smoothed damped Newton.
+
+    Minimises sum w (sqrt(|u|^2 + eps^2) + delta |u|^2 / (2 scale)) with explicit
+    3x3 algebra over flat arrays (foot axis last); each Newton stage works only
+    on the points not yet converged. Returns xi and solver info.
+    """
+    shape = np.broadcast_shapes(fp.G.shape[:-2], fp.g.shape[:-1], fp.w.shape)
+    bshape, nf = shape[:-1], shape[-1]
+    flat = int(np.prod(bshape))
+    Gf = np.broadcast_to(fp.G, shape + (2, 3)).reshape(flat, nf, 2, 3)
+    G = [[np.ascontiguousarray(Gf[:, :, a, i]) for i in range(3)] for a in range(2)]
+    gf = np.broadcast_to(fp.g, shape + (2,)).reshape(flat, nf, 2)
+    g0, g1 = np.ascontiguousarray(gf[..., 0]), np.ascontiguousarray(gf[..., 1])
+    w = np.ascontiguousarray(np.broadcast_to(fp.w, shape).reshape(flat, nf))
+    del Gf, gf
+    gtg = {(i, j): G[0][i] * G[0][j] + G[1][i] * G[1][j] for i in range(3) for j in range(i, 3)}
+
+    x0 = viscous_solve(FootProblem(fp.G, fp.g, fp.w))
+    x = [np.array(np.broadcast_to(x0[..., i], bshape).reshape(flat)) for i in range(3)]
+    raw = np.sqrt((w * (g0 * g0 + g1 * g1)).sum(-1))
+    still = ~(raw > 0)  # no shape motion under the stance feet: the body stays still (degree-1 homogeneity)
+    scale = np.where(still, 1.0, raw)  # as solver_scales
+    kappa = delta / scale  # weight of the tie-breaking quadratic
+    for i in range(3):
+        x[i][still] = 0.0
+
+    iterations = 0
+    work = 0
+    unconverged = np.zeros(flat, bool)
+    for stage, rel in enumerate(eps_schedule):
+        last = stage == len(eps_schedule) - 1
+        act = np.flatnonzero(~still)
+        for _ in range(newton_per_stage):
+            if act.size == 0:
+                break
+            iterations += 1
+            work += act.size
+            Ga = [[G[a][i][act] for i in range(3)] for a in range(2)]
+            ga0, ga1, wa, ka = g0[act], g1[act], w[act], kappa[act][:, None]
+            xa = [x[i][act] for i in range(3)]
+            eps2 = ((rel * scale[act]) ** 2)[:, None]
+
+            def vel(xs, Ga=Ga, ga0=ga0, ga1=ga1):
+                u0 = Ga[0][0] * xs[0][:, None] + Ga[0][1] * xs[1][:, None] + Ga[0][2] * xs[2][:, None] + ga0
+                u1 = Ga[1][0] * xs[0][:, None] + Ga[1][1] * xs[1][:, None] + Ga[1][2] * xs[2][:, None] + ga1
+                return u0, u1
+
+            u0, u1 = vel(xa)
+            uu = u0 * u0 + u1 * u1
+            s = np.sqrt(uu + eps2)
+            ws3 = wa / (s * s * s)
+            ws = wa / s + wa * ka
+            q = [Ga[0][i] * u0 + Ga[1][i] * u1 for i in range(3)]
+            grad = [(ws * q[i]).sum(-1) for i in range(3)]
+            h = {k: (ws * v[act]).sum(-1) - (ws3 * q[k[0]] * q[k[1]]).sum(-1) for k, v in gtg.items()}
+            reg = 1e-14 * (h[0, 0] + h[1, 1] + h[2, 2]) + 1e-300
+            dx = _cramer(h[0, 0] + reg, h[0, 1], h[0, 2], h[1, 1] + reg, h[1, 2], h[2, 2] + reg,
+                         -grad[0], -grad[1], -grad[2])
+            dx = [dx[:, 0], dx[:, 1], dx[:, 2]]
+            decrement = -(grad[0] * dx[0] + grad[1] * dx[1] + grad[2] * dx[2])
+            f0 = (wa * (s + 0.5 * ka * uu)).sum(-1)
+            # Armijo backtracking on the points that need it; differences below
+            # the round-off of f count as no increase
+            step = np.ones(act.size)
+            pend = np.arange(act.size)
+            for _ls in range(40):
+                xs = [xa[i][pend] + step[pend] * dx[i][pend] for i in range(3)]
+                v0, v1 = vel(xs, [[Ga[a][i][pend] for i in range(3)] for a in range(2)], ga0[pend], ga1[pend])
+                vv = v0 * v0 + v1 * v1
+                f1 = (wa[pend] * (np.sqrt(vv + eps2[pend]) + 0.5 * ka[pend] * vv)).sum(-1)
+                bad = f1 > f0[pend] * (1 + 4e-16) - 1e-4 * step[pend] * decrement[pend]
+                if not bad.any():
+                    break
+                pend = pend[bad]
+                step[pend] *= 0.5
+            for i in range(3):
+                x[i][act] = xa[i] + step * dx[i]
+            size = np.sqrt(dx[0] ** 2 + dx[1] ** 2 + dx[2] ** 2) * step
+            xnorm = np.sqrt(sum(x[i][act] ** 2 for i in range(3)))
+            limit = (tol if last else 1e-2 * rel) * (xnorm + scale[act])
+            keep = size > limit
+            if last:  # also the force balance (the gradient) in stiff, sticking directions
+                keep |= np.sqrt(grad[0] ** 2 + grad[1] ** 2 + grad[2] ** 2) > balance_tol
+            if last:
+                unconverged[:] = False
+                unconverged[act[keep]] = True
+            act = act[keep]
+    xi = np.stack(x, -1).reshape(bshape + (3,))
+    info = {"iterations": iterations, "point_iterations": work / max(flat, 1), "eps_final": eps_schedule[-1],
+            "delta": delta, "unconverged": int(unconverged.sum())}
+    return xi, info
+
+
+def solve_body_velocity(fp: FootProblem, model: str) -> np.ndarray:
+    """Quasi-static body velocity (..., 3) for the friction model ('coulomb' | 'viscous')."""
+    if model == "viscous":
+        return viscous_solve(fp)
+    return coulomb_solve(fp)[0]
+
+
+def foot_forces(fp: FootProblem, xi: np.ndarray, friction: Friction, kin: FootKinematics,
+                eps: np.ndarray | float = 0.0, kappa: np.ndarray | float = 0.0) -> np.ndarray:
+    """Ground reaction on each foot (..., F, 2) in the body frame (N per unit total load).
+
+    Coulomb: -N R diag(m) (u / sqrt(|u|^2 + eps^2) + kappa u); a sticking foot,
+    |u| ~ eps, gets a static force inside its friction ellipse; kappa is the
+    solver's tie-breaking viscous share (DELTA / scale). Viscous: -N R diag(m) u.
+    """
+    u = np.einsum("...fai,...i->...fa", fp.G, xi) + fp.g
+    mt, mn = foot_gains(friction)
+    if friction.model == "coulomb":
+        norm = np.sqrt((u * u).sum(-1, keepdims=True) + np.square(eps)[..., None, None])
+        u = u / norm + np.asarray(kappa)[..., None, None] * u
+    local = np.stack([mt * u[..., 0], mn * u[..., 1]], -1) * -fp.w[..., None]
+    h = kin.heading
+    c, s = np.cos(h), np.sin(h)
+    return np.stack([c * local[..., 0] - s * local[..., 1], s * local[..., 0] + c * local[..., 1]], -1)
+
+
+def solver_scales(fp: FootProblem) -> np.ndarray:
+    """The per-point speed scale (...,) that sets eps and the tie-breaking weight."""
+    return np.maximum(np.sqrt((fp.w * (fp.g * fp.g).sum(-1)).sum(-1)), 1e-300)
+
+
+def coulomb_solve_reference(G: np.ndarray, g: np.ndarray, w: np.ndarray,
+                            eps_schedule: tuple[float, ...] = EPS_SCHEDULE, delta: float = DELTA) -> np.ndarray:
+    """One point, the per-point path: scipy.optimize (trust-exact) on the same objective.
+
+    G (F, 2, 3), g (F, 2), w (F,). Same smoothed dissipation, tie-breaking term
+    and eps continuation as the batched solver, started from the viscous
+    solution; used by tests and the benchmark as an independent check.
+    """
+    from scipy.optimize import minimize, root
+
+    scale = float(max(np.sqrt((w * (g * g).sum(-1)).sum()), 1e-300))
+    kappa = delta / scale
+    eps2 = 0.0
+
+    def fun(x):
+        u = G @ x + g
+        uu = (u * u).sum(-1)
+        s = np.sqrt(uu + eps2)
+        q = np.einsum("fai,fa->fi", G, u)
+        val = (w * (s + 0.5 * kappa * uu)).sum()
+        grad = ((w / s + w * kappa)[:, None] * q).sum(0)
+        return val, grad
+
+    def hess(x):
+        u = G @ x + g
+        s = np.sqrt((u * u).sum(-1) + eps2)
+        q = np.einsum("fai,fa->fi", G, u)
+        gtg = np.einsum("fai,faj->fij", G, G)
+        return np.einsum("f,fij->ij", w / s + w * kappa, gtg) - np.einsum("f,fi,fj->ij", w / s**3, q, q)
+
+    x = viscous_solve(FootProblem(G, g, w))
+    for rel in eps_schedule:
+        eps2 = (rel * scale) ** 2
+        x = minimize(fun, x, jac=True, hess=hess, method="trust-exact",
+                     options={"gtol": 1e-15 * scale, "maxiter": 500}).x
+    # trust-exact stops where function values stop resolving progress (stiff, sticking feet);
+    # finish with scipy's root finder on the gradient, which is resolved much more finely
+    sol = root(lambda z: fun(z)[1], x, jac=hess, method="lm", tol=1e-15)
+    if sol.success and np.abs(fun(sol.x)[1]).max() <= np.abs(fun(x)[1]).max():
+        x = sol.x
+    return x

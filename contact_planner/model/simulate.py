@@ -1,0 +1,304 @@
+"""Quasi-static simulation of a robot executing a gait, without the planner's approximations.
+
+At every quadrature instant of the shape path the nonlinear force/torque
+balance is solved for the body velocity (rft.coulomb_solve; no connection fit,
+no curl-free approximation); the body velocity is integrated on SE(2) (exact
+exponential over each step); contacts switch at fixed shape, with the body
+still. The body velocity depends only on shape, shape velocity and stance,
+so all instants of a cycle are solved in one batch, and further cycles are
+compositions of the first. World frame: the start pose's body frame (x
+forward, y left); displacements are reported in body lengths (BL) per cycle.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from contact_planner.core.displacement import Displacement
+from contact_planner.core.gait import Gait
+from contact_planner.core.robot import BodyJoint, LegJoint, RobotModel
+from contact_planner.model import rft
+from contact_planner.model.kinematics import foot_kinematics
+from contact_planner.model.loads import load_shares
+
+
+@dataclass
+class SimResult:
+    """Simulated track: pose (T, 3) world x, y (m), theta (rad); feet (T, legs, 2) m; stance (T, legs)."""
+
+    tau: np.ndarray
+    pose: np.ndarray
+    feet: np.ndarray
+    stance: np.ndarray
+    cycles: list[Displacement]
+    per_cycle: Displacement
+    steps_per_segment: int
+    convergence_bl: float
+    info: dict = field(default_factory=dict)
+
+    def to_dict(self) -> dict:
+        return {"simulated": self.per_cycle.to_dict(), "cycles": [c.to_dict() for c in self.cycles],
+                "steps_per_segment": self.steps_per_segment, "convergence_bl": self.convergence_bl,
+                "cycle_single": self.info["cycle_single"].to_dict()}
+
+
+def se2_steps(xi: np.ndarray, dt: np.ndarray) -> np.ndarray:
+    """Body-frame displacement (n, 3) of constant twists xi (n, 3) held for dt (n,)."""
+    vx, vy, w = xi[:, 0] * dt, xi[:, 1] * dt, xi[:, 2] * dt
+    small = np.abs(w) < 1e-9
+    ws = np.where(small, 1.0, w)
+    s = np.where(small, 1 - w**2 / 6, np.sin(ws) / ws)
+    c = np.where(small, w / 2, (1 - np.cos(ws)) / ws)
+    return np.stack([s * vx - c * vy, c * vx + s * vy, w], -1)
+
+
+def compose_track(steps: np.ndarray, start: np.ndarray | None = None) -> np.ndarray:
+    """World poses (n+1, 3) from body-frame steps (n, 3), starting at `start` (default identity)."""
+    start = np.zeros(3) if start is None else np.asarray(start, float)
+    theta = start[2] + np.concatenate([[0.0], np.cumsum(steps[:, 2])])
+    c, s = np.cos(theta[:-1]), np.sin(theta[:-1])
+    dx = c * steps[:, 0] - s * steps[:, 1]
+    dy = s * steps[:, 0] + c * steps[:, 1]
+    x = start[0] + np.concatenate([[0.0], np.cumsum(dx)])
+    y = start[1] + np.concatenate([[0.0], np.cumsum(dy)])
+    return np.stack([x, y, theta], -1)
+
+
+def body_velocity_batch(robot: RobotModel, r: np.ndarray, rdot: np.ndarray, stance: np.ndarray,
+                        loads: str = "equal") -> np.ndarray:
+    """Quasi-static body velocity (n, 3) for shapes, shape velocities and stance sets (n, legs).
+
+    loads: "equal" (the paper's equal normal load over the stance feet) or
+    "static" (force and moment balance of the weight, loads.static_loads).
+    """
+    kin = foot_kinematics(robot, r)
+    standing = stance.sum(-1) >= 2  # fewer feet: the body rests on the ground, no motion
+    xi = np.zeros((len(r), 3))
+    if standing.any():
+        fp = rft.foot_problem(_take(kin, standing), rdot[standing],
+                              load_shares(robot, kin.pos[standing], stance[standing], loads),
+                              robot.friction)
+        xi[standing] = rft.solve_body_velocity(fp, robot.friction.model)
+    return xi
+
+
+def _take(kin, mask):
+    from contact_planner.model.kinematics import FootKinematics
+
+    return FootKinematics(kin.pos[mask], kin.jac[mask], kin.heading[mask])
+
+
+def path_steps(robot: RobotModel, shape_fn, dshape_fn, stance_fn, tau_edges: np.ndarray,
+               rotate: bool = True, loads: str = "equal") -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Body-frame SE(2) steps over the intervals of tau_edges (midpoint rule for xi), under a load model.
+
+    shape_fn(tau) -> (n, 2), dshape_fn(tau) -> (n, 2) d r / d tau, stance_fn(tau) -> (n, legs) bool.
+    With rotate=False the body velocity is integrated without rotating it into
+    the world (the paper's linearised reconstruction), for error attribution.
+    """
+    mid = 0.5 * (tau_edges[1:] + tau_edges[:-1])
+    dt = np.diff(tau_edges)
+    xi = body_velocity_batch(robot, shape_fn(mid), dshape_fn(mid), stance_fn(mid), loads=loads)
+    if rotate:
+        return se2_steps(xi, dt), mid, xi
+    return np.concatenate([xi[:, :2] * dt[:, None], xi[:, 2:] * dt[:, None]], -1), mid, xi
+
+
+def _gait_functions(gait: Gait):
+    m = gait.samples
+    table = gait.stance()  # (M, legs) per segment
+
+    def stance(t):
+        seg = np.floor(np.asarray(t) / (2 * np.pi) * m).astype(int) % m
+        return table[seg]
+
+    return gait.path.shapes, gait.path.velocity, stance
+
+
+def cycle_steps(robot: RobotModel, gait: Gait, steps_per_segment: int, rotate: bool = True,
+                stance_override: np.ndarray | None = None, start_sample: int = 0):
+    """Steps of one gait cycle from `start_sample`: every path segment split into equal steps."""
+    m = gait.samples
+    edges = 2 * np.pi * (start_sample + np.arange(m * steps_per_segment + 1) / steps_per_segment) / m
+    shape, dshape, stance = _gait_functions(gait)
+    if stance_override is not None:
+        table = stance_override
+
+        def stance(t):  # noqa: F811 - a per-segment override (noise trials)
+            seg = np.floor(np.asarray(t) / (2 * np.pi) * m).astype(int) % m
+            return table[seg]
+
+    return path_steps(robot, shape, dshape, stance, edges, rotate)
+
+
+def per_cycle_bl(steps: np.ndarray, body_length: float) -> Displacement:
+    """Net displacement of a run of steps, in the start frame: dx, dy (BL), dtheta (rad)."""
+    end = compose_track(steps)[-1]
+    return Displacement.from_pose(end[0], end[1], end[2], body_length)
+
+
+def _max_change(a: Displacement, b: Displacement) -> float:
+    return max(abs(a.dx_bl - b.dx_bl), abs(a.dy_bl - b.dy_bl))
+
+
+def simulate_gait(robot: RobotModel, gaits: list[Gait] | Gait, cycles: int | None = None,
+                  steps_per_segment: int | None = None, tol_bl: float = 1e-4, max_steps: int = 64,
+                  start_sample: int = 0) -> SimResult:
+    """Simulate executed cycles from `start_sample`: a list is the cycle sequence
+    (gait.cycle_sequence), a single gait runs `cycles` times (default 5).
+
+    The step size is refined (steps per segment doubled) until halving it
+    changes every distinct gait's cycle displacement by less than tol_bl
+    body lengths (or max_steps is reached).
+    """
+    if isinstance(gaits, Gait):
+        seq = gait_cycles = [gaits] * (5 if cycles is None else cycles)
+    else:
+        seq = gait_cycles = list(gaits)
+        if cycles is not None and cycles != len(seq):
+            raise ValueError(f"a sequence of {len(seq)} cycles with cycles={cycles}")
+    if not gait_cycles:
+        raise ValueError("cycles must be >= 1")
+    distinct = list({id(g): g for g in seq}.values())
+    bl = robot.body_length
+    n = steps_per_segment or 4
+    prev = None
+    while True:
+        d = [per_cycle_bl(cycle_steps(robot, g, n, start_sample=start_sample)[0], bl) for g in distinct]
+        if steps_per_segment is not None:
+            d2 = [per_cycle_bl(cycle_steps(robot, g, 2 * n, start_sample=start_sample)[0], bl) for g in distinct]
+            change = max(_max_change(x, y) for x, y in zip(d, d2, strict=True))
+            break
+        if prev is not None:
+            change = max(_max_change(x, y) for x, y in zip(d, prev, strict=True))
+            if change < tol_bl or n >= max_steps:
+                break
+        prev, n = d, 2 * n
+    one = {id(g): cycle_steps(robot, g, n, start_sample=start_sample) for g in distinct}
+    fns = {id(g): _gait_functions(g) for g in distinct}
+    per = len(one[id(seq[0])][0])
+    steps = np.concatenate([one[id(g)][0] for g in seq])
+    tau = np.concatenate([one[id(g)][1] + 2 * np.pi * i for i, g in enumerate(seq)])
+    stance = np.concatenate([fns[id(g)][2](one[id(g)][1]) for g in seq])
+    shapes = np.concatenate([fns[id(g)][0](one[id(g)][1]) for g in seq])
+    pose = compose_track(steps)
+    cyc = []
+    for k in range(len(seq)):
+        a, b = pose[k * per], pose[(k + 1) * per]
+        cyc.append(Displacement.from_pose(b[0] - a[0], b[1] - a[1], b[2] - a[2], bl))
+    total = pose[-1]
+    mean = Displacement.from_pose(total[0], total[1], total[2], bl).scaled(1 / len(seq))
+    kin = foot_kinematics(robot, shapes)
+    p = pose[1:]
+    c, s = np.cos(p[:, 2]), np.sin(p[:, 2])
+    fx = p[:, None, 0] + c[:, None] * kin.pos[..., 0] - s[:, None] * kin.pos[..., 1]
+    fy = p[:, None, 1] + s[:, None] * kin.pos[..., 0] + c[:, None] * kin.pos[..., 1]
+    return SimResult(
+        tau=tau, pose=pose, feet=np.stack([fx, fy], -1), stance=stance, cycles=cyc, per_cycle=mean,
+        steps_per_segment=n, convergence_bl=float(change),
+        info={"cycle_single": per_cycle_bl(one[id(seq[0])][0], bl), "steps_per_cycle": per},
+    )
+
+
+def simulate_noisy(robot: RobotModel, gait: Gait, p: float, trials: int, cycles: int = 5, seed: int = 0,
+                   steps_per_segment: int = 8) -> dict:
+    """Execution noise: per arc and cycle, each leg ends in the wrong state with probability p (seeded)."""
+    if not (0 <= p < 0.5 and math.isfinite(p)):
+        raise ValueError(f"noise must be a probability in [0, 0.5), got {p}")
+    if trials < 1:
+        raise ValueError("trials must be >= 1")
+    rng = np.random.default_rng(seed)
+    from contact_planner.solvers.base import arcs_of
+
+    arcs = arcs_of(np.array(gait.labels))
+    table = np.array(gait.patterns, bool)
+    m, legs = gait.samples, len(gait.legs)
+    results = []
+    for _ in range(trials):
+        steps = []
+        for _c in range(cycles):
+            seg_stance = np.empty((m, legs), bool)
+            for start, count, pat in arcs:
+                flips = rng.random(legs) < p
+                idx = (start + np.arange(count)) % m
+                seg_stance[idx] = table[pat] ^ flips
+            steps.append(cycle_steps(robot, gait, steps_per_segment, stance_override=seg_stance)[0])
+        end = compose_track(np.concatenate(steps))[-1]
+        results.append([end[0] / robot.body_length / cycles, end[1] / robot.body_length / cycles,
+                        end[2] / cycles])
+    r = np.array(results)
+    return {"p": p, "trials": trials, "cycles": cycles, "seed": seed,
+            "mean": Displacement(*map(float, r.mean(0))), "std": Displacement(*map(float, r.std(0)))}
+
+
+def shape_and_stance(robot: RobotModel, joint_names: list[str], positions: np.ndarray,
+                     stance_atol: float = 1e-6) -> tuple[np.ndarray, np.ndarray]:
+    """Shapes r (T, 2) and stance (T, legs) of joint positions (T, J) rad.
+
+    Body joints give the shape (least squares through the shape basis); a leg is
+    in stance while its joint is within stance_atol (rad) of its stance angle
+    (1e-6 for set-points; measured angles need about the servo's resolution).
+    """
+    from contact_planner.execution.trajectory import joint_specs
+
+    specs = {s.name: s for s in joint_specs(robot)}
+    unknown = [n for n in joint_names if n not in specs]
+    if unknown:
+        raise ValueError(f"unknown joints {unknown}")
+    q = np.atleast_2d(np.asarray(positions, float))
+    if q.shape[1] != len(joint_names):
+        raise ValueError("need one position per joint")
+    body_cols = np.full(robot.n_joints, -1)
+    for j, n in enumerate(joint_names):
+        spec = specs[n]
+        if isinstance(spec, BodyJoint):
+            body_cols[spec.shape_index] = j
+    if (body_cols < 0).any():
+        raise ValueError("the trajectory lacks body joints")
+    r_pts = np.linalg.lstsq(robot.basis, q[:, body_cols].T, rcond=None)[0].T  # (T, 2)
+    legs = list(robot.leg_names)
+    down = np.ones((len(q), len(legs)), bool)
+    for j, n in enumerate(joint_names):
+        s = specs[n]
+        if isinstance(s, LegJoint):
+            down[:, legs.index(s.leg)] = np.isclose(q[:, j], np.radians(s.stance_deg), rtol=0, atol=stance_atol)
+    return r_pts, down
+
+
+def set_point_steps(robot: RobotModel, r_pts: np.ndarray, down: np.ndarray, substeps: int = 4) -> np.ndarray:
+    """Body-frame SE(2) steps ((T-1) * substeps, 3) between consecutive shapes r_pts (T, 2).
+
+    The shape moves linearly between set-points; a leg counts as down over an
+    interval only if it is down (T, legs) at both ends.
+    """
+    interval_down = down[:-1] & down[1:]
+    u = (np.arange(substeps) + 0.5) / substeps
+    r0, r1 = r_pts[:-1], r_pts[1:]
+    mid = r0[:, None] + u[None, :, None] * (r1 - r0)[:, None]  # (T-1, k, 2)
+    vel = np.broadcast_to((r1 - r0)[:, None] / substeps, mid.shape)  # shape change per step
+    legs = down.shape[1]
+    stance = np.broadcast_to(interval_down[:, None], (len(r0), substeps, legs))
+    xi = body_velocity_batch(robot, mid.reshape(-1, 2), vel.reshape(-1, 2), stance.reshape(-1, legs))
+    return se2_steps(xi, np.ones(len(xi)))
+
+
+def simulate_trajectory(robot: RobotModel, joint_names: list[str], times: np.ndarray, positions: np.ndarray,
+                        substeps: int = 4) -> dict:
+    """Simulate joint set-points (a gait's trajectory, or any other) with the quasi-static model.
+
+    Shape and stance as in shape_and_stance; between set-points the joints move
+    linearly, each interval split into `substeps` steps (set_point_steps). Time
+    does not matter (quasi-static), only the path. Returns the pose track (m, rad)
+    and the net displacement in the start frame (BL, rad).
+    """
+    q = np.asarray(positions, float)
+    t = np.asarray(times, float)
+    if q.shape != (len(t), len(joint_names)) or len(t) < 2 or np.any(np.diff(t) <= 0):
+        raise ValueError("need increasing times and one position per joint and time")
+    r_pts, down = shape_and_stance(robot, joint_names, q)
+    pose = compose_track(set_point_steps(robot, r_pts, down, substeps))
+    end = pose[-1]
+    return {"pose": pose, "displacement": Displacement.from_pose(end[0], end[1], end[2], robot.body_length)}

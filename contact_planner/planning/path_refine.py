@@ -1,0 +1,335 @@
+"""Free paths refined with their contacts fixed: SLSQP on the Fourier coefficients, alternating with the true DP.
+
+For a fixed labelling (a pattern per segment, TrueModelPlan.labels) one
+cycle's displacement is a smooth function of the path's search vector x
+(path_search.path_vector: centre and (C1, S1, C2, S2) per harmonic, rad).
+`refine` maximises the travel along the request (BL per cycle; for fixed
+labels the per-second objective has the same optimum: the switch count, and
+so the cycle time, does not change) with scipy's SLSQP subject to
+
+- the joint limit less `limit_margin_deg` and the servo speed at the cycle
+  period (path_search.admissibility's rules), both linear in x, on a dense
+  phase grid;
+- |rotation| <= ROTATION_SHARE of the bound, and the travel heading within
+  DIRECTION_TOL_DEG of the request (start frame);
+- with `stable`: every segment's stance at least `stable` m inside its
+  support polygon at the points TrueModelPlanner.plan checks
+  (loads.stable_mask, 8 steps per segment).
+
+Gradients are forward differences of all coefficients, the D + 1 paths in one
+batched solve (path_elements.labelled_cycles). The best feasible point SLSQP
+visits is kept, so a run stopped by the budget or ending in a failed line
+search still gives an admissible path. The DP then re-labels the refined path
+(TrueModelPlanner.plan, with all its checks: exact re-simulation, rotation
+bound, direction); rounds go on while one gains more than `tol_bl` and the
+budget lasts. `optimise` is the whole free-path pipeline, one arm per seed
+circle (path_search.widest_circle traversed once and twice per cycle): the
+plan on the seed (or, with search_share > 0, a CMA-ES search,
+path_search.search, first), then `refine`; the best arm is refined for the
+rest of the budget.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+
+from contact_planner.core.robot import RobotModel
+from contact_planner.model import loads as loadmod
+from contact_planner.model import path_elements
+from contact_planner.model.kinematics import foot_kinematics
+from contact_planner.planning import path_search
+
+REFINE_LIMIT_MARGIN_DEG = 0.1  # refined paths stay this far inside the joint limit (deg): room for the rise of a
+# path between the 360 constraint phases (then checked on admissibility's 720; tests check 20000)
+REFINE_HARMONICS = (8,)  # Fourier harmonics of refined paths (path.MAX_HARMONICS). Measured, refinement from the
+# double circle, 50 s: lateral 1.063 BL/cycle at 8; forward stable 0 0.749 at 8 in 19 s, the same through 4, 6, 8 in
+# 44 s; from the stored lateral path: 4 then 6 0.836, 6 alone 0.800
+ROTATION_SHARE = 0.98  # SLSQP keeps |rotation| within this share of the bound (the re-simulation is finer)
+DIRECTION_TOL_DEG = 1.9  # SLSQP's heading tolerance; the plan's own check is 2 deg
+ARMS_SHARE = 0.5  # share of an `optimise` budget the seed arms get (equally); the best arm is refined for the rest
+SEARCH_SHARE = 0.0  # share of an arm the CMA-ES search gets before the refinement (0: the arm plans its seed).
+# Measured, 120 s, hexapod: with 0.5 (and refinement 4, 6, 8) lateral 0.775-0.987, forward 0.770, stable 0
+# lateral 0.688-0.741, forward 0.549-0.575; the refinement does the work (from the seed circles themselves, see
+# REFINE_HARMONICS), so the default gives the search's time to it
+FD_STEP = 1e-5  # rad, forward-difference step on the coefficients
+DENSE = 360  # phases of the linear joint and speed constraints
+FEASIBLE_TOL = 1e-5  # violation of a nonlinear constraint (BL, rad, m) a kept point may have: SLSQP's iterates
+# sit on their active constraints to about this; the plan's own checks have more room (2 deg, the bound, below)
+STABLE_PAD = 2e-5  # m: the stability constraint asks this much more than `stable`, so kept points meet `stable`
+STABLE_STEPS = 8  # points per segment of the stability constraint (as TrueModelPlanner.plan checks)
+MAX_OPTIMISE_PATTERNS = 64  # `optimise` plans every arm's paths over all patterns; beyond this, refused
+
+
+class _OutOfTime(Exception):
+    pass
+
+
+def linear_limits(robot: RobotModel, harmonics: int, period_s: float, limit_margin_deg: float,
+                  dense: int = DENSE) -> tuple[np.ndarray, np.ndarray]:
+    """(A, b): A x <= b exactly when, at `dense` phases, every body joint is within the joint limit less the
+    margin and slower than the servo speed limit at the cycle period (x a search vector, rad)."""
+    d = 2 + 4 * harmonics
+    tau = 2 * np.pi * np.arange(dense) / dense
+    unit = [path_search.vector_path(e, 8) for e in np.eye(d)]  # r(tau) is linear in x: columns of unit vectors
+    shapes = np.stack([p.shapes(tau) for p in unit], -1)  # (dense, 2, d)
+    rates = np.stack([p.velocity(tau) for p in unit], -1) * (2 * np.pi / period_s)
+    joints = np.einsum("jq,tqd->tjd", robot.basis, shapes).reshape(-1, d)
+    speeds = np.einsum("jq,tqd->tjd", robot.basis, rates).reshape(-1, d)
+    limit = float(robot.joint_limit) - math.radians(limit_margin_deg)
+    speed = float(robot.servo_speed_limit)
+    a = np.vstack([joints, -joints, speeds, -speeds])
+    b = np.concatenate([np.full(2 * len(joints), limit), np.full(2 * len(speeds), speed)])
+    return a, b
+
+
+def stance_margins(robot: RobotModel, paths: list, labels: np.ndarray, steps: int = STABLE_STEPS) -> np.ndarray:
+    """(P, M (steps + 1)) m: stability margin of each segment's stance along each path (segment ends and
+    `steps` points, as loads.segment_margins)."""
+    lab = np.asarray(labels, int)
+    m = len(lab)
+    tau = (2 * np.pi * (np.arange(m)[:, None] + np.arange(steps + 1)[None, :] / steps) / m).ravel()
+    pos = foot_kinematics(robot, np.stack([p.shapes(tau) for p in paths])).pos  # (P, n, F, 2)
+    stance = robot.patterns[np.repeat(lab, steps + 1)]
+    return loadmod.stability_margin(pos, np.broadcast_to(stance, pos.shape[:-1]))
+
+
+def refine_labelled(robot: RobotModel, labels: np.ndarray, x0: np.ndarray, heading: float, *,
+                    max_rotation: float | None = 0.05, stable: float | None = None, loads: str = "equal",
+                    period_s: float = 4.0, limit_margin_deg: float = REFINE_LIMIT_MARGIN_DEG, steps: int = 4,
+                    deadline: float = math.inf, maxiter: int = 60,
+                    bias: np.ndarray | None = None, cancel=None) -> tuple[np.ndarray | None, dict]:
+    """SLSQP on the search vector with the labels fixed (module doc); heading: requested travel, rad.
+
+    bias: (dx, dy, dtheta) (m, m, rad, start frame) added to every cycle computed on `steps` steps per
+    segment: the finer simulation less the coarse one at x0, so constraints hold on the finer model to
+    first order while SLSQP evaluates the cheap one.
+    Returns the best feasible vector visited (None if none was) and its along-travel (BL per cycle,
+    on `steps` steps per segment) with SLSQP's own outcome. cancel: a threading.Event checked at every
+    evaluation (request.PlanningCancelled once set, through SLSQP).
+    """
+    from scipy.optimize import minimize
+
+    from contact_planner.planning.true_model import check_cancel
+
+    lab = np.asarray(labels, int)
+    m, d = len(lab), len(x0)
+    a, b = linear_limits(robot, (d - 2) // 4, period_s, limit_margin_deg)
+    c = np.array([math.cos(heading), math.sin(heading)])
+    cperp = np.array([-c[1], c[0]])
+    slack = math.tan(math.radians(DIRECTION_TOL_DEG))
+    rot = None if max_rotation is None else ROTATION_SHARE * max_rotation
+    bl = robot.body_length
+    shift = np.zeros(3) if bias is None else np.asarray(bias, float)
+    memo: dict = {}
+    best: dict = {"along": -math.inf, "x": None, "evaluations": 0}
+    relax = {"g": 0.0}  # subtracted from the nonlinear constraints (set from the start below)
+
+    def evaluate(x: np.ndarray):
+        key = x.tobytes()
+        if key in memo:
+            return memo[key]
+        check_cancel(cancel)
+        if time.perf_counter() > deadline:
+            raise _OutOfTime
+        xs = np.vstack([x, x + FD_STEP * np.eye(d)])
+        paths = [path_search.vector_path(v, m) for v in xs]
+        e = path_elements.labelled_cycles(robot, paths, robot.patterns, lab, steps, loads) + shift
+        along, off = e[:, :2] @ c / bl, e[:, :2] @ cperp / bl
+        cons = [slack * along - off, slack * along + off]
+        if rot is not None:
+            cons += [rot - e[:, 2], rot + e[:, 2]]
+        g = np.stack(cons, -1)
+        if stable is not None:
+            g = np.concatenate([g, stance_margins(robot, paths, lab) - stable - STABLE_PAD], -1)
+        g = g - relax["g"]
+        out = (along[0], (along[1:] - along[0]) / FD_STEP, g[0], (g[1:] - g[0]).T / FD_STEP)
+        memo.clear()
+        memo[key] = out
+        best["evaluations"] += 1
+        if along[0] > best["along"] and (g[0] >= -FEASIBLE_TOL).all() and (a @ x <= b + 1e-9).all():
+            best.update(along=float(along[0]), x=x.copy())
+        return out
+
+    # a start outside a padded constraint (a plan within 2 deg but beyond 1.9, a margin below the pad, a fixed
+    # path on the joint limit) is feasible by its own value: such a constraint is relaxed to it, no further
+    x0 = np.asarray(x0, float)
+    b = np.maximum(b, a @ x0)
+    constraints = [{"type": "ineq", "fun": lambda x: b - a @ x, "jac": lambda x: -a},
+                   {"type": "ineq", "fun": lambda x: evaluate(x)[2], "jac": lambda x: evaluate(x)[3]}]
+    outcome = "stopped at the time budget"
+    try:
+        relax["g"] = np.minimum(evaluate(x0)[2], 0.0)
+        memo.clear()
+        best.update(along=-math.inf, x=None)
+        res = minimize(lambda x: -evaluate(x)[0], x0, jac=lambda x: -evaluate(x)[1],
+                       constraints=constraints, method="SLSQP", options={"maxiter": maxiter, "ftol": 1e-7})
+        outcome = str(res.message)
+    except _OutOfTime:
+        pass
+    return best["x"], {"along_bl": best["along"], "evaluations": best["evaluations"], "slsqp": outcome}
+
+
+def refine(tp, plan, harmonics: int | tuple[int, ...] = REFINE_HARMONICS, *, max_rotation: float | None = 0.05,
+           stable: float | None = None, loads: str = "equal", objective: str = "per-cycle", period_s: float = 4.0,
+           switch_s: float = 0.4, budget_s: float = 60.0, limit_margin_deg: float = REFINE_LIMIT_MARGIN_DEG,
+           steps: int = 2, tol_bl: float = 1e-3, max_rounds: int = 12, maxiter: int = 20, progress=True,
+           cancel=None, on_best=None):
+    """Rounds of refine_labelled and the DP from a true-model plan (module doc): (best plan, report).
+
+    tp: a true_model.TrueModelPlanner; plan: its TrueModelPlan for a travel direction; the other
+    arguments as TrueModelPlanner.plan; harmonics: the Fourier harmonics of the refined path, or a schedule
+    of them (the next when a round gains less than tol_bl). The report lists every round (BL per cycle, s).
+    cancel: a threading.Event; once set, request.PlanningCancelled is raised (nothing is returned).
+    progress: True (lines on stderr), False, or a callable taking each line; on_best(plan): called with
+    each better plan as it is found.
+    """
+    from contact_planner.planning.request import PlanningCancelled
+    from contact_planner.planning.true_model import _requested_heading, check_cancel
+
+    heading = _requested_heading(plan.direction)
+    if heading is None:
+        raise ValueError("path refinement is for travel directions (forward, lateral, a heading)")
+    robot = tp.robot
+    t0 = time.perf_counter()
+    deadline = t0 + budget_s
+    plan_s = float(sum(plan.timings.values()))  # how long one plan takes: the rounds leave time for theirs
+    best = plan
+    score = (lambda p: p.per_second_bl) if objective == "per-second" else (lambda p: p.along_bl)
+    rounds: list[dict] = [{"round": 0, "along_bl": plan.along_bl, "s": 0.0}]
+    schedule = [int(harmonics)] if isinstance(harmonics, (int, np.integer)) else [int(h) for h in harmonics]
+    level = 0
+    for k in range(1, max_rounds + 1):
+        check_cancel(cancel)
+        if time.perf_counter() > deadline - plan_s:
+            break
+        h = max(schedule[level], len(best.path.coefficients()[0]))
+        x0 = path_search.path_vector(best.path, h)
+        fine = best.simulated
+        coarse = path_elements.labelled_cycles(robot, [best.path], robot.patterns, best.labels, steps, loads)[0]
+        bias = np.array([fine["dx_bl"] * robot.body_length, fine["dy_bl"] * robot.body_length,
+                         fine["dtheta_rad"]]) - coarse
+        x, info = refine_labelled(robot, best.labels, x0, heading, bias=bias,
+                                  max_rotation=max_rotation, stable=stable, loads=loads, period_s=period_s,
+                                  limit_margin_deg=limit_margin_deg, steps=steps,
+                                  deadline=deadline - plan_s,  # leaves the round's plan inside the budget
+                                  maxiter=maxiter, cancel=cancel)
+        if x is None:
+            rounds.append({"round": k, "note": f"no admissible point ({info['slsqp']})",
+                           "s": time.perf_counter() - t0})
+            break
+        path = path_search.vector_path(x, best.path.samples)
+        s, _ = path_search.boundary_scale(robot, path, period_s, limit_margin_deg=limit_margin_deg)
+        if s < 1:  # the 360 phases of the constraints let a sliver through: back onto the limits (720 phases)
+            path = path_search.vector_path(path_search.scaled(x, s * (1 - 1e-9)), best.path.samples)
+        try:
+            new = tp.plan(path, plan.direction, plan.switches, max_rotation, stable=stable, loads=loads,
+                          objective=objective, period_s=period_s, switch_s=switch_s, cancel=cancel)
+        except PlanningCancelled:
+            raise
+        except ValueError as exc:
+            rounds.append({"round": k, "note": f"the DP found no gait on the refined path: {exc}",
+                           "s": time.perf_counter() - t0})
+            break
+        plan_s = max(plan_s, float(sum(new.timings.values())))
+        on_course = abs(new.direction_error_deg) <= 2.0
+        gain = score(new) - score(best)
+        rounds.append({"round": k, "harmonics": h, "labelled_bl": info["along_bl"], "along_bl": new.along_bl,
+                       "direction_error_deg": new.direction_error_deg,
+                       "rotation_rad": float(new.simulated["dtheta_rad"]), "evaluations": info["evaluations"],
+                       "slsqp": info["slsqp"], "s": time.perf_counter() - t0})
+        path_search.say(progress, f"[path refine {plan.direction}] round {k}, {h} harmonics: {new.along_bl:.3f} "
+                                  f"BL/cycle (labels fixed {info['along_bl']:.3f}), "
+                                  f"{time.perf_counter() - t0:.0f}/{budget_s:.0f} s")
+        if on_course and gain > 0:
+            best = new
+            if on_best is not None:
+                on_best(best)
+        if not (on_course and gain >= tol_bl):  # this level has converged: the next harmonics, or stop
+            if level + 1 == len(schedule):
+                break
+            level += 1
+    return best, {"rounds": rounds, "harmonics": schedule, "refine_s": time.perf_counter() - t0,
+                  "start_bl": plan.along_bl, "refined_bl": best.along_bl}
+
+
+def optimise(tp, direction: str = "lateral", switches: int = 6, max_rotation: float | None = 0.05,
+             stable: float | None = None, loads: str = "equal", objective: str = "per-cycle",
+             period_s: float = 4.0, switch_s: float = 0.4, budget_s: float = 120.0, samples: int = 48,
+             progress=True, start=None, search_share: float = SEARCH_SHARE, cancel=None, on_best=None,
+             **search_kw):
+    """Free-path gait (module doc): one arm per seed (the widest circle traversed once, and twice, per cycle;
+    or `start`), each (with search_share > 0) a CMA-ES search, the plan and its refinement in an equal share
+    of ARMS_SHARE of the budget; the best arm's plan is refined for the rest. Returns (plan, report).
+    cancel: a threading.Event checked throughout (search, plans, refinement): once set,
+    request.PlanningCancelled is raised and nothing is returned (the arms' plans are discarded);
+    on_best(plan) is called with every plan better than all before it (a caller keeps the best so far);
+    progress: as refine."""
+    robot = tp.robot
+    n_pat = len(robot.patterns)
+    if n_pat > MAX_OPTIMISE_PATTERNS:
+        raise ValueError(f"the free-path search is for robots with at most {MAX_OPTIMISE_PATTERNS} contact patterns: "
+                         f"{robot.name} has {n_pat}, and every candidate path is planned over all of them (the "
+                         f"centipede's segment table alone takes about a minute per path); plan on a fixed path "
+                         f"(circle:, ellipse:, fourier:) or list fewer patterns in the robot YAML (contacts:)")
+    t0 = time.perf_counter()
+    seeds = ([("the given path", start)] if start is not None else
+             [(f"the widest circle traversed {t} time{'s' if t > 1 else ''} per cycle",
+               path_search.widest_circle(robot, samples, 2, period_s, turns=t)) for t in path_search.SEED_TURNS])
+    score = (lambda p: p.per_second_bl) if objective == "per-second" else (lambda p: p.along_bl)
+
+    def run(p):
+        return offer(tp.plan(p, direction, switches, max_rotation, stable=stable, loads=loads,
+                             objective=objective, period_s=period_s, switch_s=switch_s, cancel=cancel))
+
+    best_so_far: list = []
+
+    def offer(p):  # on_best with plans better than every one before (the arms' refinements included)
+        if on_best is not None and abs(p.direction_error_deg) <= 2.0 and (
+                not best_so_far or score(p) > score(best_so_far[0])):
+            best_so_far[:] = [p]
+            on_best(p)
+        return p
+
+    arms: list[dict] = []
+    best = None
+    for i, (label, seed) in enumerate(seeds):
+        share = (ARMS_SHARE * budget_s - (time.perf_counter() - t0)) / (len(seeds) - i)
+        t_arm = time.perf_counter()
+        if search_share > 0:
+            res = path_search.search(robot, direction, switches,
+                                     max_rotation if max_rotation is not None else 0.05, stable=stable,
+                                     budget_s=search_share * share, samples=samples, period_s=period_s,
+                                     loads=loads, progress=progress, start=seed, cancel=cancel, **search_kw)
+            arm = {k: v for k, v in res.items() if k not in ("path", "seed_path")}
+            plan = run(res["path"])
+            seed_plan = run(res["seed_path"])  # the search scored coarse tables: keep the seed if it plans better
+            arm.update(seed_full_bl=seed_plan.along_bl, found_full_bl=plan.along_bl)
+            if seed_plan.along_bl > plan.along_bl and abs(seed_plan.direction_error_deg) <= 2.0:
+                plan = seed_plan
+                arm["kept"] = "seed (the search found nothing better at full resolution)"
+        else:
+            plan = run(seed.with_samples(samples))
+            arm = {"seed_full_bl": plan.along_bl}
+        arm["seed"] = label
+        left = share - (time.perf_counter() - t_arm)
+        if left > 0:
+            plan, arm["refine"] = refine(tp, plan, max_rotation=max_rotation, stable=stable, loads=loads,
+                                         objective=objective, period_s=period_s, switch_s=switch_s,
+                                         budget_s=left, progress=progress, cancel=cancel, on_best=offer)
+        arm["along_bl"] = plan.along_bl
+        arms.append(arm)
+        if best is None or score(plan) > score(best[0]):
+            best = (plan, i)
+    assert best is not None
+    plan, chosen = best
+    report = {**arms[chosen], "arms": arms, "arm": chosen}
+    left = budget_s - (time.perf_counter() - t0)
+    if left > 0:
+        plan, report["refine_more"] = refine(tp, plan, max_rotation=max_rotation, stable=stable, loads=loads,
+                                             objective=objective, period_s=period_s, switch_s=switch_s,
+                                             budget_s=left, progress=progress, cancel=cancel, on_best=offer)
+    report["total_s"] = time.perf_counter() - t0
+    return plan, report

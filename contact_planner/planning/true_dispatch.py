@@ -1,0 +1,176 @@
+"""Planner dispatch to the true model: requests the fast planner cannot serve, the library, the gait of a plan.
+
+`plan_request` serves a PlanRequest on the true model (true_model.TrueModelPlanner
+on a fixed path, or path_search first for path "optimise"), stores the gait in
+the library (library.store) and serves `from_library` requests from it;
+`plan_gait` turns a plan into the Gait that `plan --json` writes and
+`simulate --gait FILE` replays.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from contact_planner.planning.true_model import TrueModelPlan, TrueModelPlanner
+
+
+def needs_true_model(request) -> bool:
+    """Requests the fast planner cannot serve: the true model, a path search, static loads, per second, library."""
+    return (request.field_model == "true" or request.path.strip() == "optimise" or request.load_model == "static"
+            or request.objective == "per-second" or request.from_library)
+
+
+def _fast_prediction(planner, path, labels) -> dict:
+    """The fast models' predictions (sum of segment displacements) on the path, where the atlas covers it."""
+    from contact_planner.core.gait import predicted_displacement
+    from contact_planner.planning.gains import path_outside_grid
+
+    if path_outside_grid(planner.atlas, path):
+        return {"note": "the path leaves the atlas grid: no fast-model prediction"}
+    out = {}
+    for model in ("potential", "line"):
+        disp = planner.displacements(path, model)
+        out[model] = predicted_displacement(disp, labels, planner.robot.body_length).to_dict()
+    return out
+
+
+def library_key(planner, request, path_text: str) -> dict:
+    from contact_planner.planning import library
+
+    return library.request_key(
+        planner.robot, direction=request.direction.strip().lower(), switches=int(request.contact_switches),
+        max_rotation=request.max_rotation, stable=request.stable_margin if request.stable else None,
+        loads=request.load_model, objective=request.objective, period_s=request.cycle_period_s, path=path_text)
+
+
+def plan_request(planner, request, cancel=None, progress=True, on_best=None):
+    """Planner.plan for the requests of `needs_true_model` (a PlanResult with the true-model gait).
+
+    cancel: a threading.Event (Planner.plan): once set, request.PlanningCancelled; nothing is stored.
+    progress, on_best: the path search's progress lines (True: stderr, or a callable) and its better plans
+    as found (path_refine.optimise; `result_of_plan` turns one into a PlanResult, e.g. after a cancel)."""
+    from contact_planner.planning import library, path_refine, path_search
+    from contact_planner.planning.request import DEFAULT_BUDGET_S, PlanningError
+
+    robot = planner.robot
+    if request.pair:
+        raise PlanningError("pair: the true-model DP bounds the simulated rotation itself (max_rotation); "
+                            "a rotation-cancelling pair is for the fast models")
+    if request.switch_penalty is not None:
+        raise PlanningError("switch_penalty: the true-model DP takes a number of contact switches")
+    if request.max_drift is not None or request.contact_noise or request.forbid_patterns or request.min_arc != 1 \
+            or request.lift_first:
+        raise PlanningError("field_model true: max_drift, contact_noise and pattern constraints are for the fast "
+                            "models (the true DP re-aims to the requested direction itself)")
+    if request.field_model != "true" and not request.from_library:
+        raise PlanningError(f"field_model: {request.field_model!r} cannot serve path 'optimise', load_model "
+                            "static or objective per-second; use field_model true")
+    samples = request.samples if request.samples is not None else robot.gait_samples
+    path_text = request.path.strip() or "default"
+    key = library_key(planner, request, path_text)
+    stable = request.stable_margin if request.stable else None
+    if request.from_library:
+        t0 = time.perf_counter()
+        entry = library.lookup(key)
+        if entry is None:
+            raise PlanningError(f"from_library: no library entry for {robot.name} {request.direction} "
+                                f"{request.contact_switches} switches, path {path_text} (plan it once without "
+                                f"from_library: it is stored)")
+        return _result_from_entry(planner, request, entry, time.perf_counter() - t0)
+    tp = true_planner(planner)
+    t0 = time.perf_counter()
+    search_info: dict | None = None
+    if path_text == "optimise":
+        budget = request.budget_s if request.budget_s is not None else DEFAULT_BUDGET_S
+        try:
+            plan, search_info = path_refine.optimise(
+                tp, request.direction, request.contact_switches, request.max_rotation, stable=stable,
+                loads=request.load_model, objective=request.objective, period_s=request.cycle_period_s,
+                switch_s=request.switch_duration_s, budget_s=budget, samples=samples, cancel=cancel,
+                progress=progress, on_best=on_best)
+        except PlanningError:
+            raise
+        except ValueError as exc:
+            raise PlanningError(f"path: {exc}") from None
+    else:
+        path = planner.path(request)
+        adm = path_search.admissibility(robot, path, request.cycle_period_s, limit_margin_deg=0.0)
+        if not adm["ok"]:
+            raise PlanningError(f"path: {path.describe()} exceeds the joint limits or the servo speed at a "
+                                f"{request.cycle_period_s} s cycle (joint {np.degrees(adm['max_joint_rad']):.0f} of "
+                                f"{np.degrees(adm['joint_limit_rad']):.0f} deg, {adm['max_rate_rad_s']:.2f} of "
+                                f"{adm['speed_limit_rad_s']:.2f} rad/s)")
+        try:
+            plan = tp.plan(path, request.direction, request.contact_switches, request.max_rotation,
+                           stable=stable, loads=request.load_model, objective=request.objective,
+                           period_s=request.cycle_period_s, switch_s=request.switch_duration_s, cancel=cancel)
+        except PlanningError:
+            raise
+        except ValueError as exc:
+            raise PlanningError(f"field_model true: {exc}") from None
+    dt = time.perf_counter() - t0
+    from contact_planner.planning.true_model import check_cancel
+
+    check_cancel(cancel)  # a cancel that came during the last step: nothing is stored or returned
+    return result_of_plan(planner, request, plan, dt, search_info)
+
+
+def result_of_plan(planner, request, plan: TrueModelPlan, solve_time_s: float, search_info: dict | None = None,
+                   store: bool = True):
+    """The PlanResult of a true-model plan (its Gait with the fast-model predictions beside it); stored in the
+    gait library unless `store` is false (a best-so-far plan of a cancelled search)."""
+    from contact_planner.planning import library
+    from contact_planner.planning.planner import PlanResult
+
+    tp = true_planner(planner)
+    path = plan.path  # the start phase may have moved (a Fourier path then)
+    info = search_info or {}
+    solver = "se2_dp" + ("+cma" if "evaluations" in info else "") + ("+slsqp" if "refine" in info else "")
+    gait = plan_gait(tp, plan, request.objective, solver, solve_time_s)
+    report = gait.notes["true_model"]
+    report["fast_model_prediction"] = _fast_prediction(planner, path, plan.labels)
+    if search_info:
+        report["path_search"] = search_info
+    if store:
+        key = library_key(planner, request, request.path.strip() or "default")
+        library.store(planner.robot, key, path.to_dict(), planner.robot.patterns[plan.labels],
+                      {**report, "gait": gait.to_dict()})
+    return PlanResult(request, gait)
+
+
+def plan_gait(tp: TrueModelPlanner, plan: TrueModelPlan, objective: str = "per-cycle", solver: str = "se2_dp",
+              solve_time_s: float = 0.0):
+    """The Gait of a true-model plan (its path, stances, simulated cycle as the prediction, the report in
+    notes["true_model"]): what `plan --json` writes and `simulate --gait FILE` replays."""
+    from contact_planner.core.displacement import Displacement
+    from contact_planner.core.gait import make_gait
+
+    robot = tp.robot
+    table, _ = tp.table(plan.path, plan.info.get("loads", "equal"))
+    value = (plan.per_second_bl if objective == "per-second" else plan.along_bl) * robot.body_length  # m or m/s
+    gait = make_gait(robot, plan.direction, "true", plan.path, table, plan.labels, value, solver, solve_time_s)
+    s = plan.simulated
+    gait.predicted = Displacement(s["dx_bl"], s["dy_bl"], s["dtheta_rad"])
+    gait.notes["true_model"] = plan.to_dict(robot)
+    return gait
+
+
+def _result_from_entry(planner, request, entry, dt):
+    from contact_planner.core.gait import Gait
+    from contact_planner.planning.planner import PlanResult
+
+    gait = Gait.from_dict(entry["report"]["gait"])
+    gait.solve_time_s = dt
+    gait.notes["true_model"] = {k: v for k, v in entry["report"].items() if k != "gait"}
+    gait.notes["from_library"] = True
+    return PlanResult(request, gait)
+
+
+def true_planner(planner) -> TrueModelPlanner:
+    tp = getattr(planner, "_true_model", None)
+    if tp is None:
+        tp = TrueModelPlanner(planner.robot)
+        planner._true_model = tp
+    return tp

@@ -1,0 +1,466 @@
+"""`contact-planner loop`: the whole closed loop in one command, without `ros2 launch`.
+
+Starts the chain as subprocesses on a ROS domain of its own (localhost only):
+the emulated AX-12A bus (`contact-planner emulate-bus --link`), `driver_node`
+on it through the real dynamixel-sdk, `executor_node` (the `execute_gait`
+action), `sim_robot_node` (the quasi-static model stepped on the reported
+joint angles, publishing the motion-capture pose) and `evaluation_node`. Then
+it executes each run through the action and prints, per gait, the predicted,
+offline-simulated and measured displacement per cycle and their means. With
+`--hardware` it talks to the real port and the motion-capture topic on the
+shell's ROS domain and starts neither the emulator nor the simulated robot.
+`--world` chooses the simulated robot's world: `mujoco` (default: the rigid-body
+world of the robot YAML; the loop then also plays the executed set-points through
+an offline MuJoCo run and shows its cycles, tilt and tipping beside the
+quasi-static ones) or `quasistatic` (the planner's own model).
+
+Ctrl-C (or SIGTERM) cancels the running goal (the driver ramps to hold), then
+stops the nodes in order, the driver last of them (it applies its
+`shutdown_policy`), then the emulator. Logs: `log/loop/<process>.log`, the
+processes' ids in `log/loop/pids`.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import signal
+import sys
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from contact_planner.reports.loop_table import motion_check, table
+from contact_planner.ros.processes import Child, free_domain, node_exe, ros_args
+from hexapod_driver.emulator import EMULATED_LATENCY_TIMER_MS, EMULATED_NICE, SIM_NODE_PARAMS
+
+ROOT = Path(__file__).resolve().parents[2]  # the repository (source tree)
+AGREEMENT = 0.10  # measured vs offline-simulated mean cycle, relative to the simulated displacement
+EMULATOR_NICE = EMULATED_NICE  # emulator and driver: the emulated servos answer within the reply wait when loaded
+# the nodes' settings on the emulated bus and the simulated capture: hexapod_driver.emulator.SIM_NODE_PARAMS
+# numpy's BLAS in every node on one thread: a planner or simulator burst leaves a core to the bus
+SINGLE_THREADED_MATH = {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
+
+
+@dataclass
+class RunSpec:
+    """One gait to execute: the action goal's plan fields."""
+
+    label: str
+    direction: str
+    pair: bool
+    switches: int
+    cycles: int
+
+
+@dataclass
+class RunOutcome:
+    spec: RunSpec
+    result: Any = None  # ExecuteGait.Result
+    feedback: list = field(default_factory=list)
+    error: str = ""
+    agreement: float | None = None
+    physics: list[dict] | None = None  # offline MuJoCo run of the executed set-points, per cycle
+
+
+def runs_from_args(args: argparse.Namespace) -> list[RunSpec]:
+    if args.direction:
+        pair = args.pair if args.pair is not None else args.direction != "forward"
+        label = f"{args.direction}{' pair' if pair else ''}"
+        return [RunSpec(label, args.direction, pair, args.switches, args.cycles)]
+    return [RunSpec("lateral pair", "lateral", True, args.switches, args.cycles),
+            RunSpec("forward", "forward", False, args.switches, args.cycles)]
+
+
+# ---------------------------------------------------------------------------- the chain
+def robot_name(robot: str) -> str:
+    """The name goals use for the loop's robot (a package robot's name, or the `name` of its YAML)."""
+    from contact_planner.core.robot import load_robot
+
+    return load_robot(robot).name
+
+
+def start_executor(args: argparse.Namespace, env: dict[str, str], log_dir: Path) -> Child:
+    """The executor first: it loads (or builds) the atlas before the bus runs beside it."""
+    exe: dict[str, Any] = {"robots": [args.robot], "robot": robot_name(args.robot)}  # served: this robot only
+    if args.grid:
+        exe["grid"] = args.grid
+    return Child("executor_node", [node_exe("executor_node"), *ros_args(exe)], env, log_dir)
+
+
+def start_chain(args: argparse.Namespace, env: dict[str, str], log_dir: Path) -> tuple[list[Child], Child | None]:
+    """The emulator (unless --hardware), driver, simulated robot and evaluation; returns (nodes, emulator)."""
+    from hexapod_driver.config import load_driver_config
+
+    ids = [c.servo_id for c in load_driver_config(args.robot).joints]
+    emulator = None
+    port = args.port
+    sim = {"robot": args.robot, "pose_topic": args.mocap_topic, "up_axis": args.up_axis,
+           **SIM_NODE_PARAMS["sim_robot_node"], "engine": args.world}
+    if not args.hardware and args.world == "mujoco":
+        # the simulated robot serves the bus: its MuJoCo actuators are the servos the driver commands
+        link = log_dir / "ax12_bus"
+        if link.is_symlink():
+            link.unlink()
+        emulator = Child("sim_robot_node", [node_exe("sim_robot_node"), *ros_args({**sim, "bus_link": str(link)})],
+                         env, log_dir, nice=EMULATOR_NICE)
+        deadline = time.monotonic() + 60.0
+        while not link.exists():
+            if not emulator.alive() or time.monotonic() > deadline:
+                emulator.wait(2)
+                raise RuntimeError(f"the simulated robot's bus did not start:\n{emulator.tail()}")
+            time.sleep(0.05)
+        port = str(link)
+    elif not args.hardware:
+        link = log_dir / "ax12_bus"
+        emulator = Child("emulator", [sys.executable, "-m", "contact_planner.cli", "emulate-bus",
+                                      "--ids", ",".join(map(str, ids)), "--link", str(link)], env, log_dir,
+                         capture_stdout=True, nice=EMULATOR_NICE)
+        assert emulator.proc.stdout is not None  # capture_stdout
+        if not emulator.proc.stdout.readline().strip():  # the device path, printed once the bus answers
+            emulator.wait(2)
+            raise RuntimeError(f"the emulated bus did not start:\n{emulator.tail()}")
+        port = str(link)
+    drv = {"port": port, "robot": args.robot, "shutdown_policy": args.shutdown_policy,
+           "feedback_rate": args.feedback_rate}
+    if not args.hardware:
+        drv.update(SIM_NODE_PARAMS["driver_node"])
+    nodes = [Child("driver_node", [node_exe("driver_node"), *ros_args(drv)], env, log_dir,
+                   nice=0 if args.hardware else EMULATOR_NICE)]
+    ev = {"robot": args.robot, "pose_topic": args.mocap_topic, "up_axis": args.up_axis}
+    if not args.hardware:
+        if args.world != "mujoco":
+            nodes.append(Child("sim_robot_node", [node_exe("sim_robot_node"), *ros_args(sim)], env, log_dir))
+        ev.update(SIM_NODE_PARAMS["evaluation_node"])
+    nodes.append(Child("evaluation_node", [node_exe("evaluation_node"), *ros_args(ev)], env, log_dir))
+    return nodes, emulator
+
+
+def stop_chain(nodes: list[Child], emulator: Child | None, say, args=None) -> None:
+    """The nodes first (driver last: its shutdown policy needs the bus), then the emulator (or the
+    simulated robot that serves the bus).
+
+    On the emulated bus the servos' torque is read back once the driver has gone, and reported.
+    """
+    driver = [c for c in nodes if c.name == "driver_node"]
+    others = [c for c in nodes if c.name != "driver_node"]
+    for group in (others, driver):
+        for c in group:
+            c.signal(signal.SIGINT)
+        for c in group:
+            if c.wait(10.0) is None:
+                say(f"{c.name} did not stop on SIGINT within 10 s: killed")
+    if emulator is not None:
+        if driver and args is not None and emulator.alive():
+            say(f"loop: servos after shutdown: {servo_torque(args)}")
+        emulator.signal(signal.SIGTERM)
+        emulator.wait(5.0)
+
+
+def servo_torque(args) -> str:
+    """'torque off on all N servos' / which are on, read on the bus the driver has released."""
+    from hexapod_driver import ax12
+    from hexapod_driver.bus import BusError, DynamixelBus
+    from hexapod_driver.config import load_driver_config
+
+    joints = load_driver_config(args.robot).joints
+    bus = DynamixelBus(str(Path(args.log_dir) / "ax12_bus"), latency_timer_ms=EMULATED_LATENCY_TIMER_MS)
+    try:
+        bus.open()
+        on = [c.name for c in joints if bus.read(c.servo_id, ax12.TORQUE_ENABLE)[0]]
+    except BusError as exc:
+        return f"not read ({exc})"
+    finally:
+        bus.close()
+    return f"torque off on all {len(joints)} servos" if not on else f"torque ON: {', '.join(on)}"
+
+
+def chain_ready(node, args) -> dict:
+    """What the graph shows once the chain is up: the driver, the evaluation, the (simulated) capture."""
+    def pub(topic):
+        return lambda: bool(node.get_publishers_info_by_topic(topic))
+
+    want = {"driver joint_states": pub("/joint_states"),
+            "driver on joint_trajectory": lambda: bool(node.get_subscriptions_info_by_topic("/joint_trajectory")),
+            "driver execution_status": pub("/execution_status"),
+            "evaluation (gait_evaluation)": pub("/gait_evaluation")}
+    if not args.hardware:
+        want["simulated motion capture"] = pub(args.mocap_topic)
+    return want
+
+
+def wait_ready(node, want: dict, nodes: list[Child], timeout: float, interrupted: threading.Event) -> None:
+    """Until every condition holds; a process that exits meanwhile fails with its log's tail."""
+    deadline = time.monotonic() + timeout
+    while True:
+        dead = [c for c in nodes if not c.alive()]
+        if dead:
+            c = dead[0]
+            raise RuntimeError(f"{c.name} exited with {c.proc.returncode}:\n{c.tail()}")
+        if interrupted.is_set():
+            raise RuntimeError("interrupted")
+        missing = [k for k, f in want.items() if not f()]
+        if not missing:
+            return
+        if time.monotonic() > deadline:
+            raise RuntimeError(f"not ready within {timeout:.0f} s: {', '.join(missing)} (logs in "
+                               f"{nodes[0].log_path.parent})")
+        time.sleep(0.1)
+
+
+def in_spin(executor, fn, *args, timeout: float = 10.0, **kwargs):
+    """Call fn on the executor's spin thread and return its value.
+
+    rclpy's ActionClient registers a request's future only after sending it, so a
+    response that the spin thread handles first is dropped; calls made on the
+    spin thread itself cannot be overtaken.
+    """
+    task = executor.create_task(lambda: fn(*args, **kwargs))
+    done = threading.Event()
+    task.add_done_callback(lambda _t: done.set())
+    if not done.wait(timeout):
+        raise RuntimeError(f"the ROS executor did not run {getattr(fn, '__name__', fn)} within {timeout:g} s")
+    return task.result()
+
+
+def execute(node, client, spec: RunSpec, args, say, interrupted: threading.Event, executor=None) -> RunOutcome:
+    """One goal through the action; prints one line per cycle of feedback."""
+    from contact_planner_interfaces.action import ExecuteGait  # type: ignore[attr-defined]
+
+    out = RunOutcome(spec)
+    goal = ExecuteGait.Goal(robot=robot_name(args.robot), direction=spec.direction, contact_switches=spec.switches,
+                            pair=spec.pair, cycles=spec.cycles, cycle_period_s=args.period,
+                            switch_duration_s=args.switch_duration)
+
+    def on_feedback(msg):
+        f = msg.feedback
+        out.feedback.append(f)
+        if f.state.startswith("capture stopped"):
+            say(f"  at {f.elapsed_s:5.1f} s: {f.state}")
+        if f.state not in ("running", "finished"):  # progress (planning, approaching, moving): not printed
+            return
+        c = f.last_cycle
+        meas = (f"measured dx {c.dx_bl:+.3f} dy {c.dy_bl:+.3f} BL, dtheta {c.dtheta_rad:+.3f} rad"
+                + ("" if c.valid else f" (invalid: {c.reason})")) if f.has_measurement else "no measurement"
+        e = f.tracking_error_rad
+        err = "" if math.isnan(e) else f", tracking error {math.degrees(e):.1f} deg"
+        say(f"  cycle {f.cycle_index}/{spec.cycles} at {f.elapsed_s:5.1f} s: {meas}{err}")
+
+    fut = in_spin(executor, client.send_goal_async, goal, feedback_callback=on_feedback)
+    if not _wait_future(fut, 30.0, interrupted):
+        out.error = "interrupted" if interrupted.is_set() else "the action server did not answer the goal"
+        return out
+    handle = fut.result()
+    if not handle.accepted:
+        out.error = "the action server rejected the goal (another goal running?)"
+        return out
+    rfut = in_spin(executor, handle.get_result_async)
+    limit = spec.cycles * (args.period + 20 * args.switch_duration) + 120.0
+    if not _wait_future(rfut, limit, interrupted):
+        if interrupted.is_set():
+            say("  interrupted: cancelling the goal (the driver ramps to hold)")
+            cfut = in_spin(executor, handle.cancel_goal_async)
+            _wait_future(cfut, 5.0, None)
+            _wait_future(rfut, 10.0, None)
+            out.error = "interrupted"
+        else:
+            out.error = f"no result within {limit:.0f} s"
+        if rfut.done():
+            out.result = rfut.result().result
+        return out
+    out.result = r = rfut.result().result
+    bad = [m for m in r.measured if not m.valid]
+    if not r.success:
+        out.error = r.message
+    elif len(r.measured) - len(bad) < spec.cycles:  # completed = executed and every cycle measured
+        why = f" (cycle {bad[0].cycle_index + 1}: {bad[0].reason})" if bad else ""
+        out.error = f"{len(r.measured) - len(bad)} of {spec.cycles} cycles measured{why}"
+    else:
+        out.error = motion_check(r.simulated, r.measured)
+    return out
+
+
+def offline_physics(args: argparse.Namespace, spec: RunSpec, gait_json: str,
+                    strip_dir: Path | None = None) -> list[dict] | None:
+    """The executed set-points (the result's gait at the loop's timing, through the driver's command limiter
+    at its control rate) in an offline MuJoCo run: per cycle dx, dy (BL), dtheta (rad) in the cycle's start
+    frame, max tilt (deg), tipped. With `strip_dir`, eight PNG frames of the run spread over it go there."""
+    from contact_planner.core.robot import load_robot
+    from contact_planner.execution.executed_plan import build_execution, result_from_json
+    from contact_planner.physics.driven import driven_trajectory
+    from contact_planner.physics.rollout import rollout
+
+    robot = load_robot(args.robot)
+    try:
+        ex = build_execution(robot, result_from_json(robot, gait_json), cycles=spec.cycles,
+                             cycle_period_s=args.period, switch_duration_s=args.switch_duration)
+    except ValueError:
+        return None
+    rec = None
+    if strip_dir is not None:
+        from contact_planner.physics.video import FrameRecorder
+
+        rec = FrameRecorder(fps=2.0)
+    run = rollout(robot, driven_trajectory(robot, ex.trajectory), frames=rec)  # the goals as the driver writes them
+    if rec is not None and strip_dir is not None:
+        try:
+            rec.write_strip(strip_dir)
+        finally:
+            rec.close()
+    return [{**c.displacement.to_dict(), "max_tilt_deg": c.max_tilt_deg, "tipped": c.tipped} for c in run.cycles]
+
+
+def _wait_future(fut, timeout: float, interrupted: threading.Event | None) -> bool:
+    done = threading.Event()
+    fut.add_done_callback(lambda _f: done.set())
+    end = time.monotonic() + timeout
+    while not done.is_set():
+        if interrupted is not None and interrupted.is_set():
+            return False
+        if time.monotonic() > end:
+            return False
+        done.wait(0.1)
+    return True
+
+
+# ---------------------------------------------------------------------------- the command
+def cmd_loop(args: argparse.Namespace) -> int:
+    import rclpy  # first: importing it may re-execute this process (the ROS wheels' bootstrap)
+    from rclpy.action import ActionClient
+    from rclpy.executors import SingleThreadedExecutor
+
+    from contact_planner_interfaces.action import ExecuteGait  # type: ignore[attr-defined]
+
+    def say(msg: str) -> None:
+        print(msg, flush=True)
+
+    if args.cycles < 1:
+        raise ValueError(f"--cycles must be >= 1, got {args.cycles}")
+    runs = runs_from_args(args)
+    env = dict(os.environ)
+    if args.hardware:
+        domain = int(args.domain if args.domain is not None else env.get("ROS_DOMAIN_ID", "0") or 0)
+    else:
+        shell = env.get("ROS_DOMAIN_ID", "")
+        domain = args.domain if args.domain is not None else free_domain({0, int(shell)} if shell.isdigit() else {0})
+        env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+        env.pop("ROS_STATIC_PEERS", None)
+    env["ROS_DOMAIN_ID"] = str(domain)
+    env["PYTHONUNBUFFERED"] = "1"
+    env.update(SINGLE_THREADED_MATH)
+    os.environ.update({k: env[k] for k in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE") if k in env})
+    log_dir = Path(args.log_dir)
+    log_dir.mkdir(parents=True, exist_ok=True)
+    mode = f"hardware: port {args.port}, motion capture {args.mocap_topic}" if args.hardware else \
+        f"emulated AX-12A bus, simulated robot ({args.world} world) and motion capture"
+    say(f"loop: {args.robot} on ROS domain {domain} ({mode}); logs in {log_dir}/")
+
+    interrupted, spin_stop = threading.Event(), threading.Event()
+    old = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
+    for s in old:
+        signal.signal(s, lambda *_: interrupted.set())
+    nodes, emulator, outcomes = [], None, []
+    t_start = time.monotonic()
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    node = executor = spin = None
+    try:
+        nodes = [start_executor(args, env, log_dir)]
+        node = rclpy.create_node("contact_planner_loop", context=context)
+        client = ActionClient(node, ExecuteGait, "execute_gait")
+        executor = SingleThreadedExecutor(context=context)
+        executor.add_node(node)
+        spin = threading.Thread(target=lambda: _spin(executor, context, spin_stop), daemon=True)
+        spin.start()
+        wait_ready(node, {"execute_gait action (atlas loaded)": client.server_is_ready}, nodes, args.ready_timeout,
+                   interrupted)
+        more, emulator = start_chain(args, env, log_dir)
+        nodes += more
+        (log_dir / "pids").write_text(" ".join(str(c.proc.pid) for c in [*nodes, emulator] if c) + "\n")
+        wait_ready(node, chain_ready(node, args), nodes + ([emulator] if emulator else []), args.ready_timeout,
+                   interrupted)
+        say(f"loop: chain ready in {time.monotonic() - t_start:.1f} s")
+        for spec in runs:
+            if interrupted.is_set():
+                break
+            say(f"\n{args.robot} {spec.label}: {spec.switches} switches, {spec.cycles} cycles")
+            out = execute(node, client, spec, args, say, interrupted, executor)
+            outcomes.append(out)
+            if out.result is not None and len(out.result.simulated):
+                r = out.result
+                if args.world == "mujoco" and not args.hardware:
+                    strip = log_dir / "frames" / spec.label.replace(" ", "-")
+                    out.physics = offline_physics(args, spec, r.gait_json, strip_dir=strip)
+                    say(f"  frames of the offline MuJoCo run: {strip}/frame_00.png ...")
+                text, agree = table(out)
+                say(f"{args.robot} {spec.label} (gait {r.gait_id}): {r.message}")
+                say(text)
+                out.agreement = agree
+            if out.error:
+                say(f"{args.robot} {spec.label}: FAILED: {out.error}")
+    except RuntimeError as exc:
+        say(f"loop: FAILED: {exc}")
+        outcomes.append(RunOutcome(runs[0], error=str(exc)))
+    finally:
+        say("loop: stopping the nodes (driver: shutdown policy " + args.shutdown_policy + ")")
+        interrupted.set()
+        spin_stop.set()
+        if spin is not None:
+            spin.join(5.0)
+        if executor is not None:
+            executor.shutdown(timeout_sec=1.0)
+        if node is not None:
+            node.destroy_node()
+        context.try_shutdown()
+        stop_chain(nodes, emulator, say, args)
+        for s, h in old.items():
+            signal.signal(s, h)
+    completed = sum(1 for o in outcomes if not o.error and o.result is not None)
+    if completed < len(runs):
+        failed = [o for o in outcomes if o.error]
+        why = failed[0].error.splitlines()[0] if failed else "interrupted"
+        say(f"loop: {completed} of {len(runs)} runs completed; first failure: {why}")
+        return 130 if why == "interrupted" else 1
+    say(f"loop: {len(runs)} runs completed in {time.monotonic() - t_start:.0f} s")
+    return 0
+
+
+def _spin(executor, context, stop: threading.Event) -> None:
+    while context.ok() and not stop.is_set():
+        executor.spin_once(timeout_sec=0.05)
+
+
+def add_parser(sub) -> None:
+    """Register `loop` on the CLI's subparsers."""
+    lo = sub.add_parser("loop", help="the whole closed loop: emulated bus, driver, simulated robot, action, "
+                                     "evaluation; tables of predicted, simulated and measured cycles")
+    lo.add_argument("--robot", default="hexapod", help="hexapod | centipede | PATH.yaml")
+    lo.add_argument("--direction", default=None,
+                    help="one run in this direction (default: the lateral pair, then forward)")
+    lo.add_argument("--pair", dest="pair", action="store_true", default=None, help="execute the gait pair")
+    lo.add_argument("--no-pair", dest="pair", action="store_false")
+    lo.add_argument("--switches", type=int, default=6, help="contact switches per cycle")
+    lo.add_argument("--cycles", type=int, default=5, help="cycles per run (the paper: 5)")
+    lo.add_argument("--period", type=float, default=4.0, help="body motion per cycle, s")
+    lo.add_argument("--switch-duration", type=float, default=0.4, help="per contact switch, s")
+    lo.add_argument("--grid", type=int, default=None, help="atlas grid for the planner (default: robot YAML)")
+    lo.add_argument("--world", choices=("mujoco", "quasistatic"), default="mujoco",
+                    help="the simulated robot: the MuJoCo rigid-body world (default) or the quasi-static model")
+    lo.add_argument("--hardware", action="store_true",
+                    help="the real robot: --port and --mocap-topic, no emulator and no simulated robot")
+    lo.add_argument("--port", default="/dev/ttyUSB0", help="servo bus device (with --hardware)")
+    lo.add_argument("--mocap-topic", default="/vrpn_mocap/hexapod/pose",
+                    help="geometry_msgs/PoseStamped of the robot's rigid body")
+    lo.add_argument("--up-axis", default="z", choices=["z", "y"], help="motion capture's vertical axis")
+    lo.add_argument("--feedback-rate", type=float, default=10.0,
+                    help="driver reads per servo per second: the simulated robot's joint samples (default 10)")
+    lo.add_argument("--shutdown-policy", default="torque_off", choices=["torque_off", "hold"],
+                    help="what the driver leaves the servos in when the loop stops")
+    lo.add_argument("--domain", type=int, default=None,
+                    help="ROS domain (default: a free one; with --hardware the shell's ROS_DOMAIN_ID)")
+    lo.add_argument("--ready-timeout", type=float, default=120.0, help="s to wait for the chain")
+    lo.add_argument("--log-dir", default=str(ROOT / "log" / "loop"))
+    lo.set_defaults(func=cmd_loop)
