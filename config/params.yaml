@@ -1,6 +1,6 @@
 # Every node's parameters with their defaults, for `--ros-args --params-file config/params.yaml`
 # (ros2 launch: parameters=[...]). Descriptions and ranges: `ros2 param describe <node> <name>`, or the
-# PARAMS tables (node_params.Param) in each node's module; test/test_params_file.py keeps this file equal
+# PARAMS tables (node_params.Param) in each node's module; test/ros/test_params_file.py keeps this file equal
 # to them (`python -m contact_planner.ros.params_file > config/params.yaml` writes it).
 # [read-only]: set at start-up only (command line, params file); the others can also change on a running
 # node (`ros2 param set`). Integers are accepted for the float parameters everywhere (the type stays double).

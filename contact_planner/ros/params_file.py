@@ -1,7 +1,7 @@
 """The params file of the project's five nodes: `python -m contact_planner.ros.params_file > config/params.yaml`.
 
 Every node's parameter table (hexapod_driver.node_params.Param) with its defaults, descriptions and
-[read-only] marks; test/test_params_file.py keeps config/params.yaml equal to it.
+[read-only] marks; test/ros/test_params_file.py keeps config/params.yaml equal to it.
 """
 
 from __future__ import annotations
@@ -18,7 +18,7 @@ from hexapod_driver.node_params import Param
 PARAMS_FILE_HEADER = """\
 # Every node's parameters with their defaults, for `--ros-args --params-file config/params.yaml`
 # (ros2 launch: parameters=[...]). Descriptions and ranges: `ros2 param describe <node> <name>`, or the
-# PARAMS tables (node_params.Param) in each node's module; test/test_params_file.py keeps this file equal
+# PARAMS tables (node_params.Param) in each node's module; test/ros/test_params_file.py keeps this file equal
 # to them (`python -m contact_planner.ros.params_file > config/params.yaml` writes it).
 # [read-only]: set at start-up only (command line, params file); the others can also change on a running
 # node (`ros2 param set`). Integers are accepted for the float parameters everywhere (the type stays double).

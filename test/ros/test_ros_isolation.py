@@ -22,7 +22,7 @@ def test_another_session_gets_another_domain_even_if_its_shell_names_ours():
     # a second test session whose shell says ROS_DOMAIN_ID = ours must neither take ours (we hold it)
     # nor its shell's (the same number here), and must not land on 0
     code = "import ros_support; print(ros_support.isolate_ros_domain())"
-    out = subprocess.run([sys.executable, "-c", code], cwd=Path(__file__).parent, capture_output=True,
+    out = subprocess.run([sys.executable, "-c", code], cwd=Path(__file__).resolve().parents[1], capture_output=True,
                          text=True, timeout=30, env=dict(os.environ, ROS_DOMAIN_ID=str(ROS_DOMAIN_ID)))
     assert out.returncode == 0, out.stderr
     other = int(out.stdout.strip())

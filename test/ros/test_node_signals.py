@@ -94,7 +94,7 @@ import sys
 
 from rclpy.node import Node
 
-from contact_planner.node_main import run_node
+from hexapod_driver.node_main import run_node
 
 
 class GilHolder(Node):

@@ -4,7 +4,7 @@ from pathlib import Path
 
 import yaml
 
-PARAMS_FILE = Path(__file__).resolve().parent.parent / "config" / "params.yaml"
+PARAMS_FILE = Path(__file__).resolve().parents[2] / "config" / "params.yaml"
 
 
 def _tables():

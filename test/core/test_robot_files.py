@@ -10,7 +10,7 @@ import pytest
 from contact_planner.core.robot import MAX_GRID, RobotConfigError, load_robot
 from contact_planner.model import connection
 
-CONFIG = Path(__file__).resolve().parent.parent / "config"
+CONFIG = Path(__file__).resolve().parents[2] / "config"
 HEXAPOD = (CONFIG / "hexapod.yaml").read_text()
 CENTIPEDE = (CONFIG / "centipede.yaml").read_text()
 

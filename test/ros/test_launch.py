@@ -19,7 +19,7 @@ from pathlib import Path
 import pytest
 import yaml
 
-ROOT = Path(__file__).resolve().parent.parent
+ROOT = Path(__file__).resolve().parents[2]
 ROS2 = ROOT / ".venv" / "bin" / "ros2"
 TOOLS_SETUP = ROOT / "ws-tools" / "install" / "setup.bash"
 PARAMS = ROOT / "config" / "params.yaml"

@@ -5,7 +5,7 @@ import subprocess
 import sys
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parent.parent
+ROOT = Path(__file__).resolve().parents[2]
 SCRIPT = ROOT / "tools" / "include_links.sh"
 PY_LINK = "include/python3.11"
 NP_LINK = "lib/python3.11/site-packages/numpy/_core/include"

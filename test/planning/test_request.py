@@ -13,7 +13,7 @@ from contact_planner.core.path import ShapePath
 from contact_planner.planning import request as rq
 from contact_planner.planning.request import PlanningError, PlanRequest
 
-ROOT = Path(__file__).resolve().parent.parent
+ROOT = Path(__file__).resolve().parents[2]
 
 
 @pytest.fixture(scope="module")

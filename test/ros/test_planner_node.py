@@ -202,7 +202,7 @@ def test_parameters_have_descriptors_and_refuse_bad_values(ros, service):
 def _robot_yaml(tmp, name, edit):
     from pathlib import Path
 
-    text = (Path(__file__).resolve().parent.parent / "config" / "hexapod.yaml").read_text()
+    text = (Path(__file__).resolve().parents[2] / "config" / "hexapod.yaml").read_text()
     text = edit(text.replace("name: hexapod", f"name: {name}", 1))
     (tmp / f"{name}.yaml").write_text(text)
 

@@ -26,7 +26,7 @@ from contact_planner.ros.closed_loop import EMULATOR_NICE, SINGLE_THREADED_MATH,
 from contact_planner_interfaces.action import ExecuteGait
 from hexapod_driver.emulator import SIM_NODE_PARAMS
 
-ROOT = Path(__file__).resolve().parent.parent
+ROOT = Path(__file__).resolve().parents[2]
 POSE = "/vrpn_mocap/hexapod/pose"
 GOAL = dict(robot="hexapod", direction="lateral", contact_switches=4, cycles=2, cycle_period_s=3.0,
             switch_duration_s=0.3)

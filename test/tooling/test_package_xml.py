@@ -5,7 +5,7 @@ import sys
 import xml.etree.ElementTree as ET
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parent.parent
+ROOT = Path(__file__).resolve().parents[2]
 OWN = {"contact_planner", "hexapod_driver"}
 # Python module -> the rosdep key that provides it
 ROSDEP = {

@@ -47,7 +47,7 @@ def test_plan_gait_round_trip_through_an_rclpy_service():
         rclpy.try_shutdown()
 
 
-IFACE = Path(__file__).resolve().parent.parent / "contact_planner_interfaces"
+IFACE = Path(__file__).resolve().parents[2] / "contact_planner_interfaces"
 
 
 def _fields(path: Path):
