@@ -1,4 +1,10 @@
-"""Shared fixtures: a private atlas cache, and ROS isolation for every ROS test.
+"""Shared fixtures: a private atlas cache, ROS isolation for every ROS test, and the `slow` tier.
+
+The README's test command runs the suite on pytest-xdist workers (`--dist loadfile`: a file's tests in
+one worker, its module fixtures built once); each worker is a session of its own here: its own ROS domain
+and node logs (log/<worker>/), one atlas cache shared by the workers of a run (atomic writes).
+`slow` marks what starts processes (everything under test/ros/, and the tests named in SLOW_ELSEWHERE,
+each longer than about 5 s on a 2-core machine): `pytest -m "not slow"` is the edit-test loop.
 
 At import (before any rclpy.init) this session takes a ROS domain of its own (never the shell's
 ROS_DOMAIN_ID, never 0, not held by another test session, no participant on it) with localhost-only
@@ -29,9 +35,40 @@ SHELL_ROS_DOMAIN_ID = os.environ.get("ROS_DOMAIN_ID")
 ROS_DOMAIN_ID = isolate_ros_domain()
 
 
+SLOW_ELSEWHERE = {  # file: test names (parametrised ones by their base name)
+    "test_demo.py": {"test_demo_plays_a_planned_gait_on_the_emulated_bus",
+                     "test_emulate_bus_link_names_the_pty_and_is_removed_at_exit"},
+    "test_report.py": {"test_reproduce_writes_report_and_figures"},
+    "test_physics.py": {"test_simulate_command_runs_both_engines_and_writes_a_video"},
+    "test_cycle_sequence.py": {"test_every_entry_point_executes_the_same_sequence"},
+    "test_path_refine.py": {"test_refinement_gains_travel_and_keeps_every_check"},
+    "test_atlas.py": {"test_mirror_symmetry_of_connection_and_potentials", "test_cli_atlas_json_and_npz",
+                      "test_mirror_symmetry_with_anisotropic_friction"},
+    "test_constrained.py": {"test_heading_with_rotation_and_off_axis_bounds"},
+    "test_driver_node.py": None,  # the whole file: driver_node processes
+    "test_driver_trajectory_msg.py": {"test_every_planned_trajectory_passes_the_driver_after_the_message_round_trip"},
+    "test_gait.py": {"test_objective_is_best_sum_of_gains_over_k_arcs", "test_cli_plan_with_constraints"},
+    "test_approach.py": {"test_staged_approach_turns_the_robot_less_than_the_direct_one"},
+}
+
+
+def pytest_collection_modifyitems(config, items):
+    for item in items:
+        path = Path(str(item.fspath))
+        names = SLOW_ELSEWHERE.get(path.name, set())
+        if path.parent.name == "ros" or names is None or item.originalname in names:
+            item.add_marker(pytest.mark.slow)
+
+
 @pytest.fixture(scope="session", autouse=True)
 def _atlas_cache(tmp_path_factory):
-    os.environ["CONTACT_PLANNER_CACHE"] = str(tmp_path_factory.mktemp("atlas-cache"))
+    root = tmp_path_factory.getbasetemp()
+    if os.environ.get("PYTEST_XDIST_WORKER"):  # the workers' base folders share a parent: one cache per run
+        cache = root.parent / "atlas-cache"
+        cache.mkdir(exist_ok=True)
+    else:
+        cache = tmp_path_factory.mktemp("atlas-cache")
+    os.environ["CONTACT_PLANNER_CACHE"] = str(cache)
     os.environ.setdefault("MPLBACKEND", "Agg")
     yield
 

@@ -26,7 +26,7 @@ from typing import Any
 
 ROOT = Path(__file__).resolve().parent.parent
 NODE_DIR = ROOT / "install" / "contact_planner" / "lib" / "contact_planner"
-LOG_DIR = ROOT / "log"
+LOG_DIR = ROOT / "log" / os.environ.get("PYTEST_XDIST_WORKER", "")  # a folder per pytest-xdist worker
 LOCK_DIR = Path(os.environ.get("TMPDIR", "/tmp"))
 DOMAINS = range(1, 102)  # 0 is every robot's default; above 101 the DDS ports meet Linux's ephemeral range
 
@@ -208,7 +208,7 @@ class NodeProcess:
     def start(self, client: RosClient | None = None, *, service: str | None = None, topic: str | None = None,
               ready: Callable[[], bool] | None = None, timeout: float = 30.0) -> NodeProcess:
         assert self.exe.is_file(), f"{self.exe} missing: run tools/setup.sh"
-        LOG_DIR.mkdir(exist_ok=True)
+        LOG_DIR.mkdir(parents=True, exist_ok=True)
         with open(self.log_path, "w") as log:
             nice = self.nice
 

@@ -1,6 +1,8 @@
 #!/usr/bin/env bash
 # The test command: set up (idempotent), lint (ruff) and type-check (mypy, see mypy.ini), then run the
-# whole suite with the built interfaces and the real rclpy and dynamixel-sdk. Extra args go to pytest.
+# whole suite with the built interfaces and the real rclpy and dynamixel-sdk, on TEST_WORKERS pytest-xdist
+# workers (default 2, one a core of the CI machine; a file's tests stay in one worker; TEST_WORKERS=0 runs
+# in this process). Extra args go to pytest (`./tools/test.sh -m "not slow"`: the edit-test loop).
 # A ruff or mypy finding fails the command (after the suite has run, so that one run reports all).
 set -euo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
@@ -13,7 +15,7 @@ ruff check .
 lint=$?
 mypy
 types=$?
-python -m pytest "$@"
+python -m pytest -n "${TEST_WORKERS:-2}" --dist loadfile "$@"
 rc=$?
 set -e
 if [ "$rc" -eq 5 ]; then
