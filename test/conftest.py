@@ -3,8 +3,9 @@
 The README's test command runs the suite on pytest-xdist workers (`--dist loadfile`: a file's tests in
 one worker, its module fixtures built once); each worker is a session of its own here: its own ROS domain
 and node logs (log/<worker>/), one atlas cache shared by the workers of a run (atomic writes).
-`slow` marks what starts processes (everything under test/ros/, and the tests named in SLOW_ELSEWHERE,
-each longer than about 5 s on a 2-core machine): `pytest -m "not slow"` is the edit-test loop.
+`slow` marks the ROS tests (everything under test/ros/ and every test using a ROS fixture) and the tests
+named in SLOW_ELSEWHERE (each longer than about 5 s on a 2-core machine): `pytest -m "not slow"` is the
+edit-test loop.
 
 At import (before any rclpy.init) this session takes a ROS domain of its own (never the shell's
 ROS_DOMAIN_ID, never 0, not held by another test session, no participant on it) with localhost-only
@@ -52,11 +53,15 @@ SLOW_ELSEWHERE = {  # file: test names (parametrised ones by their base name)
 }
 
 
+ROS_FIXTURES = {"ros", "ros_function", "start_node", "start_node_module"}
+
+
 def pytest_collection_modifyitems(config, items):
     for item in items:
         path = Path(str(item.fspath))
         names = SLOW_ELSEWHERE.get(path.name, set())
-        if path.parent.name == "ros" or names is None or item.originalname in names:
+        ros = path.parent.name == "ros" or ROS_FIXTURES & set(getattr(item, "fixturenames", ()))
+        if ros or names is None or item.originalname in names:
             item.add_marker(pytest.mark.slow)
 
 

@@ -1,7 +1,9 @@
-"""The params file of the project's five nodes: `python -m contact_planner.ros.params_file > config/params.yaml`.
+"""The params file and parameter reference of the project's five nodes, generated from their tables.
 
-Every node's parameter table (hexapod_driver.node_params.Param) with its defaults, descriptions and
-[read-only] marks; test/ros/test_params_file.py keeps config/params.yaml equal to it.
+`python -m contact_planner.ros.params_file > config/params.yaml` and
+`python -m contact_planner.ros.params_file --markdown > docs/parameters.md`: every node's parameter table
+(hexapod_driver.node_params.Param) with its defaults, ranges, descriptions and [read-only] marks;
+test/ros/test_params_file.py keeps both files equal to the tables.
 """
 
 from __future__ import annotations
@@ -42,6 +44,38 @@ def params_yaml(nodes: dict[str, dict[str, Param]]) -> str:
     return "\n".join(lines) + "\n"
 
 
+def _kind_name(spec: Param) -> str:
+    from hexapod_driver.node_params import BOOL, FLOAT, INT, STRINGS
+
+    return {BOOL: "bool", FLOAT: "double", INT: "integer", STRINGS: "string[]"}.get(spec.kind, "string")
+
+
+def _range(spec: Param) -> str:
+    if spec.choices:
+        return "one of " + ", ".join(f"`{c}`" for c in spec.choices)
+    if spec.lo is not None:
+        return f"{spec.lo:g} .. {spec.hi:g}"
+    return ""
+
+
+def params_markdown(nodes: dict[str, dict[str, Param]]) -> str:
+    """The parameter reference page: a table per node (name, type, default, range, read-only, meaning)."""
+    out = ["# Node parameters", "",
+           "Generated from the nodes' parameter tables (`python -m contact_planner.ros.params_file --markdown`;",
+           "test/ros/test_params_file.py keeps this page equal to them). Read-only: set at start-up only",
+           "(command line, params file, launch); the others can also change on a running node (`ros2 param set`).",
+           "Units are in the descriptions. `config/params.yaml` holds the same defaults as a params file.", ""]
+    for node, tab in nodes.items():
+        out += [f"## {node}", "", "| parameter | type | default | range | read-only | meaning |",
+                "|---|---|---|---|---|---|"]
+        for name, spec in tab.items():
+            desc = spec.description.replace("|", "\\|")
+            out.append(f"| `{name}` | {_kind_name(spec)} | `{_yaml_value(spec.default)}` | {_range(spec)} | "
+                       f"{'' if spec.live else 'yes'} | {desc} |")
+        out.append("")
+    return "\n".join(out)
+
+
 def node_tables() -> dict[str, dict[str, Param]]:
     """The parameter tables of the project's five nodes."""
     return {"planner_node": PLANNER, "driver_node": DRIVER, "evaluation_node": EVALUATION,
@@ -49,4 +83,6 @@ def node_tables() -> dict[str, dict[str, Param]]:
 
 
 if __name__ == "__main__":
-    print(params_yaml(node_tables()), end="")
+    import sys
+
+    print((params_markdown if "--markdown" in sys.argv[1:] else params_yaml)(node_tables()), end="")

@@ -35,6 +35,19 @@ def test_params_file_marks_exactly_the_read_only_parameters():
             assert line.strip().startswith(f"{name}:") and line.endswith("[read-only]") == (not p.live), line
 
 
+def test_the_parameter_reference_page_is_generated_from_the_tables():
+    from contact_planner.ros.params_file import node_tables, params_markdown
+
+    page = PARAMS_FILE.parents[1] / "docs" / "parameters.md"
+    text = page.read_text()
+    assert text == params_markdown(node_tables())  # regenerate: python -m contact_planner.ros.params_file --markdown
+    for node, tab in node_tables().items():
+        section = text.split(f"## {node}\n", 1)[1].split("\n## ", 1)[0]
+        for name, p in tab.items():
+            row = next(r for r in section.splitlines() if r.startswith(f"| `{name}` |"))
+            assert ("| yes |" in row) == (not p.live), row
+
+
 def test_planner_node_starts_from_the_params_file(ros, start_node):
     from rcl_interfaces.srv import GetParameters
 

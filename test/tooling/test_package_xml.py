@@ -47,10 +47,10 @@ def test_the_readme_states_the_missing_servo_rule_once_from_the_code():
     from hexapod_driver.driver import MISSING_TIMEOUT_S
     from hexapod_driver.emulator import EMULATED_MISSING_TIMEOUT_MS, EMULATED_REPLY_WAIT_MS
 
-    readme = (ROOT / "README.md").read_text()
+    docs = [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md"))]
+    text = "\n".join(p.read_text() for p in docs)
     m = re.findall(r"waits (\d+) ms for a\s+reply and counts a servo missing after (\d+) ms without one \(hardware:"
-                   r" (\d+) ms", readme)
-    assert len(m) == 1, m
+                   r" (\d+) ms", text)
+    assert len(m) == 1, m  # stated once, in the README or a docs page
     assert [float(x) for x in m[0]] == [EMULATED_REPLY_WAIT_MS, EMULATED_MISSING_TIMEOUT_MS, MISSING_TIMEOUT_S * 1e3]
-    for doc in (readme, (ROOT / "docs" / "hardware.md").read_text()):
-        assert "failed reads" not in doc and "missing_after" not in doc
+    assert "failed reads" not in text and "missing_after" not in text
