@@ -188,7 +188,7 @@ def bench_startup(cl: Client, env: dict, robots: list[str], grid: int | None, wa
 def bench_command(cl: Client, env: dict, commands: int, log_dir: Path) -> None:
     from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
-    from contact_planner.ros.executor_node import duration_msg
+    from contact_planner.ros.messages import duration_msg
     from hexapod_driver.config import load_driver_config
     from hexapod_driver.emulator import EmulatedBus
 

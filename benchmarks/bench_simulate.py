@@ -14,11 +14,12 @@ import numpy as np
 import yaml
 
 from contact_planner.core.gait import make_gait
-from contact_planner.core.robot import resolve_robot_path, robot_from_dict
+from contact_planner.core.robot import robot_from_dict
 from contact_planner.model.simulate import cycle_steps, simulate_gait
 from contact_planner.planning.gains import default_path
 from contact_planner.planning.planner import Planner
 from contact_planner.planning.request import PlanRequest
+from hexapod_driver.robot_file import resolve_robot_path
 
 
 def timed(fn, repeat=3):

@@ -23,9 +23,10 @@ import time
 
 import numpy as np
 
+from contact_planner.core import se2
+from contact_planner.core.direction import direction_weights
 from contact_planner.core.path import ShapePath
 from contact_planner.model import path_elements
-from contact_planner.planning.gains import direction_weights
 from contact_planner.planning.planner import Planner
 from contact_planner.planning.request import PlanRequest
 from contact_planner.solvers import se2_dp
@@ -83,7 +84,7 @@ def main() -> None:
                 fast = planner.plan(PlanRequest(direction=direction, contact_switches=k, samples=args.samples,
                                                 max_rotation=args.bound)).gait
                 idx = fast_labels(robot, fast)
-                end = path_elements.compose_labels(table, idx)
+                end = se2.compose_labels(table, idx)
                 fast_txt = f"{fast.objective / bl:6.3f} -> {end[:2] @ c[:2] / bl:6.3f} ({end[2]:+.3f})"
             except ValueError as exc:
                 fast_txt = f"({exc})"[:24]

@@ -8,7 +8,7 @@
 Every number is one simulated cycle (segments.simulate_labels, step refined to
 1e-4 BL) of the returned gait: K <= 6 switches, |rotation| <= 0.05 rad per
 cycle, 4 s cycle within the joint limits and the servo speed limit of the
-robot YAML (path_search.admissibility), with and without `stable 0` (every
+robot YAML (limits.admissibility), with and without `stable 0` (every
 stance statically stable), next to the issue's target. A free case is
 path_refine.optimise within --budget seconds (CMA-ES search, then refinement
 with the contacts fixed); --cases runs only the named free cases ("free|forward",
@@ -29,11 +29,12 @@ import math
 import time
 from pathlib import Path
 
+from contact_planner.core import limits
+from contact_planner.core.direction import direction_weights
 from contact_planner.core.gait import Gait
 from contact_planner.core.path import ShapePath
 from contact_planner.model import loads
-from contact_planner.planning import path_refine, path_search
-from contact_planner.planning.gains import direction_weights
+from contact_planner.planning import path_refine
 from contact_planner.planning.planner import Planner
 from contact_planner.planning.true_dispatch import plan_gait
 from contact_planner.planning.true_model import TrueModelPlanner
@@ -47,7 +48,7 @@ HEAD = (f"{'case':22s} {'direction':9s} {'target':>6s} {'BL/cyc':>7s} {'met':>4s
 def row(case, direction, plan, t, robot, period_s=4.0):
     s = plan.simulated
     target = TARGETS.get((case, direction))
-    adm = path_search.admissibility(robot, plan.path, period_s, limit_margin_deg=0.0)
+    adm = limits.admissibility(robot, plan.path, period_s, limit_margin_deg=0.0)
     met = "" if target is None else ("yes" if plan.along_bl >= target else "no")
     print(f"{case:22s} {direction:9s} {target or 0:6.3f} {plan.along_bl:7.3f} {met:>4s} {s['dtheta_rad']:+8.4f} "
           f"{plan.direction_error_deg:+7.2f} {plan.stability['min_margin_m']:+8.4f} {t:7.1f}  "

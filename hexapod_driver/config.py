@@ -20,6 +20,12 @@ from typing import Any
 
 import numpy as np
 
+from hexapod_driver.robot_file import (
+    RobotConfigError,
+    read_yaml,
+    resolve_robot_path,  # file access only
+)
+
 from .ax12 import JointCalibration
 
 # AX-12A: no-load speed 59 rpm at 12 V (354 deg/s); the acceleration bound is the driver's own
@@ -139,9 +145,6 @@ def load_driver_config(robot: str | Path) -> DriverConfig:
 
     The file is read with the robot files' strict reader (size bound, UTF-8, no duplicate keys or
     aliases; errors name the file and quote no contents), but no planning section is interpreted."""
-    from contact_planner.core.robot import resolve_robot_path  # file access only
-    from hexapod_driver.robot_file import RobotConfigError, read_yaml
-
     try:
         path = resolve_robot_path(robot)
         data = read_yaml(path)

@@ -32,7 +32,8 @@ from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory
 
 from contact_planner_interfaces.msg import ExecutionStatus
-from hexapod_driver import node_params as np_
+from hexapod_driver import node_params
+from hexapod_driver.node_main import run_node
 from hexapod_driver.node_params import BOOL, FLOAT, INT, STRING, Param
 from hexapod_driver.robot_file import quote
 
@@ -91,7 +92,7 @@ class DriverNode(Node):
         super().__init__("driver_node", **kwargs)
         self._ready = False
         self.add_on_set_parameters_callback(self._on_set_parameters)
-        self.p: dict[str, Any] = np_.declare(self, PARAMS)
+        self.p: dict[str, Any] = node_params.declare(self, PARAMS)
         p = self.p
         self.config = load_driver_config(p["robot"])
         ids = [c.servo_id for c in self.config.joints]
@@ -149,7 +150,7 @@ class DriverNode(Node):
         for prm in params:
             if prm.name not in PARAMS:
                 continue
-            v, why = np_.check(prm.name, PARAMS[prm.name], prm.value)
+            v, why = node_params.check(prm.name, PARAMS[prm.name], prm.value)
             if why:
                 return SetParametersResult(successful=False, reason=why)
             new[prm.name] = v
@@ -377,8 +378,6 @@ class DriverNode(Node):
 def main(args=None) -> None:
     """Spin until SIGINT/SIGTERM (node_main.run_node: later signals are ignored); then stop the bus thread and
     apply the shutdown policy (destroy_node), bounded in time."""
-    from hexapod_driver.node_main import run_node
-
     sys.setswitchinterval(0.001)  # the bus thread gets the GIL within 1 ms while the ROS thread parses
     try:
         code = run_node(DriverNode, args, threads=2, shutdown_timeout_s=6.0)

@@ -118,3 +118,31 @@ def read_yaml(path: str | Path) -> Any:
         raise RobotConfigError(f"{path}: not valid YAML: {type(exc).__name__}") from None
     except RecursionError:
         raise RobotConfigError(f"{path}: not valid YAML: nested too deeply") from None
+
+
+CONFIG_DIR = Path(__file__).resolve().parents[1] / "config"  # the source tree's robot files
+
+
+def config_dir() -> Path:
+    """The robot configs: the source tree's config/, else the installed share folder."""
+    if CONFIG_DIR.is_dir():
+        return CONFIG_DIR
+    try:
+        from ament_index_python.packages import get_package_share_directory
+
+        return Path(get_package_share_directory("contact_planner")) / "config"
+    except Exception:  # noqa: BLE001 - no ament index: fall back to the source layout
+        return CONFIG_DIR
+
+
+def resolve_robot_path(robot: str | Path) -> Path:
+    """A robot name (hexapod, centipede) or a path to a robot YAML."""
+    text = str(robot)
+    if text.endswith((".yaml", ".yml")) or "/" in text:
+        path = Path(text)
+    else:
+        path = config_dir() / f"{text}.yaml"
+    if not path.is_file():
+        known = sorted(p.stem for p in config_dir().glob("*.yaml") if p.stem != "params")
+        raise RobotConfigError(f"unknown robot '{text}': no file {path} (known: {', '.join(known)})")
+    return path

@@ -7,11 +7,12 @@ import pytest
 
 from contact_planner.core import cache
 from contact_planner.core.path import ShapePath
-from contact_planner.core.robot import load_robot, resolve_robot_path
+from contact_planner.core.robot import load_robot
 from contact_planner.model.connection import build_atlas
 from contact_planner.planning import library
 from contact_planner.planning.gains import cached_displacement_table, table_cache_file
 from contact_planner.planning.true_model import TrueModelPlanner
+from hexapod_driver.robot_file import resolve_robot_path
 
 HOSTILE = ["../../pwned", "../pwned", "/tmp/pwned", "a/../../b", "..", ".", "x\x01y", "-", "pwned/..", "~root"]
 

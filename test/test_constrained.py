@@ -7,10 +7,11 @@ import pytest
 from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
+from contact_planner.core.ring import switches_of
 from contact_planner.planning.planner import Planner
 from contact_planner.planning.request import PlanRequest
 from contact_planner.solvers import constrained
-from contact_planner.solvers.base import labelling_value, switches_of
+from contact_planner.solvers.base import labelling_value
 
 
 @settings(max_examples=40, deadline=None)

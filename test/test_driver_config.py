@@ -5,13 +5,14 @@ import math
 import pytest
 import yaml
 
-from contact_planner.core.robot import RobotConfigError, load_robot, resolve_robot_path
+from contact_planner.core.robot import RobotConfigError, load_robot
 from hexapod_driver.config import (
     DEFAULT_MAX_SPEED_DEG_S,
     DriverConfigError,
     driver_config_from_dict,
     load_driver_config,
 )
+from hexapod_driver.robot_file import resolve_robot_path
 
 
 def test_hexapod_servo_map():

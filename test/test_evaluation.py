@@ -8,6 +8,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from contact_planner.core.se2 import exp_steps
 from contact_planner.execution.evaluation import (
     EvaluationLimits,
     RunEvaluator,
@@ -15,7 +16,6 @@ from contact_planner.execution.evaluation import (
     planar_pose,
     spatial_pose,
 )
-from contact_planner.model.simulate import se2_steps
 
 
 def _quat_about(axis, angle):
@@ -51,12 +51,12 @@ XI = np.array([0.03, 0.012, 0.05])
 BL = 0.3
 T0 = 100.0  # driver start stamp
 HEADING0 = 0.7
-TRUTH = se2_steps(XI[None], np.array([1.0]))[0]  # per cycle, cycle-start body frame
+TRUTH = exp_steps(XI[None], np.array([1.0]))[0]  # per cycle, cycle-start body frame
 
 
 def _truth_pose(t):
     """World (u, v, yaw) at time t (s), the run starting at T0 at the origin with heading HEADING0."""
-    d = se2_steps(XI[None], np.array([t - T0]))[0]
+    d = exp_steps(XI[None], np.array([t - T0]))[0]
     c, s = math.cos(HEADING0), math.sin(HEADING0)
     return 1.0 + c * d[0] - s * d[1], -2.0 + s * d[0] + c * d[1], HEADING0 + d[2]
 
@@ -240,7 +240,7 @@ def test_stop_mid_run_reports_the_partial_cycle_invalid_and_no_later_ones():
     reports += ev.tick(T0 + 20)
     assert [(r.index, r.valid) for r in reports] == [(0, True), (1, True), (2, False)]
     assert "run ended 0.50 s into the cycle (stopped)" in reports[2].reason
-    assert reports[2].dx_bl == pytest.approx(se2_steps(XI[None], np.array([0.5]))[0][0] / BL, abs=1e-6)
+    assert reports[2].dx_bl == pytest.approx(exp_steps(XI[None], np.array([0.5]))[0][0] / BL, abs=1e-6)
     assert ev.run is None
 
 
@@ -308,7 +308,7 @@ def test_evaluation_node_flags_exactly_the_bad_cycles_of_a_run(ros_function, sta
     from rclpy.qos import QoSProfile, ReliabilityPolicy
 
     from contact_planner.ros.evaluation_node import to_time
-    from contact_planner.ros.executor_node import gait_plan_qos
+    from contact_planner.ros.messages import gait_plan_qos
     from contact_planner_interfaces.msg import CycleDisplacement, ExecutionStatus, GaitPlan
 
     ros = ros_function

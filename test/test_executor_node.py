@@ -20,7 +20,7 @@ from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory
 
 from contact_planner.ros.closed_loop import in_spin
-from contact_planner.ros.executor_node import gait_plan_qos, stamp_id
+from contact_planner.ros.messages import gait_plan_qos, stamp_id
 from contact_planner_interfaces.action import ExecuteGait
 from contact_planner_interfaces.msg import CycleDisplacement, ExecutionStatus, GaitPlan
 

@@ -21,10 +21,10 @@ from rclpy.action import ActionClient
 from rclpy.qos import qos_profile_sensor_data
 from sensor_msgs.msg import JointState
 
-from contact_planner.core.robot import resolve_robot_path
 from contact_planner.ros.closed_loop import EMULATOR_NICE, SINGLE_THREADED_MATH, RunSpec, in_spin, offline_physics
 from contact_planner_interfaces.action import ExecuteGait
 from hexapod_driver.emulator import SIM_NODE_PARAMS
+from hexapod_driver.robot_file import resolve_robot_path
 
 ROOT = Path(__file__).resolve().parent.parent
 POSE = "/vrpn_mocap/hexapod/pose"

@@ -16,8 +16,8 @@ from rcl_interfaces.srv import DescribeParameters, GetParameters, SetParameters
 from rclpy.parameter import parameter_value_to_python
 
 from contact_planner.ros.params_file import node_tables
-from hexapod_driver import node_params as np_
-from hexapod_driver.node_params import FLOAT, Param
+from hexapod_driver import node_params
+from hexapod_driver.node_params import FLOAT, STRING, STRINGS, Param
 
 NODE_ARGS = {  # what each node needs to start here (no hardware, no atlas wait)
     "planner_node": {"preload": False, "robots": ["hexapod"]},
@@ -84,8 +84,8 @@ def test_node_params_routes_in_process(tmp_path):
     import rclpy
     from rclpy.parameter import Parameter
 
-    table = {"rate": Param(2.5, FLOAT, "a float", 0.0, 100.0), "names": Param(["a"], np_.STRINGS, "a list"),
-             "up": Param("z", np_.STRING, "an axis", yaml_true="y")}
+    table = {"rate": Param(2.5, FLOAT, "a float", 0.0, 100.0), "names": Param(["a"], STRINGS, "a list"),
+             "up": Param("z", STRING, "an axis", yaml_true="y")}
     f = tmp_path / "p.yaml"
     f.write_text("n:\n  ros__parameters:\n    rate: 7\n    names: b,c\n")
     ctx = rclpy.Context()
@@ -95,7 +95,7 @@ def test_node_params_routes_in_process(tmp_path):
                            (["--params-file", str(f)], {"rate": 7.0, "names": ["b", "c"], "up": "z"})):
             node = rclpy.create_node("n", context=ctx, cli_args=["--ros-args", *args])
             try:
-                got = np_.declare(node, table)
+                got = node_params.declare(node, table)
                 assert got == want and type(got["rate"]) is float
                 assert node.describe_parameter("rate").type == ParameterType.PARAMETER_DOUBLE
                 r = node.set_parameters([Parameter("rate", Parameter.Type.INTEGER, 9)])[0]

@@ -6,6 +6,7 @@ import math
 import numpy as np
 import pytest
 
+from contact_planner.core import limits, se2
 from contact_planner.core.path import ShapePath
 from contact_planner.core.robot import load_robot
 from contact_planner.model import loads, path_elements
@@ -37,18 +38,18 @@ def test_labelled_cycles_equal_the_segment_table_composed(robot, seed):
     got = path_elements.labelled_cycles(robot, paths, robot.patterns, labels, steps=3)
     for p, g in zip(paths, got, strict=True):
         table = path_elements.segment_table(robot, p, steps=3)
-        np.testing.assert_allclose(g, path_elements.compose_labels(table, labels), atol=1e-12)
+        np.testing.assert_allclose(g, se2.compose_labels(table, labels), atol=1e-12)
 
 
 @pytest.mark.parametrize("seed", range(6))
 def test_linear_limits_are_the_admissibility_rules(robot, seed):
-    """A x <= b on the same phases decides as path_search.admissibility, for paths near the limits."""
+    """A x <= b on the same phases decides as limits.admissibility, for paths near the limits."""
     rng = np.random.default_rng(100 + seed)
     a, b = path_refine.linear_limits(robot, 3, 4.0, 0.5, dense=720)
     agree = 0
     for _ in range(40):
         x, p = _random_path(rng, 24, size=rng.uniform(0.3, 1.6))
-        adm = path_search.admissibility(robot, p, 4.0, limit_margin_deg=0.5, dense=720)
+        adm = limits.admissibility(robot, p, 4.0, limit_margin_deg=0.5, dense=720)
         assert bool((a @ x <= b + 1e-12).all()) == adm["ok"]
         agree += adm["ok"]
     assert 0 < agree < 40  # both outcomes were tried
@@ -78,7 +79,7 @@ def test_refinement_gains_travel_and_keeps_every_check(robot, tp, stable):
     assert 1 <= len(lines) <= len(rep["rounds"]) - 1  # a line per round that planned
     assert all(t.startswith("[path refine lateral] round") for t in lines)
     assert rep["rounds"][0]["along_bl"] == start.along_bl and len(rep["rounds"]) >= 2
-    adm = path_search.admissibility(robot, best.path, 4.0, limit_margin_deg=0.0)
+    adm = limits.admissibility(robot, best.path, 4.0, limit_margin_deg=0.0)
     assert adm["ok"], adm
     fine = best.path.shapes(np.linspace(0, 2 * np.pi, 20000)) @ robot.basis.T  # finer than any trajectory
     assert np.abs(fine).max() <= robot.joint_limit

@@ -8,8 +8,8 @@ import pytest
 
 from contact_planner import cli
 from contact_planner.core.gait import cycle_sequence
-from contact_planner.core.robot import RobotConfigError, load_robot, robot_from_dict
-from contact_planner.execution.trajectory import JointTrajectoryArray, joint_specs, sequence_trajectory
+from contact_planner.core.robot import RobotConfigError, joint_specs, load_robot, robot_from_dict
+from contact_planner.execution.trajectory import JointTrajectoryArray, sequence_trajectory
 from contact_planner.model.kinematics import segment_headings
 from contact_planner.model.simulate import simulate_gait
 from contact_planner.physics.mjcf import robot_mjcf

@@ -7,7 +7,7 @@ import time
 import pytest
 from trajectory_msgs.msg import JointTrajectory
 
-from contact_planner.ros.executor_node import gait_plan_qos
+from contact_planner.ros.messages import gait_plan_qos
 from contact_planner_interfaces.msg import GaitPlan
 from contact_planner_interfaces.srv import PlanGait
 

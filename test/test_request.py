@@ -206,7 +206,7 @@ def test_numbers_in_strings_are_plain_ascii_decimals_within_range(fields, name):
 
 
 def test_plain_decimals_are_read_as_before():
-    from contact_planner.planning.gains import direction_weights
+    from contact_planner.core.direction import direction_weights
 
     for text, deg in (("30", 30.0), ("-12.5", -12.5), (" +.5 ", 0.5), ("360", 360.0), ("heading:45.", 45.0)):
         w = direction_weights(text)

@@ -6,8 +6,9 @@ import numpy as np
 import pytest
 import yaml
 
-from contact_planner.core.robot import RobotConfigError, load_robot, resolve_robot_path, robot_from_dict
+from contact_planner.core.robot import RobotConfigError, load_robot, robot_from_dict
 from contact_planner.model.kinematics import foot_kinematics, segment_headings
+from hexapod_driver.robot_file import resolve_robot_path
 
 
 @pytest.fixture(scope="module")

@@ -84,7 +84,7 @@ def test_path_spec_degrees_beside_max_rotation_radians_and_publish_moves_the_rob
 def test_cycle_displacements_name_their_frame():
     from contact_planner.execution.evaluation import CycleReport
     from contact_planner.ros.evaluation_node import cycle_message
-    from contact_planner.ros.executor_node import cycle_msg
+    from contact_planner.ros.messages import cycle_msg
     from contact_planner_interfaces.msg import CycleDisplacement
 
     assert CycleDisplacement.FRAME_ID == "cycle_start"

@@ -5,13 +5,14 @@ import itertools
 import numpy as np
 import pytest
 
+from contact_planner.core import se2
 from contact_planner.core.gait import make_gait
-from contact_planner.core.path import ShapePath
+from contact_planner.core.path import SampledPath, ShapePath
+from contact_planner.core.ring import switches_of
 from contact_planner.core.robot import load_robot
 from contact_planner.model import path_elements
 from contact_planner.model.simulate import simulate_gait
 from contact_planner.solvers import se2_dp
-from contact_planner.solvers.base import switches_of
 
 
 def brute(t, c, kmax, bound=None, allowed=None):
@@ -24,7 +25,7 @@ def brute(t, c, kmax, bound=None, allowed=None):
         k = len(switches_of(lab))
         if k > kmax:
             continue
-        end = path_elements.compose_labels(t, lab)
+        end = se2.compose_labels(t, lab)
         if bound is not None and abs(end[2]) > bound:
             continue
         v = float(end[:2] @ c)
@@ -54,7 +55,7 @@ def test_dp_equals_brute_force_when_headings_sit_on_the_bins(seed, bound):
         assert e.value == pytest.approx(ref[e.switches], abs=1e-12), (e.switches, e.value, ref)
         if e.labels is not None:  # the value is the returned labels' own composed displacement
             assert len(switches_of(e.labels)) <= e.switches
-            end = path_elements.compose_labels(t, e.labels)
+            end = se2.compose_labels(t, e.labels)
             assert float(end[:2] @ c) == pytest.approx(e.value, abs=1e-12)
             assert bound is None or abs(end[2]) <= bound + 1e-12
 
@@ -192,7 +193,7 @@ def test_bad_input_is_refused():
 
 def test_sampled_path_is_the_circle_it_samples():
     circle = ShapePath.circle(1.0, 12)
-    sp = path_elements.SampledPath(circle.shapes())
+    sp = SampledPath(circle.shapes())
     tau = np.linspace(0, 2 * np.pi, 37)
     assert np.abs(sp.shapes(tau) - circle.shapes(tau)).max() < 1e-12
     assert np.abs(sp.velocity(tau) - circle.velocity(tau)).max() < 1e-12

@@ -178,7 +178,7 @@ def test_mock_driver_sim_robot_and_evaluation_measure_what_the_offline_simulatio
     lateral gait over four runs: lateral +5 to +10 %, rotation within 5 %); the bound here is 15 %."""
     from trajectory_msgs.msg import JointTrajectory
 
-    from contact_planner.ros.executor_node import gait_plan_qos
+    from contact_planner.ros.messages import gait_plan_qos
     from contact_planner_interfaces.msg import CycleDisplacement, ExecutionStatus, GaitPlan
     from hexapod_driver.trajectory_msg import to_msg
 

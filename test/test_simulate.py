@@ -8,9 +8,10 @@ import numpy as np
 import pytest
 
 from contact_planner.core import gait as gm
+from contact_planner.core.se2 import compose_track
 from contact_planner.model import rft
 from contact_planner.model.kinematics import foot_kinematics
-from contact_planner.model.simulate import body_velocity_batch, compose_track, path_steps, simulate_gait
+from contact_planner.model.simulate import body_velocity_batch, path_steps, simulate_gait
 from contact_planner.planning.planner import Planner
 from contact_planner.planning.request import PlanRequest
 

@@ -6,8 +6,9 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
+from contact_planner.core.ring import arcs_of, switches_of
 from contact_planner.solvers import Constraints, brute, domain_walls, greedy, potts, ring_dp
-from contact_planner.solvers.base import arcs_of, labelling_value, switches_of
+from contact_planner.solvers.base import labelling_value
 
 finite = st.floats(-1.0, 1.0, allow_nan=False, allow_infinity=False)
 

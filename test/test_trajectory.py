@@ -3,7 +3,8 @@
 import numpy as np
 import pytest
 
-from contact_planner.execution.trajectory import gait_trajectory, joint_specs
+from contact_planner.core.robot import joint_specs
+from contact_planner.execution.trajectory import gait_trajectory
 from contact_planner.planning.planner import Planner
 from contact_planner.planning.request import PlanRequest
 

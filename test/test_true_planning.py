@@ -3,6 +3,7 @@
 import numpy as np
 import pytest
 
+from contact_planner.core import limits
 from contact_planner.model.simulate import simulate_gait
 from contact_planner.planning import path_search
 from contact_planner.planning.planner import Planner
@@ -80,8 +81,8 @@ def test_widest_circle_traversed_turns_times_is_on_the_admissible_boundary(plann
     radius = np.linalg.norm(p.shapes(tau), axis=-1)
     np.testing.assert_allclose(radius, radius[0], rtol=1e-12)  # a centred circle
     x = path_search.path_vector(p, 3)
-    assert path_search.admissibility(robot, path_search.vector_path(path_search.scaled(x, 1 - 1e-6), 48))["ok"]
-    assert not path_search.admissibility(robot, path_search.vector_path(path_search.scaled(x, 1 + 1e-6), 48))["ok"]
+    assert limits.admissibility(robot, path_search.vector_path(path_search.scaled(x, 1 - 1e-6), 48))["ok"]
+    assert not limits.admissibility(robot, path_search.vector_path(path_search.scaled(x, 1 + 1e-6), 48))["ok"]
     with pytest.raises(ValueError, match="harmonics"):
         path_search.widest_circle(robot, 48, 1, turns=2)
 
@@ -95,11 +96,11 @@ def test_boundary_scale_puts_a_path_on_the_active_limit(planner, period_s):
     robot = planner.robot
     p = ShapePath.ellipse(0.5, 0.3, 24, centre=(0.2, -0.1), rotation=0.4)
     x = path_search.path_vector(p, 2)
-    s, which = path_search.boundary_scale(robot, p, period_s)
+    s, which = limits.boundary_scale(robot, p, period_s)
     assert which == ("joint limit" if period_s == 4.0 else "servo speed")
-    inside = path_search.admissibility(robot, path_search.vector_path(path_search.scaled(x, s * (1 - 1e-9)), 24),
+    inside = limits.admissibility(robot, path_search.vector_path(path_search.scaled(x, s * (1 - 1e-9)), 24),
                                        period_s)
-    outside = path_search.admissibility(robot, path_search.vector_path(path_search.scaled(x, s * (1 + 1e-6)), 24),
+    outside = limits.admissibility(robot, path_search.vector_path(path_search.scaled(x, s * (1 + 1e-6)), 24),
                                         period_s)
     assert inside["ok"] and not outside["ok"]
 
@@ -132,7 +133,7 @@ def test_path_optimise_request_runs_both_seed_arms_and_returns_a_replayable_gait
     sim = simulate_gait(planner.robot, g, cycles=1).info["cycle_single"]
     assert sim.dy_bl == pytest.approx(g.predicted.dy_bl, abs=1e-4) and abs(sim.dtheta_rad) <= 0.05
     path = ShapePath.from_dict(g.to_dict()["path"])
-    assert path_search.admissibility(planner.robot, path, 4.0, limit_margin_deg=0.0)["ok"]
+    assert limits.admissibility(planner.robot, path, 4.0, limit_margin_deg=0.0)["ok"]
 
 
 def test_readme_target_case_on_the_atlas_boundary_plans(planner, library_dir):

@@ -6,7 +6,9 @@ import argparse
 import math
 from collections.abc import Callable, Mapping
 
+from contact_planner.cli.calibrate import add_parser as add_calibrate
 from contact_planner.planning.request import CONSTRAINT_METHODS, FIELD_MODELS
+from contact_planner.ros.closed_loop import add_parser as add_loop
 
 
 def _float(text: str) -> float:
@@ -167,9 +169,6 @@ def build_parser(commands: Mapping[str, Callable[[argparse.Namespace], int]],
     em.add_argument("--duration", type=float, default=0.0, help="seconds to run (0: until Ctrl-C)")
     em.add_argument("--link", help="also name the pty by this path (a symlink, removed at exit)")
     em.set_defaults(func=commands["emulate-bus"])
-
-    from contact_planner.cli.calibrate import add_parser as add_calibrate
-    from contact_planner.ros.closed_loop import add_parser as add_loop
 
     add_loop(sub)
     add_calibrate(sub)

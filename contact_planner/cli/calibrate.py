@@ -18,10 +18,10 @@ from pathlib import Path
 
 import yaml
 
-from contact_planner.core.robot import resolve_robot_path
 from hexapod_driver import ax12
-from hexapod_driver.bus import Bus, BusError
+from hexapod_driver.bus import Bus, BusError, DynamixelBus
 from hexapod_driver.config import load_driver_config
+from hexapod_driver.robot_file import resolve_robot_path
 
 
 @dataclass
@@ -91,8 +91,6 @@ def write_offsets(source: Path, dest: Path, offsets: dict[str, float]) -> None:
 
 
 def cmd_calibrate(args) -> int:
-    from hexapod_driver.bus import DynamixelBus
-
     source = resolve_robot_path(args.robot)
     cals = list(load_driver_config(args.robot).joints)
     out = Path(args.out or f"{source.stem}_calibrated.yaml")

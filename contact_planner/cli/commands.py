@@ -12,9 +12,23 @@ from typing import Any
 import numpy as np
 
 from contact_planner.cli.args import build_parser
+from contact_planner.cli.demo import DEMO_SWITCH_DURATION_S, run_demo
+from contact_planner.core.direction import direction_weights
+from contact_planner.core.displacement import Displacement
+from contact_planner.core.gait import Gait, cycle_sequence, predicted_sequence, sequence_names
+from contact_planner.core.path import ShapePath
 from contact_planner.core.robot import RobotConfigError, load_robot
-from contact_planner.planning.request import PlanningError
+from contact_planner.execution.trajectory import sequence_trajectory
+from contact_planner.execution.trajectory_csv import read_csv, write_csv
+from contact_planner.model.connection import build_atlas
+from contact_planner.model.simulate import simulate_gait, simulate_noisy, simulate_trajectory
+from contact_planner.planning.planner import Planner
+from contact_planner.planning.request import FIELD_MODELS, PlanningError, PlanRequest
+from contact_planner.reports import figures
 from contact_planner.reports.describe import describe_gait, fmt_displacement, fmt_sequence
+from contact_planner.reports.model_sweep import sweep_models
+from contact_planner.reports.paper_report import reproduce
+from hexapod_driver.emulator import parse_ids, serve
 
 
 class UsageError(ValueError):
@@ -43,8 +57,6 @@ def _atlas_summary(robot, atlas) -> dict[str, Any]:
 
 
 def cmd_atlas(args: argparse.Namespace) -> int:
-    from contact_planner.model.connection import build_atlas
-
     robot = load_robot(args.robot)
     if args.grid is not None and args.grid < 5:
         raise UsageError(f"--grid must be at least 5, got {args.grid}")
@@ -74,15 +86,11 @@ def cmd_atlas(args: argparse.Namespace) -> int:
 
 
 def _planner(args: argparse.Namespace):
-    from contact_planner.planning.planner import Planner
-
     return Planner(args.robot, grid=args.grid)
 
 
 def _request(args: argparse.Namespace, **fixed: Any):
     """argv -> PlanRequest (the CLI only translates; the request validates)."""
-    from contact_planner.planning.request import PlanRequest
-
     names = {f for f in PlanRequest.__dataclass_fields__}
     given = {k: v for k, v in vars(args).items() if k in names and v is not None}
     if "forbid_patterns" in given:
@@ -91,7 +99,6 @@ def _request(args: argparse.Namespace, **fixed: Any):
     if "stable_margin" in given:  # --stable MARGIN
         given["stable"] = True
     if "path" in given:  # --path fourier:FILE: the file's path, inline
-        from contact_planner.core.path import ShapePath
 
         given["path"] = ShapePath.spec_from_file(given["path"])
     return PlanRequest(**{**given, **fixed})
@@ -104,8 +111,6 @@ def cmd_plan(args: argparse.Namespace) -> int:
     request = _request(args)
     result = planner.plan(request)
     if args.dump_problem:
-        from contact_planner.planning.gains import direction_weights
-
         np.savez_compressed(
             args.dump_problem, gains=planner.gains(request), patterns=planner.robot.patterns,
             legs=np.array(planner.robot.leg_names), shapes=result.gait.shapes(),
@@ -114,7 +119,7 @@ def cmd_plan(args: argparse.Namespace) -> int:
         )
     verified = None
     if args.verify:
-        from contact_planner.physics.verify import expected, verify
+        from contact_planner.physics.verify import expected, verify  # deferred: mujoco
 
         verified = verify(planner.robot, result.sequence, request.cycle_period_s, request.switch_duration_s,
                           request.trajectory_dt)
@@ -177,8 +182,6 @@ def _parse_range(text: str) -> tuple[int, int]:
 
 
 def cmd_sweep(args: argparse.Namespace) -> int:
-    from contact_planner.planning.planner import Planner
-
     lo, hi = _parse_range(args.switch_range)
     names = [n.strip() for n in str(args.robot).split(",") if n.strip()]
     planners = [Planner(n, grid=args.grid) for n in names]
@@ -204,9 +207,6 @@ def cmd_sweep(args: argparse.Namespace) -> int:
 
 def _sweep_models(planners, req, lo: int, hi: int, models: tuple[str, ...], as_json: bool) -> int:
     """The front per model side by side: model value -> simulated cycle along the request (BL per cycle)."""
-    from contact_planner.planning.request import FIELD_MODELS
-    from contact_planner.reports.model_sweep import sweep_models
-
     bad = [m for m in models if m not in FIELD_MODELS]
     if bad:
         raise UsageError(f"--models: unknown {bad} (expected {', '.join(FIELD_MODELS)})")
@@ -231,8 +231,6 @@ def _sweep_models(planners, req, lo: int, hi: int, models: tuple[str, ...], as_j
 
 
 def cmd_emulate_bus(args: argparse.Namespace) -> int:
-    from hexapod_driver.emulator import parse_ids, serve
-
     ids = parse_ids(args.ids)
     link = Path(args.link).absolute() if args.link else None
     if link is not None and (link.exists() or link.is_symlink()) and not link.is_symlink():
@@ -242,15 +240,11 @@ def cmd_emulate_bus(args: argparse.Namespace) -> int:
 
 def cmd_demo(args: argparse.Namespace) -> int:
     """Plan a gait, turn it into joint set-points and play them on an emulated AX-12A bus."""
-    from contact_planner.cli.demo import DEMO_SWITCH_DURATION_S, run_demo
-
     return run_demo(args.robot, _request(args, switch_duration_s=DEMO_SWITCH_DURATION_S))
 
 
 def _sequence(args: argparse.Namespace, planner):
     """The executed cycles of --gait FILE or of a plan: (gait, partner, sequence)."""
-    from contact_planner.core.gait import Gait, cycle_sequence
-
     if args.gait:
         gait = Gait.load(args.gait)
         if gait.robot != planner.robot.name:
@@ -264,9 +258,6 @@ def _sequence(args: argparse.Namespace, planner):
 
 def cmd_trajectory(args: argparse.Namespace) -> int:
     """Write the joint set-points `simulate` and the driver would execute to CSV."""
-    from contact_planner.execution.trajectory import sequence_trajectory
-    from contact_planner.execution.trajectory_csv import write_csv
-
     if not args.out.endswith(".csv"):
         raise UsageError(f"--out must name a .csv file, got {args.out!r}")
     planner = _planner(args)
@@ -282,11 +273,11 @@ def cmd_trajectory(args: argparse.Namespace) -> int:
 
 def _physics(args: argparse.Namespace, robot, traj) -> dict:
     """The MuJoCo rollout of traj (and its video): the JSON block and the printed lines."""
-    from contact_planner.physics.rollout import rollout
+    from contact_planner.physics.rollout import rollout  # deferred: mujoco
 
     rec = None
     if args.video:
-        from contact_planner.physics.video import VIDEO_SUFFIXES, FrameRecorder
+        from contact_planner.physics.video import VIDEO_SUFFIXES, FrameRecorder  # deferred: mujoco
 
         if not args.video.lower().endswith(VIDEO_SUFFIXES):
             raise UsageError(f"--video must end in {' or '.join(VIDEO_SUFFIXES)}, got {args.video!r}")
@@ -314,16 +305,10 @@ def _print_physics(ph: dict) -> None:
 
 
 def _disp(d: dict):
-    from contact_planner.core.displacement import Displacement
-
     return Displacement.from_dict(d)
 
 
 def cmd_simulate(args: argparse.Namespace) -> int:
-    from contact_planner.core.gait import predicted_sequence, sequence_names
-    from contact_planner.execution.trajectory import sequence_trajectory
-    from contact_planner.model.simulate import simulate_gait, simulate_noisy, simulate_trajectory
-
     if args.ideal and args.engine != "mujoco":
         raise UsageError("--ideal needs --engine mujoco")
     if args.video and args.engine != "mujoco":
@@ -335,7 +320,6 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     if args.trajectory:
         if args.gait or args.contact_switches is not None:
             raise UsageError("--trajectory replaces --gait and --switches")
-        from contact_planner.execution.trajectory_csv import read_csv
 
         traj = read_csv(args.trajectory, robot)
         qs = simulate_trajectory(robot, traj.joint_names, traj.times, traj.positions)
@@ -364,8 +348,6 @@ def cmd_simulate(args: argparse.Namespace) -> int:
         traj = sequence_trajectory(robot, seq, req.cycle_period_s, req.switch_duration_s, req.trajectory_dt)
         out["mujoco"] = _physics(args, robot, traj)
     if args.plot:
-        from contact_planner.reports import figures
-
         figures.body_tracks(Path(args.plot), [{"pose": sim.pose, "body_length": robot.body_length,
                                                "label": f"{gait.robot} {gait.direction}",
                                                "cycle_ends": np.arange(0, len(sim.pose),
@@ -392,8 +374,6 @@ def cmd_simulate(args: argparse.Namespace) -> int:
 
 
 def cmd_reproduce(args: argparse.Namespace) -> int:
-    from contact_planner.reports.paper_report import reproduce
-
     summary = reproduce(args.out, grid=args.grid, cycles=args.cycles, trials=args.trials, physics=args.physics)
     print(f"written {summary['report']} and {len(summary['figures'])} figures in {summary['time_s']:.0f} s")
     return 0

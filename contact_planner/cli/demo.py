@@ -16,9 +16,13 @@ import numpy as np
 
 from contact_planner.execution.trajectory import plan_trajectory
 from contact_planner.model.simulate import simulate_gait
-from contact_planner.planning.planner import Planner, PlanResult
+from contact_planner.planning.planner import Planner
 from contact_planner.planning.request import PlanRequest
+from contact_planner.planning.result import PlanResult
 from contact_planner.reports.describe import describe_gait, fmt_displacement, fmt_sequence
+from hexapod_driver.config import load_driver_config
+from hexapod_driver.emulated_run import play_on_emulator
+from hexapod_driver.motion import validate_trajectory
 
 DEMO_SWITCH_DURATION_S = 0.3
 CONTROL_RATE_HZ = 50.0
@@ -56,9 +60,6 @@ def simulate_step(planner: Planner, result: PlanResult) -> None:
 
 def trajectory_step(planner: Planner, result: PlanResult):
     """The sequence's set-points as the driver's validated Trajectory, and the driver's configuration."""
-    from hexapod_driver.config import load_driver_config
-    from hexapod_driver.motion import validate_trajectory
-
     tr = plan_trajectory(planner.robot, result)
     config = load_driver_config(planner.robot.source or planner.robot.name)
     traj = validate_trajectory(tr.joint_names, tr.times, tr.positions, config, traj_id="demo")
@@ -68,8 +69,6 @@ def trajectory_step(planner: Planner, result: PlanResult):
 
 def play_on_emulated_bus(traj, config) -> PlayResult:
     """Play a validated trajectory through the driver loop on an emulated chain; compare the final goals."""
-    from hexapod_driver.emulated_run import play_on_emulator
-
     played = play_on_emulator(traj, config, CONTROL_RATE_HZ, FEEDBACK_READS_PER_SERVO_HZ)
     return PlayResult(played.device, played.goals_match, played.errors_rad)
 

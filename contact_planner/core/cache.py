@@ -6,6 +6,9 @@ to [A-Za-z0-9_] runs of at most NAME_CHARS characters, the hash to hex digits, s
 `/`, `..`, NUL or a separator can never leave the folder (checked on the resolved path as well).
 `key` hashes what a file depends on; `write_atomic` writes through a temporary file in the same
 folder and renames it, so a reader never sees half a file, also with several writers.
+`stored_array` is the one load-or-compute rule of the array caches (displacement and segment tables):
+a stored array of the expected shape is returned, anything else is computed and stored, and a cache
+that cannot be read or written only costs the recomputation.
 """
 
 from __future__ import annotations
@@ -17,6 +20,8 @@ import re
 from collections.abc import Callable
 from pathlib import Path
 from typing import IO, Any
+
+import numpy as np
 
 NAME_CHARS = 40
 HASH_CHARS = 64
@@ -80,3 +85,23 @@ def write_atomic(path: str | Path, write: Callable[[IO[bytes]], object]) -> Path
 
 def write_text_atomic(path: str | Path, text: str) -> Path:
     return write_atomic(path, lambda f: f.write(text.encode()))
+
+
+def stored_array(path: str | Path | None, shape: tuple[int, ...], compute: Callable[[], np.ndarray]) -> np.ndarray:
+    """The array stored at `path` (.npy) when it has `shape` and finite values, else `compute()`, stored at
+    `path` as a whole file (none: `path` None; an unreadable file is recomputed and overwritten; a
+    read-only cache is not an error)."""
+    if path is not None and Path(path).is_file():
+        try:
+            a = np.load(path, allow_pickle=False)
+        except (OSError, ValueError):
+            a = None
+        if a is not None and a.shape == tuple(shape) and np.isfinite(a).all():
+            return a
+    a = compute()
+    if path is not None:
+        try:
+            write_atomic(path, lambda f: np.save(f, a, allow_pickle=False))
+        except OSError:
+            pass  # a read-only cache only costs the recomputation
+    return a

@@ -7,11 +7,12 @@ frame a ends in (SE(2) product).
 
 from __future__ import annotations
 
-import math
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 
 import numpy as np
+
+from contact_planner.core import se2
 
 KEYS = ("dx_bl", "dy_bl", "dtheta_rad")
 
@@ -24,15 +25,10 @@ class Displacement:
 
     def compose(self, other: Displacement) -> Displacement:
         """self then other (other in the frame self ends in)."""
-        c, s = math.cos(self.dtheta_rad), math.sin(self.dtheta_rad)
-        return Displacement(self.dx_bl + c * other.dx_bl - s * other.dy_bl,
-                            self.dy_bl + s * other.dx_bl + c * other.dy_bl,
-                            self.dtheta_rad + other.dtheta_rad)
+        return Displacement(*(float(v) for v in se2.compose(self.as_array(), other.as_array())))
 
     def inverse(self) -> Displacement:
-        c, s = math.cos(self.dtheta_rad), math.sin(self.dtheta_rad)
-        return Displacement(-(c * self.dx_bl + s * self.dy_bl), -(-s * self.dx_bl + c * self.dy_bl),
-                            -self.dtheta_rad)
+        return Displacement(*(float(v) for v in se2.inverse(self.as_array())))
 
     def scaled(self, f: float) -> Displacement:
         """Each component times f (a mean per cycle: total.scaled(1 / cycles))."""

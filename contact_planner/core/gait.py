@@ -25,8 +25,8 @@ import yaml
 
 from contact_planner.core.displacement import Displacement
 from contact_planner.core.path import MAX_HARMONICS, ShapePath
+from contact_planner.core.ring import arcs_of, switches_of
 from contact_planner.core.robot import RobotModel, match_rows
-from contact_planner.solvers.base import arcs_of, switches_of
 
 MAX_GAIT_SAMPLES = 720  # request.MAX_SAMPLES
 MAX_GAIT_PATTERNS = 4096

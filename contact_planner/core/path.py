@@ -19,7 +19,7 @@ import math
 import re
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 
@@ -240,3 +240,65 @@ class ShapePath:
             return cls.fourier(d["harmonics_rad"], samples, (centre[0], centre[1]))
         except (KeyError, TypeError) as exc:
             raise ValueError(f"gait path: missing or malformed {exc}") from None
+
+
+class PathLike(Protocol):
+    @property
+    def samples(self) -> int: ...
+
+    def shapes(self, tau: np.ndarray | None = None) -> np.ndarray: ...
+
+    def velocity(self, tau: np.ndarray) -> np.ndarray: ...
+
+
+@dataclass(frozen=True)
+class SampledPath:
+    """Trigonometric interpolant r(tau) of M closed-path samples (M, 2) rad, tau_j = 2 pi j / M."""
+
+    points: np.ndarray
+
+    def __post_init__(self) -> None:
+        p = np.asarray(self.points, float)
+        if p.ndim != 2 or p.shape[1] != 2 or len(p) < 4:
+            raise ValueError(f"a shape path is an (M, 2) array with M >= 4, got shape {p.shape}")
+        if not np.isfinite(p).all():
+            raise ValueError("the shape path has non-finite samples")
+        object.__setattr__(self, "points", p)
+
+    @property
+    def samples(self) -> int:
+        return len(self.points)
+
+    @property
+    def tau(self) -> np.ndarray:
+        return 2 * np.pi * np.arange(self.samples) / self.samples
+
+    def _coefficients(self) -> tuple[np.ndarray, np.ndarray]:
+        m = self.samples
+        c = np.fft.rfft(self.points, axis=0) / m  # (m//2 + 1, 2)
+        k = np.arange(len(c))
+        w = np.where((k == 0) | ((m % 2 == 0) & (k == m // 2)), 1.0, 2.0)  # one-sided weights
+        return c * w[:, None], k
+
+    def shapes(self, tau: np.ndarray | None = None) -> np.ndarray:
+        if tau is None:
+            return self.points
+        c, k = self._coefficients()
+        e = np.exp(1j * np.multiply.outer(np.asarray(tau, float), k))  # (..., K)
+        return np.real(e @ c)
+
+    def velocity(self, tau: np.ndarray) -> np.ndarray:
+        """dr/dtau (..., 2) rad per rad of phase."""
+        c, k = self._coefficients()
+        e = 1j * k * np.exp(1j * np.multiply.outer(np.asarray(tau, float), k))
+        return np.real(e @ c)
+
+
+def as_path(path: PathLike | np.ndarray) -> PathLike:
+    """A path object from a path or an (M, 2) array of samples."""
+    if isinstance(path, np.ndarray) or isinstance(path, (list, tuple)):
+        return SampledPath(np.asarray(path, float))
+    for attr in ("samples", "shapes", "velocity"):
+        if not hasattr(path, attr):
+            raise ValueError(f"a shape path needs `{attr}` (got {type(path).__name__})")
+    return path

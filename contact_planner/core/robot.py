@@ -18,27 +18,14 @@ from typing import Any, ClassVar
 import numpy as np
 
 from contact_planner.core.physics_spec import PhysicsSpec, read_physics
-from hexapod_driver.robot_file import KeyReader, RobotConfigError, read_yaml
+from hexapod_driver.robot_file import KeyReader, RobotConfigError, read_yaml, resolve_robot_path
 
-CONFIG_DIR = Path(__file__).resolve().parents[2] / "config"
 MAX_GRID = 81  # atlas grid points per axis (cost ~ grid^2 x patterns x legs: hexapod 81 ~ 15x its default)
 MAX_SEGMENTS = 32
 MAX_LEGS = 32
 MAX_RULE_LEGS = 20  # rule-based contact patterns enumerate 2^legs combinations
 MAX_PATTERNS = 1024  # contact patterns (the centipede has 794): the atlas holds one field per pattern
 SERVO_RANGE_DEG = 300.0  # AX-12A: 0..1023 ticks over 300 deg, centred; a servo angle is within +-150 deg
-
-
-def config_dir() -> Path:
-    """The robot configs: the source tree's config/, else the installed share folder."""
-    if CONFIG_DIR.is_dir():
-        return CONFIG_DIR
-    try:
-        from ament_index_python.packages import get_package_share_directory
-
-        return Path(get_package_share_directory("contact_planner")) / "config"
-    except Exception:  # noqa: BLE001 - no ament index: fall back to the source layout
-        return CONFIG_DIR
 
 
 @dataclass(frozen=True)
@@ -168,19 +155,6 @@ def match_rows(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 
 # --------------------------------------------------------------------------- YAML
-
-
-def resolve_robot_path(robot: str | Path) -> Path:
-    """A robot name (hexapod, centipede) or a path to a robot YAML."""
-    text = str(robot)
-    if text.endswith((".yaml", ".yml")) or "/" in text:
-        path = Path(text)
-    else:
-        path = config_dir() / f"{text}.yaml"
-    if not path.is_file():
-        known = sorted(p.stem for p in config_dir().glob("*.yaml") if p.stem != "params")
-        raise RobotConfigError(f"unknown robot '{text}': no file {path} (known: {', '.join(known)})")
-    return path
 
 
 def load_robot(robot: str | Path) -> RobotModel:
@@ -361,6 +335,22 @@ def _read_patterns(rd: KeyReader, legs: list[Leg]) -> tuple[np.ndarray, int]:
                                   "(raise min_stance, lower max_stance or exclude patterns)")
     arr = np.array(sorted(rule_pats, key=lambda p: (-sum(p), p[::-1])), dtype=bool)
     return arr, int(min(lo, arr.sum(1).min()))
+
+
+DEFAULT_STANCE_DEG = 0.0  # a leg joint's stance and swing angles where the YAML has no joints
+DEFAULT_SWING_DEG = 30.0
+
+
+def joint_specs(robot: RobotModel) -> list[JointSpec]:
+    """The robot's joints from its YAML, or defaults (body_joint_k, leg_<name>) where it has none."""
+    if robot.joints:
+        return list(robot.joints)
+    lim = math.degrees(robot.joint_limit)
+    specs: list[JointSpec] = [BodyJoint(f"body_joint_{k + 1}", 0, 0.0, 1, -lim, lim, shape_index=k)
+             for k in range(robot.n_joints)]
+    specs += [LegJoint(f"leg_{leg.name}", 0, 0.0, 1, -10.0, 60.0, leg=leg.name,
+                       stance_deg=DEFAULT_STANCE_DEG, swing_deg=DEFAULT_SWING_DEG) for leg in robot.legs]
+    return specs
 
 
 def _read_joints(rd: KeyReader, legs: list[Leg], n_joints: int) -> tuple[JointSpec, ...]:

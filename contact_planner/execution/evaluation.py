@@ -30,6 +30,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from contact_planner.core import se2
+
 UP_AXES = ("z", "y")
 JOINT_GAP_S = 1.0  # with the servo check: a cycle with a longer interval without joint states is invalid (s)
 NAN3 = (math.nan, math.nan, math.nan)
@@ -377,10 +379,8 @@ class RunEvaluator:
             if not reasons:
                 reasons.append("no pose at the cycle's start or end")
         else:
-            c, s = math.cos(pa[2]), math.sin(pa[2])
-            du, dv = pb[0] - pa[0], pb[1] - pa[1]
-            bl = run.body_length
-            d = ((c * du + s * dv) / bl, (-s * du + c * dv) / bl, pb[2] - pa[2])
+            rel = se2.relative(np.asarray(pa[:3], float), np.asarray(pb[:3], float))
+            d = (rel[0] / run.body_length, rel[1] / run.body_length, rel[2])
         dx, dy, dth = (float(v) for v in d)
         inside = self._tilt[max(lo, 0):min(hi, len(self._tilt) - 1) + 1]  # the poses the cycle rests on
         tilt = max(inside) if inside else math.nan

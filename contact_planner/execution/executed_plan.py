@@ -21,14 +21,17 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from contact_planner.core.displacement import KEYS, Displacement
+from contact_planner.core.direction import direction_weights
+from contact_planner.core.displacement import Displacement
 from contact_planner.core.gait import Gait, check_gait_dict, cycle_sequence, robot_labels
 from contact_planner.core.robot import RobotModel
 from contact_planner.execution import trajectory
 from contact_planner.execution.trajectory import JointTrajectoryArray
 from contact_planner.model.simulate import simulate_trajectory
-from contact_planner.planning.planner import Planner, PlanResult
-from contact_planner.planning.request import DEFAULT_TRAJECTORY_DT, MAX_CYCLES, MAX_STRING_CHARS, PlanRequest, quote
+from contact_planner.planning.planner import Planner
+from contact_planner.planning.request import DEFAULT_TRAJECTORY_DT, MAX_CYCLES, MAX_STRING_CHARS, PlanRequest
+from contact_planner.planning.result import PlanResult
+from hexapod_driver.robot_file import quote
 
 
 @dataclass
@@ -144,8 +147,6 @@ def _checked_int(v, name: str, lo: int, hi: int) -> int:
 
 def _robot_gait(robot: RobotModel, gait: Gait, name: str) -> Gait:
     """The gait if its direction is one the planner knows and its patterns are the robot's (ValueError)."""
-    from contact_planner.planning.gains import direction_weights
-
     try:
         direction_weights(gait.direction)
     except ValueError:
@@ -180,10 +181,3 @@ def relative_displacement(a: np.ndarray, b: np.ndarray, body_length: float) -> d
     pa = Displacement.from_pose(a[0], a[1], a[2], body_length)
     d = pa.inverse().compose(Displacement.from_pose(b[0], b[1], b[2], body_length))
     return Displacement(d.dx_bl, d.dy_bl, math.atan2(math.sin(d.dtheta_rad), math.cos(d.dtheta_rad))).to_dict()
-
-
-def mean_cycle(cycles: list[dict[str, float]]) -> dict[str, float]:
-    """Arithmetic mean of per-cycle displacements (each in its own start frame)."""
-    if not cycles:
-        return Displacement(math.nan, math.nan, math.nan).to_dict()
-    return Displacement(*(float(np.mean([c[k] for c in cycles])) for k in KEYS)).to_dict()

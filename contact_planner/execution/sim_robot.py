@@ -21,11 +21,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from contact_planner.core.robot import RobotModel
+from contact_planner.core.robot import RobotModel, joint_specs
+from contact_planner.core.se2 import compose_track
 from contact_planner.execution.evaluation import UP_AXES, quaternion_product, spatial_pose
-from contact_planner.execution.trajectory import joint_specs
 from contact_planner.model.kinematics import foot_kinematics, midpoint_coefficients, segment_headings
-from contact_planner.model.simulate import compose_track, set_point_steps, shape_and_stance
+from contact_planner.model.simulate import set_point_steps, shape_and_stance
 
 
 def take_sample(q: np.ndarray, col: dict[str, int], names, positions, unknown: list[str] | None = None) -> list[int]:

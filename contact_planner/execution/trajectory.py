@@ -19,7 +19,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from contact_planner.core.gait import Gait
-from contact_planner.core.robot import BodyJoint, JointSpec, LegJoint, RobotModel
+from contact_planner.core.robot import BodyJoint, LegJoint, RobotModel, joint_specs
 from contact_planner.model.kinematics import joint_angles
 from contact_planner.planning.request import (
     DEFAULT_CYCLE_PERIOD_S,
@@ -30,11 +30,7 @@ from contact_planner.planning.request import (
 )
 
 if TYPE_CHECKING:
-    from contact_planner.planning.planner import PlanResult
-
-DEFAULT_STANCE_DEG = 0.0
-DEFAULT_SWING_DEG = 30.0
-
+    from contact_planner.planning.result import PlanResult
 
 @dataclass
 class JointTrajectoryArray:
@@ -47,18 +43,6 @@ class JointTrajectoryArray:
     leg_names: list[str]
     cycle_time_s: float  # mean over the cycles
     cycle_start_s: np.ndarray  # (cycles + 1,) start of each cycle and the end, s
-
-
-def joint_specs(robot: RobotModel) -> list[JointSpec]:
-    """The robot's joints from its YAML, or defaults (body_joint_k, leg_<name>) where it has none."""
-    if robot.joints:
-        return list(robot.joints)
-    lim = math.degrees(robot.joint_limit)
-    specs: list[JointSpec] = [BodyJoint(f"body_joint_{k + 1}", 0, 0.0, 1, -lim, lim, shape_index=k)
-             for k in range(robot.n_joints)]
-    specs += [LegJoint(f"leg_{leg.name}", 0, 0.0, 1, -10.0, 60.0, leg=leg.name,
-                       stance_deg=DEFAULT_STANCE_DEG, swing_deg=DEFAULT_SWING_DEG) for leg in robot.legs]
-    return specs
 
 
 def gait_trajectory(robot: RobotModel, gait: Gait, cycle_period_s: float = DEFAULT_CYCLE_PERIOD_S,

@@ -16,8 +16,9 @@ from pathlib import Path
 
 import numpy as np
 
-from contact_planner.core.robot import RobotModel
-from contact_planner.execution.trajectory import JointTrajectoryArray, joint_specs
+from contact_planner.core.robot import RobotModel, joint_specs
+from contact_planner.execution.trajectory import JointTrajectoryArray
+from contact_planner.model.simulate import shape_and_stance
 from contact_planner.planning.request import MAX_TRAJECTORY_POINTS, PlanningError
 
 MAX_CSV_BYTES = 50_000_000
@@ -83,7 +84,6 @@ def read_csv(path: str | Path, robot: RobotModel, stance_tol_rad: float = math.r
         i, j = np.argwhere(bad)[0]
         raise PlanningError(f"{path.name}: row {i + 2}: {known[j]} = {math.degrees(q[i, j]):.2f} deg is outside its "
                             f"limits [{specs[j].min_deg}, {specs[j].max_deg}] deg")
-    from contact_planner.model.simulate import shape_and_stance
 
     _, down = shape_and_stance(robot, known, q, stance_tol_rad)
     return JointTrajectoryArray(joint_names=known, times=t, positions=q, legs_down=down,

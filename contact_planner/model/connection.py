@@ -21,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
-from contact_planner.core.cache import cache_dir, cache_file
+from contact_planner.core.cache import cache_dir, cache_file, write_atomic
 from contact_planner.core.robot import MAX_GRID, RobotModel
 from contact_planner.model import rft
 from contact_planner.model.helmholtz import GridPotential
@@ -59,8 +59,6 @@ class Atlas:
 
     def save(self, path: str | Path) -> None:
         """The one atlas .npz schema (cache and `atlas --out`): the fields above plus a `units` note."""
-        from contact_planner.core.cache import write_atomic
-
         write_atomic(path, lambda f: np.savez_compressed(  # never leave a half-written file
             f, robot=self.robot, legs=np.array(self.legs), shape_names=np.array(self.shape_names, dtype=str),
             patterns=self.patterns, ax1=self.ax1, ax2=self.ax2, A=self.A, P=self.P, residual=self.residual,

@@ -19,9 +19,10 @@ from itertools import combinations
 
 import numpy as np
 
+from contact_planner.core.path import as_path
 from contact_planner.core.robot import RobotModel
 from contact_planner.model.kinematics import foot_kinematics
-from contact_planner.model.rft import _solve_sym3, equal_load
+from contact_planner.model.rft import equal_load, solve_sym3
 
 LOAD_MODELS = ("equal", "static")
 TIPPING_SHARE = 1e-3  # share of the weight a tipping (negative-load) stance foot keeps in the friction balance
@@ -43,7 +44,7 @@ def static_loads(pos: np.ndarray, stance: np.ndarray, com: np.ndarray | None = N
     h = np.einsum("...if,...jf->...ij", a, a)
     # the minimum-norm solution N = A^T (A A^T)^-1 e1; a tiny ridge keeps collinear stance finite
     ridge = 1e-14 * (h[..., 0, 0] + h[..., 1, 1] + h[..., 2, 2])[..., None, None] * np.eye(3)
-    y = _solve_sym3(h + ridge, np.broadcast_to(np.array([1.0, 0.0, 0.0]), h.shape[:-1]))
+    y = solve_sym3(h + ridge, np.broadcast_to(np.array([1.0, 0.0, 0.0]), h.shape[:-1]))
     return np.einsum("...if,...i->...f", a, y)
 
 
@@ -100,8 +101,6 @@ def pattern_margins(robot: RobotModel, shapes: np.ndarray, patterns: np.ndarray 
 
 def segment_margins(robot: RobotModel, path, patterns: np.ndarray | None = None, steps: int = 8) -> np.ndarray:
     """Minimum stability margin (N, M) m of each pattern over each path segment (ends and `steps` points)."""
-    from contact_planner.model.path_elements import as_path
-
     p = as_path(path)
     m = p.samples
     tau = 2 * np.pi * (np.arange(m)[:, None] + np.arange(steps + 1)[None, :] / steps) / m  # (M, steps+1)
@@ -118,8 +117,6 @@ def stable_mask(robot: RobotModel, path, margin: float, patterns: np.ndarray | N
 
 def gait_stability(robot: RobotModel, path, stance: np.ndarray, steps: int = 8) -> dict[str, float]:
     """Minimum margin (m) and statically stable fraction of the cycle for a stance per segment (M, F)."""
-    from contact_planner.model.path_elements import as_path
-
     p = as_path(path)
     m = p.samples
     tau = 2 * np.pi * (np.arange(m)[:, None] + (np.arange(steps) + 0.5)[None, :] / steps) / m

@@ -87,10 +87,10 @@ def viscous_solve(fp: FootProblem) -> np.ndarray:
     G, g, w = fp.G, fp.g, fp.w
     H = np.einsum("...f,...fai,...faj->...ij", w, G, G)
     b = -np.einsum("...f,...fai,...fa->...i", w, G, g)
-    return _solve_sym3(H, b)
+    return solve_sym3(H, b)
 
 
-def _solve_sym3(H: np.ndarray, b: np.ndarray) -> np.ndarray:
+def solve_sym3(H: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Batched solve of symmetric 3x3 systems by cofactors (..., 3, 3), (..., 3)."""
     a, bb, c = H[..., 0, 0], H[..., 0, 1], H[..., 0, 2]
     d, e, f = H[..., 1, 1], H[..., 1, 2], H[..., 2, 2]

@@ -19,9 +19,11 @@ import numpy as np
 
 from contact_planner.core.displacement import Displacement
 from contact_planner.core.gait import Gait
-from contact_planner.core.robot import BodyJoint, LegJoint, RobotModel
+from contact_planner.core.ring import arcs_of
+from contact_planner.core.robot import BodyJoint, LegJoint, RobotModel, joint_specs
+from contact_planner.core.se2 import compose_track, exp_steps
 from contact_planner.model import rft
-from contact_planner.model.kinematics import foot_kinematics
+from contact_planner.model.kinematics import FootKinematics, foot_kinematics
 from contact_planner.model.loads import load_shares
 
 
@@ -45,28 +47,6 @@ class SimResult:
                 "cycle_single": self.info["cycle_single"].to_dict()}
 
 
-def se2_steps(xi: np.ndarray, dt: np.ndarray) -> np.ndarray:
-    """Body-frame displacement (n, 3) of constant twists xi (n, 3) held for dt (n,)."""
-    vx, vy, w = xi[:, 0] * dt, xi[:, 1] * dt, xi[:, 2] * dt
-    small = np.abs(w) < 1e-9
-    ws = np.where(small, 1.0, w)
-    s = np.where(small, 1 - w**2 / 6, np.sin(ws) / ws)
-    c = np.where(small, w / 2, (1 - np.cos(ws)) / ws)
-    return np.stack([s * vx - c * vy, c * vx + s * vy, w], -1)
-
-
-def compose_track(steps: np.ndarray, start: np.ndarray | None = None) -> np.ndarray:
-    """World poses (n+1, 3) from body-frame steps (n, 3), starting at `start` (default identity)."""
-    start = np.zeros(3) if start is None else np.asarray(start, float)
-    theta = start[2] + np.concatenate([[0.0], np.cumsum(steps[:, 2])])
-    c, s = np.cos(theta[:-1]), np.sin(theta[:-1])
-    dx = c * steps[:, 0] - s * steps[:, 1]
-    dy = s * steps[:, 0] + c * steps[:, 1]
-    x = start[0] + np.concatenate([[0.0], np.cumsum(dx)])
-    y = start[1] + np.concatenate([[0.0], np.cumsum(dy)])
-    return np.stack([x, y, theta], -1)
-
-
 def body_velocity_batch(robot: RobotModel, r: np.ndarray, rdot: np.ndarray, stance: np.ndarray,
                         loads: str = "equal") -> np.ndarray:
     """Quasi-static body velocity (n, 3) for shapes, shape velocities and stance sets (n, legs).
@@ -86,8 +66,6 @@ def body_velocity_batch(robot: RobotModel, r: np.ndarray, rdot: np.ndarray, stan
 
 
 def _take(kin, mask):
-    from contact_planner.model.kinematics import FootKinematics
-
     return FootKinematics(kin.pos[mask], kin.jac[mask], kin.heading[mask])
 
 
@@ -103,7 +81,7 @@ def path_steps(robot: RobotModel, shape_fn, dshape_fn, stance_fn, tau_edges: np.
     dt = np.diff(tau_edges)
     xi = body_velocity_batch(robot, shape_fn(mid), dshape_fn(mid), stance_fn(mid), loads=loads)
     if rotate:
-        return se2_steps(xi, dt), mid, xi
+        return exp_steps(xi, dt), mid, xi
     return np.concatenate([xi[:, :2] * dt[:, None], xi[:, 2:] * dt[:, None]], -1), mid, xi
 
 
@@ -211,7 +189,6 @@ def simulate_noisy(robot: RobotModel, gait: Gait, p: float, trials: int, cycles:
     if trials < 1:
         raise ValueError("trials must be >= 1")
     rng = np.random.default_rng(seed)
-    from contact_planner.solvers.base import arcs_of
 
     arcs = arcs_of(np.array(gait.labels))
     table = np.array(gait.patterns, bool)
@@ -242,8 +219,6 @@ def shape_and_stance(robot: RobotModel, joint_names: list[str], positions: np.nd
     in stance while its joint is within stance_atol (rad) of its stance angle
     (1e-6 for set-points; measured angles need about the servo's resolution).
     """
-    from contact_planner.execution.trajectory import joint_specs
-
     specs = {s.name: s for s in joint_specs(robot)}
     unknown = [n for n in joint_names if n not in specs]
     if unknown:
@@ -282,7 +257,7 @@ def set_point_steps(robot: RobotModel, r_pts: np.ndarray, down: np.ndarray, subs
     legs = down.shape[1]
     stance = np.broadcast_to(interval_down[:, None], (len(r0), substeps, legs))
     xi = body_velocity_batch(robot, mid.reshape(-1, 2), vel.reshape(-1, 2), stance.reshape(-1, legs))
-    return se2_steps(xi, np.ones(len(xi)))
+    return exp_steps(xi, np.ones(len(xi)))
 
 
 def simulate_trajectory(robot: RobotModel, joint_names: list[str], times: np.ndarray, positions: np.ndarray,

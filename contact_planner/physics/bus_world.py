@@ -20,7 +20,7 @@ import time
 
 import numpy as np
 
-from contact_planner.core.robot import RobotModel
+from contact_planner.core.robot import RobotModel, load_robot
 from contact_planner.physics.rollout import RECORD_EVERY
 from contact_planner.physics.world import MujocoWorld, planar_pose
 from hexapod_driver import ax12
@@ -156,8 +156,6 @@ def _serve(conn, robot_source: str, link: str | None, ideal: bool) -> None:
     import os
     import signal
     import sys
-
-    from contact_planner.core.robot import load_robot
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # a terminal's Ctrl-C is the parent's to handle: it says stop
     try:

@@ -17,13 +17,14 @@ from pathlib import Path
 
 import numpy as np
 
+from contact_planner.core.direction import direction_weights
 from contact_planner.core.displacement import Displacement
 from contact_planner.core.gait import Gait, cycle_sequence
 from contact_planner.core.robot import RobotModel
 from contact_planner.execution.trajectory import sequence_trajectory
 from contact_planner.model.simulate import simulate_gait
 from contact_planner.physics.rollout import rollout
-from contact_planner.planning.gains import direction_weights
+from contact_planner.planning.request import PlanRequest
 
 
 @dataclass
@@ -91,8 +92,6 @@ def markdown(rows: list[dict]) -> list[str]:
 def paper_cases(planners: dict, cycles: int = 5) -> list[GapCase]:
     """The paper's gaits on the fast model: hexapod forward and the lateral pair (A B B A ...), centipede
     lateral; 6 switches, the robots' default circles, 4 s cycles. `planners`: robot name -> Planner."""
-    from contact_planner.planning.request import PlanRequest
-
     out = []
     for name, direction, pair in (("hexapod", "forward", False), ("hexapod", "lateral", True),
                                   ("centipede", "lateral", False)):

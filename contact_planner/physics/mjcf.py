@@ -20,8 +20,7 @@ import math
 from dataclasses import dataclass
 from xml.sax.saxutils import quoteattr
 
-from contact_planner.core.robot import BodyJoint, LegJoint, RobotModel
-from contact_planner.execution.trajectory import joint_specs
+from contact_planner.core.robot import BodyJoint, LegJoint, RobotModel, joint_specs
 
 GRAVITY = 9.81  # m/s^2
 FOOT_MASS_KG = 0.001  # the foot sphere (the leg link carries the leg's mass)

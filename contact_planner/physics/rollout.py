@@ -22,6 +22,7 @@ from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
+from contact_planner.core import se2
 from contact_planner.core.displacement import Displacement
 from contact_planner.core.robot import RobotModel
 from contact_planner.execution.trajectory import JointTrajectoryArray
@@ -133,9 +134,7 @@ def rollout(robot: RobotModel, traj: JointTrajectoryArray, ideal: bool = False,
         rec_t = np.append(rec_t, t[-1])
     parts = world.rows.split(np.array(rows))
     pose = planar_pose(parts)
-    c, s = math.cos(pose[0, 2]), math.sin(pose[0, 2])
-    rel = pose - pose[0]
-    local = np.column_stack([c * rel[:, 0] + s * rel[:, 1], -s * rel[:, 0] + c * rel[:, 1], rel[:, 2]])
+    local = se2.relative(pose[0], pose)
     q_rec = _interp_columns(rec_t, tp, q)
     cmd_down = legs_down[np.clip(np.searchsorted(tp, rec_t, side="right") - 1, 0, len(tp) - 1)]
     cycles = _cycle_metrics(robot, world, traj, rec_t, local, parts, q_rec, cmd_down)

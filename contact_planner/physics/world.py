@@ -13,8 +13,7 @@ import math
 import mujoco
 import numpy as np
 
-from contact_planner.core.robot import BodyJoint, LegJoint, RobotModel
-from contact_planner.execution.trajectory import joint_specs
+from contact_planner.core.robot import BodyJoint, LegJoint, RobotModel, joint_specs
 from contact_planner.model.kinematics import midpoint_coefficients
 from contact_planner.physics.mjcf import robot_mjcf
 

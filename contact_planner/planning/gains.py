@@ -12,39 +12,21 @@ c . D (N, M), in metres (or radians for "turn"). Every solver takes it.
 
 from __future__ import annotations
 
-import math
 from pathlib import Path
 
 import numpy as np
 
 from contact_planner.core import cache
-from contact_planner.core.path import ShapePath, plain_decimal
+from contact_planner.core.direction import direction_weights
+from contact_planner.core.path import ShapePath
 from contact_planner.core.robot import RobotModel
 from contact_planner.model.connection import Atlas
-
-NAMED_DIRECTIONS = {"forward": (1.0, 0.0, 0.0), "lateral": (0.0, 1.0, 0.0), "turn": (0.0, 0.0, 1.0)}
-FIELD_MODELS = ("potential", "line")
+from contact_planner.planning.request import FAST_FIELD_MODELS
 
 
 def default_path(robot: RobotModel, samples: int | None = None) -> ShapePath:
     """The robot's default gait path (its YAML's circle), with `samples` shapes (default: the YAML's)."""
     return ShapePath.circle(robot.gait_radius, robot.gait_samples if samples is None else int(samples))
-
-
-def direction_weights(direction: str) -> np.ndarray:
-    """Weights (3,) over (x, y, theta): forward, lateral, turn, or a heading in degrees."""
-    text = str(direction).strip().lower()
-    if text in NAMED_DIRECTIONS:
-        return np.array(NAMED_DIRECTIONS[text])
-    if text.startswith("heading:"):
-        text = text.split(":", 1)[1]
-    try:
-        phi = math.radians(plain_decimal(text, what="heading (degrees)"))
-    except ValueError as exc:
-        raise ValueError(
-            f"unknown direction {text[:40]!r}: expected forward, lateral, turn or a heading angle in degrees "
-            f"({exc})") from None
-    return np.array([math.cos(phi), math.sin(phi), 0.0])
 
 
 GRID_TOL = 1e-9  # rad: a path this close to the atlas boundary is on it (rounding of shifted Fourier paths)
@@ -69,8 +51,8 @@ def displacement_table(atlas: Atlas, path: ShapePath, field: str = "potential", 
     """Body-frame displacement (N, M, 3) of each path segment under each pattern (m, m, rad).
 
     A path on the atlas boundary is inside it (the interpolation is clamped to the grid there)."""
-    if field not in FIELD_MODELS:
-        raise ValueError(f"unknown field model {field!r} (expected one of {', '.join(FIELD_MODELS)})")
+    if field not in FAST_FIELD_MODELS:
+        raise ValueError(f"unknown field model {field!r} (expected one of {', '.join(FAST_FIELD_MODELS)})")
     why = path_outside_grid(atlas, path)
     if why:
         raise ValueError(why)
@@ -113,22 +95,8 @@ def cached_displacement_table(atlas: Atlas, path: ShapePath, field: str = "poten
 
     A start-up saving: loading takes milliseconds where computing imports scipy's interpolation (about
     0.3 s) and takes 0.1 s for the hexapod, 3 s for the centipede."""
-    f = table_cache_file(atlas, path, field)
-    want = (len(atlas.patterns), path.samples, 3)
-    if f is not None and f.is_file():
-        try:
-            disp = np.load(f, allow_pickle=False)
-        except (OSError, ValueError):
-            disp = None  # unreadable: compute and overwrite
-        if disp is not None and disp.shape == want and np.isfinite(disp).all():
-            return disp
-    disp = displacement_table(atlas, path, field)
-    if f is not None:
-        try:
-            cache.write_atomic(f, lambda out: np.save(out, disp, allow_pickle=False))  # whole files only
-        except OSError:
-            pass  # a read-only cache only costs the recomputation
-    return disp
+    return cache.stored_array(table_cache_file(atlas, path, field), (len(atlas.patterns), path.samples, 3),
+                              lambda: displacement_table(atlas, path, field))
 
 
 def gains_table(disp: np.ndarray, direction: str | np.ndarray) -> np.ndarray:

@@ -1,6 +1,6 @@
 """Gait library: true-model gaits found once (free-path search, minutes), served again in milliseconds.
 
-One JSON file per request key under `<cache>/gait_library/` (connection.cache_dir)
+One JSON file per request key under `<cache>/gait_library/` (cache.cache_dir)
 or a folder the user names. The key holds what the gait depends on: the
 robot (name and its model hash), direction, switches, rotation bound,
 stable margin, load model, objective, cycle period and the path request
@@ -11,7 +11,6 @@ displacement, stability, direction), so a served gait can be re-simulated.
 
 from __future__ import annotations
 
-import hashlib
 import json
 from pathlib import Path
 
@@ -32,7 +31,7 @@ def request_key(robot: RobotModel, **fields) -> dict:
     unknown = set(fields) - set(KEY_FIELDS)
     if unknown:
         raise ValueError(f"unknown library key fields {sorted(unknown)} (known: {', '.join(KEY_FIELDS)})")
-    model = hashlib.sha256(json.dumps(robot.cache_key(), sort_keys=True, default=str).encode()).hexdigest()[:12]
+    model = cache.key(robot.cache_key(), 12)
     return {"robot": robot.name, "robot_model": model,
             **{k: (float(v) if isinstance(v, (int, float)) and not isinstance(v, bool) and k != "switches"
                    else v) for k, v in sorted(fields.items())}}

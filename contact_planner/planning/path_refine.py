@@ -8,7 +8,7 @@ labels the per-second objective has the same optimum: the switch count, and
 so the cycle time, does not change) with scipy's SLSQP subject to
 
 - the joint limit less `limit_margin_deg` and the servo speed at the cycle
-  period (path_search.admissibility's rules), both linear in x, on a dense
+  period (limits.admissibility's rules), both linear in x, on a dense
   phase grid;
 - |rotation| <= ROTATION_SHARE of the bound, and the travel heading within
   DIRECTION_TOL_DEG of the request (start frame);
@@ -36,11 +36,14 @@ import time
 
 import numpy as np
 
+from contact_planner.core import limits
+from contact_planner.core.direction import requested_heading
 from contact_planner.core.robot import RobotModel
 from contact_planner.model import loads as loadmod
 from contact_planner.model import path_elements
 from contact_planner.model.kinematics import foot_kinematics
 from contact_planner.planning import path_search
+from contact_planner.planning.request import PlanningCancelled, check_cancel
 
 REFINE_LIMIT_MARGIN_DEG = 0.1  # refined paths stay this far inside the joint limit (deg): room for the rise of a
 # path between the 360 constraint phases (then checked on admissibility's 720; tests check 20000)
@@ -70,19 +73,10 @@ class _OutOfTime(Exception):
 def linear_limits(robot: RobotModel, harmonics: int, period_s: float, limit_margin_deg: float,
                   dense: int = DENSE) -> tuple[np.ndarray, np.ndarray]:
     """(A, b): A x <= b exactly when, at `dense` phases, every body joint is within the joint limit less the
-    margin and slower than the servo speed limit at the cycle period (x a search vector, rad)."""
-    d = 2 + 4 * harmonics
-    tau = 2 * np.pi * np.arange(dense) / dense
-    unit = [path_search.vector_path(e, 8) for e in np.eye(d)]  # r(tau) is linear in x: columns of unit vectors
-    shapes = np.stack([p.shapes(tau) for p in unit], -1)  # (dense, 2, d)
-    rates = np.stack([p.velocity(tau) for p in unit], -1) * (2 * np.pi / period_s)
-    joints = np.einsum("jq,tqd->tjd", robot.basis, shapes).reshape(-1, d)
-    speeds = np.einsum("jq,tqd->tjd", robot.basis, rates).reshape(-1, d)
-    limit = float(robot.joint_limit) - math.radians(limit_margin_deg)
-    speed = float(robot.servo_speed_limit)
-    a = np.vstack([joints, -joints, speeds, -speeds])
-    b = np.concatenate([np.full(2 * len(joints), limit), np.full(2 * len(speeds), speed)])
-    return a, b
+    margin and slower than the servo speed limit at the cycle period (x a search vector, rad; the rule is
+    limits.linear_limits)."""
+    unit = [path_search.vector_path(e, 8) for e in np.eye(2 + 4 * harmonics)]  # r(tau) is linear in x
+    return limits.linear_limits(robot, unit, period_s, limit_margin_deg, dense)
 
 
 def stance_margins(robot: RobotModel, paths: list, labels: np.ndarray, steps: int = STABLE_STEPS) -> np.ndarray:
@@ -111,8 +105,6 @@ def refine_labelled(robot: RobotModel, labels: np.ndarray, x0: np.ndarray, headi
     evaluation (request.PlanningCancelled once set, through SLSQP).
     """
     from scipy.optimize import minimize
-
-    from contact_planner.planning.true_model import check_cancel
 
     lab = np.asarray(labels, int)
     m, d = len(lab), len(x0)
@@ -186,10 +178,7 @@ def refine(tp, plan, harmonics: int | tuple[int, ...] = REFINE_HARMONICS, *, max
     progress: True (lines on stderr), False, or a callable taking each line; on_best(plan): called with
     each better plan as it is found.
     """
-    from contact_planner.planning.request import PlanningCancelled
-    from contact_planner.planning.true_model import _requested_heading, check_cancel
-
-    heading = _requested_heading(plan.direction)
+    heading = requested_heading(plan.direction)
     if heading is None:
         raise ValueError("path refinement is for travel directions (forward, lateral, a heading)")
     robot = tp.robot
@@ -221,7 +210,7 @@ def refine(tp, plan, harmonics: int | tuple[int, ...] = REFINE_HARMONICS, *, max
                            "s": time.perf_counter() - t0})
             break
         path = path_search.vector_path(x, best.path.samples)
-        s, _ = path_search.boundary_scale(robot, path, period_s, limit_margin_deg=limit_margin_deg)
+        s, _ = limits.boundary_scale(robot, path, period_s, limit_margin_deg=limit_margin_deg)
         if s < 1:  # the 360 phases of the constraints let a sliver through: back onto the limits (720 phases)
             path = path_search.vector_path(path_search.scaled(x, s * (1 - 1e-9)), best.path.samples)
         try:

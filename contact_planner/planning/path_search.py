@@ -28,11 +28,13 @@ from collections.abc import Callable
 
 import numpy as np
 
+from contact_planner.core.direction import direction_weights
+from contact_planner.core.limits import admissibility, boundary_scale
 from contact_planner.core.path import ShapePath
 from contact_planner.core.robot import RobotModel
 from contact_planner.model import loads as loadmod
 from contact_planner.model import path_elements
-from contact_planner.planning.gains import direction_weights
+from contact_planner.planning.request import check_cancel
 from contact_planner.solvers import se2_dp
 
 DIRECTION_SLACK = math.tan(math.radians(2.0))  # off-axis travel the search score tolerates, per unit along
@@ -50,49 +52,6 @@ def path_vector(path: ShapePath, harmonics: int) -> np.ndarray:
 def vector_path(x: np.ndarray, samples: int) -> ShapePath:
     x = np.asarray(x, float)
     return ShapePath.fourier(x[2:].reshape(-1, 4), samples, (float(x[0]), float(x[1])))
-
-
-def admissibility(robot: RobotModel, path, period_s: float = 4.0, limit_margin_deg: float = 2.0,
-                  dense: int = 720) -> dict:
-    """Joint-limit and servo-speed check of a path at a cycle period: values and the violation (>= 0).
-
-    The speed limit is robot.servo_speed_limit (the YAML's servo no-load speed times its margin).
-    """
-    tau = np.linspace(0, 2 * np.pi, dense, endpoint=False)
-    joints = path.shapes(tau) @ robot.basis.T  # (dense, n_joints) rad
-    rates = path.velocity(tau) @ robot.basis.T * (2 * np.pi / period_s)  # rad/s at constant phase rate
-    limit = float(robot.joint_limit) - math.radians(limit_margin_deg)
-    speed = float(robot.servo_speed_limit)
-    max_joint = float(np.abs(joints).max())
-    max_rate = float(np.abs(rates).max())
-    return {"max_joint_rad": max_joint, "joint_limit_rad": limit, "max_rate_rad_s": max_rate,
-            "speed_limit_rad_s": speed, "violation": max(0.0, max_joint - limit) + max(0.0, max_rate - speed) / 4,
-            "ok": max_joint <= limit and max_rate <= speed, "active": _active(max_joint / limit, max_rate / speed)}
-
-
-def _active(joint_use: float, speed_use: float) -> str:
-    """Which limit a path is closest to (its use of each, as a fraction)."""
-    return f"joint limit {joint_use:.3f}, servo speed {speed_use:.3f}"
-
-
-def boundary_scale(robot: RobotModel, path, period_s: float = 4.0, limit_margin_deg: float = 2.0,
-                   dense: int = 720) -> tuple[float, str]:
-    """Largest s such that centre + s (path - centre) is admissible, and the limit that sets it.
-
-    Joints are affine in s (basis @ (c + s d)) and rates linear, so s is in closed
-    form; s = 0 when the centre itself is outside the joint limits.
-    """
-    tau = np.linspace(0, 2 * np.pi, dense, endpoint=False)
-    c = np.asarray(path.centre, float) @ robot.basis.T  # (n_joints,)
-    d = (path.shapes(tau) - np.asarray(path.centre, float)) @ robot.basis.T  # (dense, n_joints)
-    limit = float(robot.joint_limit) - math.radians(limit_margin_deg)
-    if np.any(np.abs(c) >= limit):
-        return 0.0, "centre outside the joint limits"
-    with np.errstate(divide="ignore"):
-        s_joint = float(np.where(d > 0, (limit - c) / d, np.where(d < 0, (-limit - c) / d, np.inf)).min())
-    rate = float(np.abs(path.velocity(tau) @ robot.basis.T).max()) * 2 * np.pi / period_s
-    s_speed = float(robot.servo_speed_limit) / rate if rate > 0 else np.inf
-    return (s_joint, "joint limit") if s_joint <= s_speed else (s_speed, "servo speed")
 
 
 def scaled(x: np.ndarray, s: float) -> np.ndarray:
@@ -152,8 +111,6 @@ def search(robot: RobotModel, direction: str = "lateral", switches: int = 6, max
     cancel: a threading.Event checked at every candidate (request.PlanningCancelled once set).
     """
     import cma
-
-    from contact_planner.planning.true_model import check_cancel
 
     c = direction_weights(direction)
     if abs(c[2]) > 0:

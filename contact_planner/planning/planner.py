@@ -12,64 +12,32 @@ from __future__ import annotations
 import math
 import threading
 import time
-from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
 from contact_planner.core import gait as gaitmod
-from contact_planner.core.displacement import Displacement
-from contact_planner.core.gait import Gait
+from contact_planner.core import limits
+from contact_planner.core.direction import direction_weights
 from contact_planner.core.path import ShapePath
 from contact_planner.core.robot import RobotModel, load_robot
 from contact_planner.model.connection import Atlas, build_atlas
+from contact_planner.model.loads import gait_stability, stable_mask
+from contact_planner.model.path_elements import simulate_labels
+from contact_planner.planning import true_dispatch
+from contact_planner.planning.contact_noise import expected_displacement_table
 from contact_planner.planning.gains import (
-    FIELD_MODELS,
     cached_displacement_table,
     default_path,
-    direction_weights,
     displacement_table,
     gains_table,
     path_outside_grid,
 )
-from contact_planner.planning.request import PlanningError, PlanRequest, check_work
-from contact_planner.solvers import Constraints, potts, ring_dp
-
-
-@dataclass
-class PlanResult:
-    """A planned gait, its partner (with `pair`), and the cycles a request executes."""
-
-    request: PlanRequest
-    gait: Gait
-    partner: Gait | None = None
-    pair_kind: str = ""
-    extra: dict = field(default_factory=dict)
-
-    @property
-    def sequence(self) -> list[Gait]:
-        """The executed cycles (gait.cycle_sequence: A B B A ... with a partner)."""
-        return gaitmod.cycle_sequence(self.gait, self.partner, self.request.cycles)
-
-    @property
-    def pair_predicted(self) -> Displacement | None:
-        """Predicted gait then partner (start frame of the gait); None without a partner."""
-        return None if self.partner is None else self.gait.predicted.compose(self.partner.predicted)
-
-    def predicted_sequence(self) -> Displacement:
-        """Predicted displacement of the executed cycles (start frame of the first)."""
-        return gaitmod.predicted_sequence(self.sequence)
-
-    def to_dict(self) -> dict:
-        d = self.gait.to_dict()
-        d["cycles"] = self.request.cycles
-        d["sequence"] = gaitmod.sequence_names(self.sequence, self.partner)
-        d["predicted_sequence"] = self.predicted_sequence().to_dict()
-        if self.partner is not None:
-            assert self.pair_predicted is not None
-            d["pair"] = {"kind": self.pair_kind, "partner": self.partner.to_dict(),
-                         "predicted_per_pair": self.pair_predicted.to_dict(), **self.extra}
-        return d
+from contact_planner.planning.request import FAST_FIELD_MODELS, PlanningError, PlanRequest, check_cancel, check_work
+from contact_planner.planning.result import PlanResult
+from contact_planner.planning.true_model import TrueModelPlanner
+from contact_planner.solvers import Constraints, constrained, potts, ring_dp
+from contact_planner.solvers.chain_dp import lift_first_unsafe
 
 
 def arcs_for_switches(k: int, samples: int) -> int:
@@ -89,6 +57,13 @@ class Planner:
         self.atlas = atlas or build_atlas(self.robot, grid=grid)
         self._disp: dict[tuple[ShapePath, str, float], np.ndarray] = {}
         self.noise_info: dict[float, dict] = {}
+        self._true_model: TrueModelPlanner | None = None
+
+    def true_model(self) -> TrueModelPlanner:
+        """The robot's true-model planner (made on first use; it keeps its segment tables)."""
+        if self._true_model is None:
+            self._true_model = TrueModelPlanner(self.robot)
+        return self._true_model
 
     def warm_up(self) -> None:
         """The default path's displacement table now (the first plan of most requests needs it), loaded
@@ -110,8 +85,8 @@ class Planner:
             path = default_path(self.robot, samples)
         else:
             path = ShapePath.from_spec(request.path, samples)
-        joints = path.max_abs() @ np.abs(self.robot.basis).T  # upper bound of |alpha_k|
-        if np.any(joints > self.robot.joint_limit + 1e-9):
+        joints = limits.joint_reach(self.robot, path)  # upper bound of |alpha_k|
+        if np.any(joints > limits.joint_limit(self.robot) + 1e-9):
             raise PlanningError(f"path: {path.describe()} leaves the joint limits "
                                 f"(+-{np.degrees(self.robot.joint_limit):.0f} deg)")
         if path_outside_grid(self.atlas, path):
@@ -123,13 +98,11 @@ class Planner:
     def displacements(self, path: ShapePath, field_model: str = "potential",
                       contact_noise: float = 0.0) -> np.ndarray:
         """Displacement table (N, M, 3) on a path; expected values under contact noise."""
-        if field_model not in FIELD_MODELS:
+        if field_model not in FAST_FIELD_MODELS:
             raise PlanningError(f"field_model: {field_model!r} has no fast gains table (expected potential or line)")
         key = (path, field_model, float(contact_noise))
         if key not in self._disp:
             if contact_noise:
-                from contact_planner.planning.contact_noise import expected_displacement_table
-
                 disp, info = expected_displacement_table(self.robot, self.atlas, path, field_model, contact_noise)
                 self.noise_info[float(contact_noise)] = info
             else:
@@ -153,9 +126,6 @@ class Planner:
         on the hexapod); the fast planning before and after its displacement table and solve.
         progress (True: stderr, False, or a callable taking each line) and on_best(TrueModelPlan): a path
         search's progress and its better plans as they are found (true_dispatch.plan_request)."""
-        from contact_planner.planning import true_dispatch
-        from contact_planner.planning.true_model import check_cancel
-
         check_cancel(cancel)
         samples = request.samples if request.samples is not None else self.robot.gait_samples
         check_work(request, len(self.robot.patterns), samples)  # before any table is computed
@@ -204,21 +174,15 @@ class Planner:
         """(N, M) statically stable cells under `stable` (loads.stable_mask), or None."""
         if not request.stable:
             return None
-        from contact_planner.model.loads import stable_mask
 
         return stable_mask(self.robot, path, request.stable_margin)
 
     def _report_true_model(self, gait: gaitmod.Gait, path: ShapePath, labels: np.ndarray) -> None:
         """Every fast-model gait also reports its true-model value (one simulated cycle) and stability."""
-        from contact_planner.model.loads import gait_stability
-        from contact_planner.model.path_elements import simulate_labels
-
         gait.notes["true_model"] = {"simulated": simulate_labels(self.robot, path, self.robot.patterns, labels),
                                     "stability": gait_stability(self.robot, path, self.robot.patterns[labels])}
 
     def _solve_constrained(self, request: PlanRequest, g: np.ndarray, disp: np.ndarray, arcs: int):
-        from contact_planner.solvers import constrained
-
         sides, bounds, names = [], [], []
         if request.max_rotation is not None:
             sides.append(disp[..., 2])
@@ -278,8 +242,6 @@ class Planner:
 
     def constraints(self, request: PlanRequest) -> Constraints | None:
         """Constraints from forbidden leg-name patterns, a minimum arc length and the lift-first stance rule."""
-        from contact_planner.solvers.chain_dp import lift_first_unsafe
-
         if not request.forbid_patterns and request.min_arc == 1 and not request.lift_first:
             return None
         names = list(self.robot.leg_names)

@@ -29,8 +29,10 @@ from pathlib import Path
 
 from contact_planner.core.robot import RobotConfigError, RobotModel, load_robot
 from contact_planner.model.connection import atlas_cached, build_atlas
+from contact_planner.planning import true_dispatch
 from contact_planner.planning.planner import Planner
-from contact_planner.planning.request import PlanningError, quote
+from contact_planner.planning.request import PlanningCancelled, PlanningError
+from hexapod_driver.robot_file import quote
 
 MAX_ROBOTS = 64  # robots one pool serves (a directory of YAMLs included)
 
@@ -295,9 +297,6 @@ class LongPlan:
 def _long_plan_main(robot, grid, request, events, cancel, nice, parent) -> None:
     """The worker process of LongPlan (module level: spawn imports it)."""
     import traceback
-
-    from contact_planner.planning import true_dispatch
-    from contact_planner.planning.request import PlanningCancelled
 
     def orphan_watch() -> None:
         while os.getppid() == parent:

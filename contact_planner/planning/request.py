@@ -27,13 +27,16 @@ Ranges (inclusive unless marked):
 from __future__ import annotations
 
 import math
+import threading
 from collections.abc import Mapping
 from dataclasses import dataclass, fields, replace
 from typing import Any
 
-from contact_planner.core.path import MAX_SPEC_CHARS
+from contact_planner.core.direction import direction_weights
+from contact_planner.core.path import MAX_SPEC_CHARS, ShapePath
+from contact_planner.model.loads import LOAD_MODELS
 from hexapod_driver.motion import DEFAULT_MAX_POINTS
-from hexapod_driver.robot_file import QUOTE_CHARS, quote  # noqa: F401 - part of this module's interface
+from hexapod_driver.robot_file import quote
 
 DEFAULT_DIRECTION = "forward"
 DEFAULT_SWITCHES = 6
@@ -68,8 +71,8 @@ MAX_PATH_CHARS = MAX_SPEC_CHARS  # path.py: a fourier: spec of 8 harmonics
 MAX_MIN_ARC = MAX_SAMPLES
 MAX_FORBIDDEN = 4096
 
-FIELD_MODELS = ("potential", "line", "true")
-LOAD_MODELS = ("equal", "static")
+FAST_FIELD_MODELS = ("potential", "line")  # the fast models: gains tables on the connection atlas
+FIELD_MODELS = (*FAST_FIELD_MODELS, "true")  # true: the full quasi-static model (true_model)
 OBJECTIVES = ("per-cycle", "per-second")
 CONSTRAINT_METHODS = ("auto", "exact", "lagrangian")
 
@@ -80,6 +83,12 @@ class PlanningError(ValueError):
 
 class PlanningCancelled(PlanningError):
     """The caller cancelled the planning (`Planner.plan`'s `cancel` event was set): nothing is returned."""
+
+
+def check_cancel(cancel: threading.Event | None) -> None:
+    """Raise PlanningCancelled once `cancel` is set (the planning loops call it between their steps)."""
+    if cancel is not None and cancel.is_set():
+        raise PlanningCancelled("planning cancelled")
 
 
 def _bad(name: str, why: str) -> PlanningError:
@@ -167,7 +176,6 @@ class PlanRequest:
         _string("direction", self.direction)
         if not self.direction.strip():
             raise _bad("direction", "must not be empty")
-        from contact_planner.planning.gains import direction_weights
 
         try:
             w = direction_weights(self.direction)
@@ -211,8 +219,6 @@ class PlanRequest:
                                  f"trajectory_dt")
         _string("path", self.path, max_chars=MAX_PATH_CHARS)
         if self.path.strip() and self.path.strip() != "optimise":
-            from contact_planner.core.path import ShapePath
-
             try:
                 ShapePath.from_spec(self.path, 4)
             except ValueError as exc:

@@ -13,6 +13,13 @@ import time
 
 import numpy as np
 
+from contact_planner.core import limits
+from contact_planner.core.displacement import Displacement
+from contact_planner.core.gait import Gait, make_gait, predicted_displacement
+from contact_planner.planning import library, path_refine
+from contact_planner.planning.gains import path_outside_grid
+from contact_planner.planning.request import DEFAULT_BUDGET_S, PlanningError, check_cancel
+from contact_planner.planning.result import PlanResult
 from contact_planner.planning.true_model import TrueModelPlan, TrueModelPlanner
 
 
@@ -24,9 +31,6 @@ def needs_true_model(request) -> bool:
 
 def _fast_prediction(planner, path, labels) -> dict:
     """The fast models' predictions (sum of segment displacements) on the path, where the atlas covers it."""
-    from contact_planner.core.gait import predicted_displacement
-    from contact_planner.planning.gains import path_outside_grid
-
     if path_outside_grid(planner.atlas, path):
         return {"note": "the path leaves the atlas grid: no fast-model prediction"}
     out = {}
@@ -37,8 +41,6 @@ def _fast_prediction(planner, path, labels) -> dict:
 
 
 def library_key(planner, request, path_text: str) -> dict:
-    from contact_planner.planning import library
-
     return library.request_key(
         planner.robot, direction=request.direction.strip().lower(), switches=int(request.contact_switches),
         max_rotation=request.max_rotation, stable=request.stable_margin if request.stable else None,
@@ -51,9 +53,6 @@ def plan_request(planner, request, cancel=None, progress=True, on_best=None):
     cancel: a threading.Event (Planner.plan): once set, request.PlanningCancelled; nothing is stored.
     progress, on_best: the path search's progress lines (True: stderr, or a callable) and its better plans
     as found (path_refine.optimise; `result_of_plan` turns one into a PlanResult, e.g. after a cancel)."""
-    from contact_planner.planning import library, path_refine, path_search
-    from contact_planner.planning.request import DEFAULT_BUDGET_S, PlanningError
-
     robot = planner.robot
     if request.pair:
         raise PlanningError("pair: the true-model DP bounds the simulated rotation itself (max_rotation); "
@@ -79,7 +78,7 @@ def plan_request(planner, request, cancel=None, progress=True, on_best=None):
                                 f"{request.contact_switches} switches, path {path_text} (plan it once without "
                                 f"from_library: it is stored)")
         return _result_from_entry(planner, request, entry, time.perf_counter() - t0)
-    tp = true_planner(planner)
+    tp = planner.true_model()
     t0 = time.perf_counter()
     search_info: dict | None = None
     if path_text == "optimise":
@@ -96,7 +95,7 @@ def plan_request(planner, request, cancel=None, progress=True, on_best=None):
             raise PlanningError(f"path: {exc}") from None
     else:
         path = planner.path(request)
-        adm = path_search.admissibility(robot, path, request.cycle_period_s, limit_margin_deg=0.0)
+        adm = limits.admissibility(robot, path, request.cycle_period_s, limit_margin_deg=0.0)
         if not adm["ok"]:
             raise PlanningError(f"path: {path.describe()} exceeds the joint limits or the servo speed at a "
                                 f"{request.cycle_period_s} s cycle (joint {np.degrees(adm['max_joint_rad']):.0f} of "
@@ -111,8 +110,6 @@ def plan_request(planner, request, cancel=None, progress=True, on_best=None):
         except ValueError as exc:
             raise PlanningError(f"field_model true: {exc}") from None
     dt = time.perf_counter() - t0
-    from contact_planner.planning.true_model import check_cancel
-
     check_cancel(cancel)  # a cancel that came during the last step: nothing is stored or returned
     return result_of_plan(planner, request, plan, dt, search_info)
 
@@ -121,10 +118,7 @@ def result_of_plan(planner, request, plan: TrueModelPlan, solve_time_s: float, s
                    store: bool = True):
     """The PlanResult of a true-model plan (its Gait with the fast-model predictions beside it); stored in the
     gait library unless `store` is false (a best-so-far plan of a cancelled search)."""
-    from contact_planner.planning import library
-    from contact_planner.planning.planner import PlanResult
-
-    tp = true_planner(planner)
+    tp = planner.true_model()
     path = plan.path  # the start phase may have moved (a Fourier path then)
     info = search_info or {}
     solver = "se2_dp" + ("+cma" if "evaluations" in info else "") + ("+slsqp" if "refine" in info else "")
@@ -144,9 +138,6 @@ def plan_gait(tp: TrueModelPlanner, plan: TrueModelPlan, objective: str = "per-c
               solve_time_s: float = 0.0):
     """The Gait of a true-model plan (its path, stances, simulated cycle as the prediction, the report in
     notes["true_model"]): what `plan --json` writes and `simulate --gait FILE` replays."""
-    from contact_planner.core.displacement import Displacement
-    from contact_planner.core.gait import make_gait
-
     robot = tp.robot
     table, _ = tp.table(plan.path, plan.info.get("loads", "equal"))
     value = (plan.per_second_bl if objective == "per-second" else plan.along_bl) * robot.body_length  # m or m/s
@@ -158,19 +149,8 @@ def plan_gait(tp: TrueModelPlanner, plan: TrueModelPlan, objective: str = "per-c
 
 
 def _result_from_entry(planner, request, entry, dt):
-    from contact_planner.core.gait import Gait
-    from contact_planner.planning.planner import PlanResult
-
     gait = Gait.from_dict(entry["report"]["gait"])
     gait.solve_time_s = dt
     gait.notes["true_model"] = {k: v for k, v in entry["report"].items() if k != "gait"}
     gait.notes["from_library"] = True
     return PlanResult(request, gait)
-
-
-def true_planner(planner) -> TrueModelPlanner:
-    tp = getattr(planner, "_true_model", None)
-    if tp is None:
-        tp = TrueModelPlanner(planner.robot)
-        planner._true_model = tp
-    return tp

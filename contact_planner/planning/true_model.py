@@ -30,12 +30,16 @@ from typing import Any
 
 import numpy as np
 
+from contact_planner.core import cache, se2
+from contact_planner.core.direction import direction_weights, requested_heading
+from contact_planner.core.path import ShapePath, as_path
+from contact_planner.core.ring import arcs_of, switches_of
 from contact_planner.core.robot import RobotModel
 from contact_planner.model import loads as loadmod
 from contact_planner.model import path_elements
-from contact_planner.planning.gains import direction_weights
+from contact_planner.model.rft import DELTA, EPS_SCHEDULE
+from contact_planner.planning.request import check_cancel
 from contact_planner.solvers import se2_dp
-from contact_planner.solvers.base import arcs_of, switches_of
 
 
 @dataclass
@@ -43,7 +47,7 @@ class TrueModelPlan:
     """A gait planned on the true model: labels index robot.patterns, per segment of `path`."""
 
     labels: np.ndarray
-    path: Any  # a path.ShapePath (or any path_elements.PathLike the caller planned on)
+    path: Any  # a path.ShapePath (or any core.path.PathLike the caller planned on)
     direction: str
     switches: int
     value_bl: float  # the DP's value: composed table displacement along the requested direction
@@ -71,25 +75,8 @@ class TrueModelPlan:
                 "front_bl": self.front_bl, **self.info}
 
 
-def check_cancel(cancel: threading.Event | None) -> None:
-    """Raise request.PlanningCancelled once `cancel` is set (the planning loops call it between their steps)."""
-    if cancel is not None and cancel.is_set():
-        from contact_planner.planning.request import PlanningCancelled
-
-        raise PlanningCancelled("planning cancelled")
-
-
 def rft_schedule() -> tuple[float, ...]:
-    from contact_planner.model.rft import DELTA, EPS_SCHEDULE
-
     return (*EPS_SCHEDULE, DELTA)
-
-
-def _requested_heading(direction: str) -> float | None:
-    c = direction_weights(direction)
-    if abs(c[2]) > 0:
-        return None
-    return math.atan2(c[1], c[0])
 
 
 def _wrap(a: float) -> float:
@@ -105,7 +92,7 @@ class TrueModelPlanner:
         self._tables: dict = {}
 
     def table(self, path, loads: str = "equal") -> tuple[np.ndarray, float]:
-        p = path_elements.as_path(path)
+        p = as_path(path)
         key = (self._path_key(p), self.steps, loads)
         if key not in self._tables:
             t0 = time.perf_counter()
@@ -113,26 +100,13 @@ class TrueModelPlanner:
         return self._tables[key]
 
     def _cached_table(self, p, loads: str) -> np.ndarray:
-        """The segment table from the disk cache (connection.cache_dir()/segments), computed and stored if absent."""
-        from contact_planner.core import cache
-
+        """The segment table from the disk cache (cache.cache_dir()/segments), computed and stored if absent."""
         payload = {"robot": self.robot.cache_key(), "path": self._path_key(p).hex(), "steps": self.steps,
                    "loads": loads, "eps": list(rft_schedule()), "tipping_share": loadmod.TIPPING_SHARE, "version": 2}
         f = cache.cache_file(cache.cache_dir() / "segments", ("segments", self.robot.name), cache.key(payload),
                              ".npy")
-        if f.exists():
-            try:
-                t = np.load(f, allow_pickle=False)
-                if t.shape == (len(self.robot.patterns), p.samples, 3):
-                    return t
-            except (OSError, ValueError):
-                pass
-        t = path_elements.segment_table(self.robot, p, steps=self.steps, loads=loads)
-        try:
-            cache.write_atomic(f, lambda out: np.save(out, t, allow_pickle=False))
-        except OSError:
-            pass  # a read-only cache only costs the recomputation
-        return t
+        return cache.stored_array(f, (len(self.robot.patterns), p.samples, 3),
+                                  lambda: path_elements.segment_table(self.robot, p, steps=self.steps, loads=loads))
 
     @staticmethod
     def _path_key(p) -> bytes:
@@ -155,7 +129,7 @@ class TrueModelPlanner:
         if max_rotation is not None and not (math.isfinite(max_rotation) and max_rotation > 0):
             raise ValueError(f"max_rotation must be a positive number of radians, got {max_rotation}")
         check_cancel(cancel)
-        p = path_elements.as_path(path)
+        p = as_path(path)
         t_tab, t_table = self.table(p, loads)
         check_cancel(cancel)
         allowed = None
@@ -164,7 +138,7 @@ class TrueModelPlanner:
             if not allowed.any(0).all():
                 j = int(np.flatnonzero(~allowed.any(0))[0])
                 raise ValueError(f"no pattern is statically stable with margin {stable} m on segment {j}")
-        phi_req = _requested_heading(direction)
+        phi_req = requested_heading(direction)
         bl = self.robot.body_length
         t0 = time.perf_counter()
         aim = phi_req
@@ -201,8 +175,8 @@ class TrueModelPlanner:
             shift, lab2 = _best_start(t_tab, candidates, phi_req, direction_tol_deg, max_rotation)
             c_req = np.array([math.cos(phi_req), math.sin(phi_req)])
             shifted = t_tab[lab2, (np.arange(len(lab2)) + shift) % len(lab2)]
-            gain = float(path_elements.compose_along(shifted, axis=0)[:2] @ c_req
-                         - path_elements.compose_labels(t_tab, labels)[:2] @ c_req) / bl
+            gain = float(se2.compose_along(shifted, axis=0)[:2] @ c_req
+                         - se2.compose_labels(t_tab, labels)[:2] @ c_req) / bl
             if shift and (abs(err) > direction_tol_deg or gain > 1e-4):
                 p2 = shifted_path(p, shift)
                 sim2 = path_elements.simulate_labels(self.robot, p2, self.robot.patterns, lab2, loads=loads)
@@ -235,7 +209,7 @@ class TrueModelPlanner:
                         f"the objective trades the miss for speed); try more switches or another path")
         stab = loadmod.gait_stability(self.robot, p, self.robot.patterns[labels])
         value_dir = float(se2_dp.compose_value(t_tab, labels, direction_weights(direction))[0]) / bl \
-            if phi_req is not None else float(path_elements.compose_labels(t_tab, labels)[2])
+            if phi_req is not None else float(se2.compose_labels(t_tab, labels)[2])
         return TrueModelPlan(
             labels=labels, path=p, direction=str(direction), switches=int(switches), value_bl=value_dir,
             simulated=sim, along_bl=along, per_second_bl=along / (period_s + k * switch_s),
@@ -268,8 +242,6 @@ class TrueModelPlanner:
 
 def shifted_path(path, shift: int):
     """The same closed path started `shift` samples later: r'(tau) = r(tau + 2 pi shift / M), a Fourier ShapePath."""
-    from contact_planner.core.path import ShapePath
-
     m = path.samples
     phi = 2 * np.pi * shift / m
     cs, sn = path.coefficients()
@@ -288,7 +260,7 @@ def _best_start(table, candidates, phi_req, tol_deg, bound):
         lab = np.asarray(lab, int)
         for j in range(m):
             idx = (np.arange(m) + j) % m
-            end = path_elements.compose_along(table[lab[idx], idx], axis=0)
+            end = se2.compose_along(table[lab[idx], idx], axis=0)
             if bound is not None and abs(end[2]) > bound:
                 continue
             err = abs(math.degrees(_wrap(math.atan2(end[1], end[0]) - phi_req)))

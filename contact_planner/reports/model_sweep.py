@@ -5,11 +5,12 @@ Values in body lengths per cycle along the requested direction (start frame), ro
 
 from __future__ import annotations
 
+from contact_planner.core.direction import direction_weights
+from contact_planner.core.ring import switches_of
 from contact_planner.model import loads as loadmod
 from contact_planner.model import path_elements
-from contact_planner.planning.true_dispatch import true_planner
+from contact_planner.planning.request import PlanningError
 from contact_planner.solvers import se2_dp
-from contact_planner.solvers.base import switches_of
 
 
 def sweep_models(planner, request, kmin: int, kmax: int, models: tuple[str, ...] = ("potential", "line", "true")
@@ -22,16 +23,13 @@ def sweep_models(planner, request, kmin: int, kmax: int, models: tuple[str, ...]
     """
     from dataclasses import replace
 
-    from contact_planner.planning.gains import direction_weights
-    from contact_planner.planning.request import PlanningError
-
     c = direction_weights(request.direction)
     robot, bl = planner.robot, planner.robot.body_length
     path = planner.path(request)
     rows = []
     front = None
     if "true" in models:
-        tp = true_planner(planner)
+        tp = planner.true_model()
         table, _ = tp.table(path, request.load_model)
         allowed = loadmod.stable_mask(robot, path, request.stable_margin) if request.stable else None
         if abs(c[2]) > 0:

@@ -23,9 +23,9 @@ from pathlib import Path
 import numpy as np
 
 from contact_planner.core import gait as gm
+from contact_planner.core.direction import direction_weights
 from contact_planner.core.displacement import Displacement
 from contact_planner.model.simulate import cycle_steps, simulate_gait, simulate_noisy
-from contact_planner.planning.gains import direction_weights
 from contact_planner.planning.planner import Planner
 from contact_planner.planning.request import PlanRequest
 from contact_planner.reports import figures
@@ -267,7 +267,7 @@ def reproduce(out: str | Path, grid: int | None = None, cycles: int = 5, noise: 
     log(f"beyond the paper in {time.perf_counter() - t1:.1f} s")
     gap_rows: list[dict] = []
     if physics:
-        from contact_planner.physics.gap import reality_gap_section
+        from contact_planner.physics.gap import reality_gap_section  # deferred: mujoco
 
         t2 = time.perf_counter()
         gap_lines, gap_rows = reality_gap_section({"hexapod": hexa, "centipede": cent}, gaits_dir(), log=log)

@@ -1,7 +1,7 @@
 """Beyond the paper: the true-model DP on fixed circles and the free-path gaits of the library, re-simulated.
 
 Hexapod, K <= 6 switches, |rotation| <= 0.05 rad per cycle, a 4 s cycle inside
-the joint limits and the servo speed limit (path_search.admissibility).
+the joint limits and the servo speed limit (limits.admissibility).
 - circles: planned now (true_model.TrueModelPlanner, exact ring closure), the
   DP's own time reported;
 - free paths: the gaits stored under config/gaits (found by `plan --path
@@ -18,14 +18,15 @@ from pathlib import Path
 
 import numpy as np
 
+from contact_planner.core import limits
+from contact_planner.core.direction import direction_weights
 from contact_planner.core.gait import Gait
 from contact_planner.core.path import ShapePath
-from contact_planner.core.robot import RobotModel, config_dir
+from contact_planner.core.robot import RobotModel
 from contact_planner.model.simulate import simulate_gait
-from contact_planner.planning import path_search
-from contact_planner.planning.gains import direction_weights
 from contact_planner.planning.true_model import TrueModelPlanner
 from contact_planner.solvers import se2_dp
+from hexapod_driver.robot_file import config_dir
 
 # the issue's targets (BL per cycle), by case
 TARGETS = {("circle 60", "lateral"): 0.308, ("circle 60", "forward"): 0.296,
@@ -44,7 +45,7 @@ def replay(robot: RobotModel, gait: Gait) -> dict:
     c = direction_weights(gait.direction)
     along = float(np.array([sim.dx_bl, sim.dy_bl]) @ c[:2])
     heading = math.degrees(math.atan2(sim.dy_bl, sim.dx_bl) - math.atan2(c[1], c[0]))
-    adm = path_search.admissibility(robot, gait.path, float(gait.notes.get("period_s", 4.0)), limit_margin_deg=0.0)
+    adm = limits.admissibility(robot, gait.path, float(gait.notes.get("period_s", 4.0)), limit_margin_deg=0.0)
     return {"along_bl": along, "rotation_rad": float(sim.dtheta_rad),
             "direction_error_deg": (heading + 180) % 360 - 180,
             "recorded_bl": gait.notes.get("true_model", {}).get("along_bl"), "admissible": bool(adm["ok"]),
@@ -58,7 +59,7 @@ def limit_sweep(robot: RobotModel, tp: TrueModelPlanner, radii_deg=(88, 100, 120
     for radius in radii_deg:
         path = ShapePath.circle(math.radians(radius), robot.gait_samples)
         table, _ = tp.table(path)
-        row = {"radius_deg": radius, "inside_limits": bool(path_search.admissibility(robot, path, 4.0, 0.0)["ok"])}
+        row = {"radius_deg": radius, "inside_limits": bool(limits.admissibility(robot, path, 4.0, 0.0)["ok"])}
         for direction in ("lateral", "forward"):
             e = se2_dp.solve_front(table, direction_weights(direction), 6, bound=0.05)[6]
             row[direction] = e.value / robot.body_length

@@ -33,8 +33,13 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from contact_planner.core.robot import load_robot
+from contact_planner.execution.executed_plan import build_execution, result_from_json
 from contact_planner.reports.loop_table import motion_check, table
 from contact_planner.ros.processes import Child, free_domain, node_exe, ros_args
+from hexapod_driver import ax12
+from hexapod_driver.bus import BusError, DynamixelBus
+from hexapod_driver.config import load_driver_config
 from hexapod_driver.emulator import EMULATED_LATENCY_TIMER_MS, EMULATED_NICE, SIM_NODE_PARAMS
 
 ROOT = Path(__file__).resolve().parents[2]  # the repository (source tree)
@@ -78,8 +83,6 @@ def runs_from_args(args: argparse.Namespace) -> list[RunSpec]:
 # ---------------------------------------------------------------------------- the chain
 def robot_name(robot: str) -> str:
     """The name goals use for the loop's robot (a package robot's name, or the `name` of its YAML)."""
-    from contact_planner.core.robot import load_robot
-
     return load_robot(robot).name
 
 
@@ -93,8 +96,6 @@ def start_executor(args: argparse.Namespace, env: dict[str, str], log_dir: Path)
 
 def start_chain(args: argparse.Namespace, env: dict[str, str], log_dir: Path) -> tuple[list[Child], Child | None]:
     """The emulator (unless --hardware), driver, simulated robot and evaluation; returns (nodes, emulator)."""
-    from hexapod_driver.config import load_driver_config
-
     ids = [c.servo_id for c in load_driver_config(args.robot).joints]
     emulator = None
     port = args.port
@@ -162,10 +163,6 @@ def stop_chain(nodes: list[Child], emulator: Child | None, say, args=None) -> No
 
 def servo_torque(args) -> str:
     """'torque off on all N servos' / which are on, read on the bus the driver has released."""
-    from hexapod_driver import ax12
-    from hexapod_driver.bus import BusError, DynamixelBus
-    from hexapod_driver.config import load_driver_config
-
     joints = load_driver_config(args.robot).joints
     bus = DynamixelBus(str(Path(args.log_dir) / "ax12_bus"), latency_timer_ms=EMULATED_LATENCY_TIMER_MS)
     try:
@@ -288,10 +285,8 @@ def offline_physics(args: argparse.Namespace, spec: RunSpec, gait_json: str,
     """The executed set-points (the result's gait at the loop's timing, through the driver's command limiter
     at its control rate) in an offline MuJoCo run: per cycle dx, dy (BL), dtheta (rad) in the cycle's start
     frame, max tilt (deg), tipped. With `strip_dir`, eight PNG frames of the run spread over it go there."""
-    from contact_planner.core.robot import load_robot
-    from contact_planner.execution.executed_plan import build_execution, result_from_json
-    from contact_planner.physics.driven import driven_trajectory
-    from contact_planner.physics.rollout import rollout
+    from contact_planner.physics.driven import driven_trajectory  # deferred: mujoco
+    from contact_planner.physics.rollout import rollout  # deferred: mujoco
 
     robot = load_robot(args.robot)
     try:
@@ -301,7 +296,7 @@ def offline_physics(args: argparse.Namespace, spec: RunSpec, gait_json: str,
         return None
     rec = None
     if strip_dir is not None:
-        from contact_planner.physics.video import FrameRecorder
+        from contact_planner.physics.video import FrameRecorder  # deferred: mujoco
 
         rec = FrameRecorder(fps=2.0)
     run = rollout(robot, driven_trajectory(robot, ex.trajectory), frames=rec)  # the goals as the driver writes them

@@ -34,7 +34,7 @@ from sensor_msgs.msg import JointState
 from contact_planner.core.robot import load_robot
 from contact_planner.execution.evaluation import CycleReport, EvaluationLimits, RunEvaluator, mean_valid, parse_up_axis
 from contact_planner_interfaces.msg import CycleDisplacement, ExecutionStatus, GaitPlan
-from hexapod_driver import node_params as np_
+from hexapod_driver import node_params
 from hexapod_driver.node_main import run_node
 from hexapod_driver.trajectory_msg import duration_from_seconds, seconds_from_duration
 
@@ -61,7 +61,7 @@ PARAMETERS = {
     "min_servo_motion_rad": (0.02, "once the driver's joint_states are heard, a cycle in which none came or no joint "
                                    "travelled this far is invalid (the servos did not move); 0: no check (rad)"),
 }
-PARAMS = np_.from_pairs(PARAMETERS, up_axis={"yaml_true": "y"})
+PARAMS = node_params.from_pairs(PARAMETERS, up_axis={"yaml_true": "y"})
 
 
 def to_time(t: float) -> Time:
@@ -109,7 +109,7 @@ class PoseArrivals:
 class EvaluationNode(Node):
     def __init__(self):
         super().__init__("evaluation_node")
-        values = np_.declare(self, PARAMS)  # node_params: types kept, integers for floats, read-only
+        values = node_params.declare(self, PARAMS)  # node_params: types kept, integers for floats, read-only
         g = values.__getitem__
         self.limits = EvaluationLimits(max_gap_s=g("max_gap_s"), max_jump_m=g("max_jump_m"),
                                        max_jump_rad=g("max_jump_rad"), max_clock_offset_s=g("max_clock_offset_s"),

@@ -44,15 +44,14 @@ import traceback
 from collections.abc import Callable
 
 import numpy as np
-from builtin_interfaces.msg import Duration, Time
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.action import ActionServer, CancelResponse, GoalResponse
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
 from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
+from rclpy.qos import qos_profile_sensor_data
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
-from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+from trajectory_msgs.msg import JointTrajectory
 
 from contact_planner.core.robot import MAX_GRID, RobotConfigError
 from contact_planner.execution import executed_plan
@@ -66,13 +65,14 @@ from contact_planner.planning.request import (
     PlanningCancelled,
     PlanningError,
     PlanRequest,
-    quote,
 )
+from contact_planner.ros.messages import cycle_msg, gait_plan_msg, gait_plan_qos, stamp_id, time_s, trajectory_msg
 from contact_planner_interfaces.action import ExecuteGait
 from contact_planner_interfaces.msg import CycleDisplacement, ExecutionStatus, GaitPlan
-from hexapod_driver import node_params as np_
+from hexapod_driver import node_params
 from hexapod_driver.node_main import run_node
-from hexapod_driver.node_params import Param
+from hexapod_driver.node_params import BOOL, FLOAT, INT, STRING, STRINGS, Param
+from hexapod_driver.robot_file import quote
 
 NAN = float("nan")
 FEEDBACK_S = 0.5  # progress feedback (planning, approaching, moving) at most this often (s)
@@ -80,84 +80,30 @@ FLUSH_S = 0.3  # after a goal ended at shutdown: spin this long more so that its
 SHUTDOWN_STOP_WAIT_S = 0.7  # at shutdown: wait this long for the driver's stop service and its answer (s)
 
 PARAMS = {
-    "robots": Param(["hexapod", "centipede"], np_.STRINGS,
+    "robots": Param(["hexapod", "centipede"], STRINGS,
                     "robots served: package robot names, robot YAML paths or directories of YAMLs; a goal "
                     "may name only these", live=False),
-    "robot": Param("hexapod", np_.STRING, "the robot of goals that name none (one of robots)"),
-    "grid": Param(0, np_.INT, "atlas grid points per axis (0: each robot's default, else at least 5)", 0, MAX_GRID,
+    "robot": Param("hexapod", STRING, "the robot of goals that name none (one of robots)"),
+    "grid": Param(0, INT, "atlas grid points per axis (0: each robot's default, else at least 5)", 0, MAX_GRID,
                   live=False),
-    "trajectory_dt": Param(DEFAULT_TRAJECTORY_DT, np_.FLOAT, "trajectory set-point spacing (s)", MIN_DT, MAX_DT),
-    "status_timeout_s": Param(5.0, np_.FLOAT, "wait this long for the driver's ACCEPTED, STARTED (after the "
+    "trajectory_dt": Param(DEFAULT_TRAJECTORY_DT, FLOAT, "trajectory set-point spacing (s)", MIN_DT, MAX_DT),
+    "status_timeout_s": Param(5.0, FLOAT, "wait this long for the driver's ACCEPTED, STARTED (after the "
                               "approach) and FINISHED (after the trajectory's end) (s)", 0.1, 120.0),
-    "measure_timeout_s": Param(3.0, np_.FLOAT, "wait this long after a cycle's end (and after FINISHED) for its "
+    "measure_timeout_s": Param(3.0, FLOAT, "wait this long after a cycle's end (and after FINISHED) for its "
                                "measured cycle (s)", 0.1, 60.0),
-    "driver_silence_s": Param(1.0, np_.FLOAT, "abort a running goal when the driver's execution_status and "
+    "driver_silence_s": Param(1.0, FLOAT, "abort a running goal when the driver's execution_status and "
                               "joint_states are both silent this long (s)", 0.2, 30.0),
-    "require_measurement": Param(True, np_.BOOL, "success needs every executed cycle measured valid; false: a run "
+    "require_measurement": Param(True, BOOL, "success needs every executed cycle measured valid; false: a run "
                                  "with nothing publishing gait_evaluation succeeds as executed, not measured"),
-    "stop_service": Param("driver_node/stop", np_.STRING, "std_srvs/Trigger of the driver called on cancel and "
+    "stop_service": Param("driver_node/stop", STRING, "std_srvs/Trigger of the driver called on cancel and "
                           "shutdown (relative: in the node's namespace)", live=False),
-    "preload": Param(True, np_.BOOL, "load or build the default robot's atlas at start-up, before serving",
+    "preload": Param(True, BOOL, "load or build the default robot's atlas at start-up, before serving",
                      live=False),
 }
 
 STATE_NAMES = {ExecutionStatus.ACCEPTED: "accepted", ExecutionStatus.REJECTED: "rejected",
                ExecutionStatus.STARTED: "started", ExecutionStatus.FINISHED: "finished",
                ExecutionStatus.ABORTED: "aborted", ExecutionStatus.STOPPED: "stopped"}
-
-
-def stamp_id(stamp: Time) -> str:
-    """The trajectory / gait id: "<sec>.<nanosec:09d>" of a header stamp."""
-    return f"{stamp.sec}.{stamp.nanosec:09d}"
-
-
-def time_s(stamp: Time) -> float:
-    return stamp.sec + stamp.nanosec * 1e-9
-
-
-def duration_msg(t: float) -> Duration:
-    ns = int(round(t * 1e9))
-    return Duration(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
-
-
-def trajectory_msg(tr, stamp: Time) -> JointTrajectory:
-    """JointTrajectoryArray -> trajectory_msgs/JointTrajectory stamped `stamp` (its id)."""
-    msg = JointTrajectory()
-    msg.header.stamp = stamp
-    msg.joint_names = list(tr.joint_names)
-    for t, q in zip(tr.times, tr.positions, strict=True):
-        msg.points.append(JointTrajectoryPoint(positions=[float(v) for v in q], time_from_start=duration_msg(t)))
-    return msg
-
-
-def cycle_msg(gait_id: str, index: int, value: dict, predicted: dict | None, stamp: Time | None = None,
-              valid: bool = True, reason: str = "") -> CycleDisplacement:
-    """A CycleDisplacement from displacement dicts (or Displacement values) dx_bl, dy_bl, dtheta_rad."""
-    value = value.to_dict() if hasattr(value, "to_dict") else value
-    predicted = predicted.to_dict() if hasattr(predicted, "to_dict") else predicted
-    m = CycleDisplacement(gait_id=gait_id, cycle_index=int(index), valid=valid, reason=reason)
-    m.header.frame_id = CycleDisplacement.FRAME_ID  # the body frame at the cycle's start
-    if stamp is not None:
-        m.header.stamp = stamp
-    m.dx_bl, m.dy_bl, m.dtheta_rad = (float(value[k]) for k in ("dx_bl", "dy_bl", "dtheta_rad"))
-    p = predicted or {}
-    m.predicted_dx_bl, m.predicted_dy_bl, m.predicted_dtheta_rad = (
-        float(p.get(k, NAN)) for k in ("dx_bl", "dy_bl", "dtheta_rad"))
-    return m
-
-
-def gait_plan_msg(ex: executed_plan.Execution, stamp: Time) -> GaitPlan:
-    """The GaitPlan of an execution whose trajectory is stamped `stamp`."""
-    gid = stamp_id(stamp)
-    msg = GaitPlan(gait_id=gid, robot=ex.robot.name, body_length_m=float(ex.robot.body_length),
-                   cycle_start_s=[float(t) for t in ex.cycle_start_s], gait_json=ex.gait_json())
-    msg.header.stamp = stamp
-    msg.predicted = [cycle_msg(gid, k, p, p, stamp, True, "prediction") for k, p in enumerate(ex.predicted)]
-    return msg
-
-
-def gait_plan_qos() -> QoSProfile:
-    return QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
 
 class _Run:
@@ -196,7 +142,7 @@ class _Outcome:
 class ExecutorNode(Node):
     def __init__(self):
         super().__init__("executor_node")
-        self.p = np_.declare(self, PARAMS)
+        self.p = node_params.declare(self, PARAMS)
         log = self.get_logger()
         self.robots = load_robot_set(self.p["robots"], log=log.error)
         if self.p["robot"] not in self.robots:
@@ -237,7 +183,7 @@ class ExecutorNode(Node):
                 continue
             if not spec.live:
                 return SetParametersResult(successful=False, reason=f"{prm.name} is read-only on a running node")
-            v, why = np_.check(prm.name, spec, prm.value)
+            v, why = node_params.check(prm.name, spec, prm.value)
             if why:
                 return SetParametersResult(successful=False, reason=why)
             if prm.name == "robot" and v not in self.robots:
@@ -248,7 +194,7 @@ class ExecutorNode(Node):
     def after_set_parameters(self, params) -> None:
         for prm in params:
             if prm.name in PARAMS:
-                self.p[prm.name] = np_.check(prm.name, PARAMS[prm.name], prm.value)[0]
+                self.p[prm.name] = node_params.check(prm.name, PARAMS[prm.name], prm.value)[0]
 
     # ------------------------------------------------------------------ topics
     def on_status(self, msg: ExecutionStatus) -> None:

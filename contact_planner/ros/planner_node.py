@@ -38,16 +38,17 @@ from trajectory_msgs.msg import JointTrajectory
 from contact_planner.core.robot import MAX_GRID, RobotConfigError
 from contact_planner.execution.executed_plan import build_execution
 from contact_planner.planning.planner_pool import LONG_PLAN_NICE, AtlasBuilding, LongPlan, PlannerPool, load_robot_set
-from contact_planner.planning.request import DEFAULT_BUDGET_S, MAX_DT, MIN_DT, PlanningError, PlanRequest, quote
-from contact_planner.ros.executor_node import gait_plan_msg, gait_plan_qos, stamp_id, trajectory_msg
+from contact_planner.planning.request import DEFAULT_BUDGET_S, MAX_DT, MIN_DT, PlanningError, PlanRequest
+from contact_planner.ros.messages import gait_plan_msg, gait_plan_qos, stamp_id, trajectory_msg
 from contact_planner_interfaces.action import PlanGaitLong
 from contact_planner_interfaces.msg import GaitPlan
 from contact_planner_interfaces.srv import PlanGait
-from hexapod_driver import node_params as np_
+from hexapod_driver import node_params
 from hexapod_driver.config import DriverConfig, DriverConfigError, load_driver_config
 from hexapod_driver.motion import TrajectoryError, validate_trajectory
 from hexapod_driver.node_main import run_node
-from hexapod_driver.node_params import Param
+from hexapod_driver.node_params import BOOL, FLOAT, INT, STRING, STRINGS, Param
+from hexapod_driver.robot_file import quote
 from hexapod_driver.trajectory_msg import from_msg
 
 SUBSCRIBER_WAIT_S = 2.0  # with publish: wait this long for a trajectory subscriber to match
@@ -55,21 +56,21 @@ FEEDBACK_S = 1.0  # plan_gait_long: feedback at least this often (and at every b
 THREADS = 4  # executor threads: /plan_gait, a long goal's execute, the action's goal/cancel and parameters
 
 PARAMS = {
-    "robots": Param(["hexapod", "centipede"], np_.STRINGS,
+    "robots": Param(["hexapod", "centipede"], STRINGS,
                     "robots served: package robot names, robot YAML paths or directories of YAMLs; a request "
                     "may name only these", live=False),
-    "robot": Param("hexapod", np_.STRING, "the robot of requests that name none (one of robots)"),
-    "preload": Param(True, np_.BOOL, "build or load every robot's atlas at start-up, in the background",
+    "robot": Param("hexapod", STRING, "the robot of requests that name none (one of robots)"),
+    "preload": Param(True, BOOL, "build or load every robot's atlas at start-up, in the background",
                      live=False),
-    "grid": Param(0, np_.INT, "atlas grid points per axis (0: each robot's default, else at least 5); "
+    "grid": Param(0, INT, "atlas grid points per axis (0: each robot's default, else at least 5); "
                   "a change builds the atlases anew", 0, MAX_GRID),
-    "trajectory_dt": Param(0.02, np_.FLOAT, "trajectory set-point spacing (s)", MIN_DT, MAX_DT),
-    "report_true_model": Param(False, np_.BOOL, "also simulate each fast-model plan's cycle on the full "
+    "trajectory_dt": Param(0.02, FLOAT, "trajectory set-point spacing (s)", MIN_DT, MAX_DT),
+    "report_true_model": Param(False, BOOL, "also simulate each fast-model plan's cycle on the full "
                                "quasi-static model (in gait_json; about 0.15 s per plan on the hexapod)"),
-    "long_plan_nice": Param(LONG_PLAN_NICE, np_.INT, "niceness added to a plan_gait_long worker process (0..19: "
+    "long_plan_nice": Param(LONG_PLAN_NICE, INT, "niceness added to a plan_gait_long worker process (0..19: "
                             "higher keeps the fast plans' latency, lower gives the search more CPU on a loaded "
                             "machine)", 0, 19),
-    "planner_cache": Param(4, np_.INT, "ready planners kept (robot x grid; least recently used dropped)", 1, 32,
+    "planner_cache": Param(4, INT, "ready planners kept (robot x grid; least recently used dropped)", 1, 32,
                            live=False),
 }
 
@@ -77,7 +78,7 @@ PARAMS = {
 class PlannerNode(Node):
     def __init__(self):
         super().__init__("planner_node")
-        self.p = np_.declare(self, PARAMS)
+        self.p = node_params.declare(self, PARAMS)
         log = self.get_logger()
         self.robots = load_robot_set(self.p["robots"], log=log.error)
         if self.p["robot"] not in self.robots:
@@ -114,7 +115,7 @@ class PlannerNode(Node):
                 continue
             if not spec.live:
                 return SetParametersResult(successful=False, reason=f"{prm.name} is read-only on a running node")
-            v, why = np_.check(prm.name, spec, prm.value)
+            v, why = node_params.check(prm.name, spec, prm.value)
             if why:
                 return SetParametersResult(successful=False, reason=why)
             if prm.name == "grid" and 0 < v < 5:
@@ -127,7 +128,7 @@ class PlannerNode(Node):
     def after_set_parameters(self, params) -> None:
         for prm in params:
             if prm.name in PARAMS:
-                self.p[prm.name] = np_.check(prm.name, PARAMS[prm.name], prm.value)[0]
+                self.p[prm.name] = node_params.check(prm.name, PARAMS[prm.name], prm.value)[0]
                 if prm.name == "grid" and self.p["preload"]:
                     self.pool.preload(self.pool.names(), self.p["grid"], first=self.p["robot"])
 

@@ -45,7 +45,7 @@ from visualization_msgs.msg import Marker, MarkerArray
 from contact_planner.core.robot import load_robot
 from contact_planner.execution.evaluation import parse_up_axis
 from contact_planner.execution.sim_robot import MocapModel, SimRobot, TrackBuffer, plane_to_world
-from hexapod_driver import node_params as np_
+from hexapod_driver import node_params
 from hexapod_driver.node_main import run_node
 from hexapod_driver.trajectory_msg import duration_from_seconds, seconds_from_duration
 
@@ -78,7 +78,7 @@ PARAMETERS = {
     "marker_rate_hz": (10.0, "rate of the MarkerArray (Hz); 0: none"),
     "track_points": (2000, "points of the track kept for the markers"),
 }
-PARAMS = np_.from_pairs(PARAMETERS, up_axis={"yaml_true": "y"})
+PARAMS = node_params.from_pairs(PARAMETERS, up_axis={"yaml_true": "y"})
 
 STEP_RATE_HZ = 10.0  # how often queued joint samples are stepped (one batch each: 8 samples cost 3x one)
 PUBLISH_RATE_HZ = 30.0  # how often due frames are sent (frames keep their 1/rate_hz grid of stamps)
@@ -95,7 +95,7 @@ GREY = ColorRGBA(r=0.6, g=0.6, b=0.6, a=1.0)
 class SimRobotNode(Node):
     def __init__(self):
         super().__init__("sim_robot_node")
-        values = np_.declare(self, PARAMS)  # node_params: types kept, integers for floats, read-only
+        values = node_params.declare(self, PARAMS)  # node_params: types kept, integers for floats, read-only
         g = values.__getitem__
         robot = load_robot(g("robot"))
         rate = float(g("rate_hz"))
@@ -112,11 +112,11 @@ class SimRobotNode(Node):
                 raise ValueError("bus_link needs a MuJoCo engine (the quasi-static model has no servos)")
             self.sim = self.stepper = SimRobot(robot, math.radians(g("stance_tolerance_deg")), int(g("substeps")))
         elif g("bus_link"):
-            from contact_planner.physics.bus_world import WorldBusProcess
+            from contact_planner.physics.bus_world import WorldBusProcess  # deferred: mujoco
 
             self.sim = self.bus = WorldBusProcess(robot, link=str(g("bus_link")), ideal=engine == "mujoco-ideal")
         else:
-            from contact_planner.physics.sim import MujocoSimRobot
+            from contact_planner.physics.sim import MujocoSimRobot  # deferred: mujoco
 
             self.sim = self.stepper = MujocoSimRobot(robot, ideal=engine == "mujoco-ideal",
                                                      feedback_period_s=float(g("feedback_period_s")))

@@ -8,6 +8,6 @@ search over all C(M, K) wall placements, the reference), `brute` (all N^M
 labellings, tiny instances only), `constrained` (drift-bounded planning).
 """
 
-from contact_planner.solvers.base import Constraints, Solution, arcs_of, switches_of
+from contact_planner.solvers.base import Constraints, Solution
 
-__all__ = ["Constraints", "Solution", "arcs_of", "switches_of"]
+__all__ = ["Constraints", "Solution"]

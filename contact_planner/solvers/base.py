@@ -1,15 +1,13 @@
-"""What every solver shares: the solution value, constraints, and ring bookkeeping.
-
-A labelling assigns a pattern index to each of the M path segments (a ring).
-A switch happens at sample j when segment j - 1 and segment j differ; an arc
-is a maximal run of one pattern. K >= 2 arcs make K switches; one arc none.
-"""
+"""What every solver shares: the solution value, constraints, the value of a labelling (switches and
+arcs of a ring labelling: core.ring)."""
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
 
 import numpy as np
+
+from contact_planner.core.ring import switches_of
 
 
 @dataclass(frozen=True)
@@ -51,23 +49,6 @@ class Solution:
     @property
     def n_switches(self) -> int:
         return len(self.switch_indices)
-
-
-def switches_of(labels: np.ndarray) -> list[int]:
-    """Samples j (0..M-1) where the pattern changes from segment j-1 to segment j."""
-    lab = np.asarray(labels)
-    return [int(j) for j in np.flatnonzero(lab != np.roll(lab, 1))]
-
-
-def arcs_of(labels: np.ndarray) -> list[tuple[int, int, int]]:
-    """Arcs (start sample, segment count, pattern) in ring order from the first switch."""
-    lab = np.asarray(labels)
-    m = len(lab)
-    sw = switches_of(lab)
-    if not sw:
-        return [(0, m, int(lab[0]))]
-    ends = sw[1:] + [sw[0] + m]
-    return [(s, e - s, int(lab[s])) for s, e in zip(sw, ends, strict=True)]
 
 
 def labelling_value(gains: np.ndarray, labels: np.ndarray, penalty: float = 0.0) -> float:

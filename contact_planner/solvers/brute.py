@@ -6,7 +6,8 @@ import itertools
 
 import numpy as np
 
-from contact_planner.solvers.base import Solution, check_gains, labelling_value, switches_of
+from contact_planner.core.ring import switches_of
+from contact_planner.solvers.base import Solution, check_gains, labelling_value
 
 
 def solve(gains: np.ndarray, penalty: float = 0.0, arcs: int | None = None) -> Solution:

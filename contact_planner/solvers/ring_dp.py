@@ -20,6 +20,7 @@ import time
 
 import numpy as np
 
+from contact_planner.solvers import chain_dp
 from contact_planner.solvers.base import Constraints, Solution, check_gains, labels_from_arcs
 
 NEG = -np.inf
@@ -111,8 +112,6 @@ def _backtrack(state: list, k: int) -> tuple[np.ndarray, float]:
 def solve_k(gains: np.ndarray, k: int, constraints: Constraints | None = None) -> Solution:
     """Exact best labelling with K arcs (the domain-wall ground state), O(K N M^2)."""
     if constraints is not None and constraints.forbidden_transitions is not None:
-        from contact_planner.solvers import chain_dp
-
         return chain_dp.solve_k(gains, k, constraints)
     t0 = time.perf_counter()
     values, state = front(gains, k, constraints)

@@ -34,8 +34,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from contact_planner.core.direction import direction_weights
+from contact_planner.core.ring import switches_of
+from contact_planner.core.se2 import compose_labels
 from contact_planner.solvers import ring_dp
-from contact_planner.solvers.base import Solution, switches_of
+from contact_planner.solvers.base import Solution
 
 NEG = -np.inf
 CLOSURES = ("exact", "states", "label", "hybrid")
@@ -181,8 +184,6 @@ def _backtrack(state, choices):
 
 
 def compose_value(t: np.ndarray, labels: np.ndarray, direction: np.ndarray) -> tuple[float, np.ndarray]:
-    from contact_planner.model.path_elements import compose_labels
-
     end = compose_labels(t, labels)
     c = np.asarray(direction, float)[:2]
     c = c / np.hypot(*c)
@@ -366,8 +367,6 @@ def solve(table: np.ndarray, direction: np.ndarray | str, switches: int, bound: 
     """
     t0 = time.perf_counter()
     if isinstance(direction, str):
-        from contact_planner.planning.gains import direction_weights
-
         if direction.strip().lower() == "turn":
             return _turn(table, switches, allowed, t0)
         direction = direction_weights(direction)
