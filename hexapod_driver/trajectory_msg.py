@@ -12,7 +12,7 @@ evaluation, so every component reads a trajectory's times alike.
 from __future__ import annotations
 
 import math
-from collections.abc import Iterable, Sequence
+from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
@@ -40,14 +40,6 @@ def seconds_from_duration(sec: int, nanosec: int) -> float:
 def stamp_id(sec: int, nanosec: int) -> str:
     """Trajectory / gait id from a header stamp: '<sec>.<nanosec:09d>'."""
     return f"{int(sec)}.{int(nanosec):09d}"
-
-
-def durations_from_seconds(times: Iterable[float]) -> list[tuple[int, int]]:
-    return [duration_from_seconds(float(t)) for t in times]
-
-
-def seconds_from_durations(pairs: Iterable[tuple[int, int]]) -> np.ndarray:
-    return np.array([seconds_from_duration(s, n) for s, n in pairs], dtype=float)
 
 
 # ------------------------------------------------------------------ messages (lazy ROS imports)

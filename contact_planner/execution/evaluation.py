@@ -133,7 +133,7 @@ class CycleReport:
 
 
 @dataclass
-class _Run:
+class _GaitRun:
     gait_id: str
     edges: np.ndarray  # (K + 1,) absolute s
     predicted: list[tuple[float, float, float]]
@@ -176,7 +176,7 @@ class RunEvaluator:
         self._jumps: list[tuple[float, float, str]] = []  # (t0, t1] between consecutive poses
         self._points: list[tuple[float, str]] = []  # NaN poses and out-of-order stamps
         self._arrival = -math.inf  # node-clock time the last pose inside the clock window arrived (s)
-        self.run: _Run | None = None
+        self.run: _GaitRun | None = None
         self.rejected = {"clock": 0, "order": 0, "nan": 0}
         if not (math.isfinite(min_servo_motion_rad) and min_servo_motion_rad >= 0):
             raise ValueError(f"min_servo_motion_rad must be >= 0, got {min_servo_motion_rad}")
@@ -245,7 +245,7 @@ class RunEvaluator:
         if self.run is not None:  # the old run ends here, and reports now what it has
             self.stop_run(self.run.gait_id, start, f"replaced by {gait_id}")
             out = self._complete(force=True)
-        self.run = _Run(gait_id, start + edges, pred, body_length or self.body_length)
+        self.run = _GaitRun(gait_id, start + edges, pred, body_length or self.body_length)
         return out
 
     def stop_run(self, gait_id: str, t: float | None = None, reason: str = "") -> list[CycleReport]:
@@ -341,7 +341,7 @@ class RunEvaluator:
             return self._p[j]
         return None
 
-    def _report(self, run: _Run, k: int, end: float) -> CycleReport:
+    def _report(self, run: _GaitRun, k: int, end: float) -> CycleReport:
         a, b = float(run.edges[k]), float(run.edges[k + 1])
         reasons = []
         if end < b:

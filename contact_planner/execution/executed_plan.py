@@ -1,7 +1,7 @@
 """What goes to the robot for one request: the executed cycle sequence, its trajectory and prediction.
 
 ROS-agnostic; the planner node's publish path, the `ExecuteGait` action and the
-`contact-planner loop` command all build an `Execution` here. A request is
+`contact-planner loop` command all build an `ExecutedPlan` here. A request is
 planned (or a gait replayed from its JSON), the gait and its partner are put in
 the executed cycle order, the cycles are turned into one joint trajectory, and
 the cycle boundaries (s from the trajectory's time 0) and the prediction per
@@ -29,13 +29,13 @@ from contact_planner.execution import trajectory
 from contact_planner.execution.trajectory import JointTrajectoryArray
 from contact_planner.model.simulate import simulate_trajectory
 from contact_planner.planning.planner import Planner
-from contact_planner.planning.request import DEFAULT_TRAJECTORY_DT, MAX_CYCLES, MAX_STRING_CHARS, PlanRequest
+from contact_planner.planning.request import MAX_CYCLES, MAX_STRING_CHARS, PlanRequest
 from contact_planner.planning.result import PlanResult
 from hexapod_driver.robot_file import quote
 
 
 @dataclass
-class Execution:
+class ExecutedPlan:
     """One executable run: trajectory (times from 0), cycle starts plus end (cycles + 1, s), per-cycle gaits."""
 
     robot: RobotModel
@@ -58,16 +58,9 @@ class Execution:
         return json.dumps(self.result.to_dict())
 
 
-def sequence_trajectory(robot: RobotModel, gaits: list[Gait], cycle_period_s: float, switch_duration_s: float,
-                        dt: float = DEFAULT_TRAJECTORY_DT) -> tuple[JointTrajectoryArray, np.ndarray]:
-    """One trajectory through the cycles in order, and the cycle starts plus the end (s from time 0)."""
-    tr = trajectory.sequence_trajectory(robot, gaits, cycle_period_s, switch_duration_s, dt)
-    return tr, tr.cycle_start_s
-
-
 def build_execution(robot: RobotModel, result: PlanResult, cycles: int | None = None,
                     cycle_period_s: float | None = None, switch_duration_s: float | None = None,
-                    dt: float | None = None) -> Execution:
+                    dt: float | None = None) -> ExecutedPlan:
     """The executed cycles of a planned (or replayed) gait and partner, as one trajectory.
 
     Cycles and timing default to the result's request (gait.cycle_sequence order).
@@ -78,13 +71,14 @@ def build_execution(robot: RobotModel, result: PlanResult, cycles: int | None = 
     switch_duration_s = req.switch_duration_s if switch_duration_s is None else switch_duration_s
     dt = req.trajectory_dt if dt is None else dt
     gaits = cycle_sequence(result.gait, result.partner, int(cycles))
-    tr, bounds = sequence_trajectory(robot, gaits, cycle_period_s, switch_duration_s, dt)
+    tr = trajectory.sequence_trajectory(robot, gaits, cycle_period_s, switch_duration_s, dt)
+    bounds = tr.cycle_start_s
     predicted = [g.predicted.to_dict() for g in gaits]
-    return Execution(robot, result, gaits, tr, bounds, predicted,
+    return ExecutedPlan(robot, result, gaits, tr, bounds, predicted,
                      {"cycle_period_s": cycle_period_s, "switch_duration_s": switch_duration_s, "dt": dt})
 
 
-def plan_execution(planner: Planner, request: PlanRequest) -> Execution:
+def plan_execution(planner: Planner, request: PlanRequest) -> ExecutedPlan:
     """Plan a `PlanRequest` and build its execution (the request's cycles and timing)."""
     return build_execution(planner.robot, planner.plan(request))
 
@@ -159,7 +153,7 @@ def _robot_gait(robot: RobotModel, gait: Gait, name: str) -> Gait:
     return gait
 
 
-def simulate_execution(ex: Execution, substeps: int = 2) -> list[dict[str, float]]:
+def simulate_execution(ex: ExecutedPlan, substeps: int = 2) -> list[dict[str, float]]:
     """Offline quasi-static simulation of the executed trajectory, cut at the cycle boundaries.
 
     The same set-points the driver receives (linear between them, `substeps`

@@ -23,7 +23,7 @@ import numpy as np
 from contact_planner.core.path import PathLike, as_path
 from contact_planner.core.robot import RobotModel
 from contact_planner.core.se2 import compose_along, exp_steps
-from contact_planner.model.simulate import body_velocity_batch, path_steps, per_cycle_bl
+from contact_planner.model.simulate import body_velocity_batch, doubled_until_converged, path_steps, per_cycle_bl
 
 
 def segment_table(robot: RobotModel, path: PathLike | np.ndarray, patterns: np.ndarray | None = None,
@@ -122,11 +122,6 @@ def simulate_labels(robot: RobotModel, path: PathLike | np.ndarray, patterns: np
         return per_cycle_bl(path_steps(robot, p.shapes, p.velocity, stance, edges, loads=loads)[0],
                             robot.body_length).to_dict()
 
-    n, prev = start_steps, cycle(start_steps)
-    while True:
-        cur = cycle(2 * n)
-        change = max(abs(cur[k] - prev[k]) for k in ("dx_bl", "dy_bl"))
-        n *= 2
-        if change < tol_bl or n >= max_steps:
-            return {**cur, "steps_per_segment": n, "convergence_bl": float(change)}
-        prev = cur
+    n, cur, change = doubled_until_converged(
+        cycle, lambda a, b: max(abs(a[k] - b[k]) for k in ("dx_bl", "dy_bl")), start_steps, tol_bl, max_steps)
+    return {**cur, "steps_per_segment": n, "convergence_bl": float(change)}

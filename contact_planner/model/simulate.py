@@ -13,7 +13,9 @@ forward, y left); displacements are reported in body lengths (BL) per cycle.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -118,6 +120,21 @@ def per_cycle_bl(steps: np.ndarray, body_length: float) -> Displacement:
     return Displacement.from_pose(end[0], end[1], end[2], body_length)
 
 
+def doubled_until_converged(evaluate: Callable[[int], Any], change: Callable[[Any, Any], float], start_steps: int,
+                            tol_bl: float, max_steps: int) -> tuple[int, Any, float]:
+    """Step doubling, the one convergence rule of the simulations: evaluate(n) for n = start_steps,
+    2 start_steps, ... until two successive values differ by less than tol_bl (BL, `change`) or n reaches
+    max_steps; (the last n, its value, the last change)."""
+    n, prev = start_steps, evaluate(start_steps)
+    while True:
+        n *= 2
+        cur = evaluate(n)
+        ch = change(cur, prev)
+        if ch < tol_bl or n >= max_steps:
+            return n, cur, ch
+        prev = cur
+
+
 def _max_change(a: Displacement, b: Displacement) -> float:
     return max(abs(a.dx_bl - b.dx_bl), abs(a.dy_bl - b.dy_bl))
 
@@ -142,19 +159,18 @@ def simulate_gait(robot: RobotModel, gaits: list[Gait] | Gait, cycles: int | Non
         raise ValueError("cycles must be >= 1")
     distinct = list({id(g): g for g in seq}.values())
     bl = robot.body_length
-    n = steps_per_segment or 4
-    prev = None
-    while True:
-        d = [per_cycle_bl(cycle_steps(robot, g, n, start_sample=start_sample)[0], bl) for g in distinct]
-        if steps_per_segment is not None:
-            d2 = [per_cycle_bl(cycle_steps(robot, g, 2 * n, start_sample=start_sample)[0], bl) for g in distinct]
-            change = max(_max_change(x, y) for x, y in zip(d, d2, strict=True))
-            break
-        if prev is not None:
-            change = max(_max_change(x, y) for x, y in zip(d, prev, strict=True))
-            if change < tol_bl or n >= max_steps:
-                break
-        prev, n = d, 2 * n
+
+    def per_cycle(n: int) -> list[Displacement]:
+        return [per_cycle_bl(cycle_steps(robot, g, n, start_sample=start_sample)[0], bl) for g in distinct]
+
+    def change_of(a: list[Displacement], b: list[Displacement]) -> float:
+        return max(_max_change(x, y) for x, y in zip(a, b, strict=True))
+
+    if steps_per_segment is not None:
+        n = steps_per_segment or 4
+        change = change_of(per_cycle(n), per_cycle(2 * n))
+    else:
+        n, _, change = doubled_until_converged(per_cycle, change_of, 4, tol_bl, max_steps)
     one = {id(g): cycle_steps(robot, g, n, start_sample=start_sample) for g in distinct}
     fns = {id(g): _gait_functions(g) for g in distinct}
     per = len(one[id(seq[0])][0])

@@ -106,7 +106,7 @@ STATE_NAMES = {ExecutionStatus.ACCEPTED: "accepted", ExecutionStatus.REJECTED: "
                ExecutionStatus.ABORTED: "aborted", ExecutionStatus.STOPPED: "stopped"}
 
 
-class _Run:
+class _Heard:
     """What the node hears about one trajectory id (guarded by the node's condition)."""
 
     def __init__(self, gait_id: str):
@@ -153,7 +153,7 @@ class ExecutorNode(Node):
         self.add_on_set_parameters_callback(self.on_set_parameters)
         self.add_post_set_parameters_callback(self.after_set_parameters)
         self._cond = threading.Condition()
-        self._runs: dict[str, _Run] = {}
+        self._runs: dict[str, _Heard] = {}
         self._joints: JointState | None = None
         self._heard_joints = False  # the driver's joint_states were heard once: its silence means something
         self._last_heard = -math.inf  # time.monotonic() of the driver's last status or joint state
@@ -241,7 +241,7 @@ class ExecutorNode(Node):
             self.planners[name] = Planner(self.robot(name), grid=self.p["grid"] or None)
         return self.planners[name]
 
-    def build(self, goal, cancel: threading.Event | None = None) -> executed_plan.Execution:
+    def build(self, goal, cancel: threading.Event | None = None) -> executed_plan.ExecutedPlan:
         """Plan the goal (or replay its gait_json) into the executed cycles (0 cycles: the paper's 5)."""
         req = PlanRequest.from_fields(goal, {"cycles": DEFAULT_EXECUTE_CYCLES,
                                              "trajectory_dt": self.p["trajectory_dt"]})
@@ -353,7 +353,7 @@ class ExecutorNode(Node):
         result.gait_id, result.objective = gid, float(g.objective)
         result.gait_json = "" if goal.gait_json else ex.gait_json()  # a replayed gait is not echoed back
         result.predicted = cycle_msg(gid, 0, g.predicted.to_dict(), g.predicted.to_dict(), stamp, True, "prediction")
-        run = _Run(gid)
+        run = _Heard(gid)
         with self._cond:
             self._runs = {gid: run}
         if not self._driver_matched(self.p["status_timeout_s"], ctl):
@@ -441,7 +441,7 @@ class ExecutorNode(Node):
                     return None, "timeout"
                 self._cond.wait(min(left, 0.1))
 
-    def _cancel(self, run: _Run, ctl: _Goal, when: str) -> _Outcome:
+    def _cancel(self, run: _Heard, ctl: _Goal, when: str) -> _Outcome:
         """Stop the robot for a cancel (or shutdown) and wait for the driver to say it stopped."""
         S = ExecutionStatus
         said = self._stop(ctl)
@@ -451,7 +451,7 @@ class ExecutorNode(Node):
             "the driver did not confirm the stop"
         return _Outcome("canceled", f"{when}: robot stopped ({said}; {driver})")
 
-    def _follow(self, goal_handle, ex: executed_plan.Execution, run: _Run, ctl: _Goal) -> _Outcome:
+    def _follow(self, goal_handle, ex: executed_plan.ExecutedPlan, run: _Heard, ctl: _Goal) -> _Outcome:
         """Follow the driver through one trajectory (ACCEPTED, the approach, STARTED, cycles, FINISHED)."""
         S = ExecutionStatus
         timeout = self.p["status_timeout_s"]
@@ -530,7 +530,7 @@ class ExecutorNode(Node):
         goal_handle.publish_feedback(ExecuteGait.Feedback(cycle_index=cycles_done, elapsed_s=float(elapsed),
                                                           state=f"capture stopped: {why}", tracking_error_rad=NAN))
 
-    def _feedback(self, goal_handle, ex, run: _Run, ctl: _Goal, t0: float, sent: int, final: bool = False) -> int:
+    def _feedback(self, goal_handle, ex, run: _Heard, ctl: _Goal, t0: float, sent: int, final: bool = False) -> int:
         """Feedback for each cycle completed since the last: its measurement, or once it is overdue none."""
         elapsed = self.now_s() - t0
         with self._cond:
@@ -566,7 +566,7 @@ class ExecutorNode(Node):
             sent += 1
         return sent
 
-    def tracking_error(self, ex: executed_plan.Execution | None, elapsed: float) -> float:
+    def tracking_error(self, ex: executed_plan.ExecutedPlan | None, elapsed: float) -> float:
         """max |set-point(elapsed) - reported position| over the trajectory's joints (rad); NaN without states
         (or without a trajectory: during the approach the driver's own ramp is the set-point)."""
         js = self._joints

@@ -61,7 +61,7 @@ def cycle_msg(gait_id: str, index: int, value: dict, predicted: dict | None, sta
     return m
 
 
-def gait_plan_msg(ex: executed_plan.Execution, stamp: Time) -> GaitPlan:
+def gait_plan_msg(ex: executed_plan.ExecutedPlan, stamp: Time) -> GaitPlan:
     """The GaitPlan of an execution whose trajectory is stamped `stamp`."""
     gid = stamp_id(stamp)
     msg = GaitPlan(gait_id=gid, robot=ex.robot.name, body_length_m=float(ex.robot.body_length),
