@@ -138,6 +138,11 @@ class DriverCore(ServoIO):
         self._last_recovery = -math.inf
         self.started = False  # start-up ran on an open port
 
+    @property
+    def scheduled(self) -> Trajectory | None:
+        """The accepted trajectory waiting for its start time, if any."""
+        return None if self._scheduled is None else self._scheduled[0]
+
     # ------------------------------------------------------------- trajectories
     def _event(self, state: int, traj: Trajectory, now: float, message: str = "", start: float | None = None,
                approach_s: float = 0.0) -> None:

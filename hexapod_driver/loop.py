@@ -69,7 +69,7 @@ class DriverLoop:
     def idle(self) -> bool:
         """Nothing queued, running or ramping down."""
         c = self.core
-        return not self._commands and c.execution is None and c.stopping is None and c._scheduled is None
+        return not self._commands and c.execution is None and c.stopping is None and c.scheduled is None
 
     def period_stats(self, last: int | None = None) -> tuple[float, float, int]:
         """(p50, p99) of the recent (or the `last`) control periods in s, and how many."""

@@ -5,7 +5,7 @@ Over every module of contact_planner and hexapod_driver:
 - no cycle among modules (top-level, function-body and TYPE_CHECKING imports all count);
 - a function-body import of the project's own modules only where DEFERRED allows it, each marked
   `# deferred: <the heavy third-party import it defers>` on its line;
-- no private name (`_x`) of one module imported or read by another;
+- no private name (`_x`) of one module imported or read by another, nor of another object than self / cls;
 - ROS (rclpy, the message packages, the project's interfaces) imported only by ROS_MODULES.
 The checker also runs on planted bad trees (one per rule) and must report each.
 """
@@ -138,12 +138,18 @@ def layer_of(module: str) -> str | None:
 
 
 def private_reads(name: str, path: Path, aliases: dict[str, str]) -> list[tuple[int, str]]:
-    """`alias._x` where alias is an imported project module."""
+    """`x._y` read or set where x is an imported project module or another object than self / cls (a
+    private name of another module's object); a third-party module's (`os._exit`) is not the project's."""
+    tree = ast.parse(path.read_text())
+    foreign = {a.asname or a.name.split(".")[0] for n in ast.walk(tree) if isinstance(n, ast.Import)
+               for a in n.names if a.name.split(".")[0] not in PACKAGES}
     out = []
-    for node in ast.walk(ast.parse(path.read_text())):
-        if (isinstance(node, ast.Attribute) and isinstance(node.value, ast.Name) and node.value.id in aliases
-                and node.attr.startswith("_") and not node.attr.startswith("__")):
-            out.append((node.lineno, f"{aliases[node.value.id]}.{node.attr}"))
+    for node in ast.walk(tree):
+        if (isinstance(node, ast.Attribute) and isinstance(node.value, ast.Name) and node.attr.startswith("_")
+                and not node.attr.startswith("__") and node.value.id not in ("self", "cls")
+                and node.value.id not in foreign):
+            what = aliases.get(node.value.id, node.value.id)
+            out.append((node.lineno, f"{what}.{node.attr}"))
     return out
 
 
@@ -233,7 +239,7 @@ def violations(root: Path = ROOT, packages: tuple[str, ...] = PACKAGES) -> list[
                                "`# deferred: <heavy import>` comment")
         package = name if path.name == "__init__.py" else name.rpartition(".")[0]
         for line, what in private_reads(name, path, module_aliases(path, known, package)):
-            out.append(f"{where}:{line}: private name {what} read across modules")
+            out.append(f"{where}:{line}: private name {what} read across modules or objects")
     for comp in cycles({k: {t for t in v if t in known} for k, v in graph.items()}):
         out.append("import cycle: " + " -> ".join(comp))
     return out
@@ -315,10 +321,14 @@ def test_a_private_name_across_modules_is_reported(tmp_path):
         "contact_planner/core/robot.py": "_HIDDEN = 1\n",
         "contact_planner/model/rft.py": "from contact_planner.core.robot import _HIDDEN\n",
         "contact_planner/model/loads.py": "from contact_planner.core import robot\nY = robot._HIDDEN\n",
+        "contact_planner/planning/planner.py": ("import os\ndef f(planner, tp):\n    planner._cache = tp\n"
+                                                "    os._exit(0)\n"),
     })
     found = violations(root)
     assert any("private name _HIDDEN of contact_planner.core.robot imported" in v for v in found)
     assert any("private name contact_planner.core.robot._HIDDEN read" in v for v in found)
+    assert any("planner.py:3: private name planner._cache read" in v for v in found)
+    assert not any("os._exit" in v for v in found)  # a third-party module's private name is not the rule's
 
 
 def test_ros_outside_the_ros_modules_is_reported(tmp_path):
