@@ -5,7 +5,7 @@
     python benchmarks/bench_true_targets.py --replay config/gaits
     python benchmarks/bench_true_targets.py --limits
 
-Every number is one simulated cycle (segments.simulate_labels, step refined to
+Every number is one simulated cycle (path_elements.simulate_labels, step refined to
 1e-4 BL) of the returned gait: K <= 6 switches, |rotation| <= 0.05 rad per
 cycle, 4 s cycle within the joint limits and the servo speed limit of the
 robot YAML (limits.admissibility), with and without `stable 0` (every

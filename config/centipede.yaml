@@ -40,7 +40,7 @@ contacts:
 gait:
   radius_deg: 45
   samples: 60                 # a multiple of 5 and of 2: partners land on samples
-servo:                        # body-joint servo speed for gait paths (path_search.admissibility)
+servo:                        # body-joint servo speed for gait paths (core/limits.py: limits.admissibility)
   no_load_rpm: 59             # AX-12A no-load speed at 12 V (ROBOTIS e-manual)
   speed_margin: 0.5           # usable fraction: a DC servo's speed falls about linearly with load torque,
                               # so 0.5 leaves the joint able to follow at up to half the stall torque (1.5 N m)

@@ -111,7 +111,7 @@ class ScriptedDriver:
 def action(ros, start_node_module):
     driver = ScriptedDriver(ros.node)
     client = ActionClient(ros.node, ExecuteGait, "execute_gait")
-    client.spin_executor = ros.executor  # goals are sent from its thread (see bringup.in_spin)
+    client.spin_executor = ros.executor  # goals are sent from its thread (see closed_loop.in_spin)
     proc = start_node_module("executor_node", {"grid": 11, "status_timeout_s": 3.0, "measure_timeout_s": 1.0},
                              ready=lambda: client.server_is_ready())
     driver.proc = proc

@@ -51,7 +51,7 @@ def chain(ros, start_node_module, tmp_path_factory):
     env = SINGLE_THREADED_MATH
     # the executor first (as the loop does): its atlas is built before the bus runs beside it
     client = ActionClient(ros.node, ExecuteGait, "execute_gait")
-    client.spin_executor = ros.executor  # goals are sent from its thread (see bringup.in_spin)
+    client.spin_executor = ros.executor  # goals are sent from its thread (see closed_loop.in_spin)
     procs = [start_node_module("executor_node", {"grid": 11, "robots": robots}, ready=client.server_is_ready,
                                timeout=120, env=env)]
     # the simulated robot serves the bus (its MuJoCo actuators are the servos), as `contact-planner loop` runs

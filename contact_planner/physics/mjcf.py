@@ -6,7 +6,7 @@ segment k+1 hangs on a hinge at its head end about -z, so the hinge angle is joi
 segment k minus heading of segment k+1 (robot.py's convention). A leg's hinge axis is +x on the left
 and -x on the right, so a positive angle lifts the foot outwards on both sides (the trajectories'
 joint frame). Actuators are AX-12A position servos (physics.spec), named and ordered as the robot's
-joints (trajectory.joint_specs).
+joints (core.robot.joint_specs).
 
 `ideal=True` writes the project's quasi-static assumptions instead: the head on planar joints (x, y,
 yaw) at the stance height, so the body stays level; each foot on a vertical slide pressed down by a

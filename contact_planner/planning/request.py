@@ -16,7 +16,7 @@ Ranges (inclusive unless marked):
 - the trajectory of the executed cycles at most MAX_TRAJECTORY_POINTS set-points: the driver's own cap
   (hexapod_driver.motion.DEFAULT_MAX_POINTS), checked here on an upper bound of the count, before any work
 - the work of a plan (`check_work`, before any table is computed): patterns x samples at most MAX_CELLS;
-  with contact_noise, stance sets x samples at most MAX_NOISE_CELLS (robust.py)
+  with contact_noise, stance sets x samples at most MAX_NOISE_CELLS (contact_noise.py)
 - numbers inside strings (direction headings, path specs) plain ASCII decimals in [-360, 360] degrees
   (path.plain_decimal: no exponent, no digit separators, no non-ASCII digits)
 - stable_margin 0..MAX_STABLE_MARGIN m; budget_s (0, MAX_BUDGET_S]

@@ -1,7 +1,7 @@
 """Exact-K-switch DP on the composed SE(2) displacement of one cycle (the true model).
 
 Input: the per-segment SE(2) elements T (N, M, 3) of a closed shape path
-(segments.segment_table: dx, dy in m, dtheta in rad, body frame at the
+(path_elements.segment_table: dx, dy in m, dtheta in rad, body frame at the
 segment's start). One cycle under labelling I(j) is T[I(0), 0] ... T[I(M-1), M-1];
 its displacement along a unit direction c in the start frame is
     sum_j c . R(theta_j) T[I(j), j][:2],   theta_j = sum_{i<j} T[I(i), i][2],
