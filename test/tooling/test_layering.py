@@ -17,7 +17,7 @@ import re
 from dataclasses import dataclass
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parent.parent
+ROOT = Path(__file__).resolve().parents[2]
 PACKAGES = ("contact_planner", "hexapod_driver")
 
 # layer -> the layers it may import (besides itself). hexapod_driver is one layer, `driver`, below all of
