@@ -15,7 +15,7 @@ from contact_planner.ros.executor_node import PARAMS as EXECUTOR
 from contact_planner.ros.planner_node import PARAMS as PLANNER
 from contact_planner.ros.sim_robot_node import PARAMS as SIM_ROBOT
 from hexapod_driver.driver_node import PARAMS as DRIVER
-from hexapod_driver.node_params import Param
+from hexapod_driver.node_params import BOOL, FLOAT, INT, STRINGS, Param
 
 PARAMS_FILE_HEADER = """\
 # Every node's parameters with their defaults, for `--ros-args --params-file config/params.yaml`
@@ -45,8 +45,6 @@ def params_yaml(nodes: dict[str, dict[str, Param]]) -> str:
 
 
 def _kind_name(spec: Param) -> str:
-    from hexapod_driver.node_params import BOOL, FLOAT, INT, STRINGS
-
     return {BOOL: "bool", FLOAT: "double", INT: "integer", STRINGS: "string[]"}.get(spec.kind, "string")
 
 
