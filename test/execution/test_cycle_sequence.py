@@ -2,11 +2,10 @@
 
 import json
 import math
-import subprocess
-import sys
 
 import numpy as np
 import pytest
+from cli_support import run_cli
 
 from contact_planner.core.gait import cycle_sequence, sequence_names
 from contact_planner.execution import executed_plan
@@ -31,7 +30,7 @@ def result(planner):
 
 
 def _cli(*args):
-    proc = subprocess.run([sys.executable, "-m", "contact_planner.cli", *args], capture_output=True, text=True)
+    proc = run_cli(*args)
     assert proc.returncode == 0, proc.stderr
     return json.loads(proc.stdout)
 

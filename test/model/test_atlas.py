@@ -1,12 +1,12 @@
 """Connection atlas and potentials: mirror symmetry, potential accuracy, cache, CLI."""
 
 import json
-import os
 import subprocess
 import sys
 
 import numpy as np
 import pytest
+from cli_support import run_cli
 
 from contact_planner.core.robot import load_robot
 from contact_planner.model.connection import Atlas, build_atlas
@@ -135,11 +135,9 @@ def test_cache_hit_returns_the_same_atlas(hexapod_atlas):
 
 def test_cli_atlas_json_and_npz(tmp_path):
     out = tmp_path / "atlas.npz"
-    proc = subprocess.run(
-        [sys.executable, "-m", "contact_planner.cli", "atlas", "--robot", "hexapod", "--grid", "7",
-         "--json", "--out", str(out)], capture_output=True, text=True, check=True,
-        env={**os.environ, "CONTACT_PLANNER_CACHE": str(tmp_path / "cache")},  # a cache file of this schema
-    )
+    proc = run_cli("atlas", "--robot", "hexapod", "--grid", "7", "--json", "--out", str(out),
+                   env={"CONTACT_PLANNER_CACHE": str(tmp_path / "cache")})  # a cache file of this schema
+    assert proc.returncode == 0, proc.stderr
     summary = json.loads(proc.stdout)
     assert summary["patterns"] == 40 and summary["grid"] == [7, 7]
     with np.load(out) as z:

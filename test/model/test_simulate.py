@@ -1,11 +1,10 @@
 """Quasi-static simulator: balance along the track, reversibility, mirror symmetry, convergence, ranges."""
 
 import json
-import subprocess
-import sys
 
 import numpy as np
 import pytest
+from cli_support import run_cli
 
 from contact_planner.core import gait as gm
 from contact_planner.core.se2 import compose_track
@@ -94,9 +93,8 @@ def test_drift_constrained_gait_simulates_within_bound_plus_prediction_error(pla
 
 def test_cli_simulate_json(tmp_path):
     png = tmp_path / "track.png"
-    proc = subprocess.run([sys.executable, "-m", "contact_planner.cli", "simulate", "--grid", "11", "--direction",
-                           "lateral", "--switches", "4", "--cycles", "3", "--pair", "--noise", "0.1",
-                           "--trials", "2", "--json", "--plot", str(png)], capture_output=True, text=True)
+    proc = run_cli("simulate", "--grid", "11", "--direction", "lateral", "--switches", "4", "--cycles", "3", "--pair",
+                   "--noise", "0.1", "--trials", "2", "--json", "--plot", str(png))
     assert proc.returncode == 0, proc.stderr
     out = json.loads(proc.stdout)
     assert set(out["simulated"]) == {"dx_bl", "dy_bl", "dtheta_rad"} and len(out["cycles"]) == 3

@@ -1,11 +1,10 @@
 """Planned gaits: partners, serialisation, CLI, and the gains table behind the objective."""
 
 import json
-import subprocess
-import sys
 
 import numpy as np
 import pytest
+from cli_support import run_cli
 
 from contact_planner.core.gait import Gait, rotation_partner_shape_map
 from contact_planner.core.robot import load_robot
@@ -101,7 +100,7 @@ def test_gait_json_and_yaml_round_trip(hexapod, tmp_path):
 
 
 def _cli(*args):
-    return subprocess.run([sys.executable, "-m", "contact_planner.cli", *args], capture_output=True, text=True)
+    return run_cli(*args)
 
 
 def test_cli_plan_json_and_dumped_problem(tmp_path):
