@@ -1,8 +1,12 @@
 """Shared fixtures: a private atlas cache, ROS isolation for every ROS test, and the `slow` tier.
 
-The README's test command runs the suite on pytest-xdist workers (`--dist loadfile`: a file's tests in
-one worker, its module fixtures built once); each worker is a session of its own here: its own ROS domain
-and node logs (log/<worker>/), one atlas cache shared by the workers of a run (atomic writes).
+The README's test command (tools/test.sh) runs two tiers at once: `realtime` (ROS nodes, the bus emulator,
+anything with a wall-clock bound: REALTIME below) at normal priority, and the rest, pure computation, at
+nice 10 beside it, so that the computation only takes the CPU the real-time tests leave. Each tier may run
+on pytest-xdist workers (`--dist loadfile`: a file's tests in one worker, its module fixtures built once);
+each worker is a session of its own here: its own ROS domain and node logs (log/<worker>/). The atlas
+cache is one per run (CONTACT_PLANNER_TEST_CACHE, shared by tiers and workers; atomic writes), else one
+per session.
 `slow` marks the ROS tests (everything under test/ros/ and every test using a ROS fixture) and the tests
 named in SLOW_ELSEWHERE (each longer than about 5 s on a 2-core machine): `pytest -m "not slow"` is the
 edit-test loop.
@@ -54,6 +58,11 @@ SLOW_ELSEWHERE = {  # file: test names (parametrised ones by their base name)
 
 
 ROS_FIXTURES = {"ros", "ros_function", "start_node", "start_node_module"}
+REALTIME_FOLDERS = {"ros", "driver", "cli"}  # nodes, the emulated bus on a pseudo-terminal, the demo on it
+REALTIME_FILES = {  # a wall-clock bound in a test of the computation (a cancel, a budget, a latency)
+    "test_plan_cancel.py", "test_planner_pool.py", "test_true_planning.py", "test_path_refine.py",
+    "test_request.py", "test_evaluation.py", "test_physics.py", "test_sim_robot.py", "test_approach.py",
+}
 
 
 def pytest_collection_modifyitems(config, items):
@@ -63,12 +72,17 @@ def pytest_collection_modifyitems(config, items):
         ros = path.parent.name == "ros" or ROS_FIXTURES & set(getattr(item, "fixturenames", ()))
         if ros or names is None or item.originalname in names:
             item.add_marker(pytest.mark.slow)
+        if ros or path.parent.name in REALTIME_FOLDERS or path.name in REALTIME_FILES:
+            item.add_marker(pytest.mark.realtime)
 
 
 @pytest.fixture(scope="session", autouse=True)
 def _atlas_cache(tmp_path_factory):
     root = tmp_path_factory.getbasetemp()
-    if os.environ.get("PYTEST_XDIST_WORKER"):  # the workers' base folders share a parent: one cache per run
+    if os.environ.get("CONTACT_PLANNER_TEST_CACHE"):  # tools/test.sh: one per run, both tiers
+        cache = Path(os.environ["CONTACT_PLANNER_TEST_CACHE"])
+        cache.mkdir(parents=True, exist_ok=True)
+    elif os.environ.get("PYTEST_XDIST_WORKER"):  # the workers' base folders share a parent: one cache per run
         cache = root.parent / "atlas-cache"
         cache.mkdir(exist_ok=True)
     else:

@@ -1,9 +1,15 @@
 #!/usr/bin/env bash
 # The test command: set up (idempotent), lint (ruff) and type-check (mypy, see mypy.ini), then run the
-# whole suite with the built interfaces and the real rclpy and dynamixel-sdk, on TEST_WORKERS pytest-xdist
-# workers (default 2, one a core of the CI machine; a file's tests stay in one worker; TEST_WORKERS=0 runs
-# in this process). Extra args go to pytest (`./tools/test.sh -m "not slow"`: the edit-test loop).
-# A ruff or mypy finding fails the command (after the suite has run, so that one run reports all).
+# whole suite with the built interfaces and the real rclpy and dynamixel-sdk. A ruff or mypy finding fails
+# the command (after the suite has run, so that one run reports all).
+#
+# Without arguments the suite runs as two tiers at once (test/conftest.py): the `realtime` tests (ROS nodes,
+# the emulated bus, wall-clock bounds) at normal priority on REALTIME_WORKERS pytest-xdist workers (default
+# 1: in order, as on an otherwise idle machine), and the others, pure computation, at nice 10 on
+# COMPUTE_WORKERS workers (default 2) beside them, their output in log/test-compute.txt, printed after the
+# realtime tier's. Each tier must collect tests (pytest's exit code 5 fails the command) and pass.
+# With arguments, one pytest session gets them (`./tools/test.sh -m "not slow"`: the edit-test loop;
+# `./tools/test.sh test/model -x`).
 set -euo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 bash "$ROOT/tools/setup.sh"
@@ -15,13 +21,47 @@ ruff check .
 lint=$?
 mypy
 types=$?
-python -m pytest -n "${TEST_WORKERS:-2}" --dist loadfile "$@"
-rc=$?
-set -e
-if [ "$rc" -eq 5 ]; then
-  echo "tools/test.sh: pytest collected no tests: failing" >&2
-  exit 1
+
+workers() {  # pytest-xdist options for N workers (0 or 1: in this process)
+  if [ "${1:-1}" -gt 1 ]; then echo "-n $1 --dist loadfile"; fi
+}
+
+check() {  # name exit-code -> exit code, exit code 5 (no tests collected) as a failure
+  if [ "$2" -eq 5 ]; then
+    echo "tools/test.sh: the $1 tests: pytest collected no tests: failing" >&2
+    return 1
+  fi
+  return "$2"
+}
+
+if [ "$#" -gt 0 ]; then
+  python -m pytest "$@"
+  check "selected" $?
+  rc=$?
+else
+  export CONTACT_PLANNER_TEST_CACHE
+  CONTACT_PLANNER_TEST_CACHE="$(mktemp -d -t contact-planner-test-cache.XXXXXX)"
+  trap 'rm -rf "$CONTACT_PLANNER_TEST_CACHE"' EXIT
+  started=$(date +%s)
+  # shellcheck disable=SC2046
+  nice -n 10 python -m pytest -m "not realtime" $(workers "${COMPUTE_WORKERS:-2}") -p no:cacheprovider \
+    > log/test-compute.txt 2>&1 &
+  compute_pid=$!
+  # shellcheck disable=SC2046
+  python -m pytest -m realtime $(workers "${REALTIME_WORKERS:-1}")
+  check "realtime" $?
+  rc_rt=$?
+  wait "$compute_pid"
+  rc_cp=$?
+  echo "----- the computation tier (nice 10, beside the realtime tier): log/test-compute.txt -----"
+  cat log/test-compute.txt
+  check "computation" "$rc_cp"
+  rc_cp=$?
+  echo "tools/test.sh: realtime tier exit $rc_rt, computation tier exit $rc_cp, $(( $(date +%s) - started )) s in all"
+  rc=$rc_rt
+  [ "$rc" -ne 0 ] || rc=$rc_cp
 fi
+set -e
 if [ "$lint" -ne 0 ] || [ "$types" -ne 0 ]; then
   echo "tools/test.sh: ruff (exit $lint) or mypy (exit $types) reported findings: failing" >&2
   [ "$rc" -ne 0 ] || rc=1
