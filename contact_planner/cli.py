@@ -161,6 +161,13 @@ def _print_true_model(tm: dict | None, bl: float) -> None:
     for model, pred in (tm.get("fast_model_prediction") or {}).items():
         if isinstance(pred, dict):
             print(f"  {model:9s}  predicted {pred['dx_bl']:+.3f} {pred['dy_bl']:+.3f} BL {pred['dtheta_rad']:+.4f} rad")
+    if "mujoco_refine" in tm:
+        mr = tm["mujoco_refine"]
+        a, b = mr["start"], mr["result"]
+        print(f"  MuJoCo refine {mr['rollouts']} rollouts in {mr['wall_s']:.0f} s: {a['along_bl']:.3f} -> "
+              f"{b['along_bl']:.3f} BL/cycle, rotation {a['rotation_rad']:+.3f} -> {b['rotation_rad']:+.3f} rad, "
+              f"heading {a['heading_error_deg']:+.1f} -> {b['heading_error_deg']:+.1f} deg, tilt "
+              f"{b['max_tilt_deg']:.1f} deg ({'meets' if mr['meets_bounds'] else 'does NOT meet'} the bounds)")
     if "path_search" in tm:
         ps = tm["path_search"]
         print(f"  path search {ps['evaluations']} paths in {ps['search_s']:.0f} s")

@@ -90,6 +90,11 @@ def build_parser(commands: Mapping[str, Callable[[argparse.Namespace], int]],
                     help="per cycle (BL/cycle) or per second (BL/s, switch time counted)")
     pl.add_argument("--budget", dest="budget_s", type=_float, default=None, metavar="S",
                     help="time budget of the free-path search (--path optimise), seconds")
+    pl.add_argument("--refine", choices=("mujoco",), default=None,
+                    help="tune the true-model plan's path on MuJoCo rollouts (stances kept): travel along the "
+                         "request, straight, upright (physics.refine)")
+    pl.add_argument("--refine-evaluations", dest="refine_evaluations", type=int, default=None, metavar="N",
+                    help="MuJoCo rollouts of --refine mujoco (default 64; about 0.7 s each on the hexapod)")
     pl.add_argument("--from-library", dest="from_library", action="store_true", default=None,
                     help="serve the stored true-model gait of this request (planned once before)")
     pl.add_argument("--dump-problem", help="write the gains table the solver used to FILE.npz")

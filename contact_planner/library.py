@@ -21,7 +21,8 @@ from . import cache
 from .cache import cache_dir
 from .robot import RobotModel
 
-KEY_FIELDS = ("direction", "switches", "max_rotation", "stable", "loads", "objective", "period_s", "path")
+KEY_FIELDS = ("direction", "switches", "max_rotation", "stable", "loads", "objective", "period_s", "path", "refine",
+              "refine_evaluations")  # refine*: only in the keys of refined plans (older keys unchanged)
 
 
 def library_dir(path: str | Path | None = None) -> Path:

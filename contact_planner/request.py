@@ -19,7 +19,8 @@ Ranges (inclusive unless marked):
   with contact_noise, stance sets x samples at most MAX_NOISE_CELLS (robust.py)
 - numbers inside strings (direction headings, path specs) plain ASCII decimals in [-360, 360] degrees
   (path.plain_decimal: no exponent, no digit separators, no non-ASCII digits)
-- stable_margin 0..MAX_STABLE_MARGIN m; budget_s (0, MAX_BUDGET_S]
+- stable_margin 0..MAX_STABLE_MARGIN m; budget_s (0, MAX_BUDGET_S]; refine "" or "mujoco",
+  refine_evaluations 1..MAX_REFINE_EVALUATIONS (MuJoCo rollouts; only with refine)
 - strings at most MAX_STRING_CHARS characters (path: MAX_PATH_CHARS); errors quote at most QUOTE_CHARS
   of them
 """
@@ -72,6 +73,8 @@ MAX_FORBIDDEN = 4096
 FIELD_MODELS = ("potential", "line", "true")
 LOAD_MODELS = ("equal", "static")
 OBJECTIVES = ("per-cycle", "per-second")
+REFINE_ENGINES = ("", "mujoco")  # refine: none, or MuJoCo rollouts (physics.refine)
+MAX_REFINE_EVALUATIONS = 2000
 CONSTRAINT_METHODS = ("auto", "exact", "lagrangian")
 
 
@@ -126,7 +129,9 @@ class PlanRequest:
     """Everything a plan depends on (PlanGait's request fields, plus the CLI's constraint options).
 
     None means "not given": samples -> the robot's default, switch_penalty -> exactly
-    `contact_switches`, max_rotation / max_drift -> unbounded, budget_s -> DEFAULT_BUDGET_S.
+    `contact_switches`, max_rotation / max_drift -> unbounded, budget_s -> DEFAULT_BUDGET_S,
+    refine_evaluations -> physics.refine.DEFAULT_EVALUATIONS. refine "mujoco": the true-model plan's path is
+    tuned on MuJoCo rollouts (physics.refine), its stances kept.
     `path` is a ShapePath spec (empty: the robot's default circle). `robot` empty: the
     caller's default robot. `cycles` counts executed cycles (a pair sequence included).
     """
@@ -151,6 +156,8 @@ class PlanRequest:
     stable_margin: float = 0.0
     objective: str = "per-cycle"
     budget_s: float | None = None
+    refine: str = ""
+    refine_evaluations: int | None = None
     from_library: bool = False
     constraint_method: str = "auto"
     forbid_patterns: tuple[tuple[str, ...], ...] = ()
@@ -224,6 +231,11 @@ class PlanRequest:
         _string("objective", self.objective, OBJECTIVES)
         if self.budget_s is not None:
             _number("budget_s", self.budget_s, 0.0, MAX_BUDGET_S, lo_open=True)
+        _string("refine", self.refine, REFINE_ENGINES)
+        if self.refine_evaluations is not None:
+            _integer("refine_evaluations", self.refine_evaluations, 1, MAX_REFINE_EVALUATIONS)
+            if not self.refine:
+                raise _bad("refine_evaluations", "is the budget of refine 'mujoco'; give refine too")
         _bool("from_library", self.from_library)
         _string("constraint_method", self.constraint_method, CONSTRAINT_METHODS)
         if not isinstance(self.forbid_patterns, tuple) or len(self.forbid_patterns) > MAX_FORBIDDEN:

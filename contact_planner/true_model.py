@@ -247,6 +247,38 @@ class TrueModelPlanner:
                   "closure": closure, "objective": objective, "table_steps": self.steps},
         )
 
+    def on_path(self, plan: TrueModelPlan, path, loads: str = "equal", period_s: float = 4.0,
+                switch_s: float = 0.4, **info: Any) -> TrueModelPlan:
+        """`plan`'s stances per segment on another path of its samples (a refinement, physics.refine):
+        re-simulated (segments.simulate_labels), its direction and stability measured again, no new DP.
+        `info` is added to the plan's info (the refinement's report)."""
+        p = segments.as_path(path)
+        if p.samples != len(plan.labels):
+            raise ValueError(f"a path of {p.samples} samples for a plan of {len(plan.labels)}")
+        labels = np.asarray(plan.labels, int)
+        t_tab, t_table = self.table(p, loads)
+        sim = segments.simulate_labels(self.robot, p, self.robot.patterns, labels, loads=loads)
+        phi_req = _requested_heading(plan.direction)
+        d = np.array([sim["dx_bl"], sim["dy_bl"]])
+        if phi_req is None:
+            along, heading, err, note = float(sim["dtheta_rad"]), float("nan"), 0.0, "turning: no travel direction"
+            value = float(segments.compose_labels(t_tab, labels)[2])
+        else:
+            along = float(d @ [math.cos(phi_req), math.sin(phi_req)])
+            heading = math.degrees(math.atan2(d[1], d[0]))
+            err = math.degrees(_wrap(math.atan2(d[1], d[0]) - phi_req))
+            note = f"the refined path travels {abs(err):.2f} deg off the request in the quasi-static model"
+            value = float(se2_dp.compose_value(t_tab, labels, direction_weights(plan.direction))[0]) / \
+                self.robot.body_length
+        k = len(switches_of(labels))
+        return TrueModelPlan(
+            labels=labels, path=p, direction=plan.direction, switches=plan.switches, value_bl=value, simulated=sim,
+            along_bl=along, per_second_bl=along / (period_s + k * switch_s), travel_heading_deg=heading,
+            direction_error_deg=float(err), direction_note=note, rotation_bound=plan.rotation_bound,
+            stability=loadmod.gait_stability(self.robot, p, self.robot.patterns[labels]),
+            timings={**plan.timings, "table_s": plan.timings.get("table_s", 0.0) + t_table},
+            front_bl=list(plan.front_bl), info={**plan.info, **info})
+
     def _solve_checked(self, table, path, aim, switches, bound, allowed, objective, period_s, switch_s,
                        closure, loads, attempts, cancel=None):
         """DP, then the exact re-simulation; tighten the bound while the simulated rotation breaks it."""

@@ -19,7 +19,7 @@ from .true_model import TrueModelPlan, TrueModelPlanner
 def needs_true_model(request) -> bool:
     """Requests the fast planner cannot serve: the true model, a path search, static loads, per second, library."""
     return (request.field_model == "true" or request.path.strip() == "optimise" or request.load_model == "static"
-            or request.objective == "per-second" or request.from_library)
+            or request.objective == "per-second" or request.from_library or bool(request.refine))
 
 
 def _fast_prediction(planner, path, labels) -> dict:
@@ -42,7 +42,8 @@ def library_key(planner, request, path_text: str) -> dict:
     return library.request_key(
         planner.robot, direction=request.direction.strip().lower(), switches=int(request.contact_switches),
         max_rotation=request.max_rotation, stable=request.stable_margin if request.stable else None,
-        loads=request.load_model, objective=request.objective, period_s=request.cycle_period_s, path=path_text)
+        loads=request.load_model, objective=request.objective, period_s=request.cycle_period_s, path=path_text,
+        **({"refine": request.refine, "refine_evaluations": request.refine_evaluations} if request.refine else {}))
 
 
 def plan_request(planner, request, cancel=None, progress=True, on_best=None):
@@ -66,7 +67,7 @@ def plan_request(planner, request, cancel=None, progress=True, on_best=None):
                             "models (the true DP re-aims to the requested direction itself)")
     if request.field_model != "true" and not request.from_library:
         raise PlanningError(f"field_model: {request.field_model!r} cannot serve path 'optimise', load_model "
-                            "static or objective per-second; use field_model true")
+                            "static, objective per-second or refine; use field_model true")
     samples = request.samples if request.samples is not None else robot.gait_samples
     path_text = request.path.strip() or "default"
     key = library_key(planner, request, path_text)
@@ -110,11 +111,35 @@ def plan_request(planner, request, cancel=None, progress=True, on_best=None):
             raise
         except ValueError as exc:
             raise PlanningError(f"field_model true: {exc}") from None
+    if request.refine == "mujoco":
+        plan = mujoco_refined(tp, plan, request, stable, cancel=cancel, progress=progress)
     dt = time.perf_counter() - t0
     from .true_model import check_cancel
 
     check_cancel(cancel)  # a cancel that came during the last step: nothing is stored or returned
     return result_of_plan(planner, request, plan, dt, search_info)
+
+
+def mujoco_refined(tp: TrueModelPlanner, plan: TrueModelPlan, request, stable: float | None, cancel=None,
+                   progress=True) -> TrueModelPlan:
+    """The plan's path tuned on MuJoCo rollouts, its stances kept (physics.refine; request.refine "mujoco"):
+    re-simulated on the true model, with the refinement's report in info["mujoco_refine"]."""
+    from .physics import refine as mjrefine
+    from .request import PlanningError
+    from .true_model import _requested_heading
+
+    heading = _requested_heading(plan.direction)
+    if heading is None:
+        raise PlanningError("refine: the MuJoCo refinement is for travel directions (forward, lateral, a heading)")
+    evaluations = request.refine_evaluations or mjrefine.DEFAULT_EVALUATIONS
+    bound = request.max_rotation if request.max_rotation is not None else mjrefine.DEFAULT_MAX_ROTATION
+    gait = plan_gait(tp, plan, request.objective)
+    refined, report = mjrefine.refine(tp.robot, gait, heading, max_rotation=bound, stable=stable,
+                                      evaluations=evaluations, period_s=request.cycle_period_s,
+                                      switch_s=request.switch_duration_s, dt=request.trajectory_dt,
+                                      progress=progress, cancel=cancel)
+    return tp.on_path(plan, refined.path, request.load_model, request.cycle_period_s, request.switch_duration_s,
+                      mujoco_refine=report)
 
 
 def result_of_plan(planner, request, plan: TrueModelPlan, solve_time_s: float, search_info: dict | None = None,
@@ -127,7 +152,8 @@ def result_of_plan(planner, request, plan: TrueModelPlan, solve_time_s: float, s
     tp = true_planner(planner)
     path = plan.path  # the start phase may have moved (a Fourier path then)
     info = search_info or {}
-    solver = "se2_dp" + ("+cma" if "evaluations" in info else "") + ("+slsqp" if "refine" in info else "")
+    solver = "se2_dp" + ("+cma" if "evaluations" in info else "") + ("+slsqp" if "refine" in info else "") + (
+        "+mujoco" if "mujoco_refine" in plan.info else "")
     gait = plan_gait(tp, plan, request.objective, solver, solve_time_s)
     report = gait.notes["true_model"]
     report["fast_model_prediction"] = _fast_prediction(planner, path, plan.labels)

@@ -1,0 +1,227 @@
+"""Path refinement on MuJoCo rollouts: a gait's path tuned so that the physics walks it straight.
+
+The quasi-static planner's fastest statically stable gaits keep their speed in the MuJoCo world but not
+their straightness (they turn 0.08-0.1 rad per cycle there while the model says 0.00-0.05). `refine`
+takes a gait (its Fourier path and its stances per segment, the labels) and searches, with the labels
+fixed, over the path's low harmonics: the centre and (C1, S1, C2, S2) of harmonics 1..`harmonics`
+(path_search.path_vector coordinates, rad), as offsets from the start path. Each candidate is
+
+- scaled about its centre back inside the joint limit less REFINE_LIMIT_MARGIN_DEG and the servo speed
+  (path_search.boundary_scale) where it leaves them;
+- refused without a rollout (a penalty) when a stance comes closer than `stable` m to its support polygon's
+  edge (path_refine.stance_margins, the planner's own check);
+- otherwise played `cycles` times from rest at the request's timing through the MuJoCo world
+  (rollout.rollout, the same set-points as `simulate --engine mujoco` and `plan --verify mujoco`), and scored
+  by `score`: the mean cycle's travel along the request (BL, start frame) less penalties for rotation
+  beyond ROTATION_SHARE of the bound, a heading error beyond HEADING_GOAL_DEG, a tilt beyond TILT_GOAL_DEG
+  and any share of the time a lifted foot carries load.
+
+The search is CMA-ES (the `cma` package) with a fixed seed and a budget of `evaluations` rollouts (MuJoCo is
+deterministic, so the same start, seed and budget give the same gait on an idle or a loaded machine); the
+start path is evaluated first, so the result is never worse than it by the score. Returned is the best
+candidate by the score among those meeting every bound (`meets`), else the best by the score. One hexapod rollout of 5 cycles costs
+about 0.7 s of one core.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..gait import Gait, robot_labels
+from ..robot import RobotModel
+from ..trajectory import sequence_trajectory
+from .rollout import PhysicsRun, rollout
+
+DEFAULT_MAX_ROTATION = 0.05  # rad per cycle: the bound a request without max_rotation is refined to
+DEFAULT_EVALUATIONS = 64  # MuJoCo rollouts of a refinement (hexapod: about 45 s of one idle core)
+REFINE_CYCLES = 5  # cycles from rest per rollout, as the targets and `plan --verify mujoco` measure
+HARMONICS = 2  # harmonics searched besides the centre: 2 + 4 * 2 = 10 coordinates
+SIGMA0 = 0.03  # rad, CMA-ES's initial step on the coefficients
+POPSIZE = 8
+ROTATION_SHARE = 0.6  # rotation within this share of the bound costs nothing (room for the replay's spread)
+HEADING_GOAL_DEG = 3.0  # heading error (start frame) that costs nothing; the bound is 5 deg
+TILT_GOAL_DEG = 3.0  # tilt that costs nothing; tipping is 5 deg
+HEADING_BOUND_DEG = 5.0
+TILT_BOUND_DEG = 5.0
+W_ROTATION = 5.0  # BL per rad beyond the goal
+W_HEADING = 0.05  # BL per deg beyond the goal
+W_TILT = 0.1  # BL per deg beyond the goal
+W_LIFTED = 2.0  # BL per share of the time a lifted foot carries load
+REFUSED = -10.0  # score of a candidate refused without a rollout
+MARGIN_GIVE = 0.25  # share of the stance margin `stable` a candidate may give (1 cm: 7.5 mm kept); the
+# start is on its margin, where half of all directions leave it at first order
+MARGIN_HALVINGS = 4  # a candidate short of the stance margin is pulled towards the start: halved up to 4 times
+
+
+@dataclass(frozen=True)
+class Outcome:
+    """What one rollout did, against the request (BL per cycle, rad per cycle, deg)."""
+
+    along_bl: float
+    off_bl: float
+    rotation_rad: float
+    heading_error_deg: float
+    max_tilt_deg: float
+    lifted_loaded_share: float
+    tipped: bool
+
+    def meets(self, max_rotation: float) -> bool:
+        """Every bound of the targets: rotation, heading, tilt, no lifted foot loaded, upright."""
+        return (abs(self.rotation_rad) <= max_rotation and abs(self.heading_error_deg) <= HEADING_BOUND_DEG
+                and self.max_tilt_deg < TILT_BOUND_DEG and self.lifted_loaded_share == 0.0 and not self.tipped)
+
+    def to_dict(self) -> dict:
+        return {"along_bl": self.along_bl, "off_axis_bl": self.off_bl, "rotation_rad": self.rotation_rad,
+                "heading_error_deg": self.heading_error_deg, "max_tilt_deg": self.max_tilt_deg,
+                "lifted_loaded_share": self.lifted_loaded_share, "tipped": self.tipped}
+
+
+def outcome(run: PhysicsRun, heading: float) -> Outcome:
+    """The rollout's mean cycle against the requested heading (rad, body frame at the start)."""
+    d = run.per_cycle
+    c, s = math.cos(heading), math.sin(heading)
+    along = d.dx_bl * c + d.dy_bl * s
+    off = -d.dx_bl * s + d.dy_bl * c
+    err = math.degrees(math.remainder(math.atan2(d.dy_bl, d.dx_bl) - heading, 2 * math.pi))
+    lifted = float(np.mean([cy.lifted_loaded_share for cy in run.cycles]))
+    return Outcome(float(along), float(off), float(d.dtheta_rad), err, run.max_tilt_deg, lifted, run.tipped)
+
+
+def score(o: Outcome, max_rotation: float) -> float:
+    """Travel along the request less the penalties of the module doc (BL per cycle; larger is better)."""
+    return (o.along_bl - W_ROTATION * max(0.0, abs(o.rotation_rad) - ROTATION_SHARE * max_rotation)
+            - W_HEADING * max(0.0, abs(o.heading_error_deg) - HEADING_GOAL_DEG)
+            - W_TILT * max(0.0, o.max_tilt_deg - TILT_GOAL_DEG) - W_LIFTED * o.lifted_loaded_share
+            - (1.0 if o.tipped else 0.0))
+
+
+def with_path(gait: Gait, path) -> Gait:
+    """The gait on another path of the same samples, its stances per segment kept."""
+    if path.samples != gait.samples:
+        raise ValueError(f"a path of {path.samples} samples for a gait of {gait.samples}")
+    return Gait(robot=gait.robot, direction=gait.direction, field_model=gait.field_model, path=path,
+                legs=list(gait.legs), patterns=[list(p) for p in gait.patterns], labels=list(gait.labels),
+                predicted=gait.predicted, objective=gait.objective, solver=gait.solver,
+                solve_time_s=gait.solve_time_s, switch_penalty=gait.switch_penalty, notes=dict(gait.notes))
+
+
+def play(robot: RobotModel, gait: Gait, cycles: int, period_s: float, switch_s: float, dt: float) -> PhysicsRun:
+    """`cycles` cycles of the gait from rest in the MuJoCo world (as `simulate --engine mujoco --gait`)."""
+    return rollout(robot, sequence_trajectory(robot, [gait] * cycles, period_s, switch_s, dt))
+
+
+def refine(robot: RobotModel, gait: Gait, heading: float, *, max_rotation: float = 0.05,
+           stable: float | None = None, evaluations: int = DEFAULT_EVALUATIONS, seed: int = 0,
+           harmonics: int = HARMONICS, cycles: int = REFINE_CYCLES, period_s: float = 4.0,
+           switch_s: float = 0.4, dt: float = 0.02, sigma0: float = SIGMA0, popsize: int = POPSIZE,
+           progress=True, cancel=None) -> tuple[Gait, dict]:
+    """CMA-ES on MuJoCo rollouts over the gait's low harmonics (module doc): (best gait, report).
+
+    heading: the requested travel direction (rad, body frame); max_rotation: the rotation bound (rad per
+    cycle); stable: the stances' static margin (m) every candidate keeps, None for no check; evaluations:
+    the rollout budget (>= 1). The report has the start's and the result's outcome, every evaluation's
+    score, the wall time and whether the result meets every bound. cancel: a threading.Event checked
+    between rollouts (request.PlanningCancelled once set).
+    """
+    import cma
+
+    from .. import path_search
+    from ..path_refine import REFINE_LIMIT_MARGIN_DEG, stance_margins
+    from ..true_model import check_cancel
+
+    if isinstance(evaluations, bool) or not isinstance(evaluations, (int, np.integer)) or evaluations < 1:
+        raise ValueError(f"the MuJoCo refinement needs at least one evaluation, got {evaluations!r}")
+    if not (math.isfinite(max_rotation) and max_rotation > 0):
+        raise ValueError(f"max_rotation must be a positive number of radians, got {max_rotation}")
+    t0 = time.perf_counter()
+    labels = robot_labels(robot, gait)
+    n_h = max(len(gait.path.coefficients()[0]), harmonics)
+    x0 = path_search.path_vector(gait.path, n_h)
+    d = 2 + 4 * harmonics
+    log: list[dict] = []
+    best: dict = {"score": -math.inf, "x": x0, "outcome": None}
+    best_ok: dict = {"score": -math.inf, "x": None, "outcome": None}
+
+    def limited(z: np.ndarray) -> np.ndarray:
+        """The start plus offsets z, scaled about its centre inside the joint and speed limits."""
+        x = x0.copy()
+        x[:d] += z
+        s, _ = path_search.boundary_scale(robot, path_search.vector_path(x, gait.samples), period_s,
+                                          limit_margin_deg=REFINE_LIMIT_MARGIN_DEG)
+        return path_search.scaled(x, s * (1 - 1e-9)) if s < 1 else x
+
+    def margin_short(x: np.ndarray) -> float:
+        """How far (m) the closest stance is inside its polygon's margin `stable` (negative: short of it)."""
+        if stable is None:
+            return 0.0
+        return float(stance_margins(robot, [path_search.vector_path(x, gait.samples)], labels).min()) - stable
+
+    # the start sits on its margin (the planner's optimum): the candidates may give MARGIN_GIVE of it
+    floor = min(margin_short(x0), 0.0) - (0.0 if stable is None else MARGIN_GIVE * stable)
+
+    def candidate(z: np.ndarray) -> np.ndarray | None:
+        """limited(t z) for the largest t of 1, 1/2, ... 1/2^MARGIN_HALVINGS whose stances keep the margin."""
+        for k in range(MARGIN_HALVINGS + 1):
+            x = limited(z / 2**k)
+            if margin_short(x) >= floor - 1e-9:
+                return x
+        return None
+
+    def evaluate(z: np.ndarray) -> float:
+        check_cancel(cancel)
+        x = candidate(np.asarray(z, float))
+        if x is None:
+            log.append({"evaluation": len(log), "refused": "stance margin"})
+            return REFUSED
+        path = path_search.vector_path(x, gait.samples)
+        o = outcome(play(robot, with_path(gait, path), cycles, period_s, switch_s, dt), heading)
+        v = score(o, max_rotation)
+        log.append({"evaluation": len(log), "score": v, **o.to_dict()})
+        if v > best["score"]:
+            best.update(score=v, x=x, outcome=o)
+        if o.meets(max_rotation) and v > best_ok["score"]:
+            best_ok.update(x=x, outcome=o, score=v)
+        return v
+
+    def rollouts() -> int:
+        return sum(1 for e in log if "score" in e)
+
+    start_score = evaluate(np.zeros(d))
+    start = best["outcome"]
+    es = cma.CMAEvolutionStrategy(np.zeros(d), sigma0, {"seed": seed + 1, "verbose": -9, "popsize": popsize,
+                                                         "maxfevals": 10**6})
+    gen = 0
+    while rollouts() < evaluations:
+        zs = es.ask()
+        fs = []
+        for z in zs:
+            if rollouts() >= evaluations:
+                fs.append(-REFUSED * 10)  # unevaluated: told worse than anything (the search ends here)
+                continue
+            fs.append(-evaluate(z))
+        es.tell(zs, fs)
+        gen += 1
+        o = (best_ok if best_ok["x"] is not None else best)["outcome"]
+        from ..path_search import say
+
+        say(progress, f"[mujoco refine] generation {gen}: {rollouts()}/{evaluations} rollouts, best "
+                      f"{o.along_bl:.3f} BL/cycle, rotation {o.rotation_rad:+.3f} rad, heading "
+                      f"{o.heading_error_deg:+.1f} deg ({'meets the bounds' if o.meets(max_rotation) else 'not yet'}"
+                      f"), {time.perf_counter() - t0:.0f} s")
+    chosen = best_ok if best_ok["x"] is not None else best
+    path = path_search.vector_path(chosen["x"], gait.samples)
+    out = with_path(gait, path)
+    o = chosen["outcome"]
+    report = {"engine": "mujoco", "evaluations": evaluations, "rollouts": rollouts(), "refused": len(log) - rollouts(),
+              "seed": seed, "harmonics": harmonics, "cycles": cycles, "sigma0_rad": sigma0, "popsize": popsize,
+              "generations": gen, "start": start.to_dict(), "start_score": start_score,
+              "result": o.to_dict(), "result_score": score(o, max_rotation),
+              "meets_bounds": o.meets(max_rotation), "wall_s": time.perf_counter() - t0,
+              "bounds": {"rotation_rad": max_rotation, "heading_deg": HEADING_BOUND_DEG,
+                         "tilt_deg": TILT_BOUND_DEG, "lifted_loaded_share": 0.0},
+              "scores": [e.get("score") for e in log]}
+    return out, report
