@@ -19,8 +19,8 @@ fixed, over the path's low harmonics: the centre and (C1, S1, C2, S2) of harmoni
 The search is CMA-ES (the `cma` package) with a fixed seed and a budget of `evaluations` rollouts (MuJoCo is
 deterministic, so the same start, seed and budget give the same gait on an idle or a loaded machine); the
 start path is evaluated first, so the result is never worse than it by the score. Returned is the best
-candidate by the score among those meeting every bound (`meets`), else the best by the score. One hexapod rollout of 5 cycles costs
-about 0.7 s of one core.
+candidate by the score among those meeting every bound (`meets`), else the best by the score. One hexapod
+rollout of 5 cycles costs about 0.85 s of one core.
 """
 
 from __future__ import annotations
