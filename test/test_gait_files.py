@@ -1,14 +1,28 @@
-"""The gaits of config/gaits (issue 11's measured cases) replay to their recorded values within the limits."""
+"""The gaits of config/gaits replay to their recorded values within the limits.
+
+Issue 11's measured cases replay on the quasi-static model; the gaits offered as the planner's best
+(notes.physics.confirmed, found with `plan --refine mujoco`) replay in MuJoCo (`simulate --engine mujoco
+--gait FILE --cycles 5`) to their stored MuJoCo value within 2 % and meet the targets' bounds (|rotation|
+<= 0.05 rad per cycle, heading within 5 deg, tilt below 5 deg, no lifted foot loaded); the older gaits say
+in their notes that physics does not confirm them, with the MuJoCo numbers that show it.
+"""
+
+import json
+import math
 
 import numpy as np
 import pytest
 
-from contact_planner import loads
+from contact_planner import cli, loads
 from contact_planner.beyond import gaits_dir, replay
 from contact_planner.gait import Gait, robot_labels
 from contact_planner.robot import load_robot
 
 FILES = sorted(gaits_dir().glob("*.json"))
+PHYSICS = {f.name: Gait.load(f).notes.get("physics", {}) for f in FILES}
+OFFERED = [f for f in FILES if PHYSICS[f.name].get("confirmed") is True]
+OLDER = [f for f in FILES if f not in OFFERED]
+REPLAY_TOL = 0.02  # share of the stored MuJoCo travel
 
 
 def test_the_measured_cases_are_there():
@@ -24,9 +38,54 @@ def test_gait_replays_to_its_recorded_value(file):
     robot = load_robot(gait.robot)
     r = replay(robot, gait)
     assert r["along_bl"] == pytest.approx(r["recorded_bl"], abs=1e-4)
-    assert r["admissible"] and abs(r["rotation_rad"]) <= 0.05 and abs(r["direction_error_deg"]) <= 2.0
+    assert r["admissible"]
+    if file not in OFFERED:  # planned straight on the quasi-static model; the offered ones are straight in physics
+        assert abs(r["rotation_rad"]) <= 0.05 and abs(r["direction_error_deg"]) <= 2.0
     assert len(gait.switch_indices) <= 6
     if gait.notes["true_model"].get("stable_margin_m") is not None:  # every stance statically stable
         stance = robot.patterns[robot_labels(robot, gait)]
         assert loads.gait_stability(robot, gait.path, stance)["min_margin_m"] >= -1e-12
         assert np.all(stance.sum(1) >= 3)
+
+
+def test_the_planners_best_gaits_are_offered():
+    names = {f.name for f in OFFERED}
+    assert {"hexapod-lateral-mujoco.json", "hexapod-forward-mujoco.json"} <= names
+    for f in OFFERED:
+        found = Gait.load(f).notes["found_by"]
+        assert found.startswith("contact-planner plan ") and "--refine mujoco" in found
+
+
+def _meets_bounds(m: dict) -> bool:
+    return (abs(m["rotation_rad"]) <= 0.05 and abs(m["heading_error_deg"]) <= 5.0 and m["max_tilt_deg"] < 5.0
+            and m["lifted_loaded_share"] == 0.0 and not m["tipped"])
+
+
+def _mujoco_replay(file, capsys) -> dict:
+    """`simulate --engine mujoco --gait FILE --cycles 5`: along, off the request, rotation, heading, tilt."""
+    assert cli.main(["simulate", "--engine", "mujoco", "--gait", str(file), "--cycles", "5", "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)["mujoco"]
+    d = out["per_cycle"]
+    heading = {"forward": 0.0, "lateral": math.pi / 2}[Gait.load(file).direction]
+    along = d["dx_bl"] * math.cos(heading) + d["dy_bl"] * math.sin(heading)
+    err = math.degrees(math.remainder(math.atan2(d["dy_bl"], d["dx_bl"]) - heading, 2 * math.pi))
+    return {"along_bl": along, "rotation_rad": d["dtheta_rad"], "heading_error_deg": err,
+            "max_tilt_deg": out["max_tilt_deg"], "tipped": out["tipped"],
+            "lifted_loaded_share": float(np.mean([c["lifted_loaded_share"] for c in out["cycles"]]))}
+
+
+@pytest.mark.parametrize("file", OFFERED, ids=[f.stem for f in OFFERED])
+def test_offered_gait_replays_in_mujoco_to_its_stored_value_within_the_bounds(file, capsys):
+    stored = PHYSICS[file.name]["mujoco"]
+    got = _mujoco_replay(file, capsys)
+    assert got["along_bl"] == pytest.approx(stored["along_bl"], rel=REPLAY_TOL)
+    assert got["rotation_rad"] == pytest.approx(stored["rotation_rad"], abs=REPLAY_TOL * abs(stored["along_bl"]))
+    assert _meets_bounds(stored) and _meets_bounds(got)
+
+
+@pytest.mark.parametrize("file", OLDER, ids=[f.stem for f in OLDER])
+def test_older_gaits_say_physics_does_not_confirm_them(file):
+    ph = PHYSICS[file.name]
+    assert ph.get("confirmed") is False and "does not confirm" in ph["note"]
+    assert not _meets_bounds(ph["mujoco"])  # the stored MuJoCo numbers show why
+    assert ph["command"] == f"contact-planner simulate --engine mujoco --gait config/gaits/{file.name} --cycles 5"

@@ -9,6 +9,7 @@ import pytest
 from contact_planner import cli, path_search
 from contact_planner.displacement import Displacement
 from contact_planner.gait import Gait, robot_labels
+from contact_planner.path import ShapePath
 from contact_planner.path_refine import stance_margins
 from contact_planner.physics import refine as mjr
 from contact_planner.physics.rollout import CycleMetrics, PhysicsRun
@@ -71,10 +72,7 @@ def start_gait(hexapod):
     from contact_planner.beyond import gaits_dir
 
     g = Gait.load(gaits_dir() / "hexapod-forward-mujoco.json")
-    start = g.notes["mujoco_start_path"]
-    from contact_planner.path import ShapePath
-
-    return mjr.with_path(g, ShapePath.from_dict(start))
+    return mjr.with_path(g, ShapePath.from_dict(g.notes["true_model"]["mujoco_refine"]["start_path"]))
 
 
 def test_refine_is_deterministic_never_worse_and_inside_the_limits(hexapod, start_gait):

@@ -218,7 +218,8 @@ def refine(robot: RobotModel, gait: Gait, heading: float, *, max_rotation: float
     o = chosen["outcome"]
     report = {"engine": "mujoco", "evaluations": evaluations, "rollouts": rollouts(), "refused": len(log) - rollouts(),
               "seed": seed, "harmonics": harmonics, "cycles": cycles, "sigma0_rad": sigma0, "popsize": popsize,
-              "generations": gen, "start": start.to_dict(), "start_score": start_score,
+              "generations": gen, "start_path": gait.path.to_dict(), "start": start.to_dict(),
+              "start_score": start_score,
               "result": o.to_dict(), "result_score": score(o, max_rotation),
               "meets_bounds": o.meets(max_rotation), "wall_s": time.perf_counter() - t0,
               "bounds": {"rotation_rad": max_rotation, "heading_deg": HEADING_BOUND_DEG,
