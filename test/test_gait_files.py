@@ -1,10 +1,10 @@
 """The gaits of config/gaits replay to their recorded values within the limits.
 
-Issue 11's measured cases replay on the quasi-static model; the gaits offered as the planner's best
-(notes.physics.confirmed, found with `plan --refine mujoco`) replay in MuJoCo (`simulate --engine mujoco
---gait FILE --cycles 5`) to their stored MuJoCo value within 2 % and meet the targets' bounds (|rotation|
-<= 0.05 rad per cycle, heading within 5 deg, tilt below 5 deg, no lifted foot loaded); the older gaits say
-in their notes that physics does not confirm them, with the MuJoCo numbers that show it.
+Every gait replays on the quasi-static model to its recorded value. The gaits offered as the planner's best
+(notes.offered, found with `plan --refine mujoco`) replay in MuJoCo (`simulate --engine mujoco --gait FILE
+--cycles 5`) to their stored MuJoCo value within 2 % and meet the targets' bounds (|rotation| <= 0.05 rad
+per cycle, heading within 5 deg, tilt below 5 deg, no lifted foot loaded); every other gait's notes say
+whether physics confirms it, with the MuJoCo numbers that show it (the older ones: it does not).
 """
 
 import json
@@ -20,7 +20,7 @@ from contact_planner.robot import load_robot
 
 FILES = sorted(gaits_dir().glob("*.json"))
 PHYSICS = {f.name: Gait.load(f).notes.get("physics", {}) for f in FILES}
-OFFERED = [f for f in FILES if PHYSICS[f.name].get("confirmed") is True]
+OFFERED = [f for f in FILES if Gait.load(f).notes.get("offered") is True]
 OLDER = [f for f in FILES if f not in OFFERED]
 REPLAY_TOL = 0.02  # share of the stored MuJoCo travel
 
@@ -51,6 +51,10 @@ def test_gait_replays_to_its_recorded_value(file):
 def test_the_planners_best_gaits_are_offered():
     names = {f.name for f in OFFERED}
     assert {"hexapod-lateral-mujoco.json", "hexapod-forward-mujoco.json"} <= names
+    older = {f.name for f in OLDER}
+    for direction in ("lateral", "forward"):
+        for case in ("circle-60", "circle-90", "free", "free-stable-0"):
+            assert f"hexapod-{direction}-{case}.json" in older
     for f in OFFERED:
         found = Gait.load(f).notes["found_by"]
         assert found.startswith("contact-planner plan ") and "--refine mujoco" in found
@@ -84,8 +88,10 @@ def test_offered_gait_replays_in_mujoco_to_its_stored_value_within_the_bounds(fi
 
 
 @pytest.mark.parametrize("file", OLDER, ids=[f.stem for f in OLDER])
-def test_older_gaits_say_physics_does_not_confirm_them(file):
+def test_the_other_gaits_say_whether_physics_confirms_them(file):
     ph = PHYSICS[file.name]
-    assert ph.get("confirmed") is False and "does not confirm" in ph["note"]
-    assert not _meets_bounds(ph["mujoco"])  # the stored MuJoCo numbers show why
+    assert ph["confirmed"] is _meets_bounds(ph["mujoco"])  # the stored MuJoCo numbers show why
+    assert ("physics does not confirm" in ph["note"]) is not ph["confirmed"]
+    if "-free-static" not in file.name:  # issue 11's gaits: planned before the physics
+        assert ph["confirmed"] is False
     assert ph["command"] == f"contact-planner simulate --engine mujoco --gait config/gaits/{file.name} --cycles 5"

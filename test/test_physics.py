@@ -247,6 +247,7 @@ def test_reality_gap_rows_put_both_engines_side_by_side(hexapod, default_plans):
     assert row["tipped"] and row["max_tilt_deg"] > TIP_DEG and row["lifted_loaded_share"] > 0.2
     lines = markdown([row])
     assert len(lines) == 3 and "(tipped)" in lines[2] and f"{row['mujoco']['along_bl']:+.3f}" in lines[2]
+    assert row["meets_bounds"] is False and f"| no ({row['heading_error_deg']:+.1f} deg) |" in lines[2]
 
 
 def test_plan_verify_mujoco_reports_the_physics_beside_the_prediction(capsys):

@@ -60,6 +60,13 @@ def measure(case: GapCase) -> dict:
     row["max_tilt_deg"] = full.max_tilt_deg
     row["lifted_loaded_share"] = float(np.mean([c.lifted_loaded_share for c in full.cycles]))
     row["tipped"] = full.tipped
+    w = direction_weights(case.direction)
+    if np.any(w[:2]):  # a travel request: the targets' bounds (physics.refine.Outcome.meets) in MuJoCo
+        from .refine import DEFAULT_MAX_ROTATION, outcome
+
+        o = outcome(full, math.atan2(w[1], w[0]))
+        row["heading_error_deg"] = o.heading_error_deg
+        row["meets_bounds"] = o.meets(DEFAULT_MAX_ROTATION)
     return row
 
 
@@ -77,14 +84,17 @@ def gait_file_cases(robot: RobotModel, folder: Path, cycles: int = 5) -> list[Ga
 def markdown(rows: list[dict]) -> list[str]:
     """The table: per case quasi-static | MuJoCo | ideal MuJoCo (along, off-axis BL, rotation rad), tilt."""
     lines = ["| robot | case | direction | quasi-static along / off / rot | MuJoCo along / off / rot | "
-             "ideal MuJoCo along / off / rot | max tilt deg | lifted foot loaded | source |",
-             "|---|---|---|---|---|---|---|---|---|"]
+             "ideal MuJoCo along / off / rot | max tilt deg | lifted foot loaded | straight and upright | source |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         cells = [f"{r[k]['along_bl']:+.3f} / {r[k]['off_axis_bl']:+.3f} / {r[k]['rotation_rad']:+.3f}"
                  for k in ("quasistatic", "mujoco", "ideal")]
         tip = " (tipped)" if r["tipped"] else ""
+        ok = "" if "meets_bounds" not in r else (
+            f"{'yes' if r['meets_bounds'] else 'no'} ({r['heading_error_deg']:+.1f} deg)")
         lines.append(f"| {r['robot']} | {r['case']} | {r['direction']} | {cells[0]} | {cells[1]} | {cells[2]} | "
-                     f"{r['max_tilt_deg']:.1f}{tip} | {100 * r['lifted_loaded_share']:.0f} % | {r['source']} |")
+                     f"{r['max_tilt_deg']:.1f}{tip} | {100 * r['lifted_loaded_share']:.0f} % | {ok} | "
+                     f"{r['source']} |")
     return lines
 
 
@@ -125,5 +135,8 @@ def reality_gap_section(planners: dict, gaits_folder: Path | None, log=print) ->
              "(level body, equal prescribed loads: the planner's assumptions). Mean cycle in the start frame, "
              "5 cycles from rest (the pair: 4, A B B A); along the request, off its axis (BL) and rotation (rad). "
              "A tilt over 5 deg is tipping; 'lifted foot loaded' is the share of the time a foot commanded up "
-             "carries more than 2 % of the weight.", "", *markdown(rows), ""]
+             "carries more than 2 % of the weight. 'Straight and upright': in MuJoCo |rotation| <= 0.05 rad per "
+             "cycle, heading within 5 deg of the request (in brackets), tilt below 5 deg and no lifted foot "
+             "loaded (the bounds of the targets measured in MuJoCo; the *-mujoco gaits of config/gaits were "
+             "found by `plan --refine mujoco`, which tunes the path on MuJoCo rollouts).", "", *markdown(rows), ""]
     return lines, rows

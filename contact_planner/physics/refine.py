@@ -42,8 +42,8 @@ REFINE_CYCLES = 5  # cycles from rest per rollout, as the targets and `plan --ve
 HARMONICS = 2  # harmonics searched besides the centre: 2 + 4 * 2 = 10 coordinates
 SIGMA0 = 0.03  # rad, CMA-ES's initial step on the coefficients
 POPSIZE = 8
-ROTATION_SHARE = 0.6  # rotation within this share of the bound costs nothing (room for the replay's spread)
-HEADING_GOAL_DEG = 3.0  # heading error (start frame) that costs nothing; the bound is 5 deg
+ROTATION_SHARE = 0.8  # rotation within this share of the bound costs nothing (0.04 of 0.05 rad)
+HEADING_GOAL_DEG = 4.0  # heading error (start frame) that costs nothing; the bound is 5 deg
 TILT_GOAL_DEG = 3.0  # tilt that costs nothing; tipping is 5 deg
 HEADING_BOUND_DEG = 5.0
 TILT_BOUND_DEG = 5.0
