@@ -67,7 +67,9 @@ def _meets_bounds(m: dict) -> bool:
 
 def _mujoco_replay(file, capsys) -> dict:
     """`simulate --engine mujoco --gait FILE --cycles 5`: along, off the request, rotation, heading, tilt."""
-    assert cli.main(["simulate", "--engine", "mujoco", "--gait", str(file), "--cycles", "5", "--json"]) == 0
+    # --grid 11: the planner's atlas (unused by a gait file's replay) is built small in the tests' private cache
+    assert cli.main(["simulate", "--engine", "mujoco", "--gait", str(file), "--cycles", "5", "--grid", "11",
+                     "--json"]) == 0
     out = json.loads(capsys.readouterr().out)["mujoco"]
     d = out["per_cycle"]
     heading = {"forward": 0.0, "lateral": math.pi / 2}[Gait.load(file).direction]
