@@ -119,3 +119,18 @@ def test_plan_refine_mujoco_returns_the_refined_gait_as_mujoco_plays_it(capsys):
     assert o.along_bl == pytest.approx(mr["result"]["along_bl"], abs=1e-9)
     assert o.rotation_rad == pytest.approx(mr["result"]["rotation_rad"], abs=1e-9)
     assert out["notes"]["true_model"]["stability"]["min_margin_m"] >= 0.01 * (1 - mjr.MARGIN_GIVE) - 1e-9
+
+
+def test_variants_score_a_candidate_by_its_worst_world(hexapod, start_gait):
+    import dataclasses
+
+    _, rep = mjr.refine(hexapod, start_gait, 0.0, stable=0.01, evaluations=1, variants=({"mu": 0.41},),
+                        progress=False)
+    assert rep["candidates"] == 1 and rep["rollouts"] == 2 and rep["variants"] == [{"mu": 0.41}]
+    slippery = dataclasses.replace(hexapod, physics=dataclasses.replace(hexapod.physics, mu=0.41))
+    own = mjr.outcome(mjr.play(hexapod, start_gait, 5, 4.0, 0.4, 0.02), 0.0)
+    other = mjr.outcome(mjr.play(slippery, start_gait, 5, 4.0, 0.4, 0.02), 0.0)
+    assert other.along_bl != own.along_bl  # the variant is another world
+    assert rep["result"]["along_bl"] == own.along_bl and rep["result_variants"][0]["along_bl"] == other.along_bl
+    assert rep["scores"][0] == min(mjr.score(own, 0.05), mjr.score(other, 0.05))
+    assert rep["meets_bounds"] is (own.meets(0.05) and other.meets(0.05))

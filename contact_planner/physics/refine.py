@@ -118,15 +118,20 @@ def refine(robot: RobotModel, gait: Gait, heading: float, *, max_rotation: float
            stable: float | None = None, evaluations: int = DEFAULT_EVALUATIONS, seed: int = 0,
            harmonics: int = HARMONICS, cycles: int = REFINE_CYCLES, period_s: float = 4.0,
            switch_s: float = 0.4, dt: float = 0.02, sigma0: float = SIGMA0, popsize: int = POPSIZE,
-           progress=True, cancel=None) -> tuple[Gait, dict]:
+           variants: tuple[dict, ...] = (), progress=True, cancel=None) -> tuple[Gait, dict]:
     """CMA-ES on MuJoCo rollouts over the gait's low harmonics (module doc): (best gait, report).
 
     heading: the requested travel direction (rad, body frame); max_rotation: the rotation bound (rad per
     cycle); stable: the stances' static margin (m) every candidate keeps, None for no check; evaluations:
-    the rollout budget (>= 1). The report has the start's and the result's outcome, every evaluation's
-    score, the wall time and whether the result meets every bound. cancel: a threading.Event checked
-    between rollouts (request.PlanningCancelled once set).
+    the budget of candidates played (>= 1; each costs 1 + len(variants) rollouts). variants: worlds beside
+    the robot's own, each a dict of physics.spec.PhysicsSpec fields changed (e.g. {"mu": 0.41}): a
+    candidate scores its worst score over all worlds and meets the bounds only when it does in each.
+    The report has the start's and the result's outcome (the robot's own world; the variants' beside),
+    every evaluation's score, the wall time and whether the result meets every bound. cancel: a
+    threading.Event checked between rollouts (request.PlanningCancelled once set).
     """
+    import dataclasses
+
     import cma
 
     from .. import path_search
@@ -139,12 +144,13 @@ def refine(robot: RobotModel, gait: Gait, heading: float, *, max_rotation: float
         raise ValueError(f"max_rotation must be a positive number of radians, got {max_rotation}")
     t0 = time.perf_counter()
     labels = robot_labels(robot, gait)
+    worlds = [robot] + [dataclasses.replace(robot, physics=dataclasses.replace(robot.physics, **v)) for v in variants]
     n_h = max(len(gait.path.coefficients()[0]), harmonics)
     x0 = path_search.path_vector(gait.path, n_h)
     d = 2 + 4 * harmonics
     log: list[dict] = []
-    best: dict = {"score": -math.inf, "x": x0, "outcome": None}
-    best_ok: dict = {"score": -math.inf, "x": None, "outcome": None}
+    best: dict = {"score": -math.inf, "x": x0, "outcome": None, "variants": [], "ok": False}
+    best_ok: dict = {"score": -math.inf, "x": None, "outcome": None, "variants": [], "ok": False}
 
     def limited(z: np.ndarray) -> np.ndarray:
         """The start plus offsets z, scaled about its centre inside the joint and speed limits."""
@@ -178,28 +184,33 @@ def refine(robot: RobotModel, gait: Gait, heading: float, *, max_rotation: float
             log.append({"evaluation": len(log), "refused": "stance margin"})
             return REFUSED
         path = path_search.vector_path(x, gait.samples)
-        o = outcome(play(robot, with_path(gait, path), cycles, period_s, switch_s, dt), heading)
-        v = score(o, max_rotation)
+        outs = []
+        for w in worlds:
+            check_cancel(cancel)
+            outs.append(outcome(play(w, with_path(gait, path), cycles, period_s, switch_s, dt), heading))
+        v = min(score(o, max_rotation) for o in outs)
+        o, others = outs[0], outs[1:]
+        ok = all(u.meets(max_rotation) for u in outs)
         log.append({"evaluation": len(log), "score": v, **o.to_dict()})
         if v > best["score"]:
-            best.update(score=v, x=x, outcome=o)
-        if o.meets(max_rotation) and v > best_ok["score"]:
-            best_ok.update(x=x, outcome=o, score=v)
+            best.update(score=v, x=x, outcome=o, variants=others, ok=ok)
+        if ok and v > best_ok["score"]:
+            best_ok.update(x=x, outcome=o, score=v, variants=others, ok=ok)
         return v
 
-    def rollouts() -> int:
+    def played() -> int:  # candidates played (refused ones are not)
         return sum(1 for e in log if "score" in e)
 
     start_score = evaluate(np.zeros(d))
-    start = best["outcome"]
+    start, start_variants = best["outcome"], best["variants"]
     es = cma.CMAEvolutionStrategy(np.zeros(d), sigma0, {"seed": seed + 1, "verbose": -9, "popsize": popsize,
                                                          "maxfevals": 10**6})
     gen = 0
-    while rollouts() < evaluations:
+    while played() < evaluations:
         zs = es.ask()
         fs = []
         for z in zs:
-            if rollouts() >= evaluations:
+            if played() >= evaluations:
                 fs.append(-REFUSED * 10)  # unevaluated: told worse than anything (the search ends here)
                 continue
             fs.append(-evaluate(z))
@@ -208,21 +219,25 @@ def refine(robot: RobotModel, gait: Gait, heading: float, *, max_rotation: float
         o = (best_ok if best_ok["x"] is not None else best)["outcome"]
         from ..path_search import say
 
-        say(progress, f"[mujoco refine] generation {gen}: {rollouts()}/{evaluations} rollouts, best "
+        say(progress, f"[mujoco refine] generation {gen}: {played()}/{evaluations} candidates, best "
                       f"{o.along_bl:.3f} BL/cycle, rotation {o.rotation_rad:+.3f} rad, heading "
-                      f"{o.heading_error_deg:+.1f} deg ({'meets the bounds' if o.meets(max_rotation) else 'not yet'}"
+                      f"{o.heading_error_deg:+.1f} deg ({'meets the bounds' if best_ok['x'] is not None else 'not yet'}"
                       f"), {time.perf_counter() - t0:.0f} s")
     chosen = best_ok if best_ok["x"] is not None else best
     path = path_search.vector_path(chosen["x"], gait.samples)
     out = with_path(gait, path)
     o = chosen["outcome"]
-    report = {"engine": "mujoco", "evaluations": evaluations, "rollouts": rollouts(), "refused": len(log) - rollouts(),
+    report = {"engine": "mujoco", "evaluations": evaluations, "rollouts": played() * len(worlds),
+              "candidates": played(), "refused": len(log) - played(),
               "seed": seed, "harmonics": harmonics, "cycles": cycles, "sigma0_rad": sigma0, "popsize": popsize,
               "generations": gen, "start_path": gait.path.to_dict(), "start": start.to_dict(),
               "start_score": start_score,
-              "result": o.to_dict(), "result_score": score(o, max_rotation),
-              "meets_bounds": o.meets(max_rotation), "wall_s": time.perf_counter() - t0,
+              "result": o.to_dict(), "result_score": chosen["score"],
+              "meets_bounds": bool(chosen["ok"]), "wall_s": time.perf_counter() - t0,
               "bounds": {"rotation_rad": max_rotation, "heading_deg": HEADING_BOUND_DEG,
                          "tilt_deg": TILT_BOUND_DEG, "lifted_loaded_share": 0.0},
               "scores": [e.get("score") for e in log]}
+    if variants:
+        report.update(variants=[dict(v) for v in variants], start_variants=[u.to_dict() for u in start_variants],
+                      result_variants=[u.to_dict() for u in chosen["variants"]])
     return out, report
