@@ -90,11 +90,13 @@ def build_parser(commands: Mapping[str, Callable[[argparse.Namespace], int]],
                     help="per cycle (BL/cycle) or per second (BL/s, switch time counted)")
     pl.add_argument("--budget", dest="budget_s", type=_float, default=None, metavar="S",
                     help="time budget of the free-path search (--path optimise), seconds")
-    pl.add_argument("--refine", choices=("mujoco",), default=None,
+    pl.add_argument("--refine", choices=("mujoco", "mujoco-robust"), default=None,
                     help="tune the true-model plan's path on MuJoCo rollouts (stances kept): travel along the "
-                         "request, straight, upright (physics.refine)")
+                         "request, straight, upright (physics.refine); mujoco-robust: its worst over friction "
+                         "-+0.06 and half the servo gain too (4 rollouts per candidate)")
     pl.add_argument("--refine-evaluations", dest="refine_evaluations", type=int, default=None, metavar="N",
-                    help="MuJoCo rollouts of --refine mujoco (default 64; about 0.7 s each on the hexapod)")
+                    help="candidates --refine plays in MuJoCo (default 64; a rollout of 5 hexapod cycles costs "
+                         "about 0.75 s)")
     pl.add_argument("--from-library", dest="from_library", action="store_true", default=None,
                     help="serve the stored true-model gait of this request (planned once before)")
     pl.add_argument("--dump-problem", help="write the gains table the solver used to FILE.npz")

@@ -19,7 +19,7 @@ Ranges (inclusive unless marked):
   with contact_noise, stance sets x samples at most MAX_NOISE_CELLS (robust.py)
 - numbers inside strings (direction headings, path specs) plain ASCII decimals in [-360, 360] degrees
   (path.plain_decimal: no exponent, no digit separators, no non-ASCII digits)
-- stable_margin 0..MAX_STABLE_MARGIN m; budget_s (0, MAX_BUDGET_S]; refine "" or "mujoco",
+- stable_margin 0..MAX_STABLE_MARGIN m; budget_s (0, MAX_BUDGET_S]; refine "", "mujoco" or "mujoco-robust",
   refine_evaluations 1..MAX_REFINE_EVALUATIONS (MuJoCo rollouts; only with refine)
 - strings at most MAX_STRING_CHARS characters (path: MAX_PATH_CHARS); errors quote at most QUOTE_CHARS
   of them
@@ -73,7 +73,8 @@ MAX_FORBIDDEN = 4096
 FIELD_MODELS = ("potential", "line", "true")
 LOAD_MODELS = ("equal", "static")
 OBJECTIVES = ("per-cycle", "per-second")
-REFINE_ENGINES = ("", "mujoco")  # refine: none, or MuJoCo rollouts (physics.refine)
+REFINE_ENGINES = ("", "mujoco", "mujoco-robust")  # refine: none, MuJoCo rollouts (physics.refine), or those
+# scored over the robot's world and physics.refine.robust_variants (friction -+0.06, half the servo gain)
 MAX_REFINE_EVALUATIONS = 2000
 CONSTRAINT_METHODS = ("auto", "exact", "lagrangian")
 
@@ -235,7 +236,7 @@ class PlanRequest:
         if self.refine_evaluations is not None:
             _integer("refine_evaluations", self.refine_evaluations, 1, MAX_REFINE_EVALUATIONS)
             if not self.refine:
-                raise _bad("refine_evaluations", "is the budget of refine 'mujoco'; give refine too")
+                raise _bad("refine_evaluations", "is the budget of refine (mujoco, mujoco-robust); give refine too")
         _bool("from_library", self.from_library)
         _string("constraint_method", self.constraint_method, CONSTRAINT_METHODS)
         if not isinstance(self.forbid_patterns, tuple) or len(self.forbid_patterns) > MAX_FORBIDDEN:

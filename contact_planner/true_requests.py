@@ -111,7 +111,7 @@ def plan_request(planner, request, cancel=None, progress=True, on_best=None):
             raise
         except ValueError as exc:
             raise PlanningError(f"field_model true: {exc}") from None
-    if request.refine == "mujoco":
+    if request.refine:
         plan = mujoco_refined(tp, plan, request, stable, cancel=cancel, progress=progress)
     dt = time.perf_counter() - t0
     from .true_model import check_cancel
@@ -122,8 +122,9 @@ def plan_request(planner, request, cancel=None, progress=True, on_best=None):
 
 def mujoco_refined(tp: TrueModelPlanner, plan: TrueModelPlan, request, stable: float | None, cancel=None,
                    progress=True) -> TrueModelPlan:
-    """The plan's path tuned on MuJoCo rollouts, its stances kept (physics.refine; request.refine "mujoco"):
-    re-simulated on the true model, with the refinement's report in info["mujoco_refine"]."""
+    """The plan's path tuned on MuJoCo rollouts, its stances kept (physics.refine; request.refine "mujoco", or
+    "mujoco-robust": scored over physics.refine.robust_variants too): re-simulated on the true model, with
+    the refinement's report in info["mujoco_refine"]."""
     from .physics import refine as mjrefine
     from .request import PlanningError
     from .true_model import _requested_heading
@@ -134,10 +135,11 @@ def mujoco_refined(tp: TrueModelPlanner, plan: TrueModelPlan, request, stable: f
     evaluations = request.refine_evaluations or mjrefine.DEFAULT_EVALUATIONS
     bound = request.max_rotation if request.max_rotation is not None else mjrefine.DEFAULT_MAX_ROTATION
     gait = plan_gait(tp, plan, request.objective)
+    variants = mjrefine.robust_variants(tp.robot) if request.refine == "mujoco-robust" else ()
     refined, report = mjrefine.refine(tp.robot, gait, heading, max_rotation=bound, stable=stable,
                                       evaluations=evaluations, period_s=request.cycle_period_s,
                                       switch_s=request.switch_duration_s, dt=request.trajectory_dt,
-                                      progress=progress, cancel=cancel)
+                                      variants=variants, progress=progress, cancel=cancel)
     return tp.on_path(plan, refined.path, request.load_model, request.cycle_period_s, request.switch_duration_s,
                       mujoco_refine=report)
 

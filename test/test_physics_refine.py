@@ -97,6 +97,7 @@ def test_refine_refuses_a_budget_that_is_not_a_positive_count(hexapod, start_gai
 
 def test_refine_requests_are_validated():
     assert PlanRequest(refine="mujoco", refine_evaluations=10).refine_evaluations == 10
+    assert PlanRequest(refine="mujoco-robust").refine == "mujoco-robust"
     for bad in ({"refine": "cma"}, {"refine_evaluations": 10}, {"refine": "mujoco", "refine_evaluations": 0},
                 {"refine": "mujoco", "refine_evaluations": 10**6}):
         with pytest.raises(PlanningError):
@@ -134,3 +135,11 @@ def test_variants_score_a_candidate_by_its_worst_world(hexapod, start_gait):
     assert rep["result"]["along_bl"] == own.along_bl and rep["result_variants"][0]["along_bl"] == other.along_bl
     assert rep["scores"][0] == min(mjr.score(own, 0.05), mjr.score(other, 0.05))
     assert rep["meets_bounds"] is (own.meets(0.05) and other.meets(0.05))
+
+
+def test_robust_variants_are_the_papers_friction_spread_and_a_softer_servo(hexapod):
+    mu = 0.5 * (hexapod.friction.along + hexapod.friction.across)
+    assert mu == pytest.approx(0.35)  # the paper's hard floor, from the robot YAML
+    low, high, soft = mjr.robust_variants(hexapod)
+    assert low["mu"] == pytest.approx(mu - 0.06) and high["mu"] == pytest.approx(mu + 0.06)
+    assert soft["servo_kp_nm_per_rad"] == pytest.approx(hexapod.physics.servo_kp_nm_per_rad / 2)

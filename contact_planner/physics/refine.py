@@ -57,6 +57,19 @@ MARGIN_GIVE = 0.25  # share of the stance margin `stable` a candidate may give (
 MARGIN_HALVINGS = 4  # a candidate short of the stance margin is pulled towards the start: halved up to 4 times
 
 
+ROBUST_MU_SPREAD = 0.06  # the paper's mu = 0.35 +- 0.06
+ROBUST_GAIN_SHARE = 0.5  # half the servo gain: a softer servo than the model's
+
+
+def robust_variants(robot: RobotModel) -> tuple[dict, ...]:
+    """The worlds of refine "mujoco-robust" beside the robot's own: friction -+ ROBUST_MU_SPREAD, and the
+    servo gain times ROBUST_GAIN_SHARE (physics.spec.PhysicsSpec fields)."""
+    ph = robot.physics
+    mu = ph.mu if ph.mu is not None else 0.5 * (robot.friction.along + robot.friction.across)
+    return ({"mu": mu - ROBUST_MU_SPREAD}, {"mu": mu + ROBUST_MU_SPREAD},
+            {"servo_kp_nm_per_rad": ph.servo_kp_nm_per_rad * ROBUST_GAIN_SHARE})
+
+
 @dataclass(frozen=True)
 class Outcome:
     """What one rollout did, against the request (BL per cycle, rad per cycle, deg)."""
