@@ -6,10 +6,12 @@ import math
 import numpy as np
 import pytest
 
-from contact_planner import loads, path_refine, path_search, segments
-from contact_planner.path import ShapePath
-from contact_planner.robot import load_robot
-from contact_planner.true_model import TrueModelPlanner
+from contact_planner.core import limits, se2
+from contact_planner.core.path import ShapePath
+from contact_planner.core.robot import load_robot
+from contact_planner.model import loads, path_elements
+from contact_planner.planning import path_refine, path_search
+from contact_planner.planning.true_model import TrueModelPlanner
 
 
 @pytest.fixture(scope="module")
@@ -33,21 +35,21 @@ def test_labelled_cycles_equal_the_segment_table_composed(robot, seed):
     rng = np.random.default_rng(seed)
     paths = [_random_path(rng, 12)[1] for _ in range(3)]
     labels = rng.integers(0, len(robot.patterns), 12)
-    got = segments.labelled_cycles(robot, paths, robot.patterns, labels, steps=3)
+    got = path_elements.labelled_cycles(robot, paths, robot.patterns, labels, steps=3)
     for p, g in zip(paths, got, strict=True):
-        table = segments.segment_table(robot, p, steps=3)
-        np.testing.assert_allclose(g, segments.compose_labels(table, labels), atol=1e-12)
+        table = path_elements.segment_table(robot, p, steps=3)
+        np.testing.assert_allclose(g, se2.compose_labels(table, labels), atol=1e-12)
 
 
 @pytest.mark.parametrize("seed", range(6))
 def test_linear_limits_are_the_admissibility_rules(robot, seed):
-    """A x <= b on the same phases decides as path_search.admissibility, for paths near the limits."""
+    """A x <= b on the same phases decides as limits.admissibility, for paths near the limits."""
     rng = np.random.default_rng(100 + seed)
     a, b = path_refine.linear_limits(robot, 3, 4.0, 0.5, dense=720)
     agree = 0
     for _ in range(40):
         x, p = _random_path(rng, 24, size=rng.uniform(0.3, 1.6))
-        adm = path_search.admissibility(robot, p, 4.0, limit_margin_deg=0.5, dense=720)
+        adm = limits.admissibility(robot, p, 4.0, limit_margin_deg=0.5, dense=720)
         assert bool((a @ x <= b + 1e-12).all()) == adm["ok"]
         agree += adm["ok"]
     assert 0 < agree < 40  # both outcomes were tried
@@ -77,12 +79,12 @@ def test_refinement_gains_travel_and_keeps_every_check(robot, tp, stable):
     assert 1 <= len(lines) <= len(rep["rounds"]) - 1  # a line per round that planned
     assert all(t.startswith("[path refine lateral] round") for t in lines)
     assert rep["rounds"][0]["along_bl"] == start.along_bl and len(rep["rounds"]) >= 2
-    adm = path_search.admissibility(robot, best.path, 4.0, limit_margin_deg=0.0)
+    adm = limits.admissibility(robot, best.path, 4.0, limit_margin_deg=0.0)
     assert adm["ok"], adm
     fine = best.path.shapes(np.linspace(0, 2 * np.pi, 20000)) @ robot.basis.T  # finer than any trajectory
     assert np.abs(fine).max() <= robot.joint_limit
     assert abs(best.simulated["dtheta_rad"]) <= 0.05 and abs(best.direction_error_deg) <= 2.0
-    sim = segments.simulate_labels(robot, best.path, robot.patterns, best.labels)
+    sim = path_elements.simulate_labels(robot, best.path, robot.patterns, best.labels)
     assert sim["dy_bl"] == pytest.approx(best.simulated["dy_bl"], abs=1e-9)
     if stable is not None:
         assert best.stability["min_margin_m"] >= 0 and best.stability["stable_fraction"] == 1.0

@@ -6,16 +6,18 @@ import math
 import numpy as np
 import pytest
 
-from contact_planner import cli, path_search
-from contact_planner.displacement import Displacement
-from contact_planner.gait import Gait, robot_labels
-from contact_planner.path import ShapePath
-from contact_planner.path_refine import stance_margins
+from contact_planner import cli
+from contact_planner.core.displacement import Displacement
+from contact_planner.core.gait import Gait, robot_labels
+from contact_planner.core.limits import admissibility
+from contact_planner.core.path import ShapePath
+from contact_planner.core.robot import load_robot
 from contact_planner.physics import refine as mjr
 from contact_planner.physics.rollout import CycleMetrics, PhysicsRun
-from contact_planner.planner import Planner
-from contact_planner.request import PlanningError, PlanRequest
-from contact_planner.robot import load_robot
+from contact_planner.planning.path_refine import stance_margins
+from contact_planner.planning.planner import Planner
+from contact_planner.planning.request import PlanningError, PlanRequest
+from contact_planner.reports.true_model_report import gaits_dir
 
 pytest.importorskip("mujoco")
 
@@ -69,8 +71,6 @@ def hexapod():
 @pytest.fixture(scope="module")
 def start_gait(hexapod):
     """A statically stable free-path gait (the start of the stored forward MuJoCo gait)."""
-    from contact_planner.beyond import gaits_dir
-
     g = Gait.load(gaits_dir() / "hexapod-forward-mujoco.json")
     return mjr.with_path(g, ShapePath.from_dict(g.notes["true_model"]["mujoco_refine"]["start_path"]))
 
@@ -83,7 +83,7 @@ def test_refine_is_deterministic_never_worse_and_inside_the_limits(hexapod, star
     assert a.path.to_dict() == b.path.to_dict()  # same start, seed and budget: the same gait
     assert ra["result_score"] >= ra["start_score"]
     assert a.labels == start_gait.labels and a.patterns == start_gait.patterns
-    assert path_search.admissibility(hexapod, a.path, 4.0, limit_margin_deg=0.0)["ok"]
+    assert admissibility(hexapod, a.path, 4.0, limit_margin_deg=0.0)["ok"]
     labels = robot_labels(hexapod, a)
     floor = min(float(stance_margins(hexapod, [start_gait.path], labels).min()), 0.01) - mjr.MARGIN_GIVE * 0.01
     assert float(stance_margins(hexapod, [a.path], labels).min()) >= floor - 1e-9
@@ -95,15 +95,19 @@ def test_refine_refuses_a_budget_that_is_not_a_positive_count(hexapod, start_gai
             mjr.refine(hexapod, start_gait, 0.0, evaluations=bad, progress=False)
 
 
-def test_refine_requests_are_validated():
-    assert PlanRequest(refine="mujoco", refine_evaluations=10).refine_evaluations == 10
-    assert PlanRequest(refine="mujoco-robust").refine == "mujoco-robust"
-    for bad in ({"refine": "cma"}, {"refine_evaluations": 10}, {"refine": "mujoco", "refine_evaluations": 0},
-                {"refine": "mujoco", "refine_evaluations": 10**6}):
-        with pytest.raises(PlanningError):
-            PlanRequest(**bad)
-    with pytest.raises(PlanningError, match="field_model true"):  # the fast models' gaits are not refined
-        Planner("hexapod", grid=11).plan(PlanRequest(direction="forward", contact_switches=4, refine="mujoco"))
+def test_refine_refuses_what_it_cannot_refine(capsys):
+    base = ["plan", "--direction", "forward", "--switches", "4", "--grid", "11"]
+    for argv in (base + ["--refine", "mujoco"],  # a fast-model gait
+                 base + ["--model", "true", "--refine", "mujoco", "--refine-evaluations", "0"],
+                 base + ["--model", "true", "--refine-evaluations", "5"]):  # a budget without --refine
+        assert cli.main(argv) == 2
+        assert "--refine" in capsys.readouterr().err
+    planner = Planner("hexapod", grid=11)
+    request = PlanRequest(direction="forward", contact_switches=4)
+    with pytest.raises(PlanningError, match="true-model plans"):
+        mjr.refine_result(planner, request, planner.plan(request))
+    with pytest.raises(PlanningError, match="expected one of"):
+        mjr.refine_result(planner, request, planner.plan(request), mode="cma")
 
 
 def test_plan_refine_mujoco_returns_the_refined_gait_as_mujoco_plays_it(capsys):

@@ -6,8 +6,9 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
+from contact_planner.core.ring import arcs_of, switches_of
 from contact_planner.solvers import Constraints, brute, domain_walls, greedy, potts, ring_dp
-from contact_planner.solvers.base import arcs_of, labelling_value, switches_of
+from contact_planner.solvers.base import labelling_value
 
 finite = st.floats(-1.0, 1.0, allow_nan=False, allow_infinity=False)
 
@@ -150,7 +151,7 @@ def test_exact_k_with_forbidden_transitions_equals_brute_force(g, data):
 
 
 def test_lift_first_unsafe_transitions():
-    from contact_planner.robot import load_robot
+    from contact_planner.core.robot import load_robot
     from contact_planner.solvers.chain_dp import lift_first_unsafe
 
     robot = load_robot("hexapod")

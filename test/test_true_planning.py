@@ -3,10 +3,11 @@
 import numpy as np
 import pytest
 
-from contact_planner import path_search
-from contact_planner.planner import Planner
-from contact_planner.request import PlanningError, PlanRequest
-from contact_planner.simulate import simulate_gait
+from contact_planner.core import limits
+from contact_planner.model.simulate import simulate_gait
+from contact_planner.planning import path_search
+from contact_planner.planning.planner import Planner
+from contact_planner.planning.request import PlanningError, PlanRequest
 
 
 @pytest.fixture(scope="module")
@@ -80,8 +81,8 @@ def test_widest_circle_traversed_turns_times_is_on_the_admissible_boundary(plann
     radius = np.linalg.norm(p.shapes(tau), axis=-1)
     np.testing.assert_allclose(radius, radius[0], rtol=1e-12)  # a centred circle
     x = path_search.path_vector(p, 3)
-    assert path_search.admissibility(robot, path_search.vector_path(path_search.scaled(x, 1 - 1e-6), 48))["ok"]
-    assert not path_search.admissibility(robot, path_search.vector_path(path_search.scaled(x, 1 + 1e-6), 48))["ok"]
+    assert limits.admissibility(robot, path_search.vector_path(path_search.scaled(x, 1 - 1e-6), 48))["ok"]
+    assert not limits.admissibility(robot, path_search.vector_path(path_search.scaled(x, 1 + 1e-6), 48))["ok"]
     with pytest.raises(ValueError, match="harmonics"):
         path_search.widest_circle(robot, 48, 1, turns=2)
 
@@ -90,22 +91,22 @@ def test_widest_circle_traversed_turns_times_is_on_the_admissible_boundary(plann
 def test_boundary_scale_puts_a_path_on_the_active_limit(planner, period_s):
     """At a 4 s cycle the joint limit binds the widest ellipse, at 2 s the servo speed: the scaled path is
     admissible and a hair larger is not."""
-    from contact_planner.path import ShapePath
+    from contact_planner.core.path import ShapePath
 
     robot = planner.robot
     p = ShapePath.ellipse(0.5, 0.3, 24, centre=(0.2, -0.1), rotation=0.4)
     x = path_search.path_vector(p, 2)
-    s, which = path_search.boundary_scale(robot, p, period_s)
+    s, which = limits.boundary_scale(robot, p, period_s)
     assert which == ("joint limit" if period_s == 4.0 else "servo speed")
-    inside = path_search.admissibility(robot, path_search.vector_path(path_search.scaled(x, s * (1 - 1e-9)), 24),
+    inside = limits.admissibility(robot, path_search.vector_path(path_search.scaled(x, s * (1 - 1e-9)), 24),
                                        period_s)
-    outside = path_search.admissibility(robot, path_search.vector_path(path_search.scaled(x, s * (1 + 1e-6)), 24),
+    outside = limits.admissibility(robot, path_search.vector_path(path_search.scaled(x, s * (1 + 1e-6)), 24),
                                         period_s)
     assert inside["ok"] and not outside["ok"]
 
 
 def test_model_sweep_reports_each_models_optimum_and_its_simulated_cycle(planner):
-    from contact_planner.model_sweep import sweep_models
+    from contact_planner.reports.model_sweep import sweep_models
 
     rows = sweep_models(planner, PlanRequest(robot="hexapod", direction="lateral"), 2, 3, ("potential", "true"))
     assert [r["switches"] for r in rows] == [2, 3]
@@ -119,7 +120,7 @@ def test_model_sweep_reports_each_models_optimum_and_its_simulated_cycle(planner
 def test_path_optimise_request_runs_both_seed_arms_and_returns_a_replayable_gait(planner, library_dir):
     """PlanGait path "optimise" (what /plan_gait serves): both seed arms run inside the budget, the gait
     replays to its reported value and stays inside the limits."""
-    from contact_planner.path import ShapePath
+    from contact_planner.core.path import ShapePath
 
     req = PlanRequest(direction="lateral", contact_switches=4, field_model="true", path="optimise", budget_s=8.0,
                       samples=16, max_rotation=0.05)
@@ -132,7 +133,7 @@ def test_path_optimise_request_runs_both_seed_arms_and_returns_a_replayable_gait
     sim = simulate_gait(planner.robot, g, cycles=1).info["cycle_single"]
     assert sim.dy_bl == pytest.approx(g.predicted.dy_bl, abs=1e-4) and abs(sim.dtheta_rad) <= 0.05
     path = ShapePath.from_dict(g.to_dict()["path"])
-    assert path_search.admissibility(planner.robot, path, 4.0, limit_margin_deg=0.0)["ok"]
+    assert limits.admissibility(planner.robot, path, 4.0, limit_margin_deg=0.0)["ok"]
 
 
 def test_readme_target_case_on_the_atlas_boundary_plans(planner, library_dir):

@@ -17,13 +17,15 @@ from pathlib import Path
 
 import numpy as np
 
-from ..displacement import Displacement
-from ..gains import direction_weights
-from ..gait import Gait, cycle_sequence
-from ..robot import RobotModel
-from ..simulate import simulate_gait
-from ..trajectory import sequence_trajectory
-from .rollout import rollout
+from contact_planner.core.direction import direction_weights
+from contact_planner.core.displacement import Displacement
+from contact_planner.core.gait import Gait, cycle_sequence
+from contact_planner.core.robot import RobotModel
+from contact_planner.execution.trajectory import sequence_trajectory
+from contact_planner.model.simulate import simulate_gait
+from contact_planner.physics.refine import DEFAULT_MAX_ROTATION, outcome
+from contact_planner.physics.rollout import rollout
+from contact_planner.planning.request import PlanRequest
 
 
 @dataclass
@@ -62,8 +64,6 @@ def measure(case: GapCase) -> dict:
     row["tipped"] = full.tipped
     w = direction_weights(case.direction)
     if np.any(w[:2]):  # a travel request: the targets' bounds (physics.refine.Outcome.meets) in MuJoCo
-        from .refine import DEFAULT_MAX_ROTATION, outcome
-
         o = outcome(full, math.atan2(w[1], w[0]))
         row["heading_error_deg"] = o.heading_error_deg
         row["meets_bounds"] = o.meets(DEFAULT_MAX_ROTATION)
@@ -101,8 +101,6 @@ def markdown(rows: list[dict]) -> list[str]:
 def paper_cases(planners: dict, cycles: int = 5) -> list[GapCase]:
     """The paper's gaits on the fast model: hexapod forward and the lateral pair (A B B A ...), centipede
     lateral; 6 switches, the robots' default circles, 4 s cycles. `planners`: robot name -> Planner."""
-    from ..request import PlanRequest
-
     out = []
     for name, direction, pair in (("hexapod", "forward", False), ("hexapod", "lateral", True),
                                   ("centipede", "lateral", False)):

@@ -7,7 +7,7 @@ fixed, over the path's low harmonics: the centre and (C1, S1, C2, S2) of harmoni
 (path_search.path_vector coordinates, rad), as offsets from the start path. Each candidate is
 
 - scaled about its centre back inside the joint limit less REFINE_LIMIT_MARGIN_DEG and the servo speed
-  (path_search.boundary_scale) where it leaves them;
+  (core.limits.boundary_scale) where it leaves them;
 - refused without a rollout (a penalty) when a stance comes closer than `stable` m to its support polygon's
   edge (path_refine.stance_margins, the planner's own check);
 - otherwise played `cycles` times from rest at the request's timing through the MuJoCo world
@@ -25,16 +25,24 @@ rollout of 5 cycles costs about 0.85 s of one core.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from dataclasses import dataclass
 
 import numpy as np
 
-from ..gait import Gait, robot_labels
-from ..robot import RobotModel
-from ..trajectory import sequence_trajectory
-from .rollout import PhysicsRun, rollout
+from contact_planner.core.direction import requested_heading
+from contact_planner.core.gait import Gait, robot_labels
+from contact_planner.core.limits import boundary_scale
+from contact_planner.core.robot import RobotModel
+from contact_planner.execution.trajectory import sequence_trajectory
+from contact_planner.physics.rollout import PhysicsRun, rollout
+from contact_planner.planning import path_search
+from contact_planner.planning.path_refine import REFINE_LIMIT_MARGIN_DEG, stance_margins
+from contact_planner.planning.request import PlanningError, PlanRequest, check_cancel
+from contact_planner.planning.result import PlanResult
+from contact_planner.planning.true_dispatch import plan_gait
 
 DEFAULT_MAX_ROTATION = 0.05  # rad per cycle: the bound a request without max_rotation is refined to
 DEFAULT_EVALUATIONS = 64  # MuJoCo rollouts of a refinement (hexapod: about 45 s of one idle core)
@@ -143,13 +151,7 @@ def refine(robot: RobotModel, gait: Gait, heading: float, *, max_rotation: float
     every evaluation's score, the wall time and whether the result meets every bound. cancel: a
     threading.Event checked between rollouts (request.PlanningCancelled once set).
     """
-    import dataclasses
-
-    import cma
-
-    from .. import path_search
-    from ..path_refine import REFINE_LIMIT_MARGIN_DEG, stance_margins
-    from ..true_model import check_cancel
+    import cma  # deferred: cma (as path_search.search)
 
     if isinstance(evaluations, bool) or not isinstance(evaluations, (int, np.integer)) or evaluations < 1:
         raise ValueError(f"the MuJoCo refinement needs at least one evaluation, got {evaluations!r}")
@@ -169,7 +171,7 @@ def refine(robot: RobotModel, gait: Gait, heading: float, *, max_rotation: float
         """The start plus offsets z, scaled about its centre inside the joint and speed limits."""
         x = x0.copy()
         x[:d] += z
-        s, _ = path_search.boundary_scale(robot, path_search.vector_path(x, gait.samples), period_s,
+        s, _ = boundary_scale(robot, path_search.vector_path(x, gait.samples), period_s,
                                           limit_margin_deg=REFINE_LIMIT_MARGIN_DEG)
         return path_search.scaled(x, s * (1 - 1e-9)) if s < 1 else x
 
@@ -230,9 +232,7 @@ def refine(robot: RobotModel, gait: Gait, heading: float, *, max_rotation: float
         es.tell(zs, fs)
         gen += 1
         o = (best_ok if best_ok["x"] is not None else best)["outcome"]
-        from ..path_search import say
-
-        say(progress, f"[mujoco refine] generation {gen}: {played()}/{evaluations} candidates, best "
+        path_search.say(progress, f"[mujoco refine] generation {gen}: {played()}/{evaluations} candidates, best "
                       f"{o.along_bl:.3f} BL/cycle, rotation {o.rotation_rad:+.3f} rad, heading "
                       f"{o.heading_error_deg:+.1f} deg ({'meets the bounds' if best_ok['x'] is not None else 'not yet'}"
                       f"), {time.perf_counter() - t0:.0f} s")
@@ -254,3 +254,48 @@ def refine(robot: RobotModel, gait: Gait, heading: float, *, max_rotation: float
         report.update(variants=[dict(v) for v in variants], start_variants=[u.to_dict() for u in start_variants],
                       result_variants=[u.to_dict() for u in chosen["variants"]])
     return out, report
+
+
+REFINE_MODES = ("mujoco", "mujoco-robust")  # `plan --refine`: the robot's world, or its worst with robust_variants
+
+
+def refine_result(planner, request: PlanRequest, result: PlanResult, mode: str = "mujoco",
+                  evaluations: int | None = None, progress=True, cancel=None) -> PlanResult:
+    """`plan --refine MODE`: a true-model plan's path tuned on MuJoCo rollouts (`refine`), its stances kept.
+
+    The bounds are the request's (max_rotation, else DEFAULT_MAX_ROTATION; the stable margin) at its timing;
+    "mujoco-robust" scores every candidate over robust_variants too. The refined plan is re-simulated on the
+    true model (TrueModelPlanner.on_path); its gait carries the refinement's report in
+    notes.true_model.mujoco_refine (and the search's, path_search, when there was one). It is not stored in
+    the gait library (the plan it starts from is). PlanningError for what cannot be refined."""
+    if mode not in REFINE_MODES:
+        raise PlanningError(f"refine: expected one of {', '.join(REFINE_MODES)}, got {mode!r}")
+    gait = result.gait
+    tm = gait.notes.get("true_model") if isinstance(gait.notes, dict) else None
+    if gait.field_model != "true" or not isinstance(tm, dict) or result.partner is not None:
+        raise PlanningError("refine: the MuJoCo refinement tunes true-model plans (--model true), not the fast "
+                            "models' gaits or pairs")
+    heading = requested_heading(gait.direction)
+    if heading is None:
+        raise PlanningError("refine: the MuJoCo refinement is for travel directions (forward, lateral, a heading)")
+    robot = planner.robot
+    stable = request.stable_margin if request.stable else None
+    bound = request.max_rotation if request.max_rotation is not None else DEFAULT_MAX_ROTATION
+    t0 = time.perf_counter()
+    try:
+        refined, report = refine(robot, gait, heading, max_rotation=bound, stable=stable,
+                                 evaluations=DEFAULT_EVALUATIONS if evaluations is None else evaluations,
+                                 period_s=request.cycle_period_s, switch_s=request.switch_duration_s,
+                                 dt=request.trajectory_dt,
+                                 variants=robust_variants(robot) if mode == "mujoco-robust" else (),
+                                 progress=progress, cancel=cancel)
+    except ValueError as exc:
+        raise PlanningError(f"refine: {exc}") from None
+    tp = planner.true_model()
+    info = {"stable_margin_m": stable, "objective": request.objective, "refine_mode": mode, "mujoco_refine": report,
+            **({"path_search": tm["path_search"]} if "path_search" in tm else {})}
+    plan = tp.on_path(robot_labels(robot, refined), refined.path, gait.direction, request.contact_switches,
+                      tm.get("rotation_bound"), tm.get("loads", "equal"), request.cycle_period_s,
+                      request.switch_duration_s, info=info)
+    out = plan_gait(tp, plan, request.objective, f"{gait.solver}+mujoco", gait.solve_time_s + time.perf_counter() - t0)
+    return PlanResult(request, out)

@@ -22,13 +22,14 @@ from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
-from ..displacement import Displacement
-from ..kinematics import foot_kinematics
-from ..loads import static_loads
-from ..robot import RobotModel
-from ..simulate import shape_and_stance
-from ..trajectory import JointTrajectoryArray
-from .world import MujocoWorld, planar_pose, tilt
+from contact_planner.core import se2
+from contact_planner.core.displacement import Displacement
+from contact_planner.core.robot import RobotModel
+from contact_planner.execution.trajectory import JointTrajectoryArray
+from contact_planner.model.kinematics import foot_kinematics
+from contact_planner.model.loads import static_loads
+from contact_planner.model.simulate import shape_and_stance
+from contact_planner.physics.world import MujocoWorld, planar_pose, tilt
 
 TIP_DEG = 5.0  # a cycle whose largest segment tilt exceeds this is tipped
 LOADED_SHARE = 0.02  # a foot carrying more than this share of the weight is loaded
@@ -133,9 +134,7 @@ def rollout(robot: RobotModel, traj: JointTrajectoryArray, ideal: bool = False,
         rec_t = np.append(rec_t, t[-1])
     parts = world.rows.split(np.array(rows))
     pose = planar_pose(parts)
-    c, s = math.cos(pose[0, 2]), math.sin(pose[0, 2])
-    rel = pose - pose[0]
-    local = np.column_stack([c * rel[:, 0] + s * rel[:, 1], -s * rel[:, 0] + c * rel[:, 1], rel[:, 2]])
+    local = se2.relative(pose[0], pose)
     q_rec = _interp_columns(rec_t, tp, q)
     cmd_down = legs_down[np.clip(np.searchsorted(tp, rec_t, side="right") - 1, 0, len(tp) - 1)]
     cycles = _cycle_metrics(robot, world, traj, rec_t, local, parts, q_rec, cmd_down)
