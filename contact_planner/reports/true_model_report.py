@@ -86,6 +86,8 @@ def beyond_the_paper(robot: RobotModel, folder: Path | None = None, log=print) -
         case = str(gait.notes.get("case", f.stem))
         if not case.startswith("free"):
             continue  # the circles are planned above
+        if "mujoco_refine" in gait.notes.get("true_model", {}):
+            continue  # refined on MuJoCo rollouts: straight in physics, judged in the reality-gap section
         r = replay(robot, gait)
         found = gait.notes.get("found_by")
         rows.append({"case": case, "direction": gait.direction, **r,
@@ -97,7 +99,8 @@ def beyond_the_paper(robot: RobotModel, folder: Path | None = None, log=print) -
              f"the servo speed limit ({robot.servo_speed_limit:.2f} rad/s: {robot.servo_no_load_rpm:.0f} rpm "
              f"no-load times the margin {robot.servo_speed_margin} of the robot YAML). Circles: planned now by the "
              "true-model DP (exact ring closure). Free paths: gaits of config/gaits found by the CMA-ES path "
-             "search (not re-run here), re-simulated from their files as `simulate --gait FILE` does.", "",
+             "search (not re-run here), re-simulated from their files as `simulate --gait FILE` does (the gaits "
+             "refined on MuJoCo rollouts, `plan --refine`, are in the reality-gap section).", "",
              "| case | direction | target | simulated BL/cycle | rotation rad | direction error deg | source |",
              "|---|---|---|---|---|---|---|"]
     for r in rows:
