@@ -8,19 +8,25 @@ fixed, over the path's low harmonics: the centre and (C1, S1, C2, S2) of harmoni
 
 - scaled about its centre back inside the joint limit less REFINE_LIMIT_MARGIN_DEG and the servo speed
   (core.limits.boundary_scale) where it leaves them;
-- refused without a rollout (a penalty) when a stance comes closer than `stable` m to its support polygon's
-  edge (path_refine.stance_margins, the planner's own check);
+- pulled towards the start (its offsets halved, up to MARGIN_HALVINGS times) while a stance comes closer
+  to its support polygon's edge than `stable` less MARGIN_GIVE of it (path_refine.stance_margins, the
+  planner's own check), and refused without a rollout (a penalty) if it still does;
 - otherwise played `cycles` times from rest at the request's timing through the MuJoCo world
   (rollout.rollout, the same set-points as `simulate --engine mujoco` and `plan --verify mujoco`), and scored
   by `score`: the mean cycle's travel along the request (BL, start frame) less penalties for rotation
   beyond ROTATION_SHARE of the bound, a heading error beyond HEADING_GOAL_DEG, a tilt beyond TILT_GOAL_DEG
   and any share of the time a lifted foot carries load.
 
-The search is CMA-ES (the `cma` package) with a fixed seed and a budget of `evaluations` rollouts (MuJoCo is
-deterministic, so the same start, seed and budget give the same gait on an idle or a loaded machine); the
-start path is evaluated first, so the result is never worse than it by the score. Returned is the best
-candidate by the score among those meeting every bound (`meets`), else the best by the score. One hexapod
-rollout of 5 cycles costs about 0.85 s of one core.
+The search is CMA-ES (the `cma` package) with a fixed seed and a budget of `evaluations` candidates played
+(MuJoCo is deterministic, so the same start, seed and budget give the same gait on an idle or a loaded
+machine); the start path is played first, so the result is never worse than it by the score. Returned is
+the best candidate by the score among those meeting every bound (`meets`), else the best by the score.
+With `variants` (worlds with changed physics: friction, servo gain) a candidate scores its worst over them
+and the robot's own world. One hexapod rollout of 5 cycles costs about 0.75 s of one idle core.
+`refine_result` is `plan --refine`: a plan's gait refined and re-simulated as a plan.
+
+Measured 2026-12-17 (hexapod forward, from the free-path search's gait, 64 candidates): goals of 4 deg
+and 0.8 of the bound 0.653 BL/cycle, of 3 deg and 0.6 0.649; sigma0 0.05 over 3 harmonics 0.640.
 """
 
 from __future__ import annotations
@@ -45,7 +51,7 @@ from contact_planner.planning.result import PlanResult
 from contact_planner.planning.true_dispatch import plan_gait
 
 DEFAULT_MAX_ROTATION = 0.05  # rad per cycle: the bound a request without max_rotation is refined to
-DEFAULT_EVALUATIONS = 64  # MuJoCo rollouts of a refinement (hexapod: about 45 s of one idle core)
+DEFAULT_EVALUATIONS = 64  # candidates a refinement plays (hexapod: 64 rollouts, about 50 s of one idle core)
 REFINE_CYCLES = 5  # cycles from rest per rollout, as the targets and `plan --verify mujoco` measure
 HARMONICS = 2  # harmonics searched besides the centre: 2 + 4 * 2 = 10 coordinates
 SIGMA0 = 0.03  # rad, CMA-ES's initial step on the coefficients
@@ -71,7 +77,7 @@ ROBUST_GAIN_SHARE = 0.5  # half the servo gain: a softer servo than the model's
 
 def robust_variants(robot: RobotModel) -> tuple[dict, ...]:
     """The worlds of refine "mujoco-robust" beside the robot's own: friction -+ ROBUST_MU_SPREAD, and the
-    servo gain times ROBUST_GAIN_SHARE (physics.spec.PhysicsSpec fields)."""
+    servo gain times ROBUST_GAIN_SHARE (core.physics_spec.PhysicsSpec fields)."""
     ph = robot.physics
     mu = ph.mu if ph.mu is not None else 0.5 * (robot.friction.along + robot.friction.across)
     return ({"mu": mu - ROBUST_MU_SPREAD}, {"mu": mu + ROBUST_MU_SPREAD},
@@ -143,9 +149,9 @@ def refine(robot: RobotModel, gait: Gait, heading: float, *, max_rotation: float
     """CMA-ES on MuJoCo rollouts over the gait's low harmonics (module doc): (best gait, report).
 
     heading: the requested travel direction (rad, body frame); max_rotation: the rotation bound (rad per
-    cycle); stable: the stances' static margin (m) every candidate keeps, None for no check; evaluations:
+    cycle); stable: the stances' static margin (m; candidates keep it less MARGIN_GIVE), None: no check; evaluations:
     the budget of candidates played (>= 1; each costs 1 + len(variants) rollouts). variants: worlds beside
-    the robot's own, each a dict of physics.spec.PhysicsSpec fields changed (e.g. {"mu": 0.41}): a
+    the robot's own, each a dict of core.physics_spec.PhysicsSpec fields changed (e.g. {"mu": 0.41}): a
     candidate scores its worst score over all worlds and meets the bounds only when it does in each.
     The report has the start's and the result's outcome (the robot's own world; the variants' beside),
     every evaluation's score, the wall time and whether the result meets every bound. cancel: a
