@@ -107,9 +107,17 @@ def _request(args: argparse.Namespace, **fixed: Any):
 def cmd_plan(args: argparse.Namespace) -> int:
     if args.contact_switches is None and args.switch_penalty is None:
         raise UsageError("give --switches K or --lambda L")
+    if args.refine_evaluations is not None and (args.refine is None or args.refine_evaluations < 1):
+        raise UsageError(f"--refine-evaluations takes a count >= 1 with --refine, got {args.refine_evaluations}")
     planner = _planner(args)
     request = _request(args)
+    if args.refine and request.field_model != "true":
+        raise UsageError("--refine tunes true-model plans: add --model true")
     result = planner.plan(request)
+    if args.refine:
+        from contact_planner.physics.refine import refine_result  # deferred: mujoco
+
+        result = refine_result(planner, request, result, args.refine, args.refine_evaluations)
     if args.dump_problem:
         np.savez_compressed(
             args.dump_problem, gains=planner.gains(request), patterns=planner.robot.patterns,
@@ -166,6 +174,13 @@ def _print_true_model(tm: dict | None, bl: float) -> None:
     for model, pred in (tm.get("fast_model_prediction") or {}).items():
         if isinstance(pred, dict):
             print(f"  {model:9s}  predicted {pred['dx_bl']:+.3f} {pred['dy_bl']:+.3f} BL {pred['dtheta_rad']:+.4f} rad")
+    if "mujoco_refine" in tm:
+        mr = tm["mujoco_refine"]
+        a, b = mr["start"], mr["result"]
+        print(f"  MuJoCo refine {mr['rollouts']} rollouts in {mr['wall_s']:.0f} s: {a['along_bl']:.3f} -> "
+              f"{b['along_bl']:.3f} BL/cycle, rotation {a['rotation_rad']:+.3f} -> {b['rotation_rad']:+.3f} rad, "
+              f"heading {a['heading_error_deg']:+.1f} -> {b['heading_error_deg']:+.1f} deg, tilt "
+              f"{b['max_tilt_deg']:.1f} deg ({'meets' if mr['meets_bounds'] else 'does NOT meet'} the bounds)")
     if "path_search" in tm:
         ps = tm["path_search"]
         print(f"  path search {ps['evaluations']} paths in {ps['search_s']:.0f} s")

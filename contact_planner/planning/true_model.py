@@ -222,6 +222,39 @@ class TrueModelPlanner:
                   "closure": closure, "objective": objective, "table_steps": self.steps},
         )
 
+    def on_path(self, labels: np.ndarray, path, direction: str, switches: int, rotation_bound: float | None,
+                loads: str = "equal", period_s: float = 4.0, switch_s: float = 0.4,
+                info: dict | None = None) -> TrueModelPlan:
+        """A labelling (indices into robot.patterns, per segment) kept on a path of its samples, as a plan: a
+        path refined elsewhere (physics.refine) with its stances, re-simulated (path_elements.simulate_labels),
+        its direction and stability measured again, no new DP. `info`: the plan's info (a refinement's report)."""
+        p = as_path(path)
+        lab = np.asarray(labels, int)
+        if p.samples != len(lab):
+            raise ValueError(f"a path of {p.samples} samples for {len(lab)} labels")
+        t_tab, t_table = self.table(p, loads)
+        t0 = time.perf_counter()
+        sim = path_elements.simulate_labels(self.robot, p, self.robot.patterns, lab, loads=loads)
+        phi_req = requested_heading(direction)
+        d = np.array([sim["dx_bl"], sim["dy_bl"]])
+        if phi_req is None:
+            along, heading, err, note = float(sim["dtheta_rad"]), float("nan"), 0.0, "turning: no travel direction"
+            value = float(se2.compose_labels(t_tab, lab)[2])
+        else:
+            along = float(d @ [math.cos(phi_req), math.sin(phi_req)])
+            heading = math.degrees(math.atan2(d[1], d[0]))
+            err = math.degrees(_wrap(math.atan2(d[1], d[0]) - phi_req))
+            note = f"travels {abs(err):.2f} deg off the request in the quasi-static model (a path refined elsewhere)"
+            value = float(se2_dp.compose_value(t_tab, lab, direction_weights(direction))[0]) / self.robot.body_length
+        k = len(switches_of(lab))
+        return TrueModelPlan(
+            labels=lab, path=p, direction=str(direction), switches=int(switches), value_bl=value, simulated=sim,
+            along_bl=along, per_second_bl=along / (period_s + k * switch_s), travel_heading_deg=heading,
+            direction_error_deg=float(err), direction_note=note, rotation_bound=rotation_bound,
+            stability=loadmod.gait_stability(self.robot, p, self.robot.patterns[lab]),
+            timings={"table_s": t_table, "dp_and_checks_s": time.perf_counter() - t0}, front_bl=[],
+            info={"loads": loads, **(info or {})})
+
     def _solve_checked(self, table, path, aim, switches, bound, allowed, objective, period_s, switch_s,
                        closure, loads, attempts, cancel=None):
         """DP, then the exact re-simulation; tighten the bound while the simulated rotation breaks it."""
