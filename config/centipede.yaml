@@ -17,7 +17,9 @@ friction:
   model: coulomb
   mu_along: 0.35
   mu_across: 0.35
-load: equal
+load: static                  # true model: static loads (force and moment balance of the weight); equal: W/n
+                              # (the fast models' atlas always uses equal shares, the paper's)
+# stable_margin_m: 0.0115     # default stability margin (m); absent: loads.default_margin (foot lift, CoM height)
 legs:
   - {name: L1, segment: 1, side: left}
   - {name: R1, segment: 1, side: right}

@@ -88,7 +88,12 @@ def _request(args: argparse.Namespace, **fixed: Any):
     if "forbid_patterns" in given:
         given["forbid_patterns"] = tuple(tuple(f.split(",")) for f in given["forbid_patterns"])
     given.pop("robot", None)
-    if "stable_margin" in given:  # --stable MARGIN
+    if "verify" in given:  # --verify mujoco|none
+        given["verify"] = given["verify"] == "mujoco"
+    if given.get("stable_margin") == "off":  # --stable off: no stability check
+        given["stable"] = False
+        del given["stable_margin"]
+    elif "stable_margin" in given:  # --stable MARGIN
         given["stable"] = True
     if "path" in given:  # --path fourier:FILE: the file's path, inline
         from .path import ShapePath
@@ -112,17 +117,9 @@ def cmd_plan(args: argparse.Namespace) -> int:
             direction_weights=direction_weights(request.direction), field=np.array(request.field_model),
             units=np.array("gains: m along the direction (rad for turn); shapes: rad; segment j: shape j -> j+1"),
         )
-    verified = None
-    if args.verify:
-        from .physics.verify import expected, verify
-
-        verified = verify(planner.robot, result.sequence, request.cycle_period_s, request.switch_duration_s,
-                          request.trajectory_dt)
+    verified = result.verified
     if args.json:
-        out = result.to_dict()
-        if verified is not None:
-            out["verified"], out["expected"] = verified, expected(verified)
-        print(json.dumps(out, indent=2))
+        print(json.dumps(result.to_dict(), indent=2))
         return 0
     print(describe_gait(result.gait))
     _print_true_model(result.gait.notes.get("true_model"), planner.robot.body_length)

@@ -19,6 +19,13 @@ def _float(text: str) -> float:
     return v
 
 
+def _margin(text: str) -> float | str:
+    """--stable: a margin in metres, or 'off'."""
+    if text.strip().lower() == "off":
+        return "off"
+    return _float(text)
+
+
 def build_parser(commands: Mapping[str, Callable[[argparse.Namespace], int]],
                  description: str = "") -> argparse.ArgumentParser:
     """The `contact-planner` argument parser; each sub-command's `func` is taken from `commands`."""
@@ -82,20 +89,26 @@ def build_parser(commands: Mapping[str, Callable[[argparse.Namespace], int]],
                          "legs lifted before the new ones landed")
     pl.add_argument("--model", dest="field_model", choices=FIELD_MODELS, default=None,
                     help="same as --field (true: plan on the full quasi-static model)")
-    pl.add_argument("--stable", dest="stable_margin", type=_float, default=None, metavar="MARGIN",
-                    help="only statically stable stances, CoM at least MARGIN m inside the support polygon")
+    pl.add_argument("--stable", dest="stable_margin", type=_margin, default=None, metavar="MARGIN|off",
+                    help="only statically stable stances, CoM at least MARGIN m inside the support polygon "
+                         "(true model default: the robot's margin, hexapod 0.0115; 0: no margin; off: no check)")
     pl.add_argument("--load-model", dest="load_model", choices=("equal", "static"), default=None,
-                    help="normal loads: equal (paper) or static force/moment balance (true model)")
+                    help="normal loads: equal (paper, the fast models) or static force/moment balance (the true "
+                         "model's default, the robot YAML's `load`)")
     pl.add_argument("--objective", choices=("per-cycle", "per-second"), default=None,
                     help="per cycle (BL/cycle) or per second (BL/s, switch time counted)")
-    pl.add_argument("--budget", dest="budget_s", type=_float, default=None, metavar="S",
-                    help="time budget of the free-path search (--path optimise), seconds")
+    pl.add_argument("--budget", dest="budget", type=int, default=None, metavar="N",
+                    help="budget of the free-path search (--path optimise): refinement evaluations (default "
+                         "400; the same N gives the same gait on an idle or a loaded machine)")
+    pl.add_argument("--budget-s", dest="budget_s", type=_float, default=None, metavar="S",
+                    help="wall-clock safety cap of the free-path search, seconds (default 600; reported if hit)")
     pl.add_argument("--from-library", dest="from_library", action="store_true", default=None,
                     help="serve the stored true-model gait of this request (planned once before)")
     pl.add_argument("--dump-problem", help="write the gains table the solver used to FILE.npz")
-    pl.add_argument("--verify", choices=("mujoco",), default=None,
-                    help="play the executed cycles (a single gait: 5 of them) in the MuJoCo world; the JSON gets "
-                         "`verified` and `expected` (the physics' mean cycle) beside `predicted`")
+    pl.add_argument("--verify", choices=("mujoco", "none"), default="mujoco",
+                    help="mujoco (default): play the executed cycles (a single gait: 5 of them) in the MuJoCo "
+                         "world; the JSON gets `verified` and `expected` (the physics' mean cycle) beside "
+                         "`predicted`; none: skip it (about 0.7 s on the hexapod)")
     pl.set_defaults(func=commands["plan"])
 
     sw = sub.add_parser("sweep", help="best predicted displacement against the number of switches")

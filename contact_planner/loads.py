@@ -24,6 +24,7 @@ from .rft import _solve_sym3, equal_load
 from .robot import RobotModel
 
 LOAD_MODELS = ("equal", "static")
+MARGIN_SHARE = 0.5  # share of the roll that lands a lifted foot the default margin covers (default_margin)
 TIPPING_SHARE = 1e-3  # share of the weight a tipping (negative-load) stance foot keeps in the friction balance
 
 
@@ -126,3 +127,44 @@ def gait_stability(robot: RobotModel, path, stance: np.ndarray, steps: int = 8) 
     kin = foot_kinematics(robot, p.shapes(tau))
     marg = stability_margin(kin.pos, np.broadcast_to(np.asarray(stance, bool)[:, None, :], kin.pos.shape[:-1]))
     return {"min_margin_m": float(marg.min()), "stable_fraction": float((marg >= 0).mean())}
+
+
+def foot_lift_m(robot: RobotModel) -> float:
+    """Smallest height (m) a swing lifts a foot: the leg hinge's swing (joints: swing_deg - stance_deg) turning
+    the foot (physics: leg_drop_m below the hinge, body.leg_length_m out) about the hinge; hexapod 35 deg: 1.84 cm."""
+    import math
+
+    from .robot import LegJoint
+    from .trajectory import joint_specs
+
+    ph = robot.physics
+    reach = robot.leg_length - min(ph.shoulder_offset_m, robot.leg_length)  # foot out from the hinge
+    lifts = []
+    for s in joint_specs(robot):
+        if isinstance(s, LegJoint):
+            a = math.radians(abs(s.swing_deg - s.stance_deg))
+            lifts.append(ph.leg_drop_m - (ph.leg_drop_m * math.cos(a) - reach * math.sin(a)))
+    return float(min(lifts))
+
+
+def default_margin(robot: RobotModel) -> float:
+    """The default stability margin (m): YAML `stable_margin_m`, else
+
+        margin = MARGIN_SHARE * z_c * h_lift / track,
+
+    z_c the centre-of-mass height (the segments' mid-plane with every foot down: physics foot_radius_m +
+    leg_drop_m), h_lift the foot lift (foot_lift_m), track the distance between the left and right feet
+    (2 body.leg_length_m). h_lift / track is the roll at which a lifted foot lands when the body tips over
+    the feet of one side (hexapod: 17.6 deg, the 18-40 deg tilts MuJoCo shows in statically unstable
+    stances); at that roll the CoM's ground projection moves z_c h_lift / track (hexapod 2.3 cm). The
+    margin keeps the CoM inside the support polygon through MARGIN_SHARE of that roll: hexapod
+    0.5 x 0.075 m x 0.0184 m / 0.06 m = 11.5 mm. Sources: the geometry of physics/spec.py; the share from
+    the MuJoCo runs of issue 18 (gaits planned with a 1 cm margin and static loads tilted 0.5-0.9 deg,
+    those with margin 0 tipped 18-40 deg).
+    """
+    if robot.stable_margin_m is not None:
+        return float(robot.stable_margin_m)
+    ph = robot.physics
+    z_c = ph.foot_radius_m + ph.leg_drop_m
+    track = 2.0 * robot.leg_length
+    return round(MARGIN_SHARE * z_c * foot_lift_m(robot) / track, 4)

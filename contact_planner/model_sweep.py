@@ -9,7 +9,7 @@ from . import loads as loadmod
 from . import segments
 from .solvers import se2_dp
 from .solvers.base import switches_of
-from .true_requests import true_planner
+from .true_requests import true_planner, true_settings
 
 
 def sweep_models(planner, request, kmin: int, kmax: int, models: tuple[str, ...] = ("potential", "line", "true")
@@ -32,11 +32,12 @@ def sweep_models(planner, request, kmin: int, kmax: int, models: tuple[str, ...]
     front = None
     if "true" in models:
         tp = true_planner(planner)
-        table, _ = tp.table(path, request.load_model)
-        allowed = loadmod.stable_mask(robot, path, request.stable_margin) if request.stable else None
+        st = true_settings(robot, request)
+        table, _ = tp.table(path, st.loads)
+        allowed = loadmod.stable_mask(robot, path, st.stable) if st.stable is not None else None
         if abs(c[2]) > 0:
             raise PlanningError("direction: the model sweep is for travel directions")
-        front = se2_dp.solve_front(table, c, kmax, bound=request.max_rotation, allowed=allowed, closure="label")
+        front = se2_dp.solve_front(table, c, kmax, bound=st.max_rotation, allowed=allowed, closure="label")
     for k in range(kmin, kmax + 1):
         if k == 1:
             continue
@@ -48,7 +49,7 @@ def sweep_models(planner, request, kmin: int, kmax: int, models: tuple[str, ...]
                 if e.labels is None:
                     row[m] = None
                     continue
-                s = segments.simulate_labels(robot, path, robot.patterns, e.labels, loads=request.load_model)
+                s = segments.simulate_labels(robot, path, robot.patterns, e.labels, loads=st.loads)
                 row[m] = {"value_bl": e.value / bl, "simulated_bl": s["dx_bl"] * c[0] + s["dy_bl"] * c[1],
                           "rotation_rad": s["dtheta_rad"], "switches_used": len(switches_of(e.labels))}
                 continue

@@ -19,7 +19,10 @@ so the cycle time, does not change) with scipy's SLSQP subject to
 Gradients are forward differences of all coefficients, the D + 1 paths in one
 batched solve (segments.labelled_cycles). The best feasible point SLSQP
 visits is kept, so a run stopped by the budget or ending in a failed line
-search still gives an admissible path. The DP then re-labels the refined path
+search still gives an admissible path. Budgets count evaluations (one: a path and its forward
+differences in one batched solve), not seconds, so the same budget gives the same gait on an idle and
+a loaded machine; a wall-clock cap (`budget_s`) is only a safety limit, reported (`capped`) when it
+stops a run. The DP then re-labels the refined path
 (TrueModelPlanner.plan, with all its checks: exact re-simulation, rotation
 bound, direction); rounds go on while one gains more than `tol_bl` and the
 budget lasts. `optimise` is the whole free-path pipeline, one arm per seed
@@ -62,7 +65,7 @@ STABLE_STEPS = 8  # points per segment of the stability constraint (as TrueModel
 MAX_OPTIMISE_PATTERNS = 64  # `optimise` plans every arm's paths over all patterns; beyond this, refused
 
 
-class _OutOfTime(Exception):
+class _OutOfBudget(Exception):
     pass
 
 
@@ -98,7 +101,7 @@ def stance_margins(robot: RobotModel, paths: list, labels: np.ndarray, steps: in
 def refine_labelled(robot: RobotModel, labels: np.ndarray, x0: np.ndarray, heading: float, *,
                     max_rotation: float | None = 0.05, stable: float | None = None, loads: str = "equal",
                     period_s: float = 4.0, limit_margin_deg: float = REFINE_LIMIT_MARGIN_DEG, steps: int = 4,
-                    deadline: float = math.inf, maxiter: int = 60,
+                    deadline: float = math.inf, maxiter: int = 60, max_evaluations: int | None = None,
                     bias: np.ndarray | None = None, cancel=None) -> tuple[np.ndarray | None, dict]:
     """SLSQP on the search vector with the labels fixed (module doc); heading: requested travel, rad.
 
@@ -106,7 +109,8 @@ def refine_labelled(robot: RobotModel, labels: np.ndarray, x0: np.ndarray, headi
     segment: the finer simulation less the coarse one at x0, so constraints hold on the finer model to
     first order while SLSQP evaluates the cheap one.
     Returns the best feasible vector visited (None if none was) and its along-travel (BL per cycle,
-    on `steps` steps per segment) with SLSQP's own outcome. cancel: a threading.Event checked at every
+    on `steps` steps per segment) with SLSQP's own outcome; at most `max_evaluations` evaluations (a wall-clock
+    `deadline` (perf_counter) stops it too, `capped` in the answer). cancel: a threading.Event checked at every
     evaluation (request.PlanningCancelled once set, through SLSQP).
     """
     from scipy.optimize import minimize
@@ -123,7 +127,7 @@ def refine_labelled(robot: RobotModel, labels: np.ndarray, x0: np.ndarray, headi
     bl = robot.body_length
     shift = np.zeros(3) if bias is None else np.asarray(bias, float)
     memo: dict = {}
-    best: dict = {"along": -math.inf, "x": None, "evaluations": 0}
+    best: dict = {"along": -math.inf, "x": None, "evaluations": 0, "capped": False}
     relax = {"g": 0.0}  # subtracted from the nonlinear constraints (set from the start below)
 
     def evaluate(x: np.ndarray):
@@ -131,8 +135,11 @@ def refine_labelled(robot: RobotModel, labels: np.ndarray, x0: np.ndarray, headi
         if key in memo:
             return memo[key]
         check_cancel(cancel)
+        if max_evaluations is not None and best["evaluations"] >= max_evaluations:
+            raise _OutOfBudget
         if time.perf_counter() > deadline:
-            raise _OutOfTime
+            best["capped"] = True
+            raise _OutOfBudget
         xs = np.vstack([x, x + FD_STEP * np.eye(d)])
         paths = [path_search.vector_path(v, m) for v in xs]
         e = segments.labelled_cycles(robot, paths, robot.patterns, lab, steps, loads) + shift
@@ -158,7 +165,7 @@ def refine_labelled(robot: RobotModel, labels: np.ndarray, x0: np.ndarray, headi
     b = np.maximum(b, a @ x0)
     constraints = [{"type": "ineq", "fun": lambda x: b - a @ x, "jac": lambda x: -a},
                    {"type": "ineq", "fun": lambda x: evaluate(x)[2], "jac": lambda x: evaluate(x)[3]}]
-    outcome = "stopped at the time budget"
+    outcome = "stopped at the evaluation budget"
     try:
         relax["g"] = np.minimum(evaluate(x0)[2], 0.0)
         memo.clear()
@@ -166,21 +173,25 @@ def refine_labelled(robot: RobotModel, labels: np.ndarray, x0: np.ndarray, headi
         res = minimize(lambda x: -evaluate(x)[0], x0, jac=lambda x: -evaluate(x)[1],
                        constraints=constraints, method="SLSQP", options={"maxiter": maxiter, "ftol": 1e-7})
         outcome = str(res.message)
-    except _OutOfTime:
-        pass
-    return best["x"], {"along_bl": best["along"], "evaluations": best["evaluations"], "slsqp": outcome}
+    except _OutOfBudget:
+        if best["capped"]:
+            outcome = "stopped at the wall-clock cap"
+    return best["x"], {"along_bl": best["along"], "evaluations": best["evaluations"], "slsqp": outcome,
+                       "capped": best["capped"]}
 
 
 def refine(tp, plan, harmonics: int | tuple[int, ...] = REFINE_HARMONICS, *, max_rotation: float | None = 0.05,
            stable: float | None = None, loads: str = "equal", objective: str = "per-cycle", period_s: float = 4.0,
-           switch_s: float = 0.4, budget_s: float = 60.0, limit_margin_deg: float = REFINE_LIMIT_MARGIN_DEG,
-           steps: int = 2, tol_bl: float = 1e-3, max_rounds: int = 12, maxiter: int = 20, progress=True,
-           cancel=None, on_best=None):
+           switch_s: float = 0.4, budget: int = 200, deadline: float = math.inf,
+           limit_margin_deg: float = REFINE_LIMIT_MARGIN_DEG, steps: int = 2, tol_bl: float = 1e-3,
+           max_rounds: int = 12, maxiter: int = 20, progress=True, cancel=None, on_best=None):
     """Rounds of refine_labelled and the DP from a true-model plan (module doc): (best plan, report).
 
     tp: a true_model.TrueModelPlanner; plan: its TrueModelPlan for a travel direction; the other
     arguments as TrueModelPlanner.plan; harmonics: the Fourier harmonics of the refined path, or a schedule
-    of them (the next when a round gains less than tol_bl). The report lists every round (BL per cycle, s).
+    of them (the next when a round gains less than tol_bl); budget: evaluations (refine_labelled's) over all
+    rounds; deadline: a wall-clock safety cap (perf_counter; `capped` in the report when it stopped the rounds).
+    The report lists every round (BL per cycle, evaluations, s).
     cancel: a threading.Event; once set, request.PlanningCancelled is raised (nothing is returned).
     progress: True (lines on stderr), False, or a callable taking each line; on_best(plan): called with
     each better plan as it is found.
@@ -193,8 +204,8 @@ def refine(tp, plan, harmonics: int | tuple[int, ...] = REFINE_HARMONICS, *, max
         raise ValueError("path refinement is for travel directions (forward, lateral, a heading)")
     robot = tp.robot
     t0 = time.perf_counter()
-    deadline = t0 + budget_s
-    plan_s = float(sum(plan.timings.values()))  # how long one plan takes: the rounds leave time for theirs
+    used = 0
+    capped = False
     best = plan
     score = (lambda p: p.per_second_bl) if objective == "per-second" else (lambda p: p.along_bl)
     rounds: list[dict] = [{"round": 0, "along_bl": plan.along_bl, "s": 0.0}]
@@ -202,7 +213,10 @@ def refine(tp, plan, harmonics: int | tuple[int, ...] = REFINE_HARMONICS, *, max
     level = 0
     for k in range(1, max_rounds + 1):
         check_cancel(cancel)
-        if time.perf_counter() > deadline - plan_s:
+        if used >= budget:
+            break
+        if time.perf_counter() > deadline:
+            capped = True
             break
         h = max(schedule[level], len(best.path.coefficients()[0]))
         x0 = path_search.path_vector(best.path, h)
@@ -213,8 +227,10 @@ def refine(tp, plan, harmonics: int | tuple[int, ...] = REFINE_HARMONICS, *, max
         x, info = refine_labelled(robot, best.labels, x0, heading, bias=bias,
                                   max_rotation=max_rotation, stable=stable, loads=loads, period_s=period_s,
                                   limit_margin_deg=limit_margin_deg, steps=steps,
-                                  deadline=deadline - plan_s,  # leaves the round's plan inside the budget
+                                  deadline=deadline, max_evaluations=budget - used,
                                   maxiter=maxiter, cancel=cancel)
+        used += info["evaluations"]
+        capped = capped or info["capped"]
         if x is None:
             rounds.append({"round": k, "note": f"no admissible point ({info['slsqp']})",
                            "s": time.perf_counter() - t0})
@@ -232,7 +248,6 @@ def refine(tp, plan, harmonics: int | tuple[int, ...] = REFINE_HARMONICS, *, max
             rounds.append({"round": k, "note": f"the DP found no gait on the refined path: {exc}",
                            "s": time.perf_counter() - t0})
             break
-        plan_s = max(plan_s, float(sum(new.timings.values())))
         on_course = abs(new.direction_error_deg) <= 2.0
         gain = score(new) - score(best)
         rounds.append({"round": k, "harmonics": h, "labelled_bl": info["along_bl"], "along_bl": new.along_bl,
@@ -241,7 +256,7 @@ def refine(tp, plan, harmonics: int | tuple[int, ...] = REFINE_HARMONICS, *, max
                        "slsqp": info["slsqp"], "s": time.perf_counter() - t0})
         path_search.say(progress, f"[path refine {plan.direction}] round {k}, {h} harmonics: {new.along_bl:.3f} "
                                   f"BL/cycle (labels fixed {info['along_bl']:.3f}), "
-                                  f"{time.perf_counter() - t0:.0f}/{budget_s:.0f} s")
+                                  f"{used}/{budget} evaluations, {time.perf_counter() - t0:.0f} s")
         if on_course and gain > 0:
             best = new
             if on_best is not None:
@@ -251,17 +266,20 @@ def refine(tp, plan, harmonics: int | tuple[int, ...] = REFINE_HARMONICS, *, max
                 break
             level += 1
     return best, {"rounds": rounds, "harmonics": schedule, "refine_s": time.perf_counter() - t0,
+                  "evaluations": used, "budget": budget, "capped": capped,
                   "start_bl": plan.along_bl, "refined_bl": best.along_bl}
 
 
 def optimise(tp, direction: str = "lateral", switches: int = 6, max_rotation: float | None = 0.05,
              stable: float | None = None, loads: str = "equal", objective: str = "per-cycle",
-             period_s: float = 4.0, switch_s: float = 0.4, budget_s: float = 120.0, samples: int = 48,
-             progress=True, start=None, search_share: float = SEARCH_SHARE, cancel=None, on_best=None,
-             **search_kw):
+             period_s: float = 4.0, switch_s: float = 0.4, budget: int = 400, budget_s: float = 600.0,
+             samples: int = 48, progress=True, start=None, search_share: float = SEARCH_SHARE, cancel=None,
+             on_best=None, **search_kw):
     """Free-path gait (module doc): one arm per seed (the widest circle traversed once, and twice, per cycle;
     or `start`), each (with search_share > 0) a CMA-ES search, the plan and its refinement in an equal share
     of ARMS_SHARE of the budget; the best arm's plan is refined for the rest. Returns (plan, report).
+    budget: evaluations (refine's; a CMA-ES search's candidates count one each); budget_s: the wall-clock
+    safety cap (report["capped"] when it stopped any part).
     cancel: a threading.Event checked throughout (search, plans, refinement): once set,
     request.PlanningCancelled is raised and nothing is returned (the arms' plans are discarded);
     on_best(plan) is called with every plan better than all before it (a caller keeps the best so far);
@@ -274,6 +292,9 @@ def optimise(tp, direction: str = "lateral", switches: int = 6, max_rotation: fl
                          f"centipede's segment table alone takes about a minute per path); plan on a fixed path "
                          f"(circle:, ellipse:, fourier:) or list fewer patterns in the robot YAML (contacts:)")
     t0 = time.perf_counter()
+    deadline = t0 + budget_s
+    used = 0
+    capped = False
     seeds = ([("the given path", start)] if start is not None else
              [(f"the widest circle traversed {t} time{'s' if t > 1 else ''} per cycle",
                path_search.widest_circle(robot, samples, 2, period_s, turns=t)) for t in path_search.SEED_TURNS])
@@ -295,14 +316,18 @@ def optimise(tp, direction: str = "lateral", switches: int = 6, max_rotation: fl
     arms: list[dict] = []
     best = None
     for i, (label, seed) in enumerate(seeds):
-        share = (ARMS_SHARE * budget_s - (time.perf_counter() - t0)) / (len(seeds) - i)
-        t_arm = time.perf_counter()
+        share = int((ARMS_SHARE * budget - used) // (len(seeds) - i))
+        arm_used = 0
         if search_share > 0:
             res = path_search.search(robot, direction, switches,
                                      max_rotation if max_rotation is not None else 0.05, stable=stable,
-                                     budget_s=search_share * share, samples=samples, period_s=period_s,
+                                     max_evaluations=max(1, int(search_share * share)),
+                                     budget_s=max(1e-3, deadline - time.perf_counter()),
+                                     samples=samples, period_s=period_s,
                                      loads=loads, progress=progress, start=seed, cancel=cancel, **search_kw)
             arm = {k: v for k, v in res.items() if k not in ("path", "seed_path")}
+            arm_used += int(res["evaluations"])
+            capped = capped or bool(res.get("capped"))
             plan = run(res["path"])
             seed_plan = run(res["seed_path"])  # the search scored coarse tables: keep the seed if it plans better
             arm.update(seed_full_bl=seed_plan.along_bl, found_full_bl=plan.along_bl)
@@ -313,11 +338,15 @@ def optimise(tp, direction: str = "lateral", switches: int = 6, max_rotation: fl
             plan = run(seed.with_samples(samples))
             arm = {"seed_full_bl": plan.along_bl}
         arm["seed"] = label
-        left = share - (time.perf_counter() - t_arm)
+        left = share - arm_used
         if left > 0:
             plan, arm["refine"] = refine(tp, plan, max_rotation=max_rotation, stable=stable, loads=loads,
                                          objective=objective, period_s=period_s, switch_s=switch_s,
-                                         budget_s=left, progress=progress, cancel=cancel, on_best=offer)
+                                         budget=left, deadline=deadline, progress=progress, cancel=cancel,
+                                         on_best=offer)
+            arm_used += arm["refine"]["evaluations"]
+            capped = capped or arm["refine"]["capped"]
+        used += arm_used
         arm["along_bl"] = plan.along_bl
         arms.append(arm)
         if best is None or score(plan) > score(best[0]):
@@ -325,10 +354,17 @@ def optimise(tp, direction: str = "lateral", switches: int = 6, max_rotation: fl
     assert best is not None
     plan, chosen = best
     report = {**arms[chosen], "arms": arms, "arm": chosen}
-    left = budget_s - (time.perf_counter() - t0)
+    left = budget - used
     if left > 0:
         plan, report["refine_more"] = refine(tp, plan, max_rotation=max_rotation, stable=stable, loads=loads,
                                              objective=objective, period_s=period_s, switch_s=switch_s,
-                                             budget_s=left, progress=progress, cancel=cancel, on_best=offer)
+                                             budget=left, deadline=deadline, progress=progress, cancel=cancel,
+                                             on_best=offer)
+        used += report["refine_more"]["evaluations"]
+        capped = capped or report["refine_more"]["capped"]
     report["total_s"] = time.perf_counter() - t0
+    report.update(budget=budget, evaluations_used=used, budget_s=budget_s, capped=capped)
+    if capped:
+        path_search.say(progress, f"[path refine {direction}] stopped by the wall-clock cap of {budget_s:.0f} s after "
+                                  f"{used} of {budget} evaluations: the result depends on the machine's load")
     return plan, report

@@ -134,6 +134,7 @@ def say(progress, text: str) -> None:
 
 def search(robot: RobotModel, direction: str = "lateral", switches: int = 6, max_rotation: float = 0.05,
            stable: float | None = None, budget_s: float = 120.0, harmonics: int | None = None, samples: int = 48,
+           max_evaluations: int | None = None,
            search_samples: int = 24, search_steps: int = 4, period_s: float = 4.0, sigma0: float = 0.15,
            seed: int = 0, progress: bool | Callable[[str], None] = True, loads: str = "equal", start=None,
            projection: str = "boundary", popsize: int | None = None, cancel=None) -> dict:
@@ -150,6 +151,8 @@ def search(robot: RobotModel, direction: str = "lateral", switches: int = 6, max
     candidates score a penalty. CMA-ES is told the projected score plus the
     squared distance of the projection (keeps its mean near the admissible set).
     cancel: a threading.Event checked at every candidate (request.PlanningCancelled once set).
+    max_evaluations: stop after this many scored candidates (the budget that does not depend on the machine's
+    load); budget_s: a wall-clock limit (with max_evaluations a safety cap: `capped` in the answer when hit).
     """
     import cma
 
@@ -219,12 +222,18 @@ def search(robot: RobotModel, direction: str = "lateral", switches: int = 6, max
     best_x = x0 if best_y is None else best_y
     evals.append(best_f)
     gen = 0
-    while time.perf_counter() - t_start < budget_s and not es.stop():
+    capped = False
+    limit = math.inf if max_evaluations is None else int(max_evaluations)
+    while len(evals) < limit and not es.stop():
+        if time.perf_counter() - t_start >= budget_s:
+            capped = max_evaluations is not None
+            break
         xs = es.ask()
         fs = []
         for x in xs:
             check_cancel(cancel)
-            if time.perf_counter() - t_start > budget_s:
+            if time.perf_counter() - t_start > budget_s or len(evals) >= limit:
+                capped = capped or (max_evaluations is not None and len(evals) < limit)
                 fs.append(1e3)
                 continue
             f, v, y = score(x)
@@ -240,5 +249,5 @@ def search(robot: RobotModel, direction: str = "lateral", switches: int = 6, max
     return {"path": best, "seed_path": seed_path.with_samples(samples), "coarse_bl": -best_f,
             "seed_coarse_bl": -evals[0], "evaluations": len(evals), "seed": seed_path.describe(),
             "seed_scores_bl": [-v for v in seed_scores],
-            "generations": gen, "search_s": time.perf_counter() - t_start,
+            "generations": gen, "search_s": time.perf_counter() - t_start, "capped": capped,
             "admissibility": admissibility(robot, best, period_s)}

@@ -45,6 +45,7 @@ class PlanResult:
     partner: Gait | None = None
     pair_kind: str = ""
     extra: dict = field(default_factory=dict)
+    verified: dict | None = None  # physics.verify.verify of the executed cycles (request.verify)
 
     @property
     def sequence(self) -> list[Gait]:
@@ -69,7 +70,12 @@ class PlanResult:
             assert self.pair_predicted is not None
             d["pair"] = {"kind": self.pair_kind, "partner": self.partner.to_dict(),
                          "predicted_per_pair": self.pair_predicted.to_dict(), **self.extra}
+        if self.verified is not None:
+            from .physics.verify import expected
+
+            d["verified"], d["expected"] = self.verified, expected(self.verified)
         return d
+
 
 
 def arcs_for_switches(k: int, samples: int) -> int:
@@ -153,6 +159,22 @@ class Planner:
         on the hexapod); the fast planning before and after its displacement table and solve.
         progress (True: stderr, False, or a callable taking each line) and on_best(TrueModelPlan): a path
         search's progress and its better plans as they are found (true_requests.plan_request)."""
+        result = self._plan(request, cancel, progress, on_best)
+        if request.verify:
+            self.verify(result)
+        return result
+
+    def verify(self, result: PlanResult) -> dict:
+        """Play a plan's executed cycles in the MuJoCo world (physics.verify.verify, a single gait 5 times
+        from rest, about 0.7 s on the hexapod); kept in result.verified (JSON: `verified`, `expected`)."""
+        from .physics.verify import verify
+
+        r = result.request
+        result.verified = verify(self.robot, result.sequence, r.cycle_period_s, r.switch_duration_s,
+                                 r.trajectory_dt)
+        return result.verified
+
+    def _plan(self, request: PlanRequest, cancel: threading.Event | None, progress, on_best) -> PlanResult:
         from . import true_requests
         from .true_model import check_cancel
 
@@ -188,7 +210,8 @@ class Planner:
             gait.notes["drift_constraint"] = sol.info
         if stable is not None and not stable[sol.labels, np.arange(path.samples)].all():
             raise PlanningError(f"stable: no gait with these switches keeps every stance statically stable with "
-                                f"margin {request.stable_margin} m on {path.describe()}")
+                                f"margin {true_requests.stable_margin_of(self.robot, request)} m on "
+                                f"{path.describe()}")
         if request.report_true_model:
             self._report_true_model(gait, path, sol.labels)
         noise = request.contact_noise
@@ -202,11 +225,11 @@ class Planner:
 
     def _stable_mask(self, request: PlanRequest, path: ShapePath) -> np.ndarray | None:
         """(N, M) statically stable cells under `stable` (loads.stable_mask), or None."""
-        if not request.stable:
-            return None
         from .loads import stable_mask
+        from .true_requests import stable_margin_of
 
-        return stable_mask(self.robot, path, request.stable_margin)
+        margin = stable_margin_of(self.robot, request)
+        return None if margin is None else stable_mask(self.robot, path, margin)
 
     def _report_true_model(self, gait: gaitmod.Gait, path: ShapePath, labels: np.ndarray) -> None:
         """Every fast-model gait also reports its true-model value (one simulated cycle) and stability."""

@@ -182,6 +182,12 @@ class PlannerNode(Node):
         resp.switch_indices = [int(j) for j in g.switch_indices]
         resp.solve_time_s = float(g.solve_time_s)
         resp.gait_id = stamp_id(stamp)
+        fill_verified(resp, res.verified)
+        if res.verified is not None:
+            resp.message += (f"; MuJoCo {res.verified['per_cycle']['dx_bl']:+.3f} "
+                             f"{res.verified['per_cycle']['dy_bl']:+.3f} BL "
+                             f"{res.verified['per_cycle']['dtheta_rad']:+.3f} rad per cycle, prediction "
+                             f"{res.verified['prediction_error']:.0%} off")
         if req.publish:  # the plan first (transient local), so the evaluation knows the cycles it starts
             self.pub_plan.publish(gait_plan_msg(ex, stamp))
             # a volatile topic: a driver discovered but not yet matched would miss it (just after start-up)
@@ -229,7 +235,7 @@ class PlannerNode(Node):
             log.warn(f"plan_gait_long refused: {result.message}")
             goal_handle.abort()
             return result
-        budget = (request.budget_s or DEFAULT_BUDGET_S) if request.path.strip() == "optimise" else math.nan
+        budget = (request.budget_s or DEFAULT_BUDGET_S) if request.path.strip() == "optimise" else math.nan  # the cap
         fb = PlanGaitLong.Feedback(stage="starting", time_left_s=budget, best_along_bl=math.nan,
                                    best_along_m=math.nan)
         try:
@@ -310,6 +316,22 @@ class PlannerNode(Node):
         self.long.destroy()
         self.pool.close()
         super().destroy_node()
+
+
+def fill_verified(resp, verified: dict | None) -> None:
+    """PlanGait's expected_* / verify_* fields from physics.verify.verify's answer (NaN and false without)."""
+    if verified is None:
+        resp.verified = False
+        resp.expected_dx_bl = resp.expected_dy_bl = resp.expected_dtheta_rad = math.nan
+        resp.verify_max_tilt_deg = resp.verify_prediction_error = math.nan
+        resp.verify_confirmed = False
+        return
+    e = verified["per_cycle"]
+    resp.verified = True
+    resp.expected_dx_bl, resp.expected_dy_bl, resp.expected_dtheta_rad = e["dx_bl"], e["dy_bl"], e["dtheta_rad"]
+    resp.verify_max_tilt_deg = float(verified["max_tilt_deg"])
+    resp.verify_prediction_error = float(verified["prediction_error"])
+    resp.verify_confirmed = bool(verified["confirmed"])
 
 
 def rclpy_ok(node: Node) -> bool:

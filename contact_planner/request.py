@@ -19,7 +19,13 @@ Ranges (inclusive unless marked):
   with contact_noise, stance sets x samples at most MAX_NOISE_CELLS (robust.py)
 - numbers inside strings (direction headings, path specs) plain ASCII decimals in [-360, 360] degrees
   (path.plain_decimal: no exponent, no digit separators, no non-ASCII digits)
-- stable_margin 0..MAX_STABLE_MARGIN m; budget_s (0, MAX_BUDGET_S]
+- stable_margin 0..MAX_STABLE_MARGIN m; budget 1..MAX_BUDGET evaluations; budget_s (0, MAX_BUDGET_S]
+
+Defaults that depend on the model (`true_settings`): the true model plans with static loads (the robot
+YAML's `load`), the stability margin of `loads.default_margin` (hexapod 11.5 mm) and, for a travel
+direction, |rotation| <= DEFAULT_MAX_ROTATION per cycle; `stable` False (CLI `--stable off`) switches
+the stability check off, `stable_margin` 0 keeps it without margin, max_rotation 2 pi leaves the rotation
+free. The fast models keep the paper's: equal loads, no stability check unless asked, rotation free.
 - strings at most MAX_STRING_CHARS characters (path: MAX_PATH_CHARS); errors quote at most QUOTE_CHARS
   of them
 """
@@ -44,7 +50,10 @@ DEFAULT_TRAJECTORY_DT = 0.02
 DEFAULT_CYCLES = 1  # PlanGait: cycles in the trajectory
 DEFAULT_PAIR_CYCLES = 4  # with a pair: gait, partner, partner, gait
 DEFAULT_EXECUTE_CYCLES = 5  # ExecuteGait: the paper's protocol
-DEFAULT_BUDGET_S = 120.0  # path "optimise": CMA-ES 60 s, refinement 60 s (issue 11 measured at this budget)
+DEFAULT_BUDGET = 400  # path "optimise": refinement evaluations (each: one batched solve of a path and its
+# forward differences; hexapod about 0.2-0.3 s on an idle core, so about the former 120 s)
+DEFAULT_BUDGET_S = 600.0  # path "optimise": a wall-clock safety cap only (reported when it stops a search)
+DEFAULT_MAX_ROTATION = 0.05  # rad per cycle: the true model's bound for travel directions
 
 MAX_SAMPLES = 720
 MAX_CONSTRAINED_SAMPLES = 120  # with a drift bound: the exact DP measured 26 s at 240 samples, 0.02 rad
@@ -63,14 +72,15 @@ MAX_CELLS = 60_000  # patterns x samples of one plan: hexapod 40 x 720 (fast 2.8
 MAX_NOISE_CELLS = 64 * 240  # stance sets x samples with contact_noise (hexapod 64 sets: 180 samples 0.5 s;
 # 720 samples measured 50.8 s and 230 MB)
 MAX_STABLE_MARGIN = 0.5
-MAX_BUDGET_S = 600.0
+MAX_BUDGET_S = 3600.0
+MAX_BUDGET = 100_000
 MAX_STRING_CHARS = 256
 MAX_PATH_CHARS = MAX_SPEC_CHARS  # path.py: a fourier: spec of 8 harmonics
 MAX_MIN_ARC = MAX_SAMPLES
 MAX_FORBIDDEN = 4096
 
 FIELD_MODELS = ("potential", "line", "true")
-LOAD_MODELS = ("equal", "static")
+LOAD_MODELS = ("equal", "static")  # and "": the model's default (true: the robot YAML's `load`; fast: equal)
 OBJECTIVES = ("per-cycle", "per-second")
 CONSTRAINT_METHODS = ("auto", "exact", "lagrangian")
 
@@ -126,7 +136,9 @@ class PlanRequest:
     """Everything a plan depends on (PlanGait's request fields, plus the CLI's constraint options).
 
     None means "not given": samples -> the robot's default, switch_penalty -> exactly
-    `contact_switches`, max_rotation / max_drift -> unbounded, budget_s -> DEFAULT_BUDGET_S.
+    `contact_switches`, max_drift -> unbounded, budget -> DEFAULT_BUDGET evaluations, budget_s ->
+    DEFAULT_BUDGET_S; max_rotation, stable, stable_margin and load_model ("") -> the model's default
+    (module doc, `true_settings`).
     `path` is a ShapePath spec (empty: the robot's default circle). `robot` empty: the
     caller's default robot. `cycles` counts executed cycles (a pair sequence included).
     """
@@ -146,10 +158,11 @@ class PlanRequest:
     cycles: int = 0
     trajectory_dt: float = DEFAULT_TRAJECTORY_DT
     path: str = ""
-    load_model: str = "equal"
-    stable: bool = False
-    stable_margin: float = 0.0
+    load_model: str = ""
+    stable: bool | None = None
+    stable_margin: float | None = None
     objective: str = "per-cycle"
+    budget: int | None = None
     budget_s: float | None = None
     from_library: bool = False
     constraint_method: str = "auto"
@@ -157,6 +170,7 @@ class PlanRequest:
     min_arc: int = 1
     lift_first: bool = False
     report_true_model: bool = True  # fast models: also simulate the cycle on the full model (~0.1-0.2 s)
+    verify: bool = False  # play the executed cycles in the MuJoCo world (physics.verify): `expected` beside predicted
 
     def __post_init__(self) -> None:
         if self.cycles == 0 and not isinstance(self.cycles, bool):  # 1, or one A B B A sequence of a pair
@@ -218,9 +232,14 @@ class PlanRequest:
                 ShapePath.from_spec(self.path, 4)
             except ValueError as exc:
                 raise _bad("path", str(exc)) from None
-        _string("load_model", self.load_model, LOAD_MODELS)
-        _bool("stable", self.stable)
-        _number("stable_margin", self.stable_margin, 0.0, MAX_STABLE_MARGIN)
+        if self.load_model != "":
+            _string("load_model", self.load_model, LOAD_MODELS)
+        if self.stable is not None:
+            _bool("stable", self.stable)
+        if self.stable_margin is not None:
+            _number("stable_margin", self.stable_margin, 0.0, MAX_STABLE_MARGIN)
+        if self.budget is not None:
+            _integer("budget", self.budget, 1, MAX_BUDGET)
         _string("objective", self.objective, OBJECTIVES)
         if self.budget_s is not None:
             _number("budget_s", self.budget_s, 0.0, MAX_BUDGET_S, lo_open=True)
@@ -236,6 +255,7 @@ class PlanRequest:
         _integer("min_arc", self.min_arc, 1, MAX_MIN_ARC)
         _bool("lift_first", self.lift_first)
         _bool("report_true_model", self.report_true_model)
+        _bool("verify", self.verify)
 
     # ------------------------------------------------------------------ derived
     def max_trajectory_points(self) -> int:
@@ -270,7 +290,8 @@ class PlanRequest:
         planning fields (every one zero, empty or false; `robot` aside) is the default gait (forward,
         DEFAULT_SWITCHES switches), not a 0-switch plan.
         Negative or NaN values are kept, so that validation refuses them.
-        Unknown names (publish, full_response, gait_json) are ignored; `defaults`
+        `stable` false is the default (the model's), `stable_off` true switches the check off, `stable` true
+        with `stable_margin` 0 asks for margin 0. Other unknown names (publish, full_response, gait_json) are ignored; `defaults`
         overrides this class's defaults, e.g. {"cycles": DEFAULT_EXECUTE_CYCLES}.
         """
         get = msg.get if isinstance(msg, Mapping) else (lambda k, d=None: getattr(msg, k, d))
@@ -291,6 +312,12 @@ class PlanRequest:
                 out[f.name] = tuple(tuple(p) for p in v)
             else:
                 out[f.name] = v
+        if out["stable"] is False and base["stable"] is None:  # a message's false: the default
+            out["stable"] = None
+        if get("stable", None) is True and get("stable_margin", None) == 0:  # stable with margin 0
+            out["stable_margin"] = 0.0
+        if get("stable_off", None) is True:  # the messages' way to switch the stability check off
+            out["stable"] = False
         if all(get(f.name, None) in (None, "", 0, False) for f in fields(cls) if f.name != "robot"):
             out["contact_switches"] = base["contact_switches"]  # the empty request: the default gait
         return cls(**out)

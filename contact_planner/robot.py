@@ -113,6 +113,9 @@ class RobotModel:
     servo_no_load_rpm: float = 59.0  # body-joint servo no-load speed (AX-12A at 12 V)
     servo_speed_margin: float = 0.5  # usable fraction of it (YAML servo.speed_margin)
     physics: PhysicsSpec = PhysicsSpec()  # the rigid-body world's parameters (YAML physics:)
+    load_model: str = "static"  # the true model's normal loads (YAML load: static | equal); fast models: equal
+    stable_margin_m: float | None = None  # the default stability margin (YAML stable_margin_m; None: the
+    # formula of loads.default_margin, from the foot lift and the centre-of-mass height)
 
     @property
     def servo_speed_limit(self) -> float:
@@ -235,9 +238,15 @@ def robot_from_dict(data: Any, source: str = "<robot>") -> RobotModel:
         along, across = rd.positive("friction.c_along"), rd.positive("friction.c_across")
     else:
         raise rd.fail("friction.model", f"expected 'coulomb' or 'viscous', got {model!r}")
-    load = rd.get("load", str, "equal")
-    if load != "equal":
-        raise rd.fail("load", f"only 'equal' load sharing is implemented, got {load!r}")
+    load = rd.get("load", str, "static")
+    if load not in ("equal", "static"):
+        raise rd.fail("load", f"expected 'static' (force and moment balance of the weight, the true model's "
+                              f"default) or 'equal' (the paper's equal shares), got {load!r}")
+    margin = None
+    if "stable_margin_m" in data:
+        margin = rd.get("stable_margin_m", float)
+        if not 0 <= margin <= 0.5:
+            raise rd.fail("stable_margin_m", f"a stability margin in [0, 0.5] m, got {margin}")
 
     legs = _read_legs(rd, n_seg)
     mirror = _mirror_map(rd, legs)
@@ -263,7 +272,7 @@ def robot_from_dict(data: Any, source: str = "<robot>") -> RobotModel:
         legs=tuple(legs), patterns=patterns, mirror_legs=mirror, min_stance=min_stance,
         gait_radius=radius, gait_samples=samples, joints=joints, source=source,
         servo_no_load_rpm=no_load_rpm, servo_speed_margin=speed_margin,
-        physics=read_physics(rd, leg_len),
+        physics=read_physics(rd, leg_len), load_model=load, stable_margin_m=margin,
     )
     robot.mirror_patterns()  # raises if the pattern set is not mirror-closed
     return robot

@@ -16,7 +16,9 @@ model) and plans a gait on a fixed closed shape path:
    moved (the same closed gait started at another sample: its per-cycle
    displacement in the new start frame turns with the heading reached
    there), keeping the fastest start within tolerance; the response says
-   by how much it still misses.
+   by how much it still misses;
+5. the chosen gait's stances checked for flat valleys of the Coulomb balance (indeterminate.py): cells
+   whose valley is wider than its bounds are forbidden and the DP re-run (`determinate`, the default).
 Units: BL per cycle for displacements, rad for rotation, degrees for headings.
 """
 
@@ -69,6 +71,9 @@ class TrueModelPlan:
                 "direction_error_deg": self.direction_error_deg, "direction_note": self.direction_note,
                 "rotation_bound": self.rotation_bound, "stability": self.stability, "timings": self.timings,
                 "front_bl": self.front_bl, **self.info}
+
+
+AVOID_ATTEMPTS = 4  # DP re-runs that forbid the indeterminate cells of the gait found (TrueModelPlanner.plan)
 
 
 def check_cancel(cancel: threading.Event | None) -> None:
@@ -143,11 +148,51 @@ class TrueModelPlanner:
              stable: float | None = None, loads: str = "equal", objective: str = "per-cycle",
              period_s: float = 4.0, switch_s: float = 0.4, closure: str = "exact",
              direction_tol_deg: float = 2.0, aim_iterations: int = 6, tighten_attempts: int = 4,
-             cancel: threading.Event | None = None) -> TrueModelPlan:
+             cancel: threading.Event | None = None, determinate: bool = True,
+             avoid_attempts: int = AVOID_ATTEMPTS) -> TrueModelPlan:
         """Best gait with at most `switches` switches on `path` (see the module doc).
 
+        determinate: the chosen gait's stances are checked for flat valleys of the Coulomb balance
+        (indeterminate.label_valleys); a (pattern, segment) cell whose valley is wider than the
+        indeterminate module's bounds is forbidden and the DP re-run, up to `avoid_attempts` times; the
+        plan's info["indeterminate"] reports the cells avoided and any left (the gait's values there are
+        the solver tie-break's, not the physics').
         cancel: checked between the steps (table, every DP and re-simulation): once set,
         request.PlanningCancelled is raised."""
+        from . import indeterminate as ind
+
+        p = segments.as_path(path)
+        forbid = np.zeros((len(self.robot.patterns), p.samples), bool)
+        avoided: list[list[int]] = []
+        attempt = 0
+        while True:
+            plan = self._plan_once(p, direction, switches, max_rotation, stable, loads, objective, period_s,
+                                   switch_s, closure, direction_tol_deg, aim_iterations, tighten_attempts, cancel,
+                                   forbid if forbid.any() else None)
+            if not determinate:
+                return plan
+            spread = ind.label_valleys(self.robot, plan.path, plan.labels, loads)
+            bad = ind.indeterminate_mask(spread)
+            shift = int(plan.info.get("start_shift_samples", 0))
+            report = {"cells_avoided": avoided, "attempts": attempt, "max_spread": spread.max(0).tolist(),
+                      "left": [[int(plan.labels[j]), int((j + shift) % p.samples)] for j in np.flatnonzero(bad)],
+                      "bounds": {"bl": ind.SPREAD_BL, "rad": ind.SPREAD_RAD}}
+            if not bad.any() or attempt >= avoid_attempts:
+                plan.info["indeterminate"] = report
+                if bad.any():
+                    plan.direction_note += (f"; {int(bad.sum())} segment(s) on an indeterminate stance (a flat valley "
+                                            f"of the Coulomb balance, up to {spread[:, :2].max():.3f} BL): the "
+                                            f"prediction there is the solver's tie-break")
+                return plan
+            for j in np.flatnonzero(bad):  # back to the cells of the unshifted path
+                cell = [int(plan.labels[j]), int((j + shift) % p.samples)]
+                forbid[cell[0], cell[1]] = True
+                avoided.append(cell)
+            attempt += 1
+
+    def _plan_once(self, path, direction, switches, max_rotation, stable, loads, objective, period_s, switch_s,
+                   closure, direction_tol_deg, aim_iterations, tighten_attempts, cancel, forbid) -> TrueModelPlan:
+        """One plan (module doc steps 1-4) with the (N, M) cells of `forbid` (or None) left out."""
         if isinstance(switches, bool) or not isinstance(switches, (int, np.integer)) or switches < 0:
             raise ValueError(f"switches must be a non-negative integer, got {switches!r}")
         if switches == 1:
@@ -164,6 +209,11 @@ class TrueModelPlanner:
             if not allowed.any(0).all():
                 j = int(np.flatnonzero(~allowed.any(0))[0])
                 raise ValueError(f"no pattern is statically stable with margin {stable} m on segment {j}")
+        if forbid is not None:
+            allowed = ~forbid if allowed is None else allowed & ~forbid
+            if not allowed.any(0).all():
+                j = int(np.flatnonzero(~allowed.any(0))[0])
+                raise ValueError(f"no stable, determinate pattern is left on segment {j}")
         phi_req = _requested_heading(direction)
         bl = self.robot.body_length
         t0 = time.perf_counter()

@@ -10,10 +10,50 @@ the library (library.store) and serves `from_library` requests from it;
 from __future__ import annotations
 
 import time
+from dataclasses import dataclass
 
 import numpy as np
 
 from .true_model import TrueModelPlan, TrueModelPlanner
+
+
+@dataclass(frozen=True)
+class TrueSettings:
+    """The true model's physical settings of a request, its defaults resolved (request.py's module doc)."""
+
+    loads: str  # "static" | "equal"
+    stable: float | None  # margin m; None: no stability check
+    max_rotation: float | None  # rad per cycle; None: free
+
+
+def stable_margin_of(robot, request) -> float | None:
+    """The stability margin a request asks for explicitly (stable true, or a margin given), else None."""
+    from .loads import default_margin
+
+    if request.stable is False or (request.stable is None and request.stable_margin is None):
+        return None
+    return float(request.stable_margin) if request.stable_margin is not None else default_margin(robot)
+
+
+def true_settings(robot, request) -> TrueSettings:
+    """Loads, stability margin and rotation bound of a true-model request: static loads (the robot YAML's
+    `load`), loads.default_margin and, for a travel direction, DEFAULT_MAX_ROTATION unless the request says
+    otherwise; stable false: no check; max_rotation 2 pi: free."""
+    import math
+
+    from .gains import direction_weights
+    from .loads import default_margin
+    from .request import DEFAULT_MAX_ROTATION
+
+    loads = request.load_model or robot.load_model
+    stable = None if request.stable is False else (
+        float(request.stable_margin) if request.stable_margin is not None else default_margin(robot))
+    rot = request.max_rotation
+    if rot is None and direction_weights(request.direction)[2] == 0:
+        rot = DEFAULT_MAX_ROTATION
+    if rot is not None and rot >= 2 * math.pi - 1e-9:
+        rot = None
+    return TrueSettings(loads, stable, rot)
 
 
 def needs_true_model(request) -> bool:
@@ -39,10 +79,11 @@ def _fast_prediction(planner, path, labels) -> dict:
 def library_key(planner, request, path_text: str) -> dict:
     from . import library
 
+    st = true_settings(planner.robot, request)
     return library.request_key(
         planner.robot, direction=request.direction.strip().lower(), switches=int(request.contact_switches),
-        max_rotation=request.max_rotation, stable=request.stable_margin if request.stable else None,
-        loads=request.load_model, objective=request.objective, period_s=request.cycle_period_s, path=path_text)
+        max_rotation=st.max_rotation, stable=st.stable, loads=st.loads, objective=request.objective,
+        period_s=request.cycle_period_s, path=path_text)
 
 
 def plan_request(planner, request, cancel=None, progress=True, on_best=None):
@@ -52,7 +93,7 @@ def plan_request(planner, request, cancel=None, progress=True, on_best=None):
     progress, on_best: the path search's progress lines (True: stderr, or a callable) and its better plans
     as found (path_refine.optimise; `result_of_plan` turns one into a PlanResult, e.g. after a cancel)."""
     from . import library, path_refine, path_search
-    from .request import DEFAULT_BUDGET_S, PlanningError
+    from .request import DEFAULT_BUDGET, DEFAULT_BUDGET_S, PlanningError
 
     robot = planner.robot
     if request.pair:
@@ -70,7 +111,8 @@ def plan_request(planner, request, cancel=None, progress=True, on_best=None):
     samples = request.samples if request.samples is not None else robot.gait_samples
     path_text = request.path.strip() or "default"
     key = library_key(planner, request, path_text)
-    stable = request.stable_margin if request.stable else None
+    st = true_settings(robot, request)
+    stable = st.stable
     if request.from_library:
         t0 = time.perf_counter()
         entry = library.lookup(key)
@@ -83,12 +125,13 @@ def plan_request(planner, request, cancel=None, progress=True, on_best=None):
     t0 = time.perf_counter()
     search_info: dict | None = None
     if path_text == "optimise":
-        budget = request.budget_s if request.budget_s is not None else DEFAULT_BUDGET_S
+        budget = request.budget if request.budget is not None else DEFAULT_BUDGET
+        cap = request.budget_s if request.budget_s is not None else DEFAULT_BUDGET_S
         try:
             plan, search_info = path_refine.optimise(
-                tp, request.direction, request.contact_switches, request.max_rotation, stable=stable,
-                loads=request.load_model, objective=request.objective, period_s=request.cycle_period_s,
-                switch_s=request.switch_duration_s, budget_s=budget, samples=samples, cancel=cancel,
+                tp, request.direction, request.contact_switches, st.max_rotation, stable=stable,
+                loads=st.loads, objective=request.objective, period_s=request.cycle_period_s,
+                switch_s=request.switch_duration_s, budget=budget, budget_s=cap, samples=samples, cancel=cancel,
                 progress=progress, on_best=on_best)
         except PlanningError:
             raise
@@ -103,8 +146,8 @@ def plan_request(planner, request, cancel=None, progress=True, on_best=None):
                                 f"{np.degrees(adm['joint_limit_rad']):.0f} deg, {adm['max_rate_rad_s']:.2f} of "
                                 f"{adm['speed_limit_rad_s']:.2f} rad/s)")
         try:
-            plan = tp.plan(path, request.direction, request.contact_switches, request.max_rotation,
-                           stable=stable, loads=request.load_model, objective=request.objective,
+            plan = tp.plan(path, request.direction, request.contact_switches, st.max_rotation,
+                           stable=stable, loads=st.loads, objective=request.objective,
                            period_s=request.cycle_period_s, switch_s=request.switch_duration_s, cancel=cancel)
         except PlanningError:
             raise
