@@ -192,6 +192,14 @@ class Gait:
                         "stance_legs": [n for n, on in zip(self.legs, self.patterns[p], strict=True) if on]})
         return out
 
+    @property
+    def load_model(self) -> str:
+        """The normal loads the gait was planned with (a true-model plan's notes; else the fast models' equal):
+        what its quasi-static replay uses."""
+        tm = self.notes.get("true_model") if isinstance(self.notes, dict) else None
+        loads = tm.get("loads") if isinstance(tm, dict) else None
+        return loads if loads in ("equal", "static") else "equal"
+
     def stance(self) -> np.ndarray:
         """Stance table per segment (M, legs) bool."""
         return np.array(self.patterns, bool)[np.array(self.labels)]

@@ -15,7 +15,7 @@ VALLEY_TOL of its minimum (bisection on the exact D), both ways. The spread (the
 xi_hi - xi_lo) is integrated over a segment like its SE(2) step (`segment_valleys`). A segment whose
 valley moves the cycle by more than SPREAD_BL (or SPREAD_RAD) is indeterminate: the true model does
 not plan on it by default (TrueModelPlanner.plan masks it like an unstable stance and reports how
-many cells it removed); static loads (loads.static_loads: unequal shares on a bent body) shrink most
+many cells it removed); static loads (loads.balanced_loads: unequal shares on a bent body) shrink most
 of these valleys to nothing, so the default load model resolves them where it can.
 """
 

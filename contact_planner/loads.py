@@ -48,6 +48,24 @@ def static_loads(pos: np.ndarray, stance: np.ndarray, com: np.ndarray | None = N
     return np.einsum("...if,...i->...f", a, y)
 
 
+def balanced_loads(pos: np.ndarray, stance: np.ndarray) -> np.ndarray:
+    """Static loads (..., F) that no foot pulls where the balance allows it: static_loads, then, while a foot
+    would pull and at least three feet remain, the pulling feet unloaded and the balance solved again over the
+    rest (an active set: four or more feet are statically indeterminate, and the minimum-norm shares of a stance
+    with its CoM inside can still be negative). Balanced exactly wherever three non-collinear feet remain;
+    negative only where the stance tips."""
+    st = np.array(np.broadcast_to(np.asarray(stance, bool), np.shape(pos)[:-1]))
+    w = static_loads(pos, st)
+    for _ in range(max(0, st.shape[-1] - 3)):
+        neg = (w < -1e-12) & st
+        rows = neg.any(-1) & ((st & ~neg).sum(-1) >= 3)
+        if not rows.any():
+            break
+        st = np.where(rows[..., None], st & ~neg, st)
+        w = np.where(rows[..., None], static_loads(pos, st), w)
+    return w
+
+
 def stability_margin(pos: np.ndarray, stance: np.ndarray, com: np.ndarray | None = None) -> np.ndarray:
     """Signed distance (...,) m of the CoM from the support polygon of the stance feet (see module doc)."""
     p = np.asarray(pos, float) - (np.zeros(2) if com is None else np.asarray(com, float))
@@ -76,7 +94,7 @@ def stability_margin(pos: np.ndarray, stance: np.ndarray, com: np.ndarray | None
 def load_shares(robot: RobotModel, pos: np.ndarray, stance: np.ndarray, model: str = "equal") -> np.ndarray:
     """Load shares (..., F) for the friction balance under a load model ('equal' | 'static').
 
-    Static: the balance shares with negative (tipping) loads raised to a
+    Static: the balance shares (balanced_loads) with negative (tipping) loads raised to a
     residual TIPPING_SHARE and the rest renormalised, so the Coulomb
     dissipation stays convex and well posed (a lone loaded foot would let
     the body spin freely); where that happens the stance is not statically
@@ -86,7 +104,7 @@ def load_shares(robot: RobotModel, pos: np.ndarray, stance: np.ndarray, model: s
         return equal_load(stance)
     if model != "static":
         raise ValueError(f"unknown load model {model!r} (expected one of {', '.join(LOAD_MODELS)})")
-    w = np.maximum(static_loads(pos, stance), TIPPING_SHARE) * np.asarray(stance, float)
+    w = np.maximum(balanced_loads(pos, stance), TIPPING_SHARE) * np.asarray(stance, float)
     total = w.sum(-1, keepdims=True)
     return np.where(total > 0, w / np.where(total > 0, total, 1.0), equal_load(stance))
 

@@ -72,7 +72,7 @@ def body_velocity_batch(robot: RobotModel, r: np.ndarray, rdot: np.ndarray, stan
     """Quasi-static body velocity (n, 3) for shapes, shape velocities and stance sets (n, legs).
 
     loads: "equal" (the paper's equal normal load over the stance feet) or
-    "static" (force and moment balance of the weight, loads.static_loads).
+    "static" (force and moment balance of the weight, loads.balanced_loads).
     """
     kin = foot_kinematics(robot, r)
     standing = stance.sum(-1) >= 2  # fewer feet: the body rests on the ground, no motion
@@ -120,7 +120,8 @@ def _gait_functions(gait: Gait):
 
 def cycle_steps(robot: RobotModel, gait: Gait, steps_per_segment: int, rotate: bool = True,
                 stance_override: np.ndarray | None = None, start_sample: int = 0):
-    """Steps of one gait cycle from `start_sample`: every path segment split into equal steps."""
+    """Steps of one gait cycle from `start_sample`: every path segment split into equal steps, under the
+    gait's own load model (Gait.load_model)."""
     m = gait.samples
     edges = 2 * np.pi * (start_sample + np.arange(m * steps_per_segment + 1) / steps_per_segment) / m
     shape, dshape, stance = _gait_functions(gait)
@@ -131,7 +132,7 @@ def cycle_steps(robot: RobotModel, gait: Gait, steps_per_segment: int, rotate: b
             seg = np.floor(np.asarray(t) / (2 * np.pi) * m).astype(int) % m
             return table[seg]
 
-    return path_steps(robot, shape, dshape, stance, edges, rotate)
+    return path_steps(robot, shape, dshape, stance, edges, rotate, loads=gait.load_model)
 
 
 def per_cycle_bl(steps: np.ndarray, body_length: float) -> Displacement:

@@ -122,7 +122,7 @@ class TrueModelPlanner:
         from . import cache
 
         payload = {"robot": self.robot.cache_key(), "path": self._path_key(p).hex(), "steps": self.steps,
-                   "loads": loads, "eps": list(rft_schedule()), "tipping_share": loadmod.TIPPING_SHARE, "version": 2}
+                   "loads": loads, "eps": list(rft_schedule()), "tipping_share": loadmod.TIPPING_SHARE, "version": 3}
         f = cache.cache_file(cache.cache_dir() / "segments", ("segments", self.robot.name), cache.key(payload),
                              ".npy")
         if f.exists():

@@ -24,7 +24,7 @@ import numpy as np
 
 from ..displacement import Displacement
 from ..kinematics import foot_kinematics
-from ..loads import static_loads
+from ..loads import balanced_loads
 from ..robot import RobotModel
 from ..simulate import shape_and_stance
 from ..trajectory import JointTrajectoryArray
@@ -167,7 +167,7 @@ def _cycle_metrics(robot: RobotModel, world: MujocoWorld, traj: JointTrajectoryA
     kin = foot_kinematics(robot, r)
     n_st = np.maximum(stance.sum(1, keepdims=True), 1)
     equal = stance / n_st
-    static = np.where(stance, static_loads(kin.pos, stance), 0.0)
+    static = np.where(stance, balanced_loads(kin.pos, stance), 0.0)
     meas = share * stance
     meas = meas / np.maximum(meas.sum(1, keepdims=True), 1e-12)  # shares of what the stance feet carry
     err_eq = 0.5 * np.abs(meas - equal).sum(1)
