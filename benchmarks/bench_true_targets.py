@@ -1,7 +1,7 @@
 """Issue 11's targets on the hexapod, measured: true-model DP on circles and free paths.
 
-    python benchmarks/bench_true_targets.py [--budget 120] [--gaits DIR] [--skip-search] [--cases LIST]
-    python benchmarks/bench_true_targets.py --paths FILE [--refine S]
+    python benchmarks/bench_true_targets.py [--budget 400] [--gaits DIR] [--skip-search] [--cases LIST]
+    python benchmarks/bench_true_targets.py --paths FILE [--refine N]
     python benchmarks/bench_true_targets.py --replay config/gaits
     python benchmarks/bench_true_targets.py --limits
 
@@ -10,12 +10,12 @@ Every number is one simulated cycle (segments.simulate_labels, step refined to
 cycle, 4 s cycle within the joint limits and the servo speed limit of the
 robot YAML (path_search.admissibility), with and without `stable 0` (every
 stance statically stable), next to the issue's target. A free case is
-path_refine.optimise within --budget seconds (CMA-ES search, then refinement
+path_refine.optimise within --budget evaluations (refinement
 with the contacts fixed); --cases runs only the named free cases ("free|forward",
 "free, stable 0|lateral", comma-separated). --gaits DIR writes each
 case's gait (what `simulate --gait FILE` replays); --paths FILE plans the free
 cases on given paths (JSON {"<case>|<direction>": {"path": path dict,
-"found_by": how}}) instead of searching, refined for --refine S seconds;
+"found_by": how}}) instead of searching, refined for --refine N evaluations;
 --replay DIR re-simulates stored gaits (simulate.simulate_gait); --limits
 prints the DP value on circles up to and beyond the joint limit and at more
 switches (what binds).
@@ -35,6 +35,7 @@ from contact_planner.gains import direction_weights
 from contact_planner.gait import Gait
 from contact_planner.path import ShapePath
 from contact_planner.planner import Planner
+from contact_planner.request import DEFAULT_BUDGET
 from contact_planner.solvers import se2_dp
 from contact_planner.true_model import TrueModelPlanner
 from contact_planner.true_requests import plan_gait
@@ -98,9 +99,10 @@ def cmd_limits(robot, tp):
 
 def main() -> None:
     ap = argparse.ArgumentParser()
-    ap.add_argument("--budget", type=float, default=120.0,
-                    help="seconds per free case: CMA-ES search and refinement (path_refine.optimise)")
-    ap.add_argument("--refine", type=float, default=0.0, help="with --paths: refine each given path this long (s)")
+    ap.add_argument("--budget", type=int, default=DEFAULT_BUDGET,
+                    help="evaluations per free case: refinement (path_refine.optimise)")
+    ap.add_argument("--refine", type=int, default=0, help="with --paths: refine each given path for this many "
+                                                          "evaluations")
     ap.add_argument("--gaits", default="", help="write each case's gait JSON to this folder")
     ap.add_argument("--paths", default="", help="plan the free cases on these paths instead of searching")
     ap.add_argument("--skip-search", action="store_true")
@@ -146,11 +148,11 @@ def main() -> None:
                 plan = tp.plan(path, direction, 6, 0.05, stable=stable)
                 if args.refine > 0:
                     start = plan.along_bl
-                    plan, rep = path_refine.refine(tp, plan, stable=stable, budget_s=args.refine)
+                    plan, rep = path_refine.refine(tp, plan, stable=stable, budget=args.refine)
                     note += (f"; refined {start:.3f} -> {plan.along_bl:.3f} in {rep['refine_s']:.0f} s "
                              f"({len(rep['rounds']) - 1} rounds, {rep['harmonics']} harmonics)")
             else:
-                plan, rep = path_refine.optimise(tp, direction, 6, 0.05, stable=stable, budget_s=args.budget)
+                plan, rep = path_refine.optimise(tp, direction, 6, 0.05, stable=stable, budget=args.budget)
                 arms = "; ".join(
                     f"arm {i + 1} ({a['seed']}): "
                     + (f"CMA-ES {a['evaluations']} paths in {a['search_s']:.0f} s, " if "evaluations" in a else "")
@@ -158,7 +160,7 @@ def main() -> None:
                     f"{a.get('refine', {}).get('refine_s', 0.0):.0f} s"
                     for i, a in enumerate(rep["arms"]))
                 more = rep.get("refine_more", {})
-                note = (f"path_refine.optimise, {args.budget:.0f} s: {arms}; arm {rep['arm'] + 1} refined on to "
+                note = (f"path_refine.optimise, {args.budget} evaluations ({rep['total_s']:.0f} s): {arms}; arm {rep['arm'] + 1} refined on to "
                         f"{plan.along_bl:.3f} in {more.get('refine_s', 0.0):.0f} s")
             t = time.perf_counter() - t0
             row(case, direction, plan, t, robot)

@@ -68,8 +68,9 @@ def test_refinement_gains_travel_and_keeps_every_check(robot, tp, stable):
     travel; the result is a plan: re-simulated, inside the limits, on course, within the rotation bound."""
     start = tp.plan(ShapePath.circle(math.radians(60), 24), "lateral", 4, 0.05, stable=stable)
     better, lines = [], []
-    best, rep = path_refine.refine(tp, start, 3, stable=stable, budget_s=25.0, max_rounds=2, progress=lines.append,
+    best, rep = path_refine.refine(tp, start, 3, stable=stable, budget=80, max_rounds=2, progress=lines.append,
                                    on_best=better.append)
+    assert 0 < rep["evaluations"] <= 80 and not rep["capped"]
     assert best.along_bl > start.along_bl + 0.02, rep
     # every better plan reported as found (the best so far for a caller), the progress lines to the callable
     assert better and better[-1] is best and all(
@@ -88,10 +89,12 @@ def test_refinement_gains_travel_and_keeps_every_check(robot, tp, stable):
         assert best.stability["min_margin_m"] >= 0 and best.stability["stable_fraction"] == 1.0
 
 
-def test_refinement_out_of_time_returns_the_plan_it_was_given(robot, tp):
+def test_refinement_out_of_budget_or_time_returns_the_plan_it_was_given(robot, tp):
     start = tp.plan(ShapePath.circle(math.radians(60), 24), "lateral", 4, 0.05)
-    best, rep = path_refine.refine(tp, start, budget_s=1e-9, progress=False)
-    assert best is start and rep["refined_bl"] == start.along_bl
+    best, rep = path_refine.refine(tp, start, budget=0, progress=False)
+    assert best is start and rep["refined_bl"] == start.along_bl and rep["evaluations"] == 0
+    best, rep = path_refine.refine(tp, start, deadline=0.0, progress=False)  # the wall-clock cap, long past
+    assert best is start and rep["capped"] and rep["evaluations"] == 0
 
 
 def test_refinement_refuses_a_turning_request(robot, tp):

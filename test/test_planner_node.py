@@ -127,6 +127,38 @@ def test_true_model_plan_equals_the_offline_simulation_and_the_driver_accepts_it
     assert json.loads(stored.gait_json)["notes"]["from_library"]
 
 
+def test_verify_plays_the_plan_in_mujoco_and_answers_the_expected_cycle(service):
+    """`verify`: the executed cycles in the MuJoCo world; the response's expected_* are its mean cycle, as in
+    gait_json's `expected` and `verified` (an offline physics.verify run of the same gait agrees); the
+    true model's physics defaults apply to a message that leaves max_rotation, stable and load_model at 0/empty."""
+    import math
+
+    from contact_planner.gait import Gait
+    from contact_planner.physics.verify import verify
+    from contact_planner.robot import load_robot
+
+    call, got, proc, _ = service
+    plain = call(robot="hexapod", direction="forward", contact_switches=4)
+    assert plain.success and not plain.verified and math.isnan(plain.expected_dx_bl)
+    assert "verified" not in json.loads(plain.gait_json)
+    resp = call(robot="hexapod", direction="forward", contact_switches=4, verify=True)
+    assert resp.success and resp.verified, resp.message
+    out = json.loads(resp.gait_json)
+    assert (resp.expected_dx_bl, resp.expected_dy_bl, resp.expected_dtheta_rad) == pytest.approx(
+        (out["expected"]["dx_bl"], out["expected"]["dy_bl"], out["expected"]["dtheta_rad"]), abs=1e-12)
+    assert resp.verify_max_tilt_deg == pytest.approx(out["verified"]["max_tilt_deg"])
+    assert resp.verify_confirmed == out["verified"]["confirmed"] and "MuJoCo" in resp.message
+    offline = verify(load_robot("hexapod"), [Gait.from_dict(out)], 4.0, 0.4, 0.02)
+    assert offline["per_cycle"]["dx_bl"] == pytest.approx(resp.expected_dx_bl, abs=1e-6)  # deterministic world
+    true = call(**{**TRUE, "max_rotation": 0.0})  # the message's 0: the default bound
+    assert true.success, true.message
+    tm = json.loads(true.gait_json)["notes"]["true_model"]
+    assert tm["loads"] == "static" and tm["rotation_bound"] == 0.05 and tm["stable_margin_m"] > 0.009
+    assert abs(true.dtheta_rad) <= 0.05 + 1e-9
+    off = call(**{**TRUE, "stable_off": True, "load_model": "equal"})
+    assert off.success and json.loads(off.gait_json)["notes"]["true_model"]["stable_margin_m"] is None
+
+
 def test_bad_true_model_requests_get_clear_errors_and_the_node_keeps_serving(service):
     call, got, proc, _ = service
     for fields, needle in ((dict(path="circle:200"), "leaves the joint limits"),

@@ -121,13 +121,13 @@ def test_path_optimise_request_runs_both_seed_arms_and_returns_a_replayable_gait
     replays to its reported value and stays inside the limits."""
     from contact_planner.path import ShapePath
 
-    req = PlanRequest(direction="lateral", contact_switches=4, field_model="true", path="optimise", budget_s=8.0,
+    req = PlanRequest(direction="lateral", contact_switches=4, field_model="true", path="optimise", budget=8,
                       samples=16, max_rotation=0.05)
     res = planner.plan(req)
     g = res.gait
     info = g.notes["true_model"]["path_search"]
     assert len(info["arms"]) == 2 and info["arm"] in (0, 1)
-    assert info["total_s"] < 8.0 + 6.0  # the budget, and the last plan's checks
+    assert info["evaluations_used"] <= 8 and info["budget"] == 8 and not info["capped"]
     assert g.notes["true_model"]["along_bl"] >= max(a["along_bl"] for a in info["arms"]) - 1e-12
     sim = simulate_gait(planner.robot, g, cycles=1).info["cycle_single"]
     assert sim.dy_bl == pytest.approx(g.predicted.dy_bl, abs=1e-4) and abs(sim.dtheta_rad) <= 0.05
@@ -137,10 +137,10 @@ def test_path_optimise_request_runs_both_seed_arms_and_returns_a_replayable_gait
 
 def test_readme_target_case_on_the_atlas_boundary_plans(planner, library_dir):
     """Issue 11's target case as the README gives it (circle 90 = the atlas's own range, lateral, K 6,
-    |rotation| <= 0.05 rad): the re-aimed path lies on the atlas boundary, inside it, and plans with the
-    fast-model predictions beside it."""
+    |rotation| <= 0.05 rad, issue 11's physics: equal loads, no stability check): the re-aimed path lies on the
+    atlas boundary, inside it, and plans with the fast-model predictions beside it."""
     res = planner.plan(PlanRequest(direction="lateral", contact_switches=6, field_model="true", max_rotation=0.05,
-                                   path="circle:90"))
+                                   path="circle:90", load_model="equal", stable=False))
     g = res.gait
     assert abs(g.predicted.dtheta_rad) <= 0.05 and g.predicted.dy_bl > 0.5
     assert set(g.notes["true_model"]["fast_model_prediction"]) == {"potential", "line"}
