@@ -10,17 +10,18 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from contact_planner import indeterminate as ind
-from contact_planner import loads, path_refine
-from contact_planner.gait import Gait, robot_labels
-from contact_planner.path import ShapePath
-from contact_planner.planner import Planner
-from contact_planner.request import DEFAULT_MAX_ROTATION, PlanningError, PlanRequest
-from contact_planner.robot import RobotConfigError, config_dir, load_robot, robot_from_dict
-from contact_planner.robot_yaml import read_yaml
-from contact_planner.simulate import simulate_gait
-from contact_planner.true_model import TrueModelPlanner
-from contact_planner.true_requests import true_settings
+from contact_planner.core.gait import Gait, robot_labels
+from contact_planner.core.path import ShapePath
+from contact_planner.core.robot import RobotConfigError, config_dir, load_robot, robot_from_dict
+from contact_planner.model import indeterminate as ind
+from contact_planner.model import loads
+from contact_planner.model.simulate import simulate_gait
+from contact_planner.planning import path_refine
+from contact_planner.planning.planner import Planner
+from contact_planner.planning.request import DEFAULT_MAX_ROTATION, PlanningError, PlanRequest
+from contact_planner.planning.true_dispatch import true_settings
+from contact_planner.planning.true_model import TrueModelPlanner
+from hexapod_driver.robot_file import read_yaml
 
 LATERAL_FREE = config_dir() / "gaits" / "hexapod-lateral-free.json"
 VALLEY_STANCE = ("L1", "R1", "L3", "R3")
@@ -102,7 +103,7 @@ def test_cli_load_model_flag_still_reaches_the_true_model(capsys, library_dir):
 def test_static_shares_used_by_the_planner_sum_to_the_weight_and_balance_the_moment(robot, seed):
     """load_shares (what the friction balance gets) on statically stable stances: the balance itself, and no
     foot pulls (the minimum-norm shares of four or more feet can be negative with the CoM inside)."""
-    from contact_planner.kinematics import foot_kinematics
+    from contact_planner.model.kinematics import foot_kinematics
 
     rng = np.random.default_rng(seed)
     pos = foot_kinematics(robot, rng.uniform(-1.0, 1.0, size=(200, 2))).pos
@@ -223,8 +224,8 @@ def test_the_four_foot_valley_of_the_stored_lateral_gait_is_detected_and_resolve
     """L1 R1 L3 R3 over segments 44-47 of config/gaits' lateral free path: under equal loads a flat valley
     (the issue measured dx -0.050..+0.055 BL, rotation 0.003..0.064 rad over the arc); both ends of the valley
     dissipate as little as the solver's answer (to 1e-6); static loads leave at most a fifth of it."""
-    from contact_planner import rft
-    from contact_planner.kinematics import foot_kinematics
+    from contact_planner.model import rft
+    from contact_planner.model.kinematics import foot_kinematics
 
     g = Gait.load(LATERAL_FREE)
     path = g.path

@@ -11,11 +11,11 @@ from __future__ import annotations
 
 import math
 
-from ..displacement import Displacement
-from ..gait import Gait, predicted_sequence
-from ..robot import RobotModel
-from ..trajectory import sequence_trajectory
-from .rollout import rollout
+from contact_planner.core.displacement import Displacement
+from contact_planner.core.gait import Gait, predicted_sequence
+from contact_planner.core.robot import RobotModel
+from contact_planner.execution.trajectory import sequence_trajectory
+from contact_planner.physics.rollout import rollout
 
 VERIFY_CYCLES = 5
 AGREE = 0.15  # a prediction within this share of the MuJoCo displacement is confirmed
@@ -40,3 +40,12 @@ def verify(robot: RobotModel, gaits: list[Gait], cycle_period_s: float, switch_d
 def expected(verified: dict) -> dict[str, float]:
     """The expected cycle a verified plan reports: the physics' value."""
     return Displacement.from_dict(verified["per_cycle"]).to_dict()
+
+
+def verify_result(robot: RobotModel, result) -> dict:
+    """verify() of a plan's executed cycles at its request's timing, kept in result.verified (a
+    planning.planner.PlanResult: its JSON then has `verified` and `expected`); what the CLI and
+    planner_node do for a request with `verify`."""
+    r = result.request
+    result.verified = verify(robot, result.sequence, r.cycle_period_s, r.switch_duration_s, r.trajectory_dt)
+    return result.verified
