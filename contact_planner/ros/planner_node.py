@@ -39,7 +39,15 @@ from trajectory_msgs.msg import JointTrajectory
 from contact_planner.core.robot import MAX_GRID, RobotConfigError
 from contact_planner.execution.executed_plan import build_execution
 from contact_planner.planning.planner_pool import LONG_PLAN_NICE, AtlasBuilding, LongPlan, PlannerPool, load_robot_set
-from contact_planner.planning.request import DEFAULT_BUDGET_S, MAX_DT, MIN_DT, PlanningError, PlanRequest, quote
+from contact_planner.planning.request import (
+    DEFAULT_BUDGET,
+    DEFAULT_BUDGET_S,
+    MAX_DT,
+    MIN_DT,
+    PlanningError,
+    PlanRequest,
+    quote,
+)
 from contact_planner.ros.executor_node import gait_plan_msg, gait_plan_qos, stamp_id, trajectory_msg
 from contact_planner_interfaces.action import PlanGaitLong
 from contact_planner_interfaces.msg import GaitPlan
@@ -148,7 +156,7 @@ class PlannerNode(Node):
             request = PlanRequest.from_fields(req, {"trajectory_dt": self.p["trajectory_dt"],
                                                     "report_true_model": self.p["report_true_model"]})
             if request.path.strip() == "optimise":
-                raise PlanningError("path: 'optimise' is a search of minutes (budget_s); /plan_gait serves the fast "
+                raise PlanningError("path: 'optimise' is a search of minutes (budget); /plan_gait serves the fast "
                                     "plans: send it to the plan_gait_long action (feedback, cancel with the best so "
                                     "far)")
             name = request.robot or self.p["robot"]
@@ -251,7 +259,8 @@ class PlannerNode(Node):
             return result
         self._long_plan = lp
         log.info(f"plan_gait_long: {name} {request.direction}, path {request.path or 'default'}"
-                 + (f", budget {budget:.0f} s" if math.isfinite(budget) else ""))
+                 + (f", budget {request.budget or DEFAULT_BUDGET} evaluations, capped at {budget:.0f} s"
+                    if math.isfinite(budget) else ""))
         done = None
         last_fb = 0.0
         try:
