@@ -212,7 +212,7 @@ def test_a_straight_request_without_a_bound_stays_within_it_and_2pi_is_unbounded
     free = planner.plan(PlanRequest(**base, max_rotation=2 * math.pi)).gait
     tp = TrueModelPlanner(planner.robot)
     unbounded = tp.plan(planner.path(PlanRequest(**base)), "lateral", 6, None, loads="equal")
-    assert free.labels == Gait.from_dict(free.to_dict()).labels
+    assert np.array_equal(robot_labels(planner.robot, free), unbounded.labels)  # the same gait
     assert free.predicted.dtheta_rad == pytest.approx(unbounded.simulated["dtheta_rad"], abs=1e-9)
     assert abs(free.predicted.dtheta_rad) > DEFAULT_MAX_ROTATION
     assert free.notes["true_model"]["rotation_bound"] is None
