@@ -162,10 +162,11 @@ def simulate_execution(ex: Execution, substeps: int = 2) -> list[dict[str, float
     """Offline quasi-static simulation of the executed trajectory, cut at the cycle boundaries.
 
     The same set-points the driver receives (linear between them, `substeps`
-    steps per interval); each cycle's displacement in the body frame at its start.
+    steps per interval), under the gait's load model; each cycle's displacement in the body frame at its start.
     """
     tr = ex.trajectory
-    sim = simulate_trajectory(ex.robot, tr.joint_names, tr.times, tr.positions, substeps=substeps)
+    sim = simulate_trajectory(ex.robot, tr.joint_names, tr.times, tr.positions, substeps=substeps,
+                              loads=ex.result.gait.load_model)  # the loads the gait was planned with
     pose = sim["pose"][::substeps]  # pose at each set-point (start of each interval, then the end)
     idx = np.searchsorted(tr.times, ex.cycle_start_s - 1e-9)
     out = []

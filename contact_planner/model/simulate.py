@@ -269,11 +269,12 @@ def shape_and_stance(robot: RobotModel, joint_names: list[str], positions: np.nd
     return r_pts, down
 
 
-def set_point_steps(robot: RobotModel, r_pts: np.ndarray, down: np.ndarray, substeps: int = 4) -> np.ndarray:
+def set_point_steps(robot: RobotModel, r_pts: np.ndarray, down: np.ndarray, substeps: int = 4,
+                    loads: str = "equal") -> np.ndarray:
     """Body-frame SE(2) steps ((T-1) * substeps, 3) between consecutive shapes r_pts (T, 2).
 
     The shape moves linearly between set-points; a leg counts as down over an
-    interval only if it is down (T, legs) at both ends.
+    interval only if it is down (T, legs) at both ends; normal loads by `loads` (body_velocity_batch).
     """
     interval_down = down[:-1] & down[1:]
     u = (np.arange(substeps) + 0.5) / substeps
@@ -282,13 +283,14 @@ def set_point_steps(robot: RobotModel, r_pts: np.ndarray, down: np.ndarray, subs
     vel = np.broadcast_to((r1 - r0)[:, None] / substeps, mid.shape)  # shape change per step
     legs = down.shape[1]
     stance = np.broadcast_to(interval_down[:, None], (len(r0), substeps, legs))
-    xi = body_velocity_batch(robot, mid.reshape(-1, 2), vel.reshape(-1, 2), stance.reshape(-1, legs))
+    xi = body_velocity_batch(robot, mid.reshape(-1, 2), vel.reshape(-1, 2), stance.reshape(-1, legs), loads=loads)
     return se2_steps(xi, np.ones(len(xi)))
 
 
 def simulate_trajectory(robot: RobotModel, joint_names: list[str], times: np.ndarray, positions: np.ndarray,
-                        substeps: int = 4) -> dict:
-    """Simulate joint set-points (a gait's trajectory, or any other) with the quasi-static model.
+                        substeps: int = 4, loads: str = "equal") -> dict:
+    """Simulate joint set-points (a gait's trajectory, or any other) with the quasi-static model (normal loads
+    by `loads`: a gait's own, Gait.load_model).
 
     Shape and stance as in shape_and_stance; between set-points the joints move
     linearly, each interval split into `substeps` steps (set_point_steps). Time
@@ -300,6 +302,6 @@ def simulate_trajectory(robot: RobotModel, joint_names: list[str], times: np.nda
     if q.shape != (len(t), len(joint_names)) or len(t) < 2 or np.any(np.diff(t) <= 0):
         raise ValueError("need increasing times and one position per joint and time")
     r_pts, down = shape_and_stance(robot, joint_names, q)
-    pose = compose_track(set_point_steps(robot, r_pts, down, substeps))
+    pose = compose_track(set_point_steps(robot, r_pts, down, substeps, loads))
     end = pose[-1]
     return {"pose": pose, "displacement": Displacement.from_pose(end[0], end[1], end[2], robot.body_length)}
