@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from contact_planner.core.path import as_path
 from contact_planner.core.robot import RobotModel
 from contact_planner.model import rft
 from contact_planner.model.kinematics import foot_kinematics
@@ -90,8 +91,6 @@ def segment_valleys(robot: RobotModel, path, patterns: np.ndarray | None = None,
                     steps: int = 4) -> np.ndarray:
     """(N, M, 3) the spread of each (pattern, segment)'s body motion over its valley: |xi_hi - xi_lo|
     integrated over the segment (`steps` midpoints), in BL, BL and rad per segment."""
-    from contact_planner.model.path_elements import as_path
-
     p = as_path(path)
     pats = robot.patterns if patterns is None else np.asarray(patterns, bool)
     m = p.samples
@@ -111,8 +110,6 @@ def segment_valleys(robot: RobotModel, path, patterns: np.ndarray | None = None,
 def label_valleys(robot: RobotModel, path, labels: np.ndarray, loads: str = "equal", steps: int = 4,
                   patterns: np.ndarray | None = None) -> np.ndarray:
     """(M, 3) segment_valleys of one labelling only (its pattern on each segment): BL, BL, rad per segment."""
-    from contact_planner.model.path_elements import as_path
-
     p = as_path(path)
     pats = robot.patterns if patterns is None else np.asarray(patterns, bool)
     lab = np.asarray(labels, int)

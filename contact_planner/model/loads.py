@@ -15,15 +15,17 @@ violation of an edge line); two feet or fewer give no polygon (margin <= 0).
 
 from __future__ import annotations
 
+import math
 from itertools import combinations
 
 import numpy as np
 
-from contact_planner.core.robot import RobotModel
+from contact_planner.core.path import as_path
+from contact_planner.core.robot import LegJoint, RobotModel, joint_specs
 from contact_planner.model.kinematics import foot_kinematics
-from contact_planner.model.rft import _solve_sym3, equal_load
+from contact_planner.model.rft import equal_load, solve_sym3
 
-LOAD_MODELS = ("equal", "static")
+LOAD_MODELS = ("equal", "static")  # a request may also say "": the model's default (planning.request)
 MARGIN_SHARE = 0.5  # share of the roll that lands a lifted foot the default margin covers (default_margin)
 TIPPING_SHARE = 1e-3  # share of the weight a tipping (negative-load) stance foot keeps in the friction balance
 
@@ -44,7 +46,7 @@ def static_loads(pos: np.ndarray, stance: np.ndarray, com: np.ndarray | None = N
     h = np.einsum("...if,...jf->...ij", a, a)
     # the minimum-norm solution N = A^T (A A^T)^-1 e1; a tiny ridge keeps collinear stance finite
     ridge = 1e-14 * (h[..., 0, 0] + h[..., 1, 1] + h[..., 2, 2])[..., None, None] * np.eye(3)
-    y = _solve_sym3(h + ridge, np.broadcast_to(np.array([1.0, 0.0, 0.0]), h.shape[:-1]))
+    y = solve_sym3(h + ridge, np.broadcast_to(np.array([1.0, 0.0, 0.0]), h.shape[:-1]))
     return np.einsum("...if,...i->...f", a, y)
 
 
@@ -119,8 +121,6 @@ def pattern_margins(robot: RobotModel, shapes: np.ndarray, patterns: np.ndarray 
 
 def segment_margins(robot: RobotModel, path, patterns: np.ndarray | None = None, steps: int = 8) -> np.ndarray:
     """Minimum stability margin (N, M) m of each pattern over each path segment (ends and `steps` points)."""
-    from contact_planner.model.path_elements import as_path
-
     p = as_path(path)
     m = p.samples
     tau = 2 * np.pi * (np.arange(m)[:, None] + np.arange(steps + 1)[None, :] / steps) / m  # (M, steps+1)
@@ -137,8 +137,6 @@ def stable_mask(robot: RobotModel, path, margin: float, patterns: np.ndarray | N
 
 def gait_stability(robot: RobotModel, path, stance: np.ndarray, steps: int = 8) -> dict[str, float]:
     """Minimum margin (m) and statically stable fraction of the cycle for a stance per segment (M, F)."""
-    from contact_planner.model.path_elements import as_path
-
     p = as_path(path)
     m = p.samples
     tau = 2 * np.pi * (np.arange(m)[:, None] + (np.arange(steps) + 0.5)[None, :] / steps) / m
@@ -150,15 +148,11 @@ def gait_stability(robot: RobotModel, path, stance: np.ndarray, steps: int = 8) 
 def foot_lift_m(robot: RobotModel) -> float:
     """Smallest height (m) a swing lifts a foot: the leg hinge's swing (joints: swing_deg - stance_deg) turning
     the foot (physics: leg_drop_m below the hinge, body.leg_length_m out) about the hinge; hexapod 35 deg: 1.84 cm."""
-    import math
-
-    from contact_planner.core.robot import DEFAULT_STANCE_DEG, DEFAULT_SWING_DEG, LegJoint
-
     ph = robot.physics
     reach = robot.leg_length - min(ph.shoulder_offset_m, robot.leg_length)  # foot out from the hinge
-    swings = [abs(s.swing_deg - s.stance_deg) for s in robot.joints if isinstance(s, LegJoint)]
     lifts = [ph.leg_drop_m - (ph.leg_drop_m * math.cos(a) - reach * math.sin(a))
-             for a in map(math.radians, swings or [abs(DEFAULT_SWING_DEG - DEFAULT_STANCE_DEG)])]
+             for a in (math.radians(abs(s.swing_deg - s.stance_deg)) for s in joint_specs(robot)
+                       if isinstance(s, LegJoint))]
     return float(min(lifts))
 
 
