@@ -12,7 +12,7 @@ import pytest
 
 from contact_planner.core.gait import Gait, robot_labels
 from contact_planner.core.path import ShapePath
-from contact_planner.core.robot import RobotConfigError, config_dir, load_robot, robot_from_dict
+from contact_planner.core.robot import RobotConfigError, load_robot, robot_from_dict
 from contact_planner.model import indeterminate as ind
 from contact_planner.model import loads
 from contact_planner.model.simulate import simulate_gait
@@ -21,7 +21,7 @@ from contact_planner.planning.planner import Planner
 from contact_planner.planning.request import DEFAULT_MAX_ROTATION, PlanningError, PlanRequest
 from contact_planner.planning.true_dispatch import true_settings
 from contact_planner.planning.true_model import TrueModelPlanner
-from hexapod_driver.robot_file import read_yaml
+from hexapod_driver.robot_file import config_dir, read_yaml
 
 LATERAL_FREE = config_dir() / "gaits" / "hexapod-lateral-free.json"
 VALLEY_STANCE = ("L1", "R1", "L3", "R3")
