@@ -15,16 +15,18 @@ violation of an edge line); two feet or fewer give no polygon (margin <= 0).
 
 from __future__ import annotations
 
+import math
 from itertools import combinations
 
 import numpy as np
 
 from contact_planner.core.path import as_path
-from contact_planner.core.robot import RobotModel
+from contact_planner.core.robot import LegJoint, RobotModel, joint_specs
 from contact_planner.model.kinematics import foot_kinematics
 from contact_planner.model.rft import equal_load, solve_sym3
 
-LOAD_MODELS = ("equal", "static")
+LOAD_MODELS = ("equal", "static")  # a request may also say "": the model's default (planning.request)
+MARGIN_SHARE = 0.5  # share of the roll that lands a lifted foot the default margin covers (default_margin)
 TIPPING_SHARE = 1e-3  # share of the weight a tipping (negative-load) stance foot keeps in the friction balance
 
 
@@ -46,6 +48,24 @@ def static_loads(pos: np.ndarray, stance: np.ndarray, com: np.ndarray | None = N
     ridge = 1e-14 * (h[..., 0, 0] + h[..., 1, 1] + h[..., 2, 2])[..., None, None] * np.eye(3)
     y = solve_sym3(h + ridge, np.broadcast_to(np.array([1.0, 0.0, 0.0]), h.shape[:-1]))
     return np.einsum("...if,...i->...f", a, y)
+
+
+def balanced_loads(pos: np.ndarray, stance: np.ndarray) -> np.ndarray:
+    """Static loads (..., F) that no foot pulls where the balance allows it: static_loads, then, while a foot
+    would pull and at least three feet remain, the pulling feet unloaded and the balance solved again over the
+    rest (an active set: four or more feet are statically indeterminate, and the minimum-norm shares of a stance
+    with its CoM inside can still be negative). Balanced exactly wherever three non-collinear feet remain;
+    negative only where the stance tips."""
+    st = np.array(np.broadcast_to(np.asarray(stance, bool), np.shape(pos)[:-1]))
+    w = static_loads(pos, st)
+    for _ in range(max(0, st.shape[-1] - 3)):
+        neg = (w < -1e-12) & st
+        rows = neg.any(-1) & ((st & ~neg).sum(-1) >= 3)
+        if not rows.any():
+            break
+        st = np.where(rows[..., None], st & ~neg, st)
+        w = np.where(rows[..., None], static_loads(pos, st), w)
+    return w
 
 
 def stability_margin(pos: np.ndarray, stance: np.ndarray, com: np.ndarray | None = None) -> np.ndarray:
@@ -76,7 +96,7 @@ def stability_margin(pos: np.ndarray, stance: np.ndarray, com: np.ndarray | None
 def load_shares(robot: RobotModel, pos: np.ndarray, stance: np.ndarray, model: str = "equal") -> np.ndarray:
     """Load shares (..., F) for the friction balance under a load model ('equal' | 'static').
 
-    Static: the balance shares with negative (tipping) loads raised to a
+    Static: the balance shares (balanced_loads) with negative (tipping) loads raised to a
     residual TIPPING_SHARE and the rest renormalised, so the Coulomb
     dissipation stays convex and well posed (a lone loaded foot would let
     the body spin freely); where that happens the stance is not statically
@@ -86,7 +106,7 @@ def load_shares(robot: RobotModel, pos: np.ndarray, stance: np.ndarray, model: s
         return equal_load(stance)
     if model != "static":
         raise ValueError(f"unknown load model {model!r} (expected one of {', '.join(LOAD_MODELS)})")
-    w = np.maximum(static_loads(pos, stance), TIPPING_SHARE) * np.asarray(stance, float)
+    w = np.maximum(balanced_loads(pos, stance), TIPPING_SHARE) * np.asarray(stance, float)
     total = w.sum(-1, keepdims=True)
     return np.where(total > 0, w / np.where(total > 0, total, 1.0), equal_load(stance))
 
@@ -123,3 +143,37 @@ def gait_stability(robot: RobotModel, path, stance: np.ndarray, steps: int = 8) 
     kin = foot_kinematics(robot, p.shapes(tau))
     marg = stability_margin(kin.pos, np.broadcast_to(np.asarray(stance, bool)[:, None, :], kin.pos.shape[:-1]))
     return {"min_margin_m": float(marg.min()), "stable_fraction": float((marg >= 0).mean())}
+
+
+def foot_lift_m(robot: RobotModel) -> float:
+    """Smallest height (m) a swing lifts a foot: the leg hinge's swing (joints: swing_deg - stance_deg) turning
+    the foot (physics: leg_drop_m below the hinge, body.leg_length_m out) about the hinge; hexapod 35 deg: 1.84 cm."""
+    ph = robot.physics
+    reach = robot.leg_length - min(ph.shoulder_offset_m, robot.leg_length)  # foot out from the hinge
+    lifts = [ph.leg_drop_m - (ph.leg_drop_m * math.cos(a) - reach * math.sin(a))
+             for a in (math.radians(abs(s.swing_deg - s.stance_deg)) for s in joint_specs(robot)
+                       if isinstance(s, LegJoint))]
+    return float(min(lifts))
+
+
+def default_margin(robot: RobotModel) -> float:
+    """The default stability margin (m): YAML `stable_margin_m`, else
+
+        margin = MARGIN_SHARE * z_c * h_lift / track,
+
+    z_c the centre-of-mass height (the segments' mid-plane with every foot down: physics foot_radius_m +
+    leg_drop_m), h_lift the foot lift (foot_lift_m), track the distance between the left and right feet
+    (2 body.leg_length_m). h_lift / track is the roll at which a lifted foot lands when the body tips over
+    the feet of one side (hexapod: 17.6 deg, the 18-40 deg tilts MuJoCo shows in statically unstable
+    stances); at that roll the CoM's ground projection moves z_c h_lift / track (hexapod 2.3 cm). The
+    margin keeps the CoM inside the support polygon through MARGIN_SHARE of that roll: hexapod
+    0.5 x 0.075 m x 0.0184 m / 0.06 m = 11.5 mm. Sources: the geometry of physics/spec.py; the share from
+    the MuJoCo runs of issue 18 (gaits planned with a 1 cm margin and static loads tilted 0.5-0.9 deg,
+    those with margin 0 tipped 18-40 deg).
+    """
+    if robot.stable_margin_m is not None:
+        return float(robot.stable_margin_m)
+    ph = robot.physics
+    z_c = ph.foot_radius_m + ph.leg_drop_m
+    track = 2.0 * robot.leg_length
+    return round(MARGIN_SHARE * z_c * foot_lift_m(robot) / track, 4)

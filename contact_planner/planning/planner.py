@@ -158,7 +158,8 @@ class Planner:
             gait.notes["drift_constraint"] = sol.info
         if stable is not None and not stable[sol.labels, np.arange(path.samples)].all():
             raise PlanningError(f"stable: no gait with these switches keeps every stance statically stable with "
-                                f"margin {request.stable_margin} m on {path.describe()}")
+                                f"margin {true_dispatch.stable_margin_of(self.robot, request)} m on "
+                                f"{path.describe()}")
         if request.report_true_model:
             self._report_true_model(gait, path, sol.labels)
         noise = request.contact_noise
@@ -171,11 +172,10 @@ class Planner:
         return result
 
     def _stable_mask(self, request: PlanRequest, path: ShapePath) -> np.ndarray | None:
-        """(N, M) statically stable cells under `stable` (loads.stable_mask), or None."""
-        if not request.stable:
-            return None
-
-        return stable_mask(self.robot, path, request.stable_margin)
+        """(N, M) statically stable cells under `stable` (loads.stable_mask), or None: the fast models check
+        stability only when asked (true_dispatch.stable_margin_of)."""
+        margin = true_dispatch.stable_margin_of(self.robot, request)
+        return None if margin is None else stable_mask(self.robot, path, margin)
 
     def _report_true_model(self, gait: gaitmod.Gait, path: ShapePath, labels: np.ndarray) -> None:
         """Every fast-model gait also reports its true-model value (one simulated cycle) and stability."""

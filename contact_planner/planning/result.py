@@ -19,6 +19,7 @@ class PlanResult:
     partner: Gait | None = None
     pair_kind: str = ""
     extra: dict = field(default_factory=dict)
+    verified: dict | None = None  # physics.verify.verify_result of the executed cycles (request.verify)
 
     @property
     def sequence(self) -> list[Gait]:
@@ -43,4 +44,7 @@ class PlanResult:
             assert self.pair_predicted is not None
             d["pair"] = {"kind": self.pair_kind, "partner": self.partner.to_dict(),
                          "predicted_per_pair": self.pair_predicted.to_dict(), **self.extra}
+        if self.verified is not None:  # physics.verify.verify_result: MuJoCo's mean cycle is the expectation
+            d["verified"] = self.verified
+            d["expected"] = Displacement.from_dict(self.verified["per_cycle"]).to_dict()
         return d

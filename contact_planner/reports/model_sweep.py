@@ -10,6 +10,7 @@ from contact_planner.core.ring import switches_of
 from contact_planner.model import loads as loadmod
 from contact_planner.model import path_elements
 from contact_planner.planning.request import PlanningError
+from contact_planner.planning.true_dispatch import true_settings
 from contact_planner.solvers import se2_dp
 
 
@@ -30,11 +31,12 @@ def sweep_models(planner, request, kmin: int, kmax: int, models: tuple[str, ...]
     front = None
     if "true" in models:
         tp = planner.true_model()
-        table, _ = tp.table(path, request.load_model)
-        allowed = loadmod.stable_mask(robot, path, request.stable_margin) if request.stable else None
+        st = true_settings(robot, request)
+        table, _ = tp.table(path, st.loads)
+        allowed = loadmod.stable_mask(robot, path, st.stable) if st.stable is not None else None
         if abs(c[2]) > 0:
             raise PlanningError("direction: the model sweep is for travel directions")
-        front = se2_dp.solve_front(table, c, kmax, bound=request.max_rotation, allowed=allowed, closure="label")
+        front = se2_dp.solve_front(table, c, kmax, bound=st.max_rotation, allowed=allowed, closure="label")
     for k in range(kmin, kmax + 1):
         if k == 1:
             continue
@@ -46,7 +48,7 @@ def sweep_models(planner, request, kmin: int, kmax: int, models: tuple[str, ...]
                 if e.labels is None:
                     row[m] = None
                     continue
-                s = path_elements.simulate_labels(robot, path, robot.patterns, e.labels, loads=request.load_model)
+                s = path_elements.simulate_labels(robot, path, robot.patterns, e.labels, loads=st.loads)
                 row[m] = {"value_bl": e.value / bl, "simulated_bl": s["dx_bl"] * c[0] + s["dy_bl"] * c[1],
                           "rotation_rad": s["dtheta_rad"], "switches_used": len(switches_of(e.labels))}
                 continue

@@ -1,7 +1,8 @@
 """planner_node: the /plan_gait service (fast plans) and the plan_gait_long action (plans of minutes).
 
 A thin ROS adapter: request -> `PlanRequest` -> `Planner.plan` -> `execution.build_execution`.
-/plan_gait plans only, unless `publish`: then the GaitPlan goes out on `planned_gait` (transient local)
+/plan_gait plans only (with `verify`, also plays the executed cycles in the MuJoCo world and answers its
+mean cycle as `expected_*`), unless `publish`: then the GaitPlan goes out on `planned_gait` (transient local)
 and the trajectory on `joint_trajectory` (both stamped with the gait id) and THE DRIVER EXECUTES IT (the
 robot moves); the response leaves the trajectory and gait JSON out unless `full_response`. Path
 "optimise" (a free-path search of up to 600 s) is refused there with the reason: it runs on the
@@ -38,7 +39,14 @@ from trajectory_msgs.msg import JointTrajectory
 from contact_planner.core.robot import MAX_GRID, RobotConfigError
 from contact_planner.execution.executed_plan import build_execution
 from contact_planner.planning.planner_pool import LONG_PLAN_NICE, AtlasBuilding, LongPlan, PlannerPool, load_robot_set
-from contact_planner.planning.request import DEFAULT_BUDGET_S, MAX_DT, MIN_DT, PlanningError, PlanRequest
+from contact_planner.planning.request import (
+    DEFAULT_BUDGET,
+    DEFAULT_BUDGET_S,
+    MAX_DT,
+    MIN_DT,
+    PlanningError,
+    PlanRequest,
+)
 from contact_planner.ros.messages import gait_plan_msg, gait_plan_qos, stamp_id, trajectory_msg
 from contact_planner_interfaces.action import PlanGaitLong
 from contact_planner_interfaces.msg import GaitPlan
@@ -148,12 +156,16 @@ class PlannerNode(Node):
             request = PlanRequest.from_fields(req, {"trajectory_dt": self.p["trajectory_dt"],
                                                     "report_true_model": self.p["report_true_model"]})
             if request.path.strip() == "optimise":
-                raise PlanningError("path: 'optimise' is a search of minutes (budget_s); /plan_gait serves the fast "
+                raise PlanningError("path: 'optimise' is a search of minutes (budget); /plan_gait serves the fast "
                                     "plans: send it to the plan_gait_long action (feedback, cancel with the best so "
                                     "far)")
             name = request.robot or self.p["robot"]
             p = self.pool.get(name, self.p["grid"])
             res = p.plan(request, progress=log.info)
+            if request.verify:  # the executed cycles in the MuJoCo world (about 0.7 s on the hexapod)
+                from contact_planner.physics.verify import verify_result  # deferred: mujoco
+
+                verify_result(p.robot, res)
             ex = build_execution(p.robot, res)
             stamp = self.get_clock().now().to_msg()
             traj = trajectory_msg(ex.trajectory, stamp)
@@ -182,6 +194,12 @@ class PlannerNode(Node):
         resp.switch_indices = [int(j) for j in g.switch_indices]
         resp.solve_time_s = float(g.solve_time_s)
         resp.gait_id = stamp_id(stamp)
+        fill_verified(resp, res.verified)
+        if res.verified is not None:
+            resp.message += (f"; MuJoCo {res.verified['per_cycle']['dx_bl']:+.3f} "
+                             f"{res.verified['per_cycle']['dy_bl']:+.3f} BL "
+                             f"{res.verified['per_cycle']['dtheta_rad']:+.3f} rad per cycle, prediction "
+                             f"{res.verified['prediction_error']:.0%} off")
         if req.publish:  # the plan first (transient local), so the evaluation knows the cycles it starts
             self.pub_plan.publish(gait_plan_msg(ex, stamp))
             # a volatile topic: a driver discovered but not yet matched would miss it (just after start-up)
@@ -229,7 +247,7 @@ class PlannerNode(Node):
             log.warn(f"plan_gait_long refused: {result.message}")
             goal_handle.abort()
             return result
-        budget = (request.budget_s or DEFAULT_BUDGET_S) if request.path.strip() == "optimise" else math.nan
+        budget = (request.budget_s or DEFAULT_BUDGET_S) if request.path.strip() == "optimise" else math.nan  # the cap
         fb = PlanGaitLong.Feedback(stage="starting", time_left_s=budget, best_along_bl=math.nan,
                                    best_along_m=math.nan)
         try:
@@ -241,7 +259,8 @@ class PlannerNode(Node):
             return result
         self._long_plan = lp
         log.info(f"plan_gait_long: {name} {request.direction}, path {request.path or 'default'}"
-                 + (f", budget {budget:.0f} s" if math.isfinite(budget) else ""))
+                 + (f", budget {request.budget or DEFAULT_BUDGET} evaluations, capped at {budget:.0f} s"
+                    if math.isfinite(budget) else ""))
         done = None
         last_fb = 0.0
         try:
@@ -310,6 +329,22 @@ class PlannerNode(Node):
         self.long.destroy()
         self.pool.close()
         super().destroy_node()
+
+
+def fill_verified(resp, verified: dict | None) -> None:
+    """PlanGait's expected_* / verify_* fields from physics.verify.verify's answer (NaN and false without)."""
+    if verified is None:
+        resp.verified = False
+        resp.expected_dx_bl = resp.expected_dy_bl = resp.expected_dtheta_rad = math.nan
+        resp.verify_max_tilt_deg = resp.verify_prediction_error = math.nan
+        resp.verify_confirmed = False
+        return
+    e = verified["per_cycle"]
+    resp.verified = True
+    resp.expected_dx_bl, resp.expected_dy_bl, resp.expected_dtheta_rad = e["dx_bl"], e["dy_bl"], e["dtheta_rad"]
+    resp.verify_max_tilt_deg = float(verified["max_tilt_deg"])
+    resp.verify_prediction_error = float(verified["prediction_error"])
+    resp.verify_confirmed = bool(verified["confirmed"])
 
 
 def rclpy_ok(node: Node) -> bool:
