@@ -33,6 +33,8 @@
   <exec_depend>python3-mujoco-pip</exec_depend>
   <!-- videos of a MuJoCo run (physics.video) -->
   <exec_depend>python3-imageio</exec_depend>
+  <!-- run records as rosbag2 with MCAP storage (run_record): no Debian package; rosdep's pip key, or `pip install rosbags` -->
+  <exec_depend>python3-rosbags-pip</exec_depend>
   <!-- launch/*.launch.py: `ros2 launch contact_planner bringup.launch.py` -->
   <exec_depend>launch</exec_depend>
   <exec_depend>launch_ros</exec_depend>

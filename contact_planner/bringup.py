@@ -23,6 +23,7 @@ processes' ids in `log/loop/pids`.
 from __future__ import annotations
 
 import argparse
+import json
 import math
 import os
 import signal
@@ -37,6 +38,7 @@ from hexapod_driver.emulator import EMULATED_LATENCY_TIMER_MS, EMULATED_NICE, SI
 
 from .loop_table import motion_check, table
 from .processes import Child, free_domain, node_exe, ros_args
+from .run_record import find_record
 
 ROOT = Path(__file__).resolve().parent.parent
 AGREEMENT = 0.10  # measured vs offline-simulated mean cycle, relative to the simulated displacement
@@ -65,6 +67,7 @@ class RunOutcome:
     error: str = ""
     agreement: float | None = None
     physics: list[dict] | None = None  # offline MuJoCo run of the executed set-points, per cycle
+    record: Path | None = None  # the run record the executor wrote
 
 
 def runs_from_args(args: argparse.Namespace) -> list[RunSpec]:
@@ -84,9 +87,21 @@ def robot_name(robot: str) -> str:
     return load_robot(robot).name
 
 
+def evaluation_params(args: argparse.Namespace) -> dict[str, Any]:
+    """evaluation_node's parameters in the loop (the run records keep them: `evaluate` re-evaluates alike)."""
+    ev: dict[str, Any] = {"robot": args.robot, "pose_topic": args.mocap_topic, "up_axis": args.up_axis}
+    if not args.hardware:
+        ev.update(SIM_NODE_PARAMS["evaluation_node"])
+    return ev
+
+
 def start_executor(args: argparse.Namespace, env: dict[str, str], log_dir: Path) -> Child:
     """The executor first: it loads (or builds) the atlas before the bus runs beside it."""
     exe: dict[str, Any] = {"robots": [args.robot], "robot": robot_name(args.robot)}  # served: this robot only
+    if getattr(args, "record_dir", ""):
+        ev = {k: v for k, v in evaluation_params(args).items() if k not in ("robot", "pose_topic")}
+        exe.update({"record_dir": str(args.record_dir), "pose_topic": args.mocap_topic,
+                    "record_evaluation": f"'{json.dumps(ev)}'"})  # a YAML string, not a mapping
     if args.grid:
         exe["grid"] = args.grid
     return Child("executor_node", [node_exe("executor_node"), *ros_args(exe)], env, log_dir)
@@ -131,11 +146,9 @@ def start_chain(args: argparse.Namespace, env: dict[str, str], log_dir: Path) ->
         drv.update(SIM_NODE_PARAMS["driver_node"])
     nodes = [Child("driver_node", [node_exe("driver_node"), *ros_args(drv)], env, log_dir,
                    nice=0 if args.hardware else EMULATOR_NICE)]
-    ev = {"robot": args.robot, "pose_topic": args.mocap_topic, "up_axis": args.up_axis}
-    if not args.hardware:
-        if args.world != "mujoco":
-            nodes.append(Child("sim_robot_node", [node_exe("sim_robot_node"), *ros_args(sim)], env, log_dir))
-        ev.update(SIM_NODE_PARAMS["evaluation_node"])
+    ev = evaluation_params(args)
+    if not args.hardware and args.world != "mujoco":
+        nodes.append(Child("sim_robot_node", [node_exe("sim_robot_node"), *ros_args(sim)], env, log_dir))
     nodes.append(Child("evaluation_node", [node_exe("evaluation_node"), *ros_args(ev)], env, log_dir))
     return nodes, emulator
 
@@ -400,6 +413,10 @@ def cmd_loop(args: argparse.Namespace) -> int:
                 say(f"{args.robot} {spec.label} (gait {r.gait_id}): {r.message}")
                 say(text)
                 out.agreement = agree
+            if out.result is not None and args.record_dir:
+                out.record = find_record(args.record_dir, out.result.gait_id)
+                say(f"  run record: {out.record}" if out.record else
+                    f"  no run record for gait {out.result.gait_id} in {args.record_dir} (see executor_node.log)")
             if out.error:
                 say(f"{args.robot} {spec.label}: FAILED: {out.error}")
     except RuntimeError as exc:
@@ -464,4 +481,9 @@ def add_parser(sub) -> None:
                     help="ROS domain (default: a free one; with --hardware the shell's ROS_DOMAIN_ID)")
     lo.add_argument("--ready-timeout", type=float, default=120.0, help="s to wait for the chain")
     lo.add_argument("--log-dir", default=str(ROOT / "log" / "loop"))
+    lo.add_argument("--record-dir", default=str(ROOT / "log" / "runs"),
+                    help="run records (rosbag2 + summary.json) of every executed gait go here, one folder each "
+                         "(default log/runs)")
+    lo.add_argument("--no-record", dest="record_dir", action="store_const", const="",
+                    help="write no run records")
     lo.set_defaults(func=cmd_loop)

@@ -170,7 +170,11 @@ def build_parser(commands: Mapping[str, Callable[[argparse.Namespace], int]],
 
     from .bringup import add_parser as add_loop
     from .calibrate import add_parser as add_calibrate
+    from .identify import add_parser as add_identify
+    from .run_commands import add_parser as add_run_commands
 
     add_loop(sub)
     add_calibrate(sub)
+    add_run_commands(sub)
+    add_identify(sub)
     return p

@@ -33,6 +33,7 @@ import numpy as np
 UP_AXES = ("z", "y")
 JOINT_GAP_S = 1.0  # with the servo check: a cycle with a longer interval without joint states is invalid (s)
 NAN3 = (math.nan, math.nan, math.nan)
+DEFAULT_MIN_SERVO_MOTION_RAD = 0.02  # evaluation_node's servo check (rad): a cycle with less joint travel is invalid
 
 
 def parse_up_axis(value) -> str:

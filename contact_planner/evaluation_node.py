@@ -35,7 +35,14 @@ from contact_planner_interfaces.msg import CycleDisplacement, ExecutionStatus, G
 from hexapod_driver.trajectory_msg import duration_from_seconds, seconds_from_duration
 
 from . import node_params as np_
-from .evaluation import CycleReport, EvaluationLimits, RunEvaluator, mean_valid, parse_up_axis
+from .evaluation import (
+    DEFAULT_MIN_SERVO_MOTION_RAD,
+    CycleReport,
+    EvaluationLimits,
+    RunEvaluator,
+    mean_valid,
+    parse_up_axis,
+)
 from .node_main import run_node
 from .robot import load_robot
 
@@ -59,8 +66,9 @@ PARAMETERS = {
     "max_tilt_deg": (5.0, "a cycle in which the rigid body's up axis tilts more from the vertical is marked "
                           "tipped (deg)"),
     "cycles_per_trajectory": (1, "without a GaitPlan: the trajectory's duration is split into this many cycles"),
-    "min_servo_motion_rad": (0.02, "once the driver's joint_states are heard, a cycle in which none came or no joint "
-                                   "travelled this far is invalid (the servos did not move); 0: no check (rad)"),
+    "min_servo_motion_rad": (DEFAULT_MIN_SERVO_MOTION_RAD,
+                             "once the driver's joint_states are heard, a cycle in which none came or no joint "
+                             "travelled this far is invalid (the servos did not move); 0: no check (rad)"),
 }
 PARAMS = np_.from_pairs(PARAMETERS, up_axis={"yaml_true": "y"})
 

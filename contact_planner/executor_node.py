@@ -31,11 +31,18 @@ what was measured so far is returned. Shutdown (SIGINT / SIGTERM, node_main.run_
 is cancelled the same way, the robot stopped and the goal answered (aborted, "executor_node shutting
 down") before the node exits, within node_main's bound. One goal at a time: a goal while one runs is
 rejected and the reason logged (no preemption: cancel the running goal first).
+Run records (`record_dir` non-empty; `contact-planner loop` sets it to log/runs): from the moment the
+trajectory is sent until its measured cycles are in, the node collects the driver's joint_states,
+execution_status and the capture's poses (`pose_topic`), and writes them with the goal's fields, the
+plan, the executed trajectory and the evaluation's cycles as a rosbag2 (run_record) in a new folder
+`<record_dir>/<stamp>-<robot>-<direction>[-pair]/` before answering the goal (not at shutdown);
+a record that cannot be written is logged and never fails the goal.
 Parameters: see PARAMS (descriptors with ranges; read-only ones cannot change on a running node).
 """
 
 from __future__ import annotations
 
+import json
 import math
 import sys
 import threading
@@ -45,6 +52,7 @@ from collections.abc import Callable
 
 import numpy as np
 from builtin_interfaces.msg import Duration, Time
+from geometry_msgs.msg import PoseStamped
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.action import ActionServer, CancelResponse, GoalResponse
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
@@ -100,6 +108,14 @@ PARAMS = {
                           "shutdown (relative: in the node's namespace)", live=False),
     "preload": Param(True, np_.BOOL, "load or build the default robot's atlas at start-up, before serving",
                      live=False),
+    "record_dir": Param("", np_.STRING, "non-empty: every executed goal writes a run record (rosbag2 MCAP + "
+                        "summary.json, run_record) in a new folder <record_dir>/<stamp>-<robot>-<direction>",
+                        live=False),
+    "pose_topic": Param("/vrpn_mocap/hexapod/pose", np_.STRING, "with record_dir: the capture's "
+                        "geometry_msgs/PoseStamped recorded beside the joint states", live=False),
+    "record_evaluation": Param("", np_.STRING, "with record_dir: the evaluation's settings as JSON (evaluation_node "
+                               "parameters: up_axis, max_gap_s, min_servo_motion_rad, ...), kept in the record so "
+                               "that `contact-planner evaluate` re-evaluates it the same way", live=False),
 }
 
 STATE_NAMES = {ExecutionStatus.ACCEPTED: "accepted", ExecutionStatus.REJECTED: "rejected",
@@ -187,6 +203,52 @@ class _Goal:
         self.measuring = False  # an evaluation publishes gait_evaluation (seen at the start or during the run)
 
 
+class _Recording:
+    """The messages of one goal's run, collected for its run record (guarded by the node's condition)."""
+
+    def __init__(self) -> None:
+        self.joints: list[tuple[float, list[str], list[float]]] = []  # stamp s, names, positions rad
+        self.poses: list[tuple[float, tuple, tuple]] = []  # stamp s, position m, quaternion x y z w
+
+
+def run_record_of(rec: _Recording, ex: execution.Execution, goal, gid: str, stamp: Time, run: _Run,
+                  evaluation: dict):
+    """The messages collected for one goal as a run_record.RunRecord (numpy arrays)."""
+    from . import run_record as rr
+    from .displacement import KEYS
+
+    g = ex.result.gait
+    label = f"{ex.robot.name}-{g.direction}" + ("-pair" if getattr(goal, "pair", False) else "")
+    names = rec.joints[0][1] if rec.joints else []
+    joints = [(t, q) for t, n, q in rec.joints if n == names and len(q) == len(names)]
+    try:
+        robot_yaml = open(ex.robot.source, encoding="utf-8").read() if ex.robot.source else ""
+    except OSError:
+        robot_yaml = ""
+    req = {f: getattr(goal, f) for f in goal.get_fields_and_field_types() if f != "gait_json"}
+    tr = ex.trajectory
+    return rr.RunRecord(
+        robot=ex.robot.name, gait_id=gid, label=label, body_length_m=float(ex.robot.body_length),
+        cycle_start_s=np.asarray(ex.cycle_start_s, float),
+        predicted=np.array([[p[k] for k in KEYS] for p in ex.predicted], float).reshape(-1, 3),
+        gait_json=ex.gait_json(), request=req, evaluation=evaluation, robot_yaml=robot_yaml,
+        traj_names=list(tr.joint_names), traj_t=np.asarray(tr.times, float), traj_q=np.asarray(tr.positions, float),
+        traj_stamp_s=time_s(stamp), joint_names=list(names),
+        joint_t=np.array([t for t, _ in joints], float), joint_q=np.array([q for _, q in joints], float).reshape(
+            len(joints), len(names)),
+        pose_t=np.array([t for t, _, _ in rec.poses], float),
+        pose_p=np.array([p for _, p, _ in rec.poses], float).reshape(-1, 3),
+        pose_q=np.array([q for _, _, q in rec.poses], float).reshape(-1, 4),
+        status=[{"t": time_s(m.header.stamp), "state": int(m.state), "start_s": time_s(m.start_stamp),
+                 "approach_s": m.approach_s, "duration_s": m.duration_s, "points": int(m.points),
+                 "tracking_error_rad": m.tracking_error_rad, "message": m.message} for m in run.status],
+        cycles=[{"index": int(m.cycle_index), "start": time_s(m.start_stamp), "end": time_s(m.end_stamp),
+                 "dx_bl": m.dx_bl, "dy_bl": m.dy_bl, "dtheta_rad": m.dtheta_rad, "valid": bool(m.valid),
+                 "reason": m.reason, "max_tilt_rad": m.max_tilt_rad, "tipped": bool(m.tipped)}
+                for _k, m in sorted(run.measured.items())],
+        source="execute_gait")
+
+
 class _Outcome:
     """How following the driver ended: kind finished / canceled / failed, and what to say."""
 
@@ -216,6 +278,13 @@ class ExecutorNode(Node):
         self._goal: _Goal | None = None
         self._stopping = False
         self._idle_since = -math.inf
+        self._rec: _Recording | None = None  # the running goal's messages for its run record
+        self.record_evaluation: dict = {}
+        if self.p["record_evaluation"]:
+            try:
+                self.record_evaluation = dict(json.loads(self.p["record_evaluation"]))
+            except (ValueError, TypeError) as exc:
+                log.error(f"record_evaluation is not a JSON object ({exc}): records get the default evaluation")
         io = MutuallyExclusiveCallbackGroup()
         self.pub_plan = self.create_publisher(GaitPlan, "planned_gait", gait_plan_qos())
         self.pub_traj = self.create_publisher(JointTrajectory, "joint_trajectory", 10)
@@ -225,6 +294,10 @@ class ExecutorNode(Node):
                                                    callback_group=io)
         # best effort: only the latest state matters, and a reliable reader that lags would hold the driver's writer
         self.create_subscription(JointState, "joint_states", self.on_joints, qos_profile_sensor_data, callback_group=io)
+        if self.p["record_dir"]:  # the capture, for the run records only (best effort: vrpn_mocap's QoS)
+            self.create_subscription(PoseStamped, self.p["pose_topic"], self.on_pose,
+                                     QoSProfile(depth=240, reliability=ReliabilityPolicy.BEST_EFFORT),
+                                     callback_group=io)
         self.stop_client = self.create_client(Trigger, self.p["stop_service"], callback_group=ReentrantCallbackGroup())
         self.server = ActionServer(self, ExecuteGait, "execute_gait", self.execute, goal_callback=self.on_goal,
                                    cancel_callback=self.on_cancel, callback_group=ReentrantCallbackGroup())
@@ -272,6 +345,15 @@ class ExecutorNode(Node):
             self._joints = msg
             self._heard_joints = True
             self._last_heard = time.monotonic()
+            if self._rec is not None:
+                t = time_s(msg.header.stamp) or self.now_s()
+                self._rec.joints.append((t, list(msg.name), [float(v) for v in msg.position]))
+
+    def on_pose(self, msg: PoseStamped) -> None:
+        with self._cond:
+            if self._rec is not None:
+                p, o = msg.pose.position, msg.pose.orientation
+                self._rec.poses.append((time_s(msg.header.stamp), (p.x, p.y, p.z), (o.x, o.y, o.z, o.w)))
 
     def _silence(self) -> str:
         """Why the driver counts as gone ('' while it reports): status and joint states silent (call locked)."""
@@ -362,6 +444,7 @@ class ExecutorNode(Node):
             with self._cond:
                 self._busy = False
                 self._goal = None
+                self._rec = None
                 self._idle_since = time.monotonic()
 
     def _end(self, goal_handle, ctl: _Goal, result, kind: str):
@@ -424,6 +507,8 @@ class ExecutorNode(Node):
                 result.message = self._cancelled_text(ctl, "after planning: nothing was sent to the driver")
                 return self._end(goal_handle, ctl, result, "canceled")
             ctl.sent = True
+            if self.p["record_dir"]:
+                self._rec = _Recording()
             self.pub_plan.publish(gait_plan_msg(ex, stamp))
             self.pub_traj.publish(trajectory_msg(ex.trajectory, stamp))
         self.get_logger().info(f"execute_gait {gid}: {ex.cycles} cycles of {g.robot} {g.direction}, "
@@ -439,6 +524,9 @@ class ExecutorNode(Node):
                                 for k, (s, p) in enumerate(zip(sim, ex.predicted, strict=True))]
         with self._cond:
             result.measured = [run.measured[k] for k in sorted(run.measured) if k < ex.cycles]
+            rec, self._rec = self._rec, None
+        if rec is not None and not ctl.shutdown:  # at shutdown the goal's answer comes first
+            self._write_record(rec, ex, goal, gid, stamp, run)
         valid = [m for m in result.measured if m.valid]
         invalid = [m for m in result.measured if not m.valid]
         missing = ex.cycles - len(result.measured)
@@ -459,6 +547,18 @@ class ExecutorNode(Node):
         else:
             result.message = f"{outcome.message}; {counts}"
         return self._end(goal_handle, ctl, result, outcome.kind)
+
+    def _write_record(self, rec: _Recording, ex: execution.Execution, goal, gid: str, stamp: Time, run: _Run) -> None:
+        """The goal's run record in a new folder under record_dir; a failure is logged, never the goal's."""
+        from . import run_record as rr
+
+        try:
+            r = run_record_of(rec, ex, goal, gid, stamp, run, self.record_evaluation)
+            folder = rr.write_run(r, rr.record_folder(self.p["record_dir"], r.label))
+            self.get_logger().info(f"execute_gait {gid}: run record {folder} ({len(r.joint_t)} joint states, "
+                                   f"{len(r.pose_t)} poses, {len(r.cycles)} evaluated cycles)")
+        except Exception:  # noqa: BLE001 - a record that cannot be written must not fail the goal
+            self.get_logger().error(f"execute_gait {gid}: run record not written:\n{traceback.format_exc()}")
 
     def _planning_feedback(self, goal_handle, t0: float, done: threading.Event) -> None:
         """"planning" feedback every FEEDBACK_S until the plan is made (elapsed_s: planning time, s)."""

@@ -5,6 +5,7 @@ evaluation_node and executor_node; goals through the execute_gait action. Short 
 """
 
 import argparse
+import json
 import math
 import os
 import re
@@ -157,18 +158,40 @@ def _loop_cmd(*extra):
 
 
 def test_the_loop_command_prints_the_table_and_exits_0(tmp_path):
-    out = subprocess.run(_loop_cmd("--log-dir", str(tmp_path)), capture_output=True, text=True, timeout=300,
-                         env=dict(os.environ), stdin=subprocess.DEVNULL)
+    """... and records the run: `evaluate RUN` re-evaluates it offline to the live evaluation's cycles."""
+    runs = tmp_path / "runs"
+    out = subprocess.run(_loop_cmd("--log-dir", str(tmp_path), "--record-dir", str(runs)), capture_output=True,
+                         text=True, timeout=300, env=dict(os.environ), stdin=subprocess.DEVNULL)
     assert out.returncode == 0, out.stdout[-3000:] + out.stderr[-3000:]
     text = out.stdout
     assert "predicted (BL, BL, rad)" in text and re.search(r"^\s+mean\s", text, re.M)
     agree = float(re.search(r"\|difference\| = ([0-9.]+)%", text).group(1))
     assert agree < 10.0, text
     assert not _alive(tmp_path)
+    record = Path(re.search(r"run record: (\S+)", text).group(1))
+    assert record.parent == runs and (record / "summary.json").is_file()
+    ev = subprocess.run([sys.executable, "-m", "contact_planner.cli", "evaluate", str(record), "--json"],
+                        capture_output=True, text=True, timeout=120)
+    assert ev.returncode == 0, ev.stderr
+    offline = json.loads(ev.stdout)
+    live = json.loads((record / "summary.json").read_text())["cycles"]  # the gait_evaluation messages
+    assert len(offline["cycles"]) == len(live) == 2
+    for a, b in zip(offline["cycles"], live, strict=True):
+        assert a["valid"] == b["valid"] and a["index"] == b["index"]
+        for k in ("dx_bl", "dy_bl", "dtheta_rad"):
+            assert a[k] == pytest.approx(b[k], abs=1e-6), (k, a, b)
+    # the printed measured column is those cycles
+    rows = [ln.split() for ln in text.splitlines() if ln.split()[:1] in (["1"], ["2"]) and len(ln.split()) >= 13]
+    assert len(rows) == 2, text  # cycle, then predicted, quasi-static, MuJoCo offline, measured (3 each)
+    for cols, b in zip(rows, live, strict=True):
+        assert [float(v) for v in cols[10:13]] == pytest.approx([b["dx_bl"], b["dy_bl"], b["dtheta_rad"]], abs=6e-4)
+    listing = subprocess.run([sys.executable, "-m", "contact_planner.cli", "runs", str(runs)], capture_output=True,
+                             text=True, timeout=60)
+    assert record.name in listing.stdout and "1 run records" in listing.stdout, listing.stdout
 
 
 def test_ctrl_c_cancels_stops_every_process_and_leaves_torque_off(tmp_path):
-    p = subprocess.Popen(_loop_cmd("--cycles", "4", "--log-dir", str(tmp_path)), stdout=subprocess.PIPE,
+    p = subprocess.Popen(_loop_cmd("--cycles", "4", "--log-dir", str(tmp_path), "--no-record"), stdout=subprocess.PIPE,
                          stderr=subprocess.STDOUT, text=True, env=dict(os.environ), stdin=subprocess.DEVNULL)
     lines = []
     try:

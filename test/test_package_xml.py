@@ -11,7 +11,7 @@ OWN = {"contact_planner", "hexapod_driver"}
 ROSDEP = {
     "ament_index_python": "ament_index_python", "builtin_interfaces": "builtin_interfaces",
     "cma": "python3-cma-pip", "contact_planner_interfaces": "contact_planner_interfaces",
-    "imageio": "python3-imageio", "mujoco": "python3-mujoco-pip",
+    "imageio": "python3-imageio", "mujoco": "python3-mujoco-pip", "rosbags": "python3-rosbags-pip",
     "diagnostic_msgs": "diagnostic_msgs", "dynamixel_sdk": "dynamixel_sdk", "geometry_msgs": "geometry_msgs",
     "launch": "launch", "launch_ros": "launch_ros", "matplotlib": "python3-matplotlib", "numpy": "python3-numpy",
     "rcl_interfaces": "rcl_interfaces", "rclpy": "rclpy", "scipy": "python3-scipy", "sensor_msgs": "sensor_msgs",

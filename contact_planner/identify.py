@@ -1,0 +1,530 @@
+"""`contact-planner identify RUN...`: the robot model's free parameters fitted to recorded runs (ROS-agnostic).
+
+The model is the quasi-static simulator (simulate.set_point_steps: the full Coulomb balance at every
+instant, integrated on SE(2)) driven by the joint angles the driver READ (the record's joint_states,
+not the planned set-points): the body joints give the shape, a leg is in stance while its angle is
+nearer its stance angle than its swing angle. Its per-cycle displacement (the body frame at each
+cycle's start, cut at the record's cycle times, as the evaluation cuts the capture) is fitted to the
+measured one (the record re-evaluated with the evaluation core) by least squares
+(scipy.optimize.least_squares; residuals dx, dy in BL and dtheta in rad, weight ROTATION_WEIGHT).
+
+The parameter set (PARAMETERS), and why the other candidates are not in it:
+- `mu_ratio` = friction.mu_across / mu_along (the anisotropy; mu_along stays): the along/across
+  balance decides how much of the body's bending becomes forward against lateral travel, and
+  forward, lateral and turning gaits weigh it differently, so gaits in several directions determine it.
+- `leg_length_m` = body.leg_length_m (the feet's effective reach from the segment axis): the lever of
+  the feet about the segments; it scales the turning and the lateral travel.
+- not `mu_along` / `mu_across` alone: with Coulomb friction the quasi-static balance is homogeneous in
+  the coefficients (scaling both scales every force alike), so only their ratio moves the robot:
+  asked for, they are refused as not identifiable;
+- not a load-model blend (equal <-> static) or a centre-of-mass offset: the robot YAML and the
+  planner's atlas share the weight equally (`load: equal` is the only model the YAML accepts), so a
+  fitted blend could not be planned with;
+- not the stability margin: a planning constraint (a request field), not part of the model of how a
+  given gait moves; displacements of executed gaits cannot determine it;
+- not a servo lag: the input is the joint angles the driver read, which already carry the servos' lag,
+  and the quasi-static model ignores time (only the path moves the body): a lag is seen only as a
+  shift of the cycle boundaries, to which periodic cycles are insensitive (a rank-deficient fit).
+
+Each value comes with a confidence interval from the Jacobian at the solution (covariance
+s^2 (J^T J)^-1, s^2 the residual variance; Student t quantile at `level`). Refused with
+IdentificationError (a clear message): no runs, a run of another robot, an unknown or
+non-identifiable parameter name, too few usable cycles (invalid, tipped, or none), and a
+rank-deficient Jacobian (the gaits do not determine the parameters). The output is a copy of the
+robot YAML with the fitted values written into their keys and a note of the runs it was fitted on.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .displacement import Displacement
+from .robot import LegJoint, RobotModel, load_robot
+from .run_record import RunRecord, evaluate_record, read_run, report_dict
+from .simulate import compose_track, set_point_steps
+
+ROTATION_WEIGHT = 1.0  # residual weight of dtheta (rad) against dx, dy (BL)
+SUBSTEPS = 2  # quasi-static steps per interval between two joint readings
+MIN_DOF = 3  # residuals beyond the parameter count a fit needs
+MIN_CYCLES = 2  # usable cycles a fit needs at least
+RANK_TOL = 1e-6  # smallest singular value of the scaled Jacobian relative to the largest
+
+
+class IdentificationError(ValueError):
+    """The runs cannot determine the asked parameters (the message says why)."""
+
+
+@dataclass(frozen=True)
+class Parameter:
+    """A free model parameter: how to read and set it on a RobotModel, its bounds and YAML key."""
+
+    name: str
+    doc: str
+    unit: str
+    get: Callable[[RobotModel], float]
+    set: Callable[[RobotModel, float], RobotModel]
+    bounds: tuple[float, float]
+    yaml_keys: Callable[[RobotModel, float], dict[str, float]]
+
+
+def _friction_keys(robot: RobotModel, ratio: float) -> dict[str, float]:
+    c = "mu" if robot.friction.model == "coulomb" else "c"
+    return {f"friction.{c}_across": robot.friction.along * ratio}
+
+
+PARAMETERS: dict[str, Parameter] = {
+    "mu_ratio": Parameter(
+        "mu_ratio", "friction anisotropy mu_across / mu_along (mu_along kept)", "",
+        get=lambda r: r.friction.across / r.friction.along,
+        set=lambda r, v: replace(r, friction=replace(r.friction, across=r.friction.along * v)),
+        bounds=(0.05, 20.0), yaml_keys=_friction_keys),
+    "leg_length_m": Parameter(
+        "leg_length_m", "the feet's effective reach from the segment axis (body.leg_length_m)", "m",
+        get=lambda r: r.leg_length, set=lambda r, v: replace(r, leg_length=v), bounds=(0.002, 0.2),
+        yaml_keys=lambda r, v: {"body.leg_length_m": v}),
+}
+DEFAULT_PARAMETERS = ("mu_ratio", "leg_length_m")
+NOT_IDENTIFIABLE = {
+    "mu_along": "with Coulomb friction the quasi-static balance is homogeneous in the coefficients: only "
+                "their ratio moves the robot (fit mu_ratio)",
+    "mu_across": "with Coulomb friction the quasi-static balance is homogeneous in the coefficients: only "
+                 "their ratio moves the robot (fit mu_ratio)",
+    "load_blend": "the robot YAML and the planner's atlas share the weight equally (load: equal is the only "
+                  "model they accept): a fitted blend could not be planned with",
+    "stable_margin": "a planning constraint (a request field), not part of how a given gait moves: executed "
+                     "displacements cannot determine it",
+    "servo_lag_s": "the input is the joint angles the driver read, which carry the lag already, and the "
+                   "quasi-static model ignores time: a lag only shifts the cycle boundaries",
+}
+
+
+# ---------------------------------------------------------------------------- the model on read joints
+def _leg_columns(robot: RobotModel, names: list[str]) -> list[tuple[int, int, float, float]]:
+    legs = list(robot.leg_names)
+    specs = {s.name: s for s in robot.joints}
+    out = []
+    for j, n in enumerate(names):
+        s = specs.get(n)
+        if isinstance(s, LegJoint):
+            out.append((j, legs.index(s.leg), math.radians(s.stance_deg), math.radians(s.swing_deg)))
+    return out
+
+
+def read_shape_and_stance(robot: RobotModel, names: list[str], q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Shapes (N, 2) and stance (N, legs) of read joint angles (N, J) rad: a leg is down while its angle is
+    nearer its stance angle than its swing angle (a reading never sits exactly on the set-point)."""
+    from .simulate import shape_and_stance
+
+    r, _ = shape_and_stance(robot, names, q)
+    down = np.ones((len(q), len(robot.legs)), bool)
+    for j, leg, st, sw in _leg_columns(robot, names):
+        down[:, leg] = np.abs(q[:, j] - st) <= 0.5 * abs(sw - st)
+    return r, down
+
+
+@dataclass
+class RunInput:
+    """What the fit uses of one record: read joints, cycle edges, the measured cycles it keeps."""
+
+    name: str
+    t: np.ndarray  # (N,) s, joint readings (driver clock)
+    r: np.ndarray  # (N, 2) shapes
+    down: np.ndarray  # (N, legs)
+    edges: np.ndarray  # (K + 1,) absolute s
+    measured: np.ndarray  # (K, 3) dx, dy (BL), dtheta (rad)
+    use: np.ndarray  # (K,) bool: valid, not tipped, inside the readings
+    excluded: list[str] = field(default_factory=list)  # why cycles were left out
+    predicted: np.ndarray | None = None  # (K, 3) the planner's prediction
+
+    @property
+    def cycles(self) -> int:
+        return int(self.use.sum())
+
+
+def run_input(robot: RobotModel, rec: RunRecord, keep_tipped: bool = False) -> RunInput:
+    """A record prepared for the fit (re-evaluated with the evaluation core)."""
+    name = rec.path.name if rec.path is not None else rec.gait_id
+    if rec.robot != robot.name:
+        raise IdentificationError(f"run {name} is of robot {rec.robot!r}, the model is {robot.name!r}")
+    known = {s.name for s in robot.joints}
+    if not rec.joint_names or set(rec.joint_names) - known:
+        extra = sorted(set(rec.joint_names) - known)
+        raise IdentificationError(f"run {name}: its joint states name joints the robot {robot.name!r} does not "
+                                  f"have ({', '.join(extra[:4]) or 'none recorded'})")
+    reports = [report_dict(c) for c in evaluate_record(rec)]
+    k = len(rec.cycle_start_s) - 1
+    meas = np.full((k, 3), np.nan)
+    use = np.zeros(k, bool)
+    why = []
+    start = rec.start_s
+    edges = start + np.asarray(rec.cycle_start_s, float)
+    t = np.asarray(rec.joint_t, float)
+    for c in reports:
+        i = int(c["index"])
+        if not c["valid"]:
+            why.append(f"cycle {i + 1} invalid ({c['reason']})")
+            continue
+        if c["tipped"] and not keep_tipped:
+            why.append(f"cycle {i + 1} tipped ({math.degrees(c['max_tilt_rad']):.1f} deg)")
+            continue
+        if not (len(t) >= 2 and t[0] <= edges[i] and t[-1] >= edges[i + 1]):
+            why.append(f"cycle {i + 1} outside the joint readings")
+            continue
+        meas[i] = (c["dx_bl"], c["dy_bl"], c["dtheta_rad"])
+        use[i] = True
+    missing = k - len(reports)
+    if missing > 0:
+        why.append(f"{missing} cycles not evaluated (the run ended early)")
+    q = np.asarray(rec.joint_q, float)
+    r, down = read_shape_and_stance(robot, rec.joint_names, q) if len(q) else (np.zeros((0, 2)),
+                                                                                np.zeros((0, len(robot.legs)), bool))
+    pred = np.asarray(rec.predicted, float).reshape(-1, 3)
+    return RunInput(name, t, r, down, edges, meas, use, why, pred if len(pred) == k else None)
+
+
+def simulate_cycles(robot: RobotModel, run: RunInput) -> np.ndarray:
+    """The model's displacement (K, 3) of each cycle of `run` (BL, BL, rad; cycle-start body frame)."""
+    steps = set_point_steps(robot, run.r, run.down, SUBSTEPS)
+    pose = compose_track(steps)[::SUBSTEPS]  # (N, 3) at the readings
+    pe = np.stack([np.interp(run.edges, run.t, pose[:, k]) for k in range(3)], -1)
+    out = np.empty((len(run.edges) - 1, 3))
+    for i in range(len(out)):
+        a = Displacement.from_pose(pe[i, 0], pe[i, 1], pe[i, 2], robot.body_length)
+        b = Displacement.from_pose(pe[i + 1, 0], pe[i + 1, 1], pe[i + 1, 2], robot.body_length)
+        d = a.inverse().compose(b)
+        out[i] = (d.dx_bl, d.dy_bl, d.dtheta_rad)
+    return out
+
+
+def mean_error(pred: np.ndarray, meas: np.ndarray) -> float:
+    """|mean predicted - mean measured| / |mean measured| of the planar displacement per cycle (dx, dy)."""
+    mp, mm = np.nanmean(pred[:, :2], 0), np.nanmean(meas[:, :2], 0)
+    return float(np.hypot(*(mp - mm)) / max(float(np.hypot(*mm)), 1e-9))
+
+
+# ---------------------------------------------------------------------------- the fit
+@dataclass
+class FitResult:
+    robot: RobotModel  # with the fitted values
+    names: list[str]
+    values: np.ndarray
+    start: np.ndarray
+    stderr: np.ndarray
+    interval: np.ndarray  # (P, 2) at `level`
+    level: float
+    residual_rms: float
+    per_run: list[dict[str, Any]]
+    held_out: list[dict[str, Any]]
+    singular_values: np.ndarray
+    info: dict[str, Any] = field(default_factory=dict)
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"parameters": {n: {"value": float(v), "start": float(s), "stderr": float(e),
+                                   "interval": [float(a), float(b)], "unit": PARAMETERS[n].unit,
+                                   "doc": PARAMETERS[n].doc}
+                               for n, v, s, e, (a, b) in zip(self.names, self.values, self.start, self.stderr,
+                                                             self.interval, strict=True)},
+                "level": self.level, "residual_rms": self.residual_rms, "runs": self.per_run,
+                "held_out": self.held_out, "singular_values": [float(x) for x in self.singular_values],
+                **self.info}
+
+
+def check_names(names: list[str] | None) -> list[str]:
+    """The parameter names to fit (default DEFAULT_PARAMETERS); unknown or non-identifiable ones refused."""
+    names = list(DEFAULT_PARAMETERS if not names else names)
+    for n in names:
+        if n in NOT_IDENTIFIABLE:
+            raise IdentificationError(f"parameter {n!r} is not identifiable from runs: {NOT_IDENTIFIABLE[n]}")
+        if n not in PARAMETERS:
+            raise IdentificationError(f"unknown parameter {n!r} (known: {', '.join(PARAMETERS)}; not fitted: "
+                                      f"{', '.join(NOT_IDENTIFIABLE)})")
+    if len(set(names)) != len(names):
+        raise IdentificationError(f"a parameter is named twice in {names}")
+    return names
+
+
+def _apply(robot: RobotModel, names: list[str], x: np.ndarray) -> RobotModel:
+    for n, v in zip(names, x, strict=True):
+        robot = PARAMETERS[n].set(robot, float(v))
+    return robot
+
+
+def _residuals(robot: RobotModel, names: list[str], runs: list[RunInput], x: np.ndarray) -> np.ndarray:
+    m = _apply(robot, names, x)
+    w = np.array([1.0, 1.0, ROTATION_WEIGHT])
+    return np.concatenate([((simulate_cycles(m, r) - r.measured)[r.use] * w).ravel() for r in runs])
+
+
+def _fit(robot: RobotModel, names: list[str], runs: list[RunInput], level: float) -> dict[str, Any]:
+    from scipy.optimize import least_squares
+    from scipy.stats import t as student
+
+    x0 = np.array([PARAMETERS[n].get(robot) for n in names])
+    lo = np.array([PARAMETERS[n].bounds[0] for n in names])
+    hi = np.array([PARAMETERS[n].bounds[1] for n in names])
+    x0 = np.clip(x0, lo * 1.0001, hi * 0.9999)
+    sol = least_squares(lambda x: _residuals(robot, names, runs, x), x0, bounds=(lo, hi), x_scale=np.abs(x0),
+                        diff_step=1e-3, xtol=1e-8, ftol=1e-10, max_nfev=200)
+    jac = np.asarray(sol.jac, float)
+    m, p = jac.shape
+    scaled = jac * np.abs(sol.x)[None, :]  # sensitivity to relative changes: comparable across units
+    sv = np.linalg.svd(scaled, compute_uv=False) if m else np.zeros(p)
+    dof = m - p
+    s2 = float(sol.fun @ sol.fun) / dof if dof > 0 else math.nan
+    return {"x": sol.x, "x0": x0, "jac": jac, "sv": sv, "s2": s2, "dof": dof, "nfev": sol.nfev,
+            "q": float(student.ppf(0.5 + level / 2, dof)) if dof > 0 else math.nan, "status": sol.message}
+
+
+def _check_rank(names: list[str], sv: np.ndarray, vt_jac: np.ndarray, x: np.ndarray) -> None:
+    if not len(sv) or sv[0] <= 0:
+        raise IdentificationError(f"the runs do not determine {', '.join(names)}: the cycles do not depend on them "
+                                  f"(zero Jacobian)")
+    if sv[-1] < RANK_TOL * sv[0]:
+        _u, _s, vt = np.linalg.svd(vt_jac * np.abs(x)[None, :])
+        combo = " + ".join(f"{c:+.2f} {n}" for c, n in zip(vt[-1], names, strict=True) if abs(c) > 0.05)
+        raise IdentificationError(f"the runs do not determine {', '.join(names)} apart (rank-deficient Jacobian, "
+                                  f"singular values {sv[-1]:.2e} of {sv[0]:.2e}): the relative change {combo} "
+                                  f"leaves every cycle as it is; add runs in other directions or stances, or fit "
+                                  f"fewer parameters")
+
+
+def _usable(runs: list[RunInput], what: str) -> None:
+    n = sum(r.cycles for r in runs)
+    if n < MIN_CYCLES:
+        why = "; ".join(f"{r.name}: {', '.join(r.excluded) or 'no cycles'}" for r in runs)
+        raise IdentificationError(f"{what}: {n} usable cycles (valid, not tipped, with joint readings); at least "
+                                  f"{MIN_CYCLES} needed ({why})")
+
+
+def identify(robot: RobotModel, records: list[RunRecord], names: list[str] | None = None,
+             holdout: list[RunRecord] | None = None, level: float = 0.95, keep_tipped: bool = False,
+             cross_validate: bool = True) -> FitResult:
+    """Fit `names` of `robot` to the records' measured cycles; held-out records are only predicted.
+
+    Without explicit held-out records and with 2 or more runs, each run is left out once (fitted on the
+    others, error on it) when `cross_validate`."""
+    if not records:
+        raise IdentificationError("no runs to fit (give one or more run record folders)")
+    if not 0 < level < 1:
+        raise IdentificationError(f"the confidence level must be in (0, 1), got {level}")
+    names = check_names(names)
+    t0 = time.perf_counter()
+    runs = [run_input(robot, r, keep_tipped) for r in records]
+    held = [run_input(robot, r, keep_tipped) for r in (holdout or [])]
+    _usable(runs, "too few cycles to fit")
+    m = 3 * sum(r.cycles for r in runs)
+    if m - len(names) < MIN_DOF:
+        raise IdentificationError(f"too few cycles: {m // 3} usable cycles give {m} residuals for {len(names)} "
+                                  f"parameters; at least {len(names) + MIN_DOF} residuals needed")
+    f = _fit(robot, names, runs, level)
+    _check_rank(names, f["sv"], f["jac"], f["x"])
+    cov = f["s2"] * np.linalg.inv(f["jac"].T @ f["jac"])
+    se = np.sqrt(np.maximum(np.diag(cov), 0.0))
+    iv = np.stack([f["x"] - f["q"] * se, f["x"] + f["q"] * se], -1)
+    fitted = _apply(robot, names, f["x"])
+    per_run = [_run_report(robot, fitted, r) for r in runs]
+    held_out = [{**_run_report(robot, fitted, r), "fitted_without": "explicit held-out run"} for r in held
+                if r.cycles]
+    if not held and cross_validate and len(runs) >= 2:
+        for i, r in enumerate(runs):
+            rest = [x for j, x in enumerate(runs) if j != i]
+            if not r.cycles or sum(x.cycles for x in rest) * 3 - len(names) < MIN_DOF:
+                continue
+            fi = _fit(robot, names, rest, level)
+            held_out.append({**_run_report(robot, _apply(robot, names, fi["x"]), r),
+                             "fitted_without": "left out of the fit",
+                             "values": {n: float(v) for n, v in zip(names, fi["x"], strict=True)}})
+    rms = math.sqrt(float(np.mean(_residuals(robot, names, runs, f["x"]) ** 2)))
+    return FitResult(robot=fitted, names=names, values=f["x"], start=f["x0"], stderr=se, interval=iv,
+                     level=level, residual_rms=rms, per_run=per_run, held_out=held_out, singular_values=f["sv"],
+                     info={"cycles": m // 3, "evaluations": int(f["nfev"]), "time_s": time.perf_counter() - t0,
+                           "optimizer": str(f["status"])})
+
+
+def _run_report(before: RobotModel, after: RobotModel, run: RunInput) -> dict[str, Any]:
+    """Per run: cycles used, residual RMS and the mean cycle's relative error, before and after the fit."""
+    pb, pa = simulate_cycles(before, run), simulate_cycles(after, run)
+    u = run.use
+    out: dict[str, Any] = {"run": run.name, "cycles": int(u.sum()), "excluded": run.excluded}
+    if u.any():
+        meas = run.measured[u]
+        w = np.array([1.0, 1.0, ROTATION_WEIGHT])
+        out.update({
+            "measured_mean": meas.mean(0).tolist(), "model_mean_before": pb[u].mean(0).tolist(),
+            "model_mean_after": pa[u].mean(0).tolist(),
+            "rms_before": float(np.sqrt(np.mean(((pb[u] - meas) * w) ** 2))),
+            "rms_after": float(np.sqrt(np.mean(((pa[u] - meas) * w) ** 2))),
+            "error_before": mean_error(pb[u], meas), "error_after": mean_error(pa[u], meas)})
+        if run.predicted is not None:
+            out["planner_mean"] = run.predicted[u].mean(0).tolist()
+            out["planner_error"] = mean_error(run.predicted[u], meas)
+    return out
+
+
+# ---------------------------------------------------------------------------- the calibrated YAML
+_KEY = re.compile(r"^(\s*)([A-Za-z_][A-Za-z0-9_]*):(\s*)([^#\n]*?)(\s*(#.*)?)$")
+
+
+def set_yaml_value(text: str, dotted: str, value: float) -> str:
+    """The YAML text with the block-style scalar at `dotted` (e.g. friction.mu_across) set to value;
+    comments and layout kept. KeyError when the key is not a block-style scalar of the text."""
+    want = dotted.split(".")
+    stack: list[tuple[int, str]] = []
+    lines = text.splitlines(keepends=True)
+    for i, line in enumerate(lines):
+        m = _KEY.match(line.rstrip("\n"))
+        if not m or line.lstrip().startswith("#") or line.lstrip().startswith("-"):
+            continue
+        indent = len(m.group(1))
+        while stack and stack[-1][0] >= indent:
+            stack.pop()
+        path = [k for _, k in stack] + [m.group(2)]
+        if path == want and m.group(4).strip():
+            end = "\n" if line.endswith("\n") else ""
+            lines[i] = f"{m.group(1)}{m.group(2)}:{m.group(3) or ' '}{value:.6g}{m.group(5) or ''}{end}"
+            return "".join(lines)
+        if not m.group(4).strip():
+            stack.append((indent, m.group(2)))
+    raise KeyError(dotted)
+
+
+def calibrated_yaml(robot: RobotModel, fit: FitResult, runs: list[str], source_text: str) -> str:
+    """A copy of the robot YAML with the fitted values and a note of the runs and the fit."""
+    import yaml
+
+    text = source_text
+    for n, v in zip(fit.names, fit.values, strict=True):
+        for key, val in PARAMETERS[n].yaml_keys(robot, float(v)).items():
+            text = set_yaml_value(text, key, val)
+    note = [f"# Calibrated by `contact-planner identify` on {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())} "
+            f"from {robot.source or robot.name}:",
+            f"# fitted on {len(runs)} run(s): {', '.join(runs)}",
+            *[f"#   {n} = {v:.4g} ({fit.level:.0%} interval {a:.4g} .. {b:.4g}; was {s:.4g})"
+              for n, v, s, (a, b) in zip(fit.names, fit.values, fit.start, fit.interval, strict=True)],
+            f"#   residual rms {fit.residual_rms:.4f} over {fit.info.get('cycles')} cycles"]
+    out = "\n".join(note) + "\n" + text
+    data = yaml.safe_load(out)
+    from .robot import robot_from_dict
+
+    back = robot_from_dict(data, "<calibrated>")
+    for n, v in zip(fit.names, fit.values, strict=True):
+        if not math.isclose(PARAMETERS[n].get(back), float(v), rel_tol=1e-5):
+            raise RuntimeError(f"the calibrated YAML does not carry {n} = {v}")
+    return out
+
+
+def load_records(paths: list[str]) -> list[RunRecord]:
+    """Records from folders (a folder of records counts as all of them); RunRecordError names a bad one."""
+    from .run_record import list_runs
+
+    out = []
+    for p in paths:
+        found = list_runs(p)
+        if not found:
+            raise IdentificationError(f"{p}: no run records there")
+        for folder, _s, _e in found:
+            out.append(read_run(folder))
+    return out
+
+
+def robot_of_records(records: list[RunRecord], robot: str | None) -> RobotModel:
+    """The model to fit: --robot, else the YAML recorded with the first run."""
+    if robot:
+        return load_robot(robot)
+    import tempfile
+
+    import yaml
+
+    from .robot import resolve_robot_path, robot_from_dict
+
+    rec = records[0]
+    try:
+        return load_robot(resolve_robot_path(rec.robot))
+    except (OSError, ValueError):
+        pass
+    if not rec.robot_yaml:
+        raise IdentificationError(f"run {rec.path}: no robot YAML recorded; give --robot")
+    with tempfile.NamedTemporaryFile("w", suffix=".yaml", delete=False) as f:
+        f.write(rec.robot_yaml)
+    return replace(robot_from_dict(yaml.safe_load(rec.robot_yaml), f.name), source=f.name)
+
+
+# ---------------------------------------------------------------------------- the command
+def format_fit(fit: FitResult) -> str:
+    lines = [f"fitted {', '.join(fit.names)} on {fit.info['cycles']} cycles ({fit.info['evaluations']} model "
+             f"evaluations, {fit.info['time_s']:.1f} s); residual rms {fit.residual_rms:.4f}"]
+    for n, v, s, e, (a, b) in zip(fit.names, fit.values, fit.start, fit.stderr, fit.interval, strict=True):
+        u = PARAMETERS[n].unit
+        lines.append(f"  {n:<14} {v:10.4g} {u:<2} {fit.level:.0%} interval [{a:.4g}, {b:.4g}], stderr {e:.2g} "
+                     f"(was {s:.4g})")
+    lines.append("  run                                         cycles  rms before  after   mean-cycle error before"
+                 "  after")
+    for r in fit.per_run:
+        lines.append(_run_line(r))
+    if fit.held_out:
+        lines.append("  held out (predicted by a fit without them):")
+        for r in fit.held_out:
+            lines.append(_run_line(r))
+    return "\n".join(lines)
+
+
+def _run_line(r: dict) -> str:
+    if not r["cycles"]:
+        return f"  {r['run']:<44} {0:>5}  (no usable cycles: {'; '.join(r['excluded'])})"
+    return (f"  {r['run']:<44} {r['cycles']:>5}  {r['rms_before']:10.4f} {r['rms_after']:7.4f}   "
+            f"{r['error_before']:20.1%} {r['error_after']:7.1%}"
+            + (f"  ({len(r['excluded'])} cycles left out)" if r["excluded"] else ""))
+
+
+def cmd_identify(args) -> int:
+    import json
+    import sys
+
+    from .run_record import RunRecordError
+
+    try:
+        names = check_names([s.strip() for s in args.params.split(",") if s.strip()] if args.params else None)
+        records = load_records(args.runs)
+        holdout = load_records(args.holdout) if args.holdout else []
+        robot = robot_of_records(records, args.robot)
+        fit = identify(robot, records, names, holdout=holdout, level=args.level, keep_tipped=args.keep_tipped,
+                       cross_validate=not args.no_cross_validation)
+        text = calibrated_yaml(robot, fit, [str(r.path.name if r.path else r.gait_id) for r in records],
+                               Path(robot.source).read_text())
+    except (IdentificationError, RunRecordError) as exc:
+        print(f"contact-planner identify: error: {exc}", file=sys.stderr)
+        return 2
+    Path(args.out).write_text(text)
+    if args.json:
+        print(json.dumps({**fit.to_dict(), "out": args.out}, indent=1))
+    else:
+        print(format_fit(fit))
+        print(f"written {args.out}")
+    return 0
+
+
+def add_parser(sub) -> None:
+    """Register `identify` on the CLI's subparsers."""
+    p = sub.add_parser("identify", help="fit the model's free parameters to recorded runs; write a calibrated "
+                                        "robot YAML")
+    p.add_argument("runs", nargs="*", help="run record folders (or folders of them)")
+    p.add_argument("--params", default=None,
+                   help=f"comma-separated parameters (default {','.join(DEFAULT_PARAMETERS)}; known: "
+                        f"{', '.join(PARAMETERS)})")
+    p.add_argument("--out", required=True, help="the calibrated robot YAML to write")
+    p.add_argument("--robot", default=None, help="the model to fit (default: the runs' robot)")
+    p.add_argument("--holdout", nargs="*", default=None, help="run records predicted, not fitted")
+    p.add_argument("--level", type=float, default=0.95, help="confidence level of the intervals")
+    p.add_argument("--keep-tipped", action="store_true", help="fit cycles the evaluation marked tipped too")
+    p.add_argument("--no-cross-validation", action="store_true",
+                   help="without --holdout: do not leave each run out once")
+    p.add_argument("--json", action="store_true", help="print the fit as JSON")
+    p.set_defaults(func=cmd_identify)
