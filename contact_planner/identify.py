@@ -49,7 +49,8 @@ import numpy as np
 from .displacement import Displacement
 from .robot import LegJoint, RobotModel, load_robot
 from .run_record import RunRecord, evaluate_record, read_run, report_dict
-from .simulate import compose_track, set_point_steps
+from .simulate import compose_track
+from .trajectory import joint_specs
 
 ROTATION_WEIGHT = 1.0  # residual weight of dtheta (rad) against dx, dy (BL)
 SUBSTEPS = 2  # quasi-static steps per interval between two joint readings
@@ -109,7 +110,7 @@ NOT_IDENTIFIABLE = {
 # ---------------------------------------------------------------------------- the model on read joints
 def _leg_columns(robot: RobotModel, names: list[str]) -> list[tuple[int, int, float, float]]:
     legs = list(robot.leg_names)
-    specs = {s.name: s for s in robot.joints}
+    specs = {s.name: s for s in joint_specs(robot)}
     out = []
     for j, n in enumerate(names):
         s = specs.get(n)
@@ -151,10 +152,10 @@ class RunInput:
 
 def run_input(robot: RobotModel, rec: RunRecord, keep_tipped: bool = False) -> RunInput:
     """A record prepared for the fit (re-evaluated with the evaluation core)."""
-    name = rec.path.name if rec.path is not None else rec.gait_id
+    name = rec.path.name if rec.path is not None else (rec.label or rec.gait_id)
     if rec.robot != robot.name:
         raise IdentificationError(f"run {name} is of robot {rec.robot!r}, the model is {robot.name!r}")
-    known = {s.name for s in robot.joints}
+    known = {s.name for s in joint_specs(robot)}
     if not rec.joint_names or set(rec.joint_names) - known:
         extra = sorted(set(rec.joint_names) - known)
         raise IdentificationError(f"run {name}: its joint states name joints the robot {robot.name!r} does not "
@@ -190,10 +191,46 @@ def run_input(robot: RobotModel, rec: RunRecord, keep_tipped: bool = False) -> R
     return RunInput(name, t, r, down, edges, meas, use, why, pred if len(pred) == k else None)
 
 
-def simulate_cycles(robot: RobotModel, run: RunInput) -> np.ndarray:
-    """The model's displacement (K, 3) of each cycle of `run` (BL, BL, rad; cycle-start body frame)."""
-    steps = set_point_steps(robot, run.r, run.down, SUBSTEPS)
-    pose = compose_track(steps)[::SUBSTEPS]  # (N, 3) at the readings
+def _interval_points(r: np.ndarray, down: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Midpoints, shape steps and stance of SUBSTEPS steps per interval between readings (as
+    simulate.set_point_steps), and which steps move the shape (a still shape moves nothing)."""
+    interval_down = down[:-1] & down[1:]
+    u = (np.arange(SUBSTEPS) + 0.5) / SUBSTEPS
+    r0, r1 = r[:-1], r[1:]
+    mid = (r0[:, None] + u[None, :, None] * (r1 - r0)[:, None]).reshape(-1, 2)
+    vel = np.broadcast_to((r1 - r0)[:, None] / SUBSTEPS, (len(r0), SUBSTEPS, 2)).reshape(-1, 2)
+    stance = np.broadcast_to(interval_down[:, None], (len(r0), SUBSTEPS, down.shape[1])).reshape(-1, down.shape[1])
+    return mid, vel, stance, np.abs(vel).sum(1) > 0
+
+
+def model_tracks(robot: RobotModel, shapes: list[tuple[np.ndarray, np.ndarray]]) -> list[np.ndarray]:
+    """The model's planar pose (N, 3) x, y (m), theta (rad) at each reading, for several runs' (shapes r,
+    stance down) at once (one batch of body-velocity solves; steps whose shape is still are zero)."""
+    from .simulate import body_velocity_batch, se2_steps
+
+    parts = [_interval_points(r, d) for r, d in shapes]
+    mid = np.concatenate([p[0][p[3]] for p in parts])
+    vel = np.concatenate([p[1][p[3]] for p in parts])
+    st = np.concatenate([p[2][p[3]] for p in parts])
+    xi_all = body_velocity_batch(robot, mid, vel, st) if len(mid) else np.zeros((0, 3))
+    out, o = [], 0
+    for mid_k, _v, _s, moving in parts:
+        xi = np.zeros((len(mid_k), 3))
+        n = int(moving.sum())
+        xi[moving] = xi_all[o:o + n]
+        o += n
+        out.append(compose_track(se2_steps(xi, np.ones(len(xi))))[::SUBSTEPS])
+    return out
+
+
+def model_track(robot: RobotModel, r: np.ndarray, down: np.ndarray) -> np.ndarray:
+    """The model's planar pose (N, 3) at each joint reading of one run (model_tracks)."""
+    return model_tracks(robot, [(r, down)])[0]
+
+
+def cycles_of_track(robot: RobotModel, run: RunInput, pose: np.ndarray) -> np.ndarray:
+    """Displacement (K, 3) of each cycle of `run` on the pose track (BL, BL, rad; cycle-start body frame),
+    the track interpolated at the cycle times as the evaluation interpolates the capture."""
     pe = np.stack([np.interp(run.edges, run.t, pose[:, k]) for k in range(3)], -1)
     out = np.empty((len(run.edges) - 1, 3))
     for i in range(len(out)):
@@ -204,10 +241,42 @@ def simulate_cycles(robot: RobotModel, run: RunInput) -> np.ndarray:
     return out
 
 
+def simulate_cycles(robot: RobotModel, run: RunInput) -> np.ndarray:
+    """The model's displacement (K, 3) of each cycle of `run` (BL, BL, rad; cycle-start body frame)."""
+    return cycles_of_track(robot, run, model_track(robot, run.r, run.down))
+
+
+def simulate_runs(robot: RobotModel, runs: list[RunInput]) -> list[np.ndarray]:
+    """simulate_cycles of several runs in one batch."""
+    tracks = model_tracks(robot, [(r.r, r.down) for r in runs])
+    return [cycles_of_track(robot, r, p) for r, p in zip(runs, tracks, strict=True)]
+
+
 def mean_error(pred: np.ndarray, meas: np.ndarray) -> float:
-    """|mean predicted - mean measured| / |mean measured| of the planar displacement per cycle (dx, dy)."""
-    mp, mm = np.nanmean(pred[:, :2], 0), np.nanmean(meas[:, :2], 0)
-    return float(np.hypot(*(mp - mm)) / max(float(np.hypot(*mm)), 1e-9))
+    """|mean predicted - mean measured| / |mean measured| of the cycle (dx, dy BL and ROTATION_WEIGHT dtheta
+    rad: a turning gait's error is its rotation's)."""
+    w = np.array([1.0, 1.0, ROTATION_WEIGHT])
+    mp, mm = np.nanmean(pred, 0) * w, np.nanmean(meas, 0) * w
+    return float(np.linalg.norm(mp - mm) / max(float(np.linalg.norm(mm)), 1e-9))
+
+
+def synthetic_record(truth: RobotModel, ex, label: str, pose_noise_m: float = 0.0, seed: int = 0,
+                     joint_rate_hz: float = 10.0) -> RunRecord:
+    """A run record of the execution `ex` (execution.Execution) on a quasi-static robot `truth` (known,
+    perturbed parameters): the set-points read at joint_rate_hz stand for the driver's readings, the model
+    driven by them gives the capture's track (plus noise). For tests and demonstrations of the fit."""
+    from .run_record import record_from_tracks
+
+    tr = ex.trajectory
+    end = float(ex.cycle_start_s[-1])
+    jt = np.arange(0.0, end + 0.5, 1.0 / joint_rate_hz)  # record_from_tracks's reading times
+    jq = np.stack([np.interp(jt, tr.times, tr.positions[:, j]) for j in range(tr.positions.shape[1])], -1)
+    r, down = read_shape_and_stance(truth, list(tr.joint_names), jq)
+    track = np.column_stack([jt, model_track(truth, r, down)])
+    pred = [[p[k] for k in ("dx_bl", "dy_bl", "dtheta_rad")] for p in ex.predicted]
+    return record_from_tracks(ex.robot, label, ex.cycle_start_s, list(tr.joint_names), tr.times, tr.positions, jt,
+                              jq, track, predicted=pred, pose_noise_m=pose_noise_m, seed=seed,
+                              joint_rate_hz=joint_rate_hz, gait_json=ex.gait_json())
 
 
 # ---------------------------------------------------------------------------- the fit
@@ -260,10 +329,12 @@ def _apply(robot: RobotModel, names: list[str], x: np.ndarray) -> RobotModel:
 def _residuals(robot: RobotModel, names: list[str], runs: list[RunInput], x: np.ndarray) -> np.ndarray:
     m = _apply(robot, names, x)
     w = np.array([1.0, 1.0, ROTATION_WEIGHT])
-    return np.concatenate([((simulate_cycles(m, r) - r.measured)[r.use] * w).ravel() for r in runs])
+    return np.concatenate([((c - r.measured)[r.use] * w).ravel() for c, r in zip(simulate_runs(m, runs), runs,
+                                                                                   strict=True)])
 
 
-def _fit(robot: RobotModel, names: list[str], runs: list[RunInput], level: float) -> dict[str, Any]:
+def _fit(robot: RobotModel, names: list[str], runs: list[RunInput], level: float,
+         start: np.ndarray | None = None) -> dict[str, Any]:
     from scipy.optimize import least_squares
     from scipy.stats import t as student
 
@@ -271,7 +342,8 @@ def _fit(robot: RobotModel, names: list[str], runs: list[RunInput], level: float
     lo = np.array([PARAMETERS[n].bounds[0] for n in names])
     hi = np.array([PARAMETERS[n].bounds[1] for n in names])
     x0 = np.clip(x0, lo * 1.0001, hi * 0.9999)
-    sol = least_squares(lambda x: _residuals(robot, names, runs, x), x0, bounds=(lo, hi), x_scale=np.abs(x0),
+    first = x0 if start is None else np.clip(start, lo * 1.0001, hi * 0.9999)
+    sol = least_squares(lambda x: _residuals(robot, names, runs, x), first, bounds=(lo, hi), x_scale=np.abs(x0),
                         diff_step=1e-3, xtol=1e-8, ftol=1e-10, max_nfev=200)
     jac = np.asarray(sol.jac, float)
     m, p = jac.shape
@@ -338,7 +410,7 @@ def identify(robot: RobotModel, records: list[RunRecord], names: list[str] | Non
             rest = [x for j, x in enumerate(runs) if j != i]
             if not r.cycles or sum(x.cycles for x in rest) * 3 - len(names) < MIN_DOF:
                 continue
-            fi = _fit(robot, names, rest, level)
+            fi = _fit(robot, names, rest, level, start=f["x"])  # from the full fit: a few steps
             held_out.append({**_run_report(robot, _apply(robot, names, fi["x"]), r),
                              "fitted_without": "left out of the fit",
                              "values": {n: float(v) for n, v in zip(names, fi["x"], strict=True)}})
@@ -437,6 +509,8 @@ def load_records(paths: list[str]) -> list[RunRecord]:
 
 def robot_of_records(records: list[RunRecord], robot: str | None) -> RobotModel:
     """The model to fit: --robot, else the YAML recorded with the first run."""
+    if not records:
+        raise IdentificationError("no runs to fit (give one or more run record folders)")
     if robot:
         return load_robot(robot)
     import tempfile

@@ -1,0 +1,138 @@
+"""identify: the model's free parameters from recorded runs (synthetic runs of a quasi-static robot with known,
+perturbed parameters), intervals that hold the truth, held-out checks, and clear refusals."""
+
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from contact_planner import identify as idf
+from contact_planner.execution import build_execution
+from contact_planner.planner import Planner
+from contact_planner.request import PlanRequest
+from contact_planner.robot import load_robot
+from contact_planner.run_record import record_from_tracks, write_run
+from contact_planner.trajectory import joint_specs
+
+ROOT = Path(__file__).resolve().parent.parent
+TRUE = {"mu_ratio": 1.8, "leg_length_m": 0.038}
+
+
+@pytest.fixture(scope="module")
+def executions():
+    p = Planner("hexapod", grid=11)
+    out = []
+    for d, pair in (("lateral", True), ("forward", False), ("turn", False)):
+        res = p.plan(PlanRequest(direction=d, contact_switches=4, pair=pair))
+        out.append((d, build_execution(p.robot, res, cycles=3, cycle_period_s=3.0, switch_duration_s=0.3)))
+    return p.robot, out
+
+
+def _truth(robot):
+    return idf._apply(robot, list(TRUE), np.array(list(TRUE.values())))
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_identify_recovers_known_parameters_within_their_intervals(executions, seed):
+    robot, exs = executions
+    truth = _truth(robot)
+    recs = [idf.synthetic_record(truth, ex, d, pose_noise_m=5e-4, seed=10 * seed + k)
+            for k, (d, ex) in enumerate(exs)]
+    fit = idf.identify(robot, recs, level=0.99, cross_validate=False)
+    for n, (lo, hi) in zip(fit.names, fit.interval, strict=True):
+        assert lo <= TRUE[n] <= hi, (n, lo, hi)
+        assert hi - lo < 0.1 * TRUE[n]  # and the interval says something
+    before = [r["error_before"] for r in fit.per_run]
+    after = [r["error_after"] for r in fit.per_run]
+    assert max(after) < 0.02 and max(before) > 0.05, (before, after)
+    # the fitted robot predicts the runs: the start robot's prediction error was larger in every run
+    assert all(a < b for a, b in zip(after, before, strict=True))
+
+
+def test_held_out_runs_are_predicted_by_a_fit_without_them(executions):
+    robot, exs = executions
+    truth = _truth(robot)
+    recs = [idf.synthetic_record(truth, ex, d, pose_noise_m=5e-4, seed=k) for k, (d, ex) in enumerate(exs)]
+    fit = idf.identify(robot, recs[:2], holdout=recs[2:], cross_validate=False)
+    assert [h["run"] for h in fit.held_out] == ["turn"]
+    h = fit.held_out[0]
+    assert h["error_after"] < 0.05 < h["error_before"], h
+
+
+def test_bad_inputs_give_clear_messages(executions):
+    robot, exs = executions
+    truth = _truth(robot)
+    rec = idf.synthetic_record(truth, exs[0][1], "lateral", pose_noise_m=5e-4)
+    with pytest.raises(idf.IdentificationError, match="no runs"):
+        idf.identify(robot, [])
+    with pytest.raises(idf.IdentificationError, match="unknown parameter 'friction_magic'.*known: mu_ratio"):
+        idf.identify(robot, [rec], ["friction_magic"])
+    with pytest.raises(idf.IdentificationError, match="'mu_along' is not identifiable.*ratio"):
+        idf.identify(robot, [rec], ["mu_along"])
+    with pytest.raises(idf.IdentificationError, match="'servo_lag_s' is not identifiable"):
+        idf.identify(robot, [rec], ["servo_lag_s"])
+    # a run of another robot
+    centi = load_robot("centipede")
+    names = [j.name for j in joint_specs(centi)]
+    t = np.linspace(0.0, 4.0, 81)
+    q = np.zeros((len(t), len(names)))
+    q[:, 0] = 0.4 * np.sin(np.pi * t)
+    other = record_from_tracks(centi, "centipede", [0.0, 2.0, 4.0], names, t, q, t, q,
+                               np.column_stack([t, 0.01 * t, 0 * t, 0 * t]))
+    with pytest.raises(idf.IdentificationError, match="of robot 'centipede', the model is 'hexapod'"):
+        idf.identify(robot, [rec, other])
+    # every cycle invalid: the capture saw nothing
+    blind = idf.synthetic_record(truth, exs[0][1], "blind")
+    blind.pose_t, blind.pose_p, blind.pose_q = blind.pose_t[:5], blind.pose_p[:5], blind.pose_q[:5]
+    with pytest.raises(idf.IdentificationError, match="0 usable cycles.*invalid"):
+        idf.identify(robot, [blind])
+    # a gait that moves no body joint: the cycles do not depend on the parameters
+    ex = exs[0][1]
+    still = ex.trajectory.positions.copy()
+    body = [j for j, n in enumerate(ex.trajectory.joint_names) if n.startswith("body_")]
+    still[:, body] = 0.0
+    jt = np.arange(0.0, float(ex.cycle_start_s[-1]) + 0.5, 0.1)
+    jq = np.stack([np.interp(jt, ex.trajectory.times, still[:, j]) for j in range(still.shape[1])], -1)
+    flat = record_from_tracks(robot, "legs only", ex.cycle_start_s, list(ex.trajectory.joint_names),
+                              ex.trajectory.times, still, jt, jq, np.column_stack([jt, 0 * jt, 0 * jt, 0 * jt]),
+                              pose_noise_m=1e-4)
+    with pytest.raises(idf.IdentificationError, match="do not determine"):
+        idf.identify(robot, [flat])
+
+
+def test_a_rank_deficient_jacobian_is_refused_with_the_combination():
+    jac = np.array([[1.0, 2.0], [2.0, 4.0], [3.0, 6.0]])  # the columns are dependent
+    with pytest.raises(idf.IdentificationError, match="rank-deficient.*mu_ratio.*leg_length_m"):
+        idf._check_rank(["mu_ratio", "leg_length_m"], np.linalg.svd(jac, compute_uv=False), jac, np.ones(2))
+
+
+def test_the_command_writes_a_robot_yaml_the_planner_accepts(executions, tmp_path):
+    robot, exs = executions
+    truth = _truth(robot)
+    folders = [write_run(idf.synthetic_record(truth, ex, d, pose_noise_m=5e-4, seed=k), tmp_path / "runs" / d)
+               for k, (d, ex) in enumerate(exs[:2])]
+    out = tmp_path / "calibrated.yaml"
+    cmd = [sys.executable, "-m", "contact_planner.cli", "identify", *map(str, folders), "--out", str(out),
+           "--no-cross-validation"]
+    r = subprocess.run(cmd, capture_output=True, text=True, timeout=300, cwd=ROOT)
+    assert r.returncode == 0, r.stderr
+    assert "mu_ratio" in r.stdout and "interval" in r.stdout and "written" in r.stdout
+    text = out.read_text()
+    assert text.startswith("# Calibrated by `contact-planner identify`") and "lateral, forward" in text
+    cal = load_robot(out)
+    assert cal.name == robot.name and cal.friction.across / cal.friction.along == pytest.approx(1.8, rel=0.03)
+    assert cal.leg_length == pytest.approx(0.038, rel=0.03)
+    assert "# along the segment axis" in text  # the original's comments stay
+    plan = subprocess.run([sys.executable, "-m", "contact_planner.cli", "plan", "--robot", str(out), "--grid", "7",
+                           "--direction", "forward", "--switches", "4"], capture_output=True, text=True,
+                          timeout=300, cwd=ROOT)
+    assert plan.returncode == 0, plan.stderr
+    bad = subprocess.run([*cmd[:4], str(folders[0]), "--out", str(tmp_path / "x.yaml"), "--params", "nope"],
+                         capture_output=True, text=True, timeout=120, cwd=ROOT)
+    assert bad.returncode == 2 and "unknown parameter 'nope'" in bad.stderr and "Traceback" not in bad.stderr
+    none = subprocess.run([*cmd[:4], "--out", str(tmp_path / "x.yaml")], capture_output=True, text=True,
+                          timeout=120, cwd=ROOT)
+    assert none.returncode == 2 and "no runs" in none.stderr
+    assert not (tmp_path / "x.yaml").exists()
