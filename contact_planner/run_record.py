@@ -488,6 +488,13 @@ def record_from_tracks(robot, label: str, cycle_start_s, traj_names: list[str], 
     xy = np.stack([np.interp(pt, track[:, 0], track[:, k]) for k in (1, 2, 3)], -1)
     xy[:, :2] += rng.normal(0.0, pose_noise_m, (len(pt), 2)) if pose_noise_m > 0 else 0.0
     poses = [spatial_pose(float(x), float(y), float(th), "z", 0.05) for x, y, th in xy]
+    if track.shape[1] >= 6:  # the body's up axis: the capture's orientation tilts with it
+        from .evaluation import quaternion_product
+        from .sim_robot import tilt_quaternion
+
+        up = np.stack([np.interp(pt, track[:, 0], track[:, k]) for k in (4, 5)], -1)
+        poses = [(p, quaternion_product(tilt_quaternion(float(a), float(b)), q)) for (p, q), (a, b) in zip(poses, up,
+                                                                                                       strict=True)]
     k = len(edges) - 1
     pred = np.full((k, 3), np.nan) if predicted is None else np.asarray(predicted, float).reshape(k, 3)
     rec = RunRecord(robot=robot.name, gait_id=f"{int(start_s)}.000000000", label=label,

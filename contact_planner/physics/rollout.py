@@ -120,11 +120,13 @@ def rollout(robot: RobotModel, traj: JointTrajectoryArray, ideal: bool = False,
     dc = legs_down[np.clip(np.searchsorted(tp, t, side="right") - 1, 0, len(tp) - 1)]
     start = world.sensors()
     rows = [start]
+    joints = [world.joint_positions()]
     for k in range(n):
         world.command(qc[k], dc[k])
         world.step()
         if (k + 1) % RECORD_EVERY == 0 or k == n - 1:
             rows.append(world.sensors())
+            joints.append(world.joint_positions())
         if frames is not None:
             frames(world)
     wall = time.perf_counter() - t0
@@ -142,9 +144,12 @@ def rollout(robot: RobotModel, traj: JointTrajectoryArray, ideal: bool = False,
     end = local[-1]
     mean = Displacement.from_pose(end[0], end[1], end[2], robot.body_length).scaled(1 / max(len(cycles), 1))
     sim_s = n * dt + n_settle * dt
+    up = parts["seg_z"][:, robot.n_segments // 2, :2]  # the middle segment's up axis, as the capture sees it
+    up_local = np.column_stack([c * up[:, 0] + s * up[:, 1], -s * up[:, 0] + c * up[:, 1]])
     return PhysicsRun(cycles=cycles, per_cycle=mean, track=np.column_stack([rec_t, local]), ideal=ideal,
                       wall_s=wall, physics_steps=n + n_settle,
-                      info={"real_time_factor": sim_s / wall if wall > 0 else math.inf, "settle_s": settle_s})
+                      info={"real_time_factor": sim_s / wall if wall > 0 else math.inf, "settle_s": settle_s,
+                            "joint_names": list(world.joint_names), "joints": np.array(joints), "up": up_local})
 
 
 def _cycle_metrics(robot: RobotModel, world: MujocoWorld, traj: JointTrajectoryArray, t: np.ndarray,

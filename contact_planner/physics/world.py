@@ -145,6 +145,14 @@ class MujocoWorld:
     def sensors(self) -> np.ndarray:
         return self.data.sensordata.copy()
 
+    def joint_positions(self) -> np.ndarray:
+        """The joints' angles (J,) rad in joint_names order: what the servos report."""
+        if not hasattr(self, "_qadr"):
+            m = self.model
+            self._qadr = np.array([m.jnt_qposadr[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, n)]
+                                   for n in self.joint_names], int)
+        return self.data.qpos[self._qadr].copy()
+
     def foot_positions(self) -> np.ndarray:
         """World foot positions (legs, 2) m, in the robot's leg order."""
         ids = [self.model.geom(n).id for n in self.layout.foot_geoms]
