@@ -8,13 +8,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from contact_planner import identify as idf
-from contact_planner.execution import build_execution
-from contact_planner.planner import Planner
-from contact_planner.request import PlanRequest
-from contact_planner.robot import load_robot
-from contact_planner.run_record import record_from_tracks, write_run
-from contact_planner.trajectory import joint_specs
+from contact_planner.core.robot import load_robot
+from contact_planner.execution import identify as idf
+from contact_planner.execution.executed_plan import build_execution
+from contact_planner.execution.run_record import record_from_tracks, write_run
+from contact_planner.execution.trajectory import joint_specs
+from contact_planner.planning.planner import Planner
+from contact_planner.planning.request import PlanRequest
 
 ROOT = Path(__file__).resolve().parent.parent
 TRUE = {"mu_ratio": 1.8, "leg_length_m": 0.038}

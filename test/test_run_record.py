@@ -10,8 +10,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from contact_planner.robot import load_robot
-from contact_planner.run_record import (
+from contact_planner.core.robot import load_robot
+from contact_planner.execution.run_record import (
     RunRecordError,
     evaluate_record,
     list_runs,

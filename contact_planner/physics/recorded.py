@@ -11,10 +11,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..robot import RobotModel
-from ..run_record import RunRecord, record_from_tracks
-from .driven import driven_trajectory
-from .rollout import rollout
+from contact_planner.core.robot import RobotModel
+from contact_planner.execution.run_record import RunRecord, record_from_tracks
+from contact_planner.physics.driven import driven_trajectory
+from contact_planner.physics.rollout import rollout
 
 
 def rollout_record(planner_robot: RobotModel, world_robot: RobotModel, ex, label: str,
