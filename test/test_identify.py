@@ -136,3 +136,24 @@ def test_the_command_writes_a_robot_yaml_the_planner_accepts(executions, tmp_pat
                           timeout=120, cwd=ROOT)
     assert none.returncode == 2 and "no runs" in none.stderr
     assert not (tmp_path / "x.yaml").exists()
+
+
+@pytest.mark.slow
+def test_with_the_mujoco_world_as_the_robot_calibration_lowers_the_held_out_error():
+    """The MuJoCo world of config/worlds/hexapod_lab.yaml (friction 0.29, head 30 % heavier, servos at half
+    gain: physics the planner is not told) stands in for the robot: fitted on the probe set, the model predicts
+    a held-out gait (forward, 6 switches) closer than the uncalibrated one."""
+    from contact_planner.physics.recorded import rollout_record
+    from contact_planner.reports.calibration import DEFAULT_REQUESTED, PROBE_SET, plan_execution
+
+    robot = load_robot("hexapod")
+    world = load_robot(ROOT / "config" / "worlds" / "hexapod_lab.yaml")
+    planner = Planner(robot, grid=11)
+    probes = [rollout_record(robot, world, plan_execution(planner, s, 4.0, 0.4), s.label) for s in PROBE_SET]
+    held_spec = DEFAULT_REQUESTED[0]
+    assert held_spec.direction == "forward"
+    held = rollout_record(robot, world, plan_execution(planner, held_spec, 4.0, 0.4), held_spec.label)
+    fit = idf.identify(robot, probes, holdout=[held])
+    h = fit.held_out[0]
+    assert h["cycles"] == held_spec.cycles  # every cycle measured, none tipped
+    assert h["error_after"] < h["error_before"], h

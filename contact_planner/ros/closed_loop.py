@@ -56,6 +56,8 @@ class RunSpec:
     pair: bool
     switches: int
     cycles: int
+    stable: bool = False
+    stable_margin: float = 0.0
 
 
 @dataclass
@@ -67,6 +69,24 @@ class RunOutcome:
     agreement: float | None = None
     physics: list[dict] | None = None  # offline MuJoCo run of the executed set-points, per cycle
     record: Path | None = None  # the run record the executor wrote
+
+
+def probe_specs() -> list[RunSpec]:
+    """The probe set (reports.calibration.PROBE_SET) as the loop's runs."""
+    from contact_planner.reports.calibration import PROBE_SET
+
+    return [RunSpec(g.label, g.direction, g.pair, g.switches, g.cycles, g.stable, g.stable_margin) for g in PROBE_SET]
+
+
+def requested_specs(args: argparse.Namespace) -> list[RunSpec]:
+    """The gaits `--calibrate` re-plans: the asked one (statically stable, as the probes), else the default set."""
+    from contact_planner.reports.calibration import DEFAULT_REQUESTED, PROBE_MARGIN_M
+
+    if args.direction:
+        return [RunSpec(s.label, s.direction, s.pair, s.switches, s.cycles, True, PROBE_MARGIN_M)
+                for s in runs_from_args(args)]
+    return [RunSpec(g.label, g.direction, g.pair, g.switches, g.cycles, g.stable, g.stable_margin)
+            for g in DEFAULT_REQUESTED]
 
 
 def runs_from_args(args: argparse.Namespace) -> list[RunSpec]:
@@ -113,7 +133,8 @@ def start_chain(args: argparse.Namespace, env: dict[str, str], log_dir: Path) ->
     ids = [c.servo_id for c in load_driver_config(args.robot).joints]
     emulator = None
     port = args.port
-    sim = {"robot": args.robot, "pose_topic": args.mocap_topic, "up_axis": args.up_axis,
+    world = getattr(args, "world_robot", None) or args.robot  # the simulated robot's own YAML
+    sim = {"robot": world, "pose_topic": args.mocap_topic, "up_axis": args.up_axis,
            **SIM_NODE_PARAMS["sim_robot_node"], "engine": args.world}
     if not args.hardware and args.world == "mujoco":
         # the simulated robot serves the bus: its MuJoCo actuators are the servos the driver commands
@@ -246,7 +267,8 @@ def execute(node, client, spec: RunSpec, args, say, interrupted: threading.Event
     out = RunOutcome(spec)
     goal = ExecuteGait.Goal(robot=robot_name(args.robot), direction=spec.direction, contact_switches=spec.switches,
                             pair=spec.pair, cycles=spec.cycles, cycle_period_s=args.period,
-                            switch_duration_s=args.switch_duration)
+                            switch_duration_s=args.switch_duration, stable=spec.stable,
+                            stable_margin=float(spec.stable_margin))
 
     def on_feedback(msg):
         f = msg.feedback
@@ -306,7 +328,7 @@ def offline_physics(args: argparse.Namespace, spec: RunSpec, gait_json: str,
     from contact_planner.physics.driven import driven_trajectory
     from contact_planner.physics.rollout import rollout
 
-    robot = load_robot(args.robot)
+    robot = load_robot(getattr(args, "world_robot", None) or args.robot)  # the world the loop ran in
     try:
         ex = build_execution(robot, result_from_json(robot, gait_json), cycles=spec.cycles,
                              cycle_period_s=args.period, switch_duration_s=args.switch_duration)
@@ -353,6 +375,11 @@ def cmd_loop(args: argparse.Namespace) -> int:
     if args.cycles < 1:
         raise ValueError(f"--cycles must be >= 1, got {args.cycles}")
     runs = runs_from_args(args)
+    if args.probe or args.calibrate:
+        if not args.record_dir:
+            raise ValueError("--probe and --calibrate identify the model from the run records: drop --no-record")
+        runs = probe_specs() + (requested_specs(args) if args.calibrate else [])
+    n_runs = len(runs) + (len(runs) - len(probe_specs()) if args.calibrate else 0)
     env = dict(os.environ)
     if args.hardware:
         domain = int(args.domain if args.domain is not None else env.get("ROS_DOMAIN_ID", "0") or 0)
@@ -396,9 +423,7 @@ def cmd_loop(args: argparse.Namespace) -> int:
         wait_ready(node, chain_ready(node, args), nodes + ([emulator] if emulator else []), args.ready_timeout,
                    interrupted)
         say(f"loop: chain ready in {time.monotonic() - t_start:.1f} s")
-        for spec in runs:
-            if interrupted.is_set():
-                break
+        def run_one(spec: RunSpec) -> RunOutcome:
             say(f"\n{args.robot} {spec.label}: {spec.switches} switches, {spec.cycles} cycles")
             out = execute(node, client, spec, args, say, interrupted, executor)
             outcomes.append(out)
@@ -418,6 +443,21 @@ def cmd_loop(args: argparse.Namespace) -> int:
                     f"  no run record for gait {out.result.gait_id} in {args.record_dir} (see executor_node.log)")
             if out.error:
                 say(f"{args.robot} {spec.label}: FAILED: {out.error}")
+            return out
+
+        for spec in runs:
+            if interrupted.is_set():
+                break
+            run_one(spec)
+        if (args.probe or args.calibrate) and not interrupted.is_set():
+            n = len(probe_specs())
+            cal_path = identify_phase(args, outcomes[:n], outcomes[n:], log_dir, say)
+            if args.calibrate and not interrupted.is_set():
+                nodes[0] = restart_executor(nodes[0], args, cal_path, env, log_dir, node, client, interrupted)
+                before = outcomes[n:]
+                after = [run_one(RunSpec(f"calibrated {s.label}", s.direction, s.pair, s.switches, s.cycles,
+                                         s.stable, s.stable_margin)) for s in runs[n:] if not interrupted.is_set()]
+                say("\n" + calibration_report(args, cal_path, before, after))
     except RuntimeError as exc:
         say(f"loop: FAILED: {exc}")
         outcomes.append(RunOutcome(runs[0], error=str(exc)))
@@ -436,13 +476,72 @@ def cmd_loop(args: argparse.Namespace) -> int:
         for s, h in old.items():
             signal.signal(s, h)
     completed = sum(1 for o in outcomes if not o.error and o.result is not None)
-    if completed < len(runs):
+    if completed < n_runs:
         failed = [o for o in outcomes if o.error]
         why = failed[0].error.splitlines()[0] if failed else "interrupted"
-        say(f"loop: {completed} of {len(runs)} runs completed; first failure: {why}")
+        say(f"loop: {completed} of {n_runs} runs completed; first failure: {why}")
         return 130 if why == "interrupted" else 1
-    say(f"loop: {len(runs)} runs completed in {time.monotonic() - t_start:.0f} s")
+    say(f"loop: {n_runs} runs completed in {time.monotonic() - t_start:.0f} s")
     return 0
+
+
+def identify_phase(args: argparse.Namespace, probes: list[RunOutcome], held: list[RunOutcome], log_dir: Path,
+                   say) -> Path:
+    """identify on the probe runs' records (the requested runs held out); the calibrated YAML's path."""
+    from contact_planner.core.robot import load_robot
+    from contact_planner.execution import identify as idf
+    from contact_planner.execution.run_record import RunRecordError, read_run
+
+    try:
+        recs = [read_run(o.record) for o in probes if o.record is not None]
+        hold = [read_run(o.record) for o in held if o.record is not None]
+        robot = load_robot(args.robot)
+        fit = idf.identify(robot, recs, holdout=hold)
+        out = Path(args.calibrated_out) if args.calibrated_out else log_dir / "calibrated.yaml"
+        out.write_text(idf.calibrated_yaml(robot, fit, [str(o.record.name) for o in probes if o.record is not None],
+                                           Path(robot.source).read_text()))
+    except (idf.IdentificationError, RunRecordError) as exc:
+        raise RuntimeError(f"identify: {exc}") from None
+    say("\nloop: identify on the probe runs" + (" (the requested runs held out)" if hold else "") + ":")
+    say(idf.format_fit(fit))
+    say(f"loop: calibrated robot YAML: {out}")
+    return out
+
+
+def restart_executor(old: Child, args: argparse.Namespace, robot_path: Path, env: dict[str, str], log_dir: Path,
+                     node, client, interrupted: threading.Event) -> Child:
+    """The executor again, serving the calibrated robot (same name: the goals do not change)."""
+    import copy
+
+    old.signal(signal.SIGINT)
+    old.wait(10.0)
+    deadline = time.monotonic() + 10.0
+    while client.server_is_ready() and time.monotonic() < deadline:  # the old server leaves the graph
+        time.sleep(0.1)
+    cal = copy.copy(args)
+    cal.robot = str(robot_path)
+    new = start_executor(cal, env, log_dir)
+    wait_ready(node, {"execute_gait action (calibrated atlas loaded)": client.server_is_ready}, [new],
+               args.ready_timeout, interrupted)
+    return new
+
+
+def calibration_report(args: argparse.Namespace, cal_path: Path, before: list[RunOutcome],
+                       after: list[RunOutcome]) -> str:
+    """The before/after table of the requested gaits (reports.calibration.comparison_table)."""
+    from contact_planner.core.robot import load_robot
+    from contact_planner.execution.run_record import read_run
+    from contact_planner.reports.calibration import comparison_table, gait_row
+
+    rows_b, rows_a = [], []
+    model, calibrated = load_robot(args.robot), load_robot(cal_path)
+    for b, a in zip(before, after, strict=False):
+        if b.record is None or a.record is None:
+            continue
+        rows_b.append(gait_row(b.spec, read_run(b.record), model))
+        rows_a.append(gait_row(b.spec, read_run(a.record), calibrated))
+    return "loop: before/after calibration (requested gaits; errors of the mean cycle):\n" + comparison_table(
+        rows_b, rows_a)
 
 
 def _spin(executor, context, stop: threading.Event) -> None:
@@ -485,4 +584,15 @@ def add_parser(sub) -> None:
                          "(default log/runs)")
     lo.add_argument("--no-record", dest="record_dir", action="store_const", const="",
                     help="write no run records")
+    lo.add_argument("--world-robot", default=None, metavar="FILE",
+                    help="the simulated robot's own robot YAML (its physics: section may differ from --robot's: "
+                         "values the planner is not told); default --robot")
+    lo.add_argument("--probe", action="store_true",
+                    help="run the probe set (reports.calibration.PROBE_SET: statically stable gaits forward, "
+                         "lateral, 45 deg), record it and identify the model (--calibrated-out)")
+    lo.add_argument("--calibrate", action="store_true",
+                    help="probe set -> identify -> re-plan the requested gaits (--direction, else a default set) on "
+                         "the calibrated model -> run them -> before/after table")
+    lo.add_argument("--calibrated-out", default=None, metavar="FILE",
+                    help="the calibrated robot YAML (default <log-dir>/calibrated.yaml)")
     lo.set_defaults(func=cmd_loop)

@@ -1,0 +1,168 @@
+"""Calibration of the planner's model from runs: probe set -> identify -> re-plan -> run -> before/after table.
+
+The probe set (PROBE_SET): three short statically stable gaits (`stable`, margin PROBE_MARGIN_M, 4 contact
+switches, 3 cycles each) in three directions: forward, lateral and a 45 deg heading. Different directions
+weigh the friction anisotropy differently (forward travel comes from the along/across balance, lateral
+travel from the feet's reach as much as from friction), and each direction's plan uses its own stances, so
+together they determine mu_ratio and leg_length_m (execution.identify). They are statically stable so that
+the robot does not tip onto its lifted feet (a tipped cycle is left out of the fit: the quasi-static model
+does not tip). A turning gait is not in the set: in the MuJoCo world a planned turn turns the other way
+than the quasi-static model says (a structural gap no value of these parameters closes; see
+docs/calibration.md), and the fit would trade the travelling gaits' agreement for it.
+
+The same procedure runs offline (`offline_calibration`: the MuJoCo world of a robot YAML with physics the
+planner is not told stands in for the robot; physics.recorded makes the run records) and in
+`contact-planner loop --probe / --calibrate` (through the action, the records the executor writes).
+The error of a prediction is execution.identify.mean_error: |mean predicted - mean measured| / |mean
+measured| of the cycle (dx, dy BL, dtheta rad).
+"""
+
+from __future__ import annotations
+
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from contact_planner.core.robot import RobotModel, load_robot
+from contact_planner.execution import identify as idf
+from contact_planner.execution.run_record import RunRecord, cycle_means
+
+PROBE_MARGIN_M = 0.005  # static stability margin of the probe gaits (m)
+
+
+@dataclass(frozen=True)
+class GaitSpec:
+    """One gait to plan and run (the action goal's plan fields)."""
+
+    label: str
+    direction: str
+    pair: bool = False
+    switches: int = 4
+    cycles: int = 3
+    stable: bool = False
+    stable_margin: float = 0.0
+
+
+PROBE_SET = (
+    GaitSpec("probe forward", "forward", stable=True, stable_margin=PROBE_MARGIN_M),
+    GaitSpec("probe lateral", "lateral", stable=True, stable_margin=PROBE_MARGIN_M),
+    GaitSpec("probe heading 45", "45", stable=True, stable_margin=PROBE_MARGIN_M),
+)
+DEFAULT_REQUESTED = (  # the gaits `--calibrate` re-plans when none is asked: held out of the fit
+    GaitSpec("forward 6", "forward", switches=6, stable=True, stable_margin=PROBE_MARGIN_M),
+    GaitSpec("lateral pair 6", "lateral", pair=True, switches=6, cycles=4, stable=True, stable_margin=PROBE_MARGIN_M),
+    GaitSpec("heading 135", "135", stable=True, stable_margin=PROBE_MARGIN_M),
+)
+
+
+def along(direction: str, d) -> float:
+    """The displacement's component along the requested direction (BL; rad for turn)."""
+    from contact_planner.planning.gains import direction_weights
+
+    w = direction_weights(direction)
+    return float(np.dot(w, np.asarray(d, float)[:3]) / max(float(np.linalg.norm(w)), 1e-12))
+
+
+def plan_execution(planner, spec: GaitSpec, period_s: float, switch_s: float):
+    """The executed cycles of `spec` planned by `planner` (execution.executed_plan.Execution)."""
+    from contact_planner.execution.executed_plan import build_execution
+    from contact_planner.planning.request import PlanRequest
+
+    req = PlanRequest(direction=spec.direction, contact_switches=spec.switches, pair=spec.pair,
+                      stable=spec.stable, stable_margin=spec.stable_margin)
+    return build_execution(planner.robot, planner.plan(req, progress=False), cycles=spec.cycles,
+                           cycle_period_s=period_s, switch_duration_s=switch_s)
+
+
+def gait_row(spec: GaitSpec, rec: RunRecord, model: RobotModel) -> dict[str, Any]:
+    """Planner prediction, model on the read joints, and measurement of one run (means per cycle)."""
+    run = idf.run_input(model, rec)
+    meas = cycle_means(rec.cycles, tipped=False)
+    row: dict[str, Any] = {"gait": spec.label, "direction": spec.direction, "record": str(rec.path or rec.label),
+                           "cycles": run.cycles, "excluded": run.excluded}
+    if not run.cycles:
+        return row
+    m = run.measured[run.use]
+    pred = np.asarray(rec.predicted, float).reshape(-1, 3)[run.use]
+    sim = idf.simulate_cycles(model, run)[run.use]
+    row.update({"measured": m.mean(0).tolist(), "predicted": pred.mean(0).tolist(), "model": sim.mean(0).tolist(),
+                "planner_error": idf.mean_error(pred, m), "model_error": idf.mean_error(sim, m),
+                "along_measured": along(spec.direction, m.mean(0)), "along_predicted": along(spec.direction,
+                                                                                           pred.mean(0)),
+                "valid_mean": meas})
+    return row
+
+
+def _f3(v) -> str:
+    return " ".join(f"{x:+6.3f}" for x in v) if v is not None else "     -      -      -"
+
+
+def comparison_table(before: list[dict], after: list[dict]) -> str:
+    """Before/after: per requested gait, the uncalibrated plan and the calibrated re-plan, each predicted
+    (planner) and measured, the prediction error (planner; the quasi-static model on the read joints),
+    and how far each went along the request."""
+    lines = ["gait              model         predicted (dx dy dth)  measured (dx dy dth)   planner err  "
+             "model err  along (BL)"]
+    for b, a in zip(before, after, strict=True):
+        for tag, r in (("uncalibrated", b), ("calibrated", a)):
+            if "measured" not in r:
+                lines.append(f"{r['gait']:<17} {tag:<13} no usable cycles ({'; '.join(r['excluded'])})")
+                continue
+            lines.append(f"{r['gait']:<17} {tag:<13} {_f3(r['predicted'])}  {_f3(r['measured'])}  "
+                         f"{r['planner_error']:10.1%}  {r['model_error']:9.1%}  {r['along_measured']:+7.3f}")
+        if "measured" in a and "measured" in b:
+            gain = a["along_measured"] - b["along_measured"]
+            lines.append(f"{'':17} the re-planned gait goes {gain:+.3f} BL per cycle "
+                         f"({gain / max(abs(b['along_measured']), 1e-9):+.0%}) along the request")
+    return "\n".join(lines)
+
+
+def offline_calibration(robot: str, world_robot: str, requested=DEFAULT_REQUESTED, grid: int = 11,
+                        period_s: float = 4.0, switch_s: float = 0.4, out_yaml: str | Path | None = None,
+                        probes=PROBE_SET) -> dict[str, Any]:
+    """The calibration procedure with an offline MuJoCo world (`world_robot`) standing in for the robot.
+
+    Returns the fit, the rows before and after and the table; writes the calibrated YAML to `out_yaml`
+    (default a temporary file)."""
+    from contact_planner.physics.recorded import rollout_record
+    from contact_planner.planning.planner import Planner
+
+    model = load_robot(robot)
+    world = load_robot(world_robot)
+    planner = Planner(model, grid=grid)
+
+    def runs(p, specs, m):
+        return [rollout_record(m, world, plan_execution(p, s, period_s, switch_s), s.label) for s in specs]
+
+    probe_recs = runs(planner, probes, model)
+    before_recs = runs(planner, requested, model)
+    fit = idf.identify(model, probe_recs, holdout=before_recs)
+    text = idf.calibrated_yaml(model, fit, [s.label for s in probes], Path(model.source).read_text())
+    if out_yaml is None:
+        out_yaml = Path(tempfile.mkdtemp()) / "calibrated.yaml"
+    Path(out_yaml).write_text(text)
+    calibrated = load_robot(out_yaml)
+    cal_planner = Planner(calibrated, grid=grid)
+    after_recs = runs(cal_planner, requested, calibrated)
+    before = [gait_row(s, r, model) for s, r in zip(requested, before_recs, strict=True)]
+    after = [gait_row(s, r, calibrated) for s, r in zip(requested, after_recs, strict=True)]
+    return {"fit": fit, "before": before, "after": after, "calibrated_yaml": str(out_yaml),
+            "table": comparison_table(before, after), "summary": summarize(before, after)}
+
+
+def summarize(before: list[dict], after: list[dict]) -> dict[str, float]:
+    """Mean prediction errors before and after, and the re-planned gaits' mean gain along the request."""
+    ok = [(b, a) for b, a in zip(before, after, strict=True) if "measured" in b and "measured" in a]
+    if not ok:
+        return {}
+    mean = lambda xs: float(np.mean(xs))  # noqa: E731
+    return {"planner_error_before": mean([b["planner_error"] for b, _ in ok]),
+            "planner_error_after": mean([a["planner_error"] for _, a in ok]),
+            "model_error_before": mean([b["model_error"] for b, _ in ok]),
+            "model_error_after": mean([a["model_error"] for _, a in ok]),
+            "along_before": mean([b["along_measured"] for b, _ in ok]),
+            "along_after": mean([a["along_measured"] for _, a in ok]),
+            "gaits": float(len(ok))}
