@@ -56,6 +56,7 @@ SUBSTEPS = 2  # quasi-static steps per interval between two joint readings
 MIN_DOF = 3  # residuals beyond the parameter count a fit needs
 MIN_CYCLES = 2  # usable cycles a fit needs at least
 RANK_TOL = 1e-6  # smallest singular value of the scaled Jacobian relative to the largest
+HOLD_S = 0.5  # joint readings that start or stop this close to the run's start or end are held to it (s)
 
 
 class IdentificationError(ValueError):
@@ -167,6 +168,12 @@ def run_input(robot: RobotModel, rec: RunRecord, keep_tipped: bool = False) -> R
     start = rec.start_s
     edges = start + np.asarray(rec.cycle_start_s, float)
     t = np.asarray(rec.joint_t, float)
+    q = np.asarray(rec.joint_q, float)
+    if len(t) >= 2:  # readings that begin (end) within HOLD_S of the run: the first (last) one held there
+        if edges[0] < t[0] <= edges[0] + HOLD_S:
+            t, q = np.concatenate([[edges[0]], t]), np.concatenate([q[:1], q])
+        if edges[-1] - HOLD_S <= t[-1] < edges[-1]:
+            t, q = np.concatenate([t, [edges[-1]]]), np.concatenate([q, q[-1:]])
     for c in reports:
         i = int(c["index"])
         if not c["valid"]:
@@ -183,7 +190,6 @@ def run_input(robot: RobotModel, rec: RunRecord, keep_tipped: bool = False) -> R
     missing = k - len(reports)
     if missing > 0:
         why.append(f"{missing} cycles not evaluated (the run ended early)")
-    q = np.asarray(rec.joint_q, float)
     r, down = read_shape_and_stance(robot, rec.joint_names, q) if len(q) else (np.zeros((0, 2)),
                                                                                 np.zeros((0, len(robot.legs)), bool))
     pred = np.asarray(rec.predicted, float).reshape(-1, 3)

@@ -79,10 +79,11 @@ def plan_execution(planner, spec: GaitSpec, period_s: float, switch_s: float):
 
 def gait_row(spec: GaitSpec, rec: RunRecord, model: RobotModel) -> dict[str, Any]:
     """Planner prediction, model on the read joints, and measurement of one run (means per cycle)."""
-    run = idf.run_input(model, rec)
+    run = idf.run_input(model, rec, keep_tipped=True)  # a tipped cycle is a measurement: shown, and marked
     meas = cycle_means(rec.cycles, tipped=False)
+    tipped = sum(1 for c in rec.cycles if c.get("valid") and c.get("tipped"))
     row: dict[str, Any] = {"gait": spec.label, "direction": spec.direction, "record": str(rec.path or rec.label),
-                           "cycles": run.cycles, "excluded": run.excluded}
+                           "cycles": run.cycles, "excluded": run.excluded, "tipped": tipped}
     if not run.cycles:
         return row
     m = run.measured[run.use]
@@ -112,7 +113,8 @@ def comparison_table(before: list[dict], after: list[dict]) -> str:
                 lines.append(f"{r['gait']:<17} {tag:<13} no usable cycles ({'; '.join(r['excluded'])})")
                 continue
             lines.append(f"{r['gait']:<17} {tag:<13} {_f3(r['predicted'])}  {_f3(r['measured'])}  "
-                         f"{r['planner_error']:10.1%}  {r['model_error']:9.1%}  {r['along_measured']:+7.3f}")
+                         f"{r['planner_error']:10.1%}  {r['model_error']:9.1%}  {r['along_measured']:+7.3f}"
+                         + (f"  ({r['tipped']} of {r['cycles']} cycles TIPPED)" if r.get("tipped") else ""))
         if "measured" in a and "measured" in b:
             gain = a["along_measured"] - b["along_measured"]
             lines.append(f"{'':17} the re-planned gait goes {gain:+.3f} BL per cycle "

@@ -508,6 +508,10 @@ class ExecutorNode(Node):
             ctl.sent = True
             if self.p["record_dir"]:
                 self._rec = _Recording()
+                js = self._joints  # the servos' last reading before the run: its start has one
+                if js is not None:
+                    self._rec.joints.append((time_s(js.header.stamp) or self.now_s(), list(js.name),
+                                             [float(v) for v in js.position]))
             self.pub_plan.publish(gait_plan_msg(ex, stamp))
             self.pub_traj.publish(trajectory_msg(ex.trajectory, stamp))
         self.get_logger().info(f"execute_gait {gid}: {ex.cycles} cycles of {g.robot} {g.direction}, "
