@@ -157,3 +157,30 @@ def test_with_the_mujoco_world_as_the_robot_calibration_lowers_the_held_out_erro
     h = fit.held_out[0]
     assert h["cycles"] == held_spec.cycles  # every cycle measured, none tipped
     assert h["error_after"] < h["error_before"], h
+
+
+def test_the_loop_identifies_its_probe_runs_and_refuses_probing_without_records(executions, tmp_path):
+    """closed_loop.identify_phase on the records the probe runs left (synthetic here): the calibrated YAML and
+    the fit in the loop's output; `loop --probe --no-record` is refused before anything starts."""
+    import argparse
+
+    from contact_planner.ros.closed_loop import RunOutcome, RunSpec, identify_phase, probe_specs
+
+    robot, exs = executions
+    truth = _truth(robot)
+    outs = []
+    for k, (d, ex) in enumerate(exs):
+        o = RunOutcome(RunSpec(d, d, False, 4, 3))
+        o.record = write_run(idf.synthetic_record(truth, ex, d, pose_noise_m=5e-4, seed=k), tmp_path / "runs" / d)
+        outs.append(o)
+    said = []
+    args = argparse.Namespace(robot="hexapod", calibrated_out=None)
+    path = identify_phase(args, outs[:2], outs[2:], tmp_path, said.append)
+    assert path == tmp_path / "calibrated.yaml"
+    assert load_robot(path).leg_length == pytest.approx(TRUE["leg_length_m"], rel=0.05)
+    text = "\n".join(said)
+    assert "identify on the probe runs (the requested runs held out)" in text and "held out" in text
+    assert [s.stable for s in probe_specs()] == [True, True, True]
+    r = subprocess.run([sys.executable, "-m", "contact_planner.cli", "loop", "--probe", "--no-record"],
+                       capture_output=True, text=True, timeout=60, cwd=ROOT)
+    assert r.returncode == 2 and "drop --no-record" in r.stderr and "Traceback" not in r.stderr

@@ -14,6 +14,13 @@ world of the robot YAML; the loop then also plays the executed set-points throug
 an offline MuJoCo run and shows its cycles, tilt and tipping beside the
 quasi-static ones) or `quasistatic` (the planner's own model).
 
+Every executed gait is recorded by the executor (`--record-dir`, default log/runs; execution.run_record)
+and the record's folder printed. `--probe` runs the probe set (reports.calibration.PROBE_SET) and
+identifies the model from its records (execution.identify; the calibrated YAML in --calibrated-out);
+`--calibrate` also runs the requested gaits before (held out of the fit) and after re-planning them on
+the calibrated model (the executor restarted on it) and prints a before/after table. `--world-robot`
+gives the simulated robot its own robot YAML (physics the planner is not told).
+
 Ctrl-C (or SIGTERM) cancels the running goal (the driver ramps to hold), then
 stops the nodes in order, the driver last of them (it applies its
 `shutdown_policy`), then the emulator. Logs: `log/loop/<process>.log`, the
@@ -377,7 +384,9 @@ def cmd_loop(args: argparse.Namespace) -> int:
     runs = runs_from_args(args)
     if args.probe or args.calibrate:
         if not args.record_dir:
-            raise ValueError("--probe and --calibrate identify the model from the run records: drop --no-record")
+            print("contact-planner loop: error: --probe and --calibrate identify the model from the run records: "
+                  "drop --no-record", file=sys.stderr)
+            return 2
         runs = probe_specs() + (requested_specs(args) if args.calibrate else [])
     n_runs = len(runs) + (len(runs) - len(probe_specs()) if args.calibrate else 0)
     env = dict(os.environ)
