@@ -12,6 +12,7 @@ poses on `mocap_topic` (start the motion-capture driver yourself, see docs/hardw
 override it. `robot:=<robot YAML>` is served by the planner. `enclaves:=/contact_planner` runs each node in its
 SROS2 enclave /contact_planner/<node> (docs/hardware.md, isolating a robot). Every name is relative: with
 `namespace:=hx` the topics, services and the action are under /hx (the executor stops /hx/driver_node/stop).
+`record_dir:=DIR` records every executed goal (executor_node's run records; `contact-planner runs DIR`).
 
 Send goals while the launch runs, from another shell on the same ROS domain (not `contact-planner loop`,
 which starts a second chain of its own):
@@ -26,6 +27,7 @@ emulator stop when their parent process is gone.
 On the PyPI route (no launch packages) `contact-planner loop` starts the same processes itself.
 """
 
+import json
 import os
 import tempfile
 
@@ -34,6 +36,7 @@ from launch import LaunchDescription
 from launch.actions import DeclareLaunchArgument, ExecuteProcess, OpaqueFunction, RegisterEventHandler
 from launch.event_handlers import OnProcessIO
 from launch_ros.actions import Node
+from launch_ros.parameter_descriptions import ParameterValue
 
 from hexapod_driver.config import load_driver_config
 from hexapod_driver.emulator import EMULATED_NICE, SIM_NODE_PARAMS
@@ -62,7 +65,12 @@ def _chain(context):
     # that is not permitted, nice says so and runs it at the normal one)
     driver = node("driver_node", {"port": link if sim else cfg["port"]},
                   prefix=f"nice -n {EMULATED_NICE}" if sim and cfg["driver_nice"] == "true" else None)
-    others = [node("executor_node", {"stop_service": "driver_node/stop"}),
+    record = {}
+    if cfg["record_dir"]:  # run records of every executed goal (executor_node record_dir), evaluated alike offline
+        ev = SIM_NODE_PARAMS.get("evaluation_node", {}) if sim else {}
+        record = {"record_dir": cfg["record_dir"], "pose_topic": mocap,  # a JSON string, not read as YAML
+                  "record_evaluation": ParameterValue(json.dumps(ev), value_type=str)}
+    others = [node("executor_node", {"stop_service": "driver_node/stop", **record}),
               node("planner_node", {"robots": list(dict.fromkeys([*PACKAGE_ROBOTS, robot]))}),
               node("evaluation_node", {"pose_topic": mocap})]
     if not sim:
@@ -124,6 +132,8 @@ def generate_launch_description():
         DeclareLaunchArgument("enclaves", default_value="",
                               description="SROS2: each node runs in the enclave <enclaves>/<node name> "
                                           "(e.g. /contact_planner; docs/hardware.md); empty: none"),
+        DeclareLaunchArgument("record_dir", default_value="",
+                              description="non-empty: every executed goal's run record (rosbag2 + summary.json) here"),
         DeclareLaunchArgument("params_file", default_value=os.path.join(share, "config", "params.yaml")),
         OpaqueFunction(function=_chain),
     ])

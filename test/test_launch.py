@@ -19,6 +19,8 @@ from pathlib import Path
 import pytest
 import yaml
 
+from hexapod_driver.emulator import SIM_NODE_PARAMS
+
 ROOT = Path(__file__).resolve().parent.parent
 ROS2 = ROOT / ".venv" / "bin" / "ros2"
 TOOLS_SETUP = ROOT / "ws-tools" / "install" / "setup.bash"
@@ -148,12 +150,21 @@ def test_sim_launch_executes_a_gait_from_the_cli_and_turns_the_torque_off_on_ctr
 
 def test_sim_launch_in_the_mujoco_world_executes_a_gait_and_turns_the_torque_off(ros, tmp_path):
     """world:=mujoco (the default): the simulated robot serves the bus, its MuJoCo actuators the servos; it
-    answers on after Ctrl-C until the driver has turned the torque off."""
-    launch = Launch(tmp_path, "sim:=true", f"params_file:={_params_file(tmp_path)}")
+    answers on after Ctrl-C until the driver has turned the torque off. record_dir:= records the goal."""
+    runs = tmp_path / "runs"
+    launch = Launch(tmp_path, "sim:=true", f"params_file:={_params_file(tmp_path)}", f"record_dir:={runs}")
     try:
         _wait_action(ros, "execute_gait", launch, timeout=180)
         _send_goal(launch, "lateral")
         assert "(mujoco)" in launch.output() and "emulate-bus" not in launch.output()
+        from contact_planner.execution.run_record import evaluate_record, list_runs, read_run
+
+        found = list_runs(runs)
+        assert len(found) == 1 and not found[0][2], (found, launch.output()[-3000:])
+        rec = read_run(found[0][0])
+        assert rec.evaluation.get("max_gap_s") == SIM_NODE_PARAMS["evaluation_node"]["max_gap_s"]
+        offline = evaluate_record(rec)
+        assert [r.dy_bl for r in offline] == pytest.approx([c["dy_bl"] for c in rec.cycles], abs=1e-6)
         os.killpg(launch.pgid, signal.SIGINT)  # a terminal's Ctrl-C: every process of the launch at once
         launch.proc.wait(40)
         out = launch.output()
