@@ -143,8 +143,8 @@ def test_with_the_mujoco_world_as_the_robot_calibration_lowers_the_held_out_erro
     """The MuJoCo world of config/worlds/hexapod_lab.yaml (friction 0.29, head 30 % heavier, servos at half
     gain: physics the planner is not told) stands in for the robot: fitted on the probe set, the model predicts
     a held-out gait (forward, 6 switches) closer than the uncalibrated one."""
+    from contact_planner.execution.calibration import DEFAULT_REQUESTED, PROBE_SET, plan_execution
     from contact_planner.physics.recorded import rollout_record
-    from contact_planner.reports.calibration import DEFAULT_REQUESTED, PROBE_SET, plan_execution
 
     robot = load_robot("hexapod")
     world = load_robot(ROOT / "config" / "worlds" / "hexapod_lab.yaml")

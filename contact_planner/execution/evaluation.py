@@ -30,6 +30,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from contact_planner.core import se2
+
 UP_AXES = ("z", "y")
 JOINT_GAP_S = 1.0  # with the servo check: a cycle with a longer interval without joint states is invalid (s)
 NAN3 = (math.nan, math.nan, math.nan)
@@ -132,7 +134,7 @@ class CycleReport:
 
 
 @dataclass
-class _Run:
+class _GaitRun:
     gait_id: str
     edges: np.ndarray  # (K + 1,) absolute s
     predicted: list[tuple[float, float, float]]
@@ -175,7 +177,7 @@ class RunEvaluator:
         self._jumps: list[tuple[float, float, str]] = []  # (t0, t1] between consecutive poses
         self._points: list[tuple[float, str]] = []  # NaN poses and out-of-order stamps
         self._arrival = -math.inf  # node-clock time the last pose inside the clock window arrived (s)
-        self.run: _Run | None = None
+        self.run: _GaitRun | None = None
         self.rejected = {"clock": 0, "order": 0, "nan": 0}
         if not (math.isfinite(min_servo_motion_rad) and min_servo_motion_rad >= 0):
             raise ValueError(f"min_servo_motion_rad must be >= 0, got {min_servo_motion_rad}")
@@ -244,7 +246,7 @@ class RunEvaluator:
         if self.run is not None:  # the old run ends here, and reports now what it has
             self.stop_run(self.run.gait_id, start, f"replaced by {gait_id}")
             out = self._complete(force=True)
-        self.run = _Run(gait_id, start + edges, pred, body_length or self.body_length)
+        self.run = _GaitRun(gait_id, start + edges, pred, body_length or self.body_length)
         return out
 
     def stop_run(self, gait_id: str, t: float | None = None, reason: str = "") -> list[CycleReport]:
@@ -340,7 +342,7 @@ class RunEvaluator:
             return self._p[j]
         return None
 
-    def _report(self, run: _Run, k: int, end: float) -> CycleReport:
+    def _report(self, run: _GaitRun, k: int, end: float) -> CycleReport:
         a, b = float(run.edges[k]), float(run.edges[k + 1])
         reasons = []
         if end < b:
@@ -378,10 +380,8 @@ class RunEvaluator:
             if not reasons:
                 reasons.append("no pose at the cycle's start or end")
         else:
-            c, s = math.cos(pa[2]), math.sin(pa[2])
-            du, dv = pb[0] - pa[0], pb[1] - pa[1]
-            bl = run.body_length
-            d = ((c * du + s * dv) / bl, (-s * du + c * dv) / bl, pb[2] - pa[2])
+            rel = se2.relative(np.asarray(pa[:3], float), np.asarray(pb[:3], float))
+            d = (rel[0] / run.body_length, rel[1] / run.body_length, rel[2])
         dx, dy, dth = (float(v) for v in d)
         inside = self._tilt[max(lo, 0):min(hi, len(self._tilt) - 1) + 1]  # the poses the cycle rests on
         tilt = max(inside) if inside else math.nan

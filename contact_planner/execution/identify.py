@@ -46,10 +46,24 @@ from typing import Any
 import numpy as np
 
 from contact_planner.core.displacement import Displacement
-from contact_planner.core.robot import LegJoint, RobotModel, load_robot
-from contact_planner.execution.run_record import RunRecord, evaluate_record, read_run, report_dict
-from contact_planner.execution.trajectory import joint_specs
-from contact_planner.model.simulate import compose_track
+from contact_planner.core.robot import (
+    LegJoint,
+    RobotModel,
+    joint_specs,
+    load_robot,
+    resolve_robot_path,
+    robot_from_dict,
+)
+from contact_planner.core.se2 import compose_track, exp_steps
+from contact_planner.execution.run_record import (
+    RunRecord,
+    evaluate_record,
+    list_runs,
+    read_run,
+    record_from_tracks,
+    report_dict,
+)
+from contact_planner.model.simulate import body_velocity_batch, shape_and_stance
 
 ROTATION_WEIGHT = 1.0  # residual weight of dtheta (rad) against dx, dy (BL)
 SUBSTEPS = 2  # quasi-static steps per interval between two joint readings
@@ -122,8 +136,6 @@ def _leg_columns(robot: RobotModel, names: list[str]) -> list[tuple[int, int, fl
 def read_shape_and_stance(robot: RobotModel, names: list[str], q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Shapes (N, 2) and stance (N, legs) of read joint angles (N, J) rad: a leg is down while its angle is
     nearer its stance angle than its swing angle (a reading never sits exactly on the set-point)."""
-    from contact_planner.model.simulate import shape_and_stance
-
     r, _ = shape_and_stance(robot, names, q)
     down = np.ones((len(q), len(robot.legs)), bool)
     for j, leg, st, sw in _leg_columns(robot, names):
@@ -211,8 +223,6 @@ def _interval_points(r: np.ndarray, down: np.ndarray) -> tuple[np.ndarray, np.nd
 def model_tracks(robot: RobotModel, shapes: list[tuple[np.ndarray, np.ndarray]]) -> list[np.ndarray]:
     """The model's planar pose (N, 3) x, y (m), theta (rad) at each reading, for several runs' (shapes r,
     stance down) at once (one batch of body-velocity solves; steps whose shape is still are zero)."""
-    from contact_planner.model.simulate import body_velocity_batch, se2_steps
-
     parts = [_interval_points(r, d) for r, d in shapes]
     mid = np.concatenate([p[0][p[3]] for p in parts])
     vel = np.concatenate([p[1][p[3]] for p in parts])
@@ -224,7 +234,7 @@ def model_tracks(robot: RobotModel, shapes: list[tuple[np.ndarray, np.ndarray]])
         n = int(moving.sum())
         xi[moving] = xi_all[o:o + n]
         o += n
-        out.append(compose_track(se2_steps(xi, np.ones(len(xi))))[::SUBSTEPS])
+        out.append(compose_track(exp_steps(xi, np.ones(len(xi))))[::SUBSTEPS])
     return out
 
 
@@ -270,8 +280,6 @@ def synthetic_record(truth: RobotModel, ex, label: str, pose_noise_m: float = 0.
     """A run record of the execution `ex` (execution.Execution) on a quasi-static robot `truth` (known,
     perturbed parameters): the set-points read at joint_rate_hz stand for the driver's readings, the model
     driven by them gives the capture's track (plus noise). For tests and demonstrations of the fit."""
-    from contact_planner.execution.run_record import record_from_tracks
-
     tr = ex.trajectory
     end = float(ex.cycle_start_s[-1])
     jt = np.arange(0.0, end + 0.5, 1.0 / joint_rate_hz)  # record_from_tracks's reading times
@@ -489,8 +497,6 @@ def calibrated_yaml(robot: RobotModel, fit: FitResult, runs: list[str], source_t
             f"#   residual rms {fit.residual_rms:.4f} over {fit.info.get('cycles')} cycles"]
     out = "\n".join(note) + "\n" + text
     data = yaml.safe_load(out)
-    from contact_planner.core.robot import robot_from_dict
-
     back = robot_from_dict(data, "<calibrated>")
     for n, v in zip(fit.names, fit.values, strict=True):
         if not math.isclose(PARAMETERS[n].get(back), float(v), rel_tol=1e-5):
@@ -500,8 +506,6 @@ def calibrated_yaml(robot: RobotModel, fit: FitResult, runs: list[str], source_t
 
 def load_records(paths: list[str]) -> list[RunRecord]:
     """Records from folders (a folder of records counts as all of them); RunRecordError names a bad one."""
-    from contact_planner.execution.run_record import list_runs
-
     out = []
     for p in paths:
         found = list_runs(p)
@@ -521,8 +525,6 @@ def robot_of_records(records: list[RunRecord], robot: str | None) -> RobotModel:
     import tempfile
 
     import yaml
-
-    from contact_planner.core.robot import resolve_robot_path, robot_from_dict
 
     rec = records[0]
     try:

@@ -32,6 +32,16 @@ from typing import Any
 
 import numpy as np
 
+from contact_planner.execution.evaluation import (
+    DEFAULT_MIN_SERVO_MOTION_RAD,
+    EvaluationLimits,
+    RunEvaluator,
+    parse_up_axis,
+    quaternion_product,
+    spatial_pose,
+)
+from contact_planner.execution.sim_robot import tilt_quaternion
+
 FORMAT = 1
 SUMMARY = "summary.json"
 BAG = "bag"
@@ -419,13 +429,6 @@ def evaluate_record(rec: RunRecord, limits=None) -> list:
     stamp with the plan's cycle times and ended by the driver's end state. Returns CycleReports.
 
     limits: EvaluationLimits (default: the record's evaluation settings, else the defaults)."""
-    from contact_planner.execution.evaluation import (
-        DEFAULT_MIN_SERVO_MOTION_RAD,
-        EvaluationLimits,
-        RunEvaluator,
-        parse_up_axis,
-    )
-
     ev_cfg = rec.evaluation or {}
     if limits is None:
         keys = {f for f in EvaluationLimits.__dataclass_fields__}
@@ -481,8 +484,6 @@ def record_from_tracks(robot, label: str, cycle_start_s, traj_names: list[str], 
     on x and y, seeded). The driver's statuses say it started at start_s and finished; the record's live
     cycles are the evaluation core's (evaluate_record) of these poses.
     """
-    from contact_planner.execution.evaluation import spatial_pose
-
     edges = np.asarray(cycle_start_s, float)
     end = float(edges[-1])
     rng = np.random.default_rng(seed)
@@ -494,9 +495,6 @@ def record_from_tracks(robot, label: str, cycle_start_s, traj_names: list[str], 
     xy[:, :2] += rng.normal(0.0, pose_noise_m, (len(pt), 2)) if pose_noise_m > 0 else 0.0
     poses = [spatial_pose(float(x), float(y), float(th), "z", 0.05) for x, y, th in xy]
     if track.shape[1] >= 6:  # the body's up axis: the capture's orientation tilts with it
-        from contact_planner.execution.evaluation import quaternion_product
-        from contact_planner.execution.sim_robot import tilt_quaternion
-
         up = np.stack([np.interp(pt, track[:, 0], track[:, k]) for k in (4, 5)], -1)
         poses = [(p, quaternion_product(tilt_quaternion(float(a), float(b)), q)) for (p, q), (a, b) in zip(poses, up,
                                                                                                        strict=True)]

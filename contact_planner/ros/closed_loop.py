@@ -15,7 +15,7 @@ an offline MuJoCo run and shows its cycles, tilt and tipping beside the
 quasi-static ones) or `quasistatic` (the planner's own model).
 
 Every executed gait is recorded by the executor (`--record-dir`, default log/runs; execution.run_record)
-and the record's folder printed. `--probe` runs the probe set (reports.calibration.PROBE_SET) and
+and the record's folder printed. `--probe` runs the probe set (execution.calibration.PROBE_SET) and
 identifies the model from its records (execution.identify; the calibrated YAML in --calibrated-out);
 `--calibrate` also runs the requested gaits before (held out of the fit) and after re-planning them on
 the calibrated model (the executor restarted on it) and prints a before/after table. `--world-robot`
@@ -41,9 +41,22 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from contact_planner.execution.run_record import find_record
+from contact_planner.core.robot import load_robot
+from contact_planner.execution import identify as idf
+from contact_planner.execution.calibration import (
+    DEFAULT_REQUESTED,
+    PROBE_MARGIN_M,
+    PROBE_SET,
+    comparison_table,
+    gait_row,
+)
+from contact_planner.execution.executed_plan import build_execution, result_from_json
+from contact_planner.execution.run_record import RunRecordError, find_record, read_run
 from contact_planner.reports.loop_table import motion_check, table
 from contact_planner.ros.processes import Child, free_domain, node_exe, ros_args
+from hexapod_driver import ax12
+from hexapod_driver.bus import BusError, DynamixelBus
+from hexapod_driver.config import load_driver_config
 from hexapod_driver.emulator import EMULATED_LATENCY_TIMER_MS, EMULATED_NICE, SIM_NODE_PARAMS
 
 ROOT = Path(__file__).resolve().parents[2]  # the repository (source tree)
@@ -79,16 +92,12 @@ class RunOutcome:
 
 
 def probe_specs() -> list[RunSpec]:
-    """The probe set (reports.calibration.PROBE_SET) as the loop's runs."""
-    from contact_planner.reports.calibration import PROBE_SET
-
+    """The probe set (execution.calibration.PROBE_SET) as the loop's runs."""
     return [RunSpec(g.label, g.direction, g.pair, g.switches, g.cycles, g.stable, g.stable_margin) for g in PROBE_SET]
 
 
 def requested_specs(args: argparse.Namespace) -> list[RunSpec]:
     """The gaits `--calibrate` re-plans: the asked one (statically stable, as the probes), else the default set."""
-    from contact_planner.reports.calibration import DEFAULT_REQUESTED, PROBE_MARGIN_M
-
     if args.direction:
         return [RunSpec(s.label, s.direction, s.pair, s.switches, s.cycles, True, PROBE_MARGIN_M)
                 for s in runs_from_args(args)]
@@ -108,8 +117,6 @@ def runs_from_args(args: argparse.Namespace) -> list[RunSpec]:
 # ---------------------------------------------------------------------------- the chain
 def robot_name(robot: str) -> str:
     """The name goals use for the loop's robot (a package robot's name, or the `name` of its YAML)."""
-    from contact_planner.core.robot import load_robot
-
     return load_robot(robot).name
 
 
@@ -135,8 +142,6 @@ def start_executor(args: argparse.Namespace, env: dict[str, str], log_dir: Path)
 
 def start_chain(args: argparse.Namespace, env: dict[str, str], log_dir: Path) -> tuple[list[Child], Child | None]:
     """The emulator (unless --hardware), driver, simulated robot and evaluation; returns (nodes, emulator)."""
-    from hexapod_driver.config import load_driver_config
-
     ids = [c.servo_id for c in load_driver_config(args.robot).joints]
     emulator = None
     port = args.port
@@ -203,10 +208,6 @@ def stop_chain(nodes: list[Child], emulator: Child | None, say, args=None) -> No
 
 def servo_torque(args) -> str:
     """'torque off on all N servos' / which are on, read on the bus the driver has released."""
-    from hexapod_driver import ax12
-    from hexapod_driver.bus import BusError, DynamixelBus
-    from hexapod_driver.config import load_driver_config
-
     joints = load_driver_config(args.robot).joints
     bus = DynamixelBus(str(Path(args.log_dir) / "ax12_bus"), latency_timer_ms=EMULATED_LATENCY_TIMER_MS)
     try:
@@ -330,10 +331,8 @@ def offline_physics(args: argparse.Namespace, spec: RunSpec, gait_json: str,
     """The executed set-points (the result's gait at the loop's timing, through the driver's command limiter
     at its control rate) in an offline MuJoCo run: per cycle dx, dy (BL), dtheta (rad) in the cycle's start
     frame, max tilt (deg), tipped. With `strip_dir`, eight PNG frames of the run spread over it go there."""
-    from contact_planner.core.robot import load_robot
-    from contact_planner.execution.executed_plan import build_execution, result_from_json
-    from contact_planner.physics.driven import driven_trajectory
-    from contact_planner.physics.rollout import rollout
+    from contact_planner.physics.driven import driven_trajectory  # deferred: mujoco
+    from contact_planner.physics.rollout import rollout  # deferred: mujoco
 
     robot = load_robot(getattr(args, "world_robot", None) or args.robot)  # the world the loop ran in
     try:
@@ -343,7 +342,7 @@ def offline_physics(args: argparse.Namespace, spec: RunSpec, gait_json: str,
         return None
     rec = None
     if strip_dir is not None:
-        from contact_planner.physics.video import FrameRecorder
+        from contact_planner.physics.video import FrameRecorder  # deferred: mujoco
 
         rec = FrameRecorder(fps=2.0)
     run = rollout(robot, driven_trajectory(robot, ex.trajectory), frames=rec)  # the goals as the driver writes them
@@ -497,10 +496,6 @@ def cmd_loop(args: argparse.Namespace) -> int:
 def identify_phase(args: argparse.Namespace, probes: list[RunOutcome], held: list[RunOutcome], log_dir: Path,
                    say) -> Path:
     """identify on the probe runs' records (the requested runs held out); the calibrated YAML's path."""
-    from contact_planner.core.robot import load_robot
-    from contact_planner.execution import identify as idf
-    from contact_planner.execution.run_record import RunRecordError, read_run
-
     try:
         recs = [read_run(o.record) for o in probes if o.record is not None]
         hold = [read_run(o.record) for o in held if o.record is not None]
@@ -537,11 +532,7 @@ def restart_executor(old: Child, args: argparse.Namespace, robot_path: Path, env
 
 def calibration_report(args: argparse.Namespace, cal_path: Path, before: list[RunOutcome],
                        after: list[RunOutcome]) -> str:
-    """The before/after table of the requested gaits (reports.calibration.comparison_table)."""
-    from contact_planner.core.robot import load_robot
-    from contact_planner.execution.run_record import read_run
-    from contact_planner.reports.calibration import comparison_table, gait_row
-
+    """The before/after table of the requested gaits (execution.calibration.comparison_table)."""
     rows_b, rows_a = [], []
     model, calibrated = load_robot(args.robot), load_robot(cal_path)
     for b, a in zip(before, after, strict=False):
@@ -597,7 +588,7 @@ def add_parser(sub) -> None:
                     help="the simulated robot's own robot YAML (its physics: section may differ from --robot's: "
                          "values the planner is not told); default --robot")
     lo.add_argument("--probe", action="store_true",
-                    help="run the probe set (reports.calibration.PROBE_SET: statically stable gaits forward, "
+                    help="run the probe set (execution.calibration.PROBE_SET: statically stable gaits forward, "
                          "lateral, 45 deg), record it and identify the model (--calibrated-out)")
     lo.add_argument("--calibrate", action="store_true",
                     help="probe set -> identify -> re-plan the requested gaits (--direction, else a default set) on "

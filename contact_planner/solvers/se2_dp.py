@@ -1,7 +1,7 @@
 """Exact-K-switch DP on the composed SE(2) displacement of one cycle (the true model).
 
 Input: the per-segment SE(2) elements T (N, M, 3) of a closed shape path
-(segments.segment_table: dx, dy in m, dtheta in rad, body frame at the
+(path_elements.segment_table: dx, dy in m, dtheta in rad, body frame at the
 segment's start). One cycle under labelling I(j) is T[I(0), 0] ... T[I(M-1), M-1];
 its displacement along a unit direction c in the start frame is
     sum_j c . R(theta_j) T[I(j), j][:2],   theta_j = sum_{i<j} T[I(i), i][2],
@@ -34,8 +34,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from contact_planner.core.direction import direction_weights
+from contact_planner.core.ring import switches_of
+from contact_planner.core.se2 import compose_labels
 from contact_planner.solvers import ring_dp
-from contact_planner.solvers.base import Solution, switches_of
+from contact_planner.solvers.base import Solution
 
 NEG = -np.inf
 CLOSURES = ("exact", "states", "label", "hybrid")
@@ -181,8 +184,6 @@ def _backtrack(state, choices):
 
 
 def compose_value(t: np.ndarray, labels: np.ndarray, direction: np.ndarray) -> tuple[float, np.ndarray]:
-    from contact_planner.model.path_elements import compose_labels
-
     end = compose_labels(t, labels)
     c = np.asarray(direction, float)[:2]
     c = c / np.hypot(*c)
@@ -366,8 +367,6 @@ def solve(table: np.ndarray, direction: np.ndarray | str, switches: int, bound: 
     """
     t0 = time.perf_counter()
     if isinstance(direction, str):
-        from contact_planner.planning.gains import direction_weights
-
         if direction.strip().lower() == "turn":
             return _turn(table, switches, allowed, t0)
         direction = direction_weights(direction)

@@ -10,7 +10,7 @@ does not tip). A turning gait is not in the set: in the MuJoCo world a planned t
 than the quasi-static model says (a structural gap no value of these parameters closes; see
 docs/calibration.md), and the fit would trade the travelling gaits' agreement for it.
 
-The same procedure runs offline (`offline_calibration`: the MuJoCo world of a robot YAML with physics the
+The same procedure runs offline (physics.recorded.offline_calibration: the MuJoCo world of a robot YAML with physics the
 planner is not told stands in for the robot; physics.recorded makes the run records) and in
 `contact-planner loop --probe / --calibrate` (through the action, the records the executor writes).
 The error of a prediction is execution.identify.mean_error: |mean predicted - mean measured| / |mean
@@ -19,16 +19,17 @@ measured| of the cycle (dx, dy BL, dtheta rad).
 
 from __future__ import annotations
 
-import tempfile
 from dataclasses import dataclass
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from contact_planner.core.robot import RobotModel, load_robot
+from contact_planner.core.robot import RobotModel
 from contact_planner.execution import identify as idf
+from contact_planner.execution.executed_plan import build_execution
 from contact_planner.execution.run_record import RunRecord, cycle_means
+from contact_planner.planning.gains import direction_weights
+from contact_planner.planning.request import PlanRequest
 
 PROBE_MARGIN_M = 0.005  # static stability margin of the probe gaits (m)
 
@@ -60,17 +61,12 @@ DEFAULT_REQUESTED = (  # the gaits `--calibrate` re-plans when none is asked: he
 
 def along(direction: str, d) -> float:
     """The displacement's component along the requested direction (BL; rad for turn)."""
-    from contact_planner.planning.gains import direction_weights
-
     w = direction_weights(direction)
     return float(np.dot(w, np.asarray(d, float)[:3]) / max(float(np.linalg.norm(w)), 1e-12))
 
 
 def plan_execution(planner, spec: GaitSpec, period_s: float, switch_s: float):
     """The executed cycles of `spec` planned by `planner` (execution.executed_plan.Execution)."""
-    from contact_planner.execution.executed_plan import build_execution
-    from contact_planner.planning.request import PlanRequest
-
     req = PlanRequest(direction=spec.direction, contact_switches=spec.switches, pair=spec.pair,
                       stable=spec.stable, stable_margin=spec.stable_margin)
     return build_execution(planner.robot, planner.plan(req, progress=False), cycles=spec.cycles,
@@ -120,39 +116,6 @@ def comparison_table(before: list[dict], after: list[dict]) -> str:
             lines.append(f"{'':17} the re-planned gait goes {gain:+.3f} BL per cycle "
                          f"({gain / max(abs(b['along_measured']), 1e-9):+.0%}) along the request")
     return "\n".join(lines)
-
-
-def offline_calibration(robot: str, world_robot: str, requested=DEFAULT_REQUESTED, grid: int = 11,
-                        period_s: float = 4.0, switch_s: float = 0.4, out_yaml: str | Path | None = None,
-                        probes=PROBE_SET) -> dict[str, Any]:
-    """The calibration procedure with an offline MuJoCo world (`world_robot`) standing in for the robot.
-
-    Returns the fit, the rows before and after and the table; writes the calibrated YAML to `out_yaml`
-    (default a temporary file)."""
-    from contact_planner.physics.recorded import rollout_record
-    from contact_planner.planning.planner import Planner
-
-    model = load_robot(robot)
-    world = load_robot(world_robot)
-    planner = Planner(model, grid=grid)
-
-    def runs(p, specs, m):
-        return [rollout_record(m, world, plan_execution(p, s, period_s, switch_s), s.label) for s in specs]
-
-    probe_recs = runs(planner, probes, model)
-    before_recs = runs(planner, requested, model)
-    fit = idf.identify(model, probe_recs, holdout=before_recs)
-    text = idf.calibrated_yaml(model, fit, [s.label for s in probes], Path(model.source).read_text())
-    if out_yaml is None:
-        out_yaml = Path(tempfile.mkdtemp()) / "calibrated.yaml"
-    Path(out_yaml).write_text(text)
-    calibrated = load_robot(out_yaml)
-    cal_planner = Planner(calibrated, grid=grid)
-    after_recs = runs(cal_planner, requested, calibrated)
-    before = [gait_row(s, r, model) for s, r in zip(requested, before_recs, strict=True)]
-    after = [gait_row(s, r, calibrated) for s, r in zip(requested, after_recs, strict=True)]
-    return {"fit": fit, "before": before, "after": after, "calibrated_yaml": str(out_yaml),
-            "table": comparison_table(before, after), "summary": summarize(before, after)}
 
 
 def summarize(before: list[dict], after: list[dict]) -> dict[str, float]:
