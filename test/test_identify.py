@@ -181,6 +181,16 @@ def test_the_loop_identifies_its_probe_runs_and_refuses_probing_without_records(
     text = "\n".join(said)
     assert "identify on the probe runs (the requested runs held out)" in text and "held out" in text
     assert [s.stable for s in probe_specs()] == [True, True, True]
+    # --world-robot: the simulated robot runs the lab's YAML, the planner, driver and evaluation the given robot
+    from contact_planner.ros.closed_loop import add_parser, evaluation_params, sim_robot_params
+
+    sub = argparse.ArgumentParser().add_subparsers()
+    add_parser(sub)
+    lab = str(ROOT / "config" / "worlds" / "hexapod_lab.yaml")
+    parsed = sub.choices["loop"].parse_args(["--world-robot", lab, "--calibrate"])
+    assert sim_robot_params(parsed)["robot"] == lab and evaluation_params(parsed)["robot"] == "hexapod"
+    assert parsed.calibrate and parsed.record_dir
+    assert sim_robot_params(sub.choices["loop"].parse_args([]))["robot"] == "hexapod"
     r = subprocess.run([sys.executable, "-m", "contact_planner.cli", "loop", "--probe", "--no-record"],
                        capture_output=True, text=True, timeout=60, cwd=ROOT)
     assert r.returncode == 2 and "drop --no-record" in r.stderr and "Traceback" not in r.stderr

@@ -128,6 +128,14 @@ def evaluation_params(args: argparse.Namespace) -> dict[str, Any]:
     return ev
 
 
+def sim_robot_params(args: argparse.Namespace) -> dict[str, Any]:
+    """sim_robot_node's parameters in the loop: its robot is --world-robot's YAML when given (physics the planner
+    is not told), else the planner's."""
+    world = getattr(args, "world_robot", None) or args.robot
+    return {"robot": world, "pose_topic": args.mocap_topic, "up_axis": args.up_axis,
+            **SIM_NODE_PARAMS["sim_robot_node"], "engine": args.world}
+
+
 def start_executor(args: argparse.Namespace, env: dict[str, str], log_dir: Path) -> Child:
     """The executor first: it loads (or builds) the atlas before the bus runs beside it."""
     exe: dict[str, Any] = {"robots": [args.robot], "robot": robot_name(args.robot)}  # served: this robot only
@@ -145,9 +153,7 @@ def start_chain(args: argparse.Namespace, env: dict[str, str], log_dir: Path) ->
     ids = [c.servo_id for c in load_driver_config(args.robot).joints]
     emulator = None
     port = args.port
-    world = getattr(args, "world_robot", None) or args.robot  # the simulated robot's own YAML
-    sim = {"robot": world, "pose_topic": args.mocap_topic, "up_axis": args.up_axis,
-           **SIM_NODE_PARAMS["sim_robot_node"], "engine": args.world}
+    sim = sim_robot_params(args)
     if not args.hardware and args.world == "mujoco":
         # the simulated robot serves the bus: its MuJoCo actuators are the servos the driver commands
         link = log_dir / "ax12_bus"
