@@ -7,6 +7,8 @@ import math
 from collections.abc import Callable, Mapping
 
 from contact_planner.cli.calibrate import add_parser as add_calibrate
+from contact_planner.cli.run_commands import add_identify_parser as add_identify
+from contact_planner.cli.run_commands import add_parser as add_run_commands
 from contact_planner.planning.request import CONSTRAINT_METHODS, FIELD_MODELS
 from contact_planner.ros.closed_loop import add_parser as add_loop
 
@@ -192,4 +194,6 @@ def build_parser(commands: Mapping[str, Callable[[argparse.Namespace], int]],
 
     add_loop(sub)
     add_calibrate(sub)
+    add_run_commands(sub)
+    add_identify(sub)
     return p

@@ -14,6 +14,13 @@ world of the robot YAML; the loop then also plays the executed set-points throug
 an offline MuJoCo run and shows its cycles, tilt and tipping beside the
 quasi-static ones) or `quasistatic` (the planner's own model).
 
+Every executed gait is recorded by the executor (`--record-dir`, default log/runs; execution.run_record)
+and the record's folder printed. `--probe` runs the probe set (execution.calibration.PROBE_SET) and
+identifies the model from its records (execution.identify; the calibrated YAML in --calibrated-out);
+`--calibrate` also runs the requested gaits before (held out of the fit) and after re-planning them on
+the calibrated model (the executor restarted on it) and prints a before/after table. `--world-robot`
+gives the simulated robot its own robot YAML (physics the planner is not told).
+
 Ctrl-C (or SIGTERM) cancels the running goal (the driver ramps to hold), then
 stops the nodes in order, the driver last of them (it applies its
 `shutdown_policy`), then the emulator. Logs: `log/loop/<process>.log`, the
@@ -23,6 +30,7 @@ processes' ids in `log/loop/pids`.
 from __future__ import annotations
 
 import argparse
+import json
 import math
 import os
 import signal
@@ -34,7 +42,16 @@ from pathlib import Path
 from typing import Any
 
 from contact_planner.core.robot import load_robot
+from contact_planner.execution import identify as idf
+from contact_planner.execution.calibration import (
+    DEFAULT_REQUESTED,
+    PROBE_MARGIN_M,
+    PROBE_SET,
+    comparison_table,
+    gait_row,
+)
 from contact_planner.execution.executed_plan import build_execution, result_from_json
+from contact_planner.execution.run_record import RunRecordError, find_record, read_run
 from contact_planner.reports.loop_table import motion_check, table
 from contact_planner.ros.processes import Child, free_domain, node_exe, ros_args
 from hexapod_driver import ax12
@@ -59,6 +76,8 @@ class RunSpec:
     pair: bool
     switches: int
     cycles: int
+    stable: bool = False
+    stable_margin: float = 0.0
 
 
 @dataclass
@@ -69,6 +88,21 @@ class RunOutcome:
     error: str = ""
     agreement: float | None = None
     physics: list[dict] | None = None  # offline MuJoCo run of the executed set-points, per cycle
+    record: Path | None = None  # the run record the executor wrote
+
+
+def probe_specs() -> list[RunSpec]:
+    """The probe set (execution.calibration.PROBE_SET) as the loop's runs."""
+    return [RunSpec(g.label, g.direction, g.pair, g.switches, g.cycles, g.stable, g.stable_margin) for g in PROBE_SET]
+
+
+def requested_specs(args: argparse.Namespace) -> list[RunSpec]:
+    """The gaits `--calibrate` re-plans: the asked one (statically stable, as the probes), else the default set."""
+    if args.direction:
+        return [RunSpec(s.label, s.direction, s.pair, s.switches, s.cycles, True, PROBE_MARGIN_M)
+                for s in runs_from_args(args)]
+    return [RunSpec(g.label, g.direction, g.pair, g.switches, g.cycles, g.stable, g.stable_margin)
+            for g in DEFAULT_REQUESTED]
 
 
 def runs_from_args(args: argparse.Namespace) -> list[RunSpec]:
@@ -86,9 +120,29 @@ def robot_name(robot: str) -> str:
     return load_robot(robot).name
 
 
+def evaluation_params(args: argparse.Namespace) -> dict[str, Any]:
+    """evaluation_node's parameters in the loop (the run records keep them: `evaluate` re-evaluates alike)."""
+    ev: dict[str, Any] = {"robot": args.robot, "pose_topic": args.mocap_topic, "up_axis": args.up_axis}
+    if not args.hardware:
+        ev.update(SIM_NODE_PARAMS["evaluation_node"])
+    return ev
+
+
+def sim_robot_params(args: argparse.Namespace) -> dict[str, Any]:
+    """sim_robot_node's parameters in the loop: its robot is --world-robot's YAML when given (physics the planner
+    is not told), else the planner's."""
+    world = getattr(args, "world_robot", None) or args.robot
+    return {"robot": world, "pose_topic": args.mocap_topic, "up_axis": args.up_axis,
+            **SIM_NODE_PARAMS["sim_robot_node"], "engine": args.world}
+
+
 def start_executor(args: argparse.Namespace, env: dict[str, str], log_dir: Path) -> Child:
     """The executor first: it loads (or builds) the atlas before the bus runs beside it."""
     exe: dict[str, Any] = {"robots": [args.robot], "robot": robot_name(args.robot)}  # served: this robot only
+    if getattr(args, "record_dir", ""):
+        ev = {k: v for k, v in evaluation_params(args).items() if k not in ("robot", "pose_topic")}
+        exe.update({"record_dir": str(args.record_dir), "pose_topic": args.mocap_topic,
+                    "record_evaluation": f"'{json.dumps(ev)}'"})  # a YAML string, not a mapping
     if args.grid:
         exe["grid"] = args.grid
     return Child("executor_node", [node_exe("executor_node"), *ros_args(exe)], env, log_dir)
@@ -99,8 +153,7 @@ def start_chain(args: argparse.Namespace, env: dict[str, str], log_dir: Path) ->
     ids = [c.servo_id for c in load_driver_config(args.robot).joints]
     emulator = None
     port = args.port
-    sim = {"robot": args.robot, "pose_topic": args.mocap_topic, "up_axis": args.up_axis,
-           **SIM_NODE_PARAMS["sim_robot_node"], "engine": args.world}
+    sim = sim_robot_params(args)
     if not args.hardware and args.world == "mujoco":
         # the simulated robot serves the bus: its MuJoCo actuators are the servos the driver commands
         link = log_dir / "ax12_bus"
@@ -131,11 +184,9 @@ def start_chain(args: argparse.Namespace, env: dict[str, str], log_dir: Path) ->
         drv.update(SIM_NODE_PARAMS["driver_node"])
     nodes = [Child("driver_node", [node_exe("driver_node"), *ros_args(drv)], env, log_dir,
                    nice=0 if args.hardware else EMULATOR_NICE)]
-    ev = {"robot": args.robot, "pose_topic": args.mocap_topic, "up_axis": args.up_axis}
-    if not args.hardware:
-        if args.world != "mujoco":
-            nodes.append(Child("sim_robot_node", [node_exe("sim_robot_node"), *ros_args(sim)], env, log_dir))
-        ev.update(SIM_NODE_PARAMS["evaluation_node"])
+    ev = evaluation_params(args)
+    if not args.hardware and args.world != "mujoco":
+        nodes.append(Child("sim_robot_node", [node_exe("sim_robot_node"), *ros_args(sim)], env, log_dir))
     nodes.append(Child("evaluation_node", [node_exe("evaluation_node"), *ros_args(ev)], env, log_dir))
     return nodes, emulator
 
@@ -230,7 +281,8 @@ def execute(node, client, spec: RunSpec, args, say, interrupted: threading.Event
     out = RunOutcome(spec)
     goal = ExecuteGait.Goal(robot=robot_name(args.robot), direction=spec.direction, contact_switches=spec.switches,
                             pair=spec.pair, cycles=spec.cycles, cycle_period_s=args.period,
-                            switch_duration_s=args.switch_duration)
+                            switch_duration_s=args.switch_duration, stable=spec.stable,
+                            stable_margin=float(spec.stable_margin))
 
     def on_feedback(msg):
         f = msg.feedback
@@ -288,7 +340,7 @@ def offline_physics(args: argparse.Namespace, spec: RunSpec, gait_json: str,
     from contact_planner.physics.driven import driven_trajectory  # deferred: mujoco
     from contact_planner.physics.rollout import rollout  # deferred: mujoco
 
-    robot = load_robot(args.robot)
+    robot = load_robot(getattr(args, "world_robot", None) or args.robot)  # the world the loop ran in
     try:
         ex = build_execution(robot, result_from_json(robot, gait_json), cycles=spec.cycles,
                              cycle_period_s=args.period, switch_duration_s=args.switch_duration)
@@ -335,6 +387,13 @@ def cmd_loop(args: argparse.Namespace) -> int:
     if args.cycles < 1:
         raise ValueError(f"--cycles must be >= 1, got {args.cycles}")
     runs = runs_from_args(args)
+    if args.probe or args.calibrate:
+        if not args.record_dir:
+            print("contact-planner loop: error: --probe and --calibrate identify the model from the run records: "
+                  "drop --no-record", file=sys.stderr)
+            return 2
+        runs = probe_specs() + (requested_specs(args) if args.calibrate else [])
+    n_runs = len(runs) + (len(runs) - len(probe_specs()) if args.calibrate else 0)
     env = dict(os.environ)
     if args.hardware:
         domain = int(args.domain if args.domain is not None else env.get("ROS_DOMAIN_ID", "0") or 0)
@@ -378,9 +437,7 @@ def cmd_loop(args: argparse.Namespace) -> int:
         wait_ready(node, chain_ready(node, args), nodes + ([emulator] if emulator else []), args.ready_timeout,
                    interrupted)
         say(f"loop: chain ready in {time.monotonic() - t_start:.1f} s")
-        for spec in runs:
-            if interrupted.is_set():
-                break
+        def run_one(spec: RunSpec) -> RunOutcome:
             say(f"\n{args.robot} {spec.label}: {spec.switches} switches, {spec.cycles} cycles")
             out = execute(node, client, spec, args, say, interrupted, executor)
             outcomes.append(out)
@@ -394,8 +451,27 @@ def cmd_loop(args: argparse.Namespace) -> int:
                 say(f"{args.robot} {spec.label} (gait {r.gait_id}): {r.message}")
                 say(text)
                 out.agreement = agree
+            if out.result is not None and args.record_dir:
+                out.record = find_record(args.record_dir, out.result.gait_id)
+                say(f"  run record: {out.record}" if out.record else
+                    f"  no run record for gait {out.result.gait_id} in {args.record_dir} (see executor_node.log)")
             if out.error:
                 say(f"{args.robot} {spec.label}: FAILED: {out.error}")
+            return out
+
+        for spec in runs:
+            if interrupted.is_set():
+                break
+            run_one(spec)
+        if (args.probe or args.calibrate) and not interrupted.is_set():
+            n = len(probe_specs())
+            cal_path = identify_phase(args, outcomes[:n], outcomes[n:], log_dir, say)
+            if args.calibrate and not interrupted.is_set():
+                nodes[0] = restart_executor(nodes[0], args, cal_path, env, log_dir, node, client, interrupted)
+                before = outcomes[n:]
+                after = [run_one(RunSpec(f"calibrated {s.label}", s.direction, s.pair, s.switches, s.cycles,
+                                         s.stable, s.stable_margin)) for s in runs[n:] if not interrupted.is_set()]
+                say("\n" + calibration_report(args, cal_path, before, after))
     except RuntimeError as exc:
         say(f"loop: FAILED: {exc}")
         outcomes.append(RunOutcome(runs[0], error=str(exc)))
@@ -414,13 +490,64 @@ def cmd_loop(args: argparse.Namespace) -> int:
         for s, h in old.items():
             signal.signal(s, h)
     completed = sum(1 for o in outcomes if not o.error and o.result is not None)
-    if completed < len(runs):
+    if completed < n_runs:
         failed = [o for o in outcomes if o.error]
         why = failed[0].error.splitlines()[0] if failed else "interrupted"
-        say(f"loop: {completed} of {len(runs)} runs completed; first failure: {why}")
+        say(f"loop: {completed} of {n_runs} runs completed; first failure: {why}")
         return 130 if why == "interrupted" else 1
-    say(f"loop: {len(runs)} runs completed in {time.monotonic() - t_start:.0f} s")
+    say(f"loop: {n_runs} runs completed in {time.monotonic() - t_start:.0f} s")
     return 0
+
+
+def identify_phase(args: argparse.Namespace, probes: list[RunOutcome], held: list[RunOutcome], log_dir: Path,
+                   say) -> Path:
+    """identify on the probe runs' records (the requested runs held out); the calibrated YAML's path."""
+    try:
+        recs = [read_run(o.record) for o in probes if o.record is not None]
+        hold = [read_run(o.record) for o in held if o.record is not None]
+        robot = load_robot(args.robot)
+        fit = idf.identify(robot, recs, holdout=hold)
+        out = Path(args.calibrated_out) if args.calibrated_out else log_dir / "calibrated.yaml"
+        out.write_text(idf.calibrated_yaml(robot, fit, [str(o.record.name) for o in probes if o.record is not None],
+                                           Path(robot.source).read_text()))
+    except (idf.IdentificationError, RunRecordError) as exc:
+        raise RuntimeError(f"identify: {exc}") from None
+    say("\nloop: identify on the probe runs" + (" (the requested runs held out)" if hold else "") + ":")
+    say(idf.format_fit(fit))
+    say(f"loop: calibrated robot YAML: {out}")
+    return out
+
+
+def restart_executor(old: Child, args: argparse.Namespace, robot_path: Path, env: dict[str, str], log_dir: Path,
+                     node, client, interrupted: threading.Event) -> Child:
+    """The executor again, serving the calibrated robot (same name: the goals do not change)."""
+    import copy
+
+    old.signal(signal.SIGINT)
+    old.wait(10.0)
+    deadline = time.monotonic() + 10.0
+    while client.server_is_ready() and time.monotonic() < deadline:  # the old server leaves the graph
+        time.sleep(0.1)
+    cal = copy.copy(args)
+    cal.robot = str(robot_path)
+    new = start_executor(cal, env, log_dir)
+    wait_ready(node, {"execute_gait action (calibrated atlas loaded)": client.server_is_ready}, [new],
+               args.ready_timeout, interrupted)
+    return new
+
+
+def calibration_report(args: argparse.Namespace, cal_path: Path, before: list[RunOutcome],
+                       after: list[RunOutcome]) -> str:
+    """The before/after table of the requested gaits (execution.calibration.comparison_table)."""
+    rows_b, rows_a = [], []
+    model, calibrated = load_robot(args.robot), load_robot(cal_path)
+    for b, a in zip(before, after, strict=False):
+        if b.record is None or a.record is None:
+            continue
+        rows_b.append(gait_row(b.spec, read_run(b.record), model))
+        rows_a.append(gait_row(b.spec, read_run(a.record), calibrated))
+    return "loop: before/after calibration (requested gaits; errors of the mean cycle):\n" + comparison_table(
+        rows_b, rows_a)
 
 
 def _spin(executor, context, stop: threading.Event) -> None:
@@ -458,4 +585,20 @@ def add_parser(sub) -> None:
                     help="ROS domain (default: a free one; with --hardware the shell's ROS_DOMAIN_ID)")
     lo.add_argument("--ready-timeout", type=float, default=120.0, help="s to wait for the chain")
     lo.add_argument("--log-dir", default=str(ROOT / "log" / "loop"))
+    lo.add_argument("--record-dir", default=str(ROOT / "log" / "runs"),
+                    help="run records (rosbag2 + summary.json) of every executed gait go here, one folder each "
+                         "(default log/runs)")
+    lo.add_argument("--no-record", dest="record_dir", action="store_const", const="",
+                    help="write no run records")
+    lo.add_argument("--world-robot", default=None, metavar="FILE",
+                    help="the simulated robot's own robot YAML (its physics: section may differ from --robot's: "
+                         "values the planner is not told); default --robot")
+    lo.add_argument("--probe", action="store_true",
+                    help="run the probe set (execution.calibration.PROBE_SET: statically stable gaits forward, "
+                         "lateral, 45 deg), record it and identify the model (--calibrated-out)")
+    lo.add_argument("--calibrate", action="store_true",
+                    help="probe set -> identify -> re-plan the requested gaits (--direction, else a default set) on "
+                         "the calibrated model -> run them -> before/after table")
+    lo.add_argument("--calibrated-out", default=None, metavar="FILE",
+                    help="the calibrated robot YAML (default <log-dir>/calibrated.yaml)")
     lo.set_defaults(func=cmd_loop)

@@ -32,7 +32,14 @@ from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy, qos_profi
 from sensor_msgs.msg import JointState
 
 from contact_planner.core.robot import load_robot
-from contact_planner.execution.evaluation import CycleReport, EvaluationLimits, RunEvaluator, mean_valid, parse_up_axis
+from contact_planner.execution.evaluation import (
+    DEFAULT_MIN_SERVO_MOTION_RAD,
+    CycleReport,
+    EvaluationLimits,
+    RunEvaluator,
+    mean_valid,
+    parse_up_axis,
+)
 from contact_planner_interfaces.msg import CycleDisplacement, ExecutionStatus, GaitPlan
 from hexapod_driver import node_params
 from hexapod_driver.node_main import run_node
@@ -58,8 +65,9 @@ PARAMETERS = {
     "max_tilt_deg": (5.0, "a cycle in which the rigid body's up axis tilts more from the vertical is marked "
                           "tipped (deg)"),
     "cycles_per_trajectory": (1, "without a GaitPlan: the trajectory's duration is split into this many cycles"),
-    "min_servo_motion_rad": (0.02, "once the driver's joint_states are heard, a cycle in which none came or no joint "
-                                   "travelled this far is invalid (the servos did not move); 0: no check (rad)"),
+    "min_servo_motion_rad": (DEFAULT_MIN_SERVO_MOTION_RAD,
+                             "once the driver's joint_states are heard, a cycle in which none came or no joint "
+                             "travelled this far is invalid (the servos did not move); 0: no check (rad)"),
 }
 PARAMS = node_params.from_pairs(PARAMETERS, up_axis={"yaml_true": "y"})
 
