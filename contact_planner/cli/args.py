@@ -30,12 +30,33 @@ def _margin(text: str) -> float | str:
     return _float(text)
 
 
-def build_parser(commands: Mapping[str, Callable[[argparse.Namespace], int]],
-                 description: str = "") -> argparse.ArgumentParser:
-    """The `contact-planner` argument parser; each sub-command's `func` is taken from `commands`."""
-    p = argparse.ArgumentParser(prog="contact-planner", description=description)
-    sub = p.add_subparsers(dest="command", required=True)
+def _timing(sp: argparse.ArgumentParser) -> None:
+    """The execution timing flags (period, switch duration, set-point interval; seconds)."""
+    sp.add_argument("--period", dest="cycle_period_s", type=_float, default=None, metavar="S",
+                    help="body motion per cycle, s (default 4)")
+    sp.add_argument("--switch-duration", dest="switch_duration_s", type=_float, default=None, metavar="S",
+                    help="time of each contact switch, s (default 0.4)")
+    sp.add_argument("--dt", dest="trajectory_dt", type=_float, default=None, metavar="S",
+                    help="set-point interval, s (default 0.02)")
 
+
+def _common(sp: argparse.ArgumentParser) -> None:
+    """The request flags every planning command shares (robot, direction, model, path, samples, grid)."""
+    sp.add_argument("--robot", default="hexapod", help="hexapod | centipede | PATH.yaml")
+    sp.add_argument("--direction", default=None, help="forward (default) | lateral | turn | heading in degrees")
+    sp.add_argument("--field", dest="field_model", choices=FIELD_MODELS, default=None,
+                    help="gains model: potential differences (paper, default), line integral of the "
+                         "connection, or true: the DP on the full simulator's SE(2) segments")
+    sp.add_argument("--path", default=None, help="shape path: circle:R[,c1,c2] | ellipse:A,B[,c1,c2[,phi]] | "
+                                                 "fourier:C1,S1,C2,S2[,...][;c1,c2] | fourier:FILE (a gait "
+                                                 "file's path) (degrees; default: the robot's circle)")
+    sp.add_argument("--samples", type=int, default=None, help="shapes on the gait path (default: robot YAML)")
+    sp.add_argument("--grid", type=int, default=None, help="atlas grid points per axis")
+    sp.add_argument("--json", action="store_true")
+
+
+def _add_atlas(sub, commands: Mapping[str, Callable[[argparse.Namespace], int]]) -> None:
+    """The `atlas` sub-command."""
     a = sub.add_parser("atlas", help="build or load the connection atlas and print a summary")
     a.add_argument("--robot", default="hexapod", help="hexapod | centipede | PATH.yaml")
     a.add_argument("--grid", type=int, default=None, help="grid points per shape axis (default: robot YAML)")
@@ -46,29 +67,11 @@ def build_parser(commands: Mapping[str, Callable[[argparse.Namespace], int]],
     a.add_argument("--no-cache", action="store_true", help="rebuild and do not write the cache")
     a.set_defaults(func=commands["atlas"])
 
-    def timing(sp):
-        sp.add_argument("--period", dest="cycle_period_s", type=_float, default=None, metavar="S",
-                        help="body motion per cycle, s (default 4)")
-        sp.add_argument("--switch-duration", dest="switch_duration_s", type=_float, default=None, metavar="S",
-                        help="time of each contact switch, s (default 0.4)")
-        sp.add_argument("--dt", dest="trajectory_dt", type=_float, default=None, metavar="S",
-                        help="set-point interval, s (default 0.02)")
 
-    def common(sp):
-        sp.add_argument("--robot", default="hexapod", help="hexapod | centipede | PATH.yaml")
-        sp.add_argument("--direction", default=None, help="forward (default) | lateral | turn | heading in degrees")
-        sp.add_argument("--field", dest="field_model", choices=FIELD_MODELS, default=None,
-                        help="gains model: potential differences (paper, default), line integral of the "
-                             "connection, or true: the DP on the full simulator's SE(2) segments")
-        sp.add_argument("--path", default=None, help="shape path: circle:R[,c1,c2] | ellipse:A,B[,c1,c2[,phi]] | "
-                                                     "fourier:C1,S1,C2,S2[,...][;c1,c2] | fourier:FILE (a gait "
-                                                     "file's path) (degrees; default: the robot's circle)")
-        sp.add_argument("--samples", type=int, default=None, help="shapes on the gait path (default: robot YAML)")
-        sp.add_argument("--grid", type=int, default=None, help="atlas grid points per axis")
-        sp.add_argument("--json", action="store_true")
-
+def _add_plan(sub, commands: Mapping[str, Callable[[argparse.Namespace], int]]) -> None:
+    """The `plan` sub-command."""
     pl = sub.add_parser("plan", help="plan the best gait")
-    common(pl)
+    _common(pl)
     pl.add_argument("--switches", dest="contact_switches", type=int, default=None,
                     help="contact switches per cycle (0 or >= 2)")
     pl.add_argument("--lambda", dest="switch_penalty", type=_float, default=None,
@@ -122,8 +125,11 @@ def build_parser(commands: Mapping[str, Callable[[argparse.Namespace], int]],
                          "`predicted`; none: skip it (about 0.7 s on the hexapod)")
     pl.set_defaults(func=commands["plan"])
 
+
+def _add_sweep(sub, commands: Mapping[str, Callable[[argparse.Namespace], int]]) -> None:
+    """The `sweep` sub-command."""
     sw = sub.add_parser("sweep", help="best predicted displacement against the number of switches")
-    common(sw)
+    _common(sw)
     sw.set_defaults(robot="hexapod,centipede")
     sw.add_argument("--switches", dest="switch_range", default="1..8", help="range A..B")
     sw.add_argument("--models", default=None, metavar="potential,line,true",
@@ -132,8 +138,11 @@ def build_parser(commands: Mapping[str, Callable[[argparse.Namespace], int]],
                     help="with --models: bound on the net rotation per cycle")
     sw.set_defaults(func=commands["sweep"])
 
+
+def _add_simulate(sub, commands: Mapping[str, Callable[[argparse.Namespace], int]]) -> None:
+    """The `simulate` sub-command."""
     si = sub.add_parser("simulate", help="plan (or load) a gait and simulate it with the full quasi-static model")
-    common(si)
+    _common(si)
     si.add_argument("--switches", dest="contact_switches", type=int, default=None)
     si.add_argument("--gait", help="simulate a gait file (JSON or YAML) instead of planning")
     si.add_argument("--cycles", type=int, default=None,
@@ -150,23 +159,29 @@ def build_parser(commands: Mapping[str, Callable[[argparse.Namespace], int]],
                          "(its cycles beside the quasi-static ones)")
     si.add_argument("--ideal", action="store_true",
                     help="with --engine mujoco: the idealised world (level body, equal prescribed loads)")
-    timing(si)
+    _timing(si)
     si.add_argument("--settle", dest="settle_s", type=_float, default=0.5, metavar="S",
                     help="with --engine mujoco: seconds standing on the first set-point before the run")
     si.add_argument("--video", help="with --engine mujoco: write the run to FILE.mp4 or FILE.gif")
     si.set_defaults(func=commands["simulate"])
 
+
+def _add_trajectory(sub, commands: Mapping[str, Callable[[argparse.Namespace], int]]) -> None:
+    """The `trajectory` sub-command."""
     tj = sub.add_parser("trajectory", help="write the joint set-points of a gait (or a plan) to CSV")
-    common(tj)
+    _common(tj)
     tj.add_argument("--switches", dest="contact_switches", type=int, default=None)
     tj.add_argument("--gait", help="a gait file (JSON or YAML) instead of planning")
     tj.add_argument("--cycles", type=int, default=None,
                     help="executed cycles (default 1, or 4 = gait partner partner gait with --pair)")
     tj.add_argument("--pair", action="store_true", help="the gait and its partner: gait, partner, partner, gait")
-    timing(tj)
+    _timing(tj)
     tj.add_argument("--out", required=True, help="FILE.csv: header time_s, joint names; radians, joint frame")
     tj.set_defaults(func=commands["trajectory"])
 
+
+def _add_reproduce(sub, commands: Mapping[str, Callable[[argparse.Namespace], int]]) -> None:
+    """The `reproduce` sub-command."""
     rp = sub.add_parser("reproduce", help="the paper's results: tables, report.md and figures")
     rp.add_argument("--out", default="out/reproduce")
     rp.add_argument("--grid", type=int, default=None, help="atlas grid for both robots (default: their YAML)")
@@ -176,6 +191,9 @@ def build_parser(commands: Mapping[str, Callable[[argparse.Namespace], int]],
                     help="leave out the reality-gap section (the gaits in the MuJoCo world, about a minute)")
     rp.set_defaults(func=commands["reproduce"])
 
+
+def _add_demo(sub, commands: Mapping[str, Callable[[argparse.Namespace], int]]) -> None:
+    """The `demo` sub-command."""
     de = sub.add_parser("demo", help="plan a gait and play it on an emulated AX-12A bus (the default run)")
     de.add_argument("--robot", default="hexapod")
     de.add_argument("--direction", default="lateral")
@@ -186,12 +204,29 @@ def build_parser(commands: Mapping[str, Callable[[argparse.Namespace], int]],
     de.add_argument("--period", dest="cycle_period_s", type=_float, default=3.0, help="body motion per cycle, s")
     de.set_defaults(func=commands["demo"])
 
+
+def _add_emulate_bus(sub, commands: Mapping[str, Callable[[argparse.Namespace], int]]) -> None:
+    """The `emulate-bus` sub-command."""
     em = sub.add_parser("emulate-bus", help="an AX-12A chain on a pseudo-terminal; prints the device path")
     em.add_argument("--ids", default="1..8", help="servo ids, e.g. 1..8 or 1,2,5")
     em.add_argument("--duration", type=float, default=0.0, help="seconds to run (0: until Ctrl-C)")
     em.add_argument("--link", help="also name the pty by this path (a symlink, removed at exit)")
     em.set_defaults(func=commands["emulate-bus"])
 
+
+def build_parser(commands: Mapping[str, Callable[[argparse.Namespace], int]],
+                 description: str = "") -> argparse.ArgumentParser:
+    """The `contact-planner` argument parser; each sub-command's `func` is taken from `commands`."""
+    p = argparse.ArgumentParser(prog="contact-planner", description=description)
+    sub = p.add_subparsers(dest="command", required=True)
+    _add_atlas(sub, commands)
+    _add_plan(sub, commands)
+    _add_sweep(sub, commands)
+    _add_simulate(sub, commands)
+    _add_trajectory(sub, commands)
+    _add_reproduce(sub, commands)
+    _add_demo(sub, commands)
+    _add_emulate_bus(sub, commands)
     add_loop(sub)
     add_calibrate(sub)
     add_run_commands(sub)
