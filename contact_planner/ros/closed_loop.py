@@ -37,6 +37,7 @@ import signal
 import sys
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -394,18 +395,7 @@ def cmd_loop(args: argparse.Namespace) -> int:
             return 2
         runs = probe_specs() + (requested_specs(args) if args.calibrate else [])
     n_runs = len(runs) + (len(runs) - len(probe_specs()) if args.calibrate else 0)
-    env = dict(os.environ)
-    if args.hardware:
-        domain = int(args.domain if args.domain is not None else env.get("ROS_DOMAIN_ID", "0") or 0)
-    else:
-        shell = env.get("ROS_DOMAIN_ID", "")
-        domain = args.domain if args.domain is not None else free_domain({0, int(shell)} if shell.isdigit() else {0})
-        env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
-        env.pop("ROS_STATIC_PEERS", None)
-    env["ROS_DOMAIN_ID"] = str(domain)
-    env["PYTHONUNBUFFERED"] = "1"
-    env.update(SINGLE_THREADED_MATH)
-    os.environ.update({k: env[k] for k in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE") if k in env})
+    env, domain = loop_environment(args)
     log_dir = Path(args.log_dir)
     log_dir.mkdir(parents=True, exist_ok=True)
     mode = f"hardware: port {args.port}, motion capture {args.mocap_topic}" if args.hardware else \
@@ -489,13 +479,36 @@ def cmd_loop(args: argparse.Namespace) -> int:
         stop_chain(nodes, emulator, say, args)
         for s, h in old.items():
             signal.signal(s, h)
+    return loop_exit_code(outcomes, n_runs, time.monotonic() - t_start, say)
+
+
+def loop_environment(args: argparse.Namespace) -> tuple[dict[str, str], int]:
+    """The environment of the loop's processes and its ROS domain: the shell's on hardware, else a free one
+    of its own with localhost-only discovery; also set in this process (its client node joins it)."""
+    env = dict(os.environ)
+    if args.hardware:
+        domain = int(args.domain if args.domain is not None else env.get("ROS_DOMAIN_ID", "0") or 0)
+    else:
+        shell = env.get("ROS_DOMAIN_ID", "")
+        domain = args.domain if args.domain is not None else free_domain({0, int(shell)} if shell.isdigit() else {0})
+        env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+        env.pop("ROS_STATIC_PEERS", None)
+    env["ROS_DOMAIN_ID"] = str(domain)
+    env["PYTHONUNBUFFERED"] = "1"
+    env.update(SINGLE_THREADED_MATH)
+    os.environ.update({k: env[k] for k in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE") if k in env})
+    return env, domain
+
+
+def loop_exit_code(outcomes: list[RunOutcome], n_runs: int, elapsed_s: float, say: Callable[[str], None]) -> int:
+    """0 when all `n_runs` completed, 130 when interrupted, else 1; the summary line said."""
     completed = sum(1 for o in outcomes if not o.error and o.result is not None)
     if completed < n_runs:
         failed = [o for o in outcomes if o.error]
         why = failed[0].error.splitlines()[0] if failed else "interrupted"
         say(f"loop: {completed} of {n_runs} runs completed; first failure: {why}")
         return 130 if why == "interrupted" else 1
-    say(f"loop: {n_runs} runs completed in {time.monotonic() - t_start:.0f} s")
+    say(f"loop: {n_runs} runs completed in {elapsed_s:.0f} s")
     return 0
 
 
