@@ -66,6 +66,52 @@ def _runs(stance: np.ndarray, m: int) -> list[tuple[int, int]]:
     return [(int(a), int(b - a)) for a, b in zip(starts, np.append(starts[1:], len(stance)), strict=True)]
 
 
+def _check_sequence(robot: RobotModel, gaits: list[Gait], cycle_period_s: float, switch_duration_s: float,
+                    dt: float) -> None:
+    """PlanningError unless the timing is valid (s) and the gaits are the robot's, on one shape path."""
+    for name, v in (("cycle_period_s", cycle_period_s), ("trajectory_dt", dt)):
+        if not (math.isfinite(v) and v > 0):
+            raise PlanningError(f"{name} must be positive, got {v}")
+    if not (math.isfinite(switch_duration_s) and switch_duration_s >= 0):
+        raise PlanningError(f"switch_duration_s must be >= 0, got {switch_duration_s}")
+    if not gaits:
+        raise PlanningError("cycles must be >= 1")
+    for g in gaits:
+        if list(g.legs) != list(robot.leg_names):
+            raise PlanningError("the gait's legs do not match the robot's")
+        if g.path != gaits[0].path:
+            raise PlanningError("the gaits of a sequence must share one shape path")
+
+
+def _leg_angles(specs: list, legs: list[str]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per leg: its lift joint's stance and swing angles (rad) and the joint's column (-1: no lift joint)."""
+    stance_angle = np.zeros(len(legs))
+    swing_angle = np.zeros(len(legs))
+    leg_col = np.full(len(legs), -1)
+    for j, s in enumerate(specs):
+        if isinstance(s, LegJoint):
+            i = legs.index(s.leg)
+            stance_angle[i], swing_angle[i], leg_col[i] = math.radians(s.stance_deg), math.radians(s.swing_deg), j
+    return stance_angle, swing_angle, leg_col
+
+
+def _switch_points(prev: np.ndarray, new: np.ndarray, stance_angle: np.ndarray, swing_angle: np.ndarray,
+                   ease: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """A contact switch from stance `prev` to `new` (bool per leg), land before lift: the lift joints'
+    angles (rad) and the legs counted down, (2 n, legs) each for the n = len(ease) points of each half."""
+    n_half = len(ease)
+    land = new & ~prev
+    lift = prev & ~new
+    base = np.where(prev, stance_angle, swing_angle)
+    pos1 = base + np.outer(ease, np.where(land, stance_angle - swing_angle, 0.0))
+    down1 = np.broadcast_to(prev, (n_half, len(prev))).copy()
+    down1[-1] |= land  # landed at the end of the first half
+    mid = np.where(prev | new, stance_angle, swing_angle)
+    pos2 = mid + np.outer(ease, np.where(lift, swing_angle - stance_angle, 0.0))
+    down2 = np.broadcast_to(new, (n_half, len(prev)))  # lifting legs count as up at once
+    return np.vstack([pos1, pos2]), np.vstack([down1, down2])
+
+
 def sequence_trajectory(robot: RobotModel, gaits: list[Gait], cycle_period_s: float = DEFAULT_CYCLE_PERIOD_S,
                         switch_duration_s: float = DEFAULT_SWITCH_DURATION_S,
                         dt: float = DEFAULT_TRAJECTORY_DT) -> JointTrajectoryArray:
@@ -78,29 +124,12 @@ def sequence_trajectory(robot: RobotModel, gaits: list[Gait], cycle_period_s: fl
     PlanningError beyond MAX_TRAJECTORY_POINTS set-points (counted before any
     set-point is made).
     """
-    for name, v in (("cycle_period_s", cycle_period_s), ("trajectory_dt", dt)):
-        if not (math.isfinite(v) and v > 0):
-            raise PlanningError(f"{name} must be positive, got {v}")
-    if not (math.isfinite(switch_duration_s) and switch_duration_s >= 0):
-        raise PlanningError(f"switch_duration_s must be >= 0, got {switch_duration_s}")
-    if not gaits:
-        raise PlanningError("cycles must be >= 1")
+    _check_sequence(robot, gaits, cycle_period_s, switch_duration_s, dt)
     path = gaits[0].path
-    for g in gaits:
-        if list(g.legs) != list(robot.leg_names):
-            raise PlanningError("the gait's legs do not match the robot's")
-        if g.path != path:
-            raise PlanningError("the gaits of a sequence must share one shape path")
     specs = joint_specs(robot)
     legs = list(robot.leg_names)
     body = [(j, s) for j, s in enumerate(specs) if isinstance(s, BodyJoint)]
-    stance_angle = np.zeros(len(legs))
-    swing_angle = np.zeros(len(legs))
-    leg_col = np.full(len(legs), -1)
-    for j, s in enumerate(specs):
-        if isinstance(s, LegJoint):
-            i = legs.index(s.leg)
-            stance_angle[i], swing_angle[i], leg_col[i] = math.radians(s.stance_deg), math.radians(s.swing_deg), j
+    stance_angle, swing_angle, leg_col = _leg_angles(specs, legs)
 
     m = path.samples
     seq = np.concatenate([g.stance() for g in gaits])  # (C*M, legs)
@@ -143,17 +172,9 @@ def sequence_trajectory(robot: RobotModel, gaits: list[Gait], cycle_period_s: fl
         tau0 = 2 * np.pi * start / m
         if switch:
             half = switch_duration_s / 2
-            land = new & ~prev
-            lift = prev & ~new
-            base = np.where(prev, stance_angle, swing_angle)
-            pos1 = base + np.outer(ease, np.where(land, stance_angle - swing_angle, 0.0))
-            down1 = np.broadcast_to(prev, (n_half, len(legs))).copy()
-            down1[-1] |= land  # landed at the end of the first half
-            mid = np.where(prev | new, stance_angle, swing_angle)
-            pos2 = mid + np.outer(ease, np.where(lift, swing_angle - stance_angle, 0.0))
-            down2 = np.broadcast_to(new, (n_half, len(legs)))  # lifting legs count as up at once
+            pos, down = _switch_points(prev, new, stance_angle, swing_angle, ease)
             times = t + np.concatenate([s_half * half, half + s_half * half])
-            emit(times, np.full(2 * n_half, tau0), np.vstack([pos1, pos2]), np.vstack([down1, down2]))
+            emit(times, np.full(2 * n_half, tau0), pos, down)
             t += switch_duration_s
         prev = new
         duration = count * seg_time
