@@ -95,6 +95,10 @@ class Planner:
                                 f"+-{np.degrees(lim[1]):.0f} deg)")
         return path
 
+    def has_displacements(self, path: ShapePath, field_model: str = "potential", contact_noise: float = 0.0) -> bool:
+        """Whether the displacement table of this path (and model, contact noise) is in memory already."""
+        return (path, field_model, float(contact_noise)) in self._disp
+
     def displacements(self, path: ShapePath, field_model: str = "potential",
                       contact_noise: float = 0.0) -> np.ndarray:
         """Displacement table (N, M, 3) on a path; expected values under contact noise."""

@@ -16,7 +16,7 @@ approximate. The ring is closed by the start pattern s: one more switch at
 sample 0 if the last pattern differs. The rotation bound is checked on the
 exact heading at the end. The whole front k = 0..Kmax comes out of one pass.
 Closure modes: "states" keeps s in the state (N times the work); "exact"
-gives the same optimum from a few passes without it (_front_exact says why);
+gives the same optimum from a few passes without it (front_exact says why);
 "label" carries s with each state's best path (one pass, not exact);
 "hybrid" adds the "states" pass for the starts the label pass found.
 
@@ -55,7 +55,7 @@ class FrontEntry:
     info: dict = field(default_factory=dict)
 
 
-def _prepare(table: np.ndarray, direction: np.ndarray, allowed: np.ndarray | None):
+def prepare(table: np.ndarray, direction: np.ndarray, allowed: np.ndarray | None):
     t = np.asarray(table, float)
     if t.ndim != 3 or t.shape[2] != 3 or t.shape[0] < 1 or t.shape[1] < 2:
         raise ValueError(f"the segment table must be (patterns, segments, 3), got shape {t.shape}")
@@ -208,7 +208,7 @@ def solve_front(table: np.ndarray, direction: np.ndarray, kmax: int, bound: floa
     exact_at: the switch counts whose at-most-k entry the exact closure must make
     exact (default all; the others are at least the label closure's values).
     """
-    t, a, b, ok = _prepare(table, direction, allowed)
+    t, a, b, ok = prepare(table, direction, allowed)
     n, m, _ = t.shape
     kmax = int(kmax)
     if not 0 <= kmax <= m:
@@ -229,7 +229,7 @@ def solve_front(table: np.ndarray, direction: np.ndarray, kmax: int, bound: floa
     if len(starts) == 0:
         return [FrontEntry(k, None, NEG, info={"infeasible": True}) for k in range(kmax + 1)]
     if closure == "exact":
-        out = _front_exact(t, a, b, ok, kmax, bound, bw, starts, direction, exact_at=exact_at)
+        out = front_exact(t, a, b, ok, kmax, bound, bw, starts, direction, exact_at=exact_at)
     else:
         out = _front(t, a, b, ok, kmax, bound, bw, starts, closure != "states", direction)
     if closure == "hybrid":  # the exact closure for the starts and last patterns the label pass found
@@ -253,7 +253,7 @@ def _front(t, a, b, ok, kmax, bound, bw, starts, label, direction, wrap=None) ->
     """One DP pass (label or exact closure) and the backtracked best labelling per exact switch count.
 
     wrap: a list that receives, per k, the best open value of a path with at most k
-    switches inside that ends in one of `starts` (the bound of _front_exact).
+    switches inside that ends in one of `starts` (the bound of front_exact).
     """
     out = [FrontEntry(k, None, NEG, info={"infeasible": True}) for k in range(kmax + 1)]
     v, th, sr, choices, half = _run(t, a, b, ok, kmax, bound, bw, starts, keep=label, label_start=label)
@@ -285,11 +285,11 @@ def _front(t, a, b, ok, kmax, bound, bw, starts, label, direction, wrap=None) ->
     return out
 
 
-def _at_most(front: list[FrontEntry]) -> np.ndarray:
+def at_most(front: list[FrontEntry]) -> np.ndarray:
     return np.maximum.accumulate(np.array([e.value for e in front]))
 
 
-def _front_exact(t, a, b, ok, kmax, bound, bw, starts, direction, few_starts: int = 3,
+def front_exact(t, a, b, ok, kmax, bound, bw, starts, direction, few_starts: int = 3,
                  max_passes: int = 48, max_s: float = 20.0, exact_at: list[int] | None = None) -> list[FrontEntry]:
     """The exact ring closure by label passes and a bound on the start patterns (branch and bound).
 
@@ -313,7 +313,7 @@ def _front_exact(t, a, b, ok, kmax, bound, bw, starts, direction, few_starts: in
     t0 = time.perf_counter()
     wrap: list = []
     out = _front(t, a, b, ok, kmax, bound, bw, starts, True, direction, wrap)
-    best = _at_most(out)
+    best = at_most(out)
     stack = [(np.asarray(starts), wrap[0])]  # start set and its per-pattern bound (N, kmax + 1)
     passes = 1
 
@@ -346,7 +346,7 @@ def _front_exact(t, a, b, ok, kmax, bound, bw, starts, direction, few_starts: in
             for k, e in enumerate(sub):
                 if e.value > out[k].value:
                     out[k] = e
-            best = _at_most(out)
+            best = at_most(out)
             stack.append((part, np.minimum(per, w[0])))
     for e in out:
         e.info["passes"] = passes
@@ -412,6 +412,6 @@ def preselect(table: np.ndarray, direction: np.ndarray, keep: int) -> np.ndarray
     A heuristic pre-selection for robots with many patterns: it can drop a
     pattern the exact optimum uses; say so when it is used.
     """
-    t, a, b, _ = _prepare(table, direction, None)
+    t, a, b, _ = prepare(table, direction, None)
     score = np.maximum(np.abs(a), np.abs(b)).max(1) + np.abs(t[..., 2]).max(1) * 1e-9
     return np.sort(np.argsort(-score)[:keep])

@@ -123,6 +123,6 @@ def test_a_ready_planner_has_its_default_path_table_computed():
     try:
         pool.preload(["hexapod"], 5)
         p, _ = _wait_ready(pool, "hexapod", 5)
-        assert (default_path(p.robot), "potential", 0.0) in p._disp
+        assert p.has_displacements(default_path(p.robot))
     finally:
         pool.close()

@@ -70,8 +70,8 @@ def test_exact_closure_equals_brute_force_with_many_starts(seed, few_starts):
     t = random_table(rng, n, m, grid=0.01)
     c = np.array([np.cos(0.7 * seed), np.sin(0.7 * seed)])
     ref = brute(t, c, kmax, 0.12)
-    t_, a, b, ok = se2_dp._prepare(t, c, None)
-    front = se2_dp._front_exact(t_, a, b, ok, kmax, 0.12, 0.01, np.arange(n), c, few_starts=few_starts)
+    t_, a, b, ok = se2_dp.prepare(t, c, None)
+    front = se2_dp.front_exact(t_, a, b, ok, kmax, 0.12, 0.01, np.arange(n), c, few_starts=few_starts)
     for k in range(kmax + 1):
         best = max(e.value for e in front[: k + 1])
         assert best == pytest.approx(ref[k], abs=1e-12), (k, best, ref)
@@ -114,11 +114,11 @@ def test_exact_closure_cut_short_reports_the_gap():
         rng = np.random.default_rng(500 + seed)
         t = random_table(rng, 5, 6, grid=0.01)
         c = np.array([0.0, 1.0])
-        t_, a, b, ok = se2_dp._prepare(t, c, None)
-        full = se2_dp._front_exact(t_, a, b, ok, 3, 0.12, 0.01, np.arange(5), c)
-        cut = se2_dp._front_exact(t_, a, b, ok, 3, 0.12, 0.01, np.arange(5), c, max_passes=1)
+        t_, a, b, ok = se2_dp.prepare(t, c, None)
+        full = se2_dp.front_exact(t_, a, b, ok, 3, 0.12, 0.01, np.arange(5), c)
+        cut = se2_dp.front_exact(t_, a, b, ok, 3, 0.12, 0.01, np.arange(5), c, max_passes=1)
         assert full[0].info["closure_gap"] == 0.0
-        fa, ca = se2_dp._at_most(full), se2_dp._at_most(cut)
+        fa, ca = se2_dp.at_most(full), se2_dp.at_most(cut)
         with np.errstate(invalid="ignore"):
             missed = float(np.max(np.where(np.isfinite(fa), fa - ca, 0.0)))
         assert cut[0].info["closure_gap"] >= missed - 1e-12
