@@ -460,6 +460,9 @@ class ExecutorNode(Node):
                                              [float(v) for v in js.position]))
             self.pub_plan.publish(gait_plan_msg(ex, stamp))
             self.pub_traj.publish(trajectory_msg(ex.trajectory, stamp))
+            # the silence counts from the send: a driver started again since its last message (killed, then
+            # relaunched) has driver_silence_s to answer, like any driver
+            self._last_heard = max(self._last_heard, time.monotonic())
         self.get_logger().info(f"execute_gait {gid}: {ex.cycles} cycles of {g.robot} {g.direction}, "
                                f"{ex.duration_s:.1f} s, {len(ex.trajectory.times)} set-points"
                                + ("" if ctl.measuring else "; nothing publishes gait_evaluation yet"))

@@ -35,7 +35,8 @@ class ScriptedDriver:
     def __init__(self, node):
         self.node, self.reject, self.stops = node, "", 0
         self.fault = ""  # "silent": everything stops 0.5 s into the run; "no_capture": no cycles from cycle 1;
-        # "invalid": every cycle invalid (NaN)
+        # "invalid": every cycle invalid (NaN); "restarted": joint states (silent before) resume 0.3 s after the
+        # trajectory arrives, as a driver started just before the goal
         self.trajectories: list[str] = []  # ids of the non-empty trajectories received
         self.silent = threading.Event()
         self.pub = node.create_publisher(ExecutionStatus, "execution_status", 10)
@@ -74,6 +75,8 @@ class ScriptedDriver:
 
     def run(self, msg):
         tid = stamp_id(msg.header.stamp)
+        if self.fault == "restarted":
+            threading.Timer(0.3, self.silent.clear).start()
         if self.reject:
             self.status(tid, ExecutionStatus.REJECTED, self.reject)
             return
@@ -252,6 +255,20 @@ def test_a_driver_that_goes_silent_mid_gait_aborts_the_goal_within_about_a_secon
     r = res.result
     assert not r.success and "the driver stopped reporting" in r.message, r.message
     assert took < 1.0 + 1.5, f"answered {took:.1f} s after the driver went silent"
+
+
+def test_a_driver_restarted_just_before_a_goal_is_not_taken_for_a_silent_one(action):
+    """Joint states last heard 1.5 s ago (a driver killed and started again): the silence counts from the send."""
+    client, driver = action
+    driver.silent.set()
+    time.sleep(1.5)  # longer than driver_silence_s (1 s)
+    driver.fault = "restarted"
+    try:
+        res, _ = run_goal(client, **GOAL)
+    finally:
+        driver.fault = ""
+        driver.silent.clear()
+    assert res.result.success, res.result.message
 
 
 def test_invalid_measured_cycles_are_no_success_and_the_message_counts_them(action):
