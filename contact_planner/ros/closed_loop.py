@@ -79,6 +79,7 @@ class RunSpec:
     cycles: int
     stable: bool = False
     stable_margin: float = 0.0
+    gait_json: str = ""  # non-empty: replay this gait (the goal's gait_json) instead of planning
 
 
 @dataclass
@@ -106,7 +107,24 @@ def requested_specs(args: argparse.Namespace) -> list[RunSpec]:
             for g in DEFAULT_REQUESTED]
 
 
+def gait_run(path: str, cycles: int) -> RunSpec:
+    """A stored gait file (Gait JSON, as config/gaits holds) as a run that replays it; ValueError naming the
+    file when it cannot be read as one (the executor checks the gait itself, field by field)."""
+    try:
+        d = json.loads(Path(path).read_text())
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise ValueError(f"--gait {path}: cannot read a gait: {exc}") from None
+    if not isinstance(d, dict) or not isinstance(d.get("direction"), str) or \
+            not isinstance(d.get("switch_indices"), list):
+        raise ValueError(f"--gait {path}: not a gait file (expected a Gait JSON object with direction and "
+                         "switch_indices, as config/gaits holds)")
+    return RunSpec(Path(path).stem, d["direction"], False, len(d["switch_indices"]), cycles,
+                   gait_json=json.dumps(d))
+
+
 def runs_from_args(args: argparse.Namespace) -> list[RunSpec]:
+    if getattr(args, "gait", None):
+        return [gait_run(p, args.cycles) for p in args.gait]
     if args.direction:
         pair = args.pair if args.pair is not None else args.direction != "forward"
         label = f"{args.direction}{' pair' if pair else ''}"
@@ -283,7 +301,7 @@ def execute(node, client, spec: RunSpec, args, say, interrupted: threading.Event
     goal = ExecuteGait.Goal(robot=robot_name(args.robot), direction=spec.direction, contact_switches=spec.switches,
                             pair=spec.pair, cycles=spec.cycles, cycle_period_s=args.period,
                             switch_duration_s=args.switch_duration, stable=spec.stable,
-                            stable_margin=float(spec.stable_margin))
+                            stable_margin=float(spec.stable_margin), gait_json=spec.gait_json)
 
     def on_feedback(msg):
         f = msg.feedback
@@ -387,7 +405,15 @@ def cmd_loop(args: argparse.Namespace) -> int:
 
     if args.cycles < 1:
         raise ValueError(f"--cycles must be >= 1, got {args.cycles}")
-    runs = runs_from_args(args)
+    if getattr(args, "gait", None) and (args.probe or args.calibrate or args.direction):
+        print("contact-planner loop: error: --gait replays stored gaits: it goes with neither --direction, "
+              "--probe nor --calibrate", file=sys.stderr)
+        return 2
+    try:
+        runs = runs_from_args(args)
+    except ValueError as exc:
+        print(f"contact-planner loop: error: {exc}", file=sys.stderr)
+        return 2
     if args.probe or args.calibrate:
         if not args.record_dir:
             print("contact-planner loop: error: --probe and --calibrate identify the model from the run records: "
@@ -435,7 +461,8 @@ def cmd_loop(args: argparse.Namespace) -> int:
                 r = out.result
                 if args.world == "mujoco" and not args.hardware:
                     strip = log_dir / "frames" / spec.label.replace(" ", "-")
-                    out.physics = offline_physics(args, spec, r.gait_json, strip_dir=strip)
+                    # a replayed gait is not echoed in the result: the spec holds it
+                    out.physics = offline_physics(args, spec, r.gait_json or spec.gait_json, strip_dir=strip)
                     say(f"  frames of the offline MuJoCo run: {strip}/frame_00.png ...")
                 text, agree = table(out)
                 say(f"{args.robot} {spec.label} (gait {r.gait_id}): {r.message}")
@@ -575,6 +602,9 @@ def add_parser(sub) -> None:
     lo.add_argument("--robot", default="hexapod", help="hexapod | centipede | PATH.yaml")
     lo.add_argument("--direction", default=None,
                     help="one run in this direction (default: the lateral pair, then forward)")
+    lo.add_argument("--gait", action="append", default=None, metavar="FILE",
+                    help="replay this stored gait instead of planning (Gait JSON; repeatable), e.g. the gaits "
+                         "MuJoCo confirms: config/gaits/hexapod-lateral-mujoco.json, hexapod-forward-mujoco.json")
     lo.add_argument("--pair", dest="pair", action="store_true", default=None, help="execute the gait pair")
     lo.add_argument("--no-pair", dest="pair", action="store_false")
     lo.add_argument("--switches", type=int, default=6, help="contact switches per cycle")

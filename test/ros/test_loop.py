@@ -219,3 +219,41 @@ def _alive(log_dir: Path) -> list[int]:
     pids = [int(s) for s in (log_dir / "pids").read_text().split()]
     return [pid for pid in pids if Path(f"/proc/{pid}").exists()
             and Path(f"/proc/{pid}/stat").read_text().split()[2] != "Z"]
+
+
+CONFIRMED = ROOT / "config" / "gaits" / "hexapod-lateral-mujoco.json"
+
+
+def test_a_stored_gait_replays_through_the_loop_beside_its_offline_physics(tmp_path):
+    """`loop --gait FILE`: the stored gait MuJoCo confirms is replayed (not planned), measured, and put beside
+    the offline MuJoCo run of the same set-points; upright (no TIPPED) and sideways as stored."""
+    cmd = [sys.executable, "-m", "contact_planner.cli", "loop", "--gait", str(CONFIRMED), "--cycles", "1",
+           "--log-dir", str(tmp_path), "--no-record"]
+    out = subprocess.run(cmd, capture_output=True, text=True, timeout=300, env=dict(os.environ),
+                         stdin=subprocess.DEVNULL)
+    assert out.returncode == 0, out.stdout[-3000:] + out.stderr[-3000:]
+    text = out.stdout
+    assert "hexapod-lateral-mujoco: 6 switches, 1 cycles" in text and "MuJoCo offline (BL, BL, rad)" in text, text
+    row = next(ln.split() for ln in text.splitlines() if ln.split()[:1] == ["1"] and "tilt" in ln)
+    assert "TIPPED" not in row and float(row[8]) > 0.45 and float(row[11]) > 0.45, text  # dy: offline, measured
+    assert not _alive(tmp_path)
+
+
+def test_loop_gait_files_are_read_with_a_clear_error(tmp_path):
+    from contact_planner.ros.closed_loop import gait_run
+
+    spec = gait_run(str(CONFIRMED), 3)
+    assert (spec.direction, spec.switches, spec.cycles, spec.pair) == ("lateral", 6, 3, False)
+    assert json.loads(spec.gait_json)["robot"] == "hexapod"
+    bad = tmp_path / "bad.json"
+    cases = (("{", "cannot read a gait"), ('{"robot": "hexapod"}', "not a gait file"), ("[]", "not a gait"))
+    for text, needle in cases:
+        bad.write_text(text)
+        with pytest.raises(ValueError, match=needle) as e:
+            gait_run(str(bad), 1)
+        assert str(bad) in str(e.value)
+    with pytest.raises(ValueError, match="cannot read"):
+        gait_run(str(tmp_path / "missing.json"), 1)
+    both = subprocess.run([sys.executable, "-m", "contact_planner.cli", "loop", "--gait", str(CONFIRMED),
+                           "--direction", "forward"], capture_output=True, text=True, timeout=60)
+    assert both.returncode == 2 and "--gait replays stored gaits" in both.stderr, both.stderr
