@@ -3,11 +3,12 @@
 # whole suite with the built interfaces and the real rclpy and dynamixel-sdk. A ruff or mypy finding fails
 # the command (after the suite has run, so that one run reports all).
 #
-# Without arguments the suite runs as two tiers at once (test/conftest.py): the `realtime` tests (ROS nodes,
-# the emulated bus, wall-clock bounds) at normal priority on REALTIME_WORKERS pytest-xdist workers (default
-# 1: in order, as on an otherwise idle machine), and the others, pure computation, at nice 10 on
-# COMPUTE_WORKERS workers (default 2) beside them, their output in log/test-compute.txt, printed after the
-# realtime tier's. Each tier must collect tests (pytest's exit code 5 fails the command) and pass.
+# Without arguments the suite runs as two tiers, one after the other (test/conftest.py): the `realtime` tests
+# (ROS nodes, the emulated bus, wall-clock bounds) in one process, in order, on an otherwise idle machine
+# (REALTIME_WORKERS pytest-xdist workers, default 1), then the others, pure computation, on COMPUTE_WORKERS
+# workers (default 2, one a core). Run side by side, even with the computation niced, the emulated servos
+# and the driver stalled for a second in 2 of 3 fresh-clone runs. Each tier must collect tests (pytest's exit
+# code 5 fails the command) and pass.
 # With arguments, one pytest session gets them (`./tools/test.sh -m "not slow"`: the edit-test loop;
 # `./tools/test.sh test/model -x`).
 set -euo pipefail
@@ -44,20 +45,17 @@ else
   trap 'rm -rf "$CONTACT_PLANNER_TEST_CACHE"' EXIT
   started=$(date +%s)
   # shellcheck disable=SC2046
-  nice -n 10 python -m pytest -m "not realtime" $(workers "${COMPUTE_WORKERS:-2}") -p no:cacheprovider \
-    > log/test-compute.txt 2>&1 &
-  compute_pid=$!
-  # shellcheck disable=SC2046
   python -m pytest -m realtime $(workers "${REALTIME_WORKERS:-1}")
   check "realtime" $?
   rc_rt=$?
-  wait "$compute_pid"
+  rt_s=$(( $(date +%s) - started ))
+  echo "----- the computation tier -----"
+  # shellcheck disable=SC2046
+  python -m pytest -m "not realtime" $(workers "${COMPUTE_WORKERS:-2}")
+  check "computation" $?
   rc_cp=$?
-  echo "----- the computation tier (nice 10, beside the realtime tier): log/test-compute.txt -----"
-  cat log/test-compute.txt
-  check "computation" "$rc_cp"
-  rc_cp=$?
-  echo "tools/test.sh: realtime tier exit $rc_rt, computation tier exit $rc_cp, $(( $(date +%s) - started )) s in all"
+  echo "tools/test.sh: realtime tier exit $rc_rt ($rt_s s), computation tier exit $rc_cp," \
+    "$(( $(date +%s) - started )) s in all"
   rc=$rc_rt
   [ "$rc" -ne 0 ] || rc=$rc_cp
 fi
