@@ -2,10 +2,10 @@
 
 The README's test command (tools/test.sh) runs two tiers, one after the other: `realtime` (ROS nodes, the bus
 emulator, anything with a wall-clock bound: REALTIME below) in order on an otherwise idle machine, then the
-rest, pure computation, on two pytest-xdist workers. Each tier may run on pytest-xdist workers (`--dist loadfile`: a file's tests in one worker, its module fixtures built once);
-each worker is a session of its own here: its own ROS domain and node logs (log/<worker>/). The atlas
-cache is one per run (CONTACT_PLANNER_TEST_CACHE, shared by tiers and workers; atomic writes), else one
-per session.
+rest, pure computation, on two pytest-xdist workers (`--dist loadfile`: a file's tests in one worker, its
+module fixtures built once). Each worker is a session of its own here: its own ROS domain and node logs
+(log/<worker>/). The atlas cache is one per run (CONTACT_PLANNER_TEST_CACHE, shared by tiers and workers;
+atomic writes), else one per session.
 `slow` marks the ROS tests (everything under test/ros/ and every test using a ROS fixture) and the tests
 named in SLOW_ELSEWHERE (each longer than about 5 s on a 2-core machine): `pytest -m "not slow"` is the
 edit-test loop.
