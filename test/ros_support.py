@@ -28,6 +28,7 @@ ROOT = Path(__file__).resolve().parent.parent
 NODE_DIR = ROOT / "install" / "contact_planner" / "lib" / "contact_planner"
 LOG_DIR = ROOT / "log" / os.environ.get("PYTEST_XDIST_WORKER", "")  # a folder per pytest-xdist worker
 LOCK_DIR = Path(os.environ.get("TMPDIR", "/tmp"))
+RESEND_S = 5.0  # RosClient.call: a request without an answer this long is sent again (a dropped reply)
 DOMAINS = range(1, 102)  # 0 is every robot's default; above 101 the DDS ports meet Linux's ephemeral range
 
 _lock_fd: int | None = None
@@ -146,16 +147,35 @@ class RosClient:
                 raise AssertionError(f"timed out after {timeout:.1f} s waiting for {what}")
             time.sleep(poll)
 
-    def call(self, client, request, timeout: float = 60.0):
-        """Call a service (rclpy client of this node) and return the response, or AssertionError on timeout."""
+    def call(self, client, request, timeout: float = 60.0, resend_s: float | None = RESEND_S):
+        """Call a service (rclpy client of this node) and return the first response, or AssertionError on timeout.
+
+        A server that has not yet matched this client's reply reader drops its answer ("failed to send
+        response (timeout)" in its log, a DDS discovery race of a just-started node): with `resend_s`, the
+        request is sent again after that long without an answer (the project's services answer a repeated
+        request alike; pass None for one that must not be repeated)."""
         assert client.wait_for_service(timeout_sec=timeout), f"service {client.srv_name} not available"
-        fut = client.call_async(request)
         done = threading.Event()
-        fut.add_done_callback(lambda _f: done.set())
-        if not done.wait(timeout):
-            client.remove_pending_request(fut)
-            raise AssertionError(f"no answer from {client.srv_name} within {timeout:.1f} s")
-        return fut.result()
+        futs = []
+
+        def send():
+            f = client.call_async(request)
+            f.add_done_callback(lambda _f: done.set())
+            futs.append(f)
+
+        send()
+        deadline = time.monotonic() + timeout
+        while not done.wait(max(0.0, min(deadline - time.monotonic(), resend_s or timeout))):
+            if time.monotonic() >= deadline:
+                for f in futs:
+                    client.remove_pending_request(f)
+                raise AssertionError(f"no answer from {client.srv_name} within {timeout:.1f} s")
+            send()
+        answered = next(f for f in futs if f.done())
+        for f in futs:
+            if f is not answered and not f.done():
+                client.remove_pending_request(f)
+        return answered.result()
 
     def has_service(self, name: str) -> bool:
         name = name if name.startswith("/") else "/" + name
