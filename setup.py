@@ -15,6 +15,7 @@ setup(
         ("share/" + package_name + "/config/gaits", glob("config/gaits/*.json")),
         ("share/" + package_name + "/launch", glob("launch/*.py")),
     ],
+    package_data={"hexapod_driver": ["fastdds_profiles.xml"]},
     install_requires=["setuptools"],
     zip_safe=True,
     maintainer="contact_planner maintainers",

@@ -15,6 +15,8 @@
   while the returned callable says busy, for at most DRAIN_SHARE of `shutdown_timeout_s` from the signal;
 - always calls `node.destroy_node()` (override it for a node's own cleanup: it runs once, after the
   spin stopped, with the context still up) and `rclpy.try_shutdown()`;
+- loads the project's Fast DDS profiles (`use_dds_profiles`: a service's server waits up to 3 s, not
+  0.1 s, for a just-discovered client before it answers) unless the environment names its own file;
 - stops as on a signal when its parent process is gone (a launch killed with SIGKILL, or one whose
   SIGTERM did not reach its children): no node outlives the launch that started it
   (`CONTACT_PLANNER_KEEP_ORPHANS=1` keeps a node running, e.g. one started with `nohup ... &`);
@@ -37,6 +39,7 @@ import threading
 import time
 import traceback
 from collections.abc import Callable, Sequence
+from pathlib import Path
 
 import rclpy
 from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor, SingleThreadedExecutor
@@ -46,6 +49,21 @@ from rclpy.signals import SignalHandlerOptions
 POLL_S = 0.1  # longest spin_once wait: how long a signal can go unnoticed (s)
 DRAIN_SHARE = 0.6  # of shutdown_timeout_s: how long a node's on_stop_request work may keep the spin going
 HARD_SLACK_S = 0.5  # after shutdown_timeout_s: faulthandler's exit, the bound that needs no Python thread (s)
+DDS_PROFILES = Path(__file__).with_name("fastdds_profiles.xml")
+DDS_PROFILE_VARS = ("FASTRTPS_DEFAULT_PROFILES_FILE", "FASTDDS_DEFAULT_PROFILES_FILE")
+
+
+def use_dds_profiles(environ: dict[str, str] | os._Environ[str] = os.environ) -> str | None:
+    """Point Fast DDS at DDS_PROFILES (before rclpy.init) unless `environ` names a profiles file already or
+    selects another RMW; returns the file now in use for Fast DDS (None: another RMW)."""
+    rmw = environ.get("RMW_IMPLEMENTATION", "")
+    if rmw and rmw != "rmw_fastrtps_cpp":
+        return None
+    for var in DDS_PROFILE_VARS:
+        if environ.get(var):
+            return environ[var]
+    environ[DDS_PROFILE_VARS[0]] = str(DDS_PROFILES)
+    return str(DDS_PROFILES)
 
 
 def _say(text: str) -> None:
@@ -141,6 +159,7 @@ def run_node(make_node: Callable[[], Node], args: Sequence[str] | None = None, *
     node = executor = None
     name = getattr(make_node, "__name__", "node")
     code = 0
+    use_dds_profiles()
     try:
         rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
         if not stop:

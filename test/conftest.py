@@ -12,7 +12,8 @@ edit-test loop.
 
 At import (before any rclpy.init) this session takes a ROS domain of its own (never the shell's
 ROS_DOMAIN_ID, never 0, not held by another test session, no participant on it) with localhost-only
-discovery, whatever the environment says: no test can reach a robot or another developer's nodes.
+discovery, whatever the environment says: no test can reach a robot or another developer's nodes. It also
+loads the nodes' Fast DDS profiles (hexapod_driver/fastdds_profiles.xml) unless the environment names a file.
 Fixtures (helpers in ros_support.py):
 - `ros`: a RosClient (private rclpy context, one client node spun in the background), module scope;
   `ros.node` creates publishers, subscriptions and clients, `ros.call(client, req)`, `ros.wait_until(...)`.
@@ -35,8 +36,11 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from ros_support import LOG_DIR, NodeProcess, RosClient, isolate_ros_domain, stop_all_started  # noqa: E402
 
+from hexapod_driver.node_main import use_dds_profiles  # noqa: E402
+
 SHELL_ROS_DOMAIN_ID = os.environ.get("ROS_DOMAIN_ID")
 ROS_DOMAIN_ID = isolate_ros_domain()
+use_dds_profiles()  # the nodes' Fast DDS profiles for this process's own servers too (before any rclpy.init)
 
 
 SLOW_ELSEWHERE = {  # file: test names (parametrised ones by their base name)
