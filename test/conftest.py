@@ -14,7 +14,7 @@ At import (before any rclpy.init) this session takes a ROS domain of its own (ne
 ROS_DOMAIN_ID, never 0, not held by another test session, no participant on it) with localhost-only
 discovery, whatever the environment says: no test can reach a robot or another developer's nodes. It also
 loads the nodes' Fast DDS profiles (hexapod_driver/fastdds_profiles.xml) unless the environment names a file.
-Fixtures (helpers in ros_support.py):
+Fixtures: `planner`, the hexapod's Planner at grid 11, one a session. ROS fixtures (helpers in ros_support.py):
 - `ros`: a RosClient (private rclpy context, one client node spun in the background), module scope;
   `ros.node` creates publishers, subscriptions and clients, `ros.call(client, req)`, `ros.wait_until(...)`.
 - `ros_function`: the same, function scope.
@@ -93,6 +93,16 @@ def _atlas_cache(tmp_path_factory):
     os.environ["CONTACT_PLANNER_CACHE"] = str(cache)
     os.environ.setdefault("MPLBACKEND", "Agg")
     yield
+
+
+@pytest.fixture(scope="session")
+def planner():
+    """The hexapod's fast-model Planner on the coarse test grid (11 points an axis), one per session (per
+    pytest-xdist worker): its atlas is built or read once, and its true-model planner keeps its tables
+    between modules. Planning does not change it; a module that needs another planner defines its own."""
+    from contact_planner.planning.planner import Planner
+
+    return Planner("hexapod", grid=11)
 
 
 @pytest.fixture(scope="module")

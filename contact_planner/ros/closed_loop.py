@@ -460,10 +460,11 @@ def cmd_loop(args: argparse.Namespace) -> int:
             if out.result is not None and len(out.result.simulated):
                 r = out.result
                 if args.world == "mujoco" and not args.hardware:
-                    strip = log_dir / "frames" / spec.label.replace(" ", "-")
+                    strip = log_dir / "frames" / spec.label.replace(" ", "-") if args.frames else None
                     # a replayed gait is not echoed in the result: the spec holds it
                     out.physics = offline_physics(args, spec, r.gait_json or spec.gait_json, strip_dir=strip)
-                    say(f"  frames of the offline MuJoCo run: {strip}/frame_00.png ...")
+                    if strip is not None:
+                        say(f"  frames of the offline MuJoCo run: {strip}/frame_00.png ...")
                 text, agree = table(out)
                 say(f"{args.robot} {spec.label} (gait {r.gait_id}): {r.message}")
                 say(text)
@@ -633,6 +634,8 @@ def add_parser(sub) -> None:
                          "(default log/runs)")
     lo.add_argument("--no-record", dest="record_dir", action="store_const", const="",
                     help="write no run records")
+    lo.add_argument("--no-frames", dest="frames", action="store_false",
+                    help="write no PNG frames of the offline MuJoCo run (rendering them takes a few seconds a run)")
     lo.add_argument("--world-robot", default=None, metavar="FILE",
                     help="the simulated robot's own robot YAML (its physics: section may differ from --robot's: "
                          "values the planner is not told); default --robot")

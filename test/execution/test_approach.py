@@ -11,17 +11,11 @@ import pytest
 
 from contact_planner.execution.executed_plan import build_execution
 from contact_planner.execution.sim_robot import SimRobot
-from contact_planner.planning.planner import Planner
 from contact_planner.planning.request import PlanRequest
 from hexapod_driver.config import load_driver_config
 from hexapod_driver.motion import plan_approach
 
 CONTROL_DT = 0.02  # the driver's 50 Hz reference
-
-
-@pytest.fixture(scope="module")
-def planner():
-    return Planner("hexapod", grid=11)
 
 
 def approach_pose(planner, first: np.ndarray, names: list[str], mode: str) -> np.ndarray:

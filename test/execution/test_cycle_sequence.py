@@ -11,17 +11,11 @@ from contact_planner.core.gait import cycle_sequence, sequence_names
 from contact_planner.execution import executed_plan
 from contact_planner.execution.trajectory import plan_trajectory
 from contact_planner.model.simulate import simulate_gait
-from contact_planner.planning.planner import Planner
 from contact_planner.planning.request import PlanRequest
 from contact_planner.reports import paper_report
 
 ARGS = ["--grid", "11", "--direction", "lateral", "--switches", "4", "--pair", "--cycles", "4", "--json"]
 EXPECTED = ["gait", "partner", "partner", "gait"]
-
-
-@pytest.fixture(scope="module")
-def planner():
-    return Planner("hexapod", grid=11)
 
 
 @pytest.fixture(scope="module")

@@ -9,11 +9,6 @@ from contact_planner.planning.planner import Planner
 from contact_planner.planning.request import PlanRequest
 
 
-@pytest.fixture(scope="module")
-def planner():
-    return Planner("hexapod", grid=11)
-
-
 @pytest.mark.parametrize("direction,k", [("lateral", 6), ("forward", 4), ("turn", 2), ("forward", 0)])
 def test_trajectory_properties(planner, direction, k):
     robot = planner.robot

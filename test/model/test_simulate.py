@@ -11,13 +11,7 @@ from contact_planner.core.se2 import compose_track
 from contact_planner.model import rft
 from contact_planner.model.kinematics import foot_kinematics
 from contact_planner.model.simulate import body_velocity_batch, path_steps, simulate_gait
-from contact_planner.planning.planner import Planner
 from contact_planner.planning.request import PlanRequest
-
-
-@pytest.fixture(scope="module")
-def planner():
-    return Planner("hexapod", grid=11)
 
 
 def test_balance_holds_along_the_simulated_track(planner):

@@ -8,14 +8,13 @@ from cli_support import run_cli
 
 from contact_planner.core.gait import Gait, rotation_partner_shape_map
 from contact_planner.core.robot import load_robot
-from contact_planner.planning.planner import Planner
 from contact_planner.planning.request import PlanRequest
 from contact_planner.solvers import brute, ring_dp
 
 
 @pytest.fixture(scope="module")
-def hexapod():
-    return Planner("hexapod", grid=11)
+def hexapod(planner):
+    return planner
 
 
 @pytest.mark.parametrize("field", ["potential", "line"])

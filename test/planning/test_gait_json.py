@@ -7,13 +7,7 @@ import math
 import pytest
 
 from contact_planner.execution.executed_plan import MAX_GAIT_JSON_CHARS, build_execution, result_from_json
-from contact_planner.planning.planner import Planner
 from contact_planner.planning.request import PlanRequest
-
-
-@pytest.fixture(scope="module")
-def planner():
-    return Planner("hexapod", grid=11)
 
 
 @pytest.fixture(scope="module")

@@ -33,11 +33,6 @@ def robot():
     return load_robot("hexapod")
 
 
-@pytest.fixture(scope="module")
-def planner():
-    return Planner("hexapod", grid=11)
-
-
 @pytest.fixture()
 def library_dir(tmp_path, monkeypatch):
     monkeypatch.setenv("CONTACT_PLANNER_CACHE", str(tmp_path))

@@ -6,13 +6,7 @@ import time
 import pytest
 
 from contact_planner.planning import library
-from contact_planner.planning.planner import Planner
 from contact_planner.planning.request import PlanningCancelled, PlanningError, PlanRequest
-
-
-@pytest.fixture(scope="module")
-def planner():
-    return Planner("hexapod", grid=11)
 
 
 def test_cancelled_is_a_planning_error():

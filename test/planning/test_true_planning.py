@@ -6,13 +6,7 @@ import pytest
 from contact_planner.core import limits
 from contact_planner.model.simulate import simulate_gait
 from contact_planner.planning import path_search
-from contact_planner.planning.planner import Planner
 from contact_planner.planning.request import PlanningError, PlanRequest
-
-
-@pytest.fixture(scope="module")
-def planner():
-    return Planner("hexapod", grid=11)
 
 
 @pytest.fixture()

@@ -154,7 +154,8 @@ def test_rejected_gait_fails_with_the_drivers_reason(chain):
 
 def _loop_cmd(*extra):
     return [sys.executable, "-m", "contact_planner.cli", "loop", "--direction", "lateral", "--no-pair",
-            "--switches", "4", "--cycles", "2", "--period", "3", "--switch-duration", "0.3", "--grid", "11", *extra]
+            "--switches", "4", "--cycles", "2", "--period", "3", "--switch-duration", "0.3", "--grid", "11",
+            "--no-frames", *extra]
 
 
 def test_the_loop_command_prints_the_table_and_exits_0(tmp_path):
@@ -236,6 +237,8 @@ def test_a_stored_gait_replays_through_the_loop_beside_its_offline_physics(tmp_p
     assert "hexapod-lateral-mujoco: 6 switches, 1 cycles" in text and "MuJoCo offline (BL, BL, rad)" in text, text
     row = next(ln.split() for ln in text.splitlines() if ln.split()[:1] == ["1"] and "tilt" in ln)
     assert "TIPPED" not in row and float(row[8]) > 0.45 and float(row[11]) > 0.45, text  # dy: offline, measured
+    frames = sorted((tmp_path / "frames" / "hexapod-lateral-mujoco").glob("frame_*.png"))  # of the offline run
+    assert len(frames) == 8 and all(f.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" for f in frames), frames
     assert not _alive(tmp_path)
 
 

@@ -8,7 +8,6 @@ from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from contact_planner.core.ring import switches_of
-from contact_planner.planning.planner import Planner
 from contact_planner.planning.request import PlanRequest
 from contact_planner.solvers import constrained
 from contact_planner.solvers.base import labelling_value
@@ -34,11 +33,6 @@ def test_exact_rotation_dp_equals_brute_force_on_bin_aligned_instances(n, m, arc
     sol = constrained.exact_rotation(g, h, 1.0, arcs)
     assert sol.objective == pytest.approx(best, abs=1e-9)
     assert abs(sol.info["rotation"]) <= 1.0 + 1e-12 and len(switches_of(sol.labels)) <= cap
-
-
-@pytest.fixture(scope="module")
-def planner():
-    return Planner("hexapod", grid=11)
 
 
 def test_lateral_gait_with_bounded_rotation(planner):
