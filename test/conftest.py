@@ -62,9 +62,12 @@ SLOW_ELSEWHERE = {  # file: test names (parametrised ones by their base name)
 
 ROS_FIXTURES = {"ros", "ros_function", "start_node", "start_node_module"}
 REALTIME_FOLDERS = {"ros", "driver", "cli"}  # nodes, the emulated bus on a pseudo-terminal, the demo on it
-REALTIME_FILES = {  # a wall-clock bound in a test of the computation (a cancel, a budget, a latency)
-    "test_plan_cancel.py", "test_planner_pool.py", "test_true_planning.py", "test_path_refine.py",
-    "test_request.py", "test_evaluation.py", "test_physics.py", "test_sim_robot.py", "test_approach.py",
+REALTIME_FILES = {  # a wall-clock bound in a test of the computation (a cancel, a latency, a servo's motion):
+    # file: test names (None: the whole file); the searches in tests count evaluations, not seconds
+    "test_plan_cancel.py": None, "test_planner_pool.py": None, "test_evaluation.py": None,
+    "test_sim_robot.py": None, "test_approach.py": None,
+    "test_request.py": {"test_the_work_of_a_request_is_bounded_before_computing"},
+    "test_physics.py": {"test_world_bus_is_the_servo_chain_of_the_physics"},
 }
 
 
@@ -75,7 +78,9 @@ def pytest_collection_modifyitems(config, items):
         ros = path.parent.name == "ros" or ROS_FIXTURES & set(getattr(item, "fixturenames", ()))
         if ros or names is None or item.originalname in names:
             item.add_marker(pytest.mark.slow)
-        if ros or path.parent.name in REALTIME_FOLDERS or path.name in REALTIME_FILES:
+        timed = path.name in REALTIME_FILES and (REALTIME_FILES[path.name] is None
+                                                 or item.originalname in REALTIME_FILES[path.name])
+        if ros or path.parent.name in REALTIME_FOLDERS or timed:
             item.add_marker(pytest.mark.realtime)
 
 

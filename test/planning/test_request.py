@@ -17,10 +17,8 @@ ROOT = Path(__file__).resolve().parents[2]
 
 
 @pytest.fixture(scope="module")
-def hexapod_planner():
-    from contact_planner.planning.planner import Planner
-
-    return Planner("hexapod", grid=11)
+def hexapod_planner(planner):
+    return planner
 
 
 def test_defaults_live_in_the_request():

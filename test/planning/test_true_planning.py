@@ -55,8 +55,8 @@ def test_requests_the_true_model_cannot_serve_are_refused(planner):
 
 
 def test_path_search_keeps_the_seed_or_improves_and_stays_admissible(planner):
-    res = path_search.search(planner.robot, "lateral", 4, 0.05, budget_s=4.0, search_samples=16, samples=16,
-                             progress=False)
+    res = path_search.search(planner.robot, "lateral", 4, 0.05, budget_s=600.0, max_evaluations=24,
+                             search_samples=16, samples=16, progress=False)  # the budget in evaluations
     assert res["coarse_bl"] >= res["seed_coarse_bl"] - 1e-12
     assert len(res["seed_scores_bl"]) == 2 and res["seed_coarse_bl"] == max(res["seed_scores_bl"])
     assert res["admissibility"]["ok"]
