@@ -53,6 +53,7 @@ from contact_planner.execution.calibration import (
 )
 from contact_planner.execution.executed_plan import build_execution, result_from_json
 from contact_planner.execution.run_record import RunRecordError, find_record, read_run
+from contact_planner.planning.request import FIELD_MODELS
 from contact_planner.reports.loop_table import motion_check, table
 from contact_planner.ros.processes import Child, free_domain, node_exe, ros_args
 from hexapod_driver import ax12
@@ -80,6 +81,7 @@ class RunSpec:
     stable: bool = False
     stable_margin: float = 0.0
     gait_json: str = ""  # non-empty: replay this gait (the goal's gait_json) instead of planning
+    field_model: str = ""  # the goal's field_model (request.FIELD_MODELS; "": the request's default)
 
 
 @dataclass
@@ -123,14 +125,22 @@ def gait_run(path: str, cycles: int) -> RunSpec:
 
 
 def runs_from_args(args: argparse.Namespace) -> list[RunSpec]:
+    """The runs the arguments ask for: stored gaits (--gait), one --direction, else lateral then forward.
+    With the true model (--model true, the default) single gaits; with a fast model (potential, line) the
+    lateral run is the gait pair unless --no-pair. ValueError for --pair with the true model (no partner)."""
     if getattr(args, "gait", None):
         return [gait_run(p, args.cycles) for p in args.gait]
+    fm = getattr(args, "model", "")
+    if fm == "true" and args.pair:
+        raise ValueError("--pair: the true model plans single gaits (no partner); --model potential plans pairs")
     if args.direction:
-        pair = args.pair if args.pair is not None else args.direction != "forward"
+        pair = args.pair if args.pair is not None else (fm != "true" and args.direction != "forward")
         label = f"{args.direction}{' pair' if pair else ''}"
-        return [RunSpec(label, args.direction, pair, args.switches, args.cycles)]
-    return [RunSpec("lateral pair", "lateral", True, args.switches, args.cycles),
-            RunSpec("forward", "forward", False, args.switches, args.cycles)]
+        return [RunSpec(label, args.direction, pair, args.switches, args.cycles, field_model=fm)]
+    pair = fm != "true" and args.pair is not False
+    lateral = RunSpec("lateral pair" if pair else "lateral", "lateral", pair, args.switches, args.cycles,
+                      field_model=fm)
+    return [lateral, RunSpec("forward", "forward", False, args.switches, args.cycles, field_model=fm)]
 
 
 # ---------------------------------------------------------------------------- the chain
@@ -301,7 +311,8 @@ def execute(node, client, spec: RunSpec, args, say, interrupted: threading.Event
     goal = ExecuteGait.Goal(robot=robot_name(args.robot), direction=spec.direction, contact_switches=spec.switches,
                             pair=spec.pair, cycles=spec.cycles, cycle_period_s=args.period,
                             switch_duration_s=args.switch_duration, stable=spec.stable,
-                            stable_margin=float(spec.stable_margin), gait_json=spec.gait_json)
+                            stable_margin=float(spec.stable_margin), gait_json=spec.gait_json,
+                            field_model=spec.field_model)
 
     def on_feedback(msg):
         f = msg.feedback
@@ -602,11 +613,16 @@ def add_parser(sub) -> None:
                                      "evaluation; tables of predicted, simulated and measured cycles")
     lo.add_argument("--robot", default="hexapod", help="hexapod | centipede | PATH.yaml")
     lo.add_argument("--direction", default=None,
-                    help="one run in this direction (default: the lateral pair, then forward)")
+                    help="one run in this direction (default: lateral, then forward)")
     lo.add_argument("--gait", action="append", default=None, metavar="FILE",
                     help="replay this stored gait instead of planning (Gait JSON; repeatable), e.g. the gaits "
                          "MuJoCo confirms: config/gaits/hexapod-lateral-mujoco.json, hexapod-forward-mujoco.json")
-    lo.add_argument("--pair", dest="pair", action="store_true", default=None, help="execute the gait pair")
+    lo.add_argument("--model", choices=FIELD_MODELS, default="true",
+                    help="planning model: true (the default: static loads, a stability margin and a rotation "
+                         "bound, gaits that stay upright in MuJoCo; seconds a plan) or a fast one (potential, "
+                         "line: the paper's atlas models and their gait pairs, milliseconds, gaits that tip)")
+    lo.add_argument("--pair", dest="pair", action="store_true", default=None,
+                    help="execute the gait pair (a fast --model)")
     lo.add_argument("--no-pair", dest="pair", action="store_false")
     lo.add_argument("--switches", type=int, default=6, help="contact switches per cycle")
     lo.add_argument("--cycles", type=int, default=5, help="cycles per run (the paper: 5)")

@@ -260,3 +260,27 @@ def test_loop_gait_files_are_read_with_a_clear_error(tmp_path):
     both = subprocess.run([sys.executable, "-m", "contact_planner.cli", "loop", "--gait", str(CONFIRMED),
                            "--direction", "forward"], capture_output=True, text=True, timeout=60)
     assert both.returncode == 2 and "--gait replays stored gaits" in both.stderr, both.stderr
+
+
+def test_the_loops_runs_plan_on_the_true_model_by_default_and_pairs_only_on_a_fast_one():
+    """Default runs: lateral then forward on the true model (single gaits: it plans no partner); a fast
+    model keeps the paper's lateral pair; --pair with the true model is refused with the reason."""
+    from contact_planner.cli.args import build_parser
+    from contact_planner.cli.commands import COMMANDS
+    from contact_planner.ros.closed_loop import runs_from_args
+
+    def runs(*argv):
+        return [(r.label, r.direction, r.pair, r.field_model) for r in
+                runs_from_args(build_parser(COMMANDS).parse_args(["loop", *argv]))]
+
+    assert runs() == [("lateral", "lateral", False, "true"), ("forward", "forward", False, "true")]
+    assert runs("--model", "potential") == [("lateral pair", "lateral", True, "potential"),
+                                            ("forward", "forward", False, "potential")]
+    assert runs("--model", "potential", "--no-pair")[0] == ("lateral", "lateral", False, "potential")
+    assert runs("--direction", "lateral") == [("lateral", "lateral", False, "true")]
+    assert runs("--direction", "lateral", "--model", "line") == [("lateral pair", "lateral", True, "line")]
+    with pytest.raises(ValueError, match="true model plans single gaits"):
+        runs("--pair")
+    bad = subprocess.run([sys.executable, "-m", "contact_planner.cli", "loop", "--direction", "lateral", "--pair"],
+                         capture_output=True, text=True, timeout=60)
+    assert bad.returncode == 2 and "--pair: the true model plans single gaits" in bad.stderr, bad.stderr
