@@ -315,10 +315,10 @@ class DriverNode(Node):
         node = DiagnosticStatus(name="hexapod_driver: bus", hardware_id=str(self.p["port"]))
         lag = now - self.loop.heartbeat
         p50, p99, n = self.loop.period_stats(last=int(5 * self.loop.control_rate))  # the last 5 s
-        if not self._thread.is_alive() or lag > self.p["watchdog_s"]:
+        if not self.bus_thread_alive or lag > self.p["watchdog_s"]:
             node.level = DiagnosticStatus.STALE
             node.message = (f"bus thread stopped ({self._crash})"
-                            if not self._thread.is_alive() else f"bus thread stalled for {lag:.2f} s")
+                            if not self.bus_thread_alive else f"bus thread stalled for {lag:.2f} s")
         elif not snap.port_ok:
             node.level, node.message = DiagnosticStatus.ERROR, f"port unavailable: {snap.safe_reason}"
         elif snap.safe:
@@ -355,6 +355,11 @@ class DriverNode(Node):
             arr.status.append(st)
         return arr
 
+    @property
+    def bus_thread_alive(self) -> bool:
+        """Whether the bus thread runs (it restarts the loop after a crash; False once it stopped)."""
+        return self._thread.is_alive()
+
     def destroy_node(self) -> None:
         self.close()
         super().destroy_node()
@@ -366,7 +371,7 @@ class DriverNode(Node):
             return
         self._stop.set()
         self.loop.wake()
-        alive = self._thread.is_alive()
+        alive = self.bus_thread_alive
         if not self._thread_done.wait(timeout_s if alive else 0.0) and self.core.lock.acquire(timeout=1.0):
             try:
                 self._shutdown_policy()

@@ -306,7 +306,8 @@ def rotation_partner_shape_map(robot: RobotModel) -> np.ndarray:
     return t
 
 
-def _leg_map_front_back_lr(robot: RobotModel) -> np.ndarray:
+def leg_map_front_back_lr(robot: RobotModel) -> np.ndarray:
+    """Leg index i -> the index of its partner mirrored front-back and left-right (segment n-1-s, side -side)."""
     where = {(leg.segment, leg.side): i for i, leg in enumerate(robot.legs)}
     n = robot.n_segments
     out = []
@@ -347,7 +348,7 @@ def rotation_partner_labels(robot: RobotModel, labels: np.ndarray) -> np.ndarray
     lab = np.asarray(labels)
     m = len(lab)
     c = sample_shift_of_reflection(rotation_partner_shape_map(robot), m)
-    legmap = _leg_map_front_back_lr(robot)
+    legmap = leg_map_front_back_lr(robot)
     pm = match_rows(robot.patterns, robot.patterns[:, legmap])
     out = np.empty_like(lab)
     out[(c - np.arange(m) - 1) % m] = pm[lab]

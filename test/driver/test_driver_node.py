@@ -377,7 +377,7 @@ def test_a_failing_bus_loop_is_the_safe_state_reported_and_restarted():
         assert st.level == DiagnosticStatus.ERROR and "bus thread error (RuntimeError: injected failure)" in st.message
         while len(calls) < 20 and time.monotonic() < deadline:  # restarted: the loop runs again
             time.sleep(0.01)
-        assert node._thread.is_alive() and len(calls) >= 20
+        assert node.bus_thread_alive and len(calls) >= 20
         vals = {kv.key: kv.value for kv in node.diagnostics().status[0].values}
         assert vals["bus_thread_restarts"] == "1" and "injected failure" in vals["last_bus_thread_error"]
         node.destroy_node()  # the policy is applied at shutdown

@@ -31,7 +31,9 @@ def executions():
 
 
 def _truth(robot):
-    return idf._apply(robot, list(TRUE), np.array(list(TRUE.values())))
+    for name, value in TRUE.items():  # the public parameter table's setters
+        robot = idf.PARAMETERS[name].set(robot, value)
+    return robot
 
 
 @pytest.mark.parametrize("seed", [0, 1, 2])

@@ -166,13 +166,13 @@ def test_cli_plan_with_constraints():
 def test_rotation_partner_map_at_the_body_velocity_level(name):
     # left-right + front-back mirror maps xi(r, rdot, I) to (-x, -y, theta); time reversal then flips
     # all three, giving the partner's (x, y, -theta)
-    from contact_planner.core.gait import _leg_map_front_back_lr
+    from contact_planner.core.gait import leg_map_front_back_lr
     from contact_planner.model import rft
     from contact_planner.model.kinematics import foot_kinematics
 
     robot = load_robot(name)
     t = rotation_partner_shape_map(robot)
-    legmap = _leg_map_front_back_lr(robot)
+    legmap = leg_map_front_back_lr(robot)
     rng = np.random.default_rng(7)
     r = rng.uniform(-0.8, 0.8, (50, 2))
     rdot = rng.normal(size=(50, 2))

@@ -259,6 +259,80 @@ def test_every_layer_named_in_the_rule_is_a_folder():
         assert name in modules(ROOT), f"DEFERRED names a module that does not exist: {name}"
 
 
+# ---- the tests use the code's public names only ----
+
+# test file -> private names it may still use, each with the reason (empty when none is left)
+TEST_PRIVATE_ALLOWED: dict[str, dict[str, str]] = {
+    # identify.py is under change elsewhere: the rank check becomes public there (`check_rank`)
+    "test/execution/test_identify.py": {
+        "contact_planner.execution.identify._check_rank": "no public rank check in execution/identify yet"},
+}
+ATTR_CALLS = {"getattr", "setattr", "delattr", "hasattr"}  # and monkeypatch.setattr / delattr
+
+
+def _private(name: str) -> bool:
+    return name.startswith("_") and not name.startswith("__")
+
+
+def private_uses_in_test(path: Path, known: set[str], packages: tuple[str, ...] = PACKAGES) -> list[tuple[int, str]]:
+    """Private names of the project a test file uses: imported from a project module (`from m import _f`),
+    read or set on a project module (`mod._f`), on any object but self / cls (`node._thread`, `a.b._c`),
+    by name (`getattr(x, "_y")`, `monkeypatch.setattr(x, "_y", ...)`) or in a dotted target string
+    (`"contact_planner.m._f"`). A private name the file itself defines (its own helper class's `self._x`, a
+    `def _f`) is the test's own and allowed; third-party modules' privates (`os._exit`) are not the rule's."""
+    tree = ast.parse(path.read_text())
+    foreign = {a.asname or a.name.split(".")[0] for n in ast.walk(tree) if isinstance(n, ast.Import)
+               for a in n.names if a.name.split(".")[0] not in packages}
+    mine: set[str] = set()
+    for n in ast.walk(tree):
+        if isinstance(n, (ast.FunctionDef, ast.AsyncFunctionDef, ast.ClassDef)):
+            mine.add(n.name)
+        elif isinstance(n, ast.Attribute) and isinstance(n.ctx, ast.Store) and isinstance(n.value, ast.Name) \
+                and n.value.id in ("self", "cls"):
+            mine.add(n.attr)
+    aliases = module_aliases(path, known, "")
+    out: list[tuple[int, str]] = []
+    for n in ast.walk(tree):
+        if isinstance(n, ast.ImportFrom) and (n.module or "").split(".")[0] in packages:
+            out += [(n.lineno, f"{n.module}.{a.name}") for a in n.names if _private(a.name)]
+        elif isinstance(n, ast.Attribute) and _private(n.attr) and n.attr not in mine:
+            base = n.value
+            if isinstance(base, ast.Name) and (base.id in ("self", "cls") or base.id in foreign):
+                continue
+            what = aliases.get(base.id, base.id) if isinstance(base, ast.Name) else ast.unparse(base)
+            out.append((n.lineno, f"{what}.{n.attr}"))
+        elif isinstance(n, ast.Call) and len(n.args) >= 2 and isinstance(n.args[1], ast.Constant) \
+                and isinstance(n.args[1].value, str) and _private(n.args[1].value) \
+                and n.args[1].value not in mine and (
+                    (isinstance(n.func, ast.Name) and n.func.id in ATTR_CALLS)
+                    or (isinstance(n.func, ast.Attribute) and n.func.attr in ATTR_CALLS)):
+            out.append((n.lineno, f"{ast.unparse(n.args[0])}.{n.args[1].value}"))
+        if isinstance(n, ast.Call):  # a dotted target: monkeypatch.setattr("pkg.m._f", ...), mock.patch(...)
+            out += [(a.lineno, a.value) for a in n.args if isinstance(a, ast.Constant) and isinstance(a.value, str)
+                    and a.value.split(".")[0] in packages and re.fullmatch(r"[\w.]+", a.value)
+                    and any(_private(p) for p in a.value.split("."))]
+    return sorted(set(out))
+
+
+def violations_in_tests(root: Path = ROOT, packages: tuple[str, ...] = PACKAGES) -> list[str]:
+    known = set(modules(root, packages))
+    out = []
+    for path in sorted((root / "test").rglob("*.py")):
+        where = path.relative_to(root).as_posix()
+        allowed = TEST_PRIVATE_ALLOWED.get(where, {})
+        out += [f"{where}:{line}: private name {what} of the code used by a test (give the code a public way)"
+                for line, what in private_uses_in_test(path, known, packages) if what not in allowed]
+    return out
+
+
+def test_the_tests_use_no_private_name_of_the_code():
+    found = violations_in_tests()
+    assert not found, "\n".join(found)
+    for where, names in TEST_PRIVATE_ALLOWED.items():  # an allowance no longer needed is removed
+        used = {what for _line, what in private_uses_in_test(ROOT / where, set(modules(ROOT)))}
+        assert set(names) <= used, f"{where}: allowed private names no longer used: {set(names) - used}"
+
+
 # ---- the checker on planted violations ----
 
 def plant(tmp_path: Path, files: dict[str, str]) -> Path:
@@ -345,3 +419,29 @@ def test_ros_outside_the_ros_modules_is_reported(tmp_path):
 def test_a_module_outside_the_layers_is_reported(tmp_path):
     root = plant(tmp_path, {"contact_planner/misc.py": "Z = 3\n"})
     assert any("contact_planner/misc.py: module outside the layers" in v for v in violations(root))
+
+
+def test_a_test_using_a_private_name_of_the_code_is_reported(tmp_path):
+    root = plant(tmp_path, {
+        "test/test_x.py": (
+            "import os\n"
+            "from contact_planner.core import robot\n"
+            "from contact_planner.core.robot import _HIDDEN\n"
+            "from contact_planner.model import rft as r\n"
+            "class Fake:\n"
+            "    def __init__(self):\n"
+            "        self._mine = 1\n"
+            "def _helper(node, monkeypatch):\n"
+            "    node._thread.is_alive()\n"
+            "    r._solve(node.loop._step, Fake()._mine, os._exit)\n"
+            "    getattr(robot, '_X')\n"
+            "    monkeypatch.setattr(robot, '_Y', 1)\n"
+            "    monkeypatch.setattr('contact_planner.core.robot._Z', 1)\n"
+            "    return _helper, self._ok\n"),
+    })
+    found = violations_in_tests(root)
+    for line, what in ((3, "contact_planner.core.robot._HIDDEN"), (9, "node._thread"),
+                       (10, "contact_planner.model.rft._solve"), (10, "node.loop._step"),
+                       (11, "robot._X"), (12, "robot._Y"), (13, "contact_planner.core.robot._Z")):
+        assert any(v.startswith(f"test/test_x.py:{line}: private name {what} ") for v in found), (line, what, found)
+    assert len(found) == 7, found  # the file's own Fake()._mine, _helper, self._ok and os._exit are not reported
