@@ -116,53 +116,10 @@ def search(robot: RobotModel, direction: str = "lateral", switches: int = 6, max
     import cma
 
     c = direction_weights(direction)
-    if abs(c[2]) > 0:
-        raise ValueError("the path search is for travel directions (forward, lateral, a heading)")
-    if not budget_s > 0:
-        raise ValueError(f"the time budget must be positive, got {budget_s}")
-    if projection not in PROJECTIONS:
-        raise ValueError(f"unknown projection {projection!r} (expected {', '.join(PROJECTIONS)})")
-    if harmonics is None:  # measured, 120 s each: forward 0.496 / 0.487 with 3 against 0.450 / 0.444 with 2;
-        harmonics = 3 if abs(c[0]) > abs(c[1]) else 2  # lateral 0.693 / 0.689 with 2 against 0.577 with 3
-    bl = robot.body_length
+    harmonics = _check_search(c, budget_s, projection, harmonics)
     t_start = time.perf_counter()
-    evals: list[float] = []
-
-    def project(x) -> np.ndarray | None:
-        if projection == "penalty":
-            return x
-        s, _ = boundary_scale(robot, vector_path(x, search_samples), period_s)
-        if not s > 0:
-            return None
-        return scaled(x, s * (1 - 1e-9)) if projection == "boundary" or s < 1 else x
-
-    def value(x) -> float:
-        """Score of an admissible search vector (BL per cycle, negated: CMA-ES minimises)."""
-        p = vector_path(x, search_samples)
-        adm = admissibility(robot, p, period_s)
-        if not adm["ok"]:
-            return 10.0 * adm["violation"] + 1.0  # worse than any admissible path's score (<= 0 or so)
-        table = path_elements.segment_table(robot, p, steps=search_steps, loads=loads)
-        allowed = None
-        if stable is not None:
-            allowed = loadmod.stable_mask(robot, p, stable, steps=4)
-            if not allowed.any(0).all():
-                return 1.0
-        e = se2_dp.solve_front(table, c, switches, bound=max_rotation, allowed=allowed, closure="label")[switches]
-        if e.labels is None or e.end is None:
-            return 1.0
-        along = float(e.end[:2] @ c[:2])
-        off = abs(float(e.end[1] * c[0] - e.end[0] * c[1]))  # sideways of the request: the final plan re-aims
-        return -(along - max(0.0, off - DIRECTION_SLACK * abs(along))) / bl
-
-    def score(x) -> tuple[float, float, np.ndarray | None]:
-        """(what CMA-ES is told, the projected path's own score, the projected vector)."""
-        y = project(np.asarray(x, float))
-        if y is None:
-            return 2.0 + float(np.abs(np.asarray(x[:2]) @ robot.basis.T).max()), np.inf, None
-        v = value(y)
-        return v + float(np.sum((np.asarray(x) - y) ** 2)), v, y
-
+    score = _Score(robot, c, switches, max_rotation, stable, projection, search_samples, search_steps, period_s,
+                   loads)
     if start is not None:
         seeds = [start.with_samples(search_samples)]
     else:
@@ -175,36 +132,118 @@ def search(robot: RobotModel, direction: str = "lateral", switches: int = 6, max
     if popsize:
         opts["popsize"] = int(popsize)
     es = cma.CMAEvolutionStrategy(x0, sigma0, opts)
-    _, best_f, best_y = score(x0)
-    best_x = x0 if best_y is None else best_y
-    evals.append(best_f)
-    gen = 0
-    capped = False
-    limit = math.inf if max_evaluations is None else int(max_evaluations)
-    while len(evals) < limit and not es.stop():
-        if time.perf_counter() - t_start >= budget_s:
-            capped = max_evaluations is not None
-            break
+    run = _Evolution(score, x0, t_start, budget_s, max_evaluations)
+    while run.go_on(es):
+        run.generation(es, cancel)
+        say(progress, f"[path search {direction}] generation {run.gen}: {len(run.evals)} paths, best "
+                      f"{-run.best_f:.3f} BL/cycle (coarse), {time.perf_counter() - t_start:.0f}/{budget_s:.0f} s")
+    best = vector_path(run.best_x, samples)
+    return {"path": best, "seed_path": seed_path.with_samples(samples), "coarse_bl": -run.best_f,
+            "seed_coarse_bl": -run.evals[0], "evaluations": len(run.evals), "seed": seed_path.describe(),
+            "seed_scores_bl": [-v for v in seed_scores],
+            "generations": run.gen, "search_s": time.perf_counter() - t_start, "capped": run.capped,
+            "admissibility": admissibility(robot, best, period_s)}
+
+
+def _check_search(c: np.ndarray, budget_s: float, projection: str, harmonics: int | None) -> int:
+    """Refuse a turn-in-place direction, a non-positive budget (s), an unknown projection; the harmonics
+    (given, else by the direction)."""
+    if abs(c[2]) > 0:
+        raise ValueError("the path search is for travel directions (forward, lateral, a heading)")
+    if not budget_s > 0:
+        raise ValueError(f"the time budget must be positive, got {budget_s}")
+    if projection not in PROJECTIONS:
+        raise ValueError(f"unknown projection {projection!r} (expected {', '.join(PROJECTIONS)})")
+    if harmonics is None:  # measured, 120 s each: forward 0.496 / 0.487 with 3 against 0.450 / 0.444 with 2;
+        harmonics = 3 if abs(c[0]) > abs(c[1]) else 2  # lateral 0.693 / 0.689 with 2 against 0.577 with 3
+    return harmonics
+
+
+class _Score:
+    """The search score of a vector (see `search`): projected onto the limits, then the coarse true DP's
+    travel along the request (BL per cycle, negated: CMA-ES minimises)."""
+
+    def __init__(self, robot: RobotModel, c: np.ndarray, switches: int, max_rotation: float, stable: float | None,
+                 projection: str, samples: int, steps: int, period_s: float, loads: str):
+        self.robot, self.c, self.switches, self.max_rotation, self.stable = robot, c, switches, max_rotation, stable
+        self.projection, self.samples, self.steps, self.period_s, self.loads = (projection, samples, steps,
+                                                                                period_s, loads)
+
+    def project(self, x) -> np.ndarray | None:
+        if self.projection == "penalty":
+            return x
+        s, _ = boundary_scale(self.robot, vector_path(x, self.samples), self.period_s)
+        if not s > 0:
+            return None
+        return scaled(x, s * (1 - 1e-9)) if self.projection == "boundary" or s < 1 else x
+
+    def value(self, x) -> float:
+        """Score of an admissible search vector (BL per cycle, negated: CMA-ES minimises)."""
+        robot, c, switches = self.robot, self.c, self.switches
+        p = vector_path(x, self.samples)
+        adm = admissibility(robot, p, self.period_s)
+        if not adm["ok"]:
+            return 10.0 * adm["violation"] + 1.0  # worse than any admissible path's score (<= 0 or so)
+        table = path_elements.segment_table(robot, p, steps=self.steps, loads=self.loads)
+        allowed = None
+        if self.stable is not None:
+            allowed = loadmod.stable_mask(robot, p, self.stable, steps=4)
+            if not allowed.any(0).all():
+                return 1.0
+        e = se2_dp.solve_front(table, c, switches, bound=self.max_rotation, allowed=allowed,
+                               closure="label")[switches]
+        if e.labels is None or e.end is None:
+            return 1.0
+        along = float(e.end[:2] @ c[:2])
+        off = abs(float(e.end[1] * c[0] - e.end[0] * c[1]))  # sideways of the request: the final plan re-aims
+        return -(along - max(0.0, off - DIRECTION_SLACK * abs(along))) / robot.body_length
+
+    def __call__(self, x) -> tuple[float, float, np.ndarray | None]:
+        """(what CMA-ES is told, the projected path's own score, the projected vector)."""
+        y = self.project(np.asarray(x, float))
+        if y is None:
+            return 2.0 + float(np.abs(np.asarray(x[:2]) @ self.robot.basis.T).max()), np.inf, None
+        v = self.value(y)
+        return v + float(np.sum((np.asarray(x) - y) ** 2)), v, y
+
+
+class _Evolution:
+    """The CMA-ES run's state: scores so far, the best projected vector, generations; the budgets."""
+
+    def __init__(self, score: _Score, x0: np.ndarray, t_start: float, budget_s: float,
+                 max_evaluations: int | None):
+        self.score, self.t_start, self.budget_s = score, t_start, budget_s
+        self.cap_given = max_evaluations is not None
+        self.limit = math.inf if max_evaluations is None else int(max_evaluations)
+        _, self.best_f, best_y = score(x0)
+        self.best_x = x0 if best_y is None else best_y
+        self.evals: list[float] = [self.best_f]
+        self.gen = 0
+        self.capped = False
+
+    def go_on(self, es) -> bool:
+        """Another generation: within the evaluations and the time budget, CMA-ES not converged."""
+        if not (len(self.evals) < self.limit and not es.stop()):
+            return False
+        if time.perf_counter() - self.t_start >= self.budget_s:
+            self.capped = self.cap_given
+            return False
+        return True
+
+    def generation(self, es, cancel) -> None:
+        """Ask, score (the budget spent: 1e3 for the rest), tell."""
         xs = es.ask()
         fs = []
         for x in xs:
             check_cancel(cancel)
-            if time.perf_counter() - t_start > budget_s or len(evals) >= limit:
-                capped = capped or (max_evaluations is not None and len(evals) < limit)
+            if time.perf_counter() - self.t_start > self.budget_s or len(self.evals) >= self.limit:
+                self.capped = self.capped or (self.cap_given and len(self.evals) < self.limit)
                 fs.append(1e3)
                 continue
-            f, v, y = score(x)
+            f, v, y = self.score(x)
             fs.append(f)
-            evals.append(v)
-            if y is not None and v < best_f:
-                best_f, best_x = v, y
+            self.evals.append(v)
+            if y is not None and v < self.best_f:
+                self.best_f, self.best_x = v, y
         es.tell(xs, fs)
-        gen += 1
-        say(progress, f"[path search {direction}] generation {gen}: {len(evals)} paths, best {-best_f:.3f} "
-                      f"BL/cycle (coarse), {time.perf_counter() - t_start:.0f}/{budget_s:.0f} s")
-    best = vector_path(best_x, samples)
-    return {"path": best, "seed_path": seed_path.with_samples(samples), "coarse_bl": -best_f,
-            "seed_coarse_bl": -evals[0], "evaluations": len(evals), "seed": seed_path.describe(),
-            "seed_scores_bl": [-v for v in seed_scores],
-            "generations": gen, "search_s": time.perf_counter() - t_start, "capped": capped,
-            "admissibility": admissibility(robot, best, period_s)}
+        self.gen += 1
