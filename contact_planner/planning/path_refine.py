@@ -111,66 +111,92 @@ def refine_labelled(robot: RobotModel, labels: np.ndarray, x0: np.ndarray, headi
     from scipy.optimize import minimize
 
     lab = np.asarray(labels, int)
-    m, d = len(lab), len(x0)
-    a, b = linear_limits(robot, (d - 2) // 4, period_s, limit_margin_deg)
-    c = np.array([math.cos(heading), math.sin(heading)])
-    cperp = np.array([-c[1], c[0]])
-    slack = math.tan(math.radians(DIRECTION_TOL_DEG))
-    rot = None if max_rotation is None else ROTATION_SHARE * max_rotation
-    bl = robot.body_length
-    shift = np.zeros(3) if bias is None else np.asarray(bias, float)
-    memo: dict = {}
-    best: dict = {"along": -math.inf, "x": None, "evaluations": 0, "capped": False}
-    relax = {"g": 0.0}  # subtracted from the nonlinear constraints (set from the start below)
-
-    def evaluate(x: np.ndarray):
-        key = x.tobytes()
-        if key in memo:
-            return memo[key]
-        check_cancel(cancel)
-        if max_evaluations is not None and best["evaluations"] >= max_evaluations:
-            raise _OutOfBudget
-        if time.perf_counter() > deadline:
-            best["capped"] = True
-            raise _OutOfBudget
-        xs = np.vstack([x, x + FD_STEP * np.eye(d)])
-        paths = [path_search.vector_path(v, m) for v in xs]
-        e = path_elements.labelled_cycles(robot, paths, robot.patterns, lab, steps, loads) + shift
-        along, off = e[:, :2] @ c / bl, e[:, :2] @ cperp / bl
-        cons = [slack * along - off, slack * along + off]
-        if rot is not None:
-            cons += [rot - e[:, 2], rot + e[:, 2]]
-        g = np.stack(cons, -1)
-        if stable is not None:
-            g = np.concatenate([g, stance_margins(robot, paths, lab) - stable - STABLE_PAD], -1)
-        g = g - relax["g"]
-        out = (along[0], (along[1:] - along[0]) / FD_STEP, g[0], (g[1:] - g[0]).T / FD_STEP)
-        memo.clear()
-        memo[key] = out
-        best["evaluations"] += 1
-        if along[0] > best["along"] and (g[0] >= -FEASIBLE_TOL).all() and (a @ x <= b + 1e-9).all():
-            best.update(along=float(along[0]), x=x.copy())
-        return out
-
+    a, b = linear_limits(robot, (len(x0) - 2) // 4, period_s, limit_margin_deg)
     # a start outside a padded constraint (a plan within 2 deg but beyond 1.9, a margin below the pad, a fixed
     # path on the joint limit) is feasible by its own value: such a constraint is relaxed to it, no further
     x0 = np.asarray(x0, float)
     b = np.maximum(b, a @ x0)
+    ev = _LabelledEvaluation(robot, lab, heading, a, b, max_rotation=max_rotation, stable=stable, loads=loads,
+                             steps=steps, bias=bias, deadline=deadline, max_evaluations=max_evaluations,
+                             cancel=cancel)
     constraints = [{"type": "ineq", "fun": lambda x: b - a @ x, "jac": lambda x: -a},
-                   {"type": "ineq", "fun": lambda x: evaluate(x)[2], "jac": lambda x: evaluate(x)[3]}]
+                   {"type": "ineq", "fun": lambda x: ev(x)[2], "jac": lambda x: ev(x)[3]}]
     outcome = "stopped at the evaluation budget"
     try:
-        relax["g"] = np.minimum(evaluate(x0)[2], 0.0)
-        memo.clear()
-        best.update(along=-math.inf, x=None)
-        res = minimize(lambda x: -evaluate(x)[0], x0, jac=lambda x: -evaluate(x)[1],
+        ev.relax_to(x0)
+        res = minimize(lambda x: -ev(x)[0], x0, jac=lambda x: -ev(x)[1],
                        constraints=constraints, method="SLSQP", options={"maxiter": maxiter, "ftol": 1e-7})
         outcome = str(res.message)
     except _OutOfBudget:
-        if best["capped"]:
+        if ev.capped:
             outcome = "stopped at the wall-clock cap"
-    return best["x"], {"along_bl": best["along"], "evaluations": best["evaluations"], "slsqp": outcome,
-                       "capped": best["capped"]}
+    return ev.best_x, {"along_bl": ev.best_along, "evaluations": ev.evaluations, "slsqp": outcome,
+                       "capped": ev.capped}
+
+
+class _LabelledEvaluation:
+    """refine_labelled's objective and nonlinear constraints at a search vector x, with forward-difference
+    gradients (the D + 1 paths in one batched solve), memoised for SLSQP's repeated calls; keeps the best
+    feasible x visited and counts evaluations against the budgets (_OutOfBudget past them)."""
+
+    def __init__(self, robot: RobotModel, labels: np.ndarray, heading: float, a: np.ndarray, b: np.ndarray, *,
+                 max_rotation: float | None, stable: float | None, loads: str, steps: int,
+                 bias: np.ndarray | None, deadline: float, max_evaluations: int | None, cancel):
+        self.robot, self.labels, self.a, self.b = robot, labels, a, b
+        self.stable, self.loads, self.steps = stable, loads, steps
+        self.deadline, self.max_evaluations, self.cancel = deadline, max_evaluations, cancel
+        self.c = np.array([math.cos(heading), math.sin(heading)])
+        self.cperp = np.array([-self.c[1], self.c[0]])
+        self.slack = math.tan(math.radians(DIRECTION_TOL_DEG))
+        self.rot = None if max_rotation is None else ROTATION_SHARE * max_rotation
+        self.shift = np.zeros(3) if bias is None else np.asarray(bias, float)
+        self.memo: dict = {}
+        self.relax: np.ndarray | float = 0.0  # subtracted from the nonlinear constraints (relax_to)
+        self.best_along: float = -math.inf
+        self.best_x: np.ndarray | None = None
+        self.evaluations, self.capped = 0, False
+
+    def relax_to(self, x0: np.ndarray) -> None:
+        """Relax the nonlinear constraints that x0 breaks to x0's values; forget x0 as a kept point."""
+        self.relax = np.minimum(self(x0)[2], 0.0)
+        self.memo.clear()
+        self.best_along, self.best_x = -math.inf, None
+
+    def __call__(self, x: np.ndarray):
+        """(along, its gradient, constraints g >= 0, their Jacobian) at x."""
+        key = x.tobytes()
+        if key in self.memo:
+            return self.memo[key]
+        check_cancel(self.cancel)
+        if self.max_evaluations is not None and self.evaluations >= self.max_evaluations:
+            raise _OutOfBudget
+        if time.perf_counter() > self.deadline:
+            self.capped = True
+            raise _OutOfBudget
+        xs = np.vstack([x, x + FD_STEP * np.eye(len(x))])
+        along, g = self._along_and_constraints(xs)
+        out = (along[0], (along[1:] - along[0]) / FD_STEP, g[0], (g[1:] - g[0]).T / FD_STEP)
+        self.memo.clear()
+        self.memo[key] = out
+        self.evaluations += 1
+        if along[0] > self.best_along and (g[0] >= -FEASIBLE_TOL).all() and (self.a @ x <= self.b + 1e-9).all():
+            self.best_along, self.best_x = float(along[0]), x.copy()
+        return out
+
+    def _along_and_constraints(self, xs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Along-travel (BL per cycle) and constraints (heading, rotation, stance margins; relaxed) of the
+        labelled cycles on the paths of the vectors xs (P, D)."""
+        robot, lab, bl = self.robot, self.labels, self.robot.body_length
+        paths = [path_search.vector_path(v, len(lab)) for v in xs]
+        e = path_elements.labelled_cycles(robot, paths, robot.patterns, lab, self.steps, self.loads) + self.shift
+        along, off = e[:, :2] @ self.c / bl, e[:, :2] @ self.cperp / bl
+        cons = [self.slack * along - off, self.slack * along + off]
+        if self.rot is not None:
+            cons += [self.rot - e[:, 2], self.rot + e[:, 2]]
+        g = np.stack(cons, -1)
+        if self.stable is not None:
+            g = np.concatenate([g, stance_margins(robot, paths, lab) - self.stable - STABLE_PAD], -1)
+        return along, g - self.relax
 
 
 def refine(tp, plan, harmonics: int | tuple[int, ...] = REFINE_HARMONICS, *, max_rotation: float | None = 0.05,
