@@ -41,6 +41,7 @@ import numpy as np
 
 from contact_planner.core import limits
 from contact_planner.core.direction import requested_heading
+from contact_planner.core.path import ShapePath
 from contact_planner.core.robot import RobotModel
 from contact_planner.model import loads as loadmod
 from contact_planner.model import path_elements
@@ -235,12 +236,8 @@ def refine(tp, plan, harmonics: int | tuple[int, ...] = REFINE_HARMONICS, *, max
             capped = True
             break
         h = max(schedule[level], len(best.path.coefficients()[0]))
-        x0 = path_search.path_vector(best.path, h)
-        fine = best.simulated
-        coarse = path_elements.labelled_cycles(robot, [best.path], robot.patterns, best.labels, steps, loads)[0]
-        bias = np.array([fine["dx_bl"] * robot.body_length, fine["dy_bl"] * robot.body_length,
-                         fine["dtheta_rad"]]) - coarse
-        x, info = refine_labelled(robot, best.labels, x0, heading, bias=bias,
+        x, info = refine_labelled(robot, best.labels, path_search.path_vector(best.path, h), heading,
+                                  bias=_fine_less_coarse(robot, best, steps, loads),
                                   max_rotation=max_rotation, stable=stable, loads=loads, period_s=period_s,
                                   limit_margin_deg=limit_margin_deg, steps=steps,
                                   deadline=deadline, max_evaluations=budget - used,
@@ -251,10 +248,7 @@ def refine(tp, plan, harmonics: int | tuple[int, ...] = REFINE_HARMONICS, *, max
             rounds.append({"round": k, "note": f"no admissible point ({info['slsqp']})",
                            "s": time.perf_counter() - t0})
             break
-        path = path_search.vector_path(x, best.path.samples)
-        s, _ = limits.boundary_scale(robot, path, period_s, limit_margin_deg=limit_margin_deg)
-        if s < 1:  # the 360 phases of the constraints let a sliver through: back onto the limits (720 phases)
-            path = path_search.vector_path(path_search.scaled(x, s * (1 - 1e-9)), best.path.samples)
+        path = _onto_limits(robot, x, best.path.samples, period_s, limit_margin_deg)
         try:
             new = tp.plan(path, plan.direction, plan.switches, max_rotation, stable=stable, loads=loads,
                           objective=objective, period_s=period_s, switch_s=switch_s, cancel=cancel)
@@ -266,10 +260,7 @@ def refine(tp, plan, harmonics: int | tuple[int, ...] = REFINE_HARMONICS, *, max
             break
         on_course = abs(new.direction_error_deg) <= 2.0
         gain = score(new) - score(best)
-        rounds.append({"round": k, "harmonics": h, "labelled_bl": info["along_bl"], "along_bl": new.along_bl,
-                       "direction_error_deg": new.direction_error_deg,
-                       "rotation_rad": float(new.simulated["dtheta_rad"]), "evaluations": info["evaluations"],
-                       "slsqp": info["slsqp"], "s": time.perf_counter() - t0})
+        rounds.append(_round_entry(k, h, info, new, t0))
         path_search.say(progress, f"[path refine {plan.direction}] round {k}, {h} harmonics: {new.along_bl:.3f} "
                                   f"BL/cycle (labels fixed {info['along_bl']:.3f}), "
                                   f"{used}/{budget} evaluations, {time.perf_counter() - t0:.0f} s")
@@ -284,6 +275,35 @@ def refine(tp, plan, harmonics: int | tuple[int, ...] = REFINE_HARMONICS, *, max
     return best, {"rounds": rounds, "harmonics": schedule, "refine_s": time.perf_counter() - t0,
                   "evaluations": used, "budget": budget, "capped": capped,
                   "start_bl": plan.along_bl, "refined_bl": best.along_bl}
+
+
+def _round_entry(k: int, h: int, info: dict, new, t0: float) -> dict:
+    """A refinement round's line of the report: harmonics, travel with the labels fixed and re-planned (BL per
+    cycle), the plan's direction error and rotation, SLSQP's evaluations and outcome, time since t0 (s)."""
+    return {"round": k, "harmonics": h, "labelled_bl": info["along_bl"], "along_bl": new.along_bl,
+            "direction_error_deg": new.direction_error_deg,
+            "rotation_rad": float(new.simulated["dtheta_rad"]), "evaluations": info["evaluations"],
+            "slsqp": info["slsqp"], "s": time.perf_counter() - t0}
+
+
+def _fine_less_coarse(robot: RobotModel, plan, steps: int, loads: str) -> np.ndarray:
+    """The plan's re-simulated cycle less the labelled cycle on `steps` steps per segment (m, m, rad): the
+    bias refine_labelled adds to its cheap cycles."""
+    fine = plan.simulated
+    coarse = path_elements.labelled_cycles(robot, [plan.path], robot.patterns, plan.labels, steps, loads)[0]
+    return np.array([fine["dx_bl"] * robot.body_length, fine["dy_bl"] * robot.body_length,
+                     fine["dtheta_rad"]]) - coarse
+
+
+def _onto_limits(robot: RobotModel, x: np.ndarray, samples: int, period_s: float,
+                 limit_margin_deg: float) -> ShapePath:
+    """The path of a refined vector; the 360 phases of the constraints let a sliver through: such a path is
+    scaled back onto the limits (720 phases)."""
+    path = path_search.vector_path(x, samples)
+    s, _ = limits.boundary_scale(robot, path, period_s, limit_margin_deg=limit_margin_deg)
+    if s < 1:
+        path = path_search.vector_path(path_search.scaled(x, s * (1 - 1e-9)), samples)
+    return path
 
 
 def optimise(tp, direction: str = "lateral", switches: int = 6, max_rotation: float | None = 0.05,
