@@ -321,86 +321,114 @@ def optimise(tp, direction: str = "lateral", switches: int = 6, max_rotation: fl
     on_best(plan) is called with every plan better than all before it (a caller keeps the best so far);
     progress: as refine."""
     robot = tp.robot
+    _check_patterns(robot)
+    t0 = time.perf_counter()
+    seeds = ([("the given path", start)] if start is not None else
+             [(f"the widest circle traversed {t} time{'s' if t > 1 else ''} per cycle",
+               path_search.widest_circle(robot, samples, 2, period_s, turns=t)) for t in path_search.SEED_TURNS])
+    run = _Optimisation(tp, direction, switches, max_rotation, t0 + budget_s, dict(
+        stable=stable, loads=loads, objective=objective, period_s=period_s, switch_s=switch_s),
+        samples, progress, cancel, on_best)
+    arms: list[dict] = []
+    best = None
+    for i, (label, seed) in enumerate(seeds):
+        share = int((ARMS_SHARE * budget - run.used) // (len(seeds) - i))
+        plan, arm = run.arm(label, seed, share, search_share, search_kw)
+        arms.append(arm)
+        if best is None or run.score(plan) > run.score(best[0]):
+            best = (plan, i)
+    assert best is not None
+    plan, chosen = best
+    report = {**arms[chosen], "arms": arms, "arm": chosen}
+    left = budget - run.used
+    if left > 0:
+        plan, report["refine_more"] = run.refine(plan, left)
+    report["total_s"] = time.perf_counter() - t0
+    report.update(budget=budget, evaluations_used=run.used, budget_s=budget_s, capped=run.capped)
+    if run.capped:
+        path_search.say(progress, f"[path refine {direction}] stopped by the wall-clock cap of {budget_s:.0f} s after "
+                                  f"{run.used} of {budget} evaluations: the result depends on the machine's load")
+    return plan, report
+
+
+def _check_patterns(robot: RobotModel) -> None:
+    """Refuse a robot with more contact patterns than `optimise` plans its candidate paths over."""
     n_pat = len(robot.patterns)
     if n_pat > MAX_OPTIMISE_PATTERNS:
         raise ValueError(f"the free-path search is for robots with at most {MAX_OPTIMISE_PATTERNS} contact patterns: "
                          f"{robot.name} has {n_pat}, and every candidate path is planned over all of them (the "
                          f"centipede's segment table alone takes about a minute per path); plan on a fixed path "
                          f"(circle:, ellipse:, fourier:) or list fewer patterns in the robot YAML (contacts:)")
-    t0 = time.perf_counter()
-    deadline = t0 + budget_s
-    used = 0
-    capped = False
-    seeds = ([("the given path", start)] if start is not None else
-             [(f"the widest circle traversed {t} time{'s' if t > 1 else ''} per cycle",
-               path_search.widest_circle(robot, samples, 2, period_s, turns=t)) for t in path_search.SEED_TURNS])
-    score = (lambda p: p.per_second_bl) if objective == "per-second" else (lambda p: p.along_bl)
 
-    def run(p):
-        return offer(tp.plan(p, direction, switches, max_rotation, stable=stable, loads=loads,
-                             objective=objective, period_s=period_s, switch_s=switch_s, cancel=cancel))
 
-    best_so_far: list = []
+class _Optimisation:
+    """One `optimise` run: the request, the evaluations used, whether the wall-clock cap stopped a part, and
+    the best plan so far (on_best is called with each plan better than every one before)."""
 
-    def offer(p):  # on_best with plans better than every one before (the arms' refinements included)
-        if on_best is not None and abs(p.direction_error_deg) <= 2.0 and (
-                not best_so_far or score(p) > score(best_so_far[0])):
-            best_so_far[:] = [p]
-            on_best(p)
+    def __init__(self, tp, direction: str, switches: int, max_rotation: float | None, deadline: float,
+                 plan_kw: dict, samples: int, progress, cancel, on_best):
+        self.tp, self.direction, self.switches, self.max_rotation = tp, direction, switches, max_rotation
+        self.deadline, self.kw, self.samples, self.progress = deadline, plan_kw, samples, progress
+        self.cancel, self.on_best = cancel, on_best
+        self.used, self.capped = 0, False
+        self.best_so_far: list = []
+
+    def score(self, p) -> float:
+        return p.per_second_bl if self.kw["objective"] == "per-second" else p.along_bl
+
+    def plan(self, path):
+        """The true-model plan on `path` (offered as the best so far)."""
+        return self.offer(self.tp.plan(path, self.direction, self.switches, self.max_rotation, **self.kw,
+                                       cancel=self.cancel))
+
+    def offer(self, p):
+        """on_best with plans better than every one before (the arms' refinements included)."""
+        if self.on_best is not None and abs(p.direction_error_deg) <= 2.0 and (
+                not self.best_so_far or self.score(p) > self.score(self.best_so_far[0])):
+            self.best_so_far[:] = [p]
+            self.on_best(p)
         return p
 
-    arms: list[dict] = []
-    best = None
-    for i, (label, seed) in enumerate(seeds):
-        share = int((ARMS_SHARE * budget - used) // (len(seeds) - i))
-        arm_used = 0
+    def refine(self, plan, budget: int):
+        """`refine` of plan within `budget` evaluations, counted as used."""
+        plan, rep = refine(self.tp, plan, max_rotation=self.max_rotation, **self.kw, budget=budget,
+                           deadline=self.deadline, progress=self.progress, cancel=self.cancel, on_best=self.offer)
+        self.used += rep["evaluations"]
+        self.capped = self.capped or rep["capped"]
+        return plan, rep
+
+    def arm(self, label: str, seed, share: int, search_share: float, search_kw: dict):
+        """One seed's arm in `share` evaluations: (search and) plan, then refine; (plan, the arm's report)."""
+        used0 = self.used
         if search_share > 0:
-            res = path_search.search(robot, direction, switches,
-                                     max_rotation if max_rotation is not None else 0.05, stable=stable,
-                                     max_evaluations=max(1, int(search_share * share)),
-                                     budget_s=max(1e-3, deadline - time.perf_counter()),
-                                     samples=samples, period_s=period_s,
-                                     loads=loads, progress=progress, start=seed, cancel=cancel, **search_kw)
-            arm = {k: v for k, v in res.items() if k not in ("path", "seed_path")}
-            arm_used += int(res["evaluations"])
-            capped = capped or bool(res.get("capped"))
-            plan = run(res["path"])
-            seed_plan = run(res["seed_path"])  # the search scored coarse tables: keep the seed if it plans better
-            arm.update(seed_full_bl=seed_plan.along_bl, found_full_bl=plan.along_bl)
-            if seed_plan.along_bl > plan.along_bl and abs(seed_plan.direction_error_deg) <= 2.0:
-                plan = seed_plan
-                arm["kept"] = "seed (the search found nothing better at full resolution)"
+            plan, arm = self._search(seed, max(1, int(search_share * share)), search_kw)
         else:
-            plan = run(seed.with_samples(samples))
+            plan = self.plan(seed.with_samples(self.samples))
             arm = {"seed_full_bl": plan.along_bl}
         arm["seed"] = label
-        left = share - arm_used
+        left = share - (self.used - used0)
         if left > 0:
-            plan, arm["refine"] = refine(tp, plan, max_rotation=max_rotation, stable=stable, loads=loads,
-                                         objective=objective, period_s=period_s, switch_s=switch_s,
-                                         budget=left, deadline=deadline, progress=progress, cancel=cancel,
-                                         on_best=offer)
-            arm_used += arm["refine"]["evaluations"]
-            capped = capped or arm["refine"]["capped"]
-        used += arm_used
+            plan, arm["refine"] = self.refine(plan, left)
         arm["along_bl"] = plan.along_bl
-        arms.append(arm)
-        if best is None or score(plan) > score(best[0]):
-            best = (plan, i)
-    assert best is not None
-    plan, chosen = best
-    report = {**arms[chosen], "arms": arms, "arm": chosen}
-    left = budget - used
-    if left > 0:
-        plan, report["refine_more"] = refine(tp, plan, max_rotation=max_rotation, stable=stable, loads=loads,
-                                             objective=objective, period_s=period_s, switch_s=switch_s,
-                                             budget=left, deadline=deadline, progress=progress, cancel=cancel,
-                                             on_best=offer)
-        used += report["refine_more"]["evaluations"]
-        capped = capped or report["refine_more"]["capped"]
-    report["total_s"] = time.perf_counter() - t0
-    report.update(budget=budget, evaluations_used=used, budget_s=budget_s, capped=capped)
-    if capped:
-        path_search.say(progress, f"[path refine {direction}] stopped by the wall-clock cap of {budget_s:.0f} s after "
-                                  f"{used} of {budget} evaluations: the result depends on the machine's load")
-    return plan, report
+        return plan, arm
+
+    def _search(self, seed, evaluations: int, search_kw: dict):
+        """A CMA-ES search from seed in `evaluations` candidates, planned; the seed's plan if it plans better."""
+        kw = self.kw
+        res = path_search.search(self.tp.robot, self.direction, self.switches,
+                                 self.max_rotation if self.max_rotation is not None else 0.05, stable=kw["stable"],
+                                 max_evaluations=evaluations,
+                                 budget_s=max(1e-3, self.deadline - time.perf_counter()),
+                                 samples=self.samples, period_s=kw["period_s"],
+                                 loads=kw["loads"], progress=self.progress, start=seed, cancel=self.cancel,
+                                 **search_kw)
+        arm = {k: v for k, v in res.items() if k not in ("path", "seed_path")}
+        self.used += int(res["evaluations"])
+        self.capped = self.capped or bool(res.get("capped"))
+        plan = self.plan(res["path"])
+        seed_plan = self.plan(res["seed_path"])  # the search scored coarse tables: keep the seed if it plans better
+        arm.update(seed_full_bl=seed_plan.along_bl, found_full_bl=plan.along_bl)
+        if seed_plan.along_bl > plan.along_bl and abs(seed_plan.direction_error_deg) <= 2.0:
+            plan = seed_plan
+            arm["kept"] = "seed (the search found nothing better at full resolution)"
+        return plan, arm
