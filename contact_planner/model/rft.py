@@ -129,25 +129,11 @@ def coulomb_solve(
     3x3 algebra over flat arrays (foot axis last); each Newton stage works only
     on the points not yet converged. Returns xi and solver info.
     """
-    shape = np.broadcast_shapes(fp.G.shape[:-2], fp.g.shape[:-1], fp.w.shape)
-    bshape, nf = shape[:-1], shape[-1]
-    flat = int(np.prod(bshape))
-    Gf = np.broadcast_to(fp.G, shape + (2, 3)).reshape(flat, nf, 2, 3)
-    G = [[np.ascontiguousarray(Gf[:, :, a, i]) for i in range(3)] for a in range(2)]
-    gf = np.broadcast_to(fp.g, shape + (2,)).reshape(flat, nf, 2)
-    g0, g1 = np.ascontiguousarray(gf[..., 0]), np.ascontiguousarray(gf[..., 1])
-    w = np.ascontiguousarray(np.broadcast_to(fp.w, shape).reshape(flat, nf))
-    del Gf, gf
+    bshape, G, g0, g1, w = _flat_problem(fp)
+    flat = len(w)
     gtg = {(i, j): G[0][i] * G[0][j] + G[1][i] * G[1][j] for i in range(3) for j in range(i, 3)}
-
-    x0 = viscous_solve(FootProblem(fp.G, fp.g, fp.w))
-    x = [np.array(np.broadcast_to(x0[..., i], bshape).reshape(flat)) for i in range(3)]
-    raw = np.sqrt((w * (g0 * g0 + g1 * g1)).sum(-1))
-    still = ~(raw > 0)  # no shape motion under the stance feet: the body stays still (degree-1 homogeneity)
-    scale = np.where(still, 1.0, raw)  # as solver_scales
+    x, still, scale = _viscous_start(fp, bshape, w, g0, g1)
     kappa = delta / scale  # weight of the tie-breaking quadratic
-    for i in range(3):
-        x[i][still] = 0.0
 
     iterations = 0
     work = 0
@@ -164,40 +150,9 @@ def coulomb_solve(
             ga0, ga1, wa, ka = g0[act], g1[act], w[act], kappa[act][:, None]
             xa = [x[i][act] for i in range(3)]
             eps2 = ((rel * scale[act]) ** 2)[:, None]
-
-            def vel(xs, Ga=Ga, ga0=ga0, ga1=ga1):
-                u0 = Ga[0][0] * xs[0][:, None] + Ga[0][1] * xs[1][:, None] + Ga[0][2] * xs[2][:, None] + ga0
-                u1 = Ga[1][0] * xs[0][:, None] + Ga[1][1] * xs[1][:, None] + Ga[1][2] * xs[2][:, None] + ga1
-                return u0, u1
-
-            u0, u1 = vel(xa)
-            uu = u0 * u0 + u1 * u1
-            s = np.sqrt(uu + eps2)
-            ws3 = wa / (s * s * s)
-            ws = wa / s + wa * ka
-            q = [Ga[0][i] * u0 + Ga[1][i] * u1 for i in range(3)]
-            grad = [(ws * q[i]).sum(-1) for i in range(3)]
-            h = {k: (ws * v[act]).sum(-1) - (ws3 * q[k[0]] * q[k[1]]).sum(-1) for k, v in gtg.items()}
-            reg = 1e-14 * (h[0, 0] + h[1, 1] + h[2, 2]) + 1e-300
-            dx = _cramer(h[0, 0] + reg, h[0, 1], h[0, 2], h[1, 1] + reg, h[1, 2], h[2, 2] + reg,
-                         -grad[0], -grad[1], -grad[2])
-            dx = [dx[:, 0], dx[:, 1], dx[:, 2]]
-            decrement = -(grad[0] * dx[0] + grad[1] * dx[1] + grad[2] * dx[2])
-            f0 = (wa * (s + 0.5 * ka * uu)).sum(-1)
-            # Armijo backtracking on the points that need it; differences below
-            # the round-off of f count as no increase
-            step = np.ones(act.size)
-            pend = np.arange(act.size)
-            for _ls in range(40):
-                xs = [xa[i][pend] + step[pend] * dx[i][pend] for i in range(3)]
-                v0, v1 = vel(xs, [[Ga[a][i][pend] for i in range(3)] for a in range(2)], ga0[pend], ga1[pend])
-                vv = v0 * v0 + v1 * v1
-                f1 = (wa[pend] * (np.sqrt(vv + eps2[pend]) + 0.5 * ka[pend] * vv)).sum(-1)
-                bad = f1 > f0[pend] * (1 + 4e-16) - 1e-4 * step[pend] * decrement[pend]
-                if not bad.any():
-                    break
-                pend = pend[bad]
-                step[pend] *= 0.5
+            grad, dx, decrement, f0 = _newton_step(Ga, ga0, ga1, wa, ka, eps2, xa,
+                                                   {k: v[act] for k, v in gtg.items()})
+            step = _armijo(Ga, ga0, ga1, wa, ka, eps2, xa, dx, decrement, f0)
             for i in range(3):
                 x[i][act] = xa[i] + step * dx[i]
             size = np.sqrt(dx[0] ** 2 + dx[1] ** 2 + dx[2] ** 2) * step
@@ -214,6 +169,77 @@ def coulomb_solve(
     info = {"iterations": iterations, "point_iterations": work / max(flat, 1), "eps_final": eps_schedule[-1],
             "delta": delta, "unconverged": int(unconverged.sum())}
     return xi, info
+
+
+def _flat_problem(fp: FootProblem):
+    """The broadcast problem over flat points (foot axis last): (batch shape, G[a][i] (P, F), g0, g1, w)."""
+    shape = np.broadcast_shapes(fp.G.shape[:-2], fp.g.shape[:-1], fp.w.shape)
+    bshape, nf = shape[:-1], shape[-1]
+    flat = int(np.prod(bshape))
+    Gf = np.broadcast_to(fp.G, shape + (2, 3)).reshape(flat, nf, 2, 3)
+    G = [[np.ascontiguousarray(Gf[:, :, a, i]) for i in range(3)] for a in range(2)]
+    gf = np.broadcast_to(fp.g, shape + (2,)).reshape(flat, nf, 2)
+    g0, g1 = np.ascontiguousarray(gf[..., 0]), np.ascontiguousarray(gf[..., 1])
+    w = np.ascontiguousarray(np.broadcast_to(fp.w, shape).reshape(flat, nf))
+    return bshape, G, g0, g1, w
+
+
+def _viscous_start(fp: FootProblem, bshape: tuple, w: np.ndarray, g0: np.ndarray, g1: np.ndarray):
+    """Newton's start: the viscous solution, zero where no stance foot moves with the shape (degree-1
+    homogeneity: the body stays still); ([x0, x1, x2] flat, still, the scale: rms foot speed at xi = 0)."""
+    flat = len(w)
+    x0 = viscous_solve(FootProblem(fp.G, fp.g, fp.w))
+    x = [np.array(np.broadcast_to(x0[..., i], bshape).reshape(flat)) for i in range(3)]
+    raw = np.sqrt((w * (g0 * g0 + g1 * g1)).sum(-1))
+    still = ~(raw > 0)  # no shape motion under the stance feet: the body stays still (degree-1 homogeneity)
+    scale = np.where(still, 1.0, raw)  # as solver_scales
+    for i in range(3):
+        x[i][still] = 0.0
+    return x, still, scale
+
+
+def _foot_velocity(xs, Ga, ga0, ga1):
+    """u = G xi + g per foot, as its two components (P, F)."""
+    u0 = Ga[0][0] * xs[0][:, None] + Ga[0][1] * xs[1][:, None] + Ga[0][2] * xs[2][:, None] + ga0
+    u1 = Ga[1][0] * xs[0][:, None] + Ga[1][1] * xs[1][:, None] + Ga[1][2] * xs[2][:, None] + ga1
+    return u0, u1
+
+
+def _newton_step(Ga, ga0, ga1, wa, ka, eps2, xa, gtg):
+    """Gradient, Newton direction (3x3 Cramer), decrement and objective of the smoothed dissipation at xa."""
+    u0, u1 = _foot_velocity(xa, Ga, ga0, ga1)
+    uu = u0 * u0 + u1 * u1
+    s = np.sqrt(uu + eps2)
+    ws3 = wa / (s * s * s)
+    ws = wa / s + wa * ka
+    q = [Ga[0][i] * u0 + Ga[1][i] * u1 for i in range(3)]
+    grad = [(ws * q[i]).sum(-1) for i in range(3)]
+    h = {k: (ws * v).sum(-1) - (ws3 * q[k[0]] * q[k[1]]).sum(-1) for k, v in gtg.items()}
+    reg = 1e-14 * (h[0, 0] + h[1, 1] + h[2, 2]) + 1e-300
+    dx = _cramer(h[0, 0] + reg, h[0, 1], h[0, 2], h[1, 1] + reg, h[1, 2], h[2, 2] + reg,
+                 -grad[0], -grad[1], -grad[2])
+    dx = [dx[:, 0], dx[:, 1], dx[:, 2]]
+    decrement = -(grad[0] * dx[0] + grad[1] * dx[1] + grad[2] * dx[2])
+    f0 = (wa * (s + 0.5 * ka * uu)).sum(-1)
+    return grad, dx, decrement, f0
+
+
+def _armijo(Ga, ga0, ga1, wa, ka, eps2, xa, dx, decrement, f0) -> np.ndarray:
+    """Armijo backtracking on the points that need it (step halved, at most 40 times); differences below
+    the round-off of f count as no increase. The step per point."""
+    step = np.ones(len(f0))
+    pend = np.arange(len(f0))
+    for _ls in range(40):
+        xs = [xa[i][pend] + step[pend] * dx[i][pend] for i in range(3)]
+        v0, v1 = _foot_velocity(xs, [[Ga[a][i][pend] for i in range(3)] for a in range(2)], ga0[pend], ga1[pend])
+        vv = v0 * v0 + v1 * v1
+        f1 = (wa[pend] * (np.sqrt(vv + eps2[pend]) + 0.5 * ka[pend] * vv)).sum(-1)
+        bad = f1 > f0[pend] * (1 + 4e-16) - 1e-4 * step[pend] * decrement[pend]
+        if not bad.any():
+            break
+        pend = pend[bad]
+        step[pend] *= 0.5
+    return step
 
 
 def solve_body_velocity(fp: FootProblem, model: str) -> np.ndarray:
