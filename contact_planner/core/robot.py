@@ -171,15 +171,42 @@ def robot_from_dict(data: Any, source: str = "<robot>") -> RobotModel:
     if not isinstance(data, dict):
         raise RobotConfigError(f"{source}: the top level must be a mapping")
     rd = KeyReader(data, source)
+    name, n_seg, seg_len, leg_len = _read_body(rd)
+    names, basis, shape_range, joint_limit, grid = _read_shape(rd, n_seg)
+    friction = _read_friction(rd)
+    load, margin = _read_load(rd, data)
+    legs = _read_legs(rd, n_seg)
+    mirror = _mirror_map(rd, legs)
+    patterns, min_stance = _read_patterns(rd, legs)
+    radius, samples = _read_gait(rd, basis, joint_limit)
+    joints = _read_joints(rd, legs, n_seg - 1) if "joints" in data else ()
+    no_load_rpm, speed_margin = _read_servo(rd)
+    robot = RobotModel(
+        name=name, n_segments=n_seg, segment_length=seg_len, leg_length=leg_len,
+        shape_names=tuple(names), basis=basis, shape_range=shape_range,
+        joint_limit=joint_limit, grid=grid, friction=friction,
+        legs=tuple(legs), patterns=patterns, mirror_legs=mirror, min_stance=min_stance,
+        gait_radius=radius, gait_samples=samples, joints=joints, source=source,
+        servo_no_load_rpm=no_load_rpm, servo_speed_margin=speed_margin,
+        physics=read_physics(rd, leg_len), load_model=load, stable_margin_m=margin,
+    )
+    robot.mirror_patterns()  # raises if the pattern set is not mirror-closed
+    return robot
+
+
+def _read_body(rd: KeyReader) -> tuple[str, int, float, float]:
+    """name, body.segments, body.segment_length_m and body.leg_length_m (m)."""
     name = rd.get("name", str)
     if not 0 < len(name) <= 64 or not name.isprintable():
         raise rd.fail("name", "expected 1 to 64 printable characters")
     n_seg = rd.get("body.segments", int)
     if not 2 <= n_seg <= MAX_SEGMENTS:
         raise rd.fail("body.segments", f"need 2 to {MAX_SEGMENTS} segments, got {n_seg}")
-    seg_len = rd.positive("body.segment_length_m")
-    leg_len = rd.positive("body.leg_length_m")
+    return name, n_seg, rd.positive("body.segment_length_m"), rd.positive("body.leg_length_m")
 
+
+def _read_shape(rd: KeyReader, n_seg: int) -> tuple[list[str], np.ndarray, float, float, int]:
+    """shape: the names, the basis (joints, 2), the atlas range and the joint limit (rad), the grid."""
     basis_kind = rd.get("shape.basis", str)
     names = rd.get("shape.names", list)
     if len(names) != 2 or not all(isinstance(n, str) for n in names):
@@ -204,7 +231,11 @@ def robot_from_dict(data: Any, source: str = "<robot>") -> RobotModel:
     grid = rd.get("shape.grid", int)
     if not 5 <= grid <= MAX_GRID:
         raise rd.fail("shape.grid", f"need 5 to {MAX_GRID} grid points per axis, got {grid}")
+    return names, basis, shape_range, joint_limit, grid
 
+
+def _read_friction(rd: KeyReader) -> Friction:
+    """friction: coulomb (mu_along, mu_across) or viscous (c_along, c_across)."""
     model = rd.get("friction.model", str)
     if model == "coulomb":
         along, across = rd.positive("friction.mu_along"), rd.positive("friction.mu_across")
@@ -212,6 +243,11 @@ def robot_from_dict(data: Any, source: str = "<robot>") -> RobotModel:
         along, across = rd.positive("friction.c_along"), rd.positive("friction.c_across")
     else:
         raise rd.fail("friction.model", f"expected 'coulomb' or 'viscous', got {model!r}")
+    return Friction(model, along, across)
+
+
+def _read_load(rd: KeyReader, data: dict) -> tuple[str, float | None]:
+    """The load model and the optional stability margin stable_margin_m (m)."""
     load = rd.get("load", str, "static")
     if load not in ("equal", "static"):
         raise rd.fail("load", f"expected 'static' (force and moment balance of the weight, the true model's "
@@ -221,11 +257,11 @@ def robot_from_dict(data: Any, source: str = "<robot>") -> RobotModel:
         margin = rd.get("stable_margin_m", float)
         if not 0 <= margin <= 0.5:
             raise rd.fail("stable_margin_m", f"a stability margin in [0, 0.5] m, got {margin}")
+    return load, margin
 
-    legs = _read_legs(rd, n_seg)
-    mirror = _mirror_map(rd, legs)
-    patterns, min_stance = _read_patterns(rd, legs)
 
+def _read_gait(rd: KeyReader, basis: np.ndarray, joint_limit: float) -> tuple[float, int]:
+    """gait: the default circle's radius (rad; within the joint limit) and samples."""
     radius = math.radians(rd.positive("gait.radius_deg", 60.0))
     samples = rd.get("gait.samples", int, 48)
     if samples < 4:
@@ -233,23 +269,16 @@ def robot_from_dict(data: Any, source: str = "<robot>") -> RobotModel:
     joint_peak = float(np.max(np.abs(basis).sum(1))) * radius
     if joint_peak > joint_limit + 1e-9:
         raise rd.fail("gait.radius_deg", "the default gait circle leaves the joint limits")
+    return radius, samples
 
-    joints = _read_joints(rd, legs, n_joints) if "joints" in data else ()
+
+def _read_servo(rd: KeyReader) -> tuple[float, float]:
+    """servo: the no-load speed (rpm) and the share of it the paths may use."""
     no_load_rpm = rd.positive("servo.no_load_rpm", 59.0)
     speed_margin = rd.positive("servo.speed_margin", 0.5)
     if speed_margin > 1:
         raise rd.fail("servo.speed_margin", f"a fraction of the no-load speed (0 < margin <= 1), got {speed_margin}")
-    robot = RobotModel(
-        name=name, n_segments=n_seg, segment_length=seg_len, leg_length=leg_len,
-        shape_names=tuple(names), basis=basis, shape_range=shape_range,
-        joint_limit=joint_limit, grid=grid, friction=Friction(model, along, across),
-        legs=tuple(legs), patterns=patterns, mirror_legs=mirror, min_stance=min_stance,
-        gait_radius=radius, gait_samples=samples, joints=joints, source=source,
-        servo_no_load_rpm=no_load_rpm, servo_speed_margin=speed_margin,
-        physics=read_physics(rd, leg_len), load_model=load, stable_margin_m=margin,
-    )
-    robot.mirror_patterns()  # raises if the pattern set is not mirror-closed
-    return robot
+    return no_load_rpm, speed_margin
 
 
 def _read_legs(rd: KeyReader, n_seg: int) -> list[Leg]:
