@@ -26,6 +26,7 @@ import math
 import os
 import re
 import time
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -189,70 +190,14 @@ def write_run(rec: RunRecord, folder: str | Path) -> Path:
     store = typestore()
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=False)
-    T = store.types
-    t0 = rec.traj_stamp_s if math.isfinite(rec.traj_stamp_s) else (rec.start_s if math.isfinite(rec.start_s)
-                                                                     else 0.0)
-    k = len(rec.cycle_start_s) - 1
-    pred = np.asarray(rec.predicted, float).reshape(-1, 3) if len(rec.predicted) else np.full((k, 3), np.nan)
     counts: dict[str, int] = {}
     with Writer(folder / BAG, version=9, storage_plugin=StoragePlugin.MCAP) as w:
         conns: dict[str, Any] = {}
-
-        def put(topic: str, typ: str, msg, t: float) -> None:
+        for topic, typ, msg, t in _run_messages(store, rec):
             if topic not in conns:
                 conns[topic] = w.add_connection(topic, typ, typestore=store)
             w.write(conns[topic], _ns(t), store.serialize_cdr(msg, typ))
             counts[topic] = counts.get(topic, 0) + 1
-
-        s = "std_msgs/msg/String"
-        meta = {"format": FORMAT, "robot": rec.robot, "gait_id": rec.gait_id, "label": rec.label,
-                "source": rec.source, "request": rec.request, "evaluation": rec.evaluation,
-                "pose_topic": rec.pose_topic}
-        put("/run/request", s, T[s](data=json.dumps(meta)), t0)
-        put("/run/robot_yaml", s, T[s](data=rec.robot_yaml), t0)
-        gp = "contact_planner_interfaces/msg/GaitPlan"
-        put("/planned_gait", gp, T[gp](
-            header=_header(store, t0), gait_id=rec.gait_id, robot=rec.robot, body_length_m=float(rec.body_length_m),
-            cycle_start_s=np.asarray(rec.cycle_start_s, float),
-            predicted=[_cycle_msg(store, rec.gait_id, {"index": i, "valid": True, "reason": "prediction",
-                                                       "dx_bl": p[0], "dy_bl": p[1], "dtheta_rad": p[2]}, p)
-                       for i, p in enumerate(pred)],
-            gait_json=rec.gait_json), t0)
-        if len(rec.traj_t):
-            jt, jp = "trajectory_msgs/msg/JointTrajectory", "trajectory_msgs/msg/JointTrajectoryPoint"
-            dur = T["builtin_interfaces/msg/Duration"]
-            pts = []
-            for tt, q in zip(rec.traj_t, rec.traj_q, strict=True):
-                ns = _ns(float(tt))
-                pts.append(T[jp](positions=np.asarray(q, float), velocities=np.zeros(0), accelerations=np.zeros(0),
-                                 effort=np.zeros(0),
-                                 time_from_start=dur(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)))
-            put("/joint_trajectory", jt, T[jt](header=_header(store, t0), joint_names=list(rec.traj_names),
-                                               points=pts), t0)
-        js = "sensor_msgs/msg/JointState"
-        for tt, q in zip(rec.joint_t, rec.joint_q, strict=True):
-            put("/joint_states", js, T[js](header=_header(store, float(tt)), name=list(rec.joint_names),
-                                           position=np.asarray(q, float), velocity=np.zeros(0), effort=np.zeros(0)),
-                float(tt))
-        ps = "geometry_msgs/msg/PoseStamped"
-        for tt, p, q in zip(rec.pose_t, rec.pose_p, rec.pose_q, strict=True):
-            pose = T["geometry_msgs/msg/Pose"](position=T["geometry_msgs/msg/Point"](x=p[0], y=p[1], z=p[2]),
-                                               orientation=T["geometry_msgs/msg/Quaternion"](x=q[0], y=q[1], z=q[2],
-                                                                                             w=q[3]))
-            put(rec.pose_topic, ps, T[ps](header=_header(store, float(tt), "world"), pose=pose), float(tt))
-        es = "contact_planner_interfaces/msg/ExecutionStatus"
-        for st in rec.status:
-            put("/execution_status", es, T[es](
-                header=_header(store, _f(st.get("t"))), state=int(st["state"]), trajectory_id=rec.gait_id,
-                start_stamp=_time(store, _f(st.get("start_s"))), approach_s=_f(st.get("approach_s")),
-                duration_s=_f(st.get("duration_s")), points=int(st.get("points", 0)),
-                tracking_error_rad=_f(st.get("tracking_error_rad")), message=str(st.get("message", ""))),
-                _f(st.get("t")))
-        cd = "contact_planner_interfaces/msg/CycleDisplacement"
-        for c in rec.cycles:
-            i = int(c.get("index", 0))
-            put("/gait_evaluation", cd, _cycle_msg(store, rec.gait_id, c, pred[i] if i < len(pred) else [math.nan] * 3),
-                _f(c.get("end")))
     summary = summarize(rec)
     summary["counts"] = counts
     summary["sha256"] = bag_digests(folder / BAG)
@@ -260,6 +205,69 @@ def write_run(rec: RunRecord, folder: str | Path) -> Path:
     tmp.write_text(json.dumps(summary, indent=1, default=_json_default) + "\n")
     tmp.replace(folder / SUMMARY)
     return folder
+
+
+def _run_messages(store, rec: RunRecord) -> Iterator[tuple[str, str, Any, float]]:
+    """The record as (topic, message type, message, time s) in the bag's order: the request and robot file,
+    the plan, the trajectory, joint states, poses, execution status, the evaluated cycles."""
+    T = store.types
+    t0 = rec.traj_stamp_s if math.isfinite(rec.traj_stamp_s) else (rec.start_s if math.isfinite(rec.start_s)
+                                                                     else 0.0)
+    k = len(rec.cycle_start_s) - 1
+    pred = np.asarray(rec.predicted, float).reshape(-1, 3) if len(rec.predicted) else np.full((k, 3), np.nan)
+    s = "std_msgs/msg/String"
+    meta = {"format": FORMAT, "robot": rec.robot, "gait_id": rec.gait_id, "label": rec.label,
+            "source": rec.source, "request": rec.request, "evaluation": rec.evaluation,
+            "pose_topic": rec.pose_topic}
+    yield "/run/request", s, T[s](data=json.dumps(meta)), t0
+    yield "/run/robot_yaml", s, T[s](data=rec.robot_yaml), t0
+    gp = "contact_planner_interfaces/msg/GaitPlan"
+    yield "/planned_gait", gp, T[gp](
+        header=_header(store, t0), gait_id=rec.gait_id, robot=rec.robot, body_length_m=float(rec.body_length_m),
+        cycle_start_s=np.asarray(rec.cycle_start_s, float),
+        predicted=[_cycle_msg(store, rec.gait_id, {"index": i, "valid": True, "reason": "prediction",
+                                                   "dx_bl": p[0], "dy_bl": p[1], "dtheta_rad": p[2]}, p)
+                   for i, p in enumerate(pred)],
+        gait_json=rec.gait_json), t0
+    if len(rec.traj_t):
+        yield "/joint_trajectory", "trajectory_msgs/msg/JointTrajectory", _trajectory_msg(store, rec, t0), t0
+    js = "sensor_msgs/msg/JointState"
+    for tt, q in zip(rec.joint_t, rec.joint_q, strict=True):
+        yield "/joint_states", js, T[js](header=_header(store, float(tt)), name=list(rec.joint_names),
+                                         position=np.asarray(q, float), velocity=np.zeros(0),
+                                         effort=np.zeros(0)), float(tt)
+    ps = "geometry_msgs/msg/PoseStamped"
+    for tt, p, q in zip(rec.pose_t, rec.pose_p, rec.pose_q, strict=True):
+        pose = T["geometry_msgs/msg/Pose"](position=T["geometry_msgs/msg/Point"](x=p[0], y=p[1], z=p[2]),
+                                           orientation=T["geometry_msgs/msg/Quaternion"](x=q[0], y=q[1], z=q[2],
+                                                                                         w=q[3]))
+        yield rec.pose_topic, ps, T[ps](header=_header(store, float(tt), "world"), pose=pose), float(tt)
+    es = "contact_planner_interfaces/msg/ExecutionStatus"
+    for st in rec.status:
+        yield "/execution_status", es, T[es](
+            header=_header(store, _f(st.get("t"))), state=int(st["state"]), trajectory_id=rec.gait_id,
+            start_stamp=_time(store, _f(st.get("start_s"))), approach_s=_f(st.get("approach_s")),
+            duration_s=_f(st.get("duration_s")), points=int(st.get("points", 0)),
+            tracking_error_rad=_f(st.get("tracking_error_rad")), message=str(st.get("message", ""))), _f(st.get("t"))
+    cd = "contact_planner_interfaces/msg/CycleDisplacement"
+    for c in rec.cycles:
+        i = int(c.get("index", 0))
+        yield ("/gait_evaluation", cd, _cycle_msg(store, rec.gait_id, c, pred[i] if i < len(pred) else [math.nan] * 3),
+               _f(c.get("end")))
+
+
+def _trajectory_msg(store, rec: RunRecord, t0: float):
+    """The record's joint trajectory as a trajectory_msgs/JointTrajectory stamped t0 (s)."""
+    T = store.types
+    jt, jp = "trajectory_msgs/msg/JointTrajectory", "trajectory_msgs/msg/JointTrajectoryPoint"
+    dur = T["builtin_interfaces/msg/Duration"]
+    pts = []
+    for tt, q in zip(rec.traj_t, rec.traj_q, strict=True):
+        ns = _ns(float(tt))
+        pts.append(T[jp](positions=np.asarray(q, float), velocities=np.zeros(0), accelerations=np.zeros(0),
+                         effort=np.zeros(0),
+                         time_from_start=dur(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)))
+    return T[jt](header=_header(store, t0), joint_names=list(rec.traj_names), points=pts)
 
 
 def _json_default(o):
@@ -322,40 +330,11 @@ def bag_digests(bag: Path) -> dict[str, str]:
 
 def read_run(folder: str | Path) -> RunRecord:
     """The record in `folder` (its bag is the data; the summary is checked against it)."""
-    from rosbags.rosbag2 import Reader
-
     folder = Path(folder)
     summary = read_summary(folder)
     bag = folder / BAG
-    if not (bag / "metadata.yaml").is_file():
-        raise RunRecordError(f"{folder}: {BAG}/metadata.yaml is missing: the bag is truncated (not closed)")
-    want_sha = summary.get("sha256") or {}
-    have_sha = bag_digests(bag)
-    for name, digest in want_sha.items():
-        if name not in have_sha:
-            raise RunRecordError(f"{folder}: {BAG}/{name} is missing: the bag is truncated")
-        if have_sha[name] != digest:
-            try:
-                size = (bag / name).stat().st_size
-            except OSError:
-                size = -1
-            raise RunRecordError(f"{folder}: {BAG}/{name} ({size} bytes) is truncated or corrupt: its sha256 is not "
-                                 f"the one written in {SUMMARY}")
-    store = typestore()
-    rows: dict[str, list] = {}
-    try:
-        with Reader(bag) as r:
-            for conn, _ts, raw in r.messages():
-                rows.setdefault(conn.topic, []).append((conn.msgtype, store.deserialize_cdr(raw, conn.msgtype)))
-    except Exception as exc:  # noqa: BLE001 - rosbags raises many kinds on a damaged file; all mean the same
-        raise RunRecordError(f"{folder}: the bag is truncated or corrupt ({type(exc).__name__}: {exc})") from None
-    counts = {k: len(v) for k, v in rows.items()}
-    want = summary.get("counts") or {}
-    short = {k: (counts.get(k, 0), n) for k, n in want.items() if counts.get(k, 0) != n}
-    if short:
-        k, (have, n) = next(iter(short.items()))
-        raise RunRecordError(f"{folder}: the bag is truncated: {k} has {have} of the {n} messages the summary "
-                             f"counts")
+    _check_digests(folder, bag, summary)
+    rows = _bag_rows(folder, bag, summary)
     if "/run/request" not in rows or "/planned_gait" not in rows:
         raise RunRecordError(f"{folder}: the bag has no /run/request or /planned_gait: not a run record")
     meta = json.loads(rows["/run/request"][0][1].data)
@@ -376,6 +355,60 @@ def read_run(folder: str | Path) -> RunRecord:
         rec.traj_t = np.array([_s(p.time_from_start) for p in jt.points], float)
         rec.traj_q = np.array([np.asarray(p.positions, float) for p in jt.points], float).reshape(
             len(jt.points), len(rec.traj_names))
+    _read_tracks(rec, rows)
+    rec.status = [{"t": _s(m.header.stamp), "state": int(m.state), "start_s": _s(m.start_stamp),
+                   "approach_s": m.approach_s, "duration_s": m.duration_s, "points": int(m.points),
+                   "tracking_error_rad": m.tracking_error_rad, "message": m.message}
+                  for _t, m in rows.get("/execution_status", [])]
+    rec.cycles = [{"index": int(m.cycle_index), "start": _s(m.start_stamp), "end": _s(m.end_stamp), "dx_bl": m.dx_bl,
+                   "dy_bl": m.dy_bl, "dtheta_rad": m.dtheta_rad, "valid": bool(m.valid), "reason": m.reason,
+                   "max_tilt_rad": m.max_tilt_rad, "tipped": bool(m.tipped)}
+                  for _t, m in rows.get("/gait_evaluation", [])]
+    return rec
+
+
+def _check_digests(folder: Path, bag: Path, summary: dict[str, Any]) -> None:
+    """The bag is closed (metadata.yaml) and each file has the sha256 the summary wrote, else RunRecordError."""
+    if not (bag / "metadata.yaml").is_file():
+        raise RunRecordError(f"{folder}: {BAG}/metadata.yaml is missing: the bag is truncated (not closed)")
+    want_sha = summary.get("sha256") or {}
+    have_sha = bag_digests(bag)
+    for name, digest in want_sha.items():
+        if name not in have_sha:
+            raise RunRecordError(f"{folder}: {BAG}/{name} is missing: the bag is truncated")
+        if have_sha[name] != digest:
+            try:
+                size = (bag / name).stat().st_size
+            except OSError:
+                size = -1
+            raise RunRecordError(f"{folder}: {BAG}/{name} ({size} bytes) is truncated or corrupt: its sha256 is not "
+                                 f"the one written in {SUMMARY}")
+
+
+def _bag_rows(folder: Path, bag: Path, summary: dict[str, Any]) -> dict[str, list]:
+    """topic -> [(message type, message)] of the bag, in order; each topic has the count the summary wrote."""
+    from rosbags.rosbag2 import Reader
+
+    store = typestore()
+    rows: dict[str, list] = {}
+    try:
+        with Reader(bag) as r:
+            for conn, _ts, raw in r.messages():
+                rows.setdefault(conn.topic, []).append((conn.msgtype, store.deserialize_cdr(raw, conn.msgtype)))
+    except Exception as exc:  # noqa: BLE001 - rosbags raises many kinds on a damaged file; all mean the same
+        raise RunRecordError(f"{folder}: the bag is truncated or corrupt ({type(exc).__name__}: {exc})") from None
+    counts = {k: len(v) for k, v in rows.items()}
+    want = summary.get("counts") or {}
+    short = {k: (counts.get(k, 0), n) for k, n in want.items() if counts.get(k, 0) != n}
+    if short:
+        k, (have, n) = next(iter(short.items()))
+        raise RunRecordError(f"{folder}: the bag is truncated: {k} has {have} of the {n} messages the summary "
+                             f"counts")
+    return rows
+
+
+def _read_tracks(rec: RunRecord, rows: dict[str, list]) -> None:
+    """The joint readings (those with the first message's joints) and the capture's poses into rec."""
     js = [m for _t, m in rows.get("/joint_states", [])]
     if js:
         rec.joint_names = list(js[0].name)
@@ -388,15 +421,6 @@ def read_run(folder: str | Path) -> RunRecord:
                           float).reshape(-1, 3)
     rec.pose_q = np.array([[m.pose.orientation.x, m.pose.orientation.y, m.pose.orientation.z, m.pose.orientation.w]
                            for m in poses], float).reshape(-1, 4)
-    rec.status = [{"t": _s(m.header.stamp), "state": int(m.state), "start_s": _s(m.start_stamp),
-                   "approach_s": m.approach_s, "duration_s": m.duration_s, "points": int(m.points),
-                   "tracking_error_rad": m.tracking_error_rad, "message": m.message}
-                  for _t, m in rows.get("/execution_status", [])]
-    rec.cycles = [{"index": int(m.cycle_index), "start": _s(m.start_stamp), "end": _s(m.end_stamp), "dx_bl": m.dx_bl,
-                   "dy_bl": m.dy_bl, "dtheta_rad": m.dtheta_rad, "valid": bool(m.valid), "reason": m.reason,
-                   "max_tilt_rad": m.max_tilt_rad, "tipped": bool(m.tipped)}
-                  for _t, m in rows.get("/gait_evaluation", [])]
-    return rec
 
 
 def list_runs(root: str | Path) -> list[tuple[Path, dict[str, Any] | None, str]]:
