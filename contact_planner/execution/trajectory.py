@@ -112,6 +112,35 @@ def _switch_points(prev: np.ndarray, new: np.ndarray, stance_angle: np.ndarray, 
     return np.vstack([pos1, pos2]), np.vstack([down1, down2])
 
 
+def _schedule(seq: np.ndarray, m: int, cycle_period_s: float, switch_duration_s: float,
+              dt: float) -> tuple[list[tuple[int, int]], np.ndarray, list[int], int]:
+    """The stance runs of the sequence, whether each starts with a switch, the set-points of each run's move,
+    the set-points of half a switch; PlanningError beyond MAX_TRAJECTORY_POINTS in all."""
+    runs = _runs(seq, m)
+    seg_time = cycle_period_s / m
+    n_half = max(1, int(math.ceil(switch_duration_s / 2 / dt)))
+    prevs = np.vstack([seq[-1:], seq[[a - 1 for a, _ in runs[1:]]]]) if len(runs) > 1 else seq[-1:]
+    switching = np.any(np.array([seq[a] for a, _ in runs]) != prevs, axis=1) & (switch_duration_s > 0)
+    moves = [max(1, int(math.ceil(count * seg_time / dt))) for _, count in runs]
+    total = 1 + int(switching.sum()) * 2 * n_half + sum(moves)
+    if total > MAX_TRAJECTORY_POINTS:
+        raise PlanningError(f"cycles: the trajectory would have {total} set-points, the cap is "
+                            f"{MAX_TRAJECTORY_POINTS} (fewer cycles, a shorter period or a longer trajectory_dt)")
+    return runs, switching, moves, n_half
+
+
+def _set_points(robot: RobotModel, path, specs: list, body: list, leg_col: np.ndarray, tau: np.ndarray,
+                leg_pos: np.ndarray) -> np.ndarray:
+    """(len(tau), joints) rad: the body joints at the path's phases tau, the leg joints at leg_pos."""
+    q = np.zeros((len(tau), len(specs)))
+    alpha = joint_angles(robot, path.shapes(tau))
+    for j, s in body:
+        q[:, j] = alpha[:, s.shape_index]
+    has = leg_col >= 0
+    q[:, leg_col[has]] = leg_pos[:, has]
+    return q
+
+
 def sequence_trajectory(robot: RobotModel, gaits: list[Gait], cycle_period_s: float = DEFAULT_CYCLE_PERIOD_S,
                         switch_duration_s: float = DEFAULT_SWITCH_DURATION_S,
                         dt: float = DEFAULT_TRAJECTORY_DT) -> JointTrajectoryArray:
@@ -133,30 +162,16 @@ def sequence_trajectory(robot: RobotModel, gaits: list[Gait], cycle_period_s: fl
 
     m = path.samples
     seq = np.concatenate([g.stance() for g in gaits])  # (C*M, legs)
-    runs = _runs(seq, m)
+    runs, switching, moves, n_half = _schedule(seq, m, cycle_period_s, switch_duration_s, dt)
     seg_time = cycle_period_s / m
-    n_half = max(1, int(math.ceil(switch_duration_s / 2 / dt)))
-    prevs = np.vstack([seq[-1:], seq[[a - 1 for a, _ in runs[1:]]]]) if len(runs) > 1 else seq[-1:]
-    switching = np.any(np.array([seq[a] for a, _ in runs]) != prevs, axis=1) & (switch_duration_s > 0)
-    moves = [max(1, int(math.ceil(count * seg_time / dt))) for _, count in runs]
-    total = 1 + int(switching.sum()) * 2 * n_half + sum(moves)
-    if total > MAX_TRAJECTORY_POINTS:
-        raise PlanningError(f"cycles: the trajectory would have {total} set-points, the cap is "
-                            f"{MAX_TRAJECTORY_POINTS} (fewer cycles, a shorter period or a longer trajectory_dt)")
 
     t_list: list[np.ndarray] = []
     q_list: list[np.ndarray] = []
     down_list: list[np.ndarray] = []
 
     def emit(times, tau, leg_pos, down):
-        q = np.zeros((len(times), len(specs)))
-        alpha = joint_angles(robot, path.shapes(tau))
-        for j, s in body:
-            q[:, j] = alpha[:, s.shape_index]
-        has = leg_col >= 0
-        q[:, leg_col[has]] = leg_pos[:, has]
         t_list.append(times)
-        q_list.append(q)
+        q_list.append(_set_points(robot, path, specs, body, leg_col, tau, leg_pos))
         down_list.append(down)
 
     prev = seq[-1]
