@@ -90,62 +90,80 @@ def _run(t, a, b, ok, kmax, bound, bw, starts, keep=False, label_start=False):
     span = np.minimum(np.cumsum(reach), lim + remaining)  # |theta after j| can be at most this and still end ok
     half = int(math.floor(span.max() / bw + 0.5)) + 2
     nb = 2 * half + 1
-    k1 = kmax + 1
+    v, th, sr, a0, a1 = _start_states(a, ok, d, kmax, bw, half, starts, label_start)
+    choices = []
+    lo_all = np.floor(d / bw).astype(int)  # (N, M) bins moved at least
+    for j in range(1, m):
+        cur, cth, csr, switch, arg = _stay_or_switch(v, th, sr, ok[:, j], a[:, j], b[:, j])
+        # re-bin by the exact heading: the target bin is lo or lo + 1 bins on, per pattern
+        lo = lo_all[:, j]
+        live = int(math.floor((min(lim + remaining[j], np.cumsum(reach)[j])) / bw + 0.5)) + 1
+        n0 = max(a0 + int(lo.min()), half - live, 0)
+        n1 = min(a1 + int(lo.max()) + 1, half + live + 1, nb)
+        v, th, sr, took = _rebin(cur, cth + d[:, j][None, :, None, None], csr, lo, a0, a1, n0, n1, half, bw)
+        if keep:
+            choices.append((~switch, arg, took, lo, a0, n0))
+        a0, a1 = n0, n1
+    vf = np.full((v.shape[0], n, kmax + 1, nb), NEG)
+    tf = np.zeros(vf.shape)
+    sf = np.zeros(vf.shape, np.int32)
+    vf[..., a0:a1], tf[..., a0:a1], sf[..., a0:a1] = v, th, sr
+    return vf, tf, sf, choices, half
+
+
+def _start_states(a, ok, d, kmax, bw, half, starts, label_start):
+    """The states after segment 0: each start pattern with no switch in the bin of its heading (value,
+    exact heading, start pattern; (S, N, K1, W) over the live window [a0, a1) of bins); a0, a1."""
+    n = a.shape[0]
     ns = 1 if label_start else len(starts)
     si = np.zeros(len(starts), int) if label_start else np.arange(ns)
     th0 = d[starts, 0]
     b0 = np.floor(th0 / bw + 0.5).astype(int) + half
     a0, a1 = int(b0.min()), int(b0.max()) + 1  # live window [a0, a1) of bins
-    v = np.full((ns, n, k1, a1 - a0), NEG)
-    th = np.zeros((ns, n, k1, a1 - a0))
+    v = np.full((ns, n, kmax + 1, a1 - a0), NEG)
+    th = np.zeros((ns, n, kmax + 1, a1 - a0))
     v[si, starts, 0, b0 - a0] = np.where(ok[starts, 0], a[starts, 0], NEG)
     th[si, starts, 0, b0 - a0] = th0
     sr = np.zeros(v.shape, np.int32)  # start pattern of each state's path
     sr[si, starts, 0, b0 - a0] = starts
-    choices = []
-    lo_all = np.floor(d / bw).astype(int)  # (N, M) bins moved at least
-    for j in range(1, m):
-        vm = v.max(1)  # best previous pattern per (s, k, b)
-        arg = v.argmax(1)
-        thm = np.take_along_axis(th, arg[:, None], 1)[:, 0]
-        srm = np.take_along_axis(sr, arg[:, None], 1)[:, 0]
-        cur, cth, csr = v.copy(), th.copy(), sr.copy()
-        sw = np.broadcast_to(vm[:, None, :-1], cur[:, :, 1:].shape)
-        switch = sw > cur[:, :, 1:]
-        cur[:, :, 1:] = np.where(switch, sw, cur[:, :, 1:])
-        cth[:, :, 1:] = np.where(switch, thm[:, None, :-1], cth[:, :, 1:])
-        csr[:, :, 1:] = np.where(switch, srm[:, None, :-1], csr[:, :, 1:])
-        cur[:, ~ok[:, j]] = NEG
-        cur += np.cos(cth) * a[None, :, j, None, None] + np.sin(cth) * b[None, :, j, None, None]
-        nth = cth + d[None, :, j, None, None]
-        # re-bin by the exact heading: the target bin is lo or lo + 1 bins on, per pattern
-        lo = lo_all[:, j]
-        w_old = a1 - a0
-        hi = (np.floor(nth / bw + 0.5).astype(int) - (np.arange(a0, a1) - half)) > lo[None, :, None, None]
-        live = int(math.floor((min(lim + remaining[j], np.cumsum(reach)[j])) / bw + 0.5)) + 1
-        n0 = max(a0 + int(lo.min()), half - live, 0)
-        n1 = min(a1 + int(lo.max()) + 1, half + live + 1, nb)
-        q = np.arange(n0, n1)
-        src_a = q[None, :] - lo[:, None] - a0  # (N, W) index into the old window
-        src_b = src_a - 1
-        va = np.where(hi, NEG, cur)
-        vb = np.where(hi, cur, NEG)
-        ga, ta, sa = _gather_bins(np.stack([va, nth, csr]), np.clip(src_a, 0, w_old - 1))
-        gb, tb, sb = _gather_bins(np.stack([vb, nth, csr]), np.clip(src_b, 0, w_old - 1))
-        ga[np.broadcast_to(((src_a < 0) | (src_a >= w_old))[None, :, None, :], ga.shape)] = NEG
-        gb[np.broadcast_to(((src_b < 0) | (src_b >= w_old))[None, :, None, :], gb.shape)] = NEG
-        took = gb > ga
-        if keep:
-            choices.append((~switch, arg, took, lo, a0, n0))
-        v = np.where(took, gb, ga)
-        th = np.where(took, tb, ta)
-        sr = np.where(took, sb, sa).astype(np.int32)
-        a0, a1 = n0, n1
-    vf = np.full((ns, n, k1, nb), NEG)
-    tf = np.zeros((ns, n, k1, nb))
-    sf = np.zeros((ns, n, k1, nb), np.int32)
-    vf[..., a0:a1], tf[..., a0:a1], sf[..., a0:a1] = v, th, sr
-    return vf, tf, sf, choices, half
+    return v, th, sr, a0, a1
+
+
+def _stay_or_switch(v, th, sr, ok_j, a_j, b_j):
+    """Segment j's transition: each state stays in its pattern or switches in from the best previous pattern
+    (one switch more), whichever is worth more; disallowed patterns dropped; plus segment j's gain at the
+    state's heading. (value, heading, start, switched, best previous pattern)."""
+    vm = v.max(1)  # best previous pattern per (s, k, b)
+    arg = v.argmax(1)
+    thm = np.take_along_axis(th, arg[:, None], 1)[:, 0]
+    srm = np.take_along_axis(sr, arg[:, None], 1)[:, 0]
+    cur, cth, csr = v.copy(), th.copy(), sr.copy()
+    sw = np.broadcast_to(vm[:, None, :-1], cur[:, :, 1:].shape)
+    switch = sw > cur[:, :, 1:]
+    cur[:, :, 1:] = np.where(switch, sw, cur[:, :, 1:])
+    cth[:, :, 1:] = np.where(switch, thm[:, None, :-1], cth[:, :, 1:])
+    csr[:, :, 1:] = np.where(switch, srm[:, None, :-1], csr[:, :, 1:])
+    cur[:, ~ok_j] = NEG
+    cur += np.cos(cth) * a_j[None, :, None, None] + np.sin(cth) * b_j[None, :, None, None]
+    return cur, cth, csr, switch, arg
+
+
+def _rebin(cur, nth, csr, lo, a0, a1, n0, n1, half, bw):
+    """States of the old window [a0, a1) into the bins [n0, n1) of their new exact headings nth (lo or lo + 1
+    bins on, per pattern; the better path wins a bin); (value, heading, start, took the lo + 1 source)."""
+    w_old = a1 - a0
+    hi = (np.floor(nth / bw + 0.5).astype(int) - (np.arange(a0, a1) - half)) > lo[None, :, None, None]
+    q = np.arange(n0, n1)
+    src_a = q[None, :] - lo[:, None] - a0  # (N, W) index into the old window
+    src_b = src_a - 1
+    va = np.where(hi, NEG, cur)
+    vb = np.where(hi, cur, NEG)
+    ga, ta, sa = _gather_bins(np.stack([va, nth, csr]), np.clip(src_a, 0, w_old - 1))
+    gb, tb, sb = _gather_bins(np.stack([vb, nth, csr]), np.clip(src_b, 0, w_old - 1))
+    ga[np.broadcast_to(((src_a < 0) | (src_a >= w_old))[None, :, None, :], ga.shape)] = NEG
+    gb[np.broadcast_to(((src_b < 0) | (src_b >= w_old))[None, :, None, :], gb.shape)] = NEG
+    took = gb > ga
+    return np.where(took, gb, ga), np.where(took, tb, ta), np.where(took, sb, sa).astype(np.int32), took
 
 
 def _gather_bins(x: np.ndarray, src: np.ndarray) -> np.ndarray:
