@@ -96,6 +96,38 @@ def plan_request(planner, request, cancel=None, progress=True, on_best=None):
     progress, on_best: the path search's progress lines (True: stderr, or a callable) and its better plans
     as found (path_refine.optimise; `result_of_plan` turns one into a PlanResult, e.g. after a cancel)."""
     robot = planner.robot
+    _refuse_fast_options(request)
+    samples = request.samples if request.samples is not None else robot.gait_samples
+    path_text = request.path.strip() or "default"
+    st = true_settings(robot, request)
+    if request.from_library:
+        return _library_result(planner, request, path_text)
+    tp = planner.true_model()
+    t0 = time.perf_counter()
+    search_info: dict | None = None
+    if path_text == "optimise":
+        budget = request.budget if request.budget is not None else DEFAULT_BUDGET
+        cap = request.budget_s if request.budget_s is not None else DEFAULT_BUDGET_S
+        try:
+            plan, search_info = path_refine.optimise(
+                tp, request.direction, request.contact_switches, st.max_rotation, stable=st.stable,
+                loads=st.loads, objective=request.objective, period_s=request.cycle_period_s,
+                switch_s=request.switch_duration_s, budget=budget, budget_s=cap, samples=samples, cancel=cancel,
+                progress=progress, on_best=on_best)
+        except PlanningError:
+            raise
+        except ValueError as exc:
+            raise PlanningError(f"path: {exc}") from None
+    else:
+        plan = _fixed_path_plan(planner, tp, request, st, cancel)
+    dt = time.perf_counter() - t0
+    check_cancel(cancel)  # a cancel that came during the last step: nothing is stored or returned
+    return result_of_plan(planner, request, plan, dt, search_info)
+
+
+def _refuse_fast_options(request) -> None:
+    """PlanningError for the options of the fast models (pair, switch penalty, drift, noise, pattern rules) and
+    for a fast field model asked for what only the true model serves."""
     if request.pair:
         raise PlanningError("pair: the true-model DP bounds the simulated rotation itself (max_rotation); "
                             "a rotation-cancelling pair is for the fast models")
@@ -108,54 +140,40 @@ def plan_request(planner, request, cancel=None, progress=True, on_best=None):
     if request.field_model != "true" and not request.from_library:
         raise PlanningError(f"field_model: {request.field_model!r} cannot serve path 'optimise', load_model "
                             "static or objective per-second; use field_model true")
-    samples = request.samples if request.samples is not None else robot.gait_samples
-    path_text = request.path.strip() or "default"
+
+
+def _library_result(planner, request, path_text: str):
+    """The stored gait of the request's library key as a PlanResult; PlanningError when none is stored."""
+    robot = planner.robot
     key = library_key(planner, request, path_text)
-    st = true_settings(robot, request)
-    stable = st.stable
-    if request.from_library:
-        t0 = time.perf_counter()
-        entry = library.lookup(key)
-        if entry is None:
-            raise PlanningError(f"from_library: no library entry for {robot.name} {request.direction} "
-                                f"{request.contact_switches} switches, path {path_text} (plan it once without "
-                                f"from_library: it is stored)")
-        return _result_from_entry(planner, request, entry, time.perf_counter() - t0)
-    tp = planner.true_model()
     t0 = time.perf_counter()
-    search_info: dict | None = None
-    if path_text == "optimise":
-        budget = request.budget if request.budget is not None else DEFAULT_BUDGET
-        cap = request.budget_s if request.budget_s is not None else DEFAULT_BUDGET_S
-        try:
-            plan, search_info = path_refine.optimise(
-                tp, request.direction, request.contact_switches, st.max_rotation, stable=stable,
-                loads=st.loads, objective=request.objective, period_s=request.cycle_period_s,
-                switch_s=request.switch_duration_s, budget=budget, budget_s=cap, samples=samples, cancel=cancel,
-                progress=progress, on_best=on_best)
-        except PlanningError:
-            raise
-        except ValueError as exc:
-            raise PlanningError(f"path: {exc}") from None
-    else:
-        path = planner.path(request)
-        adm = limits.admissibility(robot, path, request.cycle_period_s, limit_margin_deg=0.0)
-        if not adm["ok"]:
-            raise PlanningError(f"path: {path.describe()} exceeds the joint limits or the servo speed at a "
-                                f"{request.cycle_period_s} s cycle (joint {np.degrees(adm['max_joint_rad']):.0f} of "
-                                f"{np.degrees(adm['joint_limit_rad']):.0f} deg, {adm['max_rate_rad_s']:.2f} of "
-                                f"{adm['speed_limit_rad_s']:.2f} rad/s)")
-        try:
-            plan = tp.plan(path, request.direction, request.contact_switches, st.max_rotation,
-                           stable=stable, loads=st.loads, objective=request.objective,
-                           period_s=request.cycle_period_s, switch_s=request.switch_duration_s, cancel=cancel)
-        except PlanningError:
-            raise
-        except ValueError as exc:
-            raise PlanningError(f"field_model true: {exc}") from None
-    dt = time.perf_counter() - t0
-    check_cancel(cancel)  # a cancel that came during the last step: nothing is stored or returned
-    return result_of_plan(planner, request, plan, dt, search_info)
+    entry = library.lookup(key)
+    if entry is None:
+        raise PlanningError(f"from_library: no library entry for {robot.name} {request.direction} "
+                            f"{request.contact_switches} switches, path {path_text} (plan it once without "
+                            f"from_library: it is stored)")
+    return _result_from_entry(planner, request, entry, time.perf_counter() - t0)
+
+
+def _fixed_path_plan(planner, tp: TrueModelPlanner, request, st: TrueSettings, cancel) -> TrueModelPlan:
+    """The true-model plan on the request's fixed path, refused when the path leaves the joint limits or the
+    servo speed at the cycle period."""
+    robot = planner.robot
+    path = planner.path(request)
+    adm = limits.admissibility(robot, path, request.cycle_period_s, limit_margin_deg=0.0)
+    if not adm["ok"]:
+        raise PlanningError(f"path: {path.describe()} exceeds the joint limits or the servo speed at a "
+                            f"{request.cycle_period_s} s cycle (joint {np.degrees(adm['max_joint_rad']):.0f} of "
+                            f"{np.degrees(adm['joint_limit_rad']):.0f} deg, {adm['max_rate_rad_s']:.2f} of "
+                            f"{adm['speed_limit_rad_s']:.2f} rad/s)")
+    try:
+        return tp.plan(path, request.direction, request.contact_switches, st.max_rotation,
+                       stable=st.stable, loads=st.loads, objective=request.objective,
+                       period_s=request.cycle_period_s, switch_s=request.switch_duration_s, cancel=cancel)
+    except PlanningError:
+        raise
+    except ValueError as exc:
+        raise PlanningError(f"field_model true: {exc}") from None
 
 
 def result_of_plan(planner, request, plan: TrueModelPlan, solve_time_s: float, search_info: dict | None = None,
