@@ -153,23 +153,7 @@ class PlannerNode(Node):
     def on_plan(self, req: PlanGait.Request, resp: PlanGait.Response) -> PlanGait.Response:
         log = self.get_logger()
         try:
-            request = PlanRequest.from_fields(req, {"trajectory_dt": self.p["trajectory_dt"],
-                                                    "report_true_model": self.p["report_true_model"]})
-            if request.path.strip() == "optimise":
-                raise PlanningError("path: 'optimise' is a search of minutes (budget); /plan_gait serves the fast "
-                                    "plans: send it to the plan_gait_long action (feedback, cancel with the best so "
-                                    "far)")
-            name = request.robot or self.p["robot"]
-            p = self.pool.get(name, self.p["grid"])
-            res = p.plan(request, progress=log.info)
-            if request.verify:  # the executed cycles in the MuJoCo world (about 0.7 s on the hexapod)
-                from contact_planner.physics.verify import verify_result  # deferred: mujoco
-
-                verify_result(p.robot, res)
-            ex = build_execution(p.robot, res)
-            stamp = self.get_clock().now().to_msg()
-            traj = trajectory_msg(ex.trajectory, stamp)
-            note = self.check_with_driver(name, traj)
+            robot, res, ex, stamp, traj, note = self._plan_fast(req)
         except AtlasBuilding as exc:
             resp.success, resp.message = False, str(exc)
             log.info(f"plan_gait: {exc}")
@@ -188,11 +172,7 @@ class PlannerNode(Node):
             return resp
         g = res.gait
         resp.success, resp.message = True, f"{len(g.switch_indices)} switches, solver {g.solver}{note}"
-        resp.objective = float(g.objective)
-        resp.dx_bl, resp.dy_bl, resp.dtheta_rad = g.predicted.dx_bl, g.predicted.dy_bl, g.predicted.dtheta_rad
-        resp.dx_m, resp.dy_m = g.predicted.dx_bl * p.robot.body_length, g.predicted.dy_bl * p.robot.body_length
-        resp.switch_indices = [int(j) for j in g.switch_indices]
-        resp.solve_time_s = float(g.solve_time_s)
+        fill_gait(resp, g, robot.body_length)
         resp.gait_id = stamp_id(stamp)
         fill_verified(resp, res.verified)
         if res.verified is not None:
@@ -200,21 +180,50 @@ class PlannerNode(Node):
                              f"{res.verified['per_cycle']['dy_bl']:+.3f} BL "
                              f"{res.verified['per_cycle']['dtheta_rad']:+.3f} rad per cycle, prediction "
                              f"{res.verified['prediction_error']:.0%} off")
-        if req.publish:  # the plan first (transient local), so the evaluation knows the cycles it starts
-            self.pub_plan.publish(gait_plan_msg(ex, stamp))
-            # a volatile topic: a driver discovered but not yet matched would miss it (just after start-up)
-            deadline = time.monotonic() + SUBSCRIBER_WAIT_S
-            while self.pub.get_subscription_count() == 0 and time.monotonic() < deadline:
-                time.sleep(0.02)
-            self.pub.publish(traj)
-            if self.pub.get_subscription_count() == 0:
-                resp.message += f"; nobody subscribes to {self.pub.topic_name}: the trajectory went nowhere"
+        if req.publish:
+            resp.message += self._publish(ex, traj, stamp)
         if not req.publish or req.full_response:
             resp.gait_json = ex.gait_json()
             resp.trajectory = traj
         log.info(f"planned {g.robot} {g.direction}: {resp.message}, predicted "
                  f"({resp.dx_bl:+.3f}, {resp.dy_bl:+.3f}) BL, {resp.dtheta_rad:+.3f} rad per cycle")
         return resp
+
+    def _plan_fast(self, req: PlanGait.Request):
+        """/plan_gait's plan: the request, the plan (verified in MuJoCo when asked), its execution and trajectory
+        message checked with the driver's rules; (robot, result, execution, stamp, trajectory, note).
+        Raises the refusals on_plan answers."""
+        request = PlanRequest.from_fields(req, {"trajectory_dt": self.p["trajectory_dt"],
+                                                "report_true_model": self.p["report_true_model"]})
+        if request.path.strip() == "optimise":
+            raise PlanningError("path: 'optimise' is a search of minutes (budget); /plan_gait serves the fast "
+                                "plans: send it to the plan_gait_long action (feedback, cancel with the best so "
+                                "far)")
+        name = request.robot or self.p["robot"]
+        p = self.pool.get(name, self.p["grid"])
+        res = p.plan(request, progress=self.get_logger().info)
+        if request.verify:  # the executed cycles in the MuJoCo world (about 0.7 s on the hexapod)
+            from contact_planner.physics.verify import verify_result  # deferred: mujoco
+
+            verify_result(p.robot, res)
+        ex = build_execution(p.robot, res)
+        stamp = self.get_clock().now().to_msg()
+        traj = trajectory_msg(ex.trajectory, stamp)
+        note = self.check_with_driver(name, traj)
+        return p.robot, res, ex, stamp, traj, note
+
+    def _publish(self, ex, traj: JointTrajectory, stamp) -> str:
+        """The GaitPlan first (transient local, so the evaluation knows the cycles it starts), then the
+        trajectory (THE DRIVER EXECUTES IT); a note for the answer when nobody subscribes."""
+        self.pub_plan.publish(gait_plan_msg(ex, stamp))
+        # a volatile topic: a driver discovered but not yet matched would miss it (just after start-up)
+        deadline = time.monotonic() + SUBSCRIBER_WAIT_S
+        while self.pub.get_subscription_count() == 0 and time.monotonic() < deadline:
+            time.sleep(0.02)
+        self.pub.publish(traj)
+        if self.pub.get_subscription_count() == 0:
+            return f"; nobody subscribes to {self.pub.topic_name}: the trajectory went nowhere"
+        return ""
 
     # ------------------------------------------------------------ long plans (action)
     def on_long_goal(self, goal) -> GoalResponse:
@@ -248,8 +257,6 @@ class PlannerNode(Node):
             goal_handle.abort()
             return result
         budget = (request.budget_s or DEFAULT_BUDGET_S) if request.path.strip() == "optimise" else math.nan  # the cap
-        fb = PlanGaitLong.Feedback(stage="starting", time_left_s=budget, best_along_bl=math.nan,
-                                   best_along_m=math.nan)
         try:
             lp = LongPlan(p.robot, len(p.atlas.ax1), request, nice=self.p["long_plan_nice"])
         except Exception as exc:  # no worker process (out of memory, process limit): the reason, keep serving
@@ -261,38 +268,54 @@ class PlannerNode(Node):
         log.info(f"plan_gait_long: {name} {request.direction}, path {request.path or 'default'}"
                  + (f", budget {request.budget or DEFAULT_BUDGET} evaluations, capped at {budget:.0f} s"
                     if math.isfinite(budget) else ""))
-        done = None
-        last_fb = 0.0
         try:
-            while done is None:
-                if goal_handle.is_cancel_requested:
-                    lp.cancel()
-                if not rclpy_ok(self):
-                    lp.cancel()
-                changed = False
-                for ev in lp.events(0.2):
-                    if ev.kind == "log":
-                        log.info(f"plan_gait_long: {ev.text}")
-                        fb.message = ev.text[:200]
-                        fb.stage = ("searching" if "[path search" in ev.text else
-                                    "refining" if "[path refine" in ev.text else "planning")
-                    elif ev.kind == "best":
-                        fb.has_best, fb.best_along_bl = True, ev.along_bl
-                        fb.best_along_m = ev.along_bl * p.robot.body_length
-                        changed = True
-                    else:
-                        done = ev
-                now = time.monotonic()
-                if done is None and (changed or now - last_fb >= FEEDBACK_S):
-                    fb.elapsed_s = now - t0
-                    fb.time_left_s = max(0.0, budget - fb.elapsed_s) if math.isfinite(budget) else math.nan
-                    if fb.stage == "starting" and fb.elapsed_s > 1.0:
-                        fb.stage = "planning"
-                    goal_handle.publish_feedback(fb)
-                    last_fb = now
+            done = self._follow_long(goal_handle, lp, t0, budget, p.robot.body_length)
         finally:
             self._long_plan = None
             lp.close()
+        return self._finish_long(goal_handle, result, done, t0, p.robot.body_length)
+
+    def _follow_long(self, goal_handle, lp: LongPlan, t0: float, budget: float, body_length: float):
+        """The worker's events until its last (returned): log lines and better gaits as feedback (at least every
+        FEEDBACK_S), a cancel (or the node's shutdown) passed on to the worker."""
+        log = self.get_logger()
+        fb = PlanGaitLong.Feedback(stage="starting", time_left_s=budget, best_along_bl=math.nan,
+                                   best_along_m=math.nan)
+        done = None
+        last_fb = 0.0
+        while done is None:
+            if goal_handle.is_cancel_requested:
+                lp.cancel()
+            if not rclpy_ok(self):
+                lp.cancel()
+            changed = False
+            for ev in lp.events(0.2):
+                if ev.kind == "log":
+                    log.info(f"plan_gait_long: {ev.text}")
+                    fb.message = ev.text[:200]
+                    fb.stage = ("searching" if "[path search" in ev.text else
+                                "refining" if "[path refine" in ev.text else "planning")
+                elif ev.kind == "best":
+                    fb.has_best, fb.best_along_bl = True, ev.along_bl
+                    fb.best_along_m = ev.along_bl * body_length
+                    changed = True
+                else:
+                    done = ev
+            now = time.monotonic()
+            if done is None and (changed or now - last_fb >= FEEDBACK_S):
+                fb.elapsed_s = now - t0
+                fb.time_left_s = max(0.0, budget - fb.elapsed_s) if math.isfinite(budget) else math.nan
+                if fb.stage == "starting" and fb.elapsed_s > 1.0:
+                    fb.stage = "planning"
+                goal_handle.publish_feedback(fb)
+                last_fb = now
+        return done
+
+    def _finish_long(self, goal_handle, result: PlanGaitLong.Result, done, t0: float,
+                     body_length: float) -> PlanGaitLong.Result:
+        """The goal's end from the worker's last event: succeeded (or cancelled with the best gait so far) with
+        the gait, else aborted or cancelled with the reason."""
+        log = self.get_logger()
         result.cancelled = bool(done.cancelled)
         res = done.result
         if res is None:
@@ -308,11 +331,7 @@ class PlannerNode(Node):
         result.message = (f"{'cancelled after ' if done.cancelled else ''}{time.monotonic() - t0:.1f} s: "
                           f"{len(g.switch_indices)} switches, solver {g.solver}"
                           + (" (the best gait found before the cancel)" if done.cancelled else ""))
-        result.objective = float(g.objective)
-        result.dx_bl, result.dy_bl, result.dtheta_rad = g.predicted.dx_bl, g.predicted.dy_bl, g.predicted.dtheta_rad
-        result.dx_m, result.dy_m = g.predicted.dx_bl * p.robot.body_length, g.predicted.dy_bl * p.robot.body_length
-        result.switch_indices = [int(j) for j in g.switch_indices]
-        result.solve_time_s = float(g.solve_time_s)
+        fill_gait(result, g, body_length)
         result.gait_json = json.dumps(res.to_dict())  # as PlanGait's: execute_gait replays it
         log.info(f"plan_gait_long: {result.message}, predicted ({result.dx_bl:+.3f}, {result.dy_bl:+.3f}) BL, "
                  f"{result.dtheta_rad:+.3f} rad per cycle")
@@ -329,6 +348,16 @@ class PlannerNode(Node):
         self.long.destroy()
         self.pool.close()
         super().destroy_node()
+
+
+def fill_gait(msg, g, body_length: float) -> None:
+    """The gait fields PlanGait's response and PlanGaitLong's result share: objective, predicted displacement
+    per cycle (BL, rad; m with body_length m), switch indices, solve time (s)."""
+    msg.objective = float(g.objective)
+    msg.dx_bl, msg.dy_bl, msg.dtheta_rad = g.predicted.dx_bl, g.predicted.dy_bl, g.predicted.dtheta_rad
+    msg.dx_m, msg.dy_m = g.predicted.dx_bl * body_length, g.predicted.dy_bl * body_length
+    msg.switch_indices = [int(j) for j in g.switch_indices]
+    msg.solve_time_s = float(g.solve_time_s)
 
 
 def fill_verified(resp, verified: dict | None) -> None:
