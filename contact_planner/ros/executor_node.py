@@ -414,22 +414,9 @@ class ExecutorNode(Node):
     def _execute(self, goal_handle, ctl: _Goal):
         goal = goal_handle.request
         result = ExecuteGait.Result()
-        t_plan = time.monotonic()
-        planning_done = threading.Event()
-        reporter = threading.Thread(target=self._planning_feedback, args=(goal_handle, t_plan, planning_done),
-                                    daemon=True)
-        reporter.start()
-        try:
-            ex = self.build(goal, ctl.cancel)
-        except PlanningCancelled:
-            result.message = self._cancelled_text(ctl, "while planning: nothing was sent to the driver")
-            return self._end(goal_handle, ctl, result, "canceled")
-        except (PlanningError, RobotConfigError, ValueError) as exc:
-            result.message = f"bad goal: {exc}"
-            return self._end(goal_handle, ctl, result, "failed")
-        finally:
-            planning_done.set()
-            reporter.join(1.0)
+        ex, kind = self._plan_goal(goal_handle, ctl, result)
+        if ex is None:
+            return self._end(goal_handle, ctl, result, kind)
         stamp = self.get_clock().now().to_msg()
         gid = stamp_id(stamp)
         g = ex.result.gait
@@ -447,22 +434,9 @@ class ExecutorNode(Node):
                               "(is driver_node running?)")
             return self._end(goal_handle, ctl, result, "failed")
         ctl.measuring = self.count_publishers(self.sub_cycles.topic_name) > 0
-        with self._cond:  # a cancel from here on finds the trajectory sent, and stops it
-            if ctl.cancel.is_set():
-                result.message = self._cancelled_text(ctl, "after planning: nothing was sent to the driver")
-                return self._end(goal_handle, ctl, result, "canceled")
-            ctl.sent = True
-            if self.p["record_dir"]:
-                self._rec = _Recording()
-                js = self._joints  # the servos' last reading before the run: its start has one
-                if js is not None:
-                    self._rec.joints.append((time_s(js.header.stamp) or self.now_s(), list(js.name),
-                                             [float(v) for v in js.position]))
-            self.pub_plan.publish(gait_plan_msg(ex, stamp))
-            self.pub_traj.publish(trajectory_msg(ex.trajectory, stamp))
-            # the silence counts from the send: a driver started again since its last message (killed, then
-            # relaunched) has driver_silence_s to answer, like any driver
-            self._last_heard = max(self._last_heard, time.monotonic())
+        if not self._send(ex, stamp, ctl):
+            result.message = self._cancelled_text(ctl, "after planning: nothing was sent to the driver")
+            return self._end(goal_handle, ctl, result, "canceled")
         self.get_logger().info(f"execute_gait {gid}: {ex.cycles} cycles of {g.robot} {g.direction}, "
                                f"{ex.duration_s:.1f} s, {len(ex.trajectory.times)} set-points"
                                + ("" if ctl.measuring else "; nothing publishes gait_evaluation yet"))
@@ -479,6 +453,51 @@ class ExecutorNode(Node):
             rec, self._rec = self._rec, None
         if rec is not None and not ctl.shutdown:  # at shutdown the goal's answer comes first
             self._write_record(rec, ex, goal, gid, stamp, run)
+        self._conclude(result, ex, outcome, ctl, measuring)
+        return self._end(goal_handle, ctl, result, outcome.kind)
+
+    def _plan_goal(self, goal_handle, ctl: _Goal, result) -> tuple[executed_plan.ExecutedPlan | None, str]:
+        """The goal's plan, with "planning" feedback meanwhile: (plan, ""), or (None, "canceled" / "failed") with
+        result.message saying why."""
+        planning_done = threading.Event()
+        reporter = threading.Thread(target=self._planning_feedback,
+                                    args=(goal_handle, time.monotonic(), planning_done), daemon=True)
+        reporter.start()
+        try:
+            return self.build(goal_handle.request, ctl.cancel), ""
+        except PlanningCancelled:
+            result.message = self._cancelled_text(ctl, "while planning: nothing was sent to the driver")
+            return None, "canceled"
+        except (PlanningError, RobotConfigError, ValueError) as exc:
+            result.message = f"bad goal: {exc}"
+            return None, "failed"
+        finally:
+            planning_done.set()
+            reporter.join(1.0)
+
+    def _send(self, ex: executed_plan.ExecutedPlan, stamp: Time, ctl: _Goal) -> bool:
+        """Send the plan and its trajectory (the run record started with the servos' last reading); False,
+        nothing sent, when the goal was cancelled first. A cancel from here on finds the trajectory sent."""
+        with self._cond:
+            if ctl.cancel.is_set():
+                return False
+            ctl.sent = True
+            if self.p["record_dir"]:
+                self._rec = _Recording()
+                js = self._joints  # the servos' last reading before the run: its start has one
+                if js is not None:
+                    self._rec.joints.append((time_s(js.header.stamp) or self.now_s(), list(js.name),
+                                             [float(v) for v in js.position]))
+            self.pub_plan.publish(gait_plan_msg(ex, stamp))
+            self.pub_traj.publish(trajectory_msg(ex.trajectory, stamp))
+            # the silence counts from the send: a driver started again since its last message (killed, then
+            # relaunched) has driver_silence_s to answer, like any driver
+            self._last_heard = max(self._last_heard, time.monotonic())
+        return True
+
+    def _conclude(self, result, ex: executed_plan.ExecutedPlan, outcome: _Outcome, ctl: _Goal,
+                  measuring: bool) -> None:
+        """The result's success and message from the run's outcome and its measured cycles."""
         valid = [m for m in result.measured if m.valid]
         invalid = [m for m in result.measured if not m.valid]
         missing = ex.cycles - len(result.measured)
@@ -498,7 +517,6 @@ class ExecutorNode(Node):
             result.message = f"{self._cancelled_text(ctl, outcome.message)}; {counts}"
         else:
             result.message = f"{outcome.message}; {counts}"
-        return self._end(goal_handle, ctl, result, outcome.kind)
 
     def _write_record(self, rec: _Recording, ex: executed_plan.Execution, goal, gid: str, stamp: Time,
                       run: _Heard) -> None:
@@ -559,6 +577,16 @@ class ExecutorNode(Node):
 
     def _follow(self, goal_handle, ex: executed_plan.ExecutedPlan, run: _Heard, ctl: _Goal) -> _Outcome:
         """Follow the driver through one trajectory (ACCEPTED, the approach, STARTED, cycles, FINISHED)."""
+        first = self._accepted(run, ctl)
+        if isinstance(first, _Outcome):
+            return first
+        started = self._approach(goal_handle, run, ctl, first)
+        if isinstance(started, _Outcome):
+            return started
+        return self._moving(goal_handle, ex, run, ctl, time_s(started.start_stamp))
+
+    def _accepted(self, run: _Heard, ctl: _Goal) -> ExecutionStatus | _Outcome:
+        """The driver's ACCEPTED status, or the outcome: rejected, silent, cancelled."""
         S = ExecutionStatus
         timeout = self.p["status_timeout_s"]
         first, why = self._wait(lambda: run.last(S.ACCEPTED, S.REJECTED), timeout, ctl)
@@ -571,9 +599,16 @@ class ExecutorNode(Node):
                             f"(is driver_node running?)")
         if first.state == S.REJECTED:
             return _Outcome("failed", f"the driver rejected the gait: {first.message}")
+        return first
+
+    def _approach(self, goal_handle, run: _Heard, ctl: _Goal, first: ExecutionStatus) -> ExecutionStatus | _Outcome:
+        """The approach: progress feedback until the driver's STARTED status (returned), or the outcome: ended
+        before it started, silent, late, cancelled."""
+        S = ExecutionStatus
+        timeout = self.p["status_timeout_s"]
         t_acc = time.monotonic()
         started = None
-        while started is None:  # the approach: progress feedback until STARTED
+        while started is None:
             if run.last(S.STARTED) is None:
                 goal_handle.publish_feedback(ExecuteGait.Feedback(
                     state="approaching", elapsed_s=time.monotonic() - t_acc - first.approach_s,
@@ -594,7 +629,13 @@ class ExecutorNode(Node):
         if started.state != S.STARTED:
             return _Outcome("failed", f"the driver {STATE_NAMES[started.state]} the trajectory before it started"
                                       + (f": {started.message}" if started.message else " (no reason given)"))
-        t0 = time_s(started.start_stamp)
+        return started
+
+    def _moving(self, goal_handle, ex: executed_plan.ExecutedPlan, run: _Heard, ctl: _Goal, t0: float) -> _Outcome:
+        """From STARTED (at t0, s) to the driver's end: feedback per cycle and progress, the measurements
+        awaited after FINISHED; the outcome."""
+        S = ExecutionStatus
+        timeout = self.p["status_timeout_s"]
         sent, last_progress = 0, time.monotonic()
         deadline = time.monotonic() + ex.duration_s + timeout
         while True:
