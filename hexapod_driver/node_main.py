@@ -147,6 +147,51 @@ def _join_threads(deadline: float) -> bool:
     return True
 
 
+def _start(make_node: Callable[[], Node], name: str, threads: int):
+    """The node and its executor; (None, None) after one clear line on stderr when the node cannot start (a bad
+    parameter or file)."""
+    try:
+        node = make_node()
+    except Exception as exc:  # a bad parameter or file at start-up: one clear line, exit code 1
+        print(f"[{name}] failed to start: {type(exc).__name__}: {exc}", file=sys.stderr, flush=True)
+        return None, None
+    executor = SingleThreadedExecutor() if threads <= 1 else MultiThreadedExecutor(num_threads=threads)
+    executor.add_node(node)
+    return node, executor
+
+
+def _spin_while(executor, node: Node, go_on: Callable[[], bool]) -> None:
+    """Spin while go_on(); an external shutdown ends it, a failed callback is logged and serving goes on."""
+    while go_on():
+        try:
+            executor.spin_once(timeout_sec=POLL_S)
+        except (ExternalShutdownException, KeyboardInterrupt):
+            break
+        except Exception:  # a failed callback: log it, keep serving
+            node.get_logger().error(f"callback raised:\n{traceback.format_exc()}")
+
+
+def _shut_down(executor, node: Node | None, deadline: float, watchdog: _Watchdog) -> None:
+    """Executor, node and rclpy shut down by `deadline` (monotonic s); the watchdog called off when every thread
+    ended; late signals ignored from here on."""
+    try:
+        if executor is not None:
+            executor.shutdown(timeout_sec=max(0.0, deadline - time.monotonic()))
+            pool = getattr(executor, "_executor", None)  # rclpy's ThreadPoolExecutor: idle workers exit
+            if pool is not None:
+                pool.shutdown(wait=False, cancel_futures=True)
+        if node is not None:
+            node.destroy_node()
+    except Exception:
+        traceback.print_exc()
+    finally:
+        rclpy.try_shutdown()
+        if _join_threads(deadline):
+            watchdog.cancelled = True  # all ended: no forced exit (run_node may be called in-process)
+        for s in (signal.SIGINT, signal.SIGTERM):  # the process is ending: a late signal must not
+            signal.signal(s, signal.SIG_IGN)        # kill it (interpreter exit resets Python handlers)
+
+
 def run_node(make_node: Callable[[], Node], args: Sequence[str] | None = None, *, threads: int = 2,
              shutdown_timeout_s: float = 5.0) -> int:
     """Run the node built by `make_node` until SIGINT/SIGTERM or an external shutdown (see module doc)."""
@@ -163,57 +208,25 @@ def run_node(make_node: Callable[[], Node], args: Sequence[str] | None = None, *
     try:
         rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
         if not stop:
-            try:
-                node = make_node()
-            except Exception as exc:  # a bad parameter or file at start-up: one clear line, exit code 1
-                print(f"[{name}] failed to start: {type(exc).__name__}: {exc}", file=sys.stderr, flush=True)
+            node, executor = _start(make_node, name, threads)
+            if node is None:
                 code = 1
             else:
                 name = node.get_name()
-                executor = (SingleThreadedExecutor() if threads <= 1
-                            else MultiThreadedExecutor(num_threads=threads))
-                executor.add_node(node)
-        while executor is not None and not stop and context.ok():
-            try:
-                executor.spin_once(timeout_sec=POLL_S)
-            except (ExternalShutdownException, KeyboardInterrupt):
-                break
-            except Exception:  # a failed callback: log it, keep serving
-                msg = traceback.format_exc()
-                (node.get_logger().error if node else print)(f"callback raised:\n{msg}")
-        drain = getattr(node, "on_stop_request", None) if stop and executor is not None else None
-        if drain is not None and context.ok():  # the node's running work ends while the executor still spins
-            busy = drain()
-            end = (stop.at or time.monotonic()) + DRAIN_SHARE * shutdown_timeout_s
-            while busy() and time.monotonic() < end and context.ok():
-                try:
-                    executor.spin_once(timeout_sec=POLL_S)
-                except (ExternalShutdownException, KeyboardInterrupt):
-                    break
-                except Exception:
-                    node.get_logger().error(f"callback raised:\n{traceback.format_exc()}")
+        if executor is not None and node is not None:
+            _spin_while(executor, node, lambda: not stop and context.ok())
+            drain = getattr(node, "on_stop_request", None) if stop else None
+            if drain is not None and context.ok():  # the node's running work ends while the executor still spins
+                busy = drain()
+                end = (stop.at or time.monotonic()) + DRAIN_SHARE * shutdown_timeout_s
+                _spin_while(executor, node, lambda: busy() and time.monotonic() < end and context.ok())
     except (ExternalShutdownException, KeyboardInterrupt):
         pass
     finally:
         watchdog.node_name = name
         watchdog.arm()  # an external shutdown or a failed start is bounded too
-        deadline = (stop.at if stop.at is not None else time.monotonic()) + shutdown_timeout_s
-        try:
-            if executor is not None:
-                executor.shutdown(timeout_sec=max(0.0, deadline - time.monotonic()))
-                pool = getattr(executor, "_executor", None)  # rclpy's ThreadPoolExecutor: idle workers exit
-                if pool is not None:
-                    pool.shutdown(wait=False, cancel_futures=True)
-            if node is not None:
-                node.destroy_node()
-        except Exception:
-            traceback.print_exc()
-        finally:
-            rclpy.try_shutdown()
-            if _join_threads(deadline):
-                watchdog.cancelled = True  # all ended: no forced exit (run_node may be called in-process)
-            for s in (signal.SIGINT, signal.SIGTERM):  # the process is ending: a late signal must not
-                signal.signal(s, signal.SIG_IGN)        # kill it (interpreter exit resets Python handlers)
+        _shut_down(executor, node, (stop.at if stop.at is not None else time.monotonic()) + shutdown_timeout_s,
+                   watchdog)
     if stop and node is not None:
         _say(f"[{name}] stopped by signal {stop.signum}\n")
     return code
