@@ -16,6 +16,7 @@ import select
 import threading
 import time
 import tty
+from collections.abc import Callable
 
 from . import ax12
 from .servo_model import ServoModel
@@ -412,6 +413,15 @@ def serve(ids: list[int], link: str | None = None, duration_s: float = 0.0, quie
     print(emu.device, flush=True)
     say(f"emulating AX-12A ids {ids} (Protocol 1.0) on {emu.device}{f' (link {link})' if link else ''}; "
         "Ctrl-C to stop")
+    _answer_until_quiet(emu, parent, stop_at, duration_s, quiet_s, linger_s, poll_s, say)
+    _stop_and_report(emu, ids, link, say)
+    return 0
+
+
+def _answer_until_quiet(emu: EmulatedBus, parent: int, stop_at: list[float], duration_s: float, quiet_s: float,
+                        linger_s: float, poll_s: float, say: Callable[[str], None]) -> None:
+    """Serve until a stop (a signal's time in stop_at, the parent's exit, duration_s over) and then until
+    nobody wrote to the chain for quiet_s, at most linger_s after the stop (s)."""
     t0 = time.monotonic()
     seen, last_rx = emu.bytes_in, t0
     while True:
@@ -425,7 +435,11 @@ def serve(ids: list[int], link: str | None = None, duration_s: float = 0.0, quie
                 say("emulate-bus: parent process gone: stopping once the bus is quiet")
         if stop_at and (now - max(stop_at[0], last_rx) >= quiet_s or now - stop_at[0] >= linger_s
                         or duration_s > 0 and now - t0 >= duration_s):
-            break
+            return
+
+
+def _stop_and_report(emu: EmulatedBus, ids: list[int], link: str | None, say: Callable[[str], None]) -> None:
+    """Stop the chain, remove its link, say which servos hold torque at exit and the chain's longest pause."""
     with emu.lock:
         on = [sid for sid, sv in emu.servos.items() if sv.get(ax12.TORQUE_ENABLE)]
     emu.stop()
@@ -435,7 +449,6 @@ def serve(ids: list[int], link: str | None = None, duration_s: float = 0.0, quie
         f"emulate-bus: at exit torque ON on ids {on}")
     say(f"emulate-bus: longest pause of the chain {emu.longest_pause_s:.3f} s (its loop ticks every "
         f"{emu.tick_s * 1e3:g} ms)")
-    return 0
 
 
 def parse_ids(text: str) -> list[int]:
