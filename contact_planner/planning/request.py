@@ -38,6 +38,8 @@ from collections.abc import Mapping
 from dataclasses import dataclass, fields, replace
 from typing import Any
 
+import numpy as np
+
 from contact_planner.core.direction import direction_weights
 from contact_planner.core.path import MAX_SPEC_CHARS, ShapePath
 from contact_planner.model.loads import LOAD_MODELS
@@ -186,6 +188,15 @@ class PlanRequest:
         self._validate()
 
     def _validate(self) -> None:
+        """Each field's type and range, and the rules between fields; PlanningError naming the first bad one."""
+        w = self._validate_gait()
+        self._validate_bounds(w)
+        self._validate_timing()
+        self._validate_path_and_search()
+        self._validate_patterns()
+
+    def _validate_gait(self) -> np.ndarray:
+        """robot, direction (its weights returned), samples, switches and their penalty, field model, pair."""
         _string("robot", self.robot)
         _string("direction", self.direction)
         if not self.direction.strip():
@@ -209,6 +220,10 @@ class PlanRequest:
             _number("switch_penalty", self.switch_penalty, 0.0, 1e6, lo_open=True)
         _string("field_model", self.field_model, FIELD_MODELS)
         _bool("pair", self.pair)
+        return w
+
+    def _validate_bounds(self, w: np.ndarray) -> None:
+        """The rotation and drift bounds (a drift bound needs a travel direction) and what goes with them."""
         if self.max_rotation is not None:
             _number("max_rotation", self.max_rotation, MIN_MAX_ROTATION, 2 * math.pi)
         if self.max_drift is not None:
@@ -220,6 +235,9 @@ class PlanRequest:
                                   f"{self.samples}")
         if (self.max_rotation is not None or self.max_drift is not None) and self.switch_penalty is not None:
             raise _bad("switch_penalty", "drift bounds go with a number of switches, not with a switch penalty")
+
+    def _validate_timing(self) -> None:
+        """Contact noise, the cycle's timing, cycles and set-point spacing; the trajectory within the driver's cap."""
         _number("contact_noise", self.contact_noise, 0.0, MAX_CONTACT_NOISE)
         _number("cycle_period_s", self.cycle_period_s, MIN_PERIOD, MAX_PERIOD)
         _number("switch_duration_s", self.switch_duration_s, 0.0, MAX_SWITCH_DURATION)
@@ -231,6 +249,9 @@ class PlanRequest:
                                  f"+ switches x switch_duration_s) / trajectory_dt, and one per arc); the driver's "
                                  f"cap is {MAX_TRAJECTORY_POINTS}: fewer cycles, a shorter period or a longer "
                                  f"trajectory_dt")
+
+    def _validate_path_and_search(self) -> None:
+        """The path spec, the true model's options (loads, stability), the search's budget and objective."""
         _string("path", self.path, max_chars=MAX_PATH_CHARS)
         if self.path.strip() and self.path.strip() != "optimise":
             try:
@@ -250,6 +271,9 @@ class PlanRequest:
             _number("budget_s", self.budget_s, 0.0, MAX_BUDGET_S, lo_open=True)
         _bool("from_library", self.from_library)
         _string("constraint_method", self.constraint_method, CONSTRAINT_METHODS)
+
+    def _validate_patterns(self) -> None:
+        """The contact-pattern rules (forbidden patterns, arcs, lift first) and the report flags."""
         if not isinstance(self.forbid_patterns, tuple) or len(self.forbid_patterns) > MAX_FORBIDDEN:
             raise _bad("forbid_patterns", f"a tuple of at most {MAX_FORBIDDEN} leg-name tuples")
         for legs in self.forbid_patterns:
