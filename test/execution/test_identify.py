@@ -104,10 +104,22 @@ def test_bad_inputs_give_clear_messages(executions):
         idf.identify(robot, [flat])
 
 
-def test_a_rank_deficient_jacobian_is_refused_with_the_combination():
-    jac = np.array([[1.0, 2.0], [2.0, 4.0], [3.0, 6.0]])  # the columns are dependent
-    with pytest.raises(idf.IdentificationError, match="rank-deficient.*mu_ratio.*leg_length_m"):
-        idf._check_rank(["mu_ratio", "leg_length_m"], np.linalg.svd(jac, compute_uv=False), jac, np.ones(2))
+def test_a_rank_deficient_jacobian_is_refused_with_the_combination(executions, monkeypatch):
+    """A model whose cycles depend on mu_ratio * leg_length_m only: the runs determine the product, not the two
+    apart (equal relative sensitivities), and the fit says which combination leaves every cycle as it is."""
+    robot, exs = executions
+    recs = [idf.synthetic_record(_truth(robot), ex, d, pose_noise_m=5e-4, seed=k)
+            for k, (d, ex) in enumerate(exs[:2])]
+
+    def product_only(m, runs):
+        p = idf.PARAMETERS["mu_ratio"].get(m) * idf.PARAMETERS["leg_length_m"].get(m)
+        return [np.outer(np.ones(len(r.measured)), [p, 0.5 * p, 0.1 * p]) for r in runs]
+
+    monkeypatch.setattr(idf, "simulate_runs", product_only)
+    with pytest.raises(idf.IdentificationError,
+                       match=r"rank-deficient.*(-0\.71 mu_ratio \+ \+0\.71|\+0\.71 mu_ratio \+ -0\.71) "
+                             r"leg_length_m leaves every cycle"):  # opposite relative changes keep the product
+        idf.identify(robot, recs, cross_validate=False)
 
 
 def test_the_command_writes_a_robot_yaml_the_planner_accepts(executions, tmp_path):

@@ -7,6 +7,8 @@ Over every module of contact_planner and hexapod_driver:
   `# deferred: <the heavy third-party import it defers>` on its line;
 - no private name (`_x`) of one module imported or read by another, nor of another object than self / cls;
 - ROS (rclpy, the message packages, the project's interfaces) imported only by ROS_MODULES.
+Over every file under test/: no private name of the code used (private_uses_in_test says how it is found and
+what it cannot see).
 The checker also runs on planted bad trees (one per rule) and must report each.
 """
 
@@ -261,12 +263,6 @@ def test_every_layer_named_in_the_rule_is_a_folder():
 
 # ---- the tests use the code's public names only ----
 
-# test file -> private names it may still use, each with the reason (empty when none is left)
-TEST_PRIVATE_ALLOWED: dict[str, dict[str, str]] = {
-    # identify.py is under change elsewhere: the rank check becomes public there (`check_rank`)
-    "test/execution/test_identify.py": {
-        "contact_planner.execution.identify._check_rank": "no public rank check in execution/identify yet"},
-}
 ATTR_CALLS = {"getattr", "setattr", "delattr", "hasattr"}  # and monkeypatch.setattr / delattr
 
 
@@ -319,18 +315,14 @@ def violations_in_tests(root: Path = ROOT, packages: tuple[str, ...] = PACKAGES)
     out = []
     for path in sorted((root / "test").rglob("*.py")):
         where = path.relative_to(root).as_posix()
-        allowed = TEST_PRIVATE_ALLOWED.get(where, {})
         out += [f"{where}:{line}: private name {what} of the code used by a test (give the code a public way)"
-                for line, what in private_uses_in_test(path, known, packages) if what not in allowed]
+                for line, what in private_uses_in_test(path, known, packages)]
     return out
 
 
 def test_the_tests_use_no_private_name_of_the_code():
     found = violations_in_tests()
     assert not found, "\n".join(found)
-    for where, names in TEST_PRIVATE_ALLOWED.items():  # an allowance no longer needed is removed
-        used = {what for _line, what in private_uses_in_test(ROOT / where, set(modules(ROOT)))}
-        assert set(names) <= used, f"{where}: allowed private names no longer used: {set(names) - used}"
 
 
 # ---- the checker on planted violations ----
