@@ -41,6 +41,7 @@ import numpy as np
 
 from contact_planner.core import limits
 from contact_planner.core.direction import requested_heading
+from contact_planner.core.path import ShapePath
 from contact_planner.core.robot import RobotModel
 from contact_planner.model import loads as loadmod
 from contact_planner.model import path_elements
@@ -111,66 +112,92 @@ def refine_labelled(robot: RobotModel, labels: np.ndarray, x0: np.ndarray, headi
     from scipy.optimize import minimize
 
     lab = np.asarray(labels, int)
-    m, d = len(lab), len(x0)
-    a, b = linear_limits(robot, (d - 2) // 4, period_s, limit_margin_deg)
-    c = np.array([math.cos(heading), math.sin(heading)])
-    cperp = np.array([-c[1], c[0]])
-    slack = math.tan(math.radians(DIRECTION_TOL_DEG))
-    rot = None if max_rotation is None else ROTATION_SHARE * max_rotation
-    bl = robot.body_length
-    shift = np.zeros(3) if bias is None else np.asarray(bias, float)
-    memo: dict = {}
-    best: dict = {"along": -math.inf, "x": None, "evaluations": 0, "capped": False}
-    relax = {"g": 0.0}  # subtracted from the nonlinear constraints (set from the start below)
-
-    def evaluate(x: np.ndarray):
-        key = x.tobytes()
-        if key in memo:
-            return memo[key]
-        check_cancel(cancel)
-        if max_evaluations is not None and best["evaluations"] >= max_evaluations:
-            raise _OutOfBudget
-        if time.perf_counter() > deadline:
-            best["capped"] = True
-            raise _OutOfBudget
-        xs = np.vstack([x, x + FD_STEP * np.eye(d)])
-        paths = [path_search.vector_path(v, m) for v in xs]
-        e = path_elements.labelled_cycles(robot, paths, robot.patterns, lab, steps, loads) + shift
-        along, off = e[:, :2] @ c / bl, e[:, :2] @ cperp / bl
-        cons = [slack * along - off, slack * along + off]
-        if rot is not None:
-            cons += [rot - e[:, 2], rot + e[:, 2]]
-        g = np.stack(cons, -1)
-        if stable is not None:
-            g = np.concatenate([g, stance_margins(robot, paths, lab) - stable - STABLE_PAD], -1)
-        g = g - relax["g"]
-        out = (along[0], (along[1:] - along[0]) / FD_STEP, g[0], (g[1:] - g[0]).T / FD_STEP)
-        memo.clear()
-        memo[key] = out
-        best["evaluations"] += 1
-        if along[0] > best["along"] and (g[0] >= -FEASIBLE_TOL).all() and (a @ x <= b + 1e-9).all():
-            best.update(along=float(along[0]), x=x.copy())
-        return out
-
+    a, b = linear_limits(robot, (len(x0) - 2) // 4, period_s, limit_margin_deg)
     # a start outside a padded constraint (a plan within 2 deg but beyond 1.9, a margin below the pad, a fixed
     # path on the joint limit) is feasible by its own value: such a constraint is relaxed to it, no further
     x0 = np.asarray(x0, float)
     b = np.maximum(b, a @ x0)
+    ev = _LabelledEvaluation(robot, lab, heading, a, b, max_rotation=max_rotation, stable=stable, loads=loads,
+                             steps=steps, bias=bias, deadline=deadline, max_evaluations=max_evaluations,
+                             cancel=cancel)
     constraints = [{"type": "ineq", "fun": lambda x: b - a @ x, "jac": lambda x: -a},
-                   {"type": "ineq", "fun": lambda x: evaluate(x)[2], "jac": lambda x: evaluate(x)[3]}]
+                   {"type": "ineq", "fun": lambda x: ev(x)[2], "jac": lambda x: ev(x)[3]}]
     outcome = "stopped at the evaluation budget"
     try:
-        relax["g"] = np.minimum(evaluate(x0)[2], 0.0)
-        memo.clear()
-        best.update(along=-math.inf, x=None)
-        res = minimize(lambda x: -evaluate(x)[0], x0, jac=lambda x: -evaluate(x)[1],
+        ev.relax_to(x0)
+        res = minimize(lambda x: -ev(x)[0], x0, jac=lambda x: -ev(x)[1],
                        constraints=constraints, method="SLSQP", options={"maxiter": maxiter, "ftol": 1e-7})
         outcome = str(res.message)
     except _OutOfBudget:
-        if best["capped"]:
+        if ev.capped:
             outcome = "stopped at the wall-clock cap"
-    return best["x"], {"along_bl": best["along"], "evaluations": best["evaluations"], "slsqp": outcome,
-                       "capped": best["capped"]}
+    return ev.best_x, {"along_bl": ev.best_along, "evaluations": ev.evaluations, "slsqp": outcome,
+                       "capped": ev.capped}
+
+
+class _LabelledEvaluation:
+    """refine_labelled's objective and nonlinear constraints at a search vector x, with forward-difference
+    gradients (the D + 1 paths in one batched solve), memoised for SLSQP's repeated calls; keeps the best
+    feasible x visited and counts evaluations against the budgets (_OutOfBudget past them)."""
+
+    def __init__(self, robot: RobotModel, labels: np.ndarray, heading: float, a: np.ndarray, b: np.ndarray, *,
+                 max_rotation: float | None, stable: float | None, loads: str, steps: int,
+                 bias: np.ndarray | None, deadline: float, max_evaluations: int | None, cancel):
+        self.robot, self.labels, self.a, self.b = robot, labels, a, b
+        self.stable, self.loads, self.steps = stable, loads, steps
+        self.deadline, self.max_evaluations, self.cancel = deadline, max_evaluations, cancel
+        self.c = np.array([math.cos(heading), math.sin(heading)])
+        self.cperp = np.array([-self.c[1], self.c[0]])
+        self.slack = math.tan(math.radians(DIRECTION_TOL_DEG))
+        self.rot = None if max_rotation is None else ROTATION_SHARE * max_rotation
+        self.shift = np.zeros(3) if bias is None else np.asarray(bias, float)
+        self.memo: dict = {}
+        self.relax: np.ndarray | float = 0.0  # subtracted from the nonlinear constraints (relax_to)
+        self.best_along: float = -math.inf
+        self.best_x: np.ndarray | None = None
+        self.evaluations, self.capped = 0, False
+
+    def relax_to(self, x0: np.ndarray) -> None:
+        """Relax the nonlinear constraints that x0 breaks to x0's values; forget x0 as a kept point."""
+        self.relax = np.minimum(self(x0)[2], 0.0)
+        self.memo.clear()
+        self.best_along, self.best_x = -math.inf, None
+
+    def __call__(self, x: np.ndarray):
+        """(along, its gradient, constraints g >= 0, their Jacobian) at x."""
+        key = x.tobytes()
+        if key in self.memo:
+            return self.memo[key]
+        check_cancel(self.cancel)
+        if self.max_evaluations is not None and self.evaluations >= self.max_evaluations:
+            raise _OutOfBudget
+        if time.perf_counter() > self.deadline:
+            self.capped = True
+            raise _OutOfBudget
+        xs = np.vstack([x, x + FD_STEP * np.eye(len(x))])
+        along, g = self._along_and_constraints(xs)
+        out = (along[0], (along[1:] - along[0]) / FD_STEP, g[0], (g[1:] - g[0]).T / FD_STEP)
+        self.memo.clear()
+        self.memo[key] = out
+        self.evaluations += 1
+        if along[0] > self.best_along and (g[0] >= -FEASIBLE_TOL).all() and (self.a @ x <= self.b + 1e-9).all():
+            self.best_along, self.best_x = float(along[0]), x.copy()
+        return out
+
+    def _along_and_constraints(self, xs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Along-travel (BL per cycle) and constraints (heading, rotation, stance margins; relaxed) of the
+        labelled cycles on the paths of the vectors xs (P, D)."""
+        robot, lab, bl = self.robot, self.labels, self.robot.body_length
+        paths = [path_search.vector_path(v, len(lab)) for v in xs]
+        e = path_elements.labelled_cycles(robot, paths, robot.patterns, lab, self.steps, self.loads) + self.shift
+        along, off = e[:, :2] @ self.c / bl, e[:, :2] @ self.cperp / bl
+        cons = [self.slack * along - off, self.slack * along + off]
+        if self.rot is not None:
+            cons += [self.rot - e[:, 2], self.rot + e[:, 2]]
+        g = np.stack(cons, -1)
+        if self.stable is not None:
+            g = np.concatenate([g, stance_margins(robot, paths, lab) - self.stable - STABLE_PAD], -1)
+        return along, g - self.relax
 
 
 def refine(tp, plan, harmonics: int | tuple[int, ...] = REFINE_HARMONICS, *, max_rotation: float | None = 0.05,
@@ -209,12 +236,8 @@ def refine(tp, plan, harmonics: int | tuple[int, ...] = REFINE_HARMONICS, *, max
             capped = True
             break
         h = max(schedule[level], len(best.path.coefficients()[0]))
-        x0 = path_search.path_vector(best.path, h)
-        fine = best.simulated
-        coarse = path_elements.labelled_cycles(robot, [best.path], robot.patterns, best.labels, steps, loads)[0]
-        bias = np.array([fine["dx_bl"] * robot.body_length, fine["dy_bl"] * robot.body_length,
-                         fine["dtheta_rad"]]) - coarse
-        x, info = refine_labelled(robot, best.labels, x0, heading, bias=bias,
+        x, info = refine_labelled(robot, best.labels, path_search.path_vector(best.path, h), heading,
+                                  bias=_fine_less_coarse(robot, best, steps, loads),
                                   max_rotation=max_rotation, stable=stable, loads=loads, period_s=period_s,
                                   limit_margin_deg=limit_margin_deg, steps=steps,
                                   deadline=deadline, max_evaluations=budget - used,
@@ -225,10 +248,7 @@ def refine(tp, plan, harmonics: int | tuple[int, ...] = REFINE_HARMONICS, *, max
             rounds.append({"round": k, "note": f"no admissible point ({info['slsqp']})",
                            "s": time.perf_counter() - t0})
             break
-        path = path_search.vector_path(x, best.path.samples)
-        s, _ = limits.boundary_scale(robot, path, period_s, limit_margin_deg=limit_margin_deg)
-        if s < 1:  # the 360 phases of the constraints let a sliver through: back onto the limits (720 phases)
-            path = path_search.vector_path(path_search.scaled(x, s * (1 - 1e-9)), best.path.samples)
+        path = _onto_limits(robot, x, best.path.samples, period_s, limit_margin_deg)
         try:
             new = tp.plan(path, plan.direction, plan.switches, max_rotation, stable=stable, loads=loads,
                           objective=objective, period_s=period_s, switch_s=switch_s, cancel=cancel)
@@ -240,10 +260,7 @@ def refine(tp, plan, harmonics: int | tuple[int, ...] = REFINE_HARMONICS, *, max
             break
         on_course = abs(new.direction_error_deg) <= 2.0
         gain = score(new) - score(best)
-        rounds.append({"round": k, "harmonics": h, "labelled_bl": info["along_bl"], "along_bl": new.along_bl,
-                       "direction_error_deg": new.direction_error_deg,
-                       "rotation_rad": float(new.simulated["dtheta_rad"]), "evaluations": info["evaluations"],
-                       "slsqp": info["slsqp"], "s": time.perf_counter() - t0})
+        rounds.append(_round_entry(k, h, info, new, t0))
         path_search.say(progress, f"[path refine {plan.direction}] round {k}, {h} harmonics: {new.along_bl:.3f} "
                                   f"BL/cycle (labels fixed {info['along_bl']:.3f}), "
                                   f"{used}/{budget} evaluations, {time.perf_counter() - t0:.0f} s")
@@ -258,6 +275,35 @@ def refine(tp, plan, harmonics: int | tuple[int, ...] = REFINE_HARMONICS, *, max
     return best, {"rounds": rounds, "harmonics": schedule, "refine_s": time.perf_counter() - t0,
                   "evaluations": used, "budget": budget, "capped": capped,
                   "start_bl": plan.along_bl, "refined_bl": best.along_bl}
+
+
+def _round_entry(k: int, h: int, info: dict, new, t0: float) -> dict:
+    """A refinement round's line of the report: harmonics, travel with the labels fixed and re-planned (BL per
+    cycle), the plan's direction error and rotation, SLSQP's evaluations and outcome, time since t0 (s)."""
+    return {"round": k, "harmonics": h, "labelled_bl": info["along_bl"], "along_bl": new.along_bl,
+            "direction_error_deg": new.direction_error_deg,
+            "rotation_rad": float(new.simulated["dtheta_rad"]), "evaluations": info["evaluations"],
+            "slsqp": info["slsqp"], "s": time.perf_counter() - t0}
+
+
+def _fine_less_coarse(robot: RobotModel, plan, steps: int, loads: str) -> np.ndarray:
+    """The plan's re-simulated cycle less the labelled cycle on `steps` steps per segment (m, m, rad): the
+    bias refine_labelled adds to its cheap cycles."""
+    fine = plan.simulated
+    coarse = path_elements.labelled_cycles(robot, [plan.path], robot.patterns, plan.labels, steps, loads)[0]
+    return np.array([fine["dx_bl"] * robot.body_length, fine["dy_bl"] * robot.body_length,
+                     fine["dtheta_rad"]]) - coarse
+
+
+def _onto_limits(robot: RobotModel, x: np.ndarray, samples: int, period_s: float,
+                 limit_margin_deg: float) -> ShapePath:
+    """The path of a refined vector; the 360 phases of the constraints let a sliver through: such a path is
+    scaled back onto the limits (720 phases)."""
+    path = path_search.vector_path(x, samples)
+    s, _ = limits.boundary_scale(robot, path, period_s, limit_margin_deg=limit_margin_deg)
+    if s < 1:
+        path = path_search.vector_path(path_search.scaled(x, s * (1 - 1e-9)), samples)
+    return path
 
 
 def optimise(tp, direction: str = "lateral", switches: int = 6, max_rotation: float | None = 0.05,
@@ -275,86 +321,114 @@ def optimise(tp, direction: str = "lateral", switches: int = 6, max_rotation: fl
     on_best(plan) is called with every plan better than all before it (a caller keeps the best so far);
     progress: as refine."""
     robot = tp.robot
+    _check_patterns(robot)
+    t0 = time.perf_counter()
+    seeds = ([("the given path", start)] if start is not None else
+             [(f"the widest circle traversed {t} time{'s' if t > 1 else ''} per cycle",
+               path_search.widest_circle(robot, samples, 2, period_s, turns=t)) for t in path_search.SEED_TURNS])
+    run = _Optimisation(tp, direction, switches, max_rotation, t0 + budget_s, dict(
+        stable=stable, loads=loads, objective=objective, period_s=period_s, switch_s=switch_s),
+        samples, progress, cancel, on_best)
+    arms: list[dict] = []
+    best = None
+    for i, (label, seed) in enumerate(seeds):
+        share = int((ARMS_SHARE * budget - run.used) // (len(seeds) - i))
+        plan, arm = run.arm(label, seed, share, search_share, search_kw)
+        arms.append(arm)
+        if best is None or run.score(plan) > run.score(best[0]):
+            best = (plan, i)
+    assert best is not None
+    plan, chosen = best
+    report = {**arms[chosen], "arms": arms, "arm": chosen}
+    left = budget - run.used
+    if left > 0:
+        plan, report["refine_more"] = run.refine(plan, left)
+    report["total_s"] = time.perf_counter() - t0
+    report.update(budget=budget, evaluations_used=run.used, budget_s=budget_s, capped=run.capped)
+    if run.capped:
+        path_search.say(progress, f"[path refine {direction}] stopped by the wall-clock cap of {budget_s:.0f} s after "
+                                  f"{run.used} of {budget} evaluations: the result depends on the machine's load")
+    return plan, report
+
+
+def _check_patterns(robot: RobotModel) -> None:
+    """Refuse a robot with more contact patterns than `optimise` plans its candidate paths over."""
     n_pat = len(robot.patterns)
     if n_pat > MAX_OPTIMISE_PATTERNS:
         raise ValueError(f"the free-path search is for robots with at most {MAX_OPTIMISE_PATTERNS} contact patterns: "
                          f"{robot.name} has {n_pat}, and every candidate path is planned over all of them (the "
                          f"centipede's segment table alone takes about a minute per path); plan on a fixed path "
                          f"(circle:, ellipse:, fourier:) or list fewer patterns in the robot YAML (contacts:)")
-    t0 = time.perf_counter()
-    deadline = t0 + budget_s
-    used = 0
-    capped = False
-    seeds = ([("the given path", start)] if start is not None else
-             [(f"the widest circle traversed {t} time{'s' if t > 1 else ''} per cycle",
-               path_search.widest_circle(robot, samples, 2, period_s, turns=t)) for t in path_search.SEED_TURNS])
-    score = (lambda p: p.per_second_bl) if objective == "per-second" else (lambda p: p.along_bl)
 
-    def run(p):
-        return offer(tp.plan(p, direction, switches, max_rotation, stable=stable, loads=loads,
-                             objective=objective, period_s=period_s, switch_s=switch_s, cancel=cancel))
 
-    best_so_far: list = []
+class _Optimisation:
+    """One `optimise` run: the request, the evaluations used, whether the wall-clock cap stopped a part, and
+    the best plan so far (on_best is called with each plan better than every one before)."""
 
-    def offer(p):  # on_best with plans better than every one before (the arms' refinements included)
-        if on_best is not None and abs(p.direction_error_deg) <= 2.0 and (
-                not best_so_far or score(p) > score(best_so_far[0])):
-            best_so_far[:] = [p]
-            on_best(p)
+    def __init__(self, tp, direction: str, switches: int, max_rotation: float | None, deadline: float,
+                 plan_kw: dict, samples: int, progress, cancel, on_best):
+        self.tp, self.direction, self.switches, self.max_rotation = tp, direction, switches, max_rotation
+        self.deadline, self.kw, self.samples, self.progress = deadline, plan_kw, samples, progress
+        self.cancel, self.on_best = cancel, on_best
+        self.used, self.capped = 0, False
+        self.best_so_far: list = []
+
+    def score(self, p) -> float:
+        return p.per_second_bl if self.kw["objective"] == "per-second" else p.along_bl
+
+    def plan(self, path):
+        """The true-model plan on `path` (offered as the best so far)."""
+        return self.offer(self.tp.plan(path, self.direction, self.switches, self.max_rotation, **self.kw,
+                                       cancel=self.cancel))
+
+    def offer(self, p):
+        """on_best with plans better than every one before (the arms' refinements included)."""
+        if self.on_best is not None and abs(p.direction_error_deg) <= 2.0 and (
+                not self.best_so_far or self.score(p) > self.score(self.best_so_far[0])):
+            self.best_so_far[:] = [p]
+            self.on_best(p)
         return p
 
-    arms: list[dict] = []
-    best = None
-    for i, (label, seed) in enumerate(seeds):
-        share = int((ARMS_SHARE * budget - used) // (len(seeds) - i))
-        arm_used = 0
+    def refine(self, plan, budget: int):
+        """`refine` of plan within `budget` evaluations, counted as used."""
+        plan, rep = refine(self.tp, plan, max_rotation=self.max_rotation, **self.kw, budget=budget,
+                           deadline=self.deadline, progress=self.progress, cancel=self.cancel, on_best=self.offer)
+        self.used += rep["evaluations"]
+        self.capped = self.capped or rep["capped"]
+        return plan, rep
+
+    def arm(self, label: str, seed, share: int, search_share: float, search_kw: dict):
+        """One seed's arm in `share` evaluations: (search and) plan, then refine; (plan, the arm's report)."""
+        used0 = self.used
         if search_share > 0:
-            res = path_search.search(robot, direction, switches,
-                                     max_rotation if max_rotation is not None else 0.05, stable=stable,
-                                     max_evaluations=max(1, int(search_share * share)),
-                                     budget_s=max(1e-3, deadline - time.perf_counter()),
-                                     samples=samples, period_s=period_s,
-                                     loads=loads, progress=progress, start=seed, cancel=cancel, **search_kw)
-            arm = {k: v for k, v in res.items() if k not in ("path", "seed_path")}
-            arm_used += int(res["evaluations"])
-            capped = capped or bool(res.get("capped"))
-            plan = run(res["path"])
-            seed_plan = run(res["seed_path"])  # the search scored coarse tables: keep the seed if it plans better
-            arm.update(seed_full_bl=seed_plan.along_bl, found_full_bl=plan.along_bl)
-            if seed_plan.along_bl > plan.along_bl and abs(seed_plan.direction_error_deg) <= 2.0:
-                plan = seed_plan
-                arm["kept"] = "seed (the search found nothing better at full resolution)"
+            plan, arm = self._search(seed, max(1, int(search_share * share)), search_kw)
         else:
-            plan = run(seed.with_samples(samples))
+            plan = self.plan(seed.with_samples(self.samples))
             arm = {"seed_full_bl": plan.along_bl}
         arm["seed"] = label
-        left = share - arm_used
+        left = share - (self.used - used0)
         if left > 0:
-            plan, arm["refine"] = refine(tp, plan, max_rotation=max_rotation, stable=stable, loads=loads,
-                                         objective=objective, period_s=period_s, switch_s=switch_s,
-                                         budget=left, deadline=deadline, progress=progress, cancel=cancel,
-                                         on_best=offer)
-            arm_used += arm["refine"]["evaluations"]
-            capped = capped or arm["refine"]["capped"]
-        used += arm_used
+            plan, arm["refine"] = self.refine(plan, left)
         arm["along_bl"] = plan.along_bl
-        arms.append(arm)
-        if best is None or score(plan) > score(best[0]):
-            best = (plan, i)
-    assert best is not None
-    plan, chosen = best
-    report = {**arms[chosen], "arms": arms, "arm": chosen}
-    left = budget - used
-    if left > 0:
-        plan, report["refine_more"] = refine(tp, plan, max_rotation=max_rotation, stable=stable, loads=loads,
-                                             objective=objective, period_s=period_s, switch_s=switch_s,
-                                             budget=left, deadline=deadline, progress=progress, cancel=cancel,
-                                             on_best=offer)
-        used += report["refine_more"]["evaluations"]
-        capped = capped or report["refine_more"]["capped"]
-    report["total_s"] = time.perf_counter() - t0
-    report.update(budget=budget, evaluations_used=used, budget_s=budget_s, capped=capped)
-    if capped:
-        path_search.say(progress, f"[path refine {direction}] stopped by the wall-clock cap of {budget_s:.0f} s after "
-                                  f"{used} of {budget} evaluations: the result depends on the machine's load")
-    return plan, report
+        return plan, arm
+
+    def _search(self, seed, evaluations: int, search_kw: dict):
+        """A CMA-ES search from seed in `evaluations` candidates, planned; the seed's plan if it plans better."""
+        kw = self.kw
+        res = path_search.search(self.tp.robot, self.direction, self.switches,
+                                 self.max_rotation if self.max_rotation is not None else 0.05, stable=kw["stable"],
+                                 max_evaluations=evaluations,
+                                 budget_s=max(1e-3, self.deadline - time.perf_counter()),
+                                 samples=self.samples, period_s=kw["period_s"],
+                                 loads=kw["loads"], progress=self.progress, start=seed, cancel=self.cancel,
+                                 **search_kw)
+        arm = {k: v for k, v in res.items() if k not in ("path", "seed_path")}
+        self.used += int(res["evaluations"])
+        self.capped = self.capped or bool(res.get("capped"))
+        plan = self.plan(res["path"])
+        seed_plan = self.plan(res["seed_path"])  # the search scored coarse tables: keep the seed if it plans better
+        arm.update(seed_full_bl=seed_plan.along_bl, found_full_bl=plan.along_bl)
+        if seed_plan.along_bl > plan.along_bl and abs(seed_plan.direction_error_deg) <= 2.0:
+            plan = seed_plan
+            arm["kept"] = "seed (the search found nothing better at full resolution)"
+        return plan, arm
