@@ -119,10 +119,15 @@ def _add_plan(sub, commands: Mapping[str, Callable[[argparse.Namespace], int]]) 
     pl.add_argument("--from-library", dest="from_library", action="store_true", default=None,
                     help="serve the stored true-model gait of this request (planned once before)")
     pl.add_argument("--dump-problem", help="write the gains table the solver used to FILE.npz")
-    pl.add_argument("--verify", choices=("mujoco", "none"), default="mujoco",
+    pl.add_argument("--verify", choices=("mujoco", "check", "none"), default="mujoco",
                     help="mujoco (default): play the executed cycles (a single gait: 5 of them) in the MuJoCo "
-                         "world; the JSON gets `verified` and `expected` (the physics' mean cycle) beside "
-                         "`predicted`; none: skip it (about 0.7 s on the hexapod)")
+                         "world and repair a plan that tips or turns there (physics.repair: re-planned with the "
+                         "stability margin, then its path tuned on a few MuJoCo rollouts); the JSON gets "
+                         "`verified` and `expected` (the physics' mean cycle) beside `predicted`; check: play "
+                         "it, never repair; none: skip it (about 0.7 s on the hexapod)")
+    pl.add_argument("--repair-evaluations", dest="repair_evaluations", type=int, default=None, metavar="N",
+                    help="MuJoCo candidates a repair may play to straighten a plan (default 24; 0: only the "
+                         "stable re-plan)")
     pl.set_defaults(func=commands["plan"])
 
 

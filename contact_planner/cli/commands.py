@@ -96,8 +96,9 @@ def _request(args: argparse.Namespace, **fixed: Any):
     if "forbid_patterns" in given:
         given["forbid_patterns"] = tuple(tuple(f.split(",")) for f in given["forbid_patterns"])
     given.pop("robot", None)
-    if "verify" in given:  # --verify mujoco|none
-        given["verify"] = given["verify"] == "mujoco"
+    if "verify" in given:  # --verify mujoco|check|none
+        given["repair"] = given["verify"] == "mujoco"
+        given["verify"] = given["verify"] != "none"
     if given.get("stable_margin") == "off":  # --stable off: no stability check
         given["stable"] = False
         del given["stable_margin"]
@@ -114,6 +115,8 @@ def cmd_plan(args: argparse.Namespace) -> int:
         raise UsageError("give --switches K or --lambda L")
     if args.refine_evaluations is not None and (args.refine is None or args.refine_evaluations < 1):
         raise UsageError(f"--refine-evaluations takes a count >= 1 with --refine, got {args.refine_evaluations}")
+    if args.repair_evaluations is not None and args.repair_evaluations < 0:
+        raise UsageError(f"--repair-evaluations takes a count >= 0, got {args.repair_evaluations}")
     planner = _planner(args)
     request = _request(args)
     if args.refine and request.field_model != "true":
@@ -132,9 +135,11 @@ def cmd_plan(args: argparse.Namespace) -> int:
         )
     verified = None
     if request.verify:
-        from contact_planner.physics.verify import verify_result  # deferred: mujoco
+        from contact_planner.physics.repair import REPAIR_EVALUATIONS, verify_and_repair  # deferred: mujoco
 
-        verified = verify_result(planner.robot, result)
+        n = REPAIR_EVALUATIONS if args.repair_evaluations is None else args.repair_evaluations
+        result = verify_and_repair(planner, result, n, progress=not args.json)
+        verified = result.verified
     if args.json:
         print(json.dumps(result.to_dict(), indent=2))
         return 0
@@ -145,6 +150,13 @@ def cmd_plan(args: argparse.Namespace) -> int:
               f"cycles from rest; max tilt {verified['max_tilt_deg']:.1f} deg{' TIPPED' if verified['tipped'] else ''}"
               f"; the prediction is {verified['prediction_error']:.0%} off "
               f"({'confirmed' if verified['confirmed'] else 'NOT confirmed'}: within 15 % and upright)")
+        rep = result.gait.notes.get("mujoco_repair")
+        if rep is not None:
+            o = rep["original"]
+            print(f"  repaired   {rep['note']}; first plan: MuJoCo {fmt_displacement(_disp(o['mujoco']))}, tilt "
+                  f"{o['max_tilt_deg']:.1f} deg; " + ", ".join(s["step"] for s in rep["steps"]))
+        elif verified.get("meets_bounds"):
+            print("  bounds     straight and upright in MuJoCo (rotation, heading, tilt, no lifted foot loaded)")
     if "drift_constraint" in result.gait.notes:
         dc = result.gait.notes["drift_constraint"]
         print(f"  bounds     {dc['bounds']} achieved {dc['achieved']} ({result.gait.solver})")

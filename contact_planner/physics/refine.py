@@ -71,6 +71,8 @@ MARGIN_GIVE = 0.25  # share of the stance margin `stable` a candidate may give (
 MARGIN_HALVINGS = 4  # a candidate short of the stance margin is pulled towards the start: halved up to 4 times
 
 
+REFUSAL_CAP = 8  # candidates (played or refused) per evaluation of the budget at most
+
 ROBUST_MU_SPREAD = 0.06  # the paper's mu = 0.35 +- 0.06
 ROBUST_GAIN_SHARE = 0.5  # half the servo gain: a softer servo than the model's
 
@@ -145,7 +147,8 @@ def refine(robot: RobotModel, gait: Gait, heading: float, *, max_rotation: float
            stable: float | None = None, evaluations: int = DEFAULT_EVALUATIONS, seed: int = 0,
            harmonics: int = HARMONICS, cycles: int = REFINE_CYCLES, period_s: float = 4.0,
            switch_s: float = 0.4, dt: float = 0.02, sigma0: float = SIGMA0, popsize: int = POPSIZE,
-           variants: tuple[dict, ...] = (), progress=True, cancel=None) -> tuple[Gait, dict]:
+           variants: tuple[dict, ...] = (), progress=True, cancel=None,
+           stop_when_met: bool = False) -> tuple[Gait, dict]:
     """CMA-ES on MuJoCo rollouts over the gait's low harmonics (module doc): (best gait, report).
 
     heading: the requested travel direction (rad, body frame); max_rotation: the rotation bound (rad per
@@ -155,7 +158,9 @@ def refine(robot: RobotModel, gait: Gait, heading: float, *, max_rotation: float
     candidate scores its worst score over all worlds and meets the bounds only when it does in each.
     The report has the start's and the result's outcome (the robot's own world; the variants' beside),
     every evaluation's score, the wall time and whether the result meets every bound. cancel: a
-    threading.Event checked between rollouts (request.PlanningCancelled once set).
+    threading.Event checked between rollouts (request.PlanningCancelled once set). stop_when_met: end at the
+    first candidate that meets every bound with its rotation within ROTATION_SHARE of the bound and its heading
+    within HEADING_GOAL_DEG (a repair: straight enough, with a margin; still deterministic in the budget).
     """
     import cma  # deferred: cma (as path_search.search)
 
@@ -172,6 +177,7 @@ def refine(robot: RobotModel, gait: Gait, heading: float, *, max_rotation: float
     log: list[dict] = []
     best: dict = {"score": -math.inf, "x": x0, "outcome": None, "variants": [], "ok": False}
     best_ok: dict = {"score": -math.inf, "x": None, "outcome": None, "variants": [], "ok": False}
+    met: list[int] = []  # evaluations inside the bounds with the margins of stop_when_met
 
     def limited(z: np.ndarray) -> np.ndarray:
         """The start plus offsets z, scaled about its centre inside the joint and speed limits."""
@@ -217,21 +223,29 @@ def refine(robot: RobotModel, gait: Gait, heading: float, *, max_rotation: float
             best.update(score=v, x=x, outcome=o, variants=others, ok=ok)
         if ok and v > best_ok["score"]:
             best_ok.update(x=x, outcome=o, score=v, variants=others, ok=ok)
+        if ok and all(u.meets(ROTATION_SHARE * max_rotation) and abs(u.heading_error_deg) <= HEADING_GOAL_DEG
+                      for u in outs):
+            met.append(len(log) - 1)
         return v
 
     def played() -> int:  # candidates played (refused ones are not)
         return sum(1 for e in log if "score" in e)
+
+    def done() -> bool:
+        if played() >= evaluations or len(log) >= REFUSAL_CAP * evaluations:  # refusals cost no rollout: capped
+            return True
+        return stop_when_met and bool(met)
 
     start_score = evaluate(np.zeros(d))
     start, start_variants = best["outcome"], best["variants"]
     es = cma.CMAEvolutionStrategy(np.zeros(d), sigma0, {"seed": seed + 1, "verbose": -9, "popsize": popsize,
                                                          "maxfevals": 10**6})
     gen = 0
-    while played() < evaluations:
+    while not done():
         zs = es.ask()
         fs = []
         for z in zs:
-            if played() >= evaluations:
+            if done():
                 fs.append(-REFUSED * 10)  # unevaluated: told worse than anything (the search ends here)
                 continue
             fs.append(-evaluate(z))
@@ -246,7 +260,8 @@ def refine(robot: RobotModel, gait: Gait, heading: float, *, max_rotation: float
     path = path_search.vector_path(chosen["x"], gait.samples)
     out = with_path(gait, path)
     o = chosen["outcome"]
-    report = {"engine": "mujoco", "evaluations": evaluations, "rollouts": played() * len(worlds),
+    report = {"engine": "mujoco", "evaluations": evaluations, "stop_when_met": stop_when_met,
+              "rollouts": played() * len(worlds),
               "candidates": played(), "refused": len(log) - played(),
               "seed": seed, "harmonics": harmonics, "cycles": cycles, "sigma0_rad": sigma0, "popsize": popsize,
               "generations": gen, "start_path": gait.path.to_dict(), "start": start.to_dict(),

@@ -165,7 +165,7 @@ class Planner:
                                 f"margin {true_dispatch.stable_margin_of(self.robot, request)} m on "
                                 f"{path.describe()}")
         if request.report_true_model:
-            self._report_true_model(gait, path, sol.labels)
+            self.report_true_model(gait, path, sol.labels)
         noise = request.contact_noise
         if noise:
             gait.notes["contact_noise"] = {"p": noise, **self.noise_info.get(noise, {}),
@@ -181,7 +181,7 @@ class Planner:
         margin = true_dispatch.stable_margin_of(self.robot, request)
         return None if margin is None else stable_mask(self.robot, path, margin)
 
-    def _report_true_model(self, gait: gaitmod.Gait, path: ShapePath, labels: np.ndarray) -> None:
+    def report_true_model(self, gait: gaitmod.Gait, path: ShapePath, labels: np.ndarray) -> None:
         """Every fast-model gait also reports its true-model value (one simulated cycle) and stability."""
         gait.notes["true_model"] = {"simulated": simulate_labels(self.robot, path, self.robot.patterns, labels),
                                     "stability": gait_stability(self.robot, path, self.robot.patterns[labels])}

@@ -56,6 +56,8 @@ DEFAULT_BUDGET = 400  # path "optimise": refinement evaluations (each: one batch
 # forward differences; hexapod about 0.2-0.3 s on an idle core, so about the former 120 s)
 DEFAULT_BUDGET_S = 600.0  # path "optimise": a wall-clock safety cap only (reported when it stops a search)
 DEFAULT_MAX_ROTATION = 0.05  # rad per cycle: the true model's bound for travel directions
+DEFAULT_REPAIR_EVALUATIONS = 24  # verify: MuJoCo candidates a repair plays at most (physics.repair)
+MAX_REPAIR_EVALUATIONS = 1000
 
 MAX_SAMPLES = 720
 MAX_CONSTRAINED_SAMPLES = 120  # with a drift bound: the exact DP measured 26 s at 240 samples, 0.02 rad
@@ -179,6 +181,7 @@ class PlanRequest:
     lift_first: bool = False
     report_true_model: bool = True  # fast models: also simulate the cycle on the full model (~0.1-0.2 s)
     verify: bool = False  # play the executed cycles in the MuJoCo world (physics.verify): `expected` beside predicted
+    repair: bool = True  # with verify: a plan MuJoCo finds tipping or turning is repaired (physics.repair)
 
     def __post_init__(self) -> None:
         if self.cycles == 0 and not isinstance(self.cycles, bool):  # 1, or one A B B A sequence of a pair
@@ -261,6 +264,7 @@ class PlanRequest:
         _bool("lift_first", self.lift_first)
         _bool("report_true_model", self.report_true_model)
         _bool("verify", self.verify)
+        _bool("repair", self.repair)
 
     # ------------------------------------------------------------------ derived
     def max_trajectory_points(self) -> int:

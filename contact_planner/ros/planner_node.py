@@ -1,10 +1,11 @@
 """planner_node: the /plan_gait service (fast plans) and the plan_gait_long action (plans of minutes).
 
 A thin ROS adapter: request -> `PlanRequest` -> `Planner.plan` -> `execution.build_execution`.
-/plan_gait plans only (with `verify`, also plays the executed cycles in the MuJoCo world and answers its
-mean cycle as `expected_*`), unless `publish`: then the GaitPlan goes out on `planned_gait` (transient local)
-and the trajectory on `joint_trajectory` (both stamped with the gait id) and THE DRIVER EXECUTES IT (the
-robot moves); the response leaves the trajectory and gait JSON out unless `full_response`. Path
+/plan_gait plans only (with `verify`, also plays the executed cycles in the MuJoCo world, repairs a plan that
+tips or turns there (physics.repair, `repair_evaluations`) and answers MuJoCo's mean cycle as `expected_*`),
+unless `publish`: then the GaitPlan goes out on `planned_gait` (transient local) and the trajectory on
+`joint_trajectory` (both stamped with the gait id) and THE DRIVER EXECUTES IT (the robot moves); the
+response leaves the trajectory and gait JSON out unless `full_response`. Path
 "optimise" (a free-path search of up to 600 s) is refused there with the reason: it runs on the
 `plan_gait_long` action (PlanGaitLong), in a worker process of its own (`planner_pool.LongPlan`) under
 its own callback group, with feedback (the best value so far, the time left), its progress in the ROS log,
@@ -42,7 +43,9 @@ from contact_planner.planning.planner_pool import LONG_PLAN_NICE, AtlasBuilding,
 from contact_planner.planning.request import (
     DEFAULT_BUDGET,
     DEFAULT_BUDGET_S,
+    DEFAULT_REPAIR_EVALUATIONS,
     MAX_DT,
+    MAX_REPAIR_EVALUATIONS,
     MIN_DT,
     PlanningError,
     PlanRequest,
@@ -78,6 +81,10 @@ PARAMS = {
     "long_plan_nice": Param(LONG_PLAN_NICE, INT, "niceness added to a plan_gait_long worker process (0..19: "
                             "higher keeps the fast plans' latency, lower gives the search more CPU on a loaded "
                             "machine)", 0, 19),
+    "repair_evaluations": Param(DEFAULT_REPAIR_EVALUATIONS, INT, "with verify: MuJoCo candidates a repair may play "
+                                "to straighten a plan that turns in MuJoCo (physics.repair; about 0.7 s each on the "
+                                "hexapod; 0: only the stable re-plan of a plan that tips)", 0,
+                                MAX_REPAIR_EVALUATIONS),
     "planner_cache": Param(4, INT, "ready planners kept (robot x grid; least recently used dropped)", 1, 32,
                            live=False),
 }
@@ -162,10 +169,10 @@ class PlannerNode(Node):
             name = request.robot or self.p["robot"]
             p = self.pool.get(name, self.p["grid"])
             res = p.plan(request, progress=log.info)
-            if request.verify:  # the executed cycles in the MuJoCo world (about 0.7 s on the hexapod)
-                from contact_planner.physics.verify import verify_result  # deferred: mujoco
+            if request.verify:  # the executed cycles in the MuJoCo world (about 0.7 s on the hexapod), repaired
+                from contact_planner.physics.repair import verify_and_repair  # deferred: mujoco
 
-                verify_result(p.robot, res)
+                res = verify_and_repair(p, res, self.p["repair_evaluations"], progress=log.info)
             ex = build_execution(p.robot, res)
             stamp = self.get_clock().now().to_msg()
             traj = trajectory_msg(ex.trajectory, stamp)
@@ -199,7 +206,12 @@ class PlannerNode(Node):
             resp.message += (f"; MuJoCo {res.verified['per_cycle']['dx_bl']:+.3f} "
                              f"{res.verified['per_cycle']['dy_bl']:+.3f} BL "
                              f"{res.verified['per_cycle']['dtheta_rad']:+.3f} rad per cycle, prediction "
-                             f"{res.verified['prediction_error']:.0%} off")
+                             f"{res.verified['prediction_error']:.0%} off, "
+                             + ("straight and upright" if res.verified.get("meets_bounds") else
+                                "outside the bounds: " + "; ".join(res.verified.get("problems", []))))
+            rep = g.notes.get("mujoco_repair")
+            if rep is not None:
+                resp.message += f"; repaired ({', '.join(s['step'] for s in rep['steps'])}): {rep['note']}"
         if req.publish:  # the plan first (transient local), so the evaluation knows the cycles it starts
             self.pub_plan.publish(gait_plan_msg(ex, stamp))
             # a volatile topic: a driver discovered but not yet matched would miss it (just after start-up)

@@ -1,0 +1,200 @@
+"""A plan checked in MuJoCo and, where the physics does not confirm it, repaired: what `plan` returns by default.
+
+`verify_and_repair(planner, result)` plays the plan's executed cycles in the MuJoCo world (verify.verify) and
+checks them against the bounds of a straight, upright gait (`problems`): no cycle tipped (tilt over 5 deg or
+the belly loaded), no lifted foot carrying load, and for a travel direction with a rotation bound (the
+request's max_rotation, else request.DEFAULT_MAX_ROTATION; max_rotation 2 pi: none) |rotation| within it and
+the heading within refine.HEADING_BOUND_DEG per cycle. Where the plan misses them and `request.repair`:
+
+1. **upright**: a plan that tipped or loaded a lifted foot and was made without a stability check (the fast
+   models' default) is planned again with the robot's stability margin (loads.default_margin: the support
+   polygon shrunk by it; `stable` false, `--stable off`, is the user's choice and is kept);
+2. **straight**: a single gait still outside the rotation or heading bound is tuned on MuJoCo rollouts
+   (refine.refine, its stances kept, at most `evaluations` candidates, stopping at the first one inside the
+   bounds with the margins of refine's goals: 0.04 rad, 4 deg) and rebuilt on its own model (`rebuild`: the
+   fast model's prediction on the new path, or the true model's simulation).
+
+The result is verified again; its `verified` has `meets_bounds`, the `bounds` and `problems` left, and the
+gait's notes `mujoco_repair` say what was done, with the first plan's prediction and MuJoCo cycle beside the
+repaired one's. The JSON's `expected` is MuJoCo's mean cycle, `predicted` the model's. A request without
+`verify` is neither played nor repaired (the fast model stays fast); pairs and turns get step 1 only.
+
+Measured 2026-12-18 (hexapod K 6, 4 s cycles, `plan --json`): the fast lateral plan (tipped 12 deg, -0.52 rad
+per cycle in MuJoCo) re-planned stable and refined in 18 rollouts: +0.19 BL sideways, -0.02 rad; the true
+lateral plan (-0.107 rad) in 10 rollouts; docs/physics.md has the table and the commands.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+
+from contact_planner.core.direction import requested_heading
+from contact_planner.core.gait import make_gait, robot_labels
+from contact_planner.model.loads import default_margin
+from contact_planner.physics import refine as refmod
+from contact_planner.physics.verify import verify_result
+from contact_planner.planning.gains import direction_weights, gains_table, path_outside_grid
+from contact_planner.planning.request import (
+    DEFAULT_MAX_ROTATION,
+    DEFAULT_REPAIR_EVALUATIONS,
+    PlanningError,
+    PlanRequest,
+)
+from contact_planner.planning.result import PlanResult
+from contact_planner.planning.true_dispatch import plan_gait, stable_margin_of, true_settings
+
+REPAIR_EVALUATIONS = DEFAULT_REPAIR_EVALUATIONS  # MuJoCo candidates a repair plays at most (hexapod: about 0.7 s
+# each on an idle core)
+
+
+def rotation_bound(request: PlanRequest) -> float | None:
+    """The rotation bound (rad per cycle) a verified plan is held to: the request's max_rotation, else
+    DEFAULT_MAX_ROTATION for a travel direction; None for a turn or max_rotation 2 pi (free)."""
+    if direction_weights(request.direction)[2] != 0:
+        return None
+    rot = request.max_rotation if request.max_rotation is not None else DEFAULT_MAX_ROTATION
+    return None if rot >= 2 * math.pi - 1e-9 else float(rot)
+
+
+def problems(verified: dict, request: PlanRequest) -> list[str]:
+    """What keeps a verified plan (verify.verify's answer) from being straight and upright (module doc)."""
+    out = []
+    cyc = verified["cycle_metrics"]
+    if verified["tipped"] or verified["max_tilt_deg"] >= refmod.TILT_BOUND_DEG:
+        out.append(f"tipped ({verified['max_tilt_deg']:.1f} deg)")
+    if any(c["lifted_loaded_share"] > 0 for c in cyc):
+        out.append("a lifted foot carries load")
+    bound = rotation_bound(request)
+    heading = requested_heading(request.direction)
+    d = verified["per_cycle"]
+    if bound is not None and abs(d["dtheta_rad"]) > bound:
+        out.append(f"rotation {d['dtheta_rad']:+.3f} rad per cycle beyond {bound:g}")
+    if bound is not None and heading is not None:
+        err = math.degrees(math.remainder(math.atan2(d["dy_bl"], d["dx_bl"]) - heading, 2 * math.pi))
+        if abs(err) > refmod.HEADING_BOUND_DEG:
+            out.append(f"heading {err:+.1f} deg off the request")
+    return out
+
+
+def _upright(found: list[str]) -> bool:
+    return not any(p.startswith(("tipped", "a lifted")) for p in found)
+
+
+def _mark(verified: dict, request: PlanRequest) -> list[str]:
+    found = problems(verified, request)
+    verified.update(meets_bounds=not found, problems=found,
+                    bounds={"rotation_rad": rotation_bound(request), "heading_deg": refmod.HEADING_BOUND_DEG,
+                            "tilt_deg": refmod.TILT_BOUND_DEG, "lifted_loaded_share": 0.0})
+    return found
+
+
+def _summary(result: PlanResult, verified: dict) -> dict:
+    return {"solver": result.gait.solver, "predicted": result.predicted_sequence().scaled(
+        1 / len(result.sequence)).to_dict(), "mujoco": verified["per_cycle"],
+        "max_tilt_deg": verified["max_tilt_deg"], "problems": list(verified["problems"])}
+
+
+def rebuild(planner, request: PlanRequest, result: PlanResult, refined, info: dict) -> PlanResult:
+    """A refined gait (refine.refine's, the stances of `result.gait` on a new path) as a plan on the model of
+    `result`: the true model re-simulates it (TrueModelPlanner.on_path), a fast model predicts it from its
+    displacement table on the new path. PlanningError when a fast model's atlas does not cover the path."""
+    gait = result.gait
+    robot = planner.robot
+    labels = robot_labels(robot, refined)
+    if gait.field_model == "true":
+        tm = gait.notes.get("true_model") or {}
+        tp = planner.true_model()
+        plan = tp.on_path(labels, refined.path, gait.direction, request.contact_switches, tm.get("rotation_bound"),
+                          tm.get("loads", "equal"), request.cycle_period_s, request.switch_duration_s,
+                          info={**info, **({"path_search": tm["path_search"]} if "path_search" in tm else {})})
+        out = plan_gait(tp, plan, request.objective, f"{gait.solver}+mujoco", gait.solve_time_s)
+        return PlanResult(request, out)
+    why = path_outside_grid(planner.atlas, refined.path)
+    if why:
+        raise PlanningError(f"repair: {why}")
+    disp = planner.displacements(refined.path, gait.field_model)
+    g = gains_table(disp, direction_weights(request.direction))
+    objective = float(g[labels, range(len(labels))].sum())
+    out = make_gait(robot, gait.direction, gait.field_model, refined.path, disp, labels, objective,
+                    f"{gait.solver}+mujoco", gait.solve_time_s, gait.switch_penalty)
+    out.notes = {**gait.notes, **info}
+    if request.report_true_model:
+        planner.report_true_model(out, refined.path, labels)
+    return PlanResult(request, out)
+
+
+def verify_and_repair(planner, result: PlanResult, evaluations: int = REPAIR_EVALUATIONS, progress=False,
+                      cancel=None) -> PlanResult:
+    """The plan verified in MuJoCo and, where it misses the bounds and request.repair, repaired (module doc).
+
+    evaluations: the straightening's budget of MuJoCo candidates (0: check only). Returns the plan to use
+    (result itself when it meets the bounds or nothing could be done) with `verified` set."""
+    request = result.request
+    robot = planner.robot
+    t0 = time.perf_counter()
+    first = verify_result(robot, result)
+    found = _mark(first, request)
+    if not found or not request.repair:
+        return result
+    steps: list[dict] = []
+    original = _summary(result, first)
+    best, best_v = result, first
+    if not _upright(found) and result.gait.field_model != "true" and stable_margin_of(robot, request) is None \
+            and request.stable is not False:
+        margin = default_margin(robot)
+        try:
+            again = planner.plan(request.with_(stable=True), cancel=cancel, progress=progress)
+        except PlanningError as exc:
+            steps.append({"step": "stable re-plan", "stable_margin_m": margin, "failed": str(exc)})
+        else:
+            v = verify_result(robot, again)
+            again_found = _mark(v, request)
+            steps.append({"step": "stable re-plan", "stable_margin_m": margin, "mujoco": v["per_cycle"],
+                          "max_tilt_deg": v["max_tilt_deg"], "problems": again_found})
+            if _upright(again_found):
+                best, best_v, found = again, v, again_found
+    heading = requested_heading(request.direction)
+    bound = rotation_bound(request)
+    if found and _upright(found) and evaluations > 0 and best.partner is None and heading is not None \
+            and bound is not None:
+        stable = _stable_of(robot, best)
+        try:
+            refined, report = refmod.refine(
+                robot, best.gait, heading, max_rotation=bound, stable=stable, evaluations=evaluations,
+                period_s=request.cycle_period_s, switch_s=request.switch_duration_s, dt=request.trajectory_dt,
+                progress=progress, cancel=cancel, stop_when_met=True)
+            again = rebuild(planner, request, best, refined, {"mujoco_refine": _brief(report)})
+        except (PlanningError, ValueError) as exc:
+            steps.append({"step": "mujoco refine", "failed": str(exc)})
+        else:
+            v = verify_result(robot, again)
+            again_found = _mark(v, request)
+            steps.append({"step": "mujoco refine", "candidates": report["candidates"],
+                          "refused": report["refused"], "stable_margin_m": stable, "mujoco": v["per_cycle"],
+                          "max_tilt_deg": v["max_tilt_deg"], "problems": again_found})
+            if len(again_found) <= len(found):
+                best, best_v, found = again, v, again_found
+    elif found and _upright(found) and evaluations > 0:
+        steps.append({"step": "mujoco refine", "skipped": "pairs and turns are not refined" if bound is not None
+                      else "no rotation bound"})
+    best.verified = best_v
+    best.gait.notes["mujoco_repair"] = {
+        "original": original, "steps": steps, "repaired": best is not result, "meets_bounds": not found,
+        "wall_s": time.perf_counter() - t0,
+        "note": ("the first plan missed the bounds in MuJoCo; " + (
+            "the returned plan meets them" if not found else "the returned plan still misses: " + "; ".join(found)))}
+    return best
+
+
+def _stable_of(robot, result: PlanResult) -> float | None:
+    """The stance margin (m) the plan was made with, which the refinement's candidates keep (less its give)."""
+    r = result.request
+    if result.gait.field_model == "true":
+        return true_settings(robot, r).stable
+    return stable_margin_of(robot, r)
+
+
+def _brief(report: dict) -> dict:
+    """A refinement's report without its per-candidate scores (a repair's note stays short)."""
+    return {k: v for k, v in report.items() if k not in ("scores", "start_path")}
