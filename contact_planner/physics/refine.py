@@ -39,12 +39,13 @@ from dataclasses import dataclass
 import numpy as np
 
 from contact_planner.core.direction import requested_heading
-from contact_planner.core.gait import Gait, robot_labels
+from contact_planner.core.gait import Gait, make_gait, robot_labels
 from contact_planner.core.limits import boundary_scale
 from contact_planner.core.robot import RobotModel
 from contact_planner.execution.trajectory import sequence_trajectory
 from contact_planner.physics.rollout import PhysicsRun, rollout
 from contact_planner.planning import path_search
+from contact_planner.planning.gains import direction_weights, gains_table, path_outside_grid
 from contact_planner.planning.path_refine import REFINE_LIMIT_MARGIN_DEG, stance_margins
 from contact_planner.planning.request import PlanningError, PlanRequest, check_cancel
 from contact_planner.planning.result import PlanResult
@@ -312,11 +313,36 @@ def refine_result(planner, request: PlanRequest, result: PlanResult, mode: str =
                                  progress=progress, cancel=cancel)
     except ValueError as exc:
         raise PlanningError(f"refine: {exc}") from None
-    tp = planner.true_model()
-    info = {"stable_margin_m": stable, "objective": request.objective, "refine_mode": mode, "mujoco_refine": report,
-            **({"path_search": tm["path_search"]} if "path_search" in tm else {})}
-    plan = tp.on_path(robot_labels(robot, refined), refined.path, gait.direction, request.contact_switches,
-                      tm.get("rotation_bound"), tm.get("loads", "equal"), request.cycle_period_s,
-                      request.switch_duration_s, info=info)
-    out = plan_gait(tp, plan, request.objective, f"{gait.solver}+mujoco", gait.solve_time_s + time.perf_counter() - t0)
+    info = {"stable_margin_m": stable, "objective": request.objective, "refine_mode": mode, "mujoco_refine": report}
+    out = rebuild(planner, request, result, refined, info)
+    out.gait.solve_time_s = gait.solve_time_s + time.perf_counter() - t0
+    return out
+
+
+def rebuild(planner, request: PlanRequest, result: PlanResult, refined: Gait, info: dict) -> PlanResult:
+    """A refined gait (refine's: the stances of `result.gait` on a new path) as a plan on the model of `result`:
+    the true model re-simulates it (TrueModelPlanner.on_path; `info` and the search's report, path_search, go
+    into notes.true_model), a fast model predicts it from its displacement table on the new path (`info` into
+    the notes). PlanningError when a fast model's atlas does not cover the new path."""
+    gait = result.gait
+    robot = planner.robot
+    labels = robot_labels(robot, refined)
+    if gait.field_model == "true":
+        tm = gait.notes.get("true_model") or {}
+        tp = planner.true_model()
+        plan = tp.on_path(labels, refined.path, gait.direction, request.contact_switches, tm.get("rotation_bound"),
+                          tm.get("loads", "equal"), request.cycle_period_s, request.switch_duration_s,
+                          info={**info, **({"path_search": tm["path_search"]} if "path_search" in tm else {})})
+        return PlanResult(request, plan_gait(tp, plan, request.objective, f"{gait.solver}+mujoco", gait.solve_time_s))
+    why = path_outside_grid(planner.atlas, refined.path)
+    if why:
+        raise PlanningError(f"refine: {why}")
+    disp = planner.displacements(refined.path, gait.field_model)
+    g = gains_table(disp, direction_weights(request.direction))
+    objective = float(g[labels, np.arange(len(labels))].sum())
+    out = make_gait(robot, gait.direction, gait.field_model, refined.path, disp, labels, objective,
+                    f"{gait.solver}+mujoco", gait.solve_time_s, gait.switch_penalty)
+    out.notes = {**gait.notes, **info}
+    if request.report_true_model:
+        planner.report_true_model(out, refined.path, labels)
     return PlanResult(request, out)

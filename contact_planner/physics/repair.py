@@ -3,16 +3,17 @@
 `verify_and_repair(planner, result)` plays the plan's executed cycles in the MuJoCo world (verify.verify) and
 checks them against the bounds of a straight, upright gait (`problems`): no cycle tipped (tilt over 5 deg or
 the belly loaded), no lifted foot carrying load, and for a travel direction with a rotation bound (the
-request's max_rotation, else request.DEFAULT_MAX_ROTATION; max_rotation 2 pi: none) |rotation| within it and
-the heading within refine.HEADING_BOUND_DEG per cycle. Where the plan misses them and `request.repair`:
+request's max_rotation, else request.DEFAULT_MAX_ROTATION; max_rotation 2 pi: none) |rotation| within it,
+and without an explicit max_rotation (a straight request) the heading within refine.HEADING_BOUND_DEG. Where
+the plan misses them and `request.repair`:
 
 1. **upright**: a plan that tipped or loaded a lifted foot and was made without a stability check (the fast
    models' default) is planned again with the robot's stability margin (loads.default_margin: the support
    polygon shrunk by it; `stable` false, `--stable off`, is the user's choice and is kept);
 2. **straight**: a single gait still outside the rotation or heading bound is tuned on MuJoCo rollouts
    (refine.refine, its stances kept, at most `evaluations` candidates, stopping at the first one inside the
-   bounds with the margins of refine's goals: 0.04 rad, 4 deg) and rebuilt on its own model (`rebuild`: the
-   fast model's prediction on the new path, or the true model's simulation).
+   bounds with the margins of refine's goals: 0.04 rad, 4 deg) and rebuilt on its own model (refine.rebuild:
+   the fast model's prediction on the new path, or the true model's simulation).
 
 The result is verified again; its `verified` has `meets_bounds`, the `bounds` and `problems` left, and the
 gait's notes `mujoco_repair` say what was done, with the first plan's prediction and MuJoCo cycle beside the
@@ -30,11 +31,10 @@ import math
 import time
 
 from contact_planner.core.direction import requested_heading
-from contact_planner.core.gait import make_gait, robot_labels
 from contact_planner.model.loads import default_margin
 from contact_planner.physics import refine as refmod
 from contact_planner.physics.verify import verify_result
-from contact_planner.planning.gains import direction_weights, gains_table, path_outside_grid
+from contact_planner.planning.gains import direction_weights
 from contact_planner.planning.request import (
     DEFAULT_MAX_ROTATION,
     DEFAULT_REPAIR_EVALUATIONS,
@@ -42,10 +42,13 @@ from contact_planner.planning.request import (
     PlanRequest,
 )
 from contact_planner.planning.result import PlanResult
-from contact_planner.planning.true_dispatch import plan_gait, stable_margin_of, true_settings
+from contact_planner.planning.true_dispatch import stable_margin_of, true_settings
 
 REPAIR_EVALUATIONS = DEFAULT_REPAIR_EVALUATIONS  # MuJoCo candidates a repair plays at most (hexapod: about 0.7 s
 # each on an idle core)
+
+
+FREE_ROTATION = 6.283  # rad per cycle: a max_rotation of 2 pi (to the 3 decimals a user types) bounds nothing
 
 
 def rotation_bound(request: PlanRequest) -> float | None:
@@ -54,7 +57,7 @@ def rotation_bound(request: PlanRequest) -> float | None:
     if direction_weights(request.direction)[2] != 0:
         return None
     rot = request.max_rotation if request.max_rotation is not None else DEFAULT_MAX_ROTATION
-    return None if rot >= 2 * math.pi - 1e-9 else float(rot)
+    return None if rot >= FREE_ROTATION else float(rot)
 
 
 def problems(verified: dict, request: PlanRequest) -> list[str]:
@@ -70,7 +73,7 @@ def problems(verified: dict, request: PlanRequest) -> list[str]:
     d = verified["per_cycle"]
     if bound is not None and abs(d["dtheta_rad"]) > bound:
         out.append(f"rotation {d['dtheta_rad']:+.3f} rad per cycle beyond {bound:g}")
-    if bound is not None and heading is not None:
+    if request.max_rotation is None and bound is not None and heading is not None:  # a straight request
         err = math.degrees(math.remainder(math.atan2(d["dy_bl"], d["dx_bl"]) - heading, 2 * math.pi))
         if abs(err) > refmod.HEADING_BOUND_DEG:
             out.append(f"heading {err:+.1f} deg off the request")
@@ -84,7 +87,8 @@ def _upright(found: list[str]) -> bool:
 def _mark(verified: dict, request: PlanRequest) -> list[str]:
     found = problems(verified, request)
     verified.update(meets_bounds=not found, problems=found,
-                    bounds={"rotation_rad": rotation_bound(request), "heading_deg": refmod.HEADING_BOUND_DEG,
+                    bounds={"rotation_rad": rotation_bound(request),
+                            "heading_deg": refmod.HEADING_BOUND_DEG if request.max_rotation is None else None,
                             "tilt_deg": refmod.TILT_BOUND_DEG, "lifted_loaded_share": 0.0})
     return found
 
@@ -93,35 +97,6 @@ def _summary(result: PlanResult, verified: dict) -> dict:
     return {"solver": result.gait.solver, "predicted": result.predicted_sequence().scaled(
         1 / len(result.sequence)).to_dict(), "mujoco": verified["per_cycle"],
         "max_tilt_deg": verified["max_tilt_deg"], "problems": list(verified["problems"])}
-
-
-def rebuild(planner, request: PlanRequest, result: PlanResult, refined, info: dict) -> PlanResult:
-    """A refined gait (refine.refine's, the stances of `result.gait` on a new path) as a plan on the model of
-    `result`: the true model re-simulates it (TrueModelPlanner.on_path), a fast model predicts it from its
-    displacement table on the new path. PlanningError when a fast model's atlas does not cover the path."""
-    gait = result.gait
-    robot = planner.robot
-    labels = robot_labels(robot, refined)
-    if gait.field_model == "true":
-        tm = gait.notes.get("true_model") or {}
-        tp = planner.true_model()
-        plan = tp.on_path(labels, refined.path, gait.direction, request.contact_switches, tm.get("rotation_bound"),
-                          tm.get("loads", "equal"), request.cycle_period_s, request.switch_duration_s,
-                          info={**info, **({"path_search": tm["path_search"]} if "path_search" in tm else {})})
-        out = plan_gait(tp, plan, request.objective, f"{gait.solver}+mujoco", gait.solve_time_s)
-        return PlanResult(request, out)
-    why = path_outside_grid(planner.atlas, refined.path)
-    if why:
-        raise PlanningError(f"repair: {why}")
-    disp = planner.displacements(refined.path, gait.field_model)
-    g = gains_table(disp, direction_weights(request.direction))
-    objective = float(g[labels, range(len(labels))].sum())
-    out = make_gait(robot, gait.direction, gait.field_model, refined.path, disp, labels, objective,
-                    f"{gait.solver}+mujoco", gait.solve_time_s, gait.switch_penalty)
-    out.notes = {**gait.notes, **info}
-    if request.report_true_model:
-        planner.report_true_model(out, refined.path, labels)
-    return PlanResult(request, out)
 
 
 def verify_and_repair(planner, result: PlanResult, evaluations: int = REPAIR_EVALUATIONS, progress=False,
@@ -164,7 +139,9 @@ def verify_and_repair(planner, result: PlanResult, evaluations: int = REPAIR_EVA
                 robot, best.gait, heading, max_rotation=bound, stable=stable, evaluations=evaluations,
                 period_s=request.cycle_period_s, switch_s=request.switch_duration_s, dt=request.trajectory_dt,
                 progress=progress, cancel=cancel, stop_when_met=True)
-            again = rebuild(planner, request, best, refined, {"mujoco_refine": _brief(report)})
+            again = refmod.rebuild(planner, best.request, best, refined,
+                                   {"stable_margin_m": stable, "objective": request.objective,
+                                    "mujoco_refine": _brief(report)})
         except (PlanningError, ValueError) as exc:
             steps.append({"step": "mujoco refine", "failed": str(exc)})
         else:

@@ -1,0 +1,104 @@
+"""physics.repair: `plan` (verified in MuJoCo by default) returns plans that MuJoCo finds straight and upright."""
+
+import json
+import math
+
+import pytest
+
+from contact_planner import cli
+from contact_planner.core.gait import Gait
+from contact_planner.core.robot import load_robot
+from contact_planner.physics import repair
+from contact_planner.physics.refine import HEADING_BOUND_DEG, TILT_BOUND_DEG
+from contact_planner.physics.verify import verify
+from contact_planner.planning.request import DEFAULT_MAX_ROTATION, PlanRequest
+
+pytest.importorskip("mujoco")
+
+
+def _plan(capsys, *argv: str) -> dict:
+    assert cli.main(["plan", "--switches", "6", "--grid", "11", "--json", *argv]) == 0
+    return json.loads(capsys.readouterr().out)
+
+
+def _straight_and_upright(out: dict, heading_deg: float) -> None:
+    """The plan's JSON: `expected` (MuJoCo's cycle, replayed again here) beside `predicted`, inside the bounds."""
+    v, e = out["verified"], out["expected"]
+    assert set(e) == {"dx_bl", "dy_bl", "dtheta_rad"} and set(out["predicted"]) == set(e)
+    assert e == v["per_cycle"] and v["meets_bounds"] and v["problems"] == []
+    assert abs(e["dtheta_rad"]) <= DEFAULT_MAX_ROTATION and v["bounds"]["rotation_rad"] == DEFAULT_MAX_ROTATION
+    assert not v["tipped"] and v["max_tilt_deg"] < TILT_BOUND_DEG
+    assert all(c["lifted_loaded_share"] == 0 for c in v["cycle_metrics"])
+    err = math.degrees(math.remainder(math.atan2(e["dy_bl"], e["dx_bl"]) - math.radians(heading_deg), 2 * math.pi))
+    assert abs(err) <= HEADING_BOUND_DEG and math.hypot(e["dx_bl"], e["dy_bl"]) > 0.1
+    again = verify(load_robot("hexapod"), [Gait.from_dict(out)] * 1, 4.0, 0.4, 0.02)  # the returned gait, replayed
+    assert again["per_cycle"] == pytest.approx(e, abs=1e-9)
+
+
+def test_default_fast_lateral_plan_goes_sideways_upright_in_mujoco(capsys):
+    """The fast model's lateral K 6 tips and turns in MuJoCo (0.5 rad per cycle); the default plan is repaired:
+    re-planned with the stability margin, then straightened on MuJoCo rollouts, the first plan in the notes."""
+    checked = _plan(capsys, "--direction", "lateral", "--verify", "check")
+    first = checked["verified"]
+    assert not first["meets_bounds"] and first["tipped"] and abs(first["per_cycle"]["dtheta_rad"]) > 0.1
+    assert "mujoco_repair" not in checked["notes"]
+    out = _plan(capsys, "--direction", "lateral")
+    _straight_and_upright(out, 90.0)
+    assert out["field_model"] == "potential" and out["solver"].endswith("+mujoco")
+    rep = out["notes"]["mujoco_repair"]
+    assert rep["repaired"] and rep["meets_bounds"] and rep["original"]["mujoco"] == first["per_cycle"]
+    assert [s["step"] for s in rep["steps"]] == ["stable re-plan", "mujoco refine"]
+    assert rep["steps"][1]["candidates"] <= repair.REPAIR_EVALUATIONS
+    assert out["notes"]["true_model"]["stability"]["stable_fraction"] == 1.0
+
+
+def test_default_true_lateral_plan_turns_no_more_than_the_bound_in_mujoco(capsys):
+    """The true model's lateral plan stays upright but turns -0.11 rad per cycle in MuJoCo: straightened, its
+    stances and margin kept, the true model's simulation of the new path as its prediction."""
+    out = _plan(capsys, "--direction", "lateral", "--model", "true")
+    _straight_and_upright(out, 90.0)
+    rep = out["notes"]["mujoco_repair"]
+    assert rep["original"]["problems"] and [s["step"] for s in rep["steps"]] == ["mujoco refine"]
+    tm = out["notes"]["true_model"]
+    assert out["predicted"]["dy_bl"] == pytest.approx(tm["simulated"]["dy_bl"])
+    assert tm["stability"]["min_margin_m"] >= 0.7 * tm["stable_margin_m"]
+
+
+def test_an_explicit_free_rotation_keeps_the_unbounded_plan(capsys):
+    """`--max-rotation 6.283` (2 pi) means no rotation bound: the true model's plan is returned as planned
+    (the one --verify none gives), verified, turning 0.1 rad per cycle in MuJoCo, nothing repaired."""
+    free = ["--direction", "lateral", "--model", "true", "--max-rotation", "6.283"]
+    plain = _plan(capsys, *free, "--verify", "none")
+    out = _plan(capsys, *free)
+    assert "verified" not in plain and "mujoco_repair" not in out["notes"]
+    assert out["labels"] == plain["labels"] and out["path"] == plain["path"]
+    assert abs(out["expected"]["dtheta_rad"]) > 2 * DEFAULT_MAX_ROTATION  # turns in MuJoCo: a bound would repair it
+    assert out["verified"]["bounds"]["rotation_rad"] is None and out["verified"]["meets_bounds"]
+
+
+def test_rotation_bound_and_problems():
+    req = PlanRequest(direction="lateral")
+    assert repair.rotation_bound(req) == DEFAULT_MAX_ROTATION
+    assert repair.rotation_bound(req.with_(max_rotation=0.2)) == 0.2
+    assert repair.rotation_bound(req.with_(max_rotation=2 * math.pi)) is None
+    assert repair.rotation_bound(req.with_(max_rotation=6.283)) is None
+    assert repair.rotation_bound(PlanRequest(direction="turn")) is None
+    cyc = [{"lifted_loaded_share": 0.0}]
+    ok = {"tipped": False, "max_tilt_deg": 1.0, "cycle_metrics": cyc,
+          "per_cycle": {"dx_bl": 0.0, "dy_bl": 0.3, "dtheta_rad": 0.049}}
+    assert repair.problems(ok, req) == []
+    turned = {**ok, "per_cycle": {"dx_bl": 0.0, "dy_bl": 0.3, "dtheta_rad": -0.051}}
+    assert [p.split()[0] for p in repair.problems(turned, req)] == ["rotation"]
+    assert repair.problems(turned, req.with_(max_rotation=2 * math.pi)) == []
+    off = {**ok, "per_cycle": {"dx_bl": 0.03, "dy_bl": 0.3, "dtheta_rad": 0.0}}  # 5.7 deg off the request
+    assert [p.split()[0] for p in repair.problems(off, req)] == ["heading"]
+    assert repair.problems(off, req.with_(max_rotation=0.2)) == []  # an explicit bound: the user's, not straight
+    tipped = {**ok, "tipped": True, "max_tilt_deg": 12.0, "cycle_metrics": [{"lifted_loaded_share": 0.3}]}
+    assert [p.split()[0] for p in repair.problems(tipped, req)] == ["tipped", "a"]
+
+
+def test_a_plan_inside_the_bounds_is_returned_as_planned(capsys):
+    """The true forward plan is straight and upright in MuJoCo as planned: verified, not changed."""
+    out = _plan(capsys, "--direction", "forward", "--model", "true")
+    assert out["verified"]["meets_bounds"] and "mujoco_repair" not in out["notes"]
+    assert out["solver"] == "se2_dp"
