@@ -13,6 +13,7 @@ planner_node:
     trajectory_dt: 0.02  # trajectory set-point spacing (s)
     report_true_model: false  # also simulate each fast-model plan's cycle on the full quasi-static model (in gait_json; about 0.15 s per plan on the hexapod)
     long_plan_nice: 10  # niceness added to a plan_gait_long worker process (0..19: higher keeps the fast plans' latency, lower gives the search more CPU on a loaded machine)
+    repair_evaluations: 24  # with verify: MuJoCo candidates a repair may play to straighten a plan that turns in MuJoCo (physics.repair; about 0.7 s each on the hexapod; 0: only the stable re-plan of a plan that tips)
     planner_cache: 4  # ready planners kept (robot x grid; least recently used dropped) [read-only]
 driver_node:
   ros__parameters:

@@ -251,7 +251,9 @@ def test_reality_gap_rows_put_both_engines_side_by_side(hexapod, default_plans):
 
 
 def test_plan_verify_mujoco_reports_the_physics_beside_the_prediction(capsys):
-    rc = cli.main(["plan", "--switches", "4", "--direction", "forward", "--grid", "11", "--verify", "mujoco", "--json"])
+    """--verify check: the plan played in MuJoCo as planned, never repaired (--verify mujoco, the default,
+    repairs it: test_physics_repair)."""
+    rc = cli.main(["plan", "--switches", "4", "--direction", "forward", "--grid", "11", "--verify", "check", "--json"])
     assert rc == 0
     out = json.loads(capsys.readouterr().out)
     v = out["verified"]
@@ -260,3 +262,4 @@ def test_plan_verify_mujoco_reports_the_physics_beside_the_prediction(capsys):
     assert v["predicted_per_cycle"]["dx_bl"] == pytest.approx(out["predicted"]["dx_bl"])
     # this gait tips (lifted feet loaded, tilt over 5 deg): never confirmed, whatever its distance
     assert v["tipped"] and not v["confirmed"]
+    assert not v["meets_bounds"] and v["problems"][0].startswith("tipped") and "mujoco_repair" not in out["notes"]

@@ -12,9 +12,13 @@ from contact_planner_interfaces.msg import GaitPlan
 from contact_planner_interfaces.srv import PlanGait
 
 
+REPAIR_N = 4  # the node's repair_evaluations here: a repair of few MuJoCo rollouts
+
+
 @pytest.fixture(scope="module")
 def service(ros, start_node_module):
-    proc = start_node_module("planner_node", {"grid": 11, "robots": ["hexapod"]}, client=ros, service="plan_gait")
+    proc = start_node_module("planner_node", {"grid": 11, "robots": ["hexapod"], "repair_evaluations": REPAIR_N},
+                             client=ros, service="plan_gait")
     got, plans = [], {}
     ros.node.create_subscription(JointTrajectory, "joint_trajectory", got.append, 10)
     ros.node.create_subscription(GaitPlan, "planned_gait", lambda m: plans.__setitem__(m.gait_id, m),
@@ -146,8 +150,14 @@ def test_verify_plays_the_plan_in_mujoco_and_answers_the_expected_cycle(service)
     out = json.loads(resp.gait_json)
     assert (resp.expected_dx_bl, resp.expected_dy_bl, resp.expected_dtheta_rad) == pytest.approx(
         (out["expected"]["dx_bl"], out["expected"]["dy_bl"], out["expected"]["dtheta_rad"]), abs=1e-12)
+    assert (resp.dx_bl, resp.dy_bl) == pytest.approx((out["predicted"]["dx_bl"], out["predicted"]["dy_bl"]))
     assert resp.verify_max_tilt_deg == pytest.approx(out["verified"]["max_tilt_deg"])
     assert resp.verify_confirmed == out["verified"]["confirmed"] and "MuJoCo" in resp.message
+    # the fast forward K 4 tips in MuJoCo (test_physics): what a ROS user gets is the repaired plan, upright
+    rep = out["notes"]["mujoco_repair"]
+    assert rep["original"]["problems"][0].startswith("tipped") and rep["steps"][0]["step"] == "stable re-plan"
+    assert resp.verify_max_tilt_deg < 5.0 and not out["verified"]["tipped"] and "repaired" in resp.message
+    assert all(s.get("candidates", 0) <= REPAIR_N for s in rep["steps"])  # the node's repair_evaluations
     offline = verify(load_robot("hexapod"), [Gait.from_dict(out)], 4.0, 0.4, 0.02)
     assert offline["per_cycle"]["dx_bl"] == pytest.approx(resp.expected_dx_bl, abs=1e-6)  # deterministic world
     true = call(**{**TRUE, "max_rotation": 0.0})  # the message's 0: the default bound
@@ -270,8 +280,9 @@ def test_a_trajectory_the_driver_would_refuse_is_not_answered_as_success(ros, st
                extra_args=["-r", "__node:=narrow_planner", "-r", "plan_gait:=narrow/plan_gait"])
     client = ros.node.create_client(PlanGait, "narrow/plan_gait")
 
-    def call(**fields):
-        return ros.call(client, PlanGait.Request(**fields), timeout=120.0)
+    def call(**fields):  # a verified plan takes seconds (MuJoCo): asked once, not again after 5 s
+        return ros.call(client, PlanGait.Request(**fields), timeout=120.0,
+                        **({"resend_s": None} if fields.get("verify") else {}))
 
     msgs = []
     ros.wait_until(lambda: msgs.append(call(direction="lateral", contact_switches=2, publish=True)) or
