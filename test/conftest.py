@@ -57,6 +57,9 @@ SLOW_ELSEWHERE = {  # file: test names (parametrised ones by their base name)
     "test_driver_trajectory_msg.py": {"test_every_planned_trajectory_passes_the_driver_after_the_message_round_trip"},
     "test_gait.py": {"test_objective_is_best_sum_of_gains_over_k_arcs", "test_cli_plan_with_constraints"},
     "test_approach.py": {"test_staged_approach_turns_the_robot_less_than_the_direct_one"},
+    "test_physics_repair.py": {"test_default_fast_lateral_plan_goes_sideways_upright_in_mujoco",
+                               "test_default_true_lateral_plan_turns_no_more_than_the_bound_in_mujoco",
+                               "test_an_explicit_free_rotation_keeps_the_unbounded_plan"},
 }
 
 

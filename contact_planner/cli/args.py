@@ -106,7 +106,7 @@ def _add_plan(sub, commands: Mapping[str, Callable[[argparse.Namespace], int]]) 
                     help="per cycle (BL/cycle) or per second (BL/s, switch time counted)")
     pl.add_argument("--budget", dest="budget", type=int, default=None, metavar="N",
                     help="budget of the free-path search (--path optimise): refinement evaluations (default "
-                         "400; the same N gives the same gait on an idle or a loaded machine)")
+                         "120; the same N gives the same gait on an idle or a loaded machine)")
     pl.add_argument("--budget-s", dest="budget_s", type=_float, default=None, metavar="S",
                     help="wall-clock safety cap of the free-path search, seconds (default 600; reported if hit)")
     pl.add_argument("--refine", choices=("mujoco", "mujoco-robust"), default=None,

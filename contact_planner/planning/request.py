@@ -52,8 +52,9 @@ DEFAULT_TRAJECTORY_DT = 0.02
 DEFAULT_CYCLES = 1  # PlanGait: cycles in the trajectory
 DEFAULT_PAIR_CYCLES = 4  # with a pair: gait, partner, partner, gait
 DEFAULT_EXECUTE_CYCLES = 5  # ExecuteGait: the paper's protocol
-DEFAULT_BUDGET = 400  # path "optimise": refinement evaluations (each: one batched solve of a path and its
-# forward differences; hexapod about 0.2-0.3 s on an idle core, so about the former 120 s)
+DEFAULT_BUDGET = 120  # path "optimise": refinement evaluations (each: one batched solve of a path and its
+# forward differences; hexapod about 0.2-0.3 s on an idle core); 400 until 2026-12-18: 120 and the default
+# MuJoCo repair of `plan` reach the forward target in MuJoCo within 2 minutes (docs/physics.md)
 DEFAULT_BUDGET_S = 600.0  # path "optimise": a wall-clock safety cap only (reported when it stops a search)
 DEFAULT_MAX_ROTATION = 0.05  # rad per cycle: the true model's bound for travel directions
 DEFAULT_REPAIR_EVALUATIONS = 24  # verify: MuJoCo candidates a repair plays at most (physics.repair)

@@ -1,7 +1,7 @@
 """The gaits of config/gaits replay to their recorded values within the limits.
 
 Every gait replays on the quasi-static model to its recorded value. The gaits offered as the planner's best
-(notes.offered, found with `plan --refine mujoco`) replay in MuJoCo (`simulate --engine mujoco --gait FILE
+(notes.offered, found with `plan --refine mujoco` or by `plan`'s default MuJoCo repair) replay in MuJoCo (`simulate --engine mujoco --gait FILE
 --cycles 5`) to their stored MuJoCo value within 2 % and meet the targets' bounds (|rotation| <= 0.05 rad
 per cycle, heading within 5 deg, tilt below 5 deg, no lifted foot loaded); every other gait's notes say
 whether physics confirms it, with the MuJoCo numbers that show it (the older ones: it does not).
@@ -57,8 +57,20 @@ def test_the_planners_best_gaits_are_offered():
         for case in ("circle-60", "circle-90", "free", "free-stable-0"):
             assert f"hexapod-{direction}-{case}.json" in older
     for f in OFFERED:
-        found = Gait.load(f).notes["found_by"]
-        assert found.startswith("contact-planner plan ") and "--refine mujoco" in found
+        notes = Gait.load(f).notes
+        found = notes["found_by"]
+        assert found.startswith("contact-planner plan ") and ("--refine mujoco" in found or "mujoco_repair" in notes)
+
+
+def test_the_planner_finds_the_forward_target_with_its_defaults():
+    """hexapod-forward-default: `plan --model true --direction forward --switches 6 --path optimise` and nothing
+    else (the default search budget, the default MuJoCo verification and repair) meets the forward target."""
+    gait = Gait.load(gaits_dir() / "hexapod-forward-default.json")
+    assert gait.notes["found_by"].startswith("contact-planner plan --model true --direction forward --switches 6 "
+                                             "--path optimise (")
+    assert gait.notes["mujoco_repair"]["meets_bounds"] and len(gait.switch_indices) <= 6
+    m = PHYSICS["hexapod-forward-default.json"]["mujoco"]
+    assert m["along_bl"] >= 0.65 and _meets_bounds(m)  # replayed to it by the test above
 
 
 def _meets_bounds(m: dict) -> bool:
