@@ -102,3 +102,15 @@ def test_a_plan_inside_the_bounds_is_returned_as_planned(capsys):
     out = _plan(capsys, "--direction", "forward", "--model", "true")
     assert out["verified"]["meets_bounds"] and "mujoco_repair" not in out["notes"]
     assert out["solver"] == "se2_dp"
+
+
+def test_a_repair_without_rollouts_says_what_it_still_misses(capsys):
+    """--repair-evaluations 0: the tipping fast lateral plan is only re-planned stable, which is upright but
+    still turns in MuJoCo; the answer says so (meets_bounds false, the problems left) instead of hiding it."""
+    out = _plan(capsys, "--direction", "lateral", "--repair-evaluations", "0")
+    v, rep = out["verified"], out["notes"]["mujoco_repair"]
+    assert not v["tipped"] and not v["meets_bounds"] and v["problems"][0].startswith("rotation")
+    assert [s["step"] for s in rep["steps"]] == ["stable re-plan"] and "still misses" in rep["note"]
+    assert out["expected"] == v["per_cycle"] and abs(out["expected"]["dtheta_rad"]) > DEFAULT_MAX_ROTATION
+    assert cli.main(["plan", "--switches", "6", "--repair-evaluations", "-1"]) == 2
+    assert "--repair-evaluations" in capsys.readouterr().err

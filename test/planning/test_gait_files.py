@@ -1,10 +1,11 @@
 """The gaits of config/gaits replay to their recorded values within the limits.
 
 Every gait replays on the quasi-static model to its recorded value. The gaits offered as the planner's best
-(notes.offered, found with `plan --refine mujoco` or by `plan`'s default MuJoCo repair) replay in MuJoCo (`simulate --engine mujoco --gait FILE
---cycles 5`) to their stored MuJoCo value within 2 % and meet the targets' bounds (|rotation| <= 0.05 rad
-per cycle, heading within 5 deg, tilt below 5 deg, no lifted foot loaded); every other gait's notes say
-whether physics confirms it, with the MuJoCo numbers that show it (the older ones: it does not).
+(notes.offered, found with `plan --refine mujoco` or by `plan`'s default MuJoCo repair) replay in MuJoCo
+(`simulate --engine mujoco --gait FILE --cycles 5`) to their stored MuJoCo value within 2 % and meet the
+targets' bounds (|rotation| <= 0.05 rad per cycle, heading within 5 deg, tilt below 5 deg, no lifted foot
+loaded); every other gait's notes say whether physics confirms it, with the MuJoCo numbers that show it
+(the older ones: it does not).
 """
 
 import json

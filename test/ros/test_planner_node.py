@@ -11,7 +11,6 @@ from contact_planner.ros.messages import gait_plan_qos
 from contact_planner_interfaces.msg import GaitPlan
 from contact_planner_interfaces.srv import PlanGait
 
-
 REPAIR_N = 4  # the node's repair_evaluations here: a repair of few MuJoCo rollouts
 
 
