@@ -21,7 +21,7 @@ from contact_planner_interfaces.srv import PlanGait
 
 BODY_LENGTH_M = load_robot("hexapod").body_length
 LONG = dict(robot="hexapod", direction="lateral", contact_switches=6, field_model="true", path="optimise",
-            max_rotation=0.05, budget_s=240.0)  # ended by the cancel: long enough for a loaded machine
+            max_rotation=0.05, budget=400, budget_s=240.0)  # ended by the cancel: long enough for a loaded machine
 
 
 @pytest.fixture(scope="module")
