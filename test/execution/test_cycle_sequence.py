@@ -45,7 +45,7 @@ def test_the_order_is_a_b_b_a():
 
 def test_every_entry_point_executes_the_same_sequence(planner, result):
     assert sequence_names(result.sequence, result.partner) == EXPECTED
-    assert _cli("plan", *ARGS)["sequence"] == EXPECTED
+    assert _cli("plan", *ARGS, "--verify", "none")["sequence"] == EXPECTED
     sim_out = _cli("simulate", *ARGS)
     assert sim_out["sequence"] == EXPECTED
     # the partner turns the other way: the simulated cycles show the order

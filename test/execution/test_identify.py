@@ -126,8 +126,8 @@ def test_the_command_writes_a_robot_yaml_the_planner_accepts(executions, tmp_pat
     assert cal.leg_length == pytest.approx(0.038, rel=0.03)
     assert "# along the segment axis" in text  # the original's comments stay
     plan = subprocess.run([sys.executable, "-m", "contact_planner.cli", "plan", "--robot", str(out), "--grid", "7",
-                           "--direction", "forward", "--switches", "4"], capture_output=True, text=True,
-                          timeout=300, cwd=ROOT)
+                           "--direction", "forward", "--switches", "4", "--verify", "check"], capture_output=True,
+                          text=True, timeout=300, cwd=ROOT)
     assert plan.returncode == 0, plan.stderr
     bad = subprocess.run([*cmd[:4], str(folders[0]), "--out", str(tmp_path / "x.yaml"), "--params", "nope"],
                          capture_output=True, text=True, timeout=120, cwd=ROOT)

@@ -113,7 +113,7 @@ def test_refine_refuses_what_it_cannot_refine(capsys):
 def test_plan_refine_mujoco_returns_the_refined_gait_as_mujoco_plays_it(capsys):
     rc = cli.main(["plan", "--model", "true", "--direction", "forward", "--switches", "4", "--stable", "0.01",
                    "--load-model", "static", "--max-rotation", "0.05", "--refine", "mujoco",
-                   "--refine-evaluations", "2", "--verify", "mujoco", "--json"])
+                   "--refine-evaluations", "2", "--verify", "check", "--json"])
     assert rc == 0
     out = json.loads(capsys.readouterr().out)
     mr = out["notes"]["true_model"]["mujoco_refine"]

@@ -106,7 +106,7 @@ def _cli(*args):
 def test_cli_plan_json_and_dumped_problem(tmp_path):
     dump = tmp_path / "p.npz"
     proc = _cli("plan", "--robot", "hexapod", "--grid", "11", "--direction", "lateral", "--switches", "4",
-                "--json", "--dump-problem", str(dump))
+                "--json", "--dump-problem", str(dump), "--verify", "none")
     assert proc.returncode == 0, proc.stderr
     out = json.loads(proc.stdout)
     for key in ("objective", "predicted", "switch_indices", "arcs", "solver", "solve_time_s"):
@@ -149,10 +149,12 @@ def test_cli_sweep_table():
 
 
 def test_cli_plan_with_constraints():
-    proc = _cli("plan", "--grid", "11", "--direction", "lateral", "--switches", "4", "--min-arc", "9", "--json")
+    proc = _cli("plan", "--grid", "11", "--direction", "lateral", "--switches", "4", "--min-arc", "9", "--json",
+                "--verify", "none")
     assert proc.returncode == 0, proc.stderr
     assert all(a["samples"] >= 9 for a in json.loads(proc.stdout)["arcs"])
-    proc = _cli("plan", "--grid", "11", "--direction", "lateral", "--switches", "4", "--lift-first", "--json")
+    proc = _cli("plan", "--grid", "11", "--direction", "lateral", "--switches", "4", "--lift-first", "--json",
+                "--verify", "none")
     assert proc.returncode == 0, proc.stderr
     out = json.loads(proc.stdout)
     legs = [set(a["stance_legs"]) for a in out["arcs"]]
