@@ -150,7 +150,7 @@ def verify_and_repair(planner, result: PlanResult, evaluations: int = REPAIR_EVA
             steps.append({"step": "mujoco refine", "candidates": report["candidates"],
                           "refused": report["refused"], "stable_margin_m": stable, "mujoco": v["per_cycle"],
                           "max_tilt_deg": v["max_tilt_deg"], "problems": again_found})
-            if len(again_found) <= len(found):
+            if _upright(again_found) and len(again_found) <= len(found):
                 best, best_v, found = again, v, again_found
     elif found and _upright(found) and evaluations > 0:
         steps.append({"step": "mujoco refine", "skipped": "pairs and turns are not refined" if bound is not None
