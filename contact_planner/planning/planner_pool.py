@@ -240,7 +240,7 @@ class LongPlan:
     the worker also exits by itself when its parent is gone.
     """
 
-    def __init__(self, robot: RobotModel, grid: int, request, nice: int = LONG_PLAN_NICE):
+    def __init__(self, robot: RobotModel, grid: int, request, nice: int = LONG_PLAN_NICE, post=None):
         import multiprocessing as mp
 
         ctx = mp.get_context("spawn")  # never fork a process that runs DDS threads
@@ -253,7 +253,7 @@ class LongPlan:
         try:
             self._proc = ctx.Process(target=_long_plan_main, name="long-plan", daemon=True,
                                      args=(robot, int(grid), request, self._events, self._cancel, int(nice),
-                                           os.getpid()))
+                                           os.getpid(), post))
             self._proc.start()
         finally:
             for k, v in saved.items():
@@ -294,8 +294,10 @@ class LongPlan:
         self._events.close()
 
 
-def _long_plan_main(robot, grid, request, events, cancel, nice, parent) -> None:
-    """The worker process of LongPlan (module level: spawn imports it)."""
+def _long_plan_main(robot, grid, request, events, cancel, nice, parent, post=None) -> None:
+    """The worker process of LongPlan (module level: spawn imports it). post: None, or a picklable
+    callable(planner, result, progress=..., cancel=...) -> PlanResult run on the plan (physics.repair.verify_and_repair:
+    the caller's layer names it)."""
     import traceback
 
     def orphan_watch() -> None:
@@ -320,8 +322,12 @@ def _long_plan_main(robot, grid, request, events, cancel, nice, parent) -> None:
         planner = Planner(robot, grid=grid)
         events.put(LongPlanEvent("log", text=f"planning {robot.name} {request.direction} in a worker process "
                                              f"(pid {os.getpid()})"))
-        res = planner.plan(request, cancel, progress=lambda text: events.put(LongPlanEvent("log", text=text)),
-                           on_best=on_best)
+        def say(text: str) -> None:
+            events.put(LongPlanEvent("log", text=text))
+
+        res = planner.plan(request, cancel, progress=say, on_best=on_best)
+        if post is not None:
+            res = post(planner, res, progress=say, cancel=cancel)
         events.put(LongPlanEvent("done", result=res))
     except PlanningCancelled:
         if best:

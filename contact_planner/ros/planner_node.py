@@ -203,15 +203,7 @@ class PlannerNode(Node):
         resp.gait_id = stamp_id(stamp)
         fill_verified(resp, res.verified)
         if res.verified is not None:
-            resp.message += (f"; MuJoCo {res.verified['per_cycle']['dx_bl']:+.3f} "
-                             f"{res.verified['per_cycle']['dy_bl']:+.3f} BL "
-                             f"{res.verified['per_cycle']['dtheta_rad']:+.3f} rad per cycle, prediction "
-                             f"{res.verified['prediction_error']:.0%} off, "
-                             + ("straight and upright" if res.verified.get("meets_bounds") else
-                                "outside the bounds: " + "; ".join(res.verified.get("problems", []))))
-            rep = g.notes.get("mujoco_repair")
-            if rep is not None:
-                resp.message += f"; repaired ({', '.join(s['step'] for s in rep['steps'])}): {rep['note']}"
+            resp.message += f"; MuJoCo {verified_text(res)}"
         if req.publish:  # the plan first (transient local), so the evaluation knows the cycles it starts
             self.pub_plan.publish(gait_plan_msg(ex, stamp))
             # a volatile topic: a driver discovered but not yet matched would miss it (just after start-up)
@@ -263,7 +255,14 @@ class PlannerNode(Node):
         fb = PlanGaitLong.Feedback(stage="starting", time_left_s=budget, best_along_bl=math.nan,
                                    best_along_m=math.nan)
         try:
-            lp = LongPlan(p.robot, len(p.atlas.ax1), request, nice=self.p["long_plan_nice"])
+            post = None
+            if request.verify:  # played and repaired in MuJoCo by the worker, after the plan
+                from functools import partial
+
+                from contact_planner.physics.repair import verify_and_repair  # deferred: mujoco
+
+                post = partial(verify_and_repair, evaluations=self.p["repair_evaluations"])
+            lp = LongPlan(p.robot, len(p.atlas.ax1), request, nice=self.p["long_plan_nice"], post=post)
         except Exception as exc:  # no worker process (out of memory, process limit): the reason, keep serving
             result.message = f"could not start the planning process: {type(exc).__name__}: {quote(exc, 200)}"
             log.error(f"plan_gait_long: {result.message}")
@@ -326,6 +325,9 @@ class PlannerNode(Node):
         result.switch_indices = [int(j) for j in g.switch_indices]
         result.solve_time_s = float(g.solve_time_s)
         result.gait_json = json.dumps(res.to_dict())  # as PlanGait's: execute_gait replays it
+        fill_verified(result, res.verified)
+        if res.verified is not None:
+            result.message += f"; MuJoCo {verified_text(res)}"
         log.info(f"plan_gait_long: {result.message}, predicted ({result.dx_bl:+.3f}, {result.dy_bl:+.3f}) BL, "
                  f"{result.dtheta_rad:+.3f} rad per cycle")
         if done.cancelled and goal_handle.is_cancel_requested:
@@ -357,6 +359,19 @@ def fill_verified(resp, verified: dict | None) -> None:
     resp.verify_max_tilt_deg = float(verified["max_tilt_deg"])
     resp.verify_prediction_error = float(verified["prediction_error"])
     resp.verify_confirmed = bool(verified["confirmed"])
+
+
+def verified_text(res) -> str:
+    """A verified plan's MuJoCo cycle, its bounds and its repair, for a response's message."""
+    v = res.verified
+    d = v["per_cycle"]
+    text = (f"{d['dx_bl']:+.3f} {d['dy_bl']:+.3f} BL {d['dtheta_rad']:+.3f} rad per cycle, prediction "
+            f"{v['prediction_error']:.0%} off, " + ("straight and upright" if v.get("meets_bounds") else
+                                                   "outside the bounds: " + "; ".join(v.get("problems", []))))
+    rep = res.gait.notes.get("mujoco_repair")
+    if rep is not None:
+        text += f"; repaired ({', '.join(s['step'] for s in rep['steps'])}): {rep['note']}"
+    return text
 
 
 def rclpy_ok(node: Node) -> bool:

@@ -20,6 +20,7 @@ from contact_planner_interfaces.action import PlanGaitLong
 from contact_planner_interfaces.srv import PlanGait
 
 BODY_LENGTH_M = load_robot("hexapod").body_length
+REPAIR_N = 4  # the node's repair_evaluations here: a repair of few MuJoCo rollouts
 LONG = dict(robot="hexapod", direction="lateral", contact_switches=6, field_model="true", path="optimise",
             max_rotation=0.05, budget=400, budget_s=240.0)  # ended by the cancel: long enough for a loaded machine
 
@@ -29,8 +30,8 @@ def node(ros, start_node_module, tmp_path_factory):
     client = ActionClient(ros.node, PlanGaitLong, "plan_gait_long")
     # a cache of its own: the gaits this module plans go into a gait library no other test reads
     cache = {"CONTACT_PLANNER_CACHE": str(tmp_path_factory.mktemp("plan-long-cache"))}
-    proc = start_node_module("planner_node", {"grid": 11, "robots": ["hexapod"]}, client=ros, service="plan_gait",
-                             env=cache)
+    proc = start_node_module("planner_node", {"grid": 11, "robots": ["hexapod"], "repair_evaluations": REPAIR_N},
+                             client=ros, service="plan_gait", env=cache)
     srv = ros.node.create_client(PlanGait, "plan_gait")
 
     def call(timeout=60.0, **fields):
@@ -123,6 +124,31 @@ def test_long_plan_feedback_fast_plans_meanwhile_and_cancel_returns_the_best_so_
     fut, done = result_of(ros, again)
     assert done.wait(300.0)
     assert fut.result().result.success and not fut.result().result.cancelled
+
+
+def test_a_verified_long_plan_is_played_and_repaired_in_mujoco_by_its_worker(node):
+    """`verify` on the action: the worker plays the plan in MuJoCo and repairs it as /plan_gait does (the true
+    lateral K 6 turns -0.11 rad per cycle there); the result's expected_* are MuJoCo's cycle of the returned
+    gait, as its gait_json says; without verify nothing is played (NaN)."""
+    ros, client, _, _ = node
+    goal = dict(robot="hexapod", direction="lateral", contact_switches=6, field_model="true")
+    results = []
+    for verify in (False, True):
+        handle = send(ros, client, [], **goal, verify=verify)
+        assert handle.accepted
+        fut, done = result_of(ros, handle)
+        assert done.wait(300.0), "no result"
+        results.append(fut.result().result)
+    plain, r = results
+    assert plain.success and not plain.verified and math.isnan(plain.expected_dx_bl), plain.message
+    assert r.success and r.verified, r.message
+    out = json.loads(r.gait_json)
+    assert (r.expected_dx_bl, r.expected_dy_bl, r.expected_dtheta_rad) == pytest.approx(
+        (out["expected"]["dx_bl"], out["expected"]["dy_bl"], out["expected"]["dtheta_rad"]), abs=1e-12)
+    assert (r.dx_bl, r.dy_bl) == pytest.approx((out["predicted"]["dx_bl"], out["predicted"]["dy_bl"]))
+    rep = out["notes"]["mujoco_repair"]
+    assert rep["original"]["problems"][0].startswith("rotation") and "MuJoCo" in r.message
+    assert all(s.get("candidates", 0) <= REPAIR_N for s in rep["steps"]) and r.verify_max_tilt_deg < 5.0
 
 
 def test_sigterm_during_a_long_plan_ends_the_node_and_its_worker(ros_function, start_node, tmp_path):
