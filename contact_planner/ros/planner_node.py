@@ -1,10 +1,11 @@
 """planner_node: the /plan_gait service (fast plans) and the plan_gait_long action (plans of minutes).
 
 A thin ROS adapter: request -> `PlanRequest` -> `Planner.plan` -> `execution.build_execution`.
-/plan_gait plans only (with `verify`, also plays the executed cycles in the MuJoCo world and answers its
-mean cycle as `expected_*`), unless `publish`: then the GaitPlan goes out on `planned_gait` (transient local)
-and the trajectory on `joint_trajectory` (both stamped with the gait id) and THE DRIVER EXECUTES IT (the
-robot moves); the response leaves the trajectory and gait JSON out unless `full_response`. Path
+/plan_gait plans only (with `verify`, also plays the executed cycles in the MuJoCo world, repairs a plan that
+tips or turns there (physics.repair, `repair_evaluations`) and answers MuJoCo's mean cycle as `expected_*`),
+unless `publish`: then the GaitPlan goes out on `planned_gait` (transient local) and the trajectory on
+`joint_trajectory` (both stamped with the gait id) and THE DRIVER EXECUTES IT (the robot moves); the
+response leaves the trajectory and gait JSON out unless `full_response`. Path
 "optimise" (a free-path search of up to 600 s) is refused there with the reason: it runs on the
 `plan_gait_long` action (PlanGaitLong), in a worker process of its own (`planner_pool.LongPlan`) under
 its own callback group, with feedback (the best value so far, the time left), its progress in the ROS log,
@@ -42,7 +43,9 @@ from contact_planner.planning.planner_pool import LONG_PLAN_NICE, AtlasBuilding,
 from contact_planner.planning.request import (
     DEFAULT_BUDGET,
     DEFAULT_BUDGET_S,
+    DEFAULT_REPAIR_EVALUATIONS,
     MAX_DT,
+    MAX_REPAIR_EVALUATIONS,
     MIN_DT,
     PlanningError,
     PlanRequest,
@@ -78,6 +81,10 @@ PARAMS = {
     "long_plan_nice": Param(LONG_PLAN_NICE, INT, "niceness added to a plan_gait_long worker process (0..19: "
                             "higher keeps the fast plans' latency, lower gives the search more CPU on a loaded "
                             "machine)", 0, 19),
+    "repair_evaluations": Param(DEFAULT_REPAIR_EVALUATIONS, INT, "with verify: MuJoCo candidates a repair may play "
+                                "to straighten a plan that turns in MuJoCo (physics.repair; about 0.7 s each on the "
+                                "hexapod; 0: only the stable re-plan of a plan that tips)", 0,
+                                MAX_REPAIR_EVALUATIONS),
     "planner_cache": Param(4, INT, "ready planners kept (robot x grid; least recently used dropped)", 1, 32,
                            live=False),
 }
@@ -176,10 +183,7 @@ class PlannerNode(Node):
         resp.gait_id = stamp_id(stamp)
         fill_verified(resp, res.verified)
         if res.verified is not None:
-            resp.message += (f"; MuJoCo {res.verified['per_cycle']['dx_bl']:+.3f} "
-                             f"{res.verified['per_cycle']['dy_bl']:+.3f} BL "
-                             f"{res.verified['per_cycle']['dtheta_rad']:+.3f} rad per cycle, prediction "
-                             f"{res.verified['prediction_error']:.0%} off")
+            resp.message += f"; MuJoCo {verified_text(res)}"
         if req.publish:
             resp.message += self._publish(ex, traj, stamp)
         if not req.publish or req.full_response:
@@ -190,8 +194,9 @@ class PlannerNode(Node):
         return resp
 
     def _plan_fast(self, req: PlanGait.Request):
-        """/plan_gait's plan: the request, the plan (verified in MuJoCo when asked), its execution and trajectory
-        message checked with the driver's rules; (robot, result, execution, stamp, trajectory, note).
+        """/plan_gait's plan: the request, the plan (verified and repaired in MuJoCo when asked), its execution
+        and trajectory message checked with the driver's rules; (robot, result, execution, stamp, trajectory,
+        note).
         Raises the refusals on_plan answers."""
         request = PlanRequest.from_fields(req, {"trajectory_dt": self.p["trajectory_dt"],
                                                 "report_true_model": self.p["report_true_model"]})
@@ -202,10 +207,10 @@ class PlannerNode(Node):
         name = request.robot or self.p["robot"]
         p = self.pool.get(name, self.p["grid"])
         res = p.plan(request, progress=self.get_logger().info)
-        if request.verify:  # the executed cycles in the MuJoCo world (about 0.7 s on the hexapod)
-            from contact_planner.physics.verify import verify_result  # deferred: mujoco
+        if request.verify:  # the executed cycles in the MuJoCo world (about 0.7 s on the hexapod), repaired
+            from contact_planner.physics.repair import verify_and_repair  # deferred: mujoco
 
-            verify_result(p.robot, res)
+            res = verify_and_repair(p, res, self.p["repair_evaluations"], progress=self.get_logger().info)
         ex = build_execution(p.robot, res)
         stamp = self.get_clock().now().to_msg()
         traj = trajectory_msg(ex.trajectory, stamp)
@@ -258,7 +263,14 @@ class PlannerNode(Node):
             return result
         budget = (request.budget_s or DEFAULT_BUDGET_S) if request.path.strip() == "optimise" else math.nan  # the cap
         try:
-            lp = LongPlan(p.robot, len(p.atlas.ax1), request, nice=self.p["long_plan_nice"])
+            post = None
+            if request.verify:  # played and repaired in MuJoCo by the worker, after the plan
+                from functools import partial
+
+                from contact_planner.physics.repair import verify_and_repair  # deferred: mujoco
+
+                post = partial(verify_and_repair, evaluations=self.p["repair_evaluations"])
+            lp = LongPlan(p.robot, len(p.atlas.ax1), request, nice=self.p["long_plan_nice"], post=post)
         except Exception as exc:  # no worker process (out of memory, process limit): the reason, keep serving
             result.message = f"could not start the planning process: {type(exc).__name__}: {quote(exc, 200)}"
             log.error(f"plan_gait_long: {result.message}")
@@ -333,6 +345,9 @@ class PlannerNode(Node):
                           + (" (the best gait found before the cancel)" if done.cancelled else ""))
         fill_gait(result, g, body_length)
         result.gait_json = json.dumps(res.to_dict())  # as PlanGait's: execute_gait replays it
+        fill_verified(result, res.verified)
+        if res.verified is not None:
+            result.message += f"; MuJoCo {verified_text(res)}"
         log.info(f"plan_gait_long: {result.message}, predicted ({result.dx_bl:+.3f}, {result.dy_bl:+.3f}) BL, "
                  f"{result.dtheta_rad:+.3f} rad per cycle")
         if done.cancelled and goal_handle.is_cancel_requested:
@@ -374,6 +389,19 @@ def fill_verified(resp, verified: dict | None) -> None:
     resp.verify_max_tilt_deg = float(verified["max_tilt_deg"])
     resp.verify_prediction_error = float(verified["prediction_error"])
     resp.verify_confirmed = bool(verified["confirmed"])
+
+
+def verified_text(res) -> str:
+    """A verified plan's MuJoCo cycle, its bounds and its repair, for a response's message."""
+    v = res.verified
+    d = v["per_cycle"]
+    text = (f"{d['dx_bl']:+.3f} {d['dy_bl']:+.3f} BL {d['dtheta_rad']:+.3f} rad per cycle, prediction "
+            f"{v['prediction_error']:.0%} off, " + ("straight and upright" if v.get("meets_bounds") else
+                                                   "outside the bounds: " + "; ".join(v.get("problems", []))))
+    rep = res.gait.notes.get("mujoco_repair")
+    if rep is not None:
+        text += f"; repaired ({', '.join(s['step'] for s in rep['steps'])}): {rep['note']}"
+    return text
 
 
 def rclpy_ok(node: Node) -> bool:
