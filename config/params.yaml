@@ -85,6 +85,7 @@ executor_node:
     require_measurement: true  # success needs every executed cycle measured valid; false: a run with nothing publishing gait_evaluation succeeds as executed, not measured
     stop_service: driver_node/stop  # std_srvs/Trigger of the driver called on cancel and shutdown (relative: in the node's namespace) [read-only]
     preload: true  # load or build the default robot's atlas at start-up, before serving [read-only]
+    repair_evaluations: 24  # goals with verify: MuJoCo candidates a repair may play to straighten a plan that turns in MuJoCo (physics.repair; about 0.7 s each on the hexapod; 0: only the stable re-plan of a plan that tips)
     record_dir: ''  # non-empty: every executed goal writes a run record (rosbag2 MCAP + summary.json, run_record) in a new folder <record_dir>/<stamp>-<robot>-<direction> [read-only]
     pose_topic: /vrpn_mocap/hexapod/pose  # with record_dir: the capture's geometry_msgs/PoseStamped recorded beside the joint states [read-only]
     record_evaluation: ''  # with record_dir: the evaluation's settings as JSON (evaluation_node parameters: up_axis, max_gap_s, min_servo_motion_rad, ...), kept in the record so that `contact-planner evaluate` re-evaluates it the same way [read-only]

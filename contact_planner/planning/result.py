@@ -35,6 +35,20 @@ class PlanResult:
         """Predicted displacement of the executed cycles (start frame of the first)."""
         return gaitmod.predicted_sequence(self.sequence)
 
+    def verified_text(self) -> str:
+        """The MuJoCo cycle of a verified plan, its bounds and its repair, in one line ('' unverified)."""
+        v = self.verified
+        if v is None:
+            return ""
+        d = v["per_cycle"]
+        text = (f"{d['dx_bl']:+.3f} {d['dy_bl']:+.3f} BL {d['dtheta_rad']:+.3f} rad per cycle, prediction "
+                f"{v['prediction_error']:.0%} off, " + ("straight and upright" if v.get("meets_bounds") else
+                                                       "outside the bounds: " + "; ".join(v.get("problems", []))))
+        rep = self.gait.notes.get("mujoco_repair")
+        if rep is not None:
+            text += f"; repaired ({', '.join(s['step'] for s in rep['steps'])}): {rep['note']}"
+        return text
+
     def to_dict(self) -> dict:
         d = self.gait.to_dict()
         d["cycles"] = self.request.cycles

@@ -82,6 +82,7 @@ class RunSpec:
     stable_margin: float = 0.0
     gait_json: str = ""  # non-empty: replay this gait (the goal's gait_json) instead of planning
     field_model: str = ""  # the goal's field_model (request.FIELD_MODELS; "": the request's default)
+    verify: bool = False  # the goal's verify: the plan played and repaired in MuJoCo before it runs
 
 
 @dataclass
@@ -131,16 +132,17 @@ def runs_from_args(args: argparse.Namespace) -> list[RunSpec]:
     if getattr(args, "gait", None):
         return [gait_run(p, args.cycles) for p in args.gait]
     fm = getattr(args, "model", "")
+    verify = getattr(args, "verify", "none") == "mujoco"
     if fm == "true" and args.pair:
         raise ValueError("--pair: the true model plans single gaits (no partner); --model potential plans pairs")
     if args.direction:
         pair = args.pair if args.pair is not None else (fm != "true" and args.direction != "forward")
         label = f"{args.direction}{' pair' if pair else ''}"
-        return [RunSpec(label, args.direction, pair, args.switches, args.cycles, field_model=fm)]
+        return [RunSpec(label, args.direction, pair, args.switches, args.cycles, field_model=fm, verify=verify)]
     pair = fm != "true" and args.pair is not False
     lateral = RunSpec("lateral pair" if pair else "lateral", "lateral", pair, args.switches, args.cycles,
-                      field_model=fm)
-    return [lateral, RunSpec("forward", "forward", False, args.switches, args.cycles, field_model=fm)]
+                      field_model=fm, verify=verify)
+    return [lateral, RunSpec("forward", "forward", False, args.switches, args.cycles, field_model=fm, verify=verify)]
 
 
 # ---------------------------------------------------------------------------- the chain
@@ -312,7 +314,7 @@ def execute(node, client, spec: RunSpec, args, say, interrupted: threading.Event
                             pair=spec.pair, cycles=spec.cycles, cycle_period_s=args.period,
                             switch_duration_s=args.switch_duration, stable=spec.stable,
                             stable_margin=float(spec.stable_margin), gait_json=spec.gait_json,
-                            field_model=spec.field_model)
+                            field_model=spec.field_model, verify=spec.verify)
 
     def on_feedback(msg):
         f = msg.feedback
@@ -621,6 +623,10 @@ def add_parser(sub) -> None:
                     help="planning model: true (the default: static loads, a stability margin and a rotation "
                          "bound, gaits that stay upright in MuJoCo; seconds a plan) or a fast one (potential, "
                          "line: the paper's atlas models and their gait pairs, milliseconds, gaits that tip)")
+    lo.add_argument("--verify", choices=("mujoco", "none"), default="mujoco",
+                    help="mujoco (default): the executor plays each plan in the MuJoCo world first and repairs what "
+                         "it does not confirm (a tipping plan re-planned stable, a turning one straightened; "
+                         "seconds); none: execute the plan as planned")
     lo.add_argument("--pair", dest="pair", action="store_true", default=None,
                     help="execute the gait pair (a fast --model)")
     lo.add_argument("--no-pair", dest="pair", action="store_false")

@@ -70,8 +70,10 @@ from contact_planner.planning.planner import Planner
 from contact_planner.planning.planner_pool import load_robot_set
 from contact_planner.planning.request import (
     DEFAULT_EXECUTE_CYCLES,
+    DEFAULT_REPAIR_EVALUATIONS,
     DEFAULT_TRAJECTORY_DT,
     MAX_DT,
+    MAX_REPAIR_EVALUATIONS,
     MIN_DT,
     PlanningCancelled,
     PlanningError,
@@ -110,6 +112,10 @@ PARAMS = {
                           "shutdown (relative: in the node's namespace)", live=False),
     "preload": Param(True, BOOL, "load or build the default robot's atlas at start-up, before serving",
                      live=False),
+    "repair_evaluations": Param(DEFAULT_REPAIR_EVALUATIONS, INT, "goals with verify: MuJoCo candidates a repair "
+                                "may play to straighten a plan that turns in MuJoCo (physics.repair; about 0.7 s "
+                                "each on the hexapod; 0: only the stable re-plan of a plan that tips)", 0,
+                                MAX_REPAIR_EVALUATIONS),
     "record_dir": Param("", STRING, "non-empty: every executed goal writes a run record (rosbag2 MCAP + "
                         "summary.json, run_record) in a new folder <record_dir>/<stamp>-<robot>-<direction>",
                         live=False),
@@ -334,7 +340,13 @@ class ExecutorNode(Node):
             return executed_plan.build_execution(robot, res, req.cycles, req.cycle_period_s, req.switch_duration_s,
                                              req.trajectory_dt)
         p = self.planner(name)  # a path search's progress goes to the ROS log
-        return executed_plan.build_execution(p.robot, p.plan(req, cancel, progress=self.get_logger().info))
+        res = p.plan(req, cancel, progress=self.get_logger().info)
+        if req.verify:  # played in the MuJoCo world and repaired there before anything moves (not cancellable)
+            from contact_planner.physics.repair import verify_and_repair  # deferred: mujoco
+
+            res = verify_and_repair(p, res, self.p["repair_evaluations"], progress=self.get_logger().info)
+            self.get_logger().info(f"execute_gait: MuJoCo {res.verified_text()}")
+        return executed_plan.build_execution(p.robot, res)
 
     # ------------------------------------------------------------------ action
     def on_goal(self, _goal) -> GoalResponse:
@@ -504,6 +516,7 @@ class ExecutorNode(Node):
         counts = (f"measured {len(valid)} valid, {len(invalid)} invalid, {missing} not reported of {ex.cycles} cycles"
                   + (f" (cycle {invalid[0].cycle_index}: {invalid[0].reason})" if invalid else "")
                   + (f"; capture stopped: {ctl.capture}" if ctl.capture else ""))
+        verified = f"; planned and played in MuJoCo: {ex.result.verified_text()}" if ex.result.verified else ""
         if outcome.kind == "finished":
             if not measuring and not self.p["require_measurement"]:
                 result.success = True
@@ -513,6 +526,7 @@ class ExecutorNode(Node):
                 result.message = (f"{ex.cycles} cycles executed; {counts}" if measuring else
                                   f"{ex.cycles} cycles executed, not measured: nothing publishes gait_evaluation "
                                   f"(require_measurement is true)")
+            result.message += verified
         elif outcome.kind == "canceled":
             result.message = f"{self._cancelled_text(ctl, outcome.message)}; {counts}"
         else:

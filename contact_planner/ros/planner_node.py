@@ -183,7 +183,7 @@ class PlannerNode(Node):
         resp.gait_id = stamp_id(stamp)
         fill_verified(resp, res.verified)
         if res.verified is not None:
-            resp.message += f"; MuJoCo {verified_text(res)}"
+            resp.message += f"; MuJoCo {res.verified_text()}"
         if req.publish:
             resp.message += self._publish(ex, traj, stamp)
         if not req.publish or req.full_response:
@@ -347,7 +347,7 @@ class PlannerNode(Node):
         result.gait_json = json.dumps(res.to_dict())  # as PlanGait's: execute_gait replays it
         fill_verified(result, res.verified)
         if res.verified is not None:
-            result.message += f"; MuJoCo {verified_text(res)}"
+            result.message += f"; MuJoCo {res.verified_text()}"
         log.info(f"plan_gait_long: {result.message}, predicted ({result.dx_bl:+.3f}, {result.dy_bl:+.3f}) BL, "
                  f"{result.dtheta_rad:+.3f} rad per cycle")
         if done.cancelled and goal_handle.is_cancel_requested:
@@ -389,19 +389,6 @@ def fill_verified(resp, verified: dict | None) -> None:
     resp.verify_max_tilt_deg = float(verified["max_tilt_deg"])
     resp.verify_prediction_error = float(verified["prediction_error"])
     resp.verify_confirmed = bool(verified["confirmed"])
-
-
-def verified_text(res) -> str:
-    """A verified plan's MuJoCo cycle, its bounds and its repair, for a response's message."""
-    v = res.verified
-    d = v["per_cycle"]
-    text = (f"{d['dx_bl']:+.3f} {d['dy_bl']:+.3f} BL {d['dtheta_rad']:+.3f} rad per cycle, prediction "
-            f"{v['prediction_error']:.0%} off, " + ("straight and upright" if v.get("meets_bounds") else
-                                                   "outside the bounds: " + "; ".join(v.get("problems", []))))
-    rep = res.gait.notes.get("mujoco_repair")
-    if rep is not None:
-        text += f"; repaired ({', '.join(s['step'] for s in rep['steps'])}): {rep['note']}"
-    return text
 
 
 def rclpy_ok(node: Node) -> bool:

@@ -115,7 +115,8 @@ def action(ros, start_node_module):
     driver = ScriptedDriver(ros.node)
     client = ActionClient(ros.node, ExecuteGait, "execute_gait")
     client.spin_executor = ros.executor  # goals are sent from its thread (see closed_loop.in_spin)
-    proc = start_node_module("executor_node", {"grid": 11, "status_timeout_s": 3.0, "measure_timeout_s": 1.0},
+    proc = start_node_module("executor_node", {"grid": 11, "status_timeout_s": 3.0, "measure_timeout_s": 1.0,
+                                               "repair_evaluations": 4},
                              ready=lambda: client.server_is_ready())
     driver.proc = proc
     return client, driver
@@ -221,6 +222,31 @@ def test_true_model_goal_executes_and_its_prediction_is_the_offline_simulation(a
     assert p.dy_bl > 0.1 and abs(p.dtheta_rad) <= 0.05 + 1e-9
     s = r.simulated[0]  # the executed trajectory simulated: its 0.02 s set-points and switch phases (measured
     assert (s.dx_bl, s.dy_bl, s.dtheta_rad) == pytest.approx((p.dx_bl, p.dy_bl, p.dtheta_rad), abs=2e-3)  # 2.3e-4)
+
+
+def test_a_goal_with_verify_executes_the_plan_as_mujoco_confirmed_or_repaired_it(action):
+    """verify: the plan is played in the MuJoCo world (and repaired there) before it runs; the executed gait
+    carries MuJoCo's cycle as `expected`, the message says what MuJoCo found, the prediction is the executed
+    gait's own."""
+    import json
+
+    from contact_planner.core.gait import Gait
+
+    client, driver = action
+    driver.reject = ""
+    res, _ = run_goal(client, **TRUE_GOAL, verify=True)
+    r = res.result
+    assert r.success, r.message
+    assert "planned and played in MuJoCo:" in r.message and "rad per cycle, prediction" in r.message, r.message
+    d = json.loads(r.gait_json)
+    assert set(d["verified"]) >= {"per_cycle", "meets_bounds", "problems"}
+    assert d["expected"] == d["verified"]["per_cycle"]
+    assert ("repaired (" in r.message) == ("mujoco_repair" in d["notes"]), r.message
+    g = Gait.from_dict(d)
+    assert (r.predicted.dx_bl, r.predicted.dy_bl) == pytest.approx((g.predicted.dx_bl, g.predicted.dy_bl), abs=1e-9)
+    res, _ = run_goal(client, **TRUE_GOAL)  # without verify: nothing played, nothing said
+    assert res.result.success and "MuJoCo" not in res.result.message
+    assert "verified" not in json.loads(res.result.gait_json)
 
 
 def test_bad_true_model_goal_is_refused_with_the_reason(action):

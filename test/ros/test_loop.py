@@ -273,7 +273,11 @@ def test_the_loops_runs_plan_on_the_true_model_by_default_and_pairs_only_on_a_fa
         return [(r.label, r.direction, r.pair, r.field_model) for r in
                 runs_from_args(build_parser(COMMANDS).parse_args(["loop", *argv]))]
 
+    def verified(*argv):
+        return [r.verify for r in runs_from_args(build_parser(COMMANDS).parse_args(["loop", *argv]))]
+
     assert runs() == [("lateral", "lateral", False, "true"), ("forward", "forward", False, "true")]
+    assert verified() == [True, True] and verified("--verify", "none") == [False, False]
     assert runs("--model", "potential") == [("lateral pair", "lateral", True, "potential"),
                                             ("forward", "forward", False, "potential")]
     assert runs("--model", "potential", "--no-pair")[0] == ("lateral", "lateral", False, "potential")

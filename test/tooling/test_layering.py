@@ -47,6 +47,7 @@ DEFERRED: dict[str, tuple[str, ...]] = {
     "contact_planner.ros.sim_robot_node": ("contact_planner.physics",),
     "contact_planner.ros.closed_loop": ("contact_planner.physics",),
     "contact_planner.ros.planner_node": ("contact_planner.physics",),  # /plan_gait's `verify` only
+    "contact_planner.ros.executor_node": ("contact_planner.physics",),  # execute_gait's `verify` only
 }
 
 ROS_PACKAGES = {"rclpy", "rcl_interfaces", "builtin_interfaces", "launch", "launch_ros", "rosidl_runtime_py",
