@@ -6,6 +6,7 @@ body:
   segments: 3                 # numbered head (1) to tail
   segment_length_m: 0.10      # 30 cm body
   leg_length_m: 0.03          # about 0.1 body length, foot at the leg tip
+  com_offset_m: 0.0           # centre of mass ahead of the body origin (m; static loads, stability margin)
 shape:
   basis: joints               # shape variables are the body joints themselves
   names: [alpha1, alpha2]     # joint k: heading of segment k minus heading of segment k+1

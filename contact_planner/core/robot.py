@@ -103,6 +103,8 @@ class RobotModel:
     load_model: str = "static"  # the true model's normal loads (YAML load: static | equal); fast models: equal
     stable_margin_m: float | None = None  # the default stability margin (YAML stable_margin_m; None: the
     # formula of loads.default_margin, from the foot lift and the centre-of-mass height)
+    com_offset_m: float = 0.0  # the centre of mass's offset along the body x axis (m, towards the head) from the
+    # body origin (YAML body.com_offset_m): where the static loads balance the weight (model/loads.py)
 
     @property
     def servo_speed_limit(self) -> float:
@@ -131,8 +133,9 @@ class RobotModel:
         return [n for n, on in zip(self.leg_names, self.patterns[index], strict=True) if on]
 
     def cache_key(self) -> dict[str, Any]:
-        """Every input that changes the connection atlas."""
-        return {
+        """Every input that changes the connection atlas or the true model's tables (a centre-of-mass offset
+        moves the static loads; named only when set, so the tables of a robot without one keep their names)."""
+        return ({"com_offset_m": self.com_offset_m} if self.com_offset_m else {}) | {
             "n_segments": self.n_segments,
             "segment_length": self.segment_length,
             "leg_length": self.leg_length,
@@ -179,6 +182,10 @@ def robot_from_dict(data: Any, source: str = "<robot>") -> RobotModel:
         raise rd.fail("body.segments", f"need 2 to {MAX_SEGMENTS} segments, got {n_seg}")
     seg_len = rd.positive("body.segment_length_m")
     leg_len = rd.positive("body.leg_length_m")
+    com = rd.get("body.com_offset_m", float, 0.0)
+    if abs(com) >= n_seg * seg_len / 2:
+        raise rd.fail("body.com_offset_m", f"a centre of mass {com} m from the body origin is outside the body "
+                                           f"(within +-{n_seg * seg_len / 2:g} m, half the body length)")
 
     basis_kind = rd.get("shape.basis", str)
     names = rd.get("shape.names", list)
@@ -247,6 +254,7 @@ def robot_from_dict(data: Any, source: str = "<robot>") -> RobotModel:
         gait_radius=radius, gait_samples=samples, joints=joints, source=source,
         servo_no_load_rpm=no_load_rpm, servo_speed_margin=speed_margin,
         physics=read_physics(rd, leg_len), load_model=load, stable_margin_m=margin,
+        com_offset_m=float(com),
     )
     robot.mirror_patterns()  # raises if the pattern set is not mirror-closed
     return robot

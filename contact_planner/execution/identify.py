@@ -69,6 +69,7 @@ ROTATION_WEIGHT = 1.0  # residual weight of dtheta (rad) against dx, dy (BL)
 SUBSTEPS = 2  # quasi-static steps per interval between two joint readings
 MIN_DOF = 3  # residuals beyond the parameter count a fit needs
 MIN_CYCLES = 2  # usable cycles a fit needs at least
+DIFF_STEP = 1e-3  # finite-difference step of the Jacobian, in typical sizes (Parameter.typical)
 RANK_TOL = 1e-6  # smallest singular value of the scaled Jacobian relative to the largest
 HOLD_S = 0.5  # joint readings that start or stop this close to the run's start or end are held to it (s)
 
@@ -79,15 +80,22 @@ class IdentificationError(ValueError):
 
 @dataclass(frozen=True)
 class Parameter:
-    """A free model parameter: how to read and set it on a RobotModel, its bounds and YAML key."""
+    """A free model parameter: how to read and set it on a RobotModel, its bounds, typical size and YAML key.
+
+    bounds(robot) -> (lo, hi); typical(robot, value) -> the size a relative change is measured against (the
+    optimizer's scale and the rank test's); scan(robot) -> start values tried before the fit (the residual
+    at each, the others at their start; None: start at the robot's value)."""
 
     name: str
     doc: str
     unit: str
     get: Callable[[RobotModel], float]
     set: Callable[[RobotModel, float], RobotModel]
-    bounds: tuple[float, float]
+    bounds: Callable[[RobotModel], tuple[float, float]]
     yaml_keys: Callable[[RobotModel, float], dict[str, float]]
+    typical: Callable[[RobotModel, float], float] = lambda r, v: abs(v)
+    scan: Callable[[RobotModel], np.ndarray] | None = None
+    needs_static: bool = False  # identifiable only under static loads (the robot YAML's load: static)
 
 
 def _friction_keys(robot: RobotModel, ratio: float) -> dict[str, float]:
@@ -95,25 +103,40 @@ def _friction_keys(robot: RobotModel, ratio: float) -> dict[str, float]:
     return {f"friction.{c}_across": robot.friction.along * ratio}
 
 
+COM_BOUND_BL = 0.2  # the fitted centre of mass stays within +-COM_BOUND_BL body lengths of the body origin
+COM_SCAN = 25  # start values scanned over those bounds (hexapod: every 5 mm)
+SCAN_STARTS = 3  # local fits from the lowest local minima of a scan (scan_starts)
+START_NFEV = 12  # steps of the local fit from each start before the lowest is fitted to convergence
+COM_TYPICAL_BL = 0.1  # the size a change of the centre of mass is measured against (BL)
+
 PARAMETERS: dict[str, Parameter] = {
     "mu_ratio": Parameter(
         "mu_ratio", "friction anisotropy mu_across / mu_along (mu_along kept)", "",
         get=lambda r: r.friction.across / r.friction.along,
         set=lambda r, v: replace(r, friction=replace(r.friction, across=r.friction.along * v)),
-        bounds=(0.05, 20.0), yaml_keys=_friction_keys),
+        bounds=lambda r: (0.05, 20.0), yaml_keys=_friction_keys),
     "leg_length_m": Parameter(
         "leg_length_m", "the feet's effective reach from the segment axis (body.leg_length_m)", "m",
-        get=lambda r: r.leg_length, set=lambda r, v: replace(r, leg_length=v), bounds=(0.002, 0.2),
+        get=lambda r: r.leg_length, set=lambda r, v: replace(r, leg_length=v), bounds=lambda r: (0.002, 0.2),
         yaml_keys=lambda r, v: {"body.leg_length_m": v}),
+    "com_offset_m": Parameter(
+        "com_offset_m", "the centre of mass's offset along the body towards the head (body.com_offset_m), "
+                        "where the static loads balance the weight", "m",
+        get=lambda r: r.com_offset_m, set=lambda r, v: replace(r, com_offset_m=v),
+        bounds=lambda r: (-COM_BOUND_BL * r.body_length, COM_BOUND_BL * r.body_length),
+        yaml_keys=lambda r, v: {"body.com_offset_m": v},
+        typical=lambda r, v: COM_TYPICAL_BL * r.body_length,
+        scan=lambda r: np.linspace(-COM_BOUND_BL, COM_BOUND_BL, COM_SCAN) * r.body_length, needs_static=True),
 }
-DEFAULT_PARAMETERS = ("mu_ratio", "leg_length_m")
+DEFAULT_PARAMETERS = ("mu_ratio", "leg_length_m", "com_offset_m")  # com_offset_m under static loads only
 NOT_IDENTIFIABLE = {
     "mu_along": "with Coulomb friction the quasi-static balance is homogeneous in the coefficients: only "
                 "their ratio moves the robot (fit mu_ratio)",
     "mu_across": "with Coulomb friction the quasi-static balance is homogeneous in the coefficients: only "
                  "their ratio moves the robot (fit mu_ratio)",
-    "load_blend": "the robot YAML and the planner's atlas share the weight equally (load: equal is the only "
-                  "model they accept): a fitted blend could not be planned with",
+    "load_blend": "fitted beside com_offset_m on the lab world's probe runs, a blend of equal and static loads "
+                  "stays near static (0.95) and the held-out gaits' errors do not fall: the load model is fitted "
+                  "as the centre of mass under static loads (com_offset_m)",
     "stable_margin": "a planning constraint (a request field), not part of how a given gait moves: executed "
                      "displacements cannot determine it",
     "servo_lag_s": "the input is the joint angles the driver read, which carry the lag already, and the "
@@ -222,12 +245,13 @@ def _interval_points(r: np.ndarray, down: np.ndarray) -> tuple[np.ndarray, np.nd
 
 def model_tracks(robot: RobotModel, shapes: list[tuple[np.ndarray, np.ndarray]]) -> list[np.ndarray]:
     """The model's planar pose (N, 3) x, y (m), theta (rad) at each reading, for several runs' (shapes r,
-    stance down) at once (one batch of body-velocity solves; steps whose shape is still are zero)."""
+    stance down) at once (one batch of body-velocity solves under the robot's load model, static loads about
+    its centre of mass or equal shares; steps whose shape is still are zero)."""
     parts = [_interval_points(r, d) for r, d in shapes]
     mid = np.concatenate([p[0][p[3]] for p in parts])
     vel = np.concatenate([p[1][p[3]] for p in parts])
     st = np.concatenate([p[2][p[3]] for p in parts])
-    xi_all = body_velocity_batch(robot, mid, vel, st) if len(mid) else np.zeros((0, 3))
+    xi_all = body_velocity_batch(robot, mid, vel, st, loads=robot.load_model) if len(mid) else np.zeros((0, 3))
     out, o = [], 0
     for mid_k, _v, _s, moving in parts:
         xi = np.zeros((len(mid_k), 3))
@@ -319,10 +343,16 @@ class FitResult:
                 **self.info}
 
 
-def check_names(names: list[str] | None) -> list[str]:
-    """The parameter names to fit (default DEFAULT_PARAMETERS); unknown or non-identifiable ones refused."""
-    names = list(DEFAULT_PARAMETERS if not names else names)
+def check_names(names: list[str] | None, robot: RobotModel | None = None) -> list[str]:
+    """The parameter names to fit (default DEFAULT_PARAMETERS, those of static loads only where the robot's
+    load model is static); unknown or non-identifiable ones refused."""
+    static = robot is None or robot.load_model == "static"
+    names = list([n for n in DEFAULT_PARAMETERS if static or not PARAMETERS[n].needs_static] if not names else names)
     for n in names:
+        if n in PARAMETERS and PARAMETERS[n].needs_static and not static:
+            raise IdentificationError(f"parameter {n!r} moves only static loads, and the robot YAML says load: "
+                                      f"{robot.load_model if robot else '?'} (equal shares): set load: static to "
+                                      f"fit it")
         if n in NOT_IDENTIFIABLE:
             raise IdentificationError(f"parameter {n!r} is not identifiable from runs: {NOT_IDENTIFIABLE[n]}")
         if n not in PARAMETERS:
@@ -346,34 +376,95 @@ def _residuals(robot: RobotModel, names: list[str], runs: list[RunInput], x: np.
                                                                                    strict=True)])
 
 
+def _bounds(robot: RobotModel, names: list[str]) -> tuple[np.ndarray, np.ndarray]:
+    lo, hi = zip(*(PARAMETERS[n].bounds(robot) for n in names), strict=True)
+    return np.array(lo, float), np.array(hi, float)
+
+
+def _inside(x: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    pad = 1e-4 * (hi - lo)
+    return np.clip(x, lo + pad, hi - pad)
+
+
+def typical_sizes(robot: RobotModel, names: list[str], x: np.ndarray) -> np.ndarray:
+    """The size (P,) each parameter's relative change is measured against (Parameter.typical), never 0."""
+    return np.array([max(PARAMETERS[n].typical(robot, float(v)), 1e-12) for n, v in zip(names, x, strict=True)])
+
+
+def scan_starts(robot: RobotModel, names: list[str], runs: list[RunInput], x0: np.ndarray) -> tuple[list[np.ndarray],
+                                                                                                    list]:
+    """The starts of the fit: for the scanned parameter (Parameter.scan; at most one), x0 with it set to each
+    local minimum of the residual over its scan (the others at x0), the SCAN_STARTS lowest first; [x0] when
+    none is scanned. The static-load residual in the centre of mass has narrow valleys beside wide ones, and
+    a local fit from the robot's value lands in the nearest. Returns (starts, (name, value, rms) scanned)."""
+    seen: list = []
+    for i, n in enumerate(names):
+        grid = PARAMETERS[n].scan
+        if grid is None:
+            continue
+        vals = np.asarray(grid(robot), float)
+        rms = []
+        for v in vals:
+            trial = x0.copy()
+            trial[i] = v
+            rms.append(math.sqrt(float(np.mean(_residuals(robot, names, runs, trial) ** 2))))
+            seen.append((n, float(v), rms[-1]))
+        e = np.concatenate([[math.inf], rms, [math.inf]])
+        minima = [k for k in range(len(vals)) if e[k + 1] <= e[k] and e[k + 1] <= e[k + 2]]
+        starts = []
+        for k in sorted(minima, key=lambda k: rms[k])[:SCAN_STARTS]:
+            x = x0.copy()
+            x[i] = vals[k]
+            starts.append(x)
+        return starts, seen
+    return [x0], seen
+
+
 def _fit(robot: RobotModel, names: list[str], runs: list[RunInput], level: float,
          start: np.ndarray | None = None) -> dict[str, Any]:
     from scipy.optimize import least_squares
     from scipy.stats import t as student
 
-    x0 = np.array([PARAMETERS[n].get(robot) for n in names])
-    lo = np.array([PARAMETERS[n].bounds[0] for n in names])
-    hi = np.array([PARAMETERS[n].bounds[1] for n in names])
-    x0 = np.clip(x0, lo * 1.0001, hi * 0.9999)
-    first = x0 if start is None else np.clip(start, lo * 1.0001, hi * 0.9999)
-    sol = least_squares(lambda x: _residuals(robot, names, runs, x), first, bounds=(lo, hi), x_scale=np.abs(x0),
-                        diff_step=1e-3, xtol=1e-8, ftol=1e-10, max_nfev=200)
+    lo, hi = _bounds(robot, names)
+    x0 = _inside(np.array([PARAMETERS[n].get(robot) for n in names]), lo, hi)
+    starts, scanned = scan_starts(robot, names, runs, x0) if start is None else ([start], [])
+    scale = typical_sizes(robot, names, x0)
+
+    def jac(x: np.ndarray) -> np.ndarray:  # forward differences of DIFF_STEP typical sizes (inward at a bound)
+        f0 = _residuals(robot, names, runs, x)
+        out = np.empty((len(f0), len(x)))
+        for i in range(len(x)):
+            h = DIFF_STEP * scale[i] * (1.0 if x[i] + DIFF_STEP * scale[i] <= hi[i] else -1.0)
+            e = x.copy()
+            e[i] += h
+            out[:, i] = (_residuals(robot, names, runs, e) - f0) / h
+        return out
+
+    def local(x: np.ndarray, nfev: int):
+        return least_squares(lambda x: _residuals(robot, names, runs, x), _inside(x, lo, hi), jac=jac,
+                             bounds=(lo, hi), x_scale=scale, xtol=1e-8, ftol=1e-10, max_nfev=nfev)
+
+    sols = [local(x, START_NFEV) for x in starts] if len(starts) > 1 else []  # a few steps from each start,
+    best = min(sols, key=lambda r: float(r.cost)).x if sols else starts[0]  # then the lowest to convergence
+    sols.append(sol := local(best, 200))
+    evals = sum(r.nfev + (r.njev or 0) * (len(x0) + 1) for r in sols) + len(scanned)
     jac = np.asarray(sol.jac, float)
     m, p = jac.shape
-    scaled = jac * np.abs(sol.x)[None, :]  # sensitivity to relative changes: comparable across units
+    scaled = jac * typical_sizes(robot, names, sol.x)[None, :]  # sensitivity to relative changes: comparable
     sv = np.linalg.svd(scaled, compute_uv=False) if m else np.zeros(p)
     dof = m - p
     s2 = float(sol.fun @ sol.fun) / dof if dof > 0 else math.nan
-    return {"x": sol.x, "x0": x0, "jac": jac, "sv": sv, "s2": s2, "dof": dof, "nfev": sol.nfev,
-            "q": float(student.ppf(0.5 + level / 2, dof)) if dof > 0 else math.nan, "status": sol.message}
+    return {"x": sol.x, "x0": x0, "jac": jac, "sv": sv, "s2": s2, "dof": dof, "nfev": evals,
+            "q": float(student.ppf(0.5 + level / 2, dof)) if dof > 0 else math.nan, "status": sol.message,
+            "starts": [x.tolist() for x in starts], "scan": scanned}
 
 
-def _check_rank(names: list[str], sv: np.ndarray, vt_jac: np.ndarray, x: np.ndarray) -> None:
+def _check_rank(names: list[str], sv: np.ndarray, vt_jac: np.ndarray, sizes: np.ndarray) -> None:
     if not len(sv) or sv[0] <= 0:
         raise IdentificationError(f"the runs do not determine {', '.join(names)}: the cycles do not depend on them "
                                   f"(zero Jacobian)")
     if sv[-1] < RANK_TOL * sv[0]:
-        _u, _s, vt = np.linalg.svd(vt_jac * np.abs(x)[None, :])
+        _u, _s, vt = np.linalg.svd(vt_jac * np.abs(sizes)[None, :])
         combo = " + ".join(f"{c:+.2f} {n}" for c, n in zip(vt[-1], names, strict=True) if abs(c) > 0.05)
         raise IdentificationError(f"the runs do not determine {', '.join(names)} apart (rank-deficient Jacobian, "
                                   f"singular values {sv[-1]:.2e} of {sv[0]:.2e}): the relative change {combo} "
@@ -400,7 +491,7 @@ def identify(robot: RobotModel, records: list[RunRecord], names: list[str] | Non
         raise IdentificationError("no runs to fit (give one or more run record folders)")
     if not 0 < level < 1:
         raise IdentificationError(f"the confidence level must be in (0, 1), got {level}")
-    names = check_names(names)
+    names = check_names(names, robot)
     t0 = time.perf_counter()
     runs = [run_input(robot, r, keep_tipped) for r in records]
     held = [run_input(robot, r, keep_tipped) for r in (holdout or [])]
@@ -410,7 +501,7 @@ def identify(robot: RobotModel, records: list[RunRecord], names: list[str] | Non
         raise IdentificationError(f"too few cycles: {m // 3} usable cycles give {m} residuals for {len(names)} "
                                   f"parameters; at least {len(names) + MIN_DOF} residuals needed")
     f = _fit(robot, names, runs, level)
-    _check_rank(names, f["sv"], f["jac"], f["x"])
+    _check_rank(names, f["sv"], f["jac"], typical_sizes(robot, names, f["x"]))
     cov = f["s2"] * np.linalg.inv(f["jac"].T @ f["jac"])
     se = np.sqrt(np.maximum(np.diag(cov), 0.0))
     iv = np.stack([f["x"] - f["q"] * se, f["x"] + f["q"] * se], -1)
@@ -481,6 +572,35 @@ def set_yaml_value(text: str, dotted: str, value: float) -> str:
     raise KeyError(dotted)
 
 
+def put_yaml_value(text: str, dotted: str, value: float, comment: str = "") -> str:
+    """set_yaml_value, or where the key is missing, the key inserted as the first entry of its block-style parent
+    mapping (at the indent of the parent's first entry); KeyError when the parent is not a block of the text."""
+    try:
+        return set_yaml_value(text, dotted, value)
+    except KeyError:
+        pass
+    *parent, leaf = dotted.split(".")
+    stack: list[tuple[int, str]] = []
+    lines = text.splitlines(keepends=True)
+    for i, line in enumerate(lines):
+        m = _KEY.match(line.rstrip("\n"))
+        if not m or line.lstrip().startswith(("#", "-")):
+            continue
+        indent = len(m.group(1))
+        while stack and stack[-1][0] >= indent:
+            stack.pop()
+        path = [k for _, k in stack] + [m.group(2)]
+        if path == parent and not m.group(4).strip():
+            nxt = next((x for x in lines[i + 1:] if x.strip() and not x.lstrip().startswith("#")), "")
+            inner = len(nxt) - len(nxt.lstrip()) if len(nxt) - len(nxt.lstrip()) > indent else indent + 2
+            note = f"  # {comment}" if comment else ""
+            lines.insert(i + 1, f"{' ' * inner}{leaf}: {value:.6g}{note}\n")
+            return "".join(lines)
+        if not m.group(4).strip():
+            stack.append((indent, m.group(2)))
+    raise KeyError(dotted)
+
+
 def calibrated_yaml(robot: RobotModel, fit: FitResult, runs: list[str], source_text: str) -> str:
     """A copy of the robot YAML with the fitted values and a note of the runs and the fit."""
     import yaml
@@ -488,7 +608,7 @@ def calibrated_yaml(robot: RobotModel, fit: FitResult, runs: list[str], source_t
     text = source_text
     for n, v in zip(fit.names, fit.values, strict=True):
         for key, val in PARAMETERS[n].yaml_keys(robot, float(v)).items():
-            text = set_yaml_value(text, key, val)
+            text = put_yaml_value(text, key, val, "fitted by contact-planner identify")
     note = [f"# Calibrated by `contact-planner identify` on {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())} "
             f"from {robot.source or robot.name}:",
             f"# fitted on {len(runs)} run(s): {', '.join(runs)}",

@@ -1,7 +1,10 @@
 """Static normal loads of the stance feet and the static stability margin.
 
 Body frame (x forward, y left), origin at the mean of the segment midpoints,
-which is the centre of mass for segments of equal mass (legs massless).
+which is the centre of mass for segments of equal mass (legs massless); the
+robot YAML's body.com_offset_m moves it along the body x axis (a payload, a
+heavier head: centre_of_mass), and the static loads and the stability margin
+are taken about that point.
 Static load model: the stance feet's normal loads N_i (shares of the weight W)
 balance the weight and its moments about the centre of mass,
     sum N_i = W,   sum N_i p_i = W c   (c = 0, the CoM),
@@ -50,21 +53,26 @@ def static_loads(pos: np.ndarray, stance: np.ndarray, com: np.ndarray | None = N
     return np.einsum("...if,...i->...f", a, y)
 
 
-def balanced_loads(pos: np.ndarray, stance: np.ndarray) -> np.ndarray:
+def centre_of_mass(robot: RobotModel) -> np.ndarray:
+    """The centre of mass (2,) m in the body frame: body.com_offset_m along x, on the axis (y = 0)."""
+    return np.array([float(robot.com_offset_m), 0.0])
+
+
+def balanced_loads(pos: np.ndarray, stance: np.ndarray, com: np.ndarray | None = None) -> np.ndarray:
     """Static loads (..., F) that no foot pulls where the balance allows it: static_loads, then, while a foot
     would pull and at least three feet remain, the pulling feet unloaded and the balance solved again over the
     rest (an active set: four or more feet are statically indeterminate, and the minimum-norm shares of a stance
     with its CoM inside can still be negative). Balanced exactly wherever three non-collinear feet remain;
-    negative only where the stance tips."""
+    negative only where the stance tips. com (2,): the centre of mass (default the body origin)."""
     st = np.array(np.broadcast_to(np.asarray(stance, bool), np.shape(pos)[:-1]))
-    w = static_loads(pos, st)
+    w = static_loads(pos, st, com)
     for _ in range(max(0, st.shape[-1] - 3)):
         neg = (w < -1e-12) & st
         rows = neg.any(-1) & ((st & ~neg).sum(-1) >= 3)
         if not rows.any():
             break
         st = np.where(rows[..., None], st & ~neg, st)
-        w = np.where(rows[..., None], static_loads(pos, st), w)
+        w = np.where(rows[..., None], static_loads(pos, st, com), w)
     return w
 
 
@@ -96,7 +104,7 @@ def stability_margin(pos: np.ndarray, stance: np.ndarray, com: np.ndarray | None
 def load_shares(robot: RobotModel, pos: np.ndarray, stance: np.ndarray, model: str = "equal") -> np.ndarray:
     """Load shares (..., F) for the friction balance under a load model ('equal' | 'static').
 
-    Static: the balance shares (balanced_loads) with negative (tipping) loads raised to a
+    Static: the balance shares about the robot's centre of mass (balanced_loads, centre_of_mass) with negative (tipping) loads raised to a
     residual TIPPING_SHARE and the rest renormalised, so the Coulomb
     dissipation stays convex and well posed (a lone loaded foot would let
     the body spin freely); where that happens the stance is not statically
@@ -106,17 +114,18 @@ def load_shares(robot: RobotModel, pos: np.ndarray, stance: np.ndarray, model: s
         return equal_load(stance)
     if model != "static":
         raise ValueError(f"unknown load model {model!r} (expected one of {', '.join(LOAD_MODELS)})")
-    w = np.maximum(balanced_loads(pos, stance), TIPPING_SHARE) * np.asarray(stance, float)
+    w = np.maximum(balanced_loads(pos, stance, centre_of_mass(robot)), TIPPING_SHARE) * np.asarray(stance, float)
     total = w.sum(-1, keepdims=True)
     return np.where(total > 0, w / np.where(total > 0, total, 1.0), equal_load(stance))
 
 
 def pattern_margins(robot: RobotModel, shapes: np.ndarray, patterns: np.ndarray | None = None) -> np.ndarray:
-    """Stability margin (N, ...) m of every pattern at shapes (..., 2)."""
+    """Stability margin (N, ...) m of every pattern at shapes (..., 2), about the robot's centre of mass."""
     pats = robot.patterns if patterns is None else np.asarray(patterns, bool)
     kin = foot_kinematics(robot, shapes)
     pos = kin.pos  # (..., F, 2)
-    return np.stack([stability_margin(pos, np.broadcast_to(pt, pos.shape[:-1])) for pt in pats])
+    com = centre_of_mass(robot)
+    return np.stack([stability_margin(pos, np.broadcast_to(pt, pos.shape[:-1]), com) for pt in pats])
 
 
 def segment_margins(robot: RobotModel, path, patterns: np.ndarray | None = None, steps: int = 8) -> np.ndarray:
@@ -141,7 +150,8 @@ def gait_stability(robot: RobotModel, path, stance: np.ndarray, steps: int = 8) 
     m = p.samples
     tau = 2 * np.pi * (np.arange(m)[:, None] + (np.arange(steps) + 0.5)[None, :] / steps) / m
     kin = foot_kinematics(robot, p.shapes(tau))
-    marg = stability_margin(kin.pos, np.broadcast_to(np.asarray(stance, bool)[:, None, :], kin.pos.shape[:-1]))
+    marg = stability_margin(kin.pos, np.broadcast_to(np.asarray(stance, bool)[:, None, :], kin.pos.shape[:-1]),
+                            centre_of_mass(robot))
     return {"min_margin_m": float(marg.min()), "stable_fraction": float((marg >= 0).mean())}
 
 

@@ -27,7 +27,7 @@ from contact_planner.core.displacement import Displacement
 from contact_planner.core.robot import RobotModel
 from contact_planner.execution.trajectory import JointTrajectoryArray
 from contact_planner.model.kinematics import foot_kinematics
-from contact_planner.model.loads import balanced_loads
+from contact_planner.model.loads import balanced_loads, centre_of_mass
 from contact_planner.model.simulate import shape_and_stance
 from contact_planner.physics.world import MujocoWorld, planar_pose, tilt
 
@@ -172,7 +172,7 @@ def _cycle_metrics(robot: RobotModel, world: MujocoWorld, traj: JointTrajectoryA
     kin = foot_kinematics(robot, r)
     n_st = np.maximum(stance.sum(1, keepdims=True), 1)
     equal = stance / n_st
-    static = np.where(stance, balanced_loads(kin.pos, stance), 0.0)
+    static = np.where(stance, balanced_loads(kin.pos, stance, centre_of_mass(robot)), 0.0)
     meas = share * stance
     meas = meas / np.maximum(meas.sum(1, keepdims=True), 1e-12)  # shares of what the stance feet carry
     err_eq = 0.5 * np.abs(meas - equal).sum(1)

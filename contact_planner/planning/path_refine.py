@@ -90,7 +90,7 @@ def stance_margins(robot: RobotModel, paths: list, labels: np.ndarray, steps: in
     tau = (2 * np.pi * (np.arange(m)[:, None] + np.arange(steps + 1)[None, :] / steps) / m).ravel()
     pos = foot_kinematics(robot, np.stack([p.shapes(tau) for p in paths])).pos  # (P, n, F, 2)
     stance = robot.patterns[np.repeat(lab, steps + 1)]
-    return loadmod.stability_margin(pos, np.broadcast_to(stance, pos.shape[:-1]))
+    return loadmod.stability_margin(pos, np.broadcast_to(stance, pos.shape[:-1]), loadmod.centre_of_mass(robot))
 
 
 def refine_labelled(robot: RobotModel, labels: np.ndarray, x0: np.ndarray, heading: float, *,

@@ -17,7 +17,7 @@ from contact_planner.planning.planner import Planner
 from contact_planner.planning.request import PlanRequest
 
 ROOT = Path(__file__).resolve().parents[2]
-TRUE = {"mu_ratio": 1.8, "leg_length_m": 0.038}
+TRUE = {"mu_ratio": 1.8, "leg_length_m": 0.038, "com_offset_m": 0.012}  # a centre of mass 1.2 cm ahead
 
 
 @pytest.fixture(scope="module")
