@@ -57,6 +57,9 @@ SLOW_ELSEWHERE = {  # file: test names (parametrised ones by their base name)
     "test_driver_trajectory_msg.py": {"test_every_planned_trajectory_passes_the_driver_after_the_message_round_trip"},
     "test_gait.py": {"test_objective_is_best_sum_of_gains_over_k_arcs", "test_cli_plan_with_constraints"},
     "test_approach.py": {"test_staged_approach_turns_the_robot_less_than_the_direct_one"},
+    "test_identify.py": {"test_identify_recovers_known_parameters_within_their_intervals",
+                         "test_the_command_writes_a_robot_yaml_the_planner_accepts",
+                         "test_the_loop_identifies_its_probe_runs_and_refuses_probing_without_records"},
 }
 
 

@@ -183,7 +183,7 @@ def robot_from_dict(data: Any, source: str = "<robot>") -> RobotModel:
     seg_len = rd.positive("body.segment_length_m")
     leg_len = rd.positive("body.leg_length_m")
     com = rd.get("body.com_offset_m", float, 0.0)
-    if abs(com) >= n_seg * seg_len / 2:
+    if abs(com) >= n_seg * seg_len / 2 - 1e-12:  # at the head's tip or beyond
         raise rd.fail("body.com_offset_m", f"a centre of mass {com} m from the body origin is outside the body "
                                            f"(within +-{n_seg * seg_len / 2:g} m, half the body length)")
 

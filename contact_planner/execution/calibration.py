@@ -45,6 +45,7 @@ class GaitSpec:
     cycles: int = 3
     stable: bool = False
     stable_margin: float = 0.0
+    field_model: str = "potential"  # "true": the true model (static loads about the centre of mass; not a pair)
 
 
 PROBE_SET = (
@@ -57,6 +58,14 @@ DEFAULT_REQUESTED = (  # the gaits `--calibrate` re-plans when none is asked: he
     GaitSpec("lateral pair 6", "lateral", pair=True, switches=6, cycles=4, stable=True, stable_margin=PROBE_MARGIN_M),
     GaitSpec("heading 135", "135", stable=True, stable_margin=PROBE_MARGIN_M),
 )
+TRUE_REQUESTED = (  # the same directions planned on the true model (static loads about the fitted centre of mass:
+    # the fast models' atlas shares the weight equally and does not see it); a lateral gait, not a pair (the true
+    # DP bounds the rotation itself)
+    GaitSpec("forward 6 true", "forward", switches=6, stable=True, stable_margin=PROBE_MARGIN_M, field_model="true"),
+    GaitSpec("lateral 6 true", "lateral", switches=6, cycles=4, stable=True, stable_margin=PROBE_MARGIN_M,
+             field_model="true"),
+    GaitSpec("heading 135 true", "135", stable=True, stable_margin=PROBE_MARGIN_M, field_model="true"),
+)
 
 
 def along(direction: str, d) -> float:
@@ -68,7 +77,7 @@ def along(direction: str, d) -> float:
 def plan_execution(planner, spec: GaitSpec, period_s: float, switch_s: float):
     """The executed cycles of `spec` planned by `planner` (execution.executed_plan.Execution)."""
     req = PlanRequest(direction=spec.direction, contact_switches=spec.switches, pair=spec.pair,
-                      stable=spec.stable, stable_margin=spec.stable_margin)
+                      stable=spec.stable, stable_margin=spec.stable_margin, field_model=spec.field_model)
     return build_execution(planner.robot, planner.plan(req, progress=False), cycles=spec.cycles,
                            cycle_period_s=period_s, switch_duration_s=switch_s)
 

@@ -91,6 +91,11 @@ def _broken(data, path, value):
         (("contacts", "exclude"), [["L9"]], "contacts.exclude[0]"),
         (("servo", "speed_margin"), 1.5, "servo.speed_margin"),
         (("servo", "no_load_rpm"), 0, "servo.no_load_rpm"),
+        (("body", "com_offset_m"), 0.15, "body.com_offset_m"),  # at the head's tip: outside the body
+        (("body", "com_offset_m"), -0.2, "body.com_offset_m"),
+        (("body", "com_offset_m"), "ahead", "body.com_offset_m"),
+        (("body", "com_offset_m"), True, "body.com_offset_m"),
+        (("body", "com_offset_m"), float("nan"), "body.com_offset_m"),
     ],
 )
 def test_malformed_yaml_names_the_key(hexapod_yaml, path, value, needle):
@@ -130,3 +135,13 @@ def test_unknown_robot_and_bad_file(tmp_path):
     bad.write_text("name: [unclosed\n")
     with pytest.raises(RobotConfigError, match="not valid YAML"):
         load_robot(bad)
+
+
+def test_the_centre_of_mass_offset_is_read_from_the_yaml_and_checked(hexapod_yaml):
+    """body.com_offset_m: default 0 (the body origin), read in m, refused outside the body with the reason."""
+    assert robot_from_dict(_broken(hexapod_yaml, ("body", "com_offset_m"), KeyError)).com_offset_m == 0.0
+    robot = robot_from_dict(_broken(hexapod_yaml, ("body", "com_offset_m"), -0.012))
+    assert robot.com_offset_m == -0.012
+    assert robot.cache_key() != robot_from_dict(hexapod_yaml).cache_key()  # the true model's tables move
+    with pytest.raises(RobotConfigError, match=r"outside the body \(within \+-0.15 m"):
+        robot_from_dict(_broken(hexapod_yaml, ("body", "com_offset_m"), 0.15), source="bad.yaml")

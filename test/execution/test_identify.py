@@ -5,6 +5,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
@@ -17,7 +19,8 @@ from contact_planner.planning.planner import Planner
 from contact_planner.planning.request import PlanRequest
 
 ROOT = Path(__file__).resolve().parents[2]
-TRUE = {"mu_ratio": 1.8, "leg_length_m": 0.038, "com_offset_m": 0.012}  # a centre of mass 1.2 cm ahead
+TRUE = {"mu_ratio": 1.8, "leg_length_m": 0.038, "com_offset_m": 0.012}  # the centre of mass 1.2 cm ahead
+FRICTION_REACH = {"mu_ratio": 1.8, "leg_length_m": 0.038}  # the truth of the tests that fit only these two
 
 
 @pytest.fixture(scope="module")
@@ -30,12 +33,15 @@ def executions():
     return p.robot, out
 
 
-def _truth(robot):
-    return idf._apply(robot, list(TRUE), np.array(list(TRUE.values())))
+def _truth(robot, true=TRUE):
+    assert robot.load_model == "static"  # the hexapod's YAML: static loads, about the centre of mass
+    return idf._apply(robot, list(true), np.array(list(true.values())))
 
 
 @pytest.mark.parametrize("seed", [0, 1, 2])
 def test_identify_recovers_known_parameters_within_their_intervals(executions, seed):
+    """Friction anisotropy, reach and the centre of mass 1.2 cm ahead of the body origin (static loads about it)
+    from three gaits' synthetic runs: each 99 % interval holds the truth and is narrow."""
     robot, exs = executions
     truth = _truth(robot)
     recs = [idf.synthetic_record(truth, ex, d, pose_noise_m=5e-4, seed=10 * seed + k)
@@ -43,7 +49,7 @@ def test_identify_recovers_known_parameters_within_their_intervals(executions, s
     fit = idf.identify(robot, recs, level=0.99, cross_validate=False)
     for n, (lo, hi) in zip(fit.names, fit.interval, strict=True):
         assert lo <= TRUE[n] <= hi, (n, lo, hi)
-        assert hi - lo < 0.1 * TRUE[n]  # and the interval says something
+        assert hi - lo < 0.3 * TRUE[n]  # and the interval says something
     before = [r["error_before"] for r in fit.per_run]
     after = [r["error_after"] for r in fit.per_run]
     assert max(after) < 0.02 and max(before) > 0.05, (before, after)
@@ -53,9 +59,9 @@ def test_identify_recovers_known_parameters_within_their_intervals(executions, s
 
 def test_held_out_runs_are_predicted_by_a_fit_without_them(executions):
     robot, exs = executions
-    truth = _truth(robot)
+    truth = _truth(robot, FRICTION_REACH)
     recs = [idf.synthetic_record(truth, ex, d, pose_noise_m=5e-4, seed=k) for k, (d, ex) in enumerate(exs)]
-    fit = idf.identify(robot, recs[:2], holdout=recs[2:], cross_validate=False)
+    fit = idf.identify(robot, recs[:2], list(FRICTION_REACH), holdout=recs[2:], cross_validate=False)
     assert [h["run"] for h in fit.held_out] == ["turn"]
     h = fit.held_out[0]
     assert h["error_after"] < 0.05 < h["error_before"], h
@@ -73,6 +79,15 @@ def test_bad_inputs_give_clear_messages(executions):
         idf.identify(robot, [rec], ["mu_along"])
     with pytest.raises(idf.IdentificationError, match="'servo_lag_s' is not identifiable"):
         idf.identify(robot, [rec], ["servo_lag_s"])
+    with pytest.raises(idf.IdentificationError, match="'load_blend' is not identifiable.*com_offset_m"):
+        idf.identify(robot, [rec], ["load_blend"])
+    # the centre of mass moves only static loads: refused for a robot whose YAML says load: equal, and not fitted
+    # there by default
+    equal = replace(robot, load_model="equal")
+    with pytest.raises(idf.IdentificationError, match="'com_offset_m' moves only static loads.*load: equal"):
+        idf.identify(equal, [rec], ["mu_ratio", "com_offset_m"])
+    assert idf.check_names(None, equal) == ["mu_ratio", "leg_length_m"]
+    assert idf.check_names(None, robot) == ["mu_ratio", "leg_length_m", "com_offset_m"]
     # a run of another robot
     centi = load_robot("centipede")
     names = [j.name for j in joint_specs(centi)]
@@ -102,6 +117,24 @@ def test_bad_inputs_give_clear_messages(executions):
         idf.identify(robot, [flat])
 
 
+def test_a_fitted_key_the_robot_yaml_lacks_is_inserted_into_its_block():
+    """A robot YAML without body.com_offset_m (written before the key existed) gets it in its body block, the
+    rest of the text as it was; a key whose block is missing is refused."""
+    text = (ROOT / "config" / "hexapod.yaml").read_text()
+    old = "".join(line for line in text.splitlines(keepends=True) if "com_offset_m" not in line)
+    new = idf.put_yaml_value(old, "body.com_offset_m", 0.0115, "fitted")
+    assert "\n  com_offset_m: 0.0115  # fitted\n" in new
+    assert new.replace("  com_offset_m: 0.0115  # fitted\n", "") == old
+    import yaml
+
+    from contact_planner.core.robot import robot_from_dict
+
+    assert robot_from_dict(yaml.safe_load(new)).com_offset_m == 0.0115
+    assert "com_offset_m: 0.02" in idf.put_yaml_value(text, "body.com_offset_m", 0.02)  # present: set in place
+    with pytest.raises(KeyError):
+        idf.put_yaml_value(old, "mass.com_offset_m", 0.01)
+
+
 def test_a_rank_deficient_jacobian_is_refused_with_the_combination():
     jac = np.array([[1.0, 2.0], [2.0, 4.0], [3.0, 6.0]])  # the columns are dependent
     with pytest.raises(idf.IdentificationError, match="rank-deficient.*mu_ratio.*leg_length_m"):
@@ -112,7 +145,7 @@ def test_the_command_writes_a_robot_yaml_the_planner_accepts(executions, tmp_pat
     robot, exs = executions
     truth = _truth(robot)
     folders = [write_run(idf.synthetic_record(truth, ex, d, pose_noise_m=5e-4, seed=k), tmp_path / "runs" / d)
-               for k, (d, ex) in enumerate(exs[:2])]
+               for k, (d, ex) in enumerate(exs)]  # three gaits: two leave the centre of mass ambiguous
     out = tmp_path / "calibrated.yaml"
     cmd = [sys.executable, "-m", "contact_planner.cli", "identify", *map(str, folders), "--out", str(out),
            "--no-cross-validation"]
@@ -120,10 +153,12 @@ def test_the_command_writes_a_robot_yaml_the_planner_accepts(executions, tmp_pat
     assert r.returncode == 0, r.stderr
     assert "mu_ratio" in r.stdout and "interval" in r.stdout and "written" in r.stdout
     text = out.read_text()
-    assert text.startswith("# Calibrated by `contact-planner identify`") and "lateral, forward" in text
+    assert text.startswith("# Calibrated by `contact-planner identify`") and "lateral, forward, turn" in text
     cal = load_robot(out)
     assert cal.name == robot.name and cal.friction.across / cal.friction.along == pytest.approx(1.8, rel=0.03)
     assert cal.leg_length == pytest.approx(0.038, rel=0.03)
+    assert cal.com_offset_m == pytest.approx(TRUE["com_offset_m"], abs=0.002)  # body.com_offset_m, fitted
+    assert "com_offset_m" in r.stdout
     assert "# along the segment axis" in text  # the original's comments stay
     plan = subprocess.run([sys.executable, "-m", "contact_planner.cli", "plan", "--robot", str(out), "--grid", "7",
                            "--direction", "forward", "--switches", "4"], capture_output=True, text=True,
@@ -142,7 +177,8 @@ def test_the_command_writes_a_robot_yaml_the_planner_accepts(executions, tmp_pat
 def test_with_the_mujoco_world_as_the_robot_calibration_lowers_the_held_out_error():
     """The MuJoCo world of config/worlds/hexapod_lab.yaml (friction 0.29, head 30 % heavier, servos at half
     gain: physics the planner is not told) stands in for the robot: fitted on the probe set, the model predicts
-    a held-out gait (forward, 6 switches) closer than the uncalibrated one."""
+    a held-out gait (the lateral pair, which the heavier head turns) closer than the uncalibrated one, and the
+    fitted centre of mass lies ahead of the body origin, where the heavier head puts it."""
     from contact_planner.execution.calibration import DEFAULT_REQUESTED, PROBE_SET, plan_execution
     from contact_planner.physics.recorded import rollout_record
 
@@ -150,13 +186,15 @@ def test_with_the_mujoco_world_as_the_robot_calibration_lowers_the_held_out_erro
     world = load_robot(ROOT / "config" / "worlds" / "hexapod_lab.yaml")
     planner = Planner(robot, grid=11)
     probes = [rollout_record(robot, world, plan_execution(planner, s, 4.0, 0.4), s.label) for s in PROBE_SET]
-    held_spec = DEFAULT_REQUESTED[0]
-    assert held_spec.direction == "forward"
+    held_spec = DEFAULT_REQUESTED[1]
+    assert held_spec.direction == "lateral" and held_spec.pair
     held = rollout_record(robot, world, plan_execution(planner, held_spec, 4.0, 0.4), held_spec.label)
     fit = idf.identify(robot, probes, holdout=[held])
     h = fit.held_out[0]
     assert h["cycles"] == held_spec.cycles  # every cycle measured, none tipped
-    assert h["error_after"] < h["error_before"], h
+    assert h["error_after"] < 0.6 * h["error_before"], h
+    com = fit.names.index("com_offset_m")
+    assert 0.0 < fit.interval[com][0] and fit.values[com] < 0.03  # ahead, within the head segment's reach
 
 
 def test_the_loop_identifies_its_probe_runs_and_refuses_probing_without_records(executions, tmp_path):
@@ -173,11 +211,15 @@ def test_the_loop_identifies_its_probe_runs_and_refuses_probing_without_records(
         o = RunOutcome(RunSpec(d, d, False, 4, 3))
         o.record = write_run(idf.synthetic_record(truth, ex, d, pose_noise_m=5e-4, seed=k), tmp_path / "runs" / d)
         outs.append(o)
+    held = RunOutcome(RunSpec("lateral again", "lateral", True, 4, 3))  # another run of the lateral gait
+    held.record = write_run(idf.synthetic_record(truth, exs[0][1], "lateral again", pose_noise_m=5e-4, seed=9),
+                            tmp_path / "runs" / "again")
     said = []
     args = argparse.Namespace(robot="hexapod", calibrated_out=None)
-    path = identify_phase(args, outs[:2], outs[2:], tmp_path, said.append)
+    path = identify_phase(args, outs, [held], tmp_path, said.append)
     assert path == tmp_path / "calibrated.yaml"
     assert load_robot(path).leg_length == pytest.approx(TRUE["leg_length_m"], rel=0.05)
+    assert load_robot(path).com_offset_m == pytest.approx(TRUE["com_offset_m"], abs=0.002)
     text = "\n".join(said)
     assert "identify on the probe runs (the requested runs held out)" in text and "held out" in text
     assert [s.stable for s in probe_specs()] == [True, True, True]

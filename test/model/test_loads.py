@@ -71,3 +71,30 @@ def test_static_load_shares_feed_the_simulator(robot):
     assert np.abs(a - b).max() > 1e-4  # the load distribution changes the Coulomb balance
     with pytest.raises(ValueError, match="load model"):
         body_velocity_batch(robot, r, rdot, four, loads="heavy")
+
+
+def test_static_loads_and_the_margin_are_taken_about_the_robot_centre_of_mass(robot):
+    """body.com_offset_m moves the point the static loads balance the weight about, and the stability margin's:
+    a CoM 2 cm ahead loads the front feet more, and a stance the origin keeps inside tips about it."""
+    from dataclasses import replace
+
+    ahead = replace(robot, com_offset_m=0.02)
+    assert np.allclose(loads.centre_of_mass(ahead), [0.02, 0.0])
+    pos = foot_kinematics(robot, np.array([0.3, -0.2])).pos
+    six = np.ones(len(robot.legs), bool)
+    w0 = loads.load_shares(robot, pos, six, "static")
+    w = loads.load_shares(ahead, pos, six, "static")
+    assert np.allclose((w[:, None] * pos).sum(0), [0.02, 0.0], atol=1e-9)  # the moment about the CoM balances
+    front = [robot.leg_names.index(n) for n in ("L1", "R1")]
+    assert w[front].sum() > w0[front].sum() + 0.05
+    assert np.allclose(loads.load_shares(ahead, pos, six, "equal"), 1 / 6)  # equal shares do not see it
+    i = pattern(robot, ["L1", "R2", "L3"])  # the tripod, straight body: edges L1-R2 and R2-L3 about the CoM
+    straight = np.zeros((1, 2))
+    m0 = float(loads.pattern_margins(robot, straight)[i, 0])
+    toward = 0.02 * 0.06 / np.hypot(0.1, 0.06)  # 2 cm along x brings the CoM this close to both edges
+    for c in (0.02, -0.02):
+        assert loads.pattern_margins(replace(robot, com_offset_m=c), straight)[i, 0] == pytest.approx(m0 - toward)
+    assert loads.pattern_margins(replace(robot, com_offset_m=0.06), straight)[i, 0] < 0 < m0  # tips about it
+    r = ShapePath.circle(0.2, 12)
+    assert loads.gait_stability(robot, r, robot.patterns[[i] * 12])["min_margin_m"] > \
+        loads.gait_stability(replace(robot, com_offset_m=0.06), r, robot.patterns[[i] * 12])["min_margin_m"]
