@@ -430,7 +430,7 @@ def _fit(robot: RobotModel, names: list[str], runs: list[RunInput], level: float
     starts, scanned = scan_starts(robot, names, runs, x0) if start is None else ([start], [])
     scale = typical_sizes(robot, names, x0)
 
-    def jac(x: np.ndarray) -> np.ndarray:  # forward differences of DIFF_STEP typical sizes (inward at a bound)
+    def differences(x: np.ndarray) -> np.ndarray:  # forward differences of DIFF_STEP typical sizes (inward at a bound)
         f0 = _residuals(robot, names, runs, x)
         out = np.empty((len(f0), len(x)))
         for i in range(len(x)):
@@ -441,8 +441,8 @@ def _fit(robot: RobotModel, names: list[str], runs: list[RunInput], level: float
         return out
 
     def local(x: np.ndarray, nfev: int):
-        return least_squares(lambda x: _residuals(robot, names, runs, x), _inside(x, lo, hi), jac=jac,
-                             bounds=(lo, hi), x_scale=scale, xtol=1e-8, ftol=1e-10, max_nfev=nfev)
+        return least_squares(lambda x: _residuals(robot, names, runs, x), _inside(x, lo, hi),
+                             jac=differences, bounds=(lo, hi), x_scale=scale, xtol=1e-8, ftol=1e-10, max_nfev=nfev)
 
     sols = [local(x, START_NFEV) for x in starts] if len(starts) > 1 else []  # a few steps from each start,
     best = min(sols, key=lambda r: float(r.cost)).x if sols else starts[0]  # then the lowest to convergence

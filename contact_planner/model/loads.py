@@ -104,8 +104,8 @@ def stability_margin(pos: np.ndarray, stance: np.ndarray, com: np.ndarray | None
 def load_shares(robot: RobotModel, pos: np.ndarray, stance: np.ndarray, model: str = "equal") -> np.ndarray:
     """Load shares (..., F) for the friction balance under a load model ('equal' | 'static').
 
-    Static: the balance shares about the robot's centre of mass (balanced_loads, centre_of_mass) with negative (tipping) loads raised to a
-    residual TIPPING_SHARE and the rest renormalised, so the Coulomb
+    Static: the balance shares about the robot's centre of mass (balanced_loads, centre_of_mass) with
+    negative (tipping) loads raised to a residual TIPPING_SHARE and the rest renormalised, so the Coulomb
     dissipation stays convex and well posed (a lone loaded foot would let
     the body spin freely); where that happens the stance is not statically
     stable (see `stability_margin`) and the `stable` constraint removes it.

@@ -3,9 +3,8 @@ perturbed parameters), intervals that hold the truth, held-out checks, and clear
 
 import subprocess
 import sys
-from pathlib import Path
-
 from dataclasses import replace
+from pathlib import Path
 
 import numpy as np
 import pytest
