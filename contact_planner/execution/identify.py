@@ -1,11 +1,12 @@
 """`contact-planner identify RUN...`: the robot model's free parameters fitted to recorded runs (ROS-agnostic).
 
 The model is the quasi-static simulator (simulate.set_point_steps: the full Coulomb balance at every
-instant, integrated on SE(2)) driven by the joint angles the driver READ (the record's joint_states,
-not the planned set-points): the body joints give the shape, a leg is in stance while its angle is
-nearer its stance angle than its swing angle. Its per-cycle displacement (the body frame at each
-cycle's start, cut at the record's cycle times, as the evaluation cuts the capture) is fitted to the
-measured one (the record re-evaluated with the evaluation core) by least squares
+instant, integrated on SE(2)) under the robot YAML's load model (`load: static`, the hexapod's: the force and
+moment balance of the weight about the centre of mass; `equal`: W/n) driven by the joint angles the driver
+READ (the record's joint_states, not the planned set-points): the body joints give the shape, a leg is in
+stance while its angle is nearer its stance angle than its swing angle. Its per-cycle displacement (the body
+frame at each cycle's start, cut at the record's cycle times, as the evaluation cuts the capture) is fitted
+to the measured one (the record re-evaluated with the evaluation core) by least squares
 (scipy.optimize.least_squares; residuals dx, dy in BL and dtheta in rad, weight ROTATION_WEIGHT).
 
 The parameter set (PARAMETERS), and why the other candidates are not in it:
@@ -14,24 +15,45 @@ The parameter set (PARAMETERS), and why the other candidates are not in it:
   forward, lateral and turning gaits weigh it differently, so gaits in several directions determine it.
 - `leg_length_m` = body.leg_length_m (the feet's effective reach from the segment axis): the lever of
   the feet about the segments; it scales the turning and the lateral travel.
+- `com_offset_m` = body.com_offset_m (the centre of mass along the body, m towards the head; static loads
+  only): where the static loads balance the weight, so which feet carry it and how a gait turns. A heavier
+  head loads the front feet, and under static loads that turns the lateral and diagonal gaits, which friction
+  and reach cannot express. Measured on the MuJoCo world of config/worlds/hexapod_lab.yaml (head 30 %
+  heavier; the probe set, 2026-12-18): fitted 1.15 cm (the world's own centre of mass is 0.84 cm ahead), and
+  the held-out errors of the lateral pair and the 135 deg gait fall from 72 % and 92 % to 24 % and 32 %
+  (mu_ratio and the reach alone under equal loads: 73 % and 86 %). MuJoCo's foot loads are closest to the
+  static ones about 0.84 cm (their mean L1 distance 0.08-0.12 of the weight, 0.10-0.13 about the origin,
+  0.16-0.21 from equal shares). Why a point on the body axis and not per-segment weights (the centre of
+  mass following the head as the body bends): both fit alike (the best residual rms 0.019 and 0.017, head
+  weight 1.4-1.5 against 1.3; held out 43/24/32 % and 18/36/47 %), and a point needs no segment model
+  and serves any robot YAML.
+  The residual in it has narrow valleys beside wide ones (at the start's friction and reach, the lab
+  probes: rms 0.07 at 1 cm, 0.09-0.10 at 0.5 and 1.5 cm, 0.13 at 0): the fit scans it (COM_SCAN values over
+  +-COM_BOUND_BL) and fits locally from the lowest local minima (SCAN_STARTS). Two gaits can leave it
+  ambiguous (a synthetic lateral and forward pair did); the probe set has three directions.
 - not `mu_along` / `mu_across` alone: with Coulomb friction the quasi-static balance is homogeneous in
   the coefficients (scaling both scales every force alike), so only their ratio moves the robot:
   asked for, they are refused as not identifiable;
-- not a load-model blend (equal <-> static) or a centre-of-mass offset: the robot YAML and the
-  planner's atlas share the weight equally (`load: equal` is the only model the YAML accepts), so a
-  fitted blend could not be planned with;
+- not a load-model blend (equal <-> static): fitted beside the centre of mass on the lab probes it stays
+  at 0.95-1.0 (static) and the held-out errors do not fall;
 - not the stability margin: a planning constraint (a request field), not part of the model of how a
   given gait moves; displacements of executed gaits cannot determine it;
 - not a servo lag: the input is the joint angles the driver read, which already carry the servos' lag,
   and the quasi-static model ignores time (only the path moves the body): a lag is seen only as a
-  shift of the cycle boundaries, to which periodic cycles are insensitive (a rank-deficient fit).
+  shift of the cycle boundaries, to which periodic cycles are insensitive (a rank-deficient fit);
+- not a displacement scale (an efficiency for what inertia loses at the 4 s cycle, docs/physics.md), a
+  rotation scale, or the angle at which a lifted foot leaves the ground: measured on the lab probes beside
+  the three above, none lowers the held-out errors (scale 0.96: forward 6 43 % -> 48 %; translation and
+  rotation scales 0.93, 1.19: 30 %, 24 %, 55 % for forward 6, the lateral pair, 135 deg against 43 %, 24 %,
+  32 %; the lift angle at 0.1-0.9 of the swing: within 3 points), so they are not parameters here.
 
 Each value comes with a confidence interval from the Jacobian at the solution (covariance
 s^2 (J^T J)^-1, s^2 the residual variance; Student t quantile at `level`). Refused with
 IdentificationError (a clear message): no runs, a run of another robot, an unknown or
-non-identifiable parameter name, too few usable cycles (invalid, tipped, or none), and a
+non-identifiable parameter name, the centre of mass under `load: equal`, too few usable cycles (invalid, tipped, or none), and a
 rank-deficient Jacobian (the gaits do not determine the parameters). The output is a copy of the
-robot YAML with the fitted values written into their keys and a note of the runs it was fitted on.
+robot YAML with the fitted values written into their keys (inserted into their block where the YAML
+lacks one: put_yaml_value) and a note of the runs it was fitted on.
 """
 
 from __future__ import annotations
