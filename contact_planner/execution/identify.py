@@ -50,10 +50,11 @@ The parameter set (PARAMETERS), and why the other candidates are not in it:
 Each value comes with a confidence interval from the Jacobian at the solution (covariance
 s^2 (J^T J)^-1, s^2 the residual variance; Student t quantile at `level`). Refused with
 IdentificationError (a clear message): no runs, a run of another robot, an unknown or
-non-identifiable parameter name, the centre of mass under `load: equal`, too few usable cycles (invalid, tipped, or none), and a
-rank-deficient Jacobian (the gaits do not determine the parameters). The output is a copy of the
-robot YAML with the fitted values written into their keys (inserted into their block where the YAML
-lacks one: put_yaml_value) and a note of the runs it was fitted on.
+non-identifiable parameter name, the centre of mass under `load: equal`, too few usable cycles
+(invalid, tipped, or none), and a rank-deficient Jacobian (the gaits do not determine the
+parameters). The output is a copy of the robot YAML with the fitted values written into their keys
+(inserted into their block where the YAML lacks one: put_yaml_value) and a note of the runs it was
+fitted on.
 """
 
 from __future__ import annotations
