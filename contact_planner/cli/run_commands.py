@@ -133,7 +133,8 @@ def add_identify_parser(sub) -> None:
                                         "robot YAML")
     p.add_argument("runs", nargs="*", help="run record folders (or folders of them)")
     p.add_argument("--params", default=None,
-                   help=f"comma-separated parameters (default {','.join(idf.DEFAULT_PARAMETERS)}; known: "
+                   help=f"comma-separated parameters (default {','.join(idf.DEFAULT_PARAMETERS)}, com_offset_m only "
+                        f"under load: static; known: "
                         f"{', '.join(idf.PARAMETERS)})")
     p.add_argument("--out", required=True, help="the calibrated robot YAML to write")
     p.add_argument("--robot", default=None, help="the model to fit (default: the runs' robot)")
