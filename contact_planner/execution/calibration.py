@@ -7,8 +7,8 @@ travel from the feet's reach as much as from friction), and each direction's pla
 together they determine mu_ratio, leg_length_m and the centre of mass (com_offset_m: a heavier head turns
 the lateral and diagonal gaits, which the forward one barely does; execution.identify). They are statically
 stable so that the robot does not tip onto its lifted feet (a tipped cycle is left out of the fit: the
-quasi-static model does not tip). A turning gait is not in the set: in the MuJoCo world a planned turn turns the other way
-than the quasi-static model says (a structural gap no value of these parameters closes; see
+quasi-static model does not tip). A turning gait is not in the set: in the MuJoCo world a planned turn turns
+the other way than the quasi-static model says (a structural gap no value of these parameters closes; see
 docs/calibration.md), and the fit would trade the travelling gaits' agreement for it.
 
 The same procedure runs offline (physics.recorded.offline_calibration: the MuJoCo world of a robot YAML with physics the
