@@ -59,13 +59,15 @@ DEFAULT_REQUESTED = (  # the gaits `--calibrate` re-plans when none is asked: he
     GaitSpec("lateral pair 6", "lateral", pair=True, switches=6, cycles=4, stable=True, stable_margin=PROBE_MARGIN_M),
     GaitSpec("heading 135", "135", stable=True, stable_margin=PROBE_MARGIN_M),
 )
+TRUE_MARGIN_M = 0.0115  # the true-model requests' margin: the hexapod's default (loads.default_margin); with
+# PROBE_MARGIN_M the calibrated forward re-plan tipped in the lab world (docs/calibration.md)
 TRUE_REQUESTED = (  # the same directions planned on the true model (static loads about the fitted centre of mass:
     # the fast models' atlas shares the weight equally and does not see it); a lateral gait, not a pair (the true
     # DP bounds the rotation itself)
-    GaitSpec("forward 6 true", "forward", switches=6, stable=True, stable_margin=PROBE_MARGIN_M, field_model="true"),
-    GaitSpec("lateral 6 true", "lateral", switches=6, cycles=4, stable=True, stable_margin=PROBE_MARGIN_M,
+    GaitSpec("forward 6 true", "forward", switches=6, stable=True, stable_margin=TRUE_MARGIN_M, field_model="true"),
+    GaitSpec("lateral 6 true", "lateral", switches=6, cycles=4, stable=True, stable_margin=TRUE_MARGIN_M,
              field_model="true"),
-    GaitSpec("heading 135 true", "135", stable=True, stable_margin=PROBE_MARGIN_M, field_model="true"),
+    GaitSpec("heading 135 true", "135", stable=True, stable_margin=TRUE_MARGIN_M, field_model="true"),
 )
 
 
