@@ -134,6 +134,21 @@ def test_a_fitted_key_the_robot_yaml_lacks_is_inserted_into_its_block():
         idf.put_yaml_value(old, "mass.com_offset_m", 0.01)
 
 
+def test_a_true_model_re_plan_keeps_its_margin_about_the_fitted_centre_of_mass():
+    """calibration.TRUE_REQUESTED plans on the true model (static loads): a robot whose centre of mass is 1.15 cm
+    ahead gets a gait statically stable by the requested margin about that point, not about the body origin."""
+    from contact_planner.execution.calibration import TRUE_REQUESTED, plan_execution
+    from contact_planner.model import loads
+
+    spec = TRUE_REQUESTED[2]
+    ahead = replace(load_robot("hexapod"), com_offset_m=0.0115)
+    gait = plan_execution(Planner(ahead, grid=7), spec, 4.0, 0.4).result.gait
+    assert spec.field_model == "true" and gait.load_model == "static"
+    about_com = loads.gait_stability(ahead, gait.path, gait.stance())["min_margin_m"]
+    about_origin = loads.gait_stability(replace(ahead, com_offset_m=0.0), gait.path, gait.stance())["min_margin_m"]
+    assert about_com >= spec.stable_margin - 1e-4 and about_origin < about_com - 0.005
+
+
 def test_a_rank_deficient_jacobian_is_refused_with_the_combination():
     jac = np.array([[1.0, 2.0], [2.0, 4.0], [3.0, 6.0]])  # the columns are dependent
     with pytest.raises(idf.IdentificationError, match="rank-deficient.*mu_ratio.*leg_length_m"):
