@@ -103,6 +103,8 @@ class RobotModel:
     load_model: str = "static"  # the true model's normal loads (YAML load: static | equal); fast models: equal
     stable_margin_m: float | None = None  # the default stability margin (YAML stable_margin_m; None: the
     # formula of loads.default_margin, from the foot lift and the centre-of-mass height)
+    com_offset_m: float = 0.0  # the centre of mass's offset along the body x axis (m, towards the head) from the
+    # body origin (YAML body.com_offset_m): where the static loads balance the weight (model/loads.py)
 
     @property
     def servo_speed_limit(self) -> float:
@@ -131,8 +133,9 @@ class RobotModel:
         return [n for n, on in zip(self.leg_names, self.patterns[index], strict=True) if on]
 
     def cache_key(self) -> dict[str, Any]:
-        """Every input that changes the connection atlas."""
-        return {
+        """Every input that changes the connection atlas or the true model's tables (a centre-of-mass offset
+        moves the static loads; named only when set, so the tables of a robot without one keep their names)."""
+        return ({"com_offset_m": self.com_offset_m} if self.com_offset_m else {}) | {
             "n_segments": self.n_segments,
             "segment_length": self.segment_length,
             "leg_length": self.leg_length,
@@ -171,7 +174,7 @@ def robot_from_dict(data: Any, source: str = "<robot>") -> RobotModel:
     if not isinstance(data, dict):
         raise RobotConfigError(f"{source}: the top level must be a mapping")
     rd = KeyReader(data, source)
-    name, n_seg, seg_len, leg_len = _read_body(rd)
+    name, n_seg, seg_len, leg_len, com = _read_body(rd)
     names, basis, shape_range, joint_limit, grid = _read_shape(rd, n_seg)
     friction = _read_friction(rd)
     load, margin = _read_load(rd, data)
@@ -188,21 +191,28 @@ def robot_from_dict(data: Any, source: str = "<robot>") -> RobotModel:
         legs=tuple(legs), patterns=patterns, mirror_legs=mirror, min_stance=min_stance,
         gait_radius=radius, gait_samples=samples, joints=joints, source=source,
         servo_no_load_rpm=no_load_rpm, servo_speed_margin=speed_margin,
-        physics=read_physics(rd, leg_len), load_model=load, stable_margin_m=margin,
+        physics=read_physics(rd, leg_len), load_model=load, stable_margin_m=margin, com_offset_m=com,
     )
     robot.mirror_patterns()  # raises if the pattern set is not mirror-closed
     return robot
 
 
-def _read_body(rd: KeyReader) -> tuple[str, int, float, float]:
-    """name, body.segments, body.segment_length_m and body.leg_length_m (m)."""
+def _read_body(rd: KeyReader) -> tuple[str, int, float, float, float]:
+    """name, body.segments, body.segment_length_m, body.leg_length_m and body.com_offset_m (m; the centre of
+    mass inside the body)."""
     name = rd.get("name", str)
     if not 0 < len(name) <= 64 or not name.isprintable():
         raise rd.fail("name", "expected 1 to 64 printable characters")
     n_seg = rd.get("body.segments", int)
     if not 2 <= n_seg <= MAX_SEGMENTS:
         raise rd.fail("body.segments", f"need 2 to {MAX_SEGMENTS} segments, got {n_seg}")
-    return name, n_seg, rd.positive("body.segment_length_m"), rd.positive("body.leg_length_m")
+    seg_len = rd.positive("body.segment_length_m")
+    leg_len = rd.positive("body.leg_length_m")
+    com = rd.get("body.com_offset_m", float, 0.0)
+    if abs(com) >= n_seg * seg_len / 2 - 1e-12:  # at the head's tip or beyond
+        raise rd.fail("body.com_offset_m", f"a centre of mass {com} m from the body origin is outside the body "
+                                           f"(within +-{n_seg * seg_len / 2:g} m, half the body length)")
+    return name, n_seg, seg_len, leg_len, float(com)
 
 
 def _read_shape(rd: KeyReader, n_seg: int) -> tuple[list[str], np.ndarray, float, float, int]:

@@ -4,10 +4,11 @@ The probe set (PROBE_SET): three short statically stable gaits (`stable`, margin
 switches, 3 cycles each) in three directions: forward, lateral and a 45 deg heading. Different directions
 weigh the friction anisotropy differently (forward travel comes from the along/across balance, lateral
 travel from the feet's reach as much as from friction), and each direction's plan uses its own stances, so
-together they determine mu_ratio and leg_length_m (execution.identify). They are statically stable so that
-the robot does not tip onto its lifted feet (a tipped cycle is left out of the fit: the quasi-static model
-does not tip). A turning gait is not in the set: in the MuJoCo world a planned turn turns the other way
-than the quasi-static model says (a structural gap no value of these parameters closes; see
+together they determine mu_ratio, leg_length_m and the centre of mass (com_offset_m: a heavier head turns
+the lateral and diagonal gaits, which the forward one barely does; execution.identify). They are statically
+stable so that the robot does not tip onto its lifted feet (a tipped cycle is left out of the fit: the
+quasi-static model does not tip). A turning gait is not in the set: in the MuJoCo world a planned turn turns
+the other way than the quasi-static model says (a structural gap no value of these parameters closes; see
 docs/calibration.md), and the fit would trade the travelling gaits' agreement for it.
 
 The same procedure runs offline (physics.recorded.offline_calibration: the MuJoCo world of a robot YAML with physics the
@@ -45,6 +46,7 @@ class GaitSpec:
     cycles: int = 3
     stable: bool = False
     stable_margin: float = 0.0
+    field_model: str = "potential"  # "true": the true model (static loads about the centre of mass; not a pair)
 
 
 PROBE_SET = (
@@ -57,6 +59,16 @@ DEFAULT_REQUESTED = (  # the gaits `--calibrate` re-plans when none is asked: he
     GaitSpec("lateral pair 6", "lateral", pair=True, switches=6, cycles=4, stable=True, stable_margin=PROBE_MARGIN_M),
     GaitSpec("heading 135", "135", stable=True, stable_margin=PROBE_MARGIN_M),
 )
+TRUE_MARGIN_M = 0.0115  # the true-model requests' margin: the hexapod's default (loads.default_margin); with
+# PROBE_MARGIN_M the calibrated forward re-plan tipped in the lab world (docs/calibration.md)
+TRUE_REQUESTED = (  # the same directions planned on the true model (static loads about the fitted centre of mass:
+    # the fast models' atlas shares the weight equally and does not see it); a lateral gait, not a pair (the true
+    # DP bounds the rotation itself)
+    GaitSpec("forward 6 true", "forward", switches=6, stable=True, stable_margin=TRUE_MARGIN_M, field_model="true"),
+    GaitSpec("lateral 6 true", "lateral", switches=6, cycles=4, stable=True, stable_margin=TRUE_MARGIN_M,
+             field_model="true"),
+    GaitSpec("heading 135 true", "135", stable=True, stable_margin=TRUE_MARGIN_M, field_model="true"),
+)
 
 
 def along(direction: str, d) -> float:
@@ -68,7 +80,7 @@ def along(direction: str, d) -> float:
 def plan_execution(planner, spec: GaitSpec, period_s: float, switch_s: float):
     """The executed cycles of `spec` planned by `planner` (execution.executed_plan.Execution)."""
     req = PlanRequest(direction=spec.direction, contact_switches=spec.switches, pair=spec.pair,
-                      stable=spec.stable, stable_margin=spec.stable_margin)
+                      stable=spec.stable, stable_margin=spec.stable_margin, field_model=spec.field_model)
     return build_execution(planner.robot, planner.plan(req, progress=False), cycles=spec.cycles,
                            cycle_period_s=period_s, switch_duration_s=switch_s)
 

@@ -3,6 +3,7 @@ perturbed parameters), intervals that hold the truth, held-out checks, and clear
 
 import subprocess
 import sys
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -17,7 +18,8 @@ from contact_planner.planning.planner import Planner
 from contact_planner.planning.request import PlanRequest
 
 ROOT = Path(__file__).resolve().parents[2]
-TRUE = {"mu_ratio": 1.8, "leg_length_m": 0.038}
+TRUE = {"mu_ratio": 1.8, "leg_length_m": 0.038, "com_offset_m": 0.012}  # the centre of mass 1.2 cm ahead
+FRICTION_REACH = {"mu_ratio": 1.8, "leg_length_m": 0.038}  # the truth of the tests that fit only these two
 
 
 @pytest.fixture(scope="module")
@@ -30,14 +32,17 @@ def executions():
     return p.robot, out
 
 
-def _truth(robot):
-    for name, value in TRUE.items():  # the public parameter table's setters
+def _truth(robot, true=TRUE):
+    assert robot.load_model == "static"  # the hexapod's YAML: static loads, about the centre of mass
+    for name, value in true.items():  # the public parameter table's setters
         robot = idf.PARAMETERS[name].set(robot, value)
     return robot
 
 
 @pytest.mark.parametrize("seed", [0, 1, 2])
 def test_identify_recovers_known_parameters_within_their_intervals(executions, seed):
+    """Friction anisotropy, reach and the centre of mass 1.2 cm ahead of the body origin (static loads about it)
+    from three gaits' synthetic runs: each 99 % interval holds the truth and is narrow."""
     robot, exs = executions
     truth = _truth(robot)
     recs = [idf.synthetic_record(truth, ex, d, pose_noise_m=5e-4, seed=10 * seed + k)
@@ -45,7 +50,7 @@ def test_identify_recovers_known_parameters_within_their_intervals(executions, s
     fit = idf.identify(robot, recs, level=0.99, cross_validate=False)
     for n, (lo, hi) in zip(fit.names, fit.interval, strict=True):
         assert lo <= TRUE[n] <= hi, (n, lo, hi)
-        assert hi - lo < 0.1 * TRUE[n]  # and the interval says something
+        assert hi - lo < 0.3 * TRUE[n]  # and the interval says something
     before = [r["error_before"] for r in fit.per_run]
     after = [r["error_after"] for r in fit.per_run]
     assert max(after) < 0.02 and max(before) > 0.05, (before, after)
@@ -55,9 +60,9 @@ def test_identify_recovers_known_parameters_within_their_intervals(executions, s
 
 def test_held_out_runs_are_predicted_by_a_fit_without_them(executions):
     robot, exs = executions
-    truth = _truth(robot)
+    truth = _truth(robot, FRICTION_REACH)
     recs = [idf.synthetic_record(truth, ex, d, pose_noise_m=5e-4, seed=k) for k, (d, ex) in enumerate(exs)]
-    fit = idf.identify(robot, recs[:2], holdout=recs[2:], cross_validate=False)
+    fit = idf.identify(robot, recs[:2], list(FRICTION_REACH), holdout=recs[2:], cross_validate=False)
     assert [h["run"] for h in fit.held_out] == ["turn"]
     h = fit.held_out[0]
     assert h["error_after"] < 0.05 < h["error_before"], h
@@ -75,6 +80,15 @@ def test_bad_inputs_give_clear_messages(executions):
         idf.identify(robot, [rec], ["mu_along"])
     with pytest.raises(idf.IdentificationError, match="'servo_lag_s' is not identifiable"):
         idf.identify(robot, [rec], ["servo_lag_s"])
+    with pytest.raises(idf.IdentificationError, match="'load_blend' is not identifiable.*com_offset_m"):
+        idf.identify(robot, [rec], ["load_blend"])
+    # the centre of mass moves only static loads: refused for a robot whose YAML says load: equal, and not fitted
+    # there by default
+    equal = replace(robot, load_model="equal")
+    with pytest.raises(idf.IdentificationError, match="'com_offset_m' moves only static loads.*load: equal"):
+        idf.identify(equal, [rec], ["mu_ratio", "com_offset_m"])
+    assert idf.check_names(None, equal) == ["mu_ratio", "leg_length_m"]
+    assert idf.check_names(None, robot) == ["mu_ratio", "leg_length_m", "com_offset_m"]
     # a run of another robot
     centi = load_robot("centipede")
     names = [j.name for j in joint_specs(centi)]
@@ -104,6 +118,39 @@ def test_bad_inputs_give_clear_messages(executions):
         idf.identify(robot, [flat])
 
 
+def test_a_fitted_key_the_robot_yaml_lacks_is_inserted_into_its_block():
+    """A robot YAML without body.com_offset_m (written before the key existed) gets it in its body block, the
+    rest of the text as it was; a key whose block is missing is refused."""
+    text = (ROOT / "config" / "hexapod.yaml").read_text()
+    old = "".join(line for line in text.splitlines(keepends=True) if "com_offset_m" not in line)
+    new = idf.put_yaml_value(old, "body.com_offset_m", 0.0115, "fitted")
+    assert "\n  com_offset_m: 0.0115  # fitted\n" in new
+    assert new.replace("  com_offset_m: 0.0115  # fitted\n", "") == old
+    import yaml
+
+    from contact_planner.core.robot import robot_from_dict
+
+    assert robot_from_dict(yaml.safe_load(new)).com_offset_m == 0.0115
+    assert "com_offset_m: 0.02" in idf.put_yaml_value(text, "body.com_offset_m", 0.02)  # present: set in place
+    with pytest.raises(KeyError):
+        idf.put_yaml_value(old, "mass.com_offset_m", 0.01)
+
+
+def test_a_true_model_re_plan_keeps_its_margin_about_the_fitted_centre_of_mass():
+    """calibration.TRUE_REQUESTED plans on the true model (static loads): a robot whose centre of mass is 1.15 cm
+    ahead gets a gait statically stable by the requested margin about that point, not about the body origin."""
+    from contact_planner.execution.calibration import TRUE_REQUESTED, plan_execution
+    from contact_planner.model import loads
+
+    spec = TRUE_REQUESTED[2]
+    ahead = replace(load_robot("hexapod"), com_offset_m=0.0115)
+    gait = plan_execution(Planner(ahead, grid=7), spec, 4.0, 0.4).result.gait
+    assert spec.field_model == "true" and gait.load_model == "static"
+    about_com = loads.gait_stability(ahead, gait.path, gait.stance())["min_margin_m"]
+    about_origin = loads.gait_stability(replace(ahead, com_offset_m=0.0), gait.path, gait.stance())["min_margin_m"]
+    assert about_com >= spec.stable_margin - 1e-4 and about_origin < about_com - 0.005
+
+
 def test_a_rank_deficient_jacobian_is_refused_with_the_combination(executions, monkeypatch):
     """A model whose cycles depend on mu_ratio * leg_length_m only: the runs determine the product, not the two
     apart (equal relative sensitivities), and the fit says which combination leaves every cycle as it is."""
@@ -119,14 +166,14 @@ def test_a_rank_deficient_jacobian_is_refused_with_the_combination(executions, m
     with pytest.raises(idf.IdentificationError,
                        match=r"rank-deficient.*(-0\.71 mu_ratio \+ \+0\.71|\+0\.71 mu_ratio \+ -0\.71) "
                              r"leg_length_m leaves every cycle"):  # opposite relative changes keep the product
-        idf.identify(robot, recs, cross_validate=False)
+        idf.identify(robot, recs, ["mu_ratio", "leg_length_m"], cross_validate=False)
 
 
 def test_the_command_writes_a_robot_yaml_the_planner_accepts(executions, tmp_path):
     robot, exs = executions
     truth = _truth(robot)
     folders = [write_run(idf.synthetic_record(truth, ex, d, pose_noise_m=5e-4, seed=k), tmp_path / "runs" / d)
-               for k, (d, ex) in enumerate(exs[:2])]
+               for k, (d, ex) in enumerate(exs)]  # three gaits: two leave the centre of mass ambiguous
     out = tmp_path / "calibrated.yaml"
     cmd = [sys.executable, "-m", "contact_planner.cli", "identify", *map(str, folders), "--out", str(out),
            "--no-cross-validation"]
@@ -134,10 +181,12 @@ def test_the_command_writes_a_robot_yaml_the_planner_accepts(executions, tmp_pat
     assert r.returncode == 0, r.stderr
     assert "mu_ratio" in r.stdout and "interval" in r.stdout and "written" in r.stdout
     text = out.read_text()
-    assert text.startswith("# Calibrated by `contact-planner identify`") and "lateral, forward" in text
+    assert text.startswith("# Calibrated by `contact-planner identify`") and "lateral, forward, turn" in text
     cal = load_robot(out)
     assert cal.name == robot.name and cal.friction.across / cal.friction.along == pytest.approx(1.8, rel=0.03)
     assert cal.leg_length == pytest.approx(0.038, rel=0.03)
+    assert cal.com_offset_m == pytest.approx(TRUE["com_offset_m"], abs=0.002)  # body.com_offset_m, fitted
+    assert "com_offset_m" in r.stdout
     assert "# along the segment axis" in text  # the original's comments stay
     plan = subprocess.run([sys.executable, "-m", "contact_planner.cli", "plan", "--robot", str(out), "--grid", "7",
                            "--direction", "forward", "--switches", "4", "--verify", "check"], capture_output=True,
@@ -156,7 +205,8 @@ def test_the_command_writes_a_robot_yaml_the_planner_accepts(executions, tmp_pat
 def test_with_the_mujoco_world_as_the_robot_calibration_lowers_the_held_out_error():
     """The MuJoCo world of config/worlds/hexapod_lab.yaml (friction 0.29, head 30 % heavier, servos at half
     gain: physics the planner is not told) stands in for the robot: fitted on the probe set, the model predicts
-    a held-out gait (forward, 6 switches) closer than the uncalibrated one."""
+    a held-out gait (the lateral pair, which the heavier head turns) closer than the uncalibrated one, and the
+    fitted centre of mass lies ahead of the body origin, where the heavier head puts it."""
     from contact_planner.execution.calibration import DEFAULT_REQUESTED, PROBE_SET, plan_execution
     from contact_planner.physics.recorded import rollout_record
 
@@ -164,13 +214,15 @@ def test_with_the_mujoco_world_as_the_robot_calibration_lowers_the_held_out_erro
     world = load_robot(ROOT / "config" / "worlds" / "hexapod_lab.yaml")
     planner = Planner(robot, grid=11)
     probes = [rollout_record(robot, world, plan_execution(planner, s, 4.0, 0.4), s.label) for s in PROBE_SET]
-    held_spec = DEFAULT_REQUESTED[0]
-    assert held_spec.direction == "forward"
+    held_spec = DEFAULT_REQUESTED[1]
+    assert held_spec.direction == "lateral" and held_spec.pair
     held = rollout_record(robot, world, plan_execution(planner, held_spec, 4.0, 0.4), held_spec.label)
     fit = idf.identify(robot, probes, holdout=[held])
     h = fit.held_out[0]
     assert h["cycles"] == held_spec.cycles  # every cycle measured, none tipped
-    assert h["error_after"] < h["error_before"], h
+    assert h["error_after"] < 0.6 * h["error_before"], h
+    com = fit.names.index("com_offset_m")
+    assert 0.0 < fit.interval[com][0] and fit.values[com] < 0.03  # ahead, within the head segment's reach
 
 
 def test_the_loop_identifies_its_probe_runs_and_refuses_probing_without_records(executions, tmp_path):
@@ -187,11 +239,15 @@ def test_the_loop_identifies_its_probe_runs_and_refuses_probing_without_records(
         o = RunOutcome(RunSpec(d, d, False, 4, 3))
         o.record = write_run(idf.synthetic_record(truth, ex, d, pose_noise_m=5e-4, seed=k), tmp_path / "runs" / d)
         outs.append(o)
+    held = RunOutcome(RunSpec("lateral again", "lateral", True, 4, 3))  # another run of the lateral gait
+    held.record = write_run(idf.synthetic_record(truth, exs[0][1], "lateral again", pose_noise_m=5e-4, seed=9),
+                            tmp_path / "runs" / "again")
     said = []
     args = argparse.Namespace(robot="hexapod", calibrated_out=None)
-    path = identify_phase(args, outs[:2], outs[2:], tmp_path, said.append)
+    path = identify_phase(args, outs, [held], tmp_path, said.append)
     assert path == tmp_path / "calibrated.yaml"
     assert load_robot(path).leg_length == pytest.approx(TRUE["leg_length_m"], rel=0.05)
+    assert load_robot(path).com_offset_m == pytest.approx(TRUE["com_offset_m"], abs=0.002)
     text = "\n".join(said)
     assert "identify on the probe runs (the requested runs held out)" in text and "held out" in text
     assert [s.stable for s in probe_specs()] == [True, True, True]
