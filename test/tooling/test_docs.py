@@ -1,0 +1,143 @@
+"""Every `contact-planner` command the docs show exists with the flags they give it.
+
+Scanned: README.md and docs/*.md, fenced code blocks and inline code spans. A command is the text from
+`contact-planner` (or `tools/run.sh`, `python -m contact_planner.cli`) to the next shell operator or comment;
+shell continuation lines are joined first. Its sub-command must exist, every `--flag` it names must be
+one of that sub-command's options, spelled out (argparse would accept an abbreviation), and the repository
+files it reads (`--gait`, `--world-robot`, `--path fourier:config/...`) must exist. A concrete command
+(no synopsis brackets `[ ] | ...`, no placeholder such as FILE, RUN, N or <d>, no glob) with more than the
+sub-command's name is also parsed by the real argument parser, values and all; nothing is run.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import io
+import re
+import shlex
+from dataclasses import dataclass
+from functools import cache
+from itertools import pairwise
+from pathlib import Path
+
+import pytest
+
+from contact_planner.cli.args import build_parser
+from contact_planner.cli.commands import COMMANDS
+
+ROOT = Path(__file__).resolve().parents[2]
+PAGES = sorted((ROOT / "docs").glob("*.md")) + [ROOT / "README.md"]
+
+FENCE = re.compile(r"^```[^\n]*\n(.*?)^```", re.S | re.M)
+SPAN = re.compile(r"`([^`\n]+(?:\n[^`\n]+)*)`")  # an inline code span, possibly wrapped over lines
+START = re.compile(r"(?:^|(?<=\s))(?:contact-planner|(?:\./)?tools/run\.sh|python3? -m contact_planner\.cli)(?=\s|$)")
+OPERATOR = re.compile(r"\s(?:\|\||&&|\||;|&|\d?>>?|<)\s|\s#.*$", re.S)  # spaced shell operators, comments
+FLAG = re.compile(r"(?<![\w-])--[a-z][a-z0-9-]*")
+PLACEHOLDER = re.compile(r"^[A-Z][A-Z0-9_-]*(?:\.[a-z0-9]+)?$|<[^>]*>|\*|\.\.\.")
+INPUTS = {"--gait", "--world-robot"}  # flags whose value is a file the repository ships
+SYNOPSIS = re.compile(r"[\[\]]|(?<=\w)\|(?=[\w-])")
+
+
+@dataclass(frozen=True)
+class Command:
+    where: str
+    text: str  # from the sub-command on, e.g. "plan --switches 4"
+
+    @property
+    def concrete(self) -> bool:
+        return not SYNOPSIS.search(self.text) and not any(PLACEHOLDER.search(t) for t in self.text.split())
+
+
+def commands_in(text: str, where: str) -> list[Command]:
+    """The commands of one code block or span (continuation lines joined, stopped at an operator)."""
+    text = re.sub(r"\\\n\s*", " ", text)
+    out = []
+    for line in text.splitlines():
+        for m in START.finditer(line):
+            rest = OPERATOR.split(line[m.end():] + " ", maxsplit=1)[0].strip()
+            out.append(Command(where, rest if rest or "run.sh" not in m.group(0) else "loop"))
+    return out
+
+
+def doc_commands(pages: list[Path] = PAGES) -> list[Command]:
+    found = []
+    for page in pages:
+        text = page.read_text()
+        name = page.relative_to(ROOT).as_posix() if page.is_relative_to(ROOT) else page.name
+        for block in FENCE.finditer(text):
+            found += commands_in(block.group(1), f"{name} (code block)")
+        for span in SPAN.finditer(FENCE.sub("", text)):
+            found += commands_in(span.group(1).replace("\n", " "), f"{name} (`{span.group(1)[:60]}`)")
+    return found
+
+
+def _parse(argv: list[str]) -> tuple[int, str]:
+    """Parse argv with the real parser: (exit status, what it printed); status 0 when it parsed."""
+    out, err = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        try:
+            build_parser(COMMANDS).parse_args(argv)
+        except SystemExit as exc:
+            return int(exc.code or 0) or (0 if argv[-1:] == ["--help"] else 2), out.getvalue() + err.getvalue()
+    return 0, ""
+
+
+@cache
+def options_of(sub: str) -> frozenset[str] | None:
+    """The long options of a sub-command, read from its --help; None when there is no such sub-command."""
+    status, text = _parse([sub, "--help"])
+    return frozenset(FLAG.findall(text)) if status == 0 else None
+
+
+def problems(cmd: Command) -> list[str]:
+    words = cmd.text.split()
+    if not words or not re.fullmatch(r"[a-z][a-z-]*", words[0]):
+        return []  # `contact-planner` alone, or `contact-planner <command>`: no sub-command named
+    options = options_of(words[0])
+    if options is None:
+        return [f"{cmd.where}: no sub-command {words[0]!r}"]
+    bad = [f"{cmd.where}: `{words[0]}` has no option {f}" for f in FLAG.findall(cmd.text) if f not in options]
+    for flag, value in pairwise(words):  # the repository's input files a command reads exist
+        path = value.removeprefix("fourier:") if flag in INPUTS or value.startswith("fourier:config/") else ""
+        if path and not PLACEHOLDER.search(path) and not (ROOT / path).exists():
+            bad.append(f"{cmd.where}: {flag} {value}: no such file in the repository")
+    if not bad and cmd.concrete and len(words) > 1:  # `contact-planner identify` alone names the command
+        status, said = _parse(shlex.split(cmd.text))
+        if status:
+            bad.append(f"{cmd.where}: `contact-planner {cmd.text}` does not parse: {said.strip().splitlines()[-1]}")
+    return bad
+
+
+def test_the_docs_show_commands():
+    found = doc_commands()
+    assert len(found) > 40 and sum(c.concrete for c in found) > 10  # the scan sees the pages' commands
+
+
+def test_every_documented_command_parses():
+    bad = [p for cmd in doc_commands() for p in problems(cmd)]
+    assert not bad, "\n".join(bad)
+
+
+@pytest.mark.parametrize("page, wrong", [
+    ("```\ncontact-planner plan --direction lateral \\\n    --switch-count 4   # comment\n```\n", "--switch-count"),
+    ("`contact-planner simulate [--engine mujoco] [--cycle N]`\n", "--cycle"),  # an abbreviation is not enough
+    ("`contact-planner plan --verify\nsometimes`\n", "invalid choice"),  # a bad value, span wrapped over lines
+    ("```\nnice -n 5 contact-planner loop --no-pair | tee x && contact-planner lope\n```\n", "no sub-command"),
+    ("`tools/run.sh atlas --grid eleven`\n", "does not parse"),
+    ("`contact-planner loop --gait config/gaits/hexapod-sideways.json`\n", "no such file"),
+])
+def test_a_planted_wrong_command_is_reported(tmp_path, page, wrong):
+    (tmp_path / "page.md").write_text("Text `contact-planner` and `contact-planner <command>`.\n" + page)
+    found = doc_commands([tmp_path / "page.md"])
+    bad = [p for cmd in found for p in problems(cmd)]
+    assert len(bad) == 1 and wrong in bad[0], bad
+
+
+def test_placeholders_and_synopses_are_checked_by_flag_name_only():
+    block = ("contact-planner identify RUN... --out FILE.yaml\ncontact-planner plan --grid N  # N: points\n"
+             "contact-planner simulate --gait config/gaits/hexapod-<d>-mujoco.json\n")
+    found = commands_in(block, "x") + commands_in("contact-planner atlas --robot hexapod|centipede [--grid N]", "y")
+    assert [c.concrete for c in found] == [False, False, False, False]
+    assert not [p for c in found for p in problems(c)]
+    assert not problems(Command("z", "plan --grid N"))  # a placeholder value: flag names only ...
+    assert problems(Command("z", "plan --grid eleven"))  # ... a concrete bad value is parsed and refused
