@@ -1,7 +1,7 @@
 """Control period while big trajectories arrive: driver_node as installed, the emulator in a child process.
 
 The emulated chain time-stamps every sync write it receives, so the control
-period is measured from outside the driver. Windows: 3 s idle; 3 s from
+period is measured from outside the driver. Windows: 3 s idle; 3 s from a 10,000-point trajectory; 3 s from
 publishing a trajectory at the default size cap (100,000 points, accepted:
 parsed and validated off the bus thread); 3 s from publishing 1,000,000 points
 (refused from the serialized size before deserializing). Prints p50 / p99 /
