@@ -52,7 +52,7 @@ def _common(sp: argparse.ArgumentParser) -> None:
                                                  "file's path) (degrees; default: the robot's circle)")
     sp.add_argument("--samples", type=int, default=None, help="shapes on the gait path (default: robot YAML)")
     sp.add_argument("--grid", type=int, default=None, help="atlas grid points per axis")
-    sp.add_argument("--json", action="store_true")
+    sp.add_argument("--json", action="store_true", help="print the result as JSON")
 
 
 def _add_atlas(sub, commands: Mapping[str, Callable[[argparse.Namespace], int]]) -> None:
@@ -143,15 +143,16 @@ def _add_simulate(sub, commands: Mapping[str, Callable[[argparse.Namespace], int
     """The `simulate` sub-command."""
     si = sub.add_parser("simulate", help="plan (or load) a gait and simulate it with the full quasi-static model")
     _common(si)
-    si.add_argument("--switches", dest="contact_switches", type=int, default=None)
+    si.add_argument("--switches", dest="contact_switches", type=int, default=None,
+                    help="contact switches per cycle (0 or >= 2; default 6)")
     si.add_argument("--gait", help="simulate a gait file (JSON or YAML) instead of planning")
     si.add_argument("--cycles", type=int, default=None,
                     help="executed cycles (default 1, or 4 = gait partner partner gait with --pair)")
     si.add_argument("--pair", action="store_true",
                     help="execute the gait and its partner as planned: gait, partner, partner, gait, ...")
     si.add_argument("--noise", type=_float, default=None, metavar="P", help="execution noise per leg and arc")
-    si.add_argument("--trials", type=int, default=10)
-    si.add_argument("--seed", type=int, default=0)
+    si.add_argument("--trials", type=int, default=10, help="with --noise: simulated trials (default 10)")
+    si.add_argument("--seed", type=int, default=0, help="with --noise: seed of the noise (default 0)")
     si.add_argument("--plot", help="write the simulated body track to FILE.png")
     si.add_argument("--trajectory", help="simulate joint set-points from FILE.csv (as `trajectory --out` writes)")
     si.add_argument("--engine", choices=("quasistatic", "mujoco"), default="quasistatic",
@@ -170,7 +171,8 @@ def _add_trajectory(sub, commands: Mapping[str, Callable[[argparse.Namespace], i
     """The `trajectory` sub-command."""
     tj = sub.add_parser("trajectory", help="write the joint set-points of a gait (or a plan) to CSV")
     _common(tj)
-    tj.add_argument("--switches", dest="contact_switches", type=int, default=None)
+    tj.add_argument("--switches", dest="contact_switches", type=int, default=None,
+                    help="contact switches per cycle (0 or >= 2; default 6)")
     tj.add_argument("--gait", help="a gait file (JSON or YAML) instead of planning")
     tj.add_argument("--cycles", type=int, default=None,
                     help="executed cycles (default 1, or 4 = gait partner partner gait with --pair)")
@@ -183,10 +185,10 @@ def _add_trajectory(sub, commands: Mapping[str, Callable[[argparse.Namespace], i
 def _add_reproduce(sub, commands: Mapping[str, Callable[[argparse.Namespace], int]]) -> None:
     """The `reproduce` sub-command."""
     rp = sub.add_parser("reproduce", help="the paper's results: tables, report.md and figures")
-    rp.add_argument("--out", default="out/reproduce")
+    rp.add_argument("--out", default="out/reproduce", help="folder of report.md, summary.json and the figures")
     rp.add_argument("--grid", type=int, default=None, help="atlas grid for both robots (default: their YAML)")
-    rp.add_argument("--cycles", type=int, default=5)
-    rp.add_argument("--trials", type=int, default=6)
+    rp.add_argument("--cycles", type=int, default=5, help="simulated cycles per gait (the paper: 5)")
+    rp.add_argument("--trials", type=int, default=6, help="trials of the execution-noise study")
     rp.add_argument("--no-physics", dest="physics", action="store_false",
                     help="leave out the reality-gap section (the gaits in the MuJoCo world, about a minute)")
     rp.set_defaults(func=commands["reproduce"])
@@ -195,13 +197,15 @@ def _add_reproduce(sub, commands: Mapping[str, Callable[[argparse.Namespace], in
 def _add_demo(sub, commands: Mapping[str, Callable[[argparse.Namespace], int]]) -> None:
     """The `demo` sub-command."""
     de = sub.add_parser("demo", help="plan a gait and play it on an emulated AX-12A bus (the default run)")
-    de.add_argument("--robot", default="hexapod")
-    de.add_argument("--direction", default="lateral")
-    de.add_argument("--switches", dest="contact_switches", type=int, default=6)
+    de.add_argument("--robot", default="hexapod", help="hexapod | centipede | PATH.yaml")
+    de.add_argument("--direction", default="lateral", help="forward | lateral (default) | turn | heading in degrees")
+    de.add_argument("--switches", dest="contact_switches", type=int, default=6,
+                    help="contact switches per cycle (default 6)")
     de.add_argument("--no-pair", dest="pair", action="store_false",
                     help="play the gait alone (default: gait, partner, partner, gait)")
     de.add_argument("--cycles", type=int, default=None, help="executed cycles (default 4 with the pair, else 1)")
-    de.add_argument("--period", dest="cycle_period_s", type=_float, default=3.0, help="body motion per cycle, s")
+    de.add_argument("--period", dest="cycle_period_s", type=_float, default=3.0,
+                    help="body motion per cycle, s (default 3)")
     de.set_defaults(func=commands["demo"])
 
 

@@ -134,8 +134,8 @@ def cmd_calibrate(args) -> int:
 def add_parser(sub) -> None:
     ca = sub.add_parser("calibrate", help="servo zero offsets from the zero pose, into a copy of the robot YAML")
     ca.add_argument("--robot", default="hexapod", help="hexapod | PATH.yaml (with a joints servo map)")
-    ca.add_argument("--port", default="/dev/ttyUSB0")
-    ca.add_argument("--baudrate", type=int, default=1_000_000)
+    ca.add_argument("--port", default="/dev/ttyUSB0", help="servo bus device (default /dev/ttyUSB0)")
+    ca.add_argument("--baudrate", type=int, default=1_000_000, help="bus baud rate, bit/s (default 1000000)")
     ca.add_argument("--latency-timer-ms", type=float, default=None,
                     help="the USB adapter's latency timer (default: the SDK's 16 ms)")
     ca.add_argument("--out", help="the calibrated copy (default: ROBOT_calibrated.yaml here)")
