@@ -11,6 +11,7 @@ sub-command's name is also parsed by the real argument parser, values and all; n
 
 from __future__ import annotations
 
+import ast
 import contextlib
 import io
 import re
@@ -141,3 +142,92 @@ def test_placeholders_and_synopses_are_checked_by_flag_name_only():
     assert not [p for c in found for p in problems(c)]
     assert not problems(Command("z", "plan --grid N"))  # a placeholder value: flag names only ...
     assert problems(Command("z", "plan --grid eleven"))  # ... a concrete bad value is parsed and refused
+
+
+# ---- the files and code names the pages point to exist ----
+
+LAYERS = ("core", "model", "solvers", "planning", "execution", "physics", "reports", "ros", "cli")
+PATH = re.compile(r"`((?:contact_planner|hexapod_driver|contact_planner_interfaces|test|benchmarks|config|tools|"
+                  r"launch|docs)/[A-Za-z0-9_./-]*)`")
+NAME = re.compile(r"`((?:[a-z_][a-z0-9_]*\.)+[A-Za-z_][A-Za-z0-9_]*)(?:\([^`]*\))?`")  # `path_refine.optimise(...)`
+# Pages edited on other branches now; what they name wrongly is reported there, not failed here.
+PENDING = {("docs/calibration.md", "test/test_identify.py"), ("docs/calibration.md", "test/test_run_record.py"),
+           ("docs/calibration.md", "test/test_loop.py")}
+
+
+def _module_file(parts: list[str], root: Path) -> tuple[Path, list[str]] | None:
+    """The longest prefix of parts that is a module or package under root, and the names after it."""
+    for i in range(len(parts), 0, -1):
+        base = root.joinpath(*parts[:i])
+        for f in (base.with_suffix(".py"), base / "__init__.py"):
+            if f.is_file():
+                return f, parts[i:]
+    return None
+
+
+@cache
+def top_level_names(module: Path) -> frozenset[str]:
+    """The names a module defines or imports at its top level (functions, classes, assignments, imports)."""
+    out: set[str] = set()
+    for node in ast.parse(module.read_text()).body:
+        if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef, ast.ClassDef)):
+            out.add(node.name)
+        elif isinstance(node, (ast.Assign, ast.AnnAssign)):
+            targets = node.targets if isinstance(node, ast.Assign) else [node.target]
+            out |= {n.id for t in targets for n in ast.walk(t) if isinstance(n, ast.Name)}
+        elif isinstance(node, (ast.Import, ast.ImportFrom)):
+            out |= {(a.asname or a.name).split(".")[0] for a in node.names}
+    return frozenset(out)
+
+
+def name_problem(name: str, root: Path = ROOT) -> str | None:
+    """None when a dotted name of the docs (`execution.evaluation.RunEvaluator`, `hexapod_driver.motion`,
+    `loads.balanced_loads`) is a module of the project, or a name its module defines; also None for names
+    that are not the project's (`cp.plan`, `os.environ`); else what is wrong."""
+    parts = name.split(".")
+    tops = ("contact_planner", "hexapod_driver")
+    if parts[0] in tops:
+        candidates = [parts]
+    else:
+        candidates = [[t, *parts] for t in tops] + [["contact_planner", layer, *parts] for layer in LAYERS]
+    found = [m for m in (_module_file(c, root) for c in candidates) if m and len(m[1]) < len(parts)]
+    if not found:
+        return None if parts[0] not in tops else f"no module {name}"
+    if any(not rest or rest[0] in top_level_names(f) for f, rest in found):
+        return None
+    return f"{name}: {found[0][0].relative_to(root)} defines no {found[0][1][0]}"
+
+
+def path_exists(path: str) -> bool:
+    """A file or folder of the repository, or an interface type (`contact_planner_interfaces/msg/GaitPlan`)."""
+    return (ROOT / path).exists() or any((ROOT / f"{path}.{ext}").is_file() for ext in ("msg", "srv", "action"))
+
+
+def doc_references(pages: list[Path] = PAGES) -> tuple[list[tuple[str, str]], list[tuple[str, str]]]:
+    """(page, path) and (page, dotted name) pairs of the pages' code spans."""
+    paths, names = [], []
+    for page in pages:
+        text = FENCE.sub("", page.read_text())
+        where = page.relative_to(ROOT).as_posix() if page.is_relative_to(ROOT) else page.name
+        paths += [(where, m.group(1).rstrip(".")) for m in PATH.finditer(text)]
+        names += [(where, m.group(1)) for m in NAME.finditer(text)]
+    return paths, names
+
+
+def test_the_files_and_names_the_docs_point_to_exist():
+    paths, names = doc_references()
+    assert len(paths) > 30 and len(names) > 30  # the scan sees the pages' references
+    bad = [f"{w}: no file {p}" for w, p in paths if (w, p) not in PENDING and not path_exists(p)]
+    bad += [f"{w}: {why}" for w, n in names if (why := name_problem(n))]
+    assert not bad, "\n".join(bad)
+
+
+def test_a_planted_wrong_reference_is_reported(tmp_path):
+    page = tmp_path / "page.md"
+    page.write_text("See `contact_planner/planning/request.py`, `request.PlanRequest`, `cp.plan`,\n"
+                    "`contact_planner_interfaces/msg/GaitPlan`, `contact_planner_interfaces/GaitPlan` and\n"
+                    "`contact_planner/execution.py`, `se2_dp._no_such_helper`, `contact_planner.request`.\n")
+    paths, names = doc_references([page])
+    assert [p for _, p in paths if not path_exists(p)] == ["contact_planner_interfaces/GaitPlan",
+                                                            "contact_planner/execution.py"]
+    assert [n for _, n in names if name_problem(n)] == ["se2_dp._no_such_helper", "contact_planner.request"]
