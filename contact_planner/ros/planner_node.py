@@ -1,11 +1,11 @@
 """planner_node: the /plan_gait service (fast plans) and the plan_gait_long action (plans of minutes).
 
-A thin ROS adapter: request -> `PlanRequest` -> `Planner.plan` -> `execution.build_execution`.
+A thin ROS adapter: request -> `PlanRequest` -> `Planner.plan` -> `executed_plan.build_execution`.
 /plan_gait plans only (with `verify`, also plays the executed cycles in the MuJoCo world and answers its
 mean cycle as `expected_*`), unless `publish`: then the GaitPlan goes out on `planned_gait` (transient local)
 and the trajectory on `joint_trajectory` (both stamped with the gait id) and THE DRIVER EXECUTES IT (the
 robot moves); the response leaves the trajectory and gait JSON out unless `full_response`. Path
-"optimise" (a free-path search of up to 600 s) is refused there with the reason: it runs on the
+"optimise" (a free-path search of `budget` evaluations, minutes) is refused there with the reason: it runs on the
 `plan_gait_long` action (PlanGaitLong), in a worker process of its own (`planner_pool.LongPlan`) under
 its own callback group, with feedback (the best value so far, the time left), its progress in the ROS log,
 and cancel (the result is the best gait so far). One long goal at a time (a second is rejected, the reason
