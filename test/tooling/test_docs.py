@@ -1,4 +1,4 @@
-"""Every `contact-planner` command the docs show exists with the flags they give it.
+"""What the docs show exists: commands and their flags, files, code names, ROS names.
 
 Scanned: README.md and docs/*.md, fenced code blocks and inline code spans. A command is the text from
 `contact-planner` (or `tools/run.sh`, `python -m contact_planner.cli`) to the next shell operator or comment;
@@ -7,6 +7,9 @@ one of that sub-command's options, spelled out (argparse would accept an abbrevi
 files it reads (`--gait`, `--world-robot`, `--path fourier:config/...`) must exist. A concrete command
 (no synopsis brackets `[ ] | ...`, no placeholder such as FILE, RUN, N or <d>, no glob) with more than the
 sub-command's name is also parsed by the real argument parser, values and all; nothing is run.
+The files, interface types and dotted code names (`path_refine.optimise`) in code spans exist. The `ros2`
+lines that name this package name its executables and their parameters, its launch files and their
+arguments, and its services' and actions' request fields.
 """
 
 from __future__ import annotations
@@ -231,3 +234,110 @@ def test_a_planted_wrong_reference_is_reported(tmp_path):
     assert [p for _, p in paths if not path_exists(p)] == ["contact_planner_interfaces/GaitPlan",
                                                             "contact_planner/execution.py"]
     assert [n for _, n in names if name_problem(n)] == ["se2_dp._no_such_helper", "contact_planner.request"]
+
+
+# ---- the ros2 command lines: executables, parameters, launch arguments, request fields ----
+
+ROS2 = re.compile(r"(?:^|(?<=\s))ros2 (run|launch|param|service call|action send_goal)\s+(.*)$")
+INTERFACES = ROOT / "contact_planner_interfaces"
+
+
+@cache
+def node_parameters() -> dict[str, frozenset[str]]:
+    """Every node's parameter names, from the nodes' tables (imports the nodes: rclpy)."""
+    from contact_planner.ros.params_file import node_tables
+
+    return {node: frozenset(table) for node, table in node_tables().items()}
+
+
+def launch_arguments(launch_file: Path) -> frozenset[str]:
+    """The arguments a launch file declares: DeclareLaunchArgument("name", ...), or the keys of a dict it
+    declares them from (driver.launch.py's `args`)."""
+    tree = ast.parse(launch_file.read_text())
+    names = {n.args[0].value for n in ast.walk(tree) if isinstance(n, ast.Call) and getattr(n.func, "id", "") ==
+             "DeclareLaunchArgument" and n.args and isinstance(n.args[0], ast.Constant)}
+    names |= {k.value for n in ast.walk(tree) if isinstance(n, ast.Assign) and any(
+        getattr(t, "id", "") == "args" for t in n.targets) and isinstance(n.value, ast.Dict)
+        for k in n.value.keys if isinstance(k, ast.Constant)}
+    return frozenset(str(n) for n in names)
+
+
+def interface_fields(type_name: str) -> frozenset[str] | None:
+    """The request (srv) or goal (action) fields of contact_planner_interfaces/srv|action/Name; None if none."""
+    f = ROOT / f"{type_name}.{type_name.split('/')[1]}"
+    if not f.is_file():
+        return None
+    first = f.read_text().split("\n---")[0]
+    return frozenset(m.group(1) for m in re.finditer(r"^\s*[\w/\[\]<=]+\s+(\w+)", first, re.M))
+
+
+def ros2_problems(line: str, where: str) -> list[str]:
+    """What a `ros2 ...` command of the docs names that the package does not have (other packages skipped)."""
+    m = ROS2.search(line)
+    if not m:
+        return []
+    verb, rest = m.group(1), OPERATOR.split(m.group(2) + " ", maxsplit=1)[0].split()
+    if verb in ("run", "launch") and rest[:1] != ["contact_planner"]:
+        return []  # vrpn_mocap, foxglove_bridge, ...
+    bad = []
+    if verb == "run" and len(rest) > 1:
+        params = node_parameters().get(rest[1])
+        if params is None:
+            return [f"{where}: no node {rest[1]}"]
+        bad += [f"{where}: {rest[1]} has no parameter {p}" for p in re.findall(r"(?:^|\s)-p\s+(\w+):=",
+                                                                             " ".join(rest)) if p not in params]
+    elif verb == "launch" and len(rest) > 1:
+        f = ROOT / "launch" / rest[1]
+        if not f.is_file():
+            return [f"{where}: no launch file {rest[1]}"]
+        declared = launch_arguments(f)
+        bad += [f"{where}: {rest[1]} declares no argument {a}" for a in re.findall(r"(?:^|[\s\[])(\w+):=",
+                                                                                   " ".join(rest)) if a not in declared]
+    elif verb == "param" and len(rest) > 2 and rest[0] in ("set", "get", "describe"):
+        params = node_parameters().get(rest[1].lstrip("/"))
+        if params is not None and rest[2] not in params:
+            bad.append(f"{where}: {rest[1]} has no parameter {rest[2]}")
+    elif verb in ("service call", "action send_goal"):
+        words = [w for w in rest if not w.startswith("--")]
+        if len(words) > 1 and words[1].startswith("contact_planner_interfaces/"):
+            fields = interface_fields(words[1])
+            if fields is None:
+                return [f"{where}: no interface {words[1]}"]
+            body = m.group(2)[m.group(2).find("{"):].strip().strip("\"'") if "{" in m.group(2) else "{}"
+            keys = re.findall(r"[{,]\s*(\w+):", body)
+            bad += [f"{where}: {words[1]} has no field {k}" for k in keys if k not in fields]
+    return bad
+
+
+def doc_ros2_lines(pages: list[Path] = PAGES) -> list[tuple[str, str]]:
+    out = []
+    for page in pages:
+        text = page.read_text()
+        where = page.relative_to(ROOT).as_posix() if page.is_relative_to(ROOT) else page.name
+        blocks = [re.sub(r"\\\n\s*", " ", b.group(1)) for b in FENCE.finditer(text)]
+        spans = [s.group(1).replace("\n", " ") for s in SPAN.finditer(FENCE.sub("", text))]
+        out += [(where, line) for chunk in blocks + spans for line in chunk.splitlines() if "ros2 " in line]
+    return out
+
+
+def test_the_docs_ros2_commands_name_what_the_package_has():
+    lines = doc_ros2_lines()
+    assert len(lines) > 20
+    bad = [p for where, line in lines for p in ros2_problems(line, where)]
+    assert not bad, "\n".join(bad)
+
+
+@pytest.mark.parametrize("line, wrong", [
+    ("ros2 run contact_planner driver_node --ros-args -p baud_rate:=57600", "no parameter baud_rate"),
+    ("ros2 run contact_planner drive_node", "no node drive_node"),
+    ("ros2 launch contact_planner bringup.launch.py sim:=false mocap:=/x", "declares no argument mocap"),
+    ("ros2 param set /planner_node trajectory_step 1", "no parameter trajectory_step"),
+    ('ros2 service call /plan_gait contact_planner_interfaces/srv/PlanGait "{direction: lateral, switches: 6}"',
+     "no field switches"),
+    ('ros2 action send_goal --feedback /execute_gait contact_planner_interfaces/action/ExecuteGait '
+     '"{robot: hexapod, cycles: 2, repeat: 1}"', "no field repeat"),
+])
+def test_a_planted_wrong_ros2_command_is_reported(line, wrong):
+    bad = ros2_problems(line, "x")
+    assert len(bad) == 1 and wrong in bad[0], bad
+    assert not ros2_problems(line.split(" ", 3)[0] + " run vrpn_mocap x -p nothing:=1", "x")  # other packages
