@@ -140,8 +140,9 @@ class SimRobotNode(Node):
         self.pub_markers = self.create_publisher(MarkerArray, "~/markers", 5)
         # one thread (SingleThreadedExecutor): joint samples are queued on arrival, the frame timer steps
         # them (every 1/STEP_RATE_HZ) and then captures and sends frames
-        self.create_subscription(JointState, "joint_states", self.on_joints,
-                                 QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE))
+        if self.bus is None:  # serving the bus, the world reads its own joints: joint states would only pile up
+            self.create_subscription(JointState, "joint_states", self.on_joints,
+                                     QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE))
         self._last_step = -math.inf
         self._lost_checked, self._lost_reported = time.monotonic(), 0.0
         self.create_timer(1.0 / min(rate, PUBLISH_RATE_HZ), self.on_frame)

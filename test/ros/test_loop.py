@@ -102,10 +102,15 @@ def run_goal(client, cancel_after_feedback: int | None = None, timeout: float = 
     return rfut.result().result, feedback
 
 
-def test_action_executes_and_measured_cycles_agree_with_the_offline_physics(chain):
+def test_action_executes_and_measured_cycles_agree_with_the_offline_physics(chain, ros):
     """The MuJoCo world behind the bus, measured through its capture, against an offline MuJoCo run of
     the same set-points (the quasi-static cycles are reported beside them)."""
     client, _ = chain
+    def subscribers():  # once the graph names them all (the evaluation's is there from its start)
+        names = {i.node_name for i in ros.node.get_subscriptions_info_by_topic("/joint_states")}
+        return names if "evaluation_node" in names and "_NODE_NAME_UNKNOWN_" not in names else None
+    subs = ros.wait_until(subscribers, 15, "the joint_states subscribers' names")
+    assert "sim_robot_node" not in subs, subs  # it serves the bus: it reads its own joints
     r, feedback = run_goal(client, **GOAL)
     n_valid = sum(m.valid for m in r.measured)
     # success exactly when every cycle was measured valid (a cycle the CPU-starved capture missed fails the goal)
