@@ -48,6 +48,8 @@ from contact_planner.execution.calibration import (
     DEFAULT_REQUESTED,
     PROBE_MARGIN_M,
     PROBE_SET,
+    TRUE_MARGIN_M,
+    TRUE_REQUESTED,
     comparison_table,
     gait_row,
 )
@@ -102,12 +104,17 @@ def probe_specs() -> list[RunSpec]:
 
 
 def requested_specs(args: argparse.Namespace) -> list[RunSpec]:
-    """The gaits `--calibrate` re-plans: the asked one (statically stable, as the probes), else the default set."""
+    """The gaits `--calibrate` re-plans (on the loop's --model; not repaired in MuJoCo, so that the table
+    compares the model's own predictions): the asked one (statically stable, as the probes), else the default
+    set (calibration.TRUE_REQUESTED on the true model, DEFAULT_REQUESTED on a fast one)."""
+    fm = getattr(args, "model", "")
+    margin = TRUE_MARGIN_M if fm == "true" else PROBE_MARGIN_M
     if args.direction:
-        return [RunSpec(s.label, s.direction, s.pair, s.switches, s.cycles, True, PROBE_MARGIN_M)
+        return [RunSpec(s.label, s.direction, s.pair, s.switches, s.cycles, True, margin, field_model=fm)
                 for s in runs_from_args(args)]
-    return [RunSpec(g.label, g.direction, g.pair, g.switches, g.cycles, g.stable, g.stable_margin)
-            for g in DEFAULT_REQUESTED]
+    return [RunSpec(g.label, g.direction, g.pair, g.switches, g.cycles, g.stable, g.stable_margin,
+                    field_model=g.field_model if fm == "true" else fm)
+            for g in (TRUE_REQUESTED if fm == "true" else DEFAULT_REQUESTED)]
 
 
 def gait_run(path: str, cycles: int) -> RunSpec:
@@ -501,7 +508,8 @@ def cmd_loop(args: argparse.Namespace) -> int:
                 nodes[0] = restart_executor(nodes[0], args, cal_path, env, log_dir, node, client, interrupted)
                 before = outcomes[n:]
                 after = [run_one(RunSpec(f"calibrated {s.label}", s.direction, s.pair, s.switches, s.cycles,
-                                         s.stable, s.stable_margin)) for s in runs[n:] if not interrupted.is_set()]
+                                         s.stable, s.stable_margin, field_model=s.field_model))
+                         for s in runs[n:] if not interrupted.is_set()]
                 say("\n" + calibration_report(args, cal_path, before, after))
     except RuntimeError as exc:
         say(f"loop: FAILED: {exc}")

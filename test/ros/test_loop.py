@@ -290,6 +290,15 @@ def test_the_loops_runs_plan_on_the_true_model_by_default_and_pairs_only_on_a_fa
     assert runs("--direction", "lateral", "--model", "line") == [("lateral pair", "lateral", True, "line")]
     with pytest.raises(ValueError, match="true model plans single gaits"):
         runs("--pair")
+    from contact_planner.execution.calibration import DEFAULT_REQUESTED, TRUE_REQUESTED
+    from contact_planner.ros.closed_loop import requested_specs
+
+    def requested(*argv):
+        return [(r.label, r.field_model, r.verify) for r in
+                requested_specs(build_parser(COMMANDS).parse_args(["loop", "--calibrate", *argv]))]
+
+    assert requested() == [(g.label, "true", False) for g in TRUE_REQUESTED]  # re-planned on the loop's model
+    assert requested("--model", "line") == [(g.label, "line", False) for g in DEFAULT_REQUESTED]
     bad = subprocess.run([sys.executable, "-m", "contact_planner.cli", "loop", "--direction", "lateral", "--pair"],
                          capture_output=True, text=True, timeout=60)
     assert bad.returncode == 2 and "--pair: the true model plans single gaits" in bad.stderr, bad.stderr
