@@ -1,18 +1,17 @@
 """`contact-planner loop`: the whole closed loop in one command, without `ros2 launch`.
 
-Starts the chain as subprocesses on a ROS domain of its own (localhost only):
-the emulated AX-12A bus (`contact-planner emulate-bus --link`), `driver_node`
-on it through the real dynamixel-sdk, `executor_node` (the `execute_gait`
-action), `sim_robot_node` (the quasi-static model stepped on the reported
-joint angles, publishing the motion-capture pose) and `evaluation_node`. Then
-it executes each run through the action and prints, per gait, the predicted,
-offline-simulated and measured displacement per cycle and their means. With
-`--hardware` it talks to the real port and the motion-capture topic on the
-shell's ROS domain and starts neither the emulator nor the simulated robot.
-`--world` chooses the simulated robot's world: `mujoco` (default: the rigid-body
-world of the robot YAML; the loop then also plays the executed set-points through
-an offline MuJoCo run and shows its cycles, tilt and tipping beside the
-quasi-static ones) or `quasistatic` (the planner's own model).
+Starts the chain as subprocesses on a ROS domain of its own (localhost only): `executor_node` (the
+`execute_gait` action), `sim_robot_node`, `driver_node` on the emulated AX-12A bus through the real
+dynamixel-sdk, and `evaluation_node`. `--world` chooses the simulated robot: `mujoco` (default: the
+rigid-body world of the robot YAML, whose actuators serve the emulated bus themselves; the loop then also
+plays the executed set-points through an offline MuJoCo run and shows its cycles, tilt and tipping beside
+the quasi-static ones) or `quasistatic` (the emulator `contact-planner emulate-bus --link`, and the
+planner's own model stepped on the joint angles the driver reports). The runs are planned on `--model`
+(default `true`: lateral, then forward) and, with `--verify mujoco` (the default), played and repaired in
+MuJoCo by the executor before they move. Then it executes each run through the action and prints, per
+gait, the predicted, offline-simulated and measured displacement per cycle and their means. With
+`--hardware` it talks to the real port and the motion-capture topic on the shell's ROS domain and starts
+neither the emulator nor the simulated robot.
 
 Every executed gait is recorded by the executor (`--record-dir`, default log/runs; execution.run_record)
 and the record's folder printed. `--probe` runs the probe set (execution.calibration.PROBE_SET) and
@@ -637,7 +636,8 @@ def add_parser(sub) -> None:
                          "seconds); none: execute the plan as planned")
     lo.add_argument("--pair", dest="pair", action="store_true", default=None,
                     help="execute the gait pair (a fast --model)")
-    lo.add_argument("--no-pair", dest="pair", action="store_false")
+    lo.add_argument("--no-pair", dest="pair", action="store_false",
+                    help="with a fast --model: the lateral run is a single gait, not the pair")
     lo.add_argument("--switches", type=int, default=6, help="contact switches per cycle")
     lo.add_argument("--cycles", type=int, default=5, help="cycles per run (the paper: 5)")
     lo.add_argument("--period", type=float, default=4.0, help="body motion per cycle, s")
@@ -658,7 +658,8 @@ def add_parser(sub) -> None:
     lo.add_argument("--domain", type=int, default=None,
                     help="ROS domain (default: a free one; with --hardware the shell's ROS_DOMAIN_ID)")
     lo.add_argument("--ready-timeout", type=float, default=120.0, help="s to wait for the chain")
-    lo.add_argument("--log-dir", default=str(ROOT / "log" / "loop"))
+    lo.add_argument("--log-dir", default=str(ROOT / "log" / "loop"),
+                    help="the nodes' logs, their process ids and the offline run's frames (default log/loop)")
     lo.add_argument("--record-dir", default=str(ROOT / "log" / "runs"),
                     help="run records (rosbag2 + summary.json) of every executed gait go here, one folder each "
                          "(default log/runs)")
