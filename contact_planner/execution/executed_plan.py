@@ -109,7 +109,11 @@ def result_from_json(robot: RobotModel, text: str) -> PlanResult:
         raise ValueError(f"gait_json: {str(exc)[:120]}") from None
     if not isinstance(d, dict):
         raise ValueError("gait_json must be a JSON object (a Gait)")
-    check_gait_dict(d, "gait_json", robot.leg_names, known=("cycles", "sequence", "predicted_sequence", "pair"))
+    check_gait_dict(d, "gait_json", robot.leg_names,
+                    known=("cycles", "sequence", "predicted_sequence", "pair", "verified", "expected"))
+    for k in ("verified", "expected"):  # a verified plan's MuJoCo check (PlanResult.to_dict): not replayed with it
+        if d.get(k) is not None and not isinstance(d[k], dict):
+            raise ValueError(f"gait_json.{k}: expected a mapping (a verified plan's MuJoCo cycle) or null")
     if d.get("robot") != robot.name:
         raise ValueError(f"gait_json.robot: a gait for {quote(d.get('robot'))}, not for {robot.name!r}")
     cycles = d.get("cycles", 0)

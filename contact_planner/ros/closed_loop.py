@@ -371,19 +371,17 @@ def execute(node, client, spec: RunSpec, args, say, interrupted: threading.Event
 
 
 def offline_physics(args: argparse.Namespace, spec: RunSpec, gait_json: str,
-                    strip_dir: Path | None = None) -> list[dict] | None:
+                    strip_dir: Path | None = None) -> list[dict]:
     """The executed set-points (the result's gait at the loop's timing, through the driver's command limiter
     at its control rate) in an offline MuJoCo run: per cycle dx, dy (BL), dtheta (rad) in the cycle's start
-    frame, max tilt (deg), tipped. With `strip_dir`, eight PNG frames of the run spread over it go there."""
+    frame, max tilt (deg), tipped. With `strip_dir`, eight PNG frames of the run spread over it go there.
+    ValueError when the gait JSON cannot be executed (executed_plan.result_from_json says why)."""
     from contact_planner.physics.driven import driven_trajectory  # deferred: mujoco
     from contact_planner.physics.rollout import rollout  # deferred: mujoco
 
     robot = load_robot(getattr(args, "world_robot", None) or args.robot)  # the world the loop ran in
-    try:
-        ex = build_execution(robot, result_from_json(robot, gait_json), cycles=spec.cycles,
-                             cycle_period_s=args.period, switch_duration_s=args.switch_duration)
-    except ValueError:
-        return None
+    ex = build_execution(robot, result_from_json(robot, gait_json), cycles=spec.cycles,
+                         cycle_period_s=args.period, switch_duration_s=args.switch_duration)
     rec = None
     if strip_dir is not None:
         from contact_planner.physics.video import FrameRecorder  # deferred: mujoco
@@ -481,7 +479,11 @@ def cmd_loop(args: argparse.Namespace) -> int:
                 if args.world == "mujoco" and not args.hardware:
                     strip = log_dir / "frames" / spec.label.replace(" ", "-") if args.frames else None
                     # a replayed gait is not echoed in the result: the spec holds it
-                    out.physics = offline_physics(args, spec, r.gait_json or spec.gait_json, strip_dir=strip)
+                    try:
+                        out.physics = offline_physics(args, spec, r.gait_json or spec.gait_json, strip_dir=strip)
+                    except ValueError as exc:  # the table then compares with the quasi-static cycles: say why
+                        say(f"  no offline MuJoCo run of the executed gait: {exc}")
+                        strip = None
                     if strip is not None:
                         say(f"  frames of the offline MuJoCo run: {strip}/frame_00.png ...")
                 text, agree = table(out)

@@ -231,6 +231,8 @@ def test_a_goal_with_verify_executes_the_plan_as_mujoco_confirmed_or_repaired_it
     import json
 
     from contact_planner.core.gait import Gait
+    from contact_planner.core.robot import load_robot
+    from contact_planner.execution.executed_plan import result_from_json
 
     client, driver = action
     driver.reject = ""
@@ -243,6 +245,8 @@ def test_a_goal_with_verify_executes_the_plan_as_mujoco_confirmed_or_repaired_it
     assert d["expected"] == d["verified"]["per_cycle"]
     assert ("repaired (" in r.message) == ("mujoco_repair" in d["notes"]), r.message
     g = Gait.from_dict(d)
+    replay = result_from_json(load_robot("hexapod"), r.gait_json)  # a verified gait replays (the loop's offline run)
+    assert replay.gait.switch_indices == g.switch_indices and replay.verified is None
     assert (r.predicted.dx_bl, r.predicted.dy_bl) == pytest.approx((g.predicted.dx_bl, g.predicted.dy_bl), abs=1e-9)
     res, _ = run_goal(client, **TRUE_GOAL)  # without verify: nothing played, nothing said
     assert res.result.success and "MuJoCo" not in res.result.message

@@ -171,6 +171,7 @@ def test_the_loop_command_prints_the_table_and_exits_0(tmp_path):
     assert out.returncode == 0, out.stdout[-3000:] + out.stderr[-3000:]
     text = out.stdout
     assert "predicted (BL, BL, rad)" in text and re.search(r"^\s+mean\s", text, re.M)
+    assert "MuJoCo offline (BL, BL, rad)" in text and "planned and played in MuJoCo" in text, text  # verified
     agree = float(re.search(r"\|difference\| = ([0-9.]+)%", text).group(1))
     assert agree < 10.0, text
     assert not _alive(tmp_path)
