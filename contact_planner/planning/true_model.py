@@ -85,6 +85,31 @@ def rft_schedule() -> tuple[float, ...]:
     return (*EPS_SCHEDULE, DELTA)
 
 
+def _check_plan_args(switches, max_rotation) -> None:
+    """ValueError for a switch count or rotation bound no plan can have."""
+    if isinstance(switches, bool) or not isinstance(switches, (int, np.integer)) or switches < 0:
+        raise ValueError(f"switches must be a non-negative integer, got {switches!r}")
+    if switches == 1:
+        raise ValueError("a closed gait cycle cannot have exactly one contact switch (use 0 or >= 2)")
+    if max_rotation is not None and not (math.isfinite(max_rotation) and max_rotation > 0):
+        raise ValueError(f"max_rotation must be a positive number of radians, got {max_rotation}")
+
+
+def _travel(sim: dict, phi_req: float | None, err: float, direction_tol_deg: float, aims: int,
+            switches: int) -> tuple[float, float, str]:
+    """(travel along the request in BL (a turn: its rotation, rad), travel heading in deg, note) of a plan."""
+    if phi_req is None:
+        return float(sim["dtheta_rad"]), float("nan"), "turning: no travel direction"
+    d = np.array([sim["dx_bl"], sim["dy_bl"]])
+    along = float(d @ [math.cos(phi_req), math.sin(phi_req)])
+    heading = math.degrees(math.atan2(d[1], d[0]))
+    if abs(err) <= direction_tol_deg:
+        return along, heading, f"travels within {abs(err):.2f} deg of the request"
+    return along, heading, (f"misses the requested direction by {err:+.1f} deg after {aims} aims: the best "
+                            f"gaits on this path with at most {switches} switches drift sideways (re-aiming "
+                            f"the objective trades the miss for speed); try more switches or another path")
+
+
 def _wrap(a: float) -> float:
     return (a + math.pi) % (2 * math.pi) - math.pi
 
@@ -166,27 +191,12 @@ class TrueModelPlanner:
     def _plan_once(self, path, direction, switches, max_rotation, stable, loads, objective, period_s, switch_s,
                    closure, direction_tol_deg, aim_iterations, tighten_attempts, cancel, forbid) -> TrueModelPlan:
         """One plan (module doc steps 1-4) with the (N, M) cells of `forbid` (or None) left out."""
-        if isinstance(switches, bool) or not isinstance(switches, (int, np.integer)) or switches < 0:
-            raise ValueError(f"switches must be a non-negative integer, got {switches!r}")
-        if switches == 1:
-            raise ValueError("a closed gait cycle cannot have exactly one contact switch (use 0 or >= 2)")
-        if max_rotation is not None and not (math.isfinite(max_rotation) and max_rotation > 0):
-            raise ValueError(f"max_rotation must be a positive number of radians, got {max_rotation}")
+        _check_plan_args(switches, max_rotation)
         check_cancel(cancel)
         p = as_path(path)
         t_tab, t_table = self.table(p, loads)
         check_cancel(cancel)
-        allowed = None
-        if stable is not None:
-            allowed = loadmod.stable_mask(self.robot, p, float(stable))
-            if not allowed.any(0).all():
-                j = int(np.flatnonzero(~allowed.any(0))[0])
-                raise ValueError(f"no pattern is statically stable with margin {stable} m on segment {j}")
-        if forbid is not None:
-            allowed = ~forbid if allowed is None else allowed & ~forbid
-            if not allowed.any(0).all():
-                j = int(np.flatnonzero(~allowed.any(0))[0])
-                raise ValueError(f"no stable, determinate pattern is left on segment {j}")
+        allowed = self._allowed_cells(p, stable, forbid)
         phi_req = requested_heading(direction)
         bl = self.robot.body_length
         t0 = time.perf_counter()
@@ -221,41 +231,11 @@ class TrueModelPlanner:
         labels = np.asarray(sol.labels, int)
         shift = 0
         if phi_req is not None:  # the start phase is free: the fastest start within tolerance (or the nearest)
-            shift, lab2 = _best_start(t_tab, candidates, phi_req, direction_tol_deg, max_rotation)
-            c_req = np.array([math.cos(phi_req), math.sin(phi_req)])
-            shifted = t_tab[lab2, (np.arange(len(lab2)) + shift) % len(lab2)]
-            gain = float(se2.compose_along(shifted, axis=0)[:2] @ c_req
-                         - se2.compose_labels(t_tab, labels)[:2] @ c_req) / bl
-            if shift and (abs(err) > direction_tol_deg or gain > 1e-4):
-                p2 = shifted_path(p, shift)
-                sim2 = path_elements.simulate_labels(self.robot, p2, self.robot.patterns, lab2, loads=loads)
-                d2 = np.array([sim2["dx_bl"], sim2["dy_bl"]])
-                err2 = math.degrees(_wrap(math.atan2(d2[1], d2[0]) - phi_req))
-                along_now = float(np.array([sim["dx_bl"], sim["dy_bl"]]) @ c_req)
-                if abs(err) <= direction_tol_deg:
-                    better = abs(err2) <= direction_tol_deg and float(d2 @ c_req) > along_now
-                else:
-                    better = abs(err2) < abs(err)
-                if better and (max_rotation is None or abs(sim2["dtheta_rad"]) <= max_rotation):
-                    p, labels, sim, err = p2, lab2, sim2, err2
-                    t_tab = np.roll(t_tab, -shift, axis=1)
-                    allowed = None if allowed is None else np.roll(allowed, -shift, axis=1)
-                else:
-                    shift = 0
+            p, labels, sim, err, t_tab, shift = self._best_start_phase(
+                p, labels, sim, err, t_tab, candidates, phi_req, direction_tol_deg, max_rotation, loads)
         t_dp = time.perf_counter() - t0
         k = len(switches_of(labels))
-        if phi_req is None:
-            along, heading, note = float(sim["dtheta_rad"]), float("nan"), "turning: no travel direction"
-        else:
-            d = np.array([sim["dx_bl"], sim["dy_bl"]])
-            along = float(d @ [math.cos(phi_req), math.sin(phi_req)])
-            heading = math.degrees(math.atan2(d[1], d[0]))
-            if abs(err) <= direction_tol_deg:
-                note = f"travels within {abs(err):.2f} deg of the request"
-            else:
-                note = (f"misses the requested direction by {err:+.1f} deg after {len(history)} aims: the best "
-                        f"gaits on this path with at most {switches} switches drift sideways (re-aiming "
-                        f"the objective trades the miss for speed); try more switches or another path")
+        along, heading, note = _travel(sim, phi_req, err, direction_tol_deg, len(history), switches)
         stab = loadmod.gait_stability(self.robot, p, self.robot.patterns[labels])
         value_dir = float(se2_dp.compose_value(t_tab, labels, direction_weights(direction))[0]) / bl \
             if phi_req is not None else float(se2.compose_labels(t_tab, labels)[2])
@@ -270,6 +250,48 @@ class TrueModelPlanner:
                   "loads": loads, "stable_margin_m": stable,
                   "closure": closure, "objective": objective, "table_steps": self.steps},
         )
+
+    def _allowed_cells(self, p, stable, forbid) -> np.ndarray | None:
+        """The (N, M) pattern x segment cells the DP may use: statically stable by `stable` (m; None: all) and
+        not in `forbid`; None when every cell is; ValueError naming a segment left without any."""
+        allowed = None
+        if stable is not None:
+            allowed = loadmod.stable_mask(self.robot, p, float(stable))
+            if not allowed.any(0).all():
+                j = int(np.flatnonzero(~allowed.any(0))[0])
+                raise ValueError(f"no pattern is statically stable with margin {stable} m on segment {j}")
+        if forbid is not None:
+            allowed = ~forbid if allowed is None else allowed & ~forbid
+            if not allowed.any(0).all():
+                j = int(np.flatnonzero(~allowed.any(0))[0])
+                raise ValueError(f"no stable, determinate pattern is left on segment {j}")
+        return allowed
+
+    def _best_start_phase(self, p, labels, sim, err, t_tab, candidates, phi_req, direction_tol_deg, max_rotation,
+                          loads):
+        """The start phase is free: the fastest start within the heading tolerance (or the nearest heading),
+        re-simulated and kept only if it is better and within the rotation bound; (path, labels, simulation,
+        heading error in deg, table, shift in samples; 0 when the start stays)."""
+        bl = self.robot.body_length
+        shift, lab2 = _best_start(t_tab, candidates, phi_req, direction_tol_deg, max_rotation)
+        c_req = np.array([math.cos(phi_req), math.sin(phi_req)])
+        shifted = t_tab[lab2, (np.arange(len(lab2)) + shift) % len(lab2)]
+        gain = float(se2.compose_along(shifted, axis=0)[:2] @ c_req
+                     - se2.compose_labels(t_tab, labels)[:2] @ c_req) / bl
+        if not (shift and (abs(err) > direction_tol_deg or gain > 1e-4)):
+            return p, labels, sim, err, t_tab, 0
+        p2 = shifted_path(p, shift)
+        sim2 = path_elements.simulate_labels(self.robot, p2, self.robot.patterns, lab2, loads=loads)
+        d2 = np.array([sim2["dx_bl"], sim2["dy_bl"]])
+        err2 = math.degrees(_wrap(math.atan2(d2[1], d2[0]) - phi_req))
+        along_now = float(np.array([sim["dx_bl"], sim["dy_bl"]]) @ c_req)
+        if abs(err) <= direction_tol_deg:
+            better = abs(err2) <= direction_tol_deg and float(d2 @ c_req) > along_now
+        else:
+            better = abs(err2) < abs(err)
+        if better and (max_rotation is None or abs(sim2["dtheta_rad"]) <= max_rotation):
+            return p2, lab2, sim2, err2, np.roll(t_tab, -shift, axis=1), shift
+        return p, labels, sim, err, t_tab, 0
 
     def on_path(self, labels: np.ndarray, path, direction: str, switches: int, rotation_bound: float | None,
                 loads: str = "equal", period_s: float = 4.0, switch_s: float = 0.4,

@@ -420,23 +420,10 @@ def cmd_loop(args: argparse.Namespace) -> int:
     def say(msg: str) -> None:
         print(msg, flush=True)
 
-    if args.cycles < 1:
-        raise ValueError(f"--cycles must be >= 1, got {args.cycles}")
-    if getattr(args, "gait", None) and (args.probe or args.calibrate or args.direction):
-        print("contact-planner loop: error: --gait replays stored gaits: it goes with neither --direction, "
-              "--probe nor --calibrate", file=sys.stderr)
+    runs = loop_runs(args)
+    if isinstance(runs, str):
+        print(f"contact-planner loop: error: {runs}", file=sys.stderr)
         return 2
-    try:
-        runs = runs_from_args(args)
-    except ValueError as exc:
-        print(f"contact-planner loop: error: {exc}", file=sys.stderr)
-        return 2
-    if args.probe or args.calibrate:
-        if not args.record_dir:
-            print("contact-planner loop: error: --probe and --calibrate identify the model from the run records: "
-                  "drop --no-record", file=sys.stderr)
-            return 2
-        runs = probe_specs() + (requested_specs(args) if args.calibrate else [])
     n_runs = len(runs) + (len(runs) - len(probe_specs()) if args.calibrate else 0)
     env, domain = loop_environment(args)
     log_dir = Path(args.log_dir)
@@ -474,28 +461,7 @@ def cmd_loop(args: argparse.Namespace) -> int:
             say(f"\n{args.robot} {spec.label}: {spec.switches} switches, {spec.cycles} cycles")
             out = execute(node, client, spec, args, say, interrupted, executor)
             outcomes.append(out)
-            if out.result is not None and len(out.result.simulated):
-                r = out.result
-                if args.world == "mujoco" and not args.hardware:
-                    strip = log_dir / "frames" / spec.label.replace(" ", "-") if args.frames else None
-                    # a replayed gait is not echoed in the result: the spec holds it
-                    try:
-                        out.physics = offline_physics(args, spec, r.gait_json or spec.gait_json, strip_dir=strip)
-                    except ValueError as exc:  # the table then compares with the quasi-static cycles: say why
-                        say(f"  no offline MuJoCo run of the executed gait: {exc}")
-                        strip = None
-                    if strip is not None:
-                        say(f"  frames of the offline MuJoCo run: {strip}/frame_00.png ...")
-                text, agree = table(out)
-                say(f"{args.robot} {spec.label} (gait {r.gait_id}): {r.message}")
-                say(text)
-                out.agreement = agree
-            if out.result is not None and args.record_dir:
-                out.record = find_record(args.record_dir, out.result.gait_id)
-                say(f"  run record: {out.record}" if out.record else
-                    f"  no run record for gait {out.result.gait_id} in {args.record_dir} (see executor_node.log)")
-            if out.error:
-                say(f"{args.robot} {spec.label}: FAILED: {out.error}")
+            report_run(out, args, log_dir, say)
             return out
 
         for spec in runs:
@@ -519,17 +485,68 @@ def cmd_loop(args: argparse.Namespace) -> int:
         say("loop: stopping the nodes (driver: shutdown policy " + args.shutdown_policy + ")")
         interrupted.set()
         spin_stop.set()
-        if spin is not None:
-            spin.join(5.0)
-        if executor is not None:
-            executor.shutdown(timeout_sec=1.0)
-        if node is not None:
-            node.destroy_node()
-        context.try_shutdown()
+        _close_client(spin, executor, node, context)
         stop_chain(nodes, emulator, say, args)
         for s, h in old.items():
             signal.signal(s, h)
     return loop_exit_code(outcomes, n_runs, time.monotonic() - t_start, say)
+
+
+def _close_client(spin: threading.Thread | None, executor, node, context) -> None:
+    """The loop's own client node: its spin thread joined (its stop event set), executor, node and context
+    shut down."""
+    if spin is not None:
+        spin.join(5.0)
+    if executor is not None:
+        executor.shutdown(timeout_sec=1.0)
+    if node is not None:
+        node.destroy_node()
+    context.try_shutdown()
+
+
+def loop_runs(args: argparse.Namespace) -> list[RunSpec] | str:
+    """The runs the loop executes (probes first with --probe / --calibrate), or the reason the arguments are
+    refused (the command exits 2 with it)."""
+    if args.cycles < 1:
+        raise ValueError(f"--cycles must be >= 1, got {args.cycles}")
+    if getattr(args, "gait", None) and (args.probe or args.calibrate or args.direction):
+        return "--gait replays stored gaits: it goes with neither --direction, --probe nor --calibrate"
+    try:
+        runs = runs_from_args(args)
+    except ValueError as exc:
+        return str(exc)
+    if args.probe or args.calibrate:
+        if not args.record_dir:
+            return "--probe and --calibrate identify the model from the run records: drop --no-record"
+        runs = probe_specs() + (requested_specs(args) if args.calibrate else [])
+    return runs
+
+
+def report_run(out: RunOutcome, args: argparse.Namespace, log_dir: Path, say: Callable[[str], None]) -> None:
+    """After a run: the offline MuJoCo run of its set-points (in the simulated MuJoCo world), its table, its
+    run record, its failure; the outcome gets `physics`, `agreement` and `record`."""
+    spec = out.spec
+    if out.result is not None and len(out.result.simulated):
+        r = out.result
+        if args.world == "mujoco" and not args.hardware:
+            strip = log_dir / "frames" / spec.label.replace(" ", "-") if args.frames else None
+            try:  # a replayed gait is not echoed in the result: the spec holds it
+                out.physics = offline_physics(args, spec, r.gait_json or spec.gait_json, strip_dir=strip)
+            except ValueError as exc:  # the table then compares with the quasi-static cycles: say why
+                say(f"  no offline MuJoCo run of the executed gait: {exc}")
+                strip = None
+            if strip is not None:
+                say(f"  frames of the offline MuJoCo run: {strip}/frame_00.png ...")
+        text, agree = table(out)
+        say(f"{args.robot} {spec.label} (gait {r.gait_id}): {r.message}")
+        say(text)
+        out.agreement = agree
+    if out.result is not None and args.record_dir:
+        out.record = find_record(args.record_dir, out.result.gait_id)
+        say(f"  run record: {out.record}" if out.record else
+            f"  no run record for gait {out.result.gait_id} in {args.record_dir} (see executor_node.log)")
+    if out.error:
+        say(f"{args.robot} {spec.label}: FAILED: {out.error}")
 
 
 def loop_environment(args: argparse.Namespace) -> tuple[dict[str, str], int]:
