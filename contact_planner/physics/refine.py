@@ -169,113 +169,133 @@ def refine(robot: RobotModel, gait: Gait, heading: float, *, max_rotation: float
         raise ValueError(f"the MuJoCo refinement needs at least one evaluation, got {evaluations!r}")
     if not (math.isfinite(max_rotation) and max_rotation > 0):
         raise ValueError(f"max_rotation must be a positive number of radians, got {max_rotation}")
-    t0 = time.perf_counter()
-    labels = robot_labels(robot, gait)
-    worlds = [robot] + [dataclasses.replace(robot, physics=dataclasses.replace(robot.physics, **v)) for v in variants]
-    n_h = max(len(gait.path.coefficients()[0]), harmonics)
-    x0 = path_search.path_vector(gait.path, n_h)
-    d = 2 + 4 * harmonics
-    log: list[dict] = []
-    best: dict = {"score": -math.inf, "x": x0, "outcome": None, "variants": [], "ok": False}
-    best_ok: dict = {"score": -math.inf, "x": None, "outcome": None, "variants": [], "ok": False}
-    met: list[int] = []  # evaluations inside the bounds with the margins of stop_when_met
-
-    def limited(z: np.ndarray) -> np.ndarray:
-        """The start plus offsets z, scaled about its centre inside the joint and speed limits."""
-        x = x0.copy()
-        x[:d] += z
-        s, _ = boundary_scale(robot, path_search.vector_path(x, gait.samples), period_s,
-                                          limit_margin_deg=REFINE_LIMIT_MARGIN_DEG)
-        return path_search.scaled(x, s * (1 - 1e-9)) if s < 1 else x
-
-    def margin_short(x: np.ndarray) -> float:
-        """How far (m) the closest stance is inside its polygon's margin `stable` (negative: short of it)."""
-        if stable is None:
-            return 0.0
-        return float(stance_margins(robot, [path_search.vector_path(x, gait.samples)], labels).min()) - stable
-
-    # the start sits on its margin (the planner's optimum): the candidates may give MARGIN_GIVE of it
-    floor = min(margin_short(x0), 0.0) - (0.0 if stable is None else MARGIN_GIVE * stable)
-
-    def candidate(z: np.ndarray) -> np.ndarray | None:
-        """limited(t z) for the largest t of 1, 1/2, ... 1/2^MARGIN_HALVINGS whose stances keep the margin."""
-        for k in range(MARGIN_HALVINGS + 1):
-            x = limited(z / 2**k)
-            if margin_short(x) >= floor - 1e-9:
-                return x
-        return None
-
-    def evaluate(z: np.ndarray) -> float:
-        check_cancel(cancel)
-        x = candidate(np.asarray(z, float))
-        if x is None:
-            log.append({"evaluation": len(log), "refused": "stance margin"})
-            return REFUSED
-        path = path_search.vector_path(x, gait.samples)
-        outs = []
-        for w in worlds:
-            check_cancel(cancel)
-            outs.append(outcome(play(w, with_path(gait, path), cycles, period_s, switch_s, dt), heading))
-        v = min(score(o, max_rotation) for o in outs)
-        o, others = outs[0], outs[1:]
-        ok = all(u.meets(max_rotation) for u in outs)
-        log.append({"evaluation": len(log), "score": v, **o.to_dict()})
-        if v > best["score"]:
-            best.update(score=v, x=x, outcome=o, variants=others, ok=ok)
-        if ok and v > best_ok["score"]:
-            best_ok.update(x=x, outcome=o, score=v, variants=others, ok=ok)
-        if ok and all(u.meets(ROTATION_SHARE * max_rotation) and abs(u.heading_error_deg) <= HEADING_GOAL_DEG
-                      for u in outs):
-            met.append(len(log) - 1)
-        return v
-
-    def played() -> int:  # candidates played (refused ones are not)
-        return sum(1 for e in log if "score" in e)
-
-    def done() -> bool:
-        if played() >= evaluations or len(log) >= REFUSAL_CAP * evaluations:  # refusals cost no rollout: capped
-            return True
-        return stop_when_met and bool(met)
-
-    start_score = evaluate(np.zeros(d))
-    start, start_variants = best["outcome"], best["variants"]
-    es = cma.CMAEvolutionStrategy(np.zeros(d), sigma0, {"seed": seed + 1, "verbose": -9, "popsize": popsize,
-                                                         "maxfevals": 10**6})
+    run = _Refinement(robot, gait, heading, max_rotation, stable, evaluations, harmonics, cycles, period_s,
+                      switch_s, dt, variants, cancel, stop_when_met)
+    start_score = run.evaluate(np.zeros(run.d))
+    start, start_variants = run.best["outcome"], run.best["variants"]
+    es = cma.CMAEvolutionStrategy(np.zeros(run.d), sigma0, {"seed": seed + 1, "verbose": -9, "popsize": popsize,
+                                                             "maxfevals": 10**6})
     gen = 0
-    while not done():
+    while not run.done():
         zs = es.ask()
         fs = []
         for z in zs:
-            if done():
+            if run.done():
                 fs.append(-REFUSED * 10)  # unevaluated: told worse than anything (the search ends here)
                 continue
-            fs.append(-evaluate(z))
+            fs.append(-run.evaluate(z))
         es.tell(zs, fs)
         gen += 1
-        o = (best_ok if best_ok["x"] is not None else best)["outcome"]
-        path_search.say(progress, f"[mujoco refine] generation {gen}: {played()}/{evaluations} candidates, best "
-                      f"{o.along_bl:.3f} BL/cycle, rotation {o.rotation_rad:+.3f} rad, heading "
-                      f"{o.heading_error_deg:+.1f} deg ({'meets the bounds' if best_ok['x'] is not None else 'not yet'}"
-                      f"), {time.perf_counter() - t0:.0f} s")
-    chosen = best_ok if best_ok["x"] is not None else best
-    path = path_search.vector_path(chosen["x"], gait.samples)
-    out = with_path(gait, path)
-    o = chosen["outcome"]
+        o = run.chosen()["outcome"]
+        meets = "meets the bounds" if run.best_ok["x"] is not None else "not yet"
+        path_search.say(progress, f"[mujoco refine] generation {gen}: {run.played()}/{evaluations} candidates, "
+                        f"best {o.along_bl:.3f} BL/cycle, rotation {o.rotation_rad:+.3f} rad, heading "
+                        f"{o.heading_error_deg:+.1f} deg ({meets}), {time.perf_counter() - run.t0:.0f} s")
+    chosen = run.chosen()
+    out = with_path(gait, path_search.vector_path(chosen["x"], gait.samples))
     report = {"engine": "mujoco", "evaluations": evaluations, "stop_when_met": stop_when_met,
-              "rollouts": played() * len(worlds),
-              "candidates": played(), "refused": len(log) - played(),
+              "rollouts": run.played() * len(run.worlds),
+              "candidates": run.played(), "refused": len(run.log) - run.played(),
               "seed": seed, "harmonics": harmonics, "cycles": cycles, "sigma0_rad": sigma0, "popsize": popsize,
               "generations": gen, "start_path": gait.path.to_dict(), "start": start.to_dict(),
               "start_score": start_score,
-              "result": o.to_dict(), "result_score": chosen["score"],
-              "meets_bounds": bool(chosen["ok"]), "wall_s": time.perf_counter() - t0,
+              "result": chosen["outcome"].to_dict(), "result_score": chosen["score"],
+              "meets_bounds": bool(chosen["ok"]), "wall_s": time.perf_counter() - run.t0,
               "bounds": {"rotation_rad": max_rotation, "heading_deg": HEADING_BOUND_DEG,
                          "tilt_deg": TILT_BOUND_DEG, "lifted_loaded_share": 0.0},
-              "scores": [e.get("score") for e in log]}
+              "scores": [e.get("score") for e in run.log]}
     if variants:
         report.update(variants=[dict(v) for v in variants], start_variants=[u.to_dict() for u in start_variants],
                       result_variants=[u.to_dict() for u in chosen["variants"]])
     return out, report
+
+
+class _Refinement:
+    """One refine() run's state: the start vector, the worlds, the candidates' limits and margin, the log of
+    evaluations and the best candidates so far (by score; and among those meeting every bound)."""
+
+    def __init__(self, robot: RobotModel, gait: Gait, heading: float, max_rotation: float, stable: float | None,
+                 evaluations: int, harmonics: int, cycles: int, period_s: float, switch_s: float, dt: float,
+                 variants: tuple[dict, ...], cancel, stop_when_met: bool) -> None:
+        self.t0 = time.perf_counter()
+        self.robot, self.gait, self.heading = robot, gait, heading
+        self.max_rotation, self.stable, self.evaluations = max_rotation, stable, evaluations
+        self.cycles, self.period_s, self.switch_s, self.dt = cycles, period_s, switch_s, dt
+        self.cancel, self.stop_when_met = cancel, stop_when_met
+        self.labels = robot_labels(robot, gait)
+        self.worlds = [robot] + [dataclasses.replace(robot, physics=dataclasses.replace(robot.physics, **v))
+                                 for v in variants]
+        n_h = max(len(gait.path.coefficients()[0]), harmonics)
+        self.x0 = path_search.path_vector(gait.path, n_h)
+        self.d = 2 + 4 * harmonics
+        self.log: list[dict] = []
+        self.best: dict = {"score": -math.inf, "x": self.x0, "outcome": None, "variants": [], "ok": False}
+        self.best_ok: dict = {"score": -math.inf, "x": None, "outcome": None, "variants": [], "ok": False}
+        self.met: list[int] = []  # evaluations inside the bounds with the margins of stop_when_met
+        # the start sits on its margin (the planner's optimum): the candidates may give MARGIN_GIVE of it
+        self.floor = min(self.margin_short(self.x0), 0.0) - (0.0 if stable is None else MARGIN_GIVE * stable)
+
+    def limited(self, z: np.ndarray) -> np.ndarray:
+        """The start plus offsets z, scaled about its centre inside the joint and speed limits."""
+        x = self.x0.copy()
+        x[:self.d] += z
+        s, _ = boundary_scale(self.robot, path_search.vector_path(x, self.gait.samples), self.period_s,
+                              limit_margin_deg=REFINE_LIMIT_MARGIN_DEG)
+        return path_search.scaled(x, s * (1 - 1e-9)) if s < 1 else x
+
+    def margin_short(self, x: np.ndarray) -> float:
+        """How far (m) the closest stance is inside its polygon's margin `stable` (negative: short of it)."""
+        if self.stable is None:
+            return 0.0
+        path = path_search.vector_path(x, self.gait.samples)
+        return float(stance_margins(self.robot, [path], self.labels).min()) - self.stable
+
+    def candidate(self, z: np.ndarray) -> np.ndarray | None:
+        """limited(t z) for the largest t of 1, 1/2, ... 1/2^MARGIN_HALVINGS whose stances keep the margin."""
+        for k in range(MARGIN_HALVINGS + 1):
+            x = self.limited(z / 2**k)
+            if self.margin_short(x) >= self.floor - 1e-9:
+                return x
+        return None
+
+    def evaluate(self, z: np.ndarray) -> float:
+        """Play candidate z in every world; its score (its worst), logged; the bests updated."""
+        check_cancel(self.cancel)
+        x = self.candidate(np.asarray(z, float))
+        if x is None:
+            self.log.append({"evaluation": len(self.log), "refused": "stance margin"})
+            return REFUSED
+        path = path_search.vector_path(x, self.gait.samples)
+        outs = []
+        for w in self.worlds:
+            check_cancel(self.cancel)
+            outs.append(outcome(play(w, with_path(self.gait, path), self.cycles, self.period_s, self.switch_s,
+                                     self.dt), self.heading))
+        v = min(score(o, self.max_rotation) for o in outs)
+        o, others = outs[0], outs[1:]
+        ok = all(u.meets(self.max_rotation) for u in outs)
+        self.log.append({"evaluation": len(self.log), "score": v, **o.to_dict()})
+        if v > self.best["score"]:
+            self.best.update(score=v, x=x, outcome=o, variants=others, ok=ok)
+        if ok and v > self.best_ok["score"]:
+            self.best_ok.update(x=x, outcome=o, score=v, variants=others, ok=ok)
+        if ok and all(u.meets(ROTATION_SHARE * self.max_rotation) and abs(u.heading_error_deg) <= HEADING_GOAL_DEG
+                      for u in outs):
+            self.met.append(len(self.log) - 1)
+        return v
+
+    def played(self) -> int:
+        """Candidates played (refused ones are not)."""
+        return sum(1 for e in self.log if "score" in e)
+
+    def done(self) -> bool:
+        if self.played() >= self.evaluations or len(self.log) >= REFUSAL_CAP * self.evaluations:
+            return True  # refusals cost no rollout: capped
+        return self.stop_when_met and bool(self.met)
+
+    def chosen(self) -> dict:
+        """The best candidate meeting every bound, else the best by the score."""
+        return self.best_ok if self.best_ok["x"] is not None else self.best
 
 
 REFINE_MODES = ("mujoco", "mujoco-robust")  # `plan --refine`: the robot's world, or its worst with robust_variants
