@@ -26,7 +26,7 @@
   exits with code 1 `HARD_SLACK_S` later, should a call that holds the GIL keep even the watchdog from
   running, or the interpreter's exit hang after `run_node` returned.
 Returns the exit code: 0 after a signal or an external shutdown, 1 if the node could not be built
-(the reason on one line of stderr). A node's `main` ends its process with `exit_process(code)`.
+(the reason on one line of stderr).
 """
 
 from __future__ import annotations
@@ -40,7 +40,6 @@ import time
 import traceback
 from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import NoReturn
 
 import rclpy
 from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor, SingleThreadedExecutor
@@ -65,20 +64,6 @@ def use_dds_profiles(environ: dict[str, str] | os._Environ[str] = os.environ) ->
             return environ[var]
     environ[DDS_PROFILE_VARS[0]] = str(DDS_PROFILES)
     return str(DDS_PROFILES)
-
-
-def exit_process(code: int) -> NoReturn:
-    """End a node's process with `code` once run_node has shut it down (node, executor, rclpy): the standard
-    streams flushed, then `os._exit`, without the interpreter's finalisation. That finalisation (module
-    teardown, the middleware's static destructors) runs after faulthandler's hard exit is disabled, so no
-    bound covers it; a driver_node was once seen alive more than 15 s after a stop whose hard exit was armed
-    at 6.5 s."""
-    for f in (sys.stdout, sys.stderr):
-        try:
-            f.flush()
-        except (OSError, ValueError, AttributeError):  # a launch that is gone: a broken pipe
-            pass
-    os._exit(code)
 
 
 def _say(text: str) -> None:

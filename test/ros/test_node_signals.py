@@ -129,30 +129,3 @@ def test_a_cleanup_that_holds_the_gil_still_ends_within_the_bound(ros, tmp_path)
     assert "cleanup: blocking with the GIL held" in log, log
     assert p.proc.returncode == 1 and took < EXIT_BOUND_S, (p.proc.returncode, took, log)
     assert "most recent call first" in log and "destroy_node" in log, log  # the stacks, for the bug report
-
-
-def test_exit_process_ends_at_once_with_the_code_and_the_output_flushed():
-    """A node's main ends with exit_process: the code it is given, the buffered output written, and no
-    interpreter finalisation (here an exit handler that would hang for a minute)."""
-    code = ("import atexit, sys, time\n"
-            "from hexapod_driver.node_main import exit_process\n"
-            "atexit.register(time.sleep, 60)\n"
-            "print('buffered line', end='')\n"
-            "exit_process(3)\n")
-    t0 = time.monotonic()
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=30)
-    assert out.returncode == 3 and out.stdout == "buffered line", (out.returncode, out.stdout, out.stderr)
-    assert time.monotonic() - t0 < 15.0
-
-
-def test_every_node_main_ends_its_process_with_exit_process():
-    import ast
-    import inspect
-
-    from contact_planner.ros import evaluation_node, executor_node, planner_node, sim_robot_node
-    from hexapod_driver import driver_node
-
-    for mod in (driver_node, planner_node, evaluation_node, sim_robot_node, executor_node):
-        tree = ast.parse(inspect.getsource(mod.main))
-        calls = {n.func.id for n in ast.walk(tree) if isinstance(n, ast.Call) and isinstance(n.func, ast.Name)}
-        assert {"run_node", "exit_process"} <= calls, (mod.__name__, calls)
