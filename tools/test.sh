@@ -4,12 +4,12 @@
 # the command (after the suite has run, so that one run reports all).
 #
 # Without arguments the suite runs as two tiers, one after the other (test/conftest.py): the `realtime` tests
-# (ROS nodes, the emulated bus, wall-clock bounds; mostly waiting on real time) on REALTIME_WORKERS
-# pytest-xdist workers (default 2, a file's tests on one worker; 1: in this process, in order), then the
-# others, pure computation, on COMPUTE_WORKERS workers (default 2, one a core). Run side by side, even with
-# the computation niced, the emulated servos and the driver stalled for a second in 2 of 3 fresh-clone runs;
-# two real-time streams on an otherwise idle machine did not (the emulated bus and the driver run at nice
-# -10 there). Each tier must collect tests (pytest's exit code 5 fails the command) and pass.
+# (ROS nodes, the emulated bus, wall-clock bounds; mostly waiting on real time) in this process, in order
+# (REALTIME_WORKERS=2: on two pytest-xdist workers, a file's tests on one; 346 s against about 590 s in
+# fresh-clone runs, but one of three such runs had a node outlive its launch), then the others, pure
+# computation, on COMPUTE_WORKERS workers (default 2, one a core). Run side by side, even with the
+# computation niced, the emulated servos and the driver stalled for a second in 2 of 3 fresh-clone runs.
+# Each tier must collect tests (pytest's exit code 5 fails the command) and pass.
 # With arguments, one pytest session gets them (`./tools/test.sh -m "not slow"`: the edit-test loop;
 # `./tools/test.sh test/model -x`).
 set -euo pipefail
@@ -46,7 +46,7 @@ else
   trap 'rm -rf "$CONTACT_PLANNER_TEST_CACHE"' EXIT
   started=$(date +%s)
   # shellcheck disable=SC2046
-  python -m pytest -m realtime $(workers "${REALTIME_WORKERS:-2}")
+  python -m pytest -m realtime $(workers "${REALTIME_WORKERS:-1}")
   check "realtime" $?
   rc_rt=$?
   rt_s=$(( $(date +%s) - started ))
