@@ -40,7 +40,7 @@ from hexapod_driver.robot_file import quote
 from . import ax12
 from .bus import DynamixelBus, MockBus
 from .config import load_driver_config
-from .driver import MISSING_TIMEOUT_S, REJECTED, STALL_S, DriverCore, StatusEvent
+from .driver import ACCEPTED, MISSING_TIMEOUT_S, REJECTED, STALL_S, STARTED, DriverCore, StatusEvent
 from .health import bus_budget, usb_latency_timer_ms
 from .loop import DriverLoop
 from .motion import APPROACH_MODES, TrajectoryError, validate_trajectory
@@ -139,6 +139,11 @@ class DriverNode(Node):
         self._stop = threading.Event()
         self._thread_done = threading.Event()
         self._crash = "no reason"
+        # the trajectory submitted last, until it ends: its id and its ACCEPTED (None while it waits for its
+        # start time). The same trajectory (same non-zero stamp) arriving again meanwhile is not restarted: a
+        # sender that resends because it did not hear the answer (a subscription matched late) gets the
+        # ACCEPTED again
+        self._live: tuple[str, StatusEvent | None] | None = None
         self._thread = threading.Thread(target=self._bus_thread, name="dynamixel-bus", daemon=True)
         self._thread.start()
         self.create_timer(0.5, self.publish_diagnostics)
@@ -197,6 +202,13 @@ class DriverNode(Node):
         cap = self.p["max_trajectory_points"]
         tid = stamp_id(*peek[0]) if peek else "?"
         stamp = peek[0] if peek else None
+        live = self._live
+        if live is not None and stamp and stamp != (0, 0) and live[0] == tid:
+            self.get_logger().info(f"trajectory {tid} received again while it runs: not restarted"
+                                   + (", its ACCEPTED repeated" if live[1] else ""))
+            if live[1] is not None:
+                self.publish_status(live[1])
+            return
         if peek is not None and peek[1] > cap:
             self._reject(tid, f"{peek[1]} points exceed the cap of {cap} (parameter max_trajectory_points)", peek[1])
             return
@@ -226,6 +238,7 @@ class DriverNode(Node):
             self._reject(tid, f"start {ahead_s:.3g} s ahead exceeds the maximum lead of {self.p['max_lead_s']:g} s "
                               "(parameter max_lead_s; stamp 0 starts on arrival)", len(times))
             return
+        self._live = (tid, None)
         self.loop.submit(traj, time.monotonic() + ahead_s if ahead_s > 0 else None)
 
     def _ahead_s(self, stamp: tuple[int, int] | None) -> float:
@@ -291,6 +304,12 @@ class DriverNode(Node):
         return rclpy.time.Time(nanoseconds=max(ns, 0)).to_msg()
 
     def publish_status(self, ev: StatusEvent) -> None:
+        live = self._live
+        if live is not None and ev.traj_id == live[0]:
+            if ev.state == ACCEPTED:
+                self._live = (live[0], ev)
+            elif ev.state != STARTED:
+                self._live = None  # it ended (or was rejected): the same trajectory again runs anew
         msg = ExecutionStatus()
         msg.header.stamp = self._ros_time(ev.stamp)
         msg.state = ev.state

@@ -91,6 +91,7 @@ NAN = float("nan")
 FEEDBACK_S = 0.5  # progress feedback (planning, approaching, moving) at most this often (s)
 FLUSH_S = 0.3  # after a goal ended at shutdown: spin this long more so that its result reaches the client (s)
 SHUTDOWN_STOP_WAIT_S = 0.7  # at shutdown: wait this long for the driver's stop service and its answer (s)
+RESEND_S = 0.5  # no ACCEPTED or REJECTED heard this long after the trajectory was sent: send it again (s)
 
 PARAMS = {
     "robots": Param(["hexapod", "centipede"], STRINGS,
@@ -154,6 +155,8 @@ class _Goal:
         self.shutdown = False  # the cancel comes from the node's shutdown
         self.sent = False  # the trajectory went to the driver
         self.capture = ""  # why the measurement stopped ('' while it runs)
+        self.trajectory: JointTrajectory | None = None  # the message sent (resent while no answer is heard)
+        self.resent = 0  # how many times
         self.measuring = False  # an evaluation publishes gait_evaluation (seen at the start or during the run)
 
 
@@ -501,7 +504,8 @@ class ExecutorNode(Node):
                     self._rec.joints.append((time_s(js.header.stamp) or self.now_s(), list(js.name),
                                              [float(v) for v in js.position]))
             self.pub_plan.publish(gait_plan_msg(ex, stamp))
-            self.pub_traj.publish(trajectory_msg(ex.trajectory, stamp))
+            ctl.trajectory = trajectory_msg(ex.trajectory, stamp)
+            self.pub_traj.publish(ctl.trajectory)
             # the silence counts from the send: a driver started again since its last message (killed, then
             # relaunched) has driver_silence_s to answer, like any driver
             self._last_heard = max(self._last_heard, time.monotonic())
@@ -603,7 +607,22 @@ class ExecutorNode(Node):
         """The driver's ACCEPTED status, or the outcome: rejected, silent, cancelled."""
         S = ExecutionStatus
         timeout = self.p["status_timeout_s"]
-        first, why = self._wait(lambda: run.last(S.ACCEPTED, S.REJECTED), timeout, ctl)
+        end = time.monotonic() + timeout
+        while True:
+            # discovery can report a driver whose subscription is not matched yet (or one killed a moment
+            # ago, whose endpoints outlive it until their lease ends): resend the same trajectory, which the
+            # driver does not restart, until it answers
+            first, why = self._wait(lambda: run.last(S.ACCEPTED, S.REJECTED),
+                                    min(RESEND_S, max(end - time.monotonic(), 0.0)), ctl)
+            if why != "timeout" or time.monotonic() >= end or ctl.trajectory is None:
+                break
+            with self._cond:
+                self.pub_traj.publish(ctl.trajectory)
+            ctl.resent += 1
+        if ctl.resent:
+            self.get_logger().info(f"execute_gait {run.gait_id}: trajectory resent {ctl.resent} times before the "
+                                   f"driver answered" if first else
+                                   f"execute_gait {run.gait_id}: trajectory resent {ctl.resent} times, no answer")
         if why == "cancel":
             return self._cancel(run, ctl, "before the driver accepted the trajectory")
         if not isinstance(first, ExecutionStatus):

@@ -147,6 +147,33 @@ def test_replacement_then_empty_trajectory_stops_and_holds(driver):
     assert not driver.events("9.000000002")[-1].state == ExecutionStatus.FINISHED
 
 
+def test_a_trajectory_received_again_while_it_runs_is_not_restarted_and_its_answer_is_repeated(driver):
+    """A sender that did not hear ACCEPTED resends the same message (same stamp): the motion goes on, the
+    ACCEPTED comes again; once the trajectory ended, the same message runs anew."""
+    short = [(0.3 + 0.3 * k, pose(body_joint_1=0.2 * math.sin(k))) for k in range(6)]
+    tid = "17.000000001"
+    driver.send(short, stamp=(17, 1))
+    driver.wait_state(tid, ExecutionStatus.STARTED)
+    driver.send(short, stamp=(17, 1))
+    driver.ros.wait_until(lambda: len([m for m in driver.events(tid) if m.state == ExecutionStatus.ACCEPTED]) == 2,
+                          5, "the repeated ACCEPTED")
+    driver.wait_state(tid, ExecutionStatus.FINISHED)
+    states = [m.state for m in driver.events(tid)]
+    assert ExecutionStatus.ABORTED not in states and states.count(ExecutionStatus.STARTED) == 1, states
+    acc = [m for m in driver.events(tid) if m.state == ExecutionStatus.ACCEPTED]
+    def s(t):
+        return t.sec + t.nanosec * 1e-9
+    # the same event (its monotonic times converted to ROS time again: microseconds apart)
+    assert s(acc[1].header.stamp) == pytest.approx(s(acc[0].header.stamp), abs=1e-3)
+    assert s(acc[1].start_stamp) == pytest.approx(s(acc[0].start_stamp), abs=1e-3)
+    n = len(driver.events(tid))
+    driver.send(short, stamp=(17, 1))  # ended: the same message is a new run
+    driver.ros.wait_until(lambda: [m for m in driver.events(tid)[n:] if m.state == ExecutionStatus.STARTED], 10,
+                          "the second run's STARTED")
+    driver.ros.wait_until(lambda: [m for m in driver.events(tid)[n:] if m.state == ExecutionStatus.FINISHED], 10,
+                          "the second run's FINISHED")
+
+
 def test_stop_service_ramps_down(driver):
     slow = [(0.5 + 0.5 * k, pose(body_joint_2=0.4 * math.sin(k))) for k in range(20)]
     driver.send(slow, stamp=(10, 1))

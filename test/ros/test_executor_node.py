@@ -38,6 +38,8 @@ class ScriptedDriver:
         # "invalid": every cycle invalid (NaN); "restarted": joint states (silent before) resume 0.3 s after the
         # trajectory arrives, as a driver started just before the goal
         self.trajectories: list[str] = []  # ids of the non-empty trajectories received
+        self.unheard: list[str] = []  # "deaf": the first trajectory, dropped
+        self.repeats = 0  # trajectories received again (answered with ACCEPTED, not run)
         self.silent = threading.Event()
         self.pub = node.create_publisher(ExecutionStatus, "execution_status", 10)
         self.pub_joints = node.create_publisher(JointState, "joint_states", qos_profile_sensor_data)
@@ -70,7 +72,15 @@ class ScriptedDriver:
         if not msg.points:
             self._stop.set()
             return
-        self.trajectories.append(stamp_id(msg.header.stamp))
+        tid = stamp_id(msg.header.stamp)
+        if self.fault == "deaf" and not self.unheard:  # a subscription matched after the first message
+            self.unheard.append(tid)
+            return
+        if tid in self.trajectories:  # sent again: as driver_node, the ACCEPTED again, not a second run
+            self.repeats += 1
+            self.status(tid, ExecutionStatus.ACCEPTED, approach_s=APPROACH_S)
+            return
+        self.trajectories.append(tid)
         threading.Thread(target=self.run, args=(msg,), daemon=True).start()
 
     def run(self, msg):
@@ -299,6 +309,21 @@ def test_a_driver_restarted_just_before_a_goal_is_not_taken_for_a_silent_one(act
         driver.fault = ""
         driver.silent.clear()
     assert res.result.success, res.result.message
+
+
+def test_a_trajectory_the_driver_did_not_hear_is_sent_again_and_runs_once(action):
+    """A driver whose subscription matched after the executor sent (or a killed driver's endpoints still in
+    the graph): the executor resends the same trajectory until the driver answers; it runs once."""
+    client, driver = action
+    driver.fault, driver.unheard, driver.repeats = "deaf", [], 0
+    try:
+        res, feedback = run_goal(client, **GOAL)
+    finally:
+        driver.fault = ""
+    r = res.result
+    assert r.success, r.message
+    assert driver.unheard == [r.gait_id] and driver.trajectories.count(r.gait_id) == 1
+    assert len(cycles_of(feedback)) == GOAL["cycles"]
 
 
 def test_invalid_measured_cycles_are_no_success_and_the_message_counts_them(action):

@@ -89,7 +89,9 @@ def run_goal(client, fault, after_cycles: int = 1, timeout: float = 120.0):
     rfut = in_spin(client.spin_executor, fut.result().get_result_async)
     deadline = time.monotonic() + timeout
     while len([f for f in feedback if f.state in ("running", "finished")]) < after_cycles:
-        assert time.monotonic() < deadline and not rfut.done(), [f.state for f in feedback]
+        assert not rfut.done(), f"answered before a cycle ran: {rfut.result().result.message!r}, feedback " \
+                                f"{[f.state for f in feedback]}"
+        assert time.monotonic() < deadline, [f.state for f in feedback]
         got.wait(0.1)
         got.clear()
     t_fault = time.monotonic()
