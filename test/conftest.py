@@ -60,6 +60,8 @@ SLOW_ELSEWHERE = {  # file: test names (parametrised ones by their base name)
     "test_physics_repair.py": {"test_default_fast_lateral_plan_goes_sideways_upright_in_mujoco",
                                "test_default_true_lateral_plan_turns_no_more_than_the_bound_in_mujoco",
                                "test_an_explicit_free_rotation_keeps_the_unbounded_plan"},
+    "test_world_fit.py": {"test_the_world_fit_recovers_the_lab_physics_and_predicts_a_held_out_gait",
+                          "test_the_command_fits_the_world_and_writes_a_physics_section"},
     "test_identify.py": {"test_identify_recovers_known_parameters_within_their_intervals",
                          "test_the_command_writes_a_robot_yaml_the_planner_accepts",
                          "test_the_loop_identifies_its_probe_runs_and_refuses_probing_without_records"},

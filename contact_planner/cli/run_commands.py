@@ -105,14 +105,25 @@ def add_parser(sub) -> None:
     ru.set_defaults(func=cmd_runs)
 
 
+def fit_model(name: str) -> idf.FitModel:
+    """The model `identify --model NAME` fits: quasi-static (execution.identify) or mujoco (physics.world_fit)."""
+    if name == "mujoco":
+        from contact_planner.physics.world_fit import WORLD  # deferred: mujoco
+
+        return WORLD
+    return idf.QUASI_STATIC
+
+
 def cmd_identify(args) -> int:
     try:
-        names = idf.check_names([s.strip() for s in args.params.split(",") if s.strip()] if args.params else None)
+        model = fit_model(args.model)
+        given = [s.strip() for s in args.params.split(",") if s.strip()] if args.params else None
+        names = idf.check_names(given, model=model)
         records = idf.load_records(args.runs)
         holdout = idf.load_records(args.holdout) if args.holdout else []
         robot = idf.robot_of_records(records, args.robot)
         fit = idf.identify(robot, records, names, holdout=holdout, level=args.level, keep_tipped=args.keep_tipped,
-                       cross_validate=not args.no_cross_validation)
+                           cross_validate=not args.no_cross_validation, model=model)
         text = idf.calibrated_yaml(robot, fit, [str(r.path.name if r.path else r.gait_id) for r in records],
                                Path(robot.source).read_text())
     except (idf.IdentificationError, RunRecordError) as exc:
@@ -132,10 +143,14 @@ def add_identify_parser(sub) -> None:
     p = sub.add_parser("identify", help="fit the model's free parameters to recorded runs; write a calibrated "
                                         "robot YAML")
     p.add_argument("runs", nargs="*", help="run record folders (or folders of them)")
+    p.add_argument("--model", choices=("quasi-static", "mujoco"), default="quasi-static",
+                   help="the model fitted: quasi-static (the planner's: friction anisotropy, reach, centre of mass; "
+                        "driven by the read joints) or mujoco (the physics world behind `plan`'s expected cycle: "
+                        "floor friction, head mass, servo gain; driven by the set-points the driver wrote)")
     p.add_argument("--params", default=None,
-                   help=f"comma-separated parameters (default {','.join(idf.DEFAULT_PARAMETERS)}, com_offset_m only "
-                        f"under load: static; known: "
-                        f"{', '.join(idf.PARAMETERS)})")
+                   help=f"comma-separated parameters (quasi-static: default {','.join(idf.DEFAULT_PARAMETERS)}, "
+                        f"com_offset_m only under load: static; known: {', '.join(idf.PARAMETERS)}; mujoco: "
+                        f"mu, head_mass_factor, servo_kp_nm_per_rad)")
     p.add_argument("--out", required=True, help="the calibrated robot YAML to write")
     p.add_argument("--robot", default=None, help="the model to fit (default: the runs' robot)")
     p.add_argument("--holdout", nargs="*", default=None, help="run records predicted, not fitted")

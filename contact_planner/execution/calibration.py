@@ -85,8 +85,23 @@ def plan_execution(planner, spec: GaitSpec, period_s: float, switch_s: float):
                            cycle_period_s=period_s, switch_duration_s=switch_s)
 
 
-def gait_row(spec: GaitSpec, rec: RunRecord, model: RobotModel) -> dict[str, Any]:
-    """Planner prediction, model on the read joints, and measurement of one run (means per cycle)."""
+def fit_models(robot: RobotModel, records: list[RunRecord], holdout: list[RunRecord], models: list[idf.FitModel],
+               runs: list[str], source_text: str) -> tuple[list[idf.FitResult], str]:
+    """Each model fitted in turn to `records` (a model after the first starts from the robot the one before
+    calibrated; `holdout` predicted), and the robot YAML text with every fitted value and a note of each fit."""
+    fits, text = [], source_text
+    for m in models:
+        fit = idf.identify(robot, records, holdout=holdout, model=m)
+        text = idf.calibrated_yaml(robot, fit, runs, text)
+        robot = fit.robot
+        fits.append(fit)
+    return fits, text
+
+
+def gait_row(spec: GaitSpec, rec: RunRecord, model: RobotModel, world: idf.FitModel | None = None) -> dict[str, Any]:
+    """Planner prediction, model on the read joints, and measurement of one run (means per cycle); with `world`
+    (physics.world_fit.WORLD) also the MuJoCo world of `model` played the run's set-points: what `plan` reports
+    as the expected cycle."""
     run = idf.run_input(model, rec, keep_tipped=True)  # a tipped cycle is a measurement: shown, and marked
     meas = cycle_means(rec.cycles, tipped=False)
     tipped = sum(1 for c in rec.cycles if c.get("valid") and c.get("tipped"))
@@ -102,6 +117,9 @@ def gait_row(spec: GaitSpec, rec: RunRecord, model: RobotModel) -> dict[str, Any
                 "along_measured": along(spec.direction, m.mean(0)), "along_predicted": along(spec.direction,
                                                                                            pred.mean(0)),
                 "valid_mean": meas})
+    if world is not None:
+        exp = idf.model_cycles(world, model, idf.prepared_runs(model, [rec], world, keep_tipped=True)[0])[run.use]
+        row.update({"expected": exp.mean(0).tolist(), "expected_error": idf.mean_error(exp, m)})
     return row
 
 
@@ -111,17 +129,20 @@ def _f3(v) -> str:
 
 def comparison_table(before: list[dict], after: list[dict]) -> str:
     """Before/after: per requested gait, the uncalibrated plan and the calibrated re-plan, each predicted
-    (planner) and measured, the prediction error (planner; the quasi-static model on the read joints),
-    and how far each went along the request."""
+    (planner) and measured, the prediction error (planner; the quasi-static model on the read joints; the MuJoCo
+    world of the robot YAML on the set-points, where the rows have it), and how far each went along the
+    request."""
+    world = any("expected_error" in r for r in before + after)
     lines = ["gait              model         predicted (dx dy dth)  measured (dx dy dth)   planner err  "
-             "model err  along (BL)"]
+             "model err  " + ("MuJoCo err  " if world else "") + "along (BL)"]
     for b, a in zip(before, after, strict=True):
         for tag, r in (("uncalibrated", b), ("calibrated", a)):
             if "measured" not in r:
                 lines.append(f"{r['gait']:<17} {tag:<13} no usable cycles ({'; '.join(r['excluded'])})")
                 continue
             lines.append(f"{r['gait']:<17} {tag:<13} {_f3(r['predicted'])}  {_f3(r['measured'])}  "
-                         f"{r['planner_error']:10.1%}  {r['model_error']:9.1%}  {r['along_measured']:+7.3f}"
+                         f"{r['planner_error']:10.1%}  {r['model_error']:9.1%}  "
+                         + (f"{r['expected_error']:10.1%}  " if world else "") + f"{r['along_measured']:+7.3f}"
                          + (f"  ({r['tipped']} of {r['cycles']} cycles TIPPED)" if r.get("tipped") else ""))
         if "measured" in a and "measured" in b:
             gain = a["along_measured"] - b["along_measured"]
@@ -136,7 +157,10 @@ def summarize(before: list[dict], after: list[dict]) -> dict[str, float]:
     if not ok:
         return {}
     mean = lambda xs: float(np.mean(xs))  # noqa: E731
-    return {"planner_error_before": mean([b["planner_error"] for b, _ in ok]),
+    world = {"expected_error_before": mean([b["expected_error"] for b, _ in ok]),
+             "expected_error_after": mean([a["expected_error"] for _, a in ok])} if all(
+        "expected_error" in r for pair in ok for r in pair) else {}
+    return {**world, "planner_error_before": mean([b["planner_error"] for b, _ in ok]),
             "planner_error_after": mean([a["planner_error"] for _, a in ok]),
             "model_error_before": mean([b["model_error"] for b, _ in ok]),
             "model_error_after": mean([a["model_error"] for _, a in ok]),

@@ -167,6 +167,32 @@ NOT_IDENTIFIABLE = {
 }
 
 
+@dataclass(frozen=True)
+class FitModel:
+    """What a fit fits: a simulator of recorded runs and its free parameters.
+
+    simulate(robot, runs) -> per run (cycles (K, 3) dx, dy BL, dtheta rad in each cycle's start frame, extra
+    residuals (n,) beside the cycles', e.g. joint tracking); prepare(robot, run, record) -> run with its
+    `inputs` set (once per run, before the fit); diff_step: the Jacobian's finite-difference step in typical
+    sizes (a rigid-body world needs a larger one than the quasi-static balance)."""
+
+    name: str
+    doc: str
+    parameters: dict[str, Parameter]
+    defaults: tuple[str, ...]
+    not_identifiable: dict[str, str]
+    simulate: Callable[[RobotModel, list[RunInput]], list[tuple[np.ndarray, np.ndarray]]]
+    prepare: Callable[[RobotModel, RunInput, RunRecord], RunInput] | None = None
+    diff_step: float = DIFF_STEP
+    extra_effective: Callable[[RunInput, int], int] | None = None  # (run, extra residuals) -> how many of them
+    # count as independent in the intervals (e.g. one per joint and cycle: readings 0.1 s apart are correlated)
+    extra_name: str = ""  # what the extra residuals are, for the report (e.g. "joint rms rad")
+
+    def defaults_for(self, robot: RobotModel | None) -> list[str]:
+        static = robot is None or robot.load_model == "static"
+        return [n for n in self.defaults if static or not self.parameters[n].needs_static]
+
+
 # ---------------------------------------------------------------------------- the model on read joints
 def _leg_columns(robot: RobotModel, names: list[str]) -> list[tuple[int, int, float, float]]:
     legs = list(robot.leg_names)
@@ -202,6 +228,10 @@ class RunInput:
     use: np.ndarray  # (K,) bool: valid, not tipped, inside the readings
     excluded: list[str] = field(default_factory=list)  # why cycles were left out
     predicted: np.ndarray | None = None  # (K, 3) the planner's prediction
+    joint_names: list[str] = field(default_factory=list)
+    q: np.ndarray | None = None  # (N, J) rad, the read joints at t (joint_names order)
+    start_s: float = 0.0  # the driver's start (absolute s): trajectory time 0
+    inputs: Any = None  # what a FitModel prepares once per run (FitModel.prepare), e.g. the driven set-points
 
     @property
     def cycles(self) -> int:
@@ -251,7 +281,8 @@ def run_input(robot: RobotModel, rec: RunRecord, keep_tipped: bool = False) -> R
     r, down = read_shape_and_stance(robot, rec.joint_names, q) if len(q) else (np.zeros((0, 2)),
                                                                                 np.zeros((0, len(robot.legs)), bool))
     pred = np.asarray(rec.predicted, float).reshape(-1, 3)
-    return RunInput(name, t, r, down, edges, meas, use, why, pred if len(pred) == k else None)
+    return RunInput(name, t, r, down, edges, meas, use, why, pred if len(pred) == k else None,
+                    joint_names=list(rec.joint_names), q=q, start_s=float(start))
 
 
 def _interval_points(r: np.ndarray, down: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -314,6 +345,12 @@ def simulate_runs(robot: RobotModel, runs: list[RunInput]) -> list[np.ndarray]:
     return [cycles_of_track(robot, r, p) for r, p in zip(runs, tracks, strict=True)]
 
 
+QUASI_STATIC = FitModel(
+    "quasi-static", "the quasi-static simulator driven by the read joints (the planner's model)", PARAMETERS,
+    DEFAULT_PARAMETERS, NOT_IDENTIFIABLE,
+    simulate=lambda robot, runs: [(c, np.zeros(0)) for c in simulate_runs(robot, runs)])
+
+
 def mean_error(pred: np.ndarray, meas: np.ndarray) -> float:
     """|mean predicted - mean measured| / |mean measured| of the cycle (dx, dy BL and ROTATION_WEIGHT dtheta
     rad: a turning gait's error is its rotation's)."""
@@ -354,11 +391,13 @@ class FitResult:
     held_out: list[dict[str, Any]]
     singular_values: np.ndarray
     info: dict[str, Any] = field(default_factory=dict)
+    model: FitModel = QUASI_STATIC
 
     def to_dict(self) -> dict[str, Any]:
-        return {"parameters": {n: {"value": float(v), "start": float(s), "stderr": float(e),
-                                   "interval": [float(a), float(b)], "unit": PARAMETERS[n].unit,
-                                   "doc": PARAMETERS[n].doc}
+        ps = self.model.parameters
+        return {"model": self.model.name,
+                "parameters": {n: {"value": float(v), "start": float(s), "stderr": float(e),
+                                   "interval": [float(a), float(b)], "unit": ps[n].unit, "doc": ps[n].doc}
                                for n, v, s, e, (a, b) in zip(self.names, self.values, self.start, self.stderr,
                                                              self.interval, strict=True)},
                 "level": self.level, "residual_rms": self.residual_rms, "runs": self.per_run,
@@ -366,42 +405,97 @@ class FitResult:
                 **self.info}
 
 
-def check_names(names: list[str] | None, robot: RobotModel | None = None) -> list[str]:
-    """The parameter names to fit (default DEFAULT_PARAMETERS, those of static loads only where the robot's
+def check_names(names: list[str] | None, robot: RobotModel | None = None, model: FitModel = QUASI_STATIC) -> list[str]:
+    """The parameter names to fit (default the model's defaults, those of static loads only where the robot's
     load model is static); unknown or non-identifiable ones refused."""
     static = robot is None or robot.load_model == "static"
-    names = list([n for n in DEFAULT_PARAMETERS if static or not PARAMETERS[n].needs_static] if not names else names)
+    names = list(model.defaults_for(robot) if not names else names)
+    ps = model.parameters
     for n in names:
-        if n in PARAMETERS and PARAMETERS[n].needs_static and not static:
+        if n in ps and ps[n].needs_static and not static:
             raise IdentificationError(f"parameter {n!r} moves only static loads, and the robot YAML says load: "
                                       f"{robot.load_model if robot else '?'} (equal shares): set load: static to "
                                       f"fit it")
-        if n in NOT_IDENTIFIABLE:
-            raise IdentificationError(f"parameter {n!r} is not identifiable from runs: {NOT_IDENTIFIABLE[n]}")
-        if n not in PARAMETERS:
-            raise IdentificationError(f"unknown parameter {n!r} (known: {', '.join(PARAMETERS)}; not fitted: "
-                                      f"{', '.join(NOT_IDENTIFIABLE)})")
+        if n in model.not_identifiable:
+            raise IdentificationError(f"parameter {n!r} is not identifiable from runs by the {model.name} model: "
+                                      f"{model.not_identifiable[n]}")
+        if n not in ps:
+            raise IdentificationError(f"unknown parameter {n!r} of the {model.name} model (known: {', '.join(ps)}; "
+                                      f"not fitted: {', '.join(model.not_identifiable)})")
     if len(set(names)) != len(names):
         raise IdentificationError(f"a parameter is named twice in {names}")
     return names
 
 
-def _apply(robot: RobotModel, names: list[str], x: np.ndarray) -> RobotModel:
-    for n, v in zip(names, x, strict=True):
-        robot = PARAMETERS[n].set(robot, float(v))
-    return robot
+@dataclass
+class _Problem:
+    """One fit's fixed parts: the model, the robot it starts from, the names fitted, the runs; residuals memoised
+    by parameter values (least_squares asks for the same point more than once; a rollout is not cheap)."""
 
+    model: FitModel
+    robot: RobotModel
+    names: list[str]
+    runs: list[RunInput]
+    memo: dict[tuple[float, ...], np.ndarray] = field(default_factory=dict)
 
-def _residuals(robot: RobotModel, names: list[str], runs: list[RunInput], x: np.ndarray) -> np.ndarray:
-    m = _apply(robot, names, x)
-    w = np.array([1.0, 1.0, ROTATION_WEIGHT])
-    return np.concatenate([((c - r.measured)[r.use] * w).ravel() for c, r in zip(simulate_runs(m, runs), runs,
-                                                                                   strict=True)])
+    def apply(self, x: np.ndarray) -> RobotModel:
+        robot = self.robot
+        for n, v in zip(self.names, x, strict=True):
+            robot = self.model.parameters[n].set(robot, float(v))
+        return robot
 
+    extra_rows: list[int] = field(default_factory=list)  # per run: how many extra residuals follow its cycles'
 
-def _bounds(robot: RobotModel, names: list[str]) -> tuple[np.ndarray, np.ndarray]:
-    lo, hi = zip(*(PARAMETERS[n].bounds(robot) for n in names), strict=True)
-    return np.array(lo, float), np.array(hi, float)
+    def residuals(self, x: np.ndarray) -> np.ndarray:
+        """Per run: its used cycles' (dx, dy, ROTATION_WEIGHT dtheta) errors, then the model's extra residuals."""
+        key = tuple(float(v) for v in x)
+        if key not in self.memo:
+            w = np.array([1.0, 1.0, ROTATION_WEIGHT])
+            sims = self.model.simulate(self.apply(x), self.runs)
+            self.extra_rows = [len(extra) for _c, extra in sims]
+            self.memo[key] = np.concatenate([np.concatenate([((c - r.measured)[r.use] * w).ravel(), extra])
+                                             for (c, extra), r in zip(sims, self.runs, strict=True)])
+        return self.memo[key]
+
+    def is_cycle_row(self) -> np.ndarray:
+        """(m,) True for the cycles' rows, False for the extra ones (after a residuals call)."""
+        return np.concatenate([np.r_[np.ones(3 * r.cycles, bool), np.zeros(n, bool)]
+                               for r, n in zip(self.runs, self.extra_rows, strict=True)])
+
+    def row_weights(self) -> np.ndarray:
+        """(m,) the weight of each row in the intervals: 1 for a cycle's; sqrt(effective / rows) for a run's extra
+        rows, so that they count as FitModel.extra_effective independent residuals."""
+        parts = []
+        for r, n in zip(self.runs, self.extra_rows, strict=True):
+            eff = self.model.extra_effective(r, n) if self.model.extra_effective is not None and n else n
+            parts.append(np.r_[np.ones(3 * r.cycles), np.full(n, math.sqrt(eff / n) if n else 1.0)])
+        return np.concatenate(parts) if parts else np.zeros(0)
+
+    def rms(self, x: np.ndarray) -> float:
+        """RMS of the cycles' residuals (BL, rad): the extra ones are reported apart (extra_rms)."""
+        f = self.residuals(x)
+        return math.sqrt(float(np.mean(f[self.is_cycle_row()] ** 2)))
+
+    def extra_rms(self, x: np.ndarray) -> float:
+        f = self.residuals(x)
+        extra = f[~self.is_cycle_row()]
+        return math.sqrt(float(np.mean(extra ** 2))) if len(extra) else math.nan
+
+    def bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        lo, hi = zip(*(self.model.parameters[n].bounds(self.robot) for n in self.names), strict=True)
+        return np.array(lo, float), np.array(hi, float)
+
+    def typical(self, x: np.ndarray) -> np.ndarray:
+        """The size (P,) each parameter's relative change is measured against (Parameter.typical), never 0."""
+        return np.array([max(self.model.parameters[n].typical(self.robot, float(v)), 1e-12)
+                         for n, v in zip(self.names, x, strict=True)])
+
+    def start(self) -> np.ndarray:
+        lo, hi = self.bounds()
+        return _inside(np.array([self.model.parameters[n].get(self.robot) for n in self.names]), lo, hi)
+
+    def without(self, i: int) -> _Problem:
+        return _Problem(self.model, self.robot, self.names, [r for j, r in enumerate(self.runs) if j != i])
 
 
 def _inside(x: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
@@ -409,28 +503,22 @@ def _inside(x: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
     return np.clip(x, lo + pad, hi - pad)
 
 
-def typical_sizes(robot: RobotModel, names: list[str], x: np.ndarray) -> np.ndarray:
-    """The size (P,) each parameter's relative change is measured against (Parameter.typical), never 0."""
-    return np.array([max(PARAMETERS[n].typical(robot, float(v)), 1e-12) for n, v in zip(names, x, strict=True)])
-
-
-def scan_starts(robot: RobotModel, names: list[str], runs: list[RunInput], x0: np.ndarray) -> tuple[list[np.ndarray],
-                                                                                                    list]:
+def scan_starts(pb: _Problem, x0: np.ndarray) -> tuple[list[np.ndarray], list]:
     """The starts of the fit: for the scanned parameter (Parameter.scan; at most one), x0 with it set to each
     local minimum of the residual over its scan (the others at x0), the SCAN_STARTS lowest first; [x0] when
     none is scanned. The static-load residual in the centre of mass has narrow valleys beside wide ones, and
     a local fit from the robot's value lands in the nearest. Returns (starts, (name, value, rms) scanned)."""
     seen: list = []
-    for i, n in enumerate(names):
-        grid = PARAMETERS[n].scan
+    for i, n in enumerate(pb.names):
+        grid = pb.model.parameters[n].scan
         if grid is None:
             continue
-        vals = np.asarray(grid(robot), float)
+        vals = np.asarray(grid(pb.robot), float)
         rms = []
         for v in vals:
             trial = x0.copy()
             trial[i] = v
-            rms.append(math.sqrt(float(np.mean(_residuals(robot, names, runs, trial) ** 2))))
+            rms.append(pb.rms(trial))
             seen.append((n, float(v), rms[-1]))
         e = np.concatenate([[math.inf], rms, [math.inf]])
         minima = [k for k in range(len(vals)) if e[k + 1] <= e[k] and e[k + 1] <= e[k + 2]]
@@ -443,41 +531,44 @@ def scan_starts(robot: RobotModel, names: list[str], runs: list[RunInput], x0: n
     return [x0], seen
 
 
-def _fit(robot: RobotModel, names: list[str], runs: list[RunInput], level: float,
-         start: np.ndarray | None = None) -> dict[str, Any]:
+def _fit(pb: _Problem, level: float, start: np.ndarray | None = None) -> dict[str, Any]:
     from scipy.optimize import least_squares
     from scipy.stats import t as student
 
-    lo, hi = _bounds(robot, names)
-    x0 = _inside(np.array([PARAMETERS[n].get(robot) for n in names]), lo, hi)
-    starts, scanned = scan_starts(robot, names, runs, x0) if start is None else ([start], [])
-    scale = typical_sizes(robot, names, x0)
+    lo, hi = pb.bounds()
+    x0 = pb.start()
+    starts, scanned = scan_starts(pb, x0) if start is None else ([start], [])
+    scale = pb.typical(x0)
+    step = pb.model.diff_step
 
-    def differences(x: np.ndarray) -> np.ndarray:  # forward differences of DIFF_STEP typical sizes (inward at a bound)
-        f0 = _residuals(robot, names, runs, x)
+    def differences(x: np.ndarray) -> np.ndarray:  # forward differences of diff_step typical sizes (inward at a bound)
+        f0 = pb.residuals(x)
         out = np.empty((len(f0), len(x)))
         for i in range(len(x)):
-            h = DIFF_STEP * scale[i] * (1.0 if x[i] + DIFF_STEP * scale[i] <= hi[i] else -1.0)
+            h = step * scale[i] * (1.0 if x[i] + step * scale[i] <= hi[i] else -1.0)
             e = x.copy()
             e[i] += h
-            out[:, i] = (_residuals(robot, names, runs, e) - f0) / h
+            out[:, i] = (pb.residuals(e) - f0) / h
         return out
 
     def local(x: np.ndarray, nfev: int):
-        return least_squares(lambda x: _residuals(robot, names, runs, x), _inside(x, lo, hi),
-                             jac=differences, bounds=(lo, hi), x_scale=scale, xtol=1e-8, ftol=1e-10, max_nfev=nfev)
+        return least_squares(pb.residuals, _inside(x, lo, hi), jac=differences, bounds=(lo, hi), x_scale=scale,
+                             xtol=1e-8, ftol=1e-10, max_nfev=nfev)
 
     sols = [local(x, START_NFEV) for x in starts] if len(starts) > 1 else []  # a few steps from each start,
     best = min(sols, key=lambda r: float(r.cost)).x if sols else starts[0]  # then the lowest to convergence
     sols.append(sol := local(best, 200))
-    evals = sum(r.nfev + (r.njev or 0) * (len(x0) + 1) for r in sols) + len(scanned)
-    jac = np.asarray(sol.jac, float)
-    m, p = jac.shape
-    scaled = jac * typical_sizes(robot, names, sol.x)[None, :]  # sensitivity to relative changes: comparable
-    sv = np.linalg.svd(scaled, compute_uv=False) if m else np.zeros(p)
-    dof = m - p
-    s2 = float(sol.fun @ sol.fun) / dof if dof > 0 else math.nan
-    return {"x": sol.x, "x0": x0, "jac": jac, "sv": sv, "s2": s2, "dof": dof, "nfev": evals,
+    pb.residuals(sol.x)
+    rw = pb.row_weights()  # the intervals' weights: extra rows count as their effective number
+    jac = np.asarray(sol.jac, float) * rw[:, None]
+    fun = np.asarray(sol.fun, float) * rw
+    p = jac.shape[1]
+    m = float(rw @ rw)  # the effective number of residuals
+    scaled = jac * pb.typical(sol.x)[None, :]  # sensitivity to relative changes: comparable
+    sv = np.linalg.svd(scaled, compute_uv=False) if len(jac) else np.zeros(p)
+    dof = int(round(m)) - p
+    s2 = float(fun @ fun) / dof if dof > 0 else math.nan
+    return {"x": sol.x, "x0": x0, "jac": jac, "sv": sv, "s2": s2, "dof": dof, "nfev": len(pb.memo),
             "q": float(student.ppf(0.5 + level / 2, dof)) if dof > 0 else math.nan, "status": sol.message,
             "starts": [x.tolist() for x in starts], "scan": scanned}
 
@@ -503,10 +594,19 @@ def _usable(runs: list[RunInput], what: str) -> None:
                                   f"{MIN_CYCLES} needed ({why})")
 
 
+def prepared_runs(robot: RobotModel, records: list[RunRecord], model: FitModel = QUASI_STATIC,
+                  keep_tipped: bool = False) -> list[RunInput]:
+    """The records as the model's fit inputs (run_input, then the model's own preparation)."""
+    runs = [run_input(robot, r, keep_tipped) for r in records]
+    if model.prepare is None:
+        return runs
+    return [model.prepare(robot, x, r) for x, r in zip(runs, records, strict=True)]
+
+
 def identify(robot: RobotModel, records: list[RunRecord], names: list[str] | None = None,
              holdout: list[RunRecord] | None = None, level: float = 0.95, keep_tipped: bool = False,
-             cross_validate: bool = True) -> FitResult:
-    """Fit `names` of `robot` to the records' measured cycles; held-out records are only predicted.
+             cross_validate: bool = True, model: FitModel = QUASI_STATIC) -> FitResult:
+    """Fit `names` of `robot` to the records' measured cycles by `model`; held-out records are only predicted.
 
     Without explicit held-out records and with 2 or more runs, each run is left out once (fitted on the
     others, error on it) when `cross_validate`."""
@@ -514,43 +614,53 @@ def identify(robot: RobotModel, records: list[RunRecord], names: list[str] | Non
         raise IdentificationError("no runs to fit (give one or more run record folders)")
     if not 0 < level < 1:
         raise IdentificationError(f"the confidence level must be in (0, 1), got {level}")
-    names = check_names(names, robot)
+    names = check_names(names, robot, model)
     t0 = time.perf_counter()
-    runs = [run_input(robot, r, keep_tipped) for r in records]
-    held = [run_input(robot, r, keep_tipped) for r in (holdout or [])]
+    runs = prepared_runs(robot, records, model, keep_tipped)
+    held = prepared_runs(robot, holdout or [], model, keep_tipped)
     _usable(runs, "too few cycles to fit")
     m = 3 * sum(r.cycles for r in runs)
     if m - len(names) < MIN_DOF:
         raise IdentificationError(f"too few cycles: {m // 3} usable cycles give {m} residuals for {len(names)} "
                                   f"parameters; at least {len(names) + MIN_DOF} residuals needed")
-    f = _fit(robot, names, runs, level)
-    _check_rank(names, f["sv"], f["jac"], typical_sizes(robot, names, f["x"]))
+    pb = _Problem(model, robot, names, runs)
+    f = _fit(pb, level)
+    _check_rank(names, f["sv"], f["jac"], pb.typical(f["x"]))
     cov = f["s2"] * np.linalg.inv(f["jac"].T @ f["jac"])
     se = np.sqrt(np.maximum(np.diag(cov), 0.0))
     iv = np.stack([f["x"] - f["q"] * se, f["x"] + f["q"] * se], -1)
-    fitted = _apply(robot, names, f["x"])
-    per_run = [_run_report(robot, fitted, r) for r in runs]
-    held_out = [{**_run_report(robot, fitted, r), "fitted_without": "explicit held-out run"} for r in held
+    fitted = pb.apply(f["x"])
+    per_run = [_run_report(model, robot, fitted, r) for r in runs]
+    held_out = [{**_run_report(model, robot, fitted, r), "fitted_without": "explicit held-out run"} for r in held
                 if r.cycles]
+    evaluations = f["nfev"]
     if not held and cross_validate and len(runs) >= 2:
         for i, r in enumerate(runs):
-            rest = [x for j, x in enumerate(runs) if j != i]
-            if not r.cycles or sum(x.cycles for x in rest) * 3 - len(names) < MIN_DOF:
+            rest = pb.without(i)
+            if not r.cycles or sum(x.cycles for x in rest.runs) * 3 - len(names) < MIN_DOF:
                 continue
-            fi = _fit(robot, names, rest, level, start=f["x"])  # from the full fit: a few steps
-            held_out.append({**_run_report(robot, _apply(robot, names, fi["x"]), r),
+            fi = _fit(rest, level, start=f["x"])  # from the full fit: a few steps
+            evaluations += fi["nfev"]
+            held_out.append({**_run_report(model, robot, rest.apply(fi["x"]), r),
                              "fitted_without": "left out of the fit",
                              "values": {n: float(v) for n, v in zip(names, fi["x"], strict=True)}})
-    rms = math.sqrt(float(np.mean(_residuals(robot, names, runs, f["x"]) ** 2)))
     return FitResult(robot=fitted, names=names, values=f["x"], start=f["x0"], stderr=se, interval=iv,
-                     level=level, residual_rms=rms, per_run=per_run, held_out=held_out, singular_values=f["sv"],
-                     info={"cycles": m // 3, "evaluations": int(f["nfev"]), "time_s": time.perf_counter() - t0,
-                           "optimizer": str(f["status"])})
+                     level=level, residual_rms=pb.rms(f["x"]), per_run=per_run, held_out=held_out,
+                     singular_values=f["sv"], model=model,
+                     info={"cycles": m // 3, "evaluations": int(evaluations), "time_s": time.perf_counter() - t0,
+                           "optimizer": str(f["status"]),
+                           **({"extra_rms": pb.extra_rms(f["x"]), "extra": model.extra_name}
+                              if model.extra_name else {})})
 
 
-def _run_report(before: RobotModel, after: RobotModel, run: RunInput) -> dict[str, Any]:
+def model_cycles(model: FitModel, robot: RobotModel, run: RunInput) -> np.ndarray:
+    """The model's displacement (K, 3) of each cycle of one prepared run."""
+    return model.simulate(robot, [run])[0][0]
+
+
+def _run_report(model: FitModel, before: RobotModel, after: RobotModel, run: RunInput) -> dict[str, Any]:
     """Per run: cycles used, residual RMS and the mean cycle's relative error, before and after the fit."""
-    pb, pa = simulate_cycles(before, run), simulate_cycles(after, run)
+    pb, pa = model_cycles(model, before, run), model_cycles(model, after, run)
     u = run.use
     out: dict[str, Any] = {"run": run.name, "cycles": int(u.sum()), "excluded": run.excluded}
     if u.any():
@@ -597,7 +707,8 @@ def set_yaml_value(text: str, dotted: str, value: float) -> str:
 
 def put_yaml_value(text: str, dotted: str, value: float, comment: str = "") -> str:
     """set_yaml_value, or where the key is missing, the key inserted as the first entry of its block-style parent
-    mapping (at the indent of the parent's first entry); KeyError when the parent is not a block of the text."""
+    mapping (at the indent of the parent's first entry), or a top-level parent the text lacks appended with it;
+    KeyError when the parent is not a block of the text."""
     try:
         return set_yaml_value(text, dotted, value)
     except KeyError:
@@ -621,6 +732,11 @@ def put_yaml_value(text: str, dotted: str, value: float, comment: str = "") -> s
             return "".join(lines)
         if not m.group(4).strip():
             stack.append((indent, m.group(2)))
+    top = {m.group(2) for line in lines if (m := _KEY.match(line.rstrip("\n"))) and not m.group(1)}
+    if len(parent) == 1 and parent[0] not in top:  # a section the YAML does not have: appended with the key
+        note = f"  # {comment}" if comment else ""
+        end = "" if not text or text.endswith("\n") else "\n"
+        return f"{text}{end}{parent[0]}:\n  {leaf}: {value:.6g}{note}\n"
     raise KeyError(dotted)
 
 
@@ -630,7 +746,7 @@ def calibrated_yaml(robot: RobotModel, fit: FitResult, runs: list[str], source_t
 
     text = source_text
     for n, v in zip(fit.names, fit.values, strict=True):
-        for key, val in PARAMETERS[n].yaml_keys(robot, float(v)).items():
+        for key, val in fit.model.parameters[n].yaml_keys(robot, float(v)).items():
             text = put_yaml_value(text, key, val, "fitted by contact-planner identify")
     note = [f"# Calibrated by `contact-planner identify` on {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())} "
             f"from {robot.source or robot.name}:",
@@ -642,7 +758,7 @@ def calibrated_yaml(robot: RobotModel, fit: FitResult, runs: list[str], source_t
     data = yaml.safe_load(out)
     back = robot_from_dict(data, "<calibrated>")
     for n, v in zip(fit.names, fit.values, strict=True):
-        if not math.isclose(PARAMETERS[n].get(back), float(v), rel_tol=1e-5):
+        if not math.isclose(fit.model.parameters[n].get(back), float(v), rel_tol=1e-5):
             raise RuntimeError(f"the calibrated YAML does not carry {n} = {v}")
     return out
 
@@ -683,10 +799,12 @@ def robot_of_records(records: list[RunRecord], robot: str | None) -> RobotModel:
 
 # ---------------------------------------------------------------------------- the command
 def format_fit(fit: FitResult) -> str:
-    lines = [f"fitted {', '.join(fit.names)} on {fit.info['cycles']} cycles ({fit.info['evaluations']} model "
-             f"evaluations, {fit.info['time_s']:.1f} s); residual rms {fit.residual_rms:.4f}"]
+    lines = [f"fitted {', '.join(fit.names)} of the {fit.model.name} model on {fit.info['cycles']} cycles "
+             f"({fit.info['evaluations']} model "
+             f"evaluations, {fit.info['time_s']:.1f} s); residual rms {fit.residual_rms:.4f}"
+             + (f", {fit.info['extra']} {fit.info['extra_rms']:.4f}" if "extra_rms" in fit.info else "")]
     for n, v, s, e, (a, b) in zip(fit.names, fit.values, fit.start, fit.stderr, fit.interval, strict=True):
-        u = PARAMETERS[n].unit
+        u = fit.model.parameters[n].unit
         lines.append(f"  {n:<14} {v:10.4g} {u:<2} {fit.level:.0%} interval [{a:.4g}, {b:.4g}], stderr {e:.2g} "
                      f"(was {s:.4g})")
     lines.append("  run                                         cycles  rms before  after   mean-cycle error before"

@@ -15,7 +15,8 @@ neither the emulator nor the simulated robot.
 
 Every executed gait is recorded by the executor (`--record-dir`, default log/runs; execution.run_record)
 and the record's folder printed. `--probe` runs the probe set (execution.calibration.PROBE_SET) and
-identifies the model from its records (execution.identify; the calibrated YAML in --calibrated-out);
+identifies the model from its records (execution.identify, and the MuJoCo world: physics.world_fit;
+`--identify`; the calibrated YAML in --calibrated-out);
 `--calibrate` also runs the requested gaits before (held out of the fit) and after re-planning them on
 the calibrated model (the executor restarted on it) and prints a before/after table. `--world-robot`
 gives the simulated robot its own robot YAML (physics the planner is not told).
@@ -50,6 +51,7 @@ from contact_planner.execution.calibration import (
     TRUE_MARGIN_M,
     TRUE_REQUESTED,
     comparison_table,
+    fit_models,
     gait_row,
 )
 from contact_planner.execution.executed_plan import build_execution, result_from_json
@@ -579,6 +581,18 @@ def loop_exit_code(outcomes: list[RunOutcome], n_runs: int, elapsed_s: float, sa
     return 0
 
 
+IDENTIFY_MODELS = ("both", "quasi-static", "mujoco")  # `loop --identify`: which models the probe runs calibrate
+
+
+def fit_models_of(name: str) -> list[idf.FitModel]:
+    """The models `--identify NAME` fits in turn: the planner's quasi-static one, the MuJoCo world, or both."""
+    if name == "quasi-static":
+        return [idf.QUASI_STATIC]
+    from contact_planner.physics.world_fit import WORLD  # deferred: mujoco
+
+    return [WORLD] if name == "mujoco" else [idf.QUASI_STATIC, WORLD]
+
+
 def identify_phase(args: argparse.Namespace, probes: list[RunOutcome], held: list[RunOutcome], log_dir: Path,
                    say) -> Path:
     """identify on the probe runs' records (the requested runs held out); the calibrated YAML's path."""
@@ -586,14 +600,16 @@ def identify_phase(args: argparse.Namespace, probes: list[RunOutcome], held: lis
         recs = [read_run(o.record) for o in probes if o.record is not None]
         hold = [read_run(o.record) for o in held if o.record is not None]
         robot = load_robot(args.robot)
-        fit = idf.identify(robot, recs, holdout=hold)
+        fits, text = fit_models(robot, recs, hold, fit_models_of(getattr(args, "identify", "both")),
+                                [str(o.record.name) for o in probes if o.record is not None],
+                                Path(robot.source).read_text())
         out = Path(args.calibrated_out) if args.calibrated_out else log_dir / "calibrated.yaml"
-        out.write_text(idf.calibrated_yaml(robot, fit, [str(o.record.name) for o in probes if o.record is not None],
-                                           Path(robot.source).read_text()))
+        out.write_text(text)
     except (idf.IdentificationError, RunRecordError) as exc:
         raise RuntimeError(f"identify: {exc}") from None
     say("\nloop: identify on the probe runs" + (" (the requested runs held out)" if hold else "") + ":")
-    say(idf.format_fit(fit))
+    for fit in fits:
+        say(idf.format_fit(fit))
     say(f"loop: calibrated robot YAML: {out}")
     return out
 
@@ -621,11 +637,12 @@ def calibration_report(args: argparse.Namespace, cal_path: Path, before: list[Ru
     """The before/after table of the requested gaits (execution.calibration.comparison_table)."""
     rows_b, rows_a = [], []
     model, calibrated = load_robot(args.robot), load_robot(cal_path)
+    world = next((m for m in fit_models_of(getattr(args, "identify", "both")) if m is not idf.QUASI_STATIC), None)
     for b, a in zip(before, after, strict=False):
         if b.record is None or a.record is None:
             continue
-        rows_b.append(gait_row(b.spec, read_run(b.record), model))
-        rows_a.append(gait_row(b.spec, read_run(a.record), calibrated))
+        rows_b.append(gait_row(b.spec, read_run(b.record), model, world))
+        rows_a.append(gait_row(b.spec, read_run(a.record), calibrated, world))
     return "loop: before/after calibration (requested gaits; errors of the mean cycle):\n" + comparison_table(
         rows_b, rows_a)
 
@@ -695,6 +712,10 @@ def add_parser(sub) -> None:
     lo.add_argument("--calibrate", action="store_true",
                     help="probe set -> identify -> re-plan the requested gaits (--direction, else a default set) on "
                          "the calibrated model -> run them -> before/after table")
+    lo.add_argument("--identify", choices=IDENTIFY_MODELS, default="both",
+                    help="the models the probe runs calibrate: both (default: the planner's quasi-static model, "
+                         "then the MuJoCo world behind plan's expected cycle: floor friction, head mass, servo "
+                         "gain; about a minute more), quasi-static or mujoco")
     lo.add_argument("--calibrated-out", default=None, metavar="FILE",
                     help="the calibrated robot YAML (default <log-dir>/calibrated.yaml)")
     lo.set_defaults(func=cmd_loop)

@@ -243,7 +243,7 @@ def test_the_loop_identifies_its_probe_runs_and_refuses_probing_without_records(
     held.record = write_run(idf.synthetic_record(truth, exs[0][1], "lateral again", pose_noise_m=5e-4, seed=9),
                             tmp_path / "runs" / "again")
     said = []
-    args = argparse.Namespace(robot="hexapod", calibrated_out=None)
+    args = argparse.Namespace(robot="hexapod", calibrated_out=None, identify="quasi-static")
     path = identify_phase(args, outs, [held], tmp_path, said.append)
     assert path == tmp_path / "calibrated.yaml"
     assert load_robot(path).leg_length == pytest.approx(TRUE["leg_length_m"], rel=0.05)

@@ -43,6 +43,7 @@ LAYERS: dict[str, set[str]] = {
 DEFERRED: dict[str, tuple[str, ...]] = {
     # mujoco (and its EGL set-up): loaded only by the commands, reports and nodes that use the physics world
     "contact_planner.cli.commands": ("contact_planner.physics",),
+    "contact_planner.cli.run_commands": ("contact_planner.physics",),  # identify --model mujoco only
     "contact_planner.reports.paper_report": ("contact_planner.physics",),
     "contact_planner.ros.sim_robot_node": ("contact_planner.physics",),
     "contact_planner.ros.closed_loop": ("contact_planner.physics",),
