@@ -7,8 +7,8 @@ to 2 cm, AX-12A servos, mu = 0.35 +- 0.06 on a hard floor); the others are docum
 - segment mass 0.25 kg (3 segments: 0.75 kg; a robot of this kind weighs 0.7-1.0 kg, 8 AX-12A of
   54.6 g are 0.44 kg of it), box 10 x 5 x 3.6 cm (the segment length comes from `body:`);
 - legs: the lift joint's hinge 2 cm out from the segment axis at mid-height, the foot centre 7 cm
-  below it and at `body.leg_length_m` out, a 5 mm sphere: the belly rides 5.7 cm up and a 35 deg
-  swing lifts the foot 1.8 cm; each leg link 10 g;
+  below it and at `body.leg_length_m` out (`physics.foot_reach_m` where given), a 5 mm sphere: the
+  belly rides 5.7 cm up and a 35 deg swing lifts the foot 1.8 cm; each leg link 10 g;
 - servos (AX-12A at 12 V): stall torque 1.5 N m, no-load speed `servo.no_load_rpm` (59 rpm), the
   joint's damping stall torque / no-load speed (back-EMF: the torque falls to zero at the no-load
   speed), position gain 9 N m/rad (full torque about 9.5 deg from the goal: compliance slope 32 of
@@ -45,6 +45,8 @@ class PhysicsSpec:
     impratio: float = 10.0
     solref_timeconst_s: float = 0.02
     head_mass_factor: float = 1.0  # the head segment's mass over the others' (a payload, a battery)
+    foot_reach_m: float | None = None  # the foot's distance from the segment axis; None: body.leg_length_m (a
+    # calibration of the quasi-static model's effective reach pins the world's physical one here)
 
     def to_dict(self) -> dict[str, Any]:
         return {f.name: getattr(self, f.name) for f in fields(self)}
@@ -70,10 +72,13 @@ def read_physics(rd: KeyReader, leg_length_m: float) -> PhysicsSpec:
     for name in POSITIVE:
         if name in section:
             values[name] = rd.positive(f"physics.{name}")
+    if "foot_reach_m" in section:
+        values["foot_reach_m"] = rd.positive("physics.foot_reach_m")
     if "shoulder_offset_m" in section:
         v = rd.get("physics.shoulder_offset_m", float)
-        if not 0 <= v <= leg_length_m:
-            raise rd.fail("physics.shoulder_offset_m", f"must be in [0, body.leg_length_m = {leg_length_m}], got {v}")
+        reach = values.get("foot_reach_m", leg_length_m)
+        if not 0 <= v <= reach:
+            raise rd.fail("physics.shoulder_offset_m", f"must be in [0, the foot's reach {reach}], got {v}")
         values["shoulder_offset_m"] = v
     if "mu" in section:
         values["mu"] = rd.positive("physics.mu")

@@ -87,13 +87,15 @@ def plan_execution(planner, spec: GaitSpec, period_s: float, switch_s: float):
 
 def fit_models(robot: RobotModel, records: list[RunRecord], holdout: list[RunRecord], models: list[idf.FitModel],
                runs: list[str], source_text: str) -> tuple[list[idf.FitResult], str]:
-    """Each model fitted in turn to `records` (a model after the first starts from the robot the one before
-    calibrated; `holdout` predicted), and the robot YAML text with every fitted value and a note of each fit."""
+    """Each model fitted to `records` from `robot` (`holdout` predicted), and the robot YAML text with every fitted
+    value and a note of each fit. The fits are independent: the quasi-static model's reach and friction are
+    effective values, not the MuJoCo world's physical ones (its fit pins the world's where the YAML does not:
+    FitModel.keeps); from the quasi-static calibration the world fit of the lab probes had landed at a servo gain
+    of 13 N m/rad for the world's 4.5, its held-out errors 10-41 % against 1-2 % from the robot's YAML."""
     fits, text = [], source_text
     for m in models:
         fit = idf.identify(robot, records, holdout=holdout, model=m)
         text = idf.calibrated_yaml(robot, fit, runs, text)
-        robot = fit.robot
         fits.append(fit)
     return fits, text
 

@@ -187,6 +187,8 @@ class FitModel:
     extra_effective: Callable[[RunInput, int], int] | None = None  # (run, extra residuals) -> how many of them
     # count as independent in the intervals (e.g. one per joint and cycle: readings 0.1 s apart are correlated)
     extra_name: str = ""  # what the extra residuals are, for the report (e.g. "joint rms rad")
+    keeps: Callable[[RobotModel], dict[str, tuple[float, str]]] | None = None  # YAML keys (value, why) a
+    # calibration writes where the YAML lacks them, so that the fit changes no other model
 
     def defaults_for(self, robot: RobotModel | None) -> list[str]:
         static = robot is None or robot.load_model == "static"
@@ -345,10 +347,19 @@ def simulate_runs(robot: RobotModel, runs: list[RunInput]) -> list[np.ndarray]:
     return [cycles_of_track(robot, r, p) for r, p in zip(runs, tracks, strict=True)]
 
 
+def _world_keeps(robot: RobotModel) -> dict[str, tuple[float, str]]:
+    """The MuJoCo world reads its foot reach and friction from body.leg_length_m and friction: where the YAML's
+    physics: section does not pin them, a quasi-static calibration (effective values) would move the world."""
+    why = "the world's own, kept: the quasi-static fit's values are effective ones"
+    out = {"physics.foot_reach_m": (robot.leg_length, why)}
+    out["physics.mu"] = (0.5 * (robot.friction.along + robot.friction.across), why)
+    return out
+
+
 QUASI_STATIC = FitModel(
     "quasi-static", "the quasi-static simulator driven by the read joints (the planner's model)", PARAMETERS,
     DEFAULT_PARAMETERS, NOT_IDENTIFIABLE,
-    simulate=lambda robot, runs: [(c, np.zeros(0)) for c in simulate_runs(robot, runs)])
+    simulate=lambda robot, runs: [(c, np.zeros(0)) for c in simulate_runs(robot, runs)], keeps=_world_keeps)
 
 
 def mean_error(pred: np.ndarray, meas: np.ndarray) -> float:
@@ -748,6 +759,12 @@ def calibrated_yaml(robot: RobotModel, fit: FitResult, runs: list[str], source_t
     for n, v in zip(fit.names, fit.values, strict=True):
         for key, val in fit.model.parameters[n].yaml_keys(robot, float(v)).items():
             text = put_yaml_value(text, key, val, "fitted by contact-planner identify")
+    if fit.model.keeps is not None:
+        present = yaml.safe_load(text) or {}
+        for key, (val, why) in fit.model.keeps(robot).items():
+            section, leaf = key.split(".")
+            if leaf not in (present.get(section) or {}):
+                text = put_yaml_value(text, key, val, why)
     note = [f"# Calibrated by `contact-planner identify` on {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())} "
             f"from {robot.source or robot.name}:",
             f"# fitted on {len(runs)} run(s): {', '.join(runs)}",

@@ -72,7 +72,8 @@ class _Chain:
         self.legs_of = {s.leg: s for s in specs if isinstance(s, LegJoint)}
         self.body_of = {s.shape_index: s for s in specs if isinstance(s, BodyJoint)}
         self.length, self.width, self.height = robot.segment_length, ph.segment_width_m, ph.segment_height_m
-        self.offset = min(ph.shoulder_offset_m, robot.leg_length)
+        self.reach = ph.foot_reach_m if ph.foot_reach_m is not None else robot.leg_length  # foot from the axis, m
+        self.offset = min(ph.shoulder_offset_m, self.reach)
         speed = robot.servo_no_load_rpm * 2 * math.pi / 60  # rad/s
         damping = ph.stall_torque_nm / speed  # back-EMF: torque falls to zero at the no-load speed
         self.joint_attr = f'damping="{damping:.6g}" armature="{ph.armature_kg_m2:.6g}" limited="true"'
@@ -119,13 +120,13 @@ class _Chain:
 
     def _leg(self, leg, indent: str) -> list[str]:
         """One leg's body: its lift hinge (or the ideal mode's press slide), link, foot and touch site."""
-        ph, robot = self.robot.physics, self.robot
+        ph = self.robot.physics
         side = leg.side
         foot = f"foot_{leg.name}"
         self.feet.append(foot)
         out = []
         if self.ideal:
-            out.append(f'{indent}<body name="leg_{leg.name}_body" pos="{_f(0, side * robot.leg_length, 0)}">')
+            out.append(f'{indent}<body name="leg_{leg.name}_body" pos="{_f(0, side * self.reach, 0)}">')
             out.append(f'{indent}  <joint name="press_{leg.name}" type="slide" axis="0 0 1" '
                        f'range="{_f(-0.01, 0.02)}" limited="true" damping="2"/>')
             tip: tuple[float, float, float] = (0.0, 0.0, -ph.leg_drop_m)
@@ -134,7 +135,7 @@ class _Chain:
             spec = self.legs_of.get(leg.name)
             if spec is None:
                 raise ValueError(f"leg {leg.name} has no joint in the robot's joints")
-            tip = (0.0, side * (robot.leg_length - self.offset), -ph.leg_drop_m)
+            tip = (0.0, side * (self.reach - self.offset), -ph.leg_drop_m)
             out.append(f'{indent}<body name="leg_{leg.name}_body" pos="{_f(0, side * self.offset, 0)}">')
             out.append(f'{indent}  <joint name={quoteattr(spec.name)} type="hinge" axis="{_f(side, 0, 0)}" '
                        f'range="{_f(math.radians(spec.min_deg), math.radians(spec.max_deg))}" {self.joint_attr}/>')

@@ -188,6 +188,12 @@ def test_the_command_writes_a_robot_yaml_the_planner_accepts(executions, tmp_pat
     assert cal.com_offset_m == pytest.approx(TRUE["com_offset_m"], abs=0.002)  # body.com_offset_m, fitted
     assert "com_offset_m" in r.stdout
     assert "# along the segment axis" in text  # the original's comments stay
+    # the MuJoCo world (plan's expected cycle) keeps its physical reach and friction: the fit's are effective ones
+    from contact_planner.physics.mjcf import robot_mjcf
+
+    assert (cal.physics.foot_reach_m, cal.physics.mu) == (robot.leg_length, 0.5 * (robot.friction.along +
+                                                                                   robot.friction.across))
+    assert robot_mjcf(cal)[0] == robot_mjcf(robot)[0]
     plan = subprocess.run([sys.executable, "-m", "contact_planner.cli", "plan", "--robot", str(out), "--grid", "7",
                            "--direction", "forward", "--switches", "4", "--verify", "check"], capture_output=True,
                           text=True, timeout=300, cwd=ROOT)
