@@ -102,18 +102,49 @@ def prepare(robot: RobotModel, run: idf.RunInput, rec: RunRecord) -> idf.RunInpu
     return replace(run, inputs=driven_trajectory(robot, record_trajectory(robot, rec)))
 
 
+AGE_OFFSETS = (0.0, 0.5, 1.0)  # of a slot: how old the latest-read servo's value is when the state goes out
+
+
+def reading_ages(t: np.ndarray, joints: int) -> np.ndarray:
+    """(options, J) s: how old each joint's value is in a joint_states message, the options the fit chooses from.
+
+    driver_node reads its servos round robin, one a slot (feedback_rate per servo), and publishes every servo's
+    last reading together at feedback_rate: within one message the joints' values are of different ages, a
+    slot apart in the reading order (the joint_states order). Option 0: all fresh (an offline record); then for
+    each latest-read joint k and offset c (AGE_OFFSETS): ((k - j) mod J + c) slots. The slot is the readings'
+    median interval over J. Lab records through the loop: the lateral probe's joints fitted best 0.01-0.1 s
+    behind the world's, in this pattern (k = 0, c = 1)."""
+    dt = float(np.median(np.diff(t))) if len(t) > 1 else 0.0
+    slot = dt / max(joints, 1)
+    j = np.arange(joints)
+    opts = [np.zeros(joints)]
+    for k in range(joints):
+        for c in AGE_OFFSETS:
+            opts.append((((k - j) % joints) + c) * slot)
+    return np.array(opts)
+
+
 def _joint_residuals(run: idf.RunInput, t_world: np.ndarray, q_world: np.ndarray, names: list[str],
                      cycles: int) -> np.ndarray:
-    if run.q is None or not len(run.q) or not cycles:
+    """The read joints against the world's at the times they were read (the reading-age option that fits best:
+    reading_ages), weighted (JOINT_WEIGHT)."""
+    if run.q is None or not len(run.q) or not cycles or JOINT_WEIGHT <= 0:
         return np.zeros(0)
     rel = run.t - run.start_s
-    keep = (rel >= t_world[0]) & (rel <= t_world[-1])
-    cols = [names.index(n) for n in run.joint_names]
-    sim = np.stack([np.interp(rel[keep], t_world, q_world[:, c]) for c in cols], -1)
-    diff = (sim - run.q[keep]).ravel()
-    if not len(diff) or JOINT_WEIGHT <= 0:
+    keep = (rel >= t_world[0] + 0.2) & (rel <= t_world[-1])
+    if not keep.any():
         return np.zeros(0)
-    return diff * (JOINT_WEIGHT * np.sqrt(3.0 * cycles / len(diff)))
+    cols = [names.index(n) for n in run.joint_names]
+    read = run.q[keep]
+    best = None
+    for ages in reading_ages(run.t, len(cols)):
+        sim = np.stack([np.interp(rel[keep] - a, t_world, q_world[:, c]) for a, c in zip(ages, cols, strict=True)],
+                       -1)
+        diff = (sim - read).ravel()
+        if best is None or float(diff @ diff) < float(best @ best):
+            best = diff
+    assert best is not None
+    return best * (JOINT_WEIGHT * np.sqrt(3.0 * cycles / len(best)))
 
 
 def simulate(robot: RobotModel, runs: list[idf.RunInput]) -> list[tuple[np.ndarray, np.ndarray]]:
