@@ -124,7 +124,7 @@ def reading_ages(t: np.ndarray, joints: int) -> np.ndarray:
     return np.array(opts)
 
 
-def _joint_residuals(run: idf.RunInput, t_world: np.ndarray, q_world: np.ndarray, names: list[str],
+def joint_residuals(run: idf.RunInput, t_world: np.ndarray, q_world: np.ndarray, names: list[str],
                      cycles: int) -> np.ndarray:
     """The read joints against the world's at the times they were read (the reading-age option that fits best:
     reading_ages), weighted (JOINT_WEIGHT)."""
@@ -157,7 +157,7 @@ def simulate(robot: RobotModel, runs: list[idf.RunInput]) -> list[tuple[np.ndarr
         k = len(run.edges) - 1
         if len(cycles) < k:
             cycles = np.vstack([cycles, np.full((k - len(cycles), 3), np.nan)])
-        extra = _joint_residuals(run, phys.track[:, 0], np.asarray(phys.info["joints"], float),
+        extra = joint_residuals(run, phys.track[:, 0], np.asarray(phys.info["joints"], float),
                                  list(phys.info["joint_names"]), run.cycles)
         out.append((cycles[:k], extra))
     return out

@@ -90,3 +90,25 @@ def test_bad_world_fit_inputs_are_refused_clearly(lab_runs, tmp_path, capsys):
     rc = cli.main(["identify", str(tmp_path / "none"), "--model", "mujoco", "--out", str(tmp_path / "x.yaml")])
     assert rc == 2 and "no run records there" in capsys.readouterr().err
     assert not (tmp_path / "x.yaml").exists()
+
+
+def test_the_joints_are_compared_at_the_ages_the_round_robin_reading_gives_them():
+    """A joint_states message holds each servo's last reading, a slot apart in reading order: read joints that
+    lag the world's by such a pattern give (almost) no residual; the same readings compared as fresh do."""
+    j, dt = 8, 0.1
+    ages = wf.reading_ages(np.arange(0.0, 2.0, dt), j)
+    assert ages.shape == (1 + j * len(wf.AGE_OFFSETS), j) and not ages[0].any()
+    slot = dt / j
+    truth = (((3 - np.arange(j)) % j) + 0.5) * slot  # joint 3 read last, half a slot before the message
+    assert any(np.allclose(a, truth) for a in ages)
+    tw = np.arange(0.0, 6.0, 0.005)
+    qw = np.sin(2.0 * tw[:, None] + np.arange(j)[None, :])
+    t = np.arange(0.5, 5.5, dt)
+    read = np.stack([np.sin(2.0 * (t - a) + k) for k, a in enumerate(truth)], -1)
+    names = [f"joint_{k}" for k in range(j)]
+    run = idf.RunInput("synthetic", t, np.zeros((len(t), 2)), np.ones((len(t), 6), bool), np.array([0.0, 5.5]),
+                       np.zeros((1, 3)), np.ones(1, bool), joint_names=names, q=read, start_s=0.0)
+    r = wf.joint_residuals(run, tw, qw, names, cycles=1)
+    fresh = (np.stack([np.sin(2.0 * t + k) for k in range(j)], -1) - read).ravel() * np.sqrt(3.0 / read.size)
+    assert r.shape == fresh.shape
+    assert np.sqrt(np.mean(r ** 2)) < 0.01 * np.sqrt(np.mean(fresh ** 2)), (r, fresh)
