@@ -144,7 +144,8 @@ def test_physics_section_of_the_robot_yaml_is_read_strictly(hexapod):
     pinned = robot_from_dict({**data, "body": {**data["body"], "leg_length_m": 0.04},
                               "physics": {"foot_reach_m": hexapod.leg_length}})
     assert pinned.leg_length == 0.04 and robot_mjcf(pinned)[0] == robot_mjcf(hexapod)[0]
-    assert robot_mjcf(robot_from_dict({**data, "body": {**data["body"], "leg_length_m": 0.04}}))[0] != robot_mjcf(hexapod)[0]
+    moved = robot_from_dict({**data, "body": {**data["body"], "leg_length_m": 0.04}})
+    assert robot_mjcf(moved)[0] != robot_mjcf(hexapod)[0]
     for bad, key in (({"segment_mass": 1}, "unknown keys"), ({"segment_mass_kg": -1}, "must be positive"),
                      ({"foot_radius_m": 0.2}, "below the leg drop"), ([1, 2], "expected a mapping"),
                      ({"shoulder_offset_m": 0.5}, "shoulder_offset_m"), ({"foot_reach_m": 0}, "must be positive"),
