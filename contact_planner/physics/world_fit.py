@@ -117,7 +117,7 @@ def reading_ages(t: np.ndarray, joints: int) -> np.ndarray:
     dt = float(np.median(np.diff(t))) if len(t) > 1 else 0.0
     slot = dt / max(joints, 1)
     j = np.arange(joints)
-    opts = [np.zeros(joints)]
+    opts: list[np.ndarray] = [np.zeros(joints)]
     for k in range(joints):
         for c in AGE_OFFSETS:
             opts.append((((k - j) % joints) + c) * slot)

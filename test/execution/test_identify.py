@@ -120,7 +120,8 @@ def test_bad_inputs_give_clear_messages(executions):
 
 def test_a_fitted_key_the_robot_yaml_lacks_is_inserted_into_its_block():
     """A robot YAML without body.com_offset_m (written before the key existed) gets it in its body block, the
-    rest of the text as it was; a key whose block is missing is refused."""
+    rest of the text as it was; a top-level section it lacks is appended with the key (physics: in
+    config/hexapod.yaml, for the MuJoCo world's fit); a key whose nested block is missing is refused."""
     text = (ROOT / "config" / "hexapod.yaml").read_text()
     old = "".join(line for line in text.splitlines(keepends=True) if "com_offset_m" not in line)
     new = idf.put_yaml_value(old, "body.com_offset_m", 0.0115, "fitted")
@@ -132,8 +133,12 @@ def test_a_fitted_key_the_robot_yaml_lacks_is_inserted_into_its_block():
 
     assert robot_from_dict(yaml.safe_load(new)).com_offset_m == 0.0115
     assert "com_offset_m: 0.02" in idf.put_yaml_value(text, "body.com_offset_m", 0.02)  # present: set in place
+    assert "physics:" not in text.split("# Servo map")[0] and "\nphysics:" not in text
+    appended = idf.put_yaml_value(text, "physics.mu", 0.29, "fitted")
+    assert appended == text + "physics:\n  mu: 0.29  # fitted\n"
+    assert robot_from_dict(yaml.safe_load(appended)).physics.mu == 0.29
     with pytest.raises(KeyError):
-        idf.put_yaml_value(old, "mass.com_offset_m", 0.01)
+        idf.put_yaml_value(old, "body.mass.com_offset_m", 0.01)
 
 
 def test_a_true_model_re_plan_keeps_its_margin_about_the_fitted_centre_of_mass():
