@@ -120,13 +120,17 @@ class ScriptedDriver:
         self.status(tid, ExecutionStatus.FINISHED)
 
 
+DRIVER_SILENCE_S = 2.0  # executor_node's driver_silence_s here (default 1 s): the scripted driver's joint states
+# come from this test process's timer; a fresh-clone run saw a 1 s gap in them fail a goal mid-run
+
+
 @pytest.fixture(scope="module")
 def action(ros, start_node_module):
     driver = ScriptedDriver(ros.node)
     client = ActionClient(ros.node, ExecuteGait, "execute_gait")
     client.spin_executor = ros.executor  # goals are sent from its thread (see closed_loop.in_spin)
     proc = start_node_module("executor_node", {"grid": 11, "status_timeout_s": 3.0, "measure_timeout_s": 1.0,
-                                               "repair_evaluations": 4},
+                                               "repair_evaluations": 4, "driver_silence_s": DRIVER_SILENCE_S},
                              ready=lambda: client.server_is_ready())
     driver.proc = proc
     return client, driver
@@ -283,7 +287,7 @@ def test_progress_feedback_during_the_approach(action):
     assert approach and all(-APPROACH_S - 0.5 < f.elapsed_s < 0.5 for f in approach), [f.elapsed_s for f in approach]
 
 
-def test_a_driver_that_goes_silent_mid_gait_aborts_the_goal_within_about_a_second(action):
+def test_a_driver_that_goes_silent_mid_gait_aborts_the_goal_within_its_silence_bound(action):
     client, driver = action
     driver.fault = "silent"
     try:
@@ -294,14 +298,15 @@ def test_a_driver_that_goes_silent_mid_gait_aborts_the_goal_within_about_a_secon
         driver.silent.clear()
     r = res.result
     assert not r.success and "the driver stopped reporting" in r.message, r.message
-    assert took < 1.0 + 1.5, f"answered {took:.1f} s after the driver went silent"
+    assert took < DRIVER_SILENCE_S + 1.5, f"answered {took:.1f} s after the driver went silent"
 
 
 def test_a_driver_restarted_just_before_a_goal_is_not_taken_for_a_silent_one(action):
-    """Joint states last heard 1.5 s ago (a driver killed and started again): the silence counts from the send."""
+    """Joint states last heard longer ago than driver_silence_s (a driver killed and started again): the silence
+    counts from the send."""
     client, driver = action
     driver.silent.set()
-    time.sleep(1.5)  # longer than driver_silence_s (1 s)
+    time.sleep(DRIVER_SILENCE_S + 0.5)
     driver.fault = "restarted"
     try:
         res, _ = run_goal(client, **GOAL)
