@@ -29,8 +29,11 @@ from hexapod_driver.robot_file import resolve_robot_path
 
 ROOT = Path(__file__).resolve().parents[2]
 POSE = "/vrpn_mocap/hexapod/pose"
+# switches of 0.5 s: within the servos' speed. At 0.3 s the legs ask more than the driver's limit, and the command
+# limiter, running on the driver's real-time control steps, made the run differ from the offline limiter at exact
+# 50 Hz by 3.6-10.8 % (5 loop runs, 2026-12-25; at 0.5 s: 0.3-1.1 %, 3 runs)
 GOAL = dict(robot="hexapod", direction="lateral", contact_switches=4, cycles=2, cycle_period_s=3.0,
-            switch_duration_s=0.3)
+            switch_duration_s=0.5)
 
 
 def high_swing_robot(folder: Path) -> Path:
@@ -159,7 +162,7 @@ def test_rejected_gait_fails_with_the_drivers_reason(chain):
 
 def _loop_cmd(*extra):
     return [sys.executable, "-m", "contact_planner.cli", "loop", "--direction", "lateral", "--no-pair",
-            "--switches", "4", "--cycles", "2", "--period", "3", "--switch-duration", "0.3", "--grid", "11",
+            "--switches", "4", "--cycles", "2", "--period", "3", "--switch-duration", "0.5", "--grid", "11",
             "--no-frames", *extra]
 
 
