@@ -39,6 +39,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from contact_planner.core.direction import requested_heading
+from contact_planner.core.displacement import Displacement
 from contact_planner.core.gait import Gait, make_gait, robot_labels
 from contact_planner.core.limits import boundary_scale
 from contact_planner.core.robot import RobotModel
@@ -112,13 +113,23 @@ class Outcome:
 
 def outcome(run: PhysicsRun, heading: float) -> Outcome:
     """The rollout's mean cycle against the requested heading (rad, body frame at the start)."""
-    d = run.per_cycle
+    lifted = float(np.mean([cy.lifted_loaded_share for cy in run.cycles]))
+    return _outcome(run.per_cycle, heading, run.max_tilt_deg, lifted, run.tipped)
+
+
+def verified_outcome(verified: dict, heading: float) -> Outcome:
+    """The outcome of a verified plan (verify.verify's dict) against the requested heading (rad)."""
+    lifted = float(np.mean([c["lifted_loaded_share"] for c in verified["cycle_metrics"]]))
+    return _outcome(Displacement.from_dict(verified["per_cycle"]), heading, float(verified["max_tilt_deg"]), lifted,
+                    bool(verified["tipped"]))
+
+
+def _outcome(d: Displacement, heading: float, tilt_deg: float, lifted: float, tipped: bool) -> Outcome:
     c, s = math.cos(heading), math.sin(heading)
     along = d.dx_bl * c + d.dy_bl * s
     off = -d.dx_bl * s + d.dy_bl * c
     err = math.degrees(math.remainder(math.atan2(d.dy_bl, d.dx_bl) - heading, 2 * math.pi))
-    lifted = float(np.mean([cy.lifted_loaded_share for cy in run.cycles]))
-    return Outcome(float(along), float(off), float(d.dtheta_rad), err, run.max_tilt_deg, lifted, run.tipped)
+    return Outcome(float(along), float(off), float(d.dtheta_rad), err, tilt_deg, lifted, tipped)
 
 
 def score(o: Outcome, max_rotation: float) -> float:

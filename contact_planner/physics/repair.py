@@ -10,10 +10,15 @@ the plan misses them and `request.repair`:
 1. **upright**: a plan that tipped or loaded a lifted foot and was made without a stability check (the fast
    models' default) is planned again with the robot's stability margin (loads.default_margin: the support
    polygon shrunk by it; `stable` false, `--stable off`, is the user's choice and is kept);
-2. **straight**: a single gait still outside the rotation or heading bound is tuned on MuJoCo rollouts
+2. **chosen in physics**: a free-path search's plan (path optimise) that misses them is played beside the
+   search's runners-up (PlanResult.alternatives, at most true_dispatch.MAX_ALTERNATIVES more rollouts), and
+   the best by refine.score (travel along the request less the bounds' penalties) among the upright ones is
+   kept: the quasi-static model ranks fast free paths otherwise than the physics;
+3. **straight**: a single gait still outside the rotation or heading bound is tuned on MuJoCo rollouts
    (refine.refine, its stances kept, at most `evaluations` candidates, stopping at the first one inside the
-   bounds with the margins of refine's goals: 0.04 rad, 4 deg) and rebuilt on its own model (refine.rebuild:
-   the fast model's prediction on the new path, or the true model's simulation).
+   bounds with the margins of refine's goals: 0.04 rad, 4 deg; for a search request, which asks for the
+   fastest gait, the farthest inside the bounds in the whole budget) and rebuilt on its own model
+   (refine.rebuild: the fast model's prediction on the new path, or the true model's simulation).
 
 The result is verified again; its `verified` has `meets_bounds`, the `bounds` and `problems` left, and the
 gait's notes `mujoco_repair` say what was done, with the first plan's prediction and MuJoCo cycle beside the
@@ -40,6 +45,7 @@ from contact_planner.planning.request import (
     DEFAULT_REPAIR_EVALUATIONS,
     PlanningError,
     PlanRequest,
+    check_cancel,
 )
 from contact_planner.planning.result import PlanResult
 from contact_planner.planning.true_dispatch import stable_margin_of, true_settings
@@ -131,6 +137,9 @@ def verify_and_repair(planner, result: PlanResult, evaluations: int = REPAIR_EVA
                 best, best_v, found = again, v, again_found
     heading = requested_heading(request.direction)
     bound = rotation_bound(request)
+    if found and best is result and result.alternatives and evaluations > 0 and heading is not None \
+            and bound is not None:
+        best, best_v, found = _choose(robot, result, first, found, heading, bound, steps, cancel)
     if found and _upright(found) and evaluations > 0 and best.partner is None and heading is not None \
             and bound is not None:
         stable = _stable_of(robot, best)
@@ -138,7 +147,7 @@ def verify_and_repair(planner, result: PlanResult, evaluations: int = REPAIR_EVA
             refined, report = refmod.refine(
                 robot, best.gait, heading, max_rotation=bound, stable=stable, evaluations=evaluations,
                 period_s=request.cycle_period_s, switch_s=request.switch_duration_s, dt=request.trajectory_dt,
-                progress=progress, cancel=cancel, stop_when_met=True)
+                progress=progress, cancel=cancel, stop_when_met=not _searched(request))
             again = refmod.rebuild(planner, best.request, best, refined,
                                    {"stable_margin_m": stable, "objective": request.objective,
                                     "mujoco_refine": _brief(report)})
@@ -162,6 +171,33 @@ def verify_and_repair(planner, result: PlanResult, evaluations: int = REPAIR_EVA
         "note": ("the first plan missed the bounds in MuJoCo; " + (
             "the returned plan meets them" if not found else "the returned plan still misses: " + "; ".join(found)))}
     return best
+
+
+def _searched(request: PlanRequest) -> bool:
+    """A free-path search request: it asks for the fastest gait, so its straightening plays its whole budget
+    for the farthest candidate inside the bounds (not the first one inside them)."""
+    return request.path.strip() == "optimise"
+
+
+def _choose(robot, result: PlanResult, first: dict, found: list[str], heading: float, bound: float,
+            steps: list[dict], cancel) -> tuple[PlanResult, dict, list[str]]:
+    """The search's plan and its runners-up (result.alternatives) played in MuJoCo, the best by refine.score
+    (travel along the request less the bounds' penalties) among the upright ones kept: (plan, verified,
+    problems). The quasi-static model ranks fast free paths otherwise than the physics (module doc)."""
+    request = result.request
+    options = [(result, first, found)]
+    for alt in result.alternatives:
+        check_cancel(cancel)
+        v = verify_result(robot, alt)
+        options.append((alt, v, _mark(v, request)))
+    scores = [refmod.score(refmod.verified_outcome(v, heading), bound) if _upright(f) else None
+              for _r, v, f in options]  # None: tipped or a lifted foot loaded, never chosen
+    k = max(range(len(options)), key=lambda i: -math.inf if scores[i] is None else scores[i])
+    plan, v, f = options[k]
+    steps.append({"step": "mujoco choice", "candidates": len(options), "chosen": k,
+                  "predicted": [o[0].gait.predicted.to_dict() for o in options],
+                  "mujoco": [o[1]["per_cycle"] for o in options], "scores": scores, "problems": f})
+    return plan, v, f
 
 
 def _stable_of(robot, result: PlanResult) -> float | None:

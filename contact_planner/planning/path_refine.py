@@ -310,7 +310,7 @@ def optimise(tp, direction: str = "lateral", switches: int = 6, max_rotation: fl
              stable: float | None = None, loads: str = "equal", objective: str = "per-cycle",
              period_s: float = 4.0, switch_s: float = 0.4, budget: int = 400, budget_s: float = 600.0,
              samples: int = 48, progress=True, start=None, search_share: float = SEARCH_SHARE, cancel=None,
-             on_best=None, **search_kw):
+             on_best=None, on_plan=None, **search_kw):
     """Free-path gait (module doc): one arm per seed (the widest circle traversed once, and twice, per cycle;
     or `start`), each (with search_share > 0) a CMA-ES search, the plan and its refinement in an equal share
     of ARMS_SHARE of the budget; the best arm's plan is refined for the rest. Returns (plan, report).
@@ -319,6 +319,8 @@ def optimise(tp, direction: str = "lateral", switches: int = 6, max_rotation: fl
     cancel: a threading.Event checked throughout (search, plans, refinement): once set,
     request.PlanningCancelled is raised and nothing is returned (the arms' plans are discarded);
     on_best(plan) is called with every plan better than all before it (a caller keeps the best so far);
+    on_plan(plan) with every full-resolution plan within 2 deg of the request (the arms' seeds and searches,
+    the refinements' improvements: the candidates a caller may judge in another model, physics.repair);
     progress: as refine."""
     robot = tp.robot
     _check_patterns(robot)
@@ -328,7 +330,7 @@ def optimise(tp, direction: str = "lateral", switches: int = 6, max_rotation: fl
                path_search.widest_circle(robot, samples, 2, period_s, turns=t)) for t in path_search.SEED_TURNS])
     run = _Optimisation(tp, direction, switches, max_rotation, t0 + budget_s, dict(
         stable=stable, loads=loads, objective=objective, period_s=period_s, switch_s=switch_s),
-        samples, progress, cancel, on_best)
+        samples, progress, cancel, on_best, on_plan)
     arms: list[dict] = []
     best = None
     for i, (label, seed) in enumerate(seeds):
@@ -366,10 +368,10 @@ class _Optimisation:
     the best plan so far (on_best is called with each plan better than every one before)."""
 
     def __init__(self, tp, direction: str, switches: int, max_rotation: float | None, deadline: float,
-                 plan_kw: dict, samples: int, progress, cancel, on_best):
+                 plan_kw: dict, samples: int, progress, cancel, on_best, on_plan=None):
         self.tp, self.direction, self.switches, self.max_rotation = tp, direction, switches, max_rotation
         self.deadline, self.kw, self.samples, self.progress = deadline, plan_kw, samples, progress
-        self.cancel, self.on_best = cancel, on_best
+        self.cancel, self.on_best, self.on_plan = cancel, on_best, on_plan
         self.used, self.capped = 0, False
         self.best_so_far: list = []
 
@@ -382,7 +384,10 @@ class _Optimisation:
                                        cancel=self.cancel))
 
     def offer(self, p):
-        """on_best with plans better than every one before (the arms' refinements included)."""
+        """on_plan with every plan within 2 deg of the request, on_best with those better than every one before
+        (the arms' refinements included)."""
+        if self.on_plan is not None and abs(p.direction_error_deg) <= 2.0:
+            self.on_plan(p)
         if self.on_best is not None and abs(p.direction_error_deg) <= 2.0 and (
                 not self.best_so_far or self.score(p) > self.score(self.best_so_far[0])):
             self.best_so_far[:] = [p]

@@ -20,6 +20,8 @@ class PlanResult:
     pair_kind: str = ""
     extra: dict = field(default_factory=dict)
     verified: dict | None = None  # physics.verify.verify_result of the executed cycles (request.verify)
+    alternatives: list[PlanResult] = field(default_factory=list, repr=False)  # a search's runners-up, best
+    # first by the model (true_dispatch.alternatives); physics.repair ranks them in MuJoCo; not in the JSON
 
     @property
     def sequence(self) -> list[Gait]:

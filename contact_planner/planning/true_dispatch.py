@@ -105,6 +105,7 @@ def plan_request(planner, request, cancel=None, progress=True, on_best=None):
     tp = planner.true_model()
     t0 = time.perf_counter()
     search_info: dict | None = None
+    candidates: list[TrueModelPlan] = []
     if path_text == "optimise":
         budget = request.budget if request.budget is not None else DEFAULT_BUDGET
         cap = request.budget_s if request.budget_s is not None else DEFAULT_BUDGET_S
@@ -113,7 +114,7 @@ def plan_request(planner, request, cancel=None, progress=True, on_best=None):
                 tp, request.direction, request.contact_switches, st.max_rotation, stable=st.stable,
                 loads=st.loads, objective=request.objective, period_s=request.cycle_period_s,
                 switch_s=request.switch_duration_s, budget=budget, budget_s=cap, samples=samples, cancel=cancel,
-                progress=progress, on_best=on_best)
+                progress=progress, on_best=on_best, on_plan=candidates.append)
         except PlanningError:
             raise
         except ValueError as exc:
@@ -122,7 +123,30 @@ def plan_request(planner, request, cancel=None, progress=True, on_best=None):
         plan = _fixed_path_plan(planner, tp, request, st, cancel)
     dt = time.perf_counter() - t0
     check_cancel(cancel)  # a cancel that came during the last step: nothing is stored or returned
-    return result_of_plan(planner, request, plan, dt, search_info)
+    result = result_of_plan(planner, request, plan, dt, search_info)
+    result.alternatives = [result_of_plan(planner, request, p, dt, search_info, store=False)
+                           for p in alternatives(plan, candidates, request.objective)]
+    return result
+
+
+MAX_ALTERNATIVES = 4  # the search's other plans a result carries for a judge in another model (physics.repair)
+
+
+def alternatives(chosen: TrueModelPlan, plans: list[TrueModelPlan], objective: str = "per-cycle"
+                 ) -> list[TrueModelPlan]:
+    """The search's distinct plans other than `chosen`, best first by the objective, at most MAX_ALTERNATIVES:
+    the quasi-static model's runners-up, which another model (MuJoCo) may rank otherwise."""
+    def value(p: TrueModelPlan) -> float:
+        return p.per_second_bl if objective == "per-second" else p.along_bl
+
+    seen = {(round(value(chosen), 6), tuple(np.asarray(chosen.labels).tolist()))}
+    out = []
+    for p in sorted(plans, key=value, reverse=True):
+        key = (round(value(p), 6), tuple(np.asarray(p.labels).tolist()))
+        if key not in seen:
+            seen.add(key)
+            out.append(p)
+    return out[:MAX_ALTERNATIVES]
 
 
 def _refuse_fast_options(request) -> None:

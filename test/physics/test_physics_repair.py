@@ -114,3 +114,35 @@ def test_a_repair_without_rollouts_says_what_it_still_misses(capsys):
     assert out["expected"] == v["per_cycle"] and abs(out["expected"]["dtheta_rad"]) > DEFAULT_MAX_ROTATION
     assert cli.main(["plan", "--switches", "6", "--repair-evaluations", "-1"]) == 2
     assert "--repair-evaluations" in capsys.readouterr().err
+
+
+def test_a_search_result_is_repaired_from_the_runner_up_mujoco_ranks_first():
+    """A free-path search's plan that misses the bounds is played beside the search's runners-up and the best in
+    MuJoCo is kept (refine.score): here the true model's default lateral plan (-0.11 rad per cycle in MuJoCo)
+    with the stored MuJoCo-confirmed lateral gait as its runner-up; inside the bounds, nothing is refined."""
+    from contact_planner.planning.planner import Planner
+    from contact_planner.planning.result import PlanResult
+    from contact_planner.reports.true_model_report import gaits_dir
+
+    planner = Planner("hexapod", grid=11)
+    req = PlanRequest(direction="lateral", contact_switches=6, field_model="true", verify=True)
+    first = planner.plan(req)
+    stored = Gait.load(gaits_dir() / "hexapod-lateral-mujoco.json")
+    first.alternatives = [PlanResult(req, stored)]
+    assert not repair._searched(req)  # a fixed path: the straightening would stop at its first success
+    out = repair.verify_and_repair(planner, first, evaluations=4)
+    choice = out.gait.notes["mujoco_repair"]["steps"][0]
+    assert choice["step"] == "mujoco choice" and choice["candidates"] == 2 and choice["chosen"] == 1, choice
+    assert choice["scores"][1] > choice["scores"][0] and choice["problems"] == []
+    assert out.gait is stored and out.verified["meets_bounds"] and len(out.gait.notes["mujoco_repair"]["steps"]) == 1
+    assert out.verified["per_cycle"]["dy_bl"] == pytest.approx(stored.notes["physics"]["mujoco"]["along_bl"], rel=0.02)
+    json.dumps(out.to_dict(), allow_nan=False)  # the scores are JSON (None for a tipped option, never -inf)
+    # without runners-up the same plan is straightened instead
+    first.alternatives = []
+    again = repair.verify_and_repair(planner, planner.plan(req), evaluations=1)
+    assert [s["step"] for s in again.gait.notes["mujoco_repair"]["steps"]] == ["mujoco refine"]
+
+
+def test_only_a_search_request_plays_the_whole_straightening_budget():
+    assert repair._searched(PlanRequest(direction="lateral", field_model="true", path="optimise"))
+    assert not repair._searched(PlanRequest(direction="lateral", field_model="true", path="circle:60"))

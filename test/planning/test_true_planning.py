@@ -5,7 +5,7 @@ import pytest
 
 from contact_planner.core import limits
 from contact_planner.model.simulate import simulate_gait
-from contact_planner.planning import path_search
+from contact_planner.planning import path_search, true_dispatch
 from contact_planner.planning.request import PlanningError, PlanRequest
 
 
@@ -128,6 +128,13 @@ def test_path_optimise_request_runs_both_seed_arms_and_returns_a_replayable_gait
     assert sim.dy_bl == pytest.approx(g.predicted.dy_bl, abs=1e-4) and abs(sim.dtheta_rad) <= 0.05
     path = ShapePath.from_dict(g.to_dict()["path"])
     assert limits.admissibility(planner.robot, path, 4.0, limit_margin_deg=0.0)["ok"]
+    # the search's runners-up ride along (for physics.repair to rank in MuJoCo), never in the JSON
+    alts = res.alternatives
+    assert 1 <= len(alts) <= true_dispatch.MAX_ALTERNATIVES and "alternatives" not in res.to_dict()
+    values = [a.gait.notes["true_model"]["along_bl"] for a in alts]
+    assert values == sorted(values, reverse=True) and max(values) <= g.notes["true_model"]["along_bl"] + 1e-12
+    for a in alts:
+        assert abs(a.gait.notes["true_model"]["direction_error_deg"]) <= 2.0
 
 
 def test_readme_target_case_on_the_atlas_boundary_plans(planner, library_dir):
@@ -139,3 +146,20 @@ def test_readme_target_case_on_the_atlas_boundary_plans(planner, library_dir):
     g = res.gait
     assert abs(g.predicted.dtheta_rad) <= 0.05 and g.predicted.dy_bl > 0.5
     assert set(g.notes["true_model"]["fast_model_prediction"]) == {"potential", "line"}
+
+
+class _Plan:
+    def __init__(self, along, labels, per_second=0.0):
+        self.along_bl, self.per_second_bl, self.labels = along, per_second, np.array(labels)
+
+
+def test_alternatives_are_the_distinct_runners_up_best_first():
+    chosen = _Plan(0.5, [0, 1])
+    plans = [_Plan(0.3, [0, 2]), chosen, _Plan(0.5, [0, 1]), _Plan(0.45, [1, 2]), _Plan(0.45, [1, 2]),
+             _Plan(0.45, [2, 2]), _Plan(0.2, [0, 0]), _Plan(0.1, [1, 1])]
+    alts = true_dispatch.alternatives(chosen, plans)
+    assert [(a.along_bl, a.labels.tolist()) for a in alts] == [(0.45, [1, 2]), (0.45, [2, 2]), (0.3, [0, 2]),
+                                                               (0.2, [0, 0])]  # chosen and repeats out, at most 4
+    assert true_dispatch.alternatives(chosen, [chosen]) == []
+    by_speed = true_dispatch.alternatives(chosen, [_Plan(0.1, [3], 2.0), _Plan(0.4, [4], 1.0)], "per-second")
+    assert [a.per_second_bl for a in by_speed] == [2.0, 1.0]
