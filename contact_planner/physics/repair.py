@@ -190,9 +190,10 @@ def _choose(robot, result: PlanResult, first: dict, found: list[str], heading: f
         check_cancel(cancel)
         v = verify_result(robot, alt)
         options.append((alt, v, _mark(v, request)))
-    scores = [refmod.score(refmod.verified_outcome(v, heading), bound) if _upright(f) else None
-              for _r, v, f in options]  # None: tipped or a lifted foot loaded, never chosen
-    k = max(range(len(options)), key=lambda i: -math.inf if scores[i] is None else scores[i])
+    scores: list[float | None] = [refmod.score(refmod.verified_outcome(v, heading), bound) if _upright(f) else None
+                                  for _r, v, f in options]  # None: tipped or a lifted foot loaded, never chosen
+    ranks = [-math.inf if x is None else x for x in scores]
+    k = max(range(len(options)), key=ranks.__getitem__)
     plan, v, f = options[k]
     steps.append({"step": "mujoco choice", "candidates": len(options), "chosen": k,
                   "predicted": [o[0].gait.predicted.to_dict() for o in options],
