@@ -74,6 +74,19 @@ def test_the_planner_finds_the_forward_target_with_its_defaults():
     assert m["along_bl"] >= 0.65 and _meets_bounds(m)  # replayed to it by the test above
 
 
+def test_the_planners_default_lateral_search_is_straight_in_mujoco():
+    """hexapod-lateral-default: the same defaults sideways: straight and upright in MuJoCo, chosen among the
+    search's plans by MuJoCo and straightened there; 0.45 BL per cycle, short of the 0.50 of the stored
+    --refine mujoco gait."""
+    gait = Gait.load(gaits_dir() / "hexapod-lateral-default.json")
+    assert gait.notes["found_by"].startswith("contact-planner plan --model true --direction lateral --switches 6 "
+                                             "--path optimise (")
+    rep = gait.notes["mujoco_repair"]
+    assert rep["meets_bounds"] and [s["step"] for s in rep["steps"]] == ["mujoco choice", "mujoco refine"]
+    m = PHYSICS["hexapod-lateral-default.json"]["mujoco"]
+    assert m["along_bl"] >= 0.45 and _meets_bounds(m)
+
+
 def _meets_bounds(m: dict) -> bool:
     return (abs(m["rotation_rad"]) <= 0.05 and abs(m["heading_error_deg"]) <= 5.0 and m["max_tilt_deg"] < 5.0
             and m["lifted_loaded_share"] == 0.0 and not m["tipped"])
