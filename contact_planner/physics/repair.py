@@ -147,7 +147,7 @@ def verify_and_repair(planner, result: PlanResult, evaluations: int = REPAIR_EVA
             refined, report = refmod.refine(
                 robot, best.gait, heading, max_rotation=bound, stable=stable, evaluations=evaluations,
                 period_s=request.cycle_period_s, switch_s=request.switch_duration_s, dt=request.trajectory_dt,
-                progress=progress, cancel=cancel, stop_when_met=not _searched(request))
+                progress=progress, cancel=cancel, stop_when_met=not is_search_request(request))
             again = refmod.rebuild(planner, best.request, best, refined,
                                    {"stable_margin_m": stable, "objective": request.objective,
                                     "mujoco_refine": _brief(report)})
@@ -173,7 +173,7 @@ def verify_and_repair(planner, result: PlanResult, evaluations: int = REPAIR_EVA
     return best
 
 
-def _searched(request: PlanRequest) -> bool:
+def is_search_request(request: PlanRequest) -> bool:
     """A free-path search request: it asks for the fastest gait, so its straightening plays its whole budget
     for the farthest candidate inside the bounds (not the first one inside them)."""
     return request.path.strip() == "optimise"

@@ -129,7 +129,7 @@ def test_a_search_result_is_repaired_from_the_runner_up_mujoco_ranks_first():
     first = planner.plan(req)
     stored = Gait.load(gaits_dir() / "hexapod-lateral-mujoco.json")
     first.alternatives = [PlanResult(req, stored)]
-    assert not repair._searched(req)  # a fixed path: the straightening would stop at its first success
+    assert not repair.is_search_request(req)  # a fixed path: the straightening would stop at its first success
     out = repair.verify_and_repair(planner, first, evaluations=4)
     choice = out.gait.notes["mujoco_repair"]["steps"][0]
     assert choice["step"] == "mujoco choice" and choice["candidates"] == 2 and choice["chosen"] == 1, choice
@@ -144,5 +144,5 @@ def test_a_search_result_is_repaired_from_the_runner_up_mujoco_ranks_first():
 
 
 def test_only_a_search_request_plays_the_whole_straightening_budget():
-    assert repair._searched(PlanRequest(direction="lateral", field_model="true", path="optimise"))
-    assert not repair._searched(PlanRequest(direction="lateral", field_model="true", path="circle:60"))
+    assert repair.is_search_request(PlanRequest(direction="lateral", field_model="true", path="optimise"))
+    assert not repair.is_search_request(PlanRequest(direction="lateral", field_model="true", path="circle:60"))
