@@ -96,6 +96,7 @@ class ScriptedDriver:
             self.status(tid, ExecutionStatus.STOPPED, "stop requested")
             return
         start = self.node.get_clock().now()
+        t_start = time.monotonic()  # the cycles end at their times from STARTED, however late the plan comes
         self.status(tid, ExecutionStatus.STARTED, start=start.to_msg())
         deadline = time.monotonic() + 2.0
         while tid not in self.plans and time.monotonic() < deadline:
@@ -106,8 +107,8 @@ class ScriptedDriver:
             self.silent_since = time.monotonic()
             self.silent.set()
             return
-        for k in range(len(bounds) - 1):
-            if self._stop.wait(bounds[k + 1] - bounds[k]):
+        for k in range(len(bounds) - 1):  # (relative waits after the plan's lookup drifted past measure_timeout_s)
+            if self._stop.wait(max(0.0, t_start + bounds[k + 1] - time.monotonic())):
                 self.status(tid, ExecutionStatus.STOPPED, "stop requested")
                 return
             c = CycleDisplacement(gait_id=tid, cycle_index=k, dx_bl=0.01 * k, dy_bl=0.1, valid=True)
@@ -122,6 +123,8 @@ class ScriptedDriver:
 
 DRIVER_SILENCE_S = 2.0  # executor_node's driver_silence_s here (default 1 s): the scripted driver's joint states
 # come from this test process's timer; a fresh-clone run saw a 1 s gap in them fail a goal mid-run
+MEASURE_TIMEOUT_S = 2.0  # the scripted cycles come from the test process, whose threads a loaded machine delays
+# (a fresh-clone run: a cycle's measurement came more than 1 s after its end and the feedback went without it)
 
 
 @pytest.fixture(scope="module")
@@ -129,8 +132,9 @@ def action(ros, start_node_module):
     driver = ScriptedDriver(ros.node)
     client = ActionClient(ros.node, ExecuteGait, "execute_gait")
     client.spin_executor = ros.executor  # goals are sent from its thread (see closed_loop.in_spin)
-    proc = start_node_module("executor_node", {"grid": 11, "status_timeout_s": 3.0, "measure_timeout_s": 1.0,
-                                               "repair_evaluations": 4, "driver_silence_s": DRIVER_SILENCE_S},
+    proc = start_node_module("executor_node", {"grid": 11, "status_timeout_s": 3.0,
+                                               "measure_timeout_s": MEASURE_TIMEOUT_S, "repair_evaluations": 4,
+                                               "driver_silence_s": DRIVER_SILENCE_S},
                              ready=lambda: client.server_is_ready())
     driver.proc = proc
     return client, driver
@@ -440,7 +444,7 @@ def _signal_goal(ros, start_node, fields, sig, double=False, when="running"):
     client.spin_executor = ros.executor
     topics = ("joint_trajectory", "execution_status", "joint_states", "gait_evaluation", "planned_gait")
     remaps = [a for t in topics for a in ("-r", f"{t}:=/{t}")]  # in /sig: only the action (and the node) moved
-    proc = start_node("executor_node", {"grid": 11, "status_timeout_s": 3.0, "measure_timeout_s": 1.0,
+    proc = start_node("executor_node", {"grid": 11, "status_timeout_s": 3.0, "measure_timeout_s": MEASURE_TIMEOUT_S,
                                         "stop_service": "/driver_node/stop"},
                       extra_args=["-r", "__ns:=/sig", *remaps],
                       log_name=f"executor_signal_{when}", ready=lambda: client.server_is_ready(), timeout=60)
