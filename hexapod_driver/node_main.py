@@ -27,10 +27,18 @@
   running, or the interpreter's exit hang after `run_node` returned.
 Returns the exit code: 0 after a signal or an external shutdown, 1 if the node could not be built
 (the reason on one line of stderr).
+
+`exit_process(code)` ends a node's process after run_node returned (each node's `main`): the atexit
+handlers run and the output is flushed, then `os._exit`, without the interpreter's teardown. That
+teardown destroys the DDS participant in the rcl context's finaliser, where Fast DDS was seen to block
+for good once the other processes of a launch had gone (a driver_node alive 15 s after its launch was
+killed, every thread in a futex wait, in 1 of 6 runs), and where faulthandler no longer guards: the
+interpreter's finalisation cancels its timer.
 """
 
 from __future__ import annotations
 
+import atexit
 import faulthandler
 import os
 import signal
@@ -40,6 +48,7 @@ import time
 import traceback
 from collections.abc import Callable, Sequence
 from pathlib import Path
+from typing import NoReturn
 
 import rclpy
 from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor, SingleThreadedExecutor
@@ -230,3 +239,18 @@ def run_node(make_node: Callable[[], Node], args: Sequence[str] | None = None, *
     if stop and node is not None:
         _say(f"[{name}] stopped by signal {stop.signum}\n")
     return code
+
+
+def exit_process(code: int) -> NoReturn:
+    """End the node's process with `code` once run_node returned (module doc): atexit handlers, flushed
+    stdout and stderr, then os._exit, skipping the interpreter's teardown of the rcl context."""
+    try:
+        atexit._run_exitfuncs()
+    finally:
+        for stream in (sys.stdout, sys.stderr):
+            try:
+                if stream is not None:
+                    stream.flush()
+            except (OSError, ValueError):  # a launch that is gone leaves a broken pipe behind
+                pass
+        os._exit(code)

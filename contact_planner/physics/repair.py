@@ -119,58 +119,74 @@ def verify_and_repair(planner, result: PlanResult, evaluations: int = REPAIR_EVA
     if not found or not request.repair:
         return result
     steps: list[dict] = []
-    original = _summary(result, first)
-    best, best_v = result, first
+    best: Option = (result, first, found)
     if not _upright(found) and result.gait.field_model != "true" and stable_margin_of(robot, request) is None \
             and request.stable is not False:
-        margin = default_margin(robot)
-        try:
-            again = planner.plan(request.with_(stable=True), cancel=cancel, progress=progress)
-        except PlanningError as exc:
-            steps.append({"step": "stable re-plan", "stable_margin_m": margin, "failed": str(exc)})
-        else:
-            v = verify_result(robot, again)
-            again_found = _mark(v, request)
-            steps.append({"step": "stable re-plan", "stable_margin_m": margin, "mujoco": v["per_cycle"],
-                          "max_tilt_deg": v["max_tilt_deg"], "problems": again_found})
-            if _upright(again_found):
-                best, best_v, found = again, v, again_found
+        best = _stable_replan(planner, best, steps, progress, cancel)
     heading = requested_heading(request.direction)
     bound = rotation_bound(request)
-    if found and best is result and result.alternatives and evaluations > 0 and heading is not None \
+    if best[0] is result and result.alternatives and evaluations > 0 and heading is not None \
             and bound is not None:
-        best, best_v, found = _choose(robot, result, first, found, heading, bound, steps, cancel)
-    if found and _upright(found) and evaluations > 0 and best.partner is None and heading is not None \
-            and bound is not None:
-        stable = _stable_of(robot, best)
-        try:
-            refined, report = refmod.refine(
-                robot, best.gait, heading, max_rotation=bound, stable=stable, evaluations=evaluations,
-                period_s=request.cycle_period_s, switch_s=request.switch_duration_s, dt=request.trajectory_dt,
-                progress=progress, cancel=cancel, stop_when_met=not is_search_request(request))
-            again = refmod.rebuild(planner, best.request, best, refined,
-                                   {"stable_margin_m": stable, "objective": request.objective,
-                                    "mujoco_refine": _brief(report)})
-        except (PlanningError, ValueError) as exc:
-            steps.append({"step": "mujoco refine", "failed": str(exc)})
+        best = _choose(robot, best, heading, bound, steps, cancel)
+    if best[2] and _upright(best[2]) and evaluations > 0:
+        if best[0].partner is None and heading is not None and bound is not None:
+            best = _straighten(planner, best, heading, bound, evaluations, steps, progress, cancel)
         else:
-            v = verify_result(robot, again)
-            again_found = _mark(v, request)
-            steps.append({"step": "mujoco refine", "candidates": report["candidates"],
-                          "refused": report["refused"], "stable_margin_m": stable, "mujoco": v["per_cycle"],
-                          "max_tilt_deg": v["max_tilt_deg"], "problems": again_found})
-            if _upright(again_found) and len(again_found) <= len(found):
-                best, best_v, found = again, v, again_found
-    elif found and _upright(found) and evaluations > 0:
-        steps.append({"step": "mujoco refine", "skipped": "pairs and turns are not refined" if bound is not None
-                      else "no rotation bound"})
-    best.verified = best_v
-    best.gait.notes["mujoco_repair"] = {
-        "original": original, "steps": steps, "repaired": best is not result, "meets_bounds": not found,
-        "wall_s": time.perf_counter() - t0,
+            steps.append({"step": "mujoco refine", "skipped": "pairs and turns are not refined" if bound is not None
+                          else "no rotation bound"})
+    plan, verified, found = best
+    plan.verified = verified
+    plan.gait.notes["mujoco_repair"] = {
+        "original": _summary(result, first), "steps": steps, "repaired": plan is not result,
+        "meets_bounds": not found, "wall_s": time.perf_counter() - t0,
         "note": ("the first plan missed the bounds in MuJoCo; " + (
             "the returned plan meets them" if not found else "the returned plan still misses: " + "; ".join(found)))}
-    return best
+    return plan
+
+
+Option = tuple[PlanResult, dict, list[str]]  # a plan, its verification (verify.verify) and the bounds it misses
+
+
+def _stable_replan(planner, best: Option, steps: list[dict], progress, cancel) -> Option:
+    """Step 1: the request planned again with the robot's stability margin; kept when it is upright."""
+    request = best[0].request
+    margin = default_margin(planner.robot)
+    try:
+        again = planner.plan(request.with_(stable=True), cancel=cancel, progress=progress)
+    except PlanningError as exc:
+        steps.append({"step": "stable re-plan", "stable_margin_m": margin, "failed": str(exc)})
+        return best
+    v = verify_result(planner.robot, again)
+    found = _mark(v, request)
+    steps.append({"step": "stable re-plan", "stable_margin_m": margin, "mujoco": v["per_cycle"],
+                  "max_tilt_deg": v["max_tilt_deg"], "problems": found})
+    return (again, v, found) if _upright(found) else best
+
+
+def _straighten(planner, best: Option, heading: float, bound: float, evaluations: int, steps: list[dict],
+                progress, cancel) -> Option:
+    """Step 3: the gait tuned on MuJoCo rollouts (refine.refine) and rebuilt on its model; kept when it is upright
+    and misses no more bounds than before."""
+    plan, _v, found = best
+    request, robot = plan.request, planner.robot
+    stable = _stable_of(robot, plan)
+    try:
+        refined, report = refmod.refine(
+            robot, plan.gait, heading, max_rotation=bound, stable=stable, evaluations=evaluations,
+            period_s=request.cycle_period_s, switch_s=request.switch_duration_s, dt=request.trajectory_dt,
+            progress=progress, cancel=cancel, stop_when_met=not is_search_request(request))
+        again = refmod.rebuild(planner, plan.request, plan, refined,
+                               {"stable_margin_m": stable, "objective": request.objective,
+                                "mujoco_refine": _brief(report)})
+    except (PlanningError, ValueError) as exc:
+        steps.append({"step": "mujoco refine", "failed": str(exc)})
+        return best
+    v = verify_result(robot, again)
+    again_found = _mark(v, request)
+    steps.append({"step": "mujoco refine", "candidates": report["candidates"], "refused": report["refused"],
+                  "stable_margin_m": stable, "mujoco": v["per_cycle"], "max_tilt_deg": v["max_tilt_deg"],
+                  "problems": again_found})
+    return (again, v, again_found) if _upright(again_found) and len(again_found) <= len(found) else best
 
 
 def is_search_request(request: PlanRequest) -> bool:
@@ -179,13 +195,13 @@ def is_search_request(request: PlanRequest) -> bool:
     return request.path.strip() == "optimise"
 
 
-def _choose(robot, result: PlanResult, first: dict, found: list[str], heading: float, bound: float,
-            steps: list[dict], cancel) -> tuple[PlanResult, dict, list[str]]:
+def _choose(robot, best: Option, heading: float, bound: float, steps: list[dict], cancel) -> Option:
     """The search's plan and its runners-up (result.alternatives) played in MuJoCo, the best by refine.score
     (travel along the request less the bounds' penalties) among the upright ones kept: (plan, verified,
     problems). The quasi-static model ranks fast free paths otherwise than the physics (module doc)."""
+    result = best[0]
     request = result.request
-    options = [(result, first, found)]
+    options: list[Option] = [best]
     for alt in result.alternatives:
         check_cancel(cancel)
         v = verify_result(robot, alt)
@@ -194,11 +210,10 @@ def _choose(robot, result: PlanResult, first: dict, found: list[str], heading: f
                                   for _r, v, f in options]  # None: tipped or a lifted foot loaded, never chosen
     ranks = [-math.inf if x is None else x for x in scores]
     k = max(range(len(options)), key=ranks.__getitem__)
-    plan, v, f = options[k]
     steps.append({"step": "mujoco choice", "candidates": len(options), "chosen": k,
                   "predicted": [o[0].gait.predicted.to_dict() for o in options],
-                  "mujoco": [o[1]["per_cycle"] for o in options], "scores": scores, "problems": f})
-    return plan, v, f
+                  "mujoco": [o[1]["per_cycle"] for o in options], "scores": scores, "problems": options[k][2]})
+    return options[k]
 
 
 def _stable_of(robot, result: PlanResult) -> float | None:

@@ -21,7 +21,6 @@ All callbacks are short and run on one thread (a SingleThreadedExecutor: the eva
 from __future__ import annotations
 
 import math
-import sys
 import time
 from collections import OrderedDict
 
@@ -42,7 +41,7 @@ from contact_planner.execution.evaluation import (
 )
 from contact_planner_interfaces.msg import CycleDisplacement, ExecutionStatus, GaitPlan
 from hexapod_driver import node_params
-from hexapod_driver.node_main import run_node
+from hexapod_driver.node_main import exit_process, run_node
 from hexapod_driver.trajectory_msg import duration_from_seconds, seconds_from_duration
 
 PLANS_KEPT = 16
@@ -240,7 +239,7 @@ class EvaluationNode(Node):
 
 
 def main(args=None) -> None:
-    sys.exit(run_node(EvaluationNode, args, threads=1))
+    exit_process(run_node(EvaluationNode, args, threads=1))
 
 
 if __name__ == "__main__":

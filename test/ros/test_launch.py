@@ -209,13 +209,29 @@ def test_a_launch_killed_by_sigterm_leaves_no_node_behind(ros, tmp_path):
             if not left:
                 break
             time.sleep(0.2)
-        assert not left, f"still running 15 s after SIGTERM to ros2 launch: {left}"
+        assert not left, f"still running 15 s after SIGTERM to ros2 launch: {left}\n{_threads_of(left)}"
         logs = "".join(p.read_text(errors="replace") for p in launch.log_dir.rglob("*.log"))
         assert "shutdown policy torque_off applied to 8 servos" in logs
         if exempt:
             print(f"not yet checked (own main, no parent watch): {exempt}", file=sys.stderr)
     finally:
         launch.close()
+
+
+def _threads_of(procs: list[tuple[int, str]]) -> str:
+    """Each process's threads with their state and kernel wait channel (what a process that outlived its
+    launch is doing), for a failure's message."""
+    out = []
+    for pid, _ in procs:
+        for task in sorted(Path(f"/proc/{pid}/task").glob("*")):
+            try:
+                stat = task.joinpath("stat").read_text().rsplit(")", 1)[1].split()[0]
+                wchan = task.joinpath("wchan").read_text()
+                comm = task.joinpath("comm").read_text().strip()
+            except OSError:
+                continue
+            out.append(f"  {pid}/{task.name} {comm}: {stat} {wchan}")
+    return "\n".join(out)
 
 
 def _gone(pid: int) -> bool:
