@@ -33,7 +33,7 @@ from trajectory_msgs.msg import JointTrajectory
 
 from contact_planner_interfaces.msg import ExecutionStatus
 from hexapod_driver import node_params
-from hexapod_driver.node_main import exit_process, run_node
+from hexapod_driver.node_main import run_node
 from hexapod_driver.node_params import BOOL, FLOAT, INT, STRING, Param
 from hexapod_driver.robot_file import quote
 
@@ -408,7 +408,8 @@ def main(args=None) -> None:
     except Exception as exc:  # noqa: BLE001 - a start-up error: one line, not a traceback
         print(f"driver_node: {exc}", file=sys.stderr)
         code = 1
-    exit_process(code)
+    if code:
+        raise SystemExit(code)
 
 
 if __name__ == "__main__":

@@ -24,22 +24,17 @@
   thread is doing (a watchdog armed by the signal calls `os._exit(1)` if the orderly shutdown has not
   finished by then), and `faulthandler` (a C thread that needs no GIL) dumps every thread's stack and
   exits with code 1 `HARD_SLACK_S` later, should a call that holds the GIL keep even the watchdog from
-  running, or the interpreter's exit hang after `run_node` returned.
+  running, or the interpreter's exit hang after `run_node` returned; and `ALARM_SLACK_S` after that, the
+  kernel's SIGALRM (default action: the process is killed) ends it even where faulthandler cannot (its timer
+  is cancelled by the interpreter's teardown).
 Returns the exit code: 0 after a signal or an external shutdown, 1 if the node could not be built
 (the reason on one line of stderr).
-
-`exit_process(code)` ends a node's process after run_node returned (each node's `main`): the atexit
-handlers run and the output is flushed, then `os._exit`, without the interpreter's teardown. That
-teardown destroys the DDS participant in the rcl context's finaliser, where Fast DDS was seen to block
-for good once the other processes of a launch had gone (a driver_node alive 15 s after its launch was
-killed, every thread in a futex wait, in 1 of 6 runs), and where faulthandler no longer guards: the
-interpreter's finalisation cancels its timer.
 """
 
 from __future__ import annotations
 
-import atexit
 import faulthandler
+import math
 import os
 import signal
 import sys
@@ -48,7 +43,6 @@ import time
 import traceback
 from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import NoReturn
 
 import rclpy
 from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor, SingleThreadedExecutor
@@ -58,6 +52,7 @@ from rclpy.signals import SignalHandlerOptions
 POLL_S = 0.1  # longest spin_once wait: how long a signal can go unnoticed (s)
 DRAIN_SHARE = 0.6  # of shutdown_timeout_s: how long a node's on_stop_request work may keep the spin going
 HARD_SLACK_S = 0.5  # after shutdown_timeout_s: faulthandler's exit, the bound that needs no Python thread (s)
+ALARM_SLACK_S = 1.0  # after faulthandler's: the kernel's SIGALRM, the bound that needs no interpreter (s)
 DDS_PROFILES = Path(__file__).with_name("fastdds_profiles.xml")
 DDS_PROFILE_VARS = ("FASTRTPS_DEFAULT_PROFILES_FILE", "FASTDDS_DEFAULT_PROFILES_FILE")
 
@@ -84,13 +79,18 @@ def _say(text: str) -> None:
 
 
 def _arm_hard_exit(after_s: float) -> None:
-    """The last resort: faulthandler's C thread dumps all stacks to stderr and `_exit(1)`s in `after_s`.
+    """The last resorts: faulthandler's C thread dumps all stacks to stderr and `_exit(1)`s in `after_s`; and
+    the kernel ends the process with SIGALRM (its default action: the process is killed, status -14)
+    ALARM_SLACK_S later.
 
-    Armed once, at the stop request; it stays armed through the interpreter's exit (the process is ending)."""
+    Armed once, at the stop request. The alarm needs no thread, no GIL and no interpreter: it also bounds a
+    hang in the interpreter's teardown after run_node returned, where faulthandler's timer is cancelled."""
     try:
         faulthandler.dump_traceback_later(after_s, exit=True, file=sys.__stderr__ or 2)
     except (RuntimeError, ValueError, OSError, AttributeError):  # no usable stderr: the watchdog thread remains
         pass
+    if hasattr(signal, "alarm"):
+        signal.alarm(max(1, math.ceil(after_s + ALARM_SLACK_S)))
 
 
 class StopRequest:
@@ -124,6 +124,11 @@ class _Watchdog(threading.Thread):
         self.stop, self.timeout_s, self.node_name = stop, timeout_s, name
         self.cancelled = False
         self.armed_at: float | None = None
+        # the parent as the process starts, taken here, in the caller's thread: the thread's own first lines may
+        # run seconds later (a node's constructor holding the GIL in C on a loaded machine), when a launch killed
+        # meanwhile has left init as the parent and the watch would never fire (seen: `parent` 1 in a driver_node
+        # that outlived its launch)
+        self.parent = None if os.environ.get("CONTACT_PLANNER_KEEP_ORPHANS") == "1" else os.getppid()
 
     def arm(self) -> None:
         if self.armed_at is None:
@@ -132,7 +137,7 @@ class _Watchdog(threading.Thread):
                 _arm_hard_exit(self.timeout_s + HARD_SLACK_S)
 
     def run(self) -> None:
-        parent = None if os.environ.get("CONTACT_PLANNER_KEEP_ORPHANS") == "1" else os.getppid()
+        parent = self.parent
         while not self.cancelled:
             if parent is not None and not self.stop and os.getppid() != parent:  # our launch (or shell) is gone
                 self.stop(signal.SIGHUP, None)
@@ -239,18 +244,3 @@ def run_node(make_node: Callable[[], Node], args: Sequence[str] | None = None, *
     if stop and node is not None:
         _say(f"[{name}] stopped by signal {stop.signum}\n")
     return code
-
-
-def exit_process(code: int) -> NoReturn:
-    """End the node's process with `code` once run_node returned (module doc): atexit handlers, flushed
-    stdout and stderr, then os._exit, skipping the interpreter's teardown of the rcl context."""
-    try:
-        atexit._run_exitfuncs()
-    finally:
-        for stream in (sys.stdout, sys.stderr):
-            try:
-                if stream is not None:
-                    stream.flush()
-            except (OSError, ValueError):  # a launch that is gone leaves a broken pipe behind
-                pass
-        os._exit(code)

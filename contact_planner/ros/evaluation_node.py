@@ -21,6 +21,7 @@ All callbacks are short and run on one thread (a SingleThreadedExecutor: the eva
 from __future__ import annotations
 
 import math
+import sys
 import time
 from collections import OrderedDict
 
@@ -41,7 +42,7 @@ from contact_planner.execution.evaluation import (
 )
 from contact_planner_interfaces.msg import CycleDisplacement, ExecutionStatus, GaitPlan
 from hexapod_driver import node_params
-from hexapod_driver.node_main import exit_process, run_node
+from hexapod_driver.node_main import run_node
 from hexapod_driver.trajectory_msg import duration_from_seconds, seconds_from_duration
 
 PLANS_KEPT = 16
@@ -239,7 +240,7 @@ class EvaluationNode(Node):
 
 
 def main(args=None) -> None:
-    exit_process(run_node(EvaluationNode, args, threads=1))
+    sys.exit(run_node(EvaluationNode, args, threads=1))
 
 
 if __name__ == "__main__":

@@ -44,6 +44,7 @@ from __future__ import annotations
 
 import json
 import math
+import sys
 import threading
 import time
 import traceback
@@ -82,7 +83,7 @@ from contact_planner.ros.messages import cycle_msg, gait_plan_msg, gait_plan_qos
 from contact_planner_interfaces.action import ExecuteGait
 from contact_planner_interfaces.msg import CycleDisplacement, ExecutionStatus, GaitPlan
 from hexapod_driver import node_params
-from hexapod_driver.node_main import exit_process, run_node
+from hexapod_driver.node_main import run_node
 from hexapod_driver.node_params import BOOL, FLOAT, INT, STRING, STRINGS, Param
 from hexapod_driver.robot_file import quote
 
@@ -781,7 +782,7 @@ class ExecutorNode(Node):
 
 
 def main(args=None) -> None:
-    exit_process(run_node(ExecutorNode, args, threads=4))
+    sys.exit(run_node(ExecutorNode, args, threads=4))
 
 
 if __name__ == "__main__":

@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import json
 import math
+import sys
 import threading
 import time
 import traceback
@@ -56,7 +57,7 @@ from contact_planner_interfaces.srv import PlanGait
 from hexapod_driver import node_params
 from hexapod_driver.config import DriverConfig, DriverConfigError, load_driver_config
 from hexapod_driver.motion import TrajectoryError, validate_trajectory
-from hexapod_driver.node_main import exit_process, run_node
+from hexapod_driver.node_main import run_node
 from hexapod_driver.node_params import BOOL, FLOAT, INT, STRING, STRINGS, Param
 from hexapod_driver.robot_file import quote
 from hexapod_driver.trajectory_msg import from_msg
@@ -396,7 +397,7 @@ def rclpy_ok(node: Node) -> bool:
 
 
 def main(args=None) -> None:
-    exit_process(run_node(PlannerNode, args, threads=THREADS))
+    sys.exit(run_node(PlannerNode, args, threads=THREADS))
 
 
 if __name__ == "__main__":

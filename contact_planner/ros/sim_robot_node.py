@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import math
 import os
+import sys
 import threading
 import time
 from typing import TYPE_CHECKING
@@ -45,7 +46,7 @@ from contact_planner.core.robot import load_robot
 from contact_planner.execution.evaluation import parse_up_axis
 from contact_planner.execution.sim_robot import MocapModel, SimRobot, TrackBuffer, plane_to_world
 from hexapod_driver import node_params
-from hexapod_driver.node_main import exit_process, run_node
+from hexapod_driver.node_main import run_node
 from hexapod_driver.trajectory_msg import duration_from_seconds, seconds_from_duration
 
 if TYPE_CHECKING:
@@ -268,7 +269,7 @@ class SimRobotNode(Node):
 
 
 def main(args=None) -> None:
-    exit_process(run_node(SimRobotNode, args, threads=1))
+    sys.exit(run_node(SimRobotNode, args, threads=1))
 
 
 if __name__ == "__main__":

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import inspect
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -198,6 +199,12 @@ def test_a_launch_killed_by_sigterm_leaves_no_node_behind(ros, tmp_path):
         assert stop == "driver_node/stop"
         nodes = [m for m in launch.members() if "/lib/contact_planner/" in m[1]]
         assert len(nodes) == 6, nodes
+        # the driver, started last (once the emulator's bus answers), is up: its constructor has logged the bus
+        # budget. Its service in the graph is not proof: a driver of an earlier launch in this namespace, killed,
+        # stays there until its lease ends, and a node whose launch dies before its own start has init as its
+        # parent from the start (seen: SIGTERM sent while the driver was still importing; it ran on)
+        ros.wait_until(lambda: "[driver_node-6]" in launch.output() and "bus budget" in launch.output(), 60,
+                       "the driver's start-up line")
         os.kill(launch.pgid, signal.SIGTERM)  # the launch process only
         launch.proc.wait(20)
         exempt = [] if _executor_watches_its_parent() else ["executor_node"]
@@ -223,6 +230,11 @@ def _threads_of(procs: list[tuple[int, str]]) -> str:
     launch is doing), for a failure's message."""
     out = []
     for pid, _ in procs:
+        try:
+            ppid = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[1]
+            out.append(f"  {pid}: parent {ppid} {Path(f'/proc/{ppid}/cmdline').read_bytes()[:200]!r}")
+        except OSError:
+            pass
         for task in sorted(Path(f"/proc/{pid}/task").glob("*")):
             try:
                 stat = task.joinpath("stat").read_text().rsplit(")", 1)[1].split()[0]
@@ -231,6 +243,11 @@ def _threads_of(procs: list[tuple[int, str]]) -> str:
             except OSError:
                 continue
             out.append(f"  {pid}/{task.name} {comm}: {stat} {wchan}")
+        spy = shutil.which("py-spy")  # where installed (not a dependency): the Python stacks too
+        if spy:
+            dump = subprocess.run([spy, "dump", "--locals", "--pid", str(pid)], capture_output=True, text=True,
+                                  timeout=30)
+            out.append(dump.stdout[-4000:] + dump.stderr[-500:])
     return "\n".join(out)
 
 

@@ -183,24 +183,3 @@ def test_a_cleanup_that_holds_the_gil_still_ends_within_the_bound(ros, tmp_path)
     assert "cleanup: blocking with the GIL held" in log, log
     assert p.proc.returncode == 1 and took < EXIT_BOUND_S, (p.proc.returncode, took, log)
     assert "most recent call first" in log and "destroy_node" in log, log  # the stacks, for the bug report
-
-
-def test_exit_process_runs_the_atexit_handlers_flushes_and_skips_the_interpreters_teardown(tmp_path):
-    """node_main.exit_process, each node's last call: its code, atexit handlers run (multiprocessing's pool and
-    logging cleanup live there), buffered output flushed, and no teardown after it (a finaliser that would
-    block the exit never runs)."""
-    marker = tmp_path / "atexit"
-    script = f"""
-import atexit, sys, threading
-from hexapod_driver.node_main import exit_process
-atexit.register(lambda: open({str(marker)!r}, "w").write("ran"))
-class Blocks:
-    def __del__(self):  # a teardown that never ends, as the DDS participant's was seen to
-        threading.Event().wait()
-held = Blocks()
-sys.stdout.write("buffered, unflushed")
-exit_process(3)
-"""
-    out = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=30)
-    assert out.returncode == 3, out.stderr
-    assert out.stdout == "buffered, unflushed" and marker.read_text() == "ran"
