@@ -14,10 +14,14 @@ the plan misses them and `request.repair`:
    search's runners-up (PlanResult.alternatives, at most true_dispatch.MAX_ALTERNATIVES more rollouts), and
    the best by refine.score (travel along the request less the bounds' penalties) among the upright ones is
    kept: the quasi-static model ranks fast free paths otherwise than the physics;
-3. **straight**: a single gait still outside the rotation or heading bound is tuned on MuJoCo rollouts
+3. **corrected** (a search request's true-model gait): a single gait still outside the rotation or heading
+   bound has its path re-optimised on the true model plus MuJoCo's offset (corrected.correct: modifier
+   adaptation, its stances kept, at most corrected.ITERATIONS of the `evaluations` rollouts): the fast
+   free paths keep their speed where the straightening below gives it up (lateral: 0.506 against 0.452);
+4. **straight**: a single gait still outside the rotation or heading bound is tuned on MuJoCo rollouts
    (refine.refine, its stances kept, at most `evaluations` candidates, stopping at the first one inside the
    bounds with the margins of refine's goals: 0.04 rad, 4 deg; for a search request, which asks for the
-   fastest gait, the farthest inside the bounds in the whole budget) and rebuilt on its own model
+   fastest gait, the farthest inside the bounds in what the correction left of the budget) and rebuilt on its own model
    (refine.rebuild: the fast model's prediction on the new path, or the true model's simulation).
 
 The result is verified again; its `verified` has `meets_bounds`, the `bounds` and `problems` left, and the
@@ -37,6 +41,7 @@ import time
 
 from contact_planner.core.direction import requested_heading
 from contact_planner.model.loads import default_margin
+from contact_planner.physics import corrected
 from contact_planner.physics import refine as refmod
 from contact_planner.physics.verify import verify_result
 from contact_planner.planning.gains import direction_weights
@@ -130,7 +135,12 @@ def verify_and_repair(planner, result: PlanResult, evaluations: int = REPAIR_EVA
         best = _choose(robot, best, heading, bound, steps, cancel)
     if best[2] and _upright(best[2]) and evaluations > 0:
         if best[0].partner is None and heading is not None and bound is not None:
-            best = _straighten(planner, best, heading, bound, evaluations, steps, progress, cancel)
+            left = evaluations
+            if best[0].gait.field_model == "true" and is_search_request(request):
+                best, used = _correct(planner, best, heading, bound, evaluations, steps, progress, cancel)
+                left -= used
+            if best[2] and left > 0:
+                best = _straighten(planner, best, heading, bound, left, steps, progress, cancel)
         else:
             steps.append({"step": "mujoco refine", "skipped": "pairs and turns are not refined" if bound is not None
                           else "no rotation bound"})
@@ -161,6 +171,34 @@ def _stable_replan(planner, best: Option, steps: list[dict], progress, cancel) -
     steps.append({"step": "stable re-plan", "stable_margin_m": margin, "mujoco": v["per_cycle"],
                   "max_tilt_deg": v["max_tilt_deg"], "problems": found})
     return (again, v, found) if _upright(found) else best
+
+
+def _correct(planner, best: Option, heading: float, bound: float, evaluations: int, steps: list[dict],
+             progress, cancel) -> tuple[Option, int]:
+    """Step 3a: a true-model gait's path re-optimised on its model corrected by MuJoCo (corrected.correct, at
+    most corrected.ITERATIONS of the budget's rollouts) and rebuilt on the true model; kept when it is upright
+    and misses no more bounds than before. Returns the option to go on with and the rollouts played."""
+    plan, _v, found = best
+    request, robot = plan.request, planner.robot
+    stable = _stable_of(robot, plan)
+    loads = (plan.gait.notes.get("true_model") or {}).get("loads", "static")
+    try:
+        fixed, report = corrected.correct(
+            robot, plan.gait, heading, max_rotation=bound, stable=stable, loads=loads,
+            iterations=min(corrected.ITERATIONS, evaluations), period_s=request.cycle_period_s,
+            switch_s=request.switch_duration_s, dt=request.trajectory_dt, progress=progress, cancel=cancel)
+        info = {"stable_margin_m": stable, "objective": request.objective, "mujoco_correction": _brief(report)}
+        again = refmod.rebuild(planner, request, plan, fixed, info)
+    except (PlanningError, ValueError) as exc:
+        steps.append({"step": "mujoco correction", "failed": str(exc)})
+        return best, 0
+    v = verify_result(robot, again)
+    again_found = _mark(v, request)
+    steps.append({"step": "mujoco correction", "rollouts": report["rollouts"], "chosen": report["chosen"],
+                  "stable_margin_m": stable, "mujoco": v["per_cycle"], "max_tilt_deg": v["max_tilt_deg"],
+                  "problems": again_found})
+    keep = _upright(again_found) and len(again_found) <= len(found)
+    return ((again, v, again_found) if keep else best), report["rollouts"]
 
 
 def _straighten(planner, best: Option, heading: float, bound: float, evaluations: int, steps: list[dict],
@@ -225,5 +263,6 @@ def _stable_of(robot, result: PlanResult) -> float | None:
 
 
 def _brief(report: dict) -> dict:
-    """A refinement's report without its per-candidate scores (a repair's note stays short)."""
-    return {k: v for k, v in report.items() if k not in ("scores", "start_path")}
+    """A refinement's or correction's report without its per-candidate scores or log (a repair's note stays
+    short)."""
+    return {k: v for k, v in report.items() if k not in ("scores", "start_path", "log")}

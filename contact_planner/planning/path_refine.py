@@ -98,12 +98,16 @@ def refine_labelled(robot: RobotModel, labels: np.ndarray, x0: np.ndarray, headi
                     max_rotation: float | None = 0.05, stable: float | None = None, loads: str = "equal",
                     period_s: float = 4.0, limit_margin_deg: float = REFINE_LIMIT_MARGIN_DEG, steps: int = 4,
                     deadline: float = math.inf, maxiter: int = 60, max_evaluations: int | None = None,
-                    bias: np.ndarray | None = None, cancel=None) -> tuple[np.ndarray | None, dict]:
+                    bias: np.ndarray | None = None, relax: bool = True,
+                    cancel=None) -> tuple[np.ndarray | None, dict]:
     """SLSQP on the search vector with the labels fixed (module doc); heading: requested travel, rad.
 
     bias: (dx, dy, dtheta) (m, m, rad, start frame) added to every cycle computed on `steps` steps per
     segment: the finer simulation less the coarse one at x0, so constraints hold on the finer model to
     first order while SLSQP evaluates the cheap one.
+    relax: a nonlinear constraint (heading, rotation, stance margin) that x0 breaks is relaxed to x0's value
+    (a plan kept as admissible as it came); False: every one holds as stated, and SLSQP starts outside
+    them (a bias that moves the heading or rotation beyond the bounds: physics.corrected).
     Returns the best feasible vector visited (None if none was) and its along-travel (BL per cycle,
     on `steps` steps per segment) with SLSQP's own outcome; at most `max_evaluations` evaluations (a wall-clock
     `deadline` (perf_counter) stops it too, `capped` in the answer). cancel: a threading.Event checked at every
@@ -124,7 +128,8 @@ def refine_labelled(robot: RobotModel, labels: np.ndarray, x0: np.ndarray, headi
                    {"type": "ineq", "fun": lambda x: ev(x)[2], "jac": lambda x: ev(x)[3]}]
     outcome = "stopped at the evaluation budget"
     try:
-        ev.relax_to(x0)
+        if relax:
+            ev.relax_to(x0)
         res = minimize(lambda x: -ev(x)[0], x0, jac=lambda x: -ev(x)[1],
                        constraints=constraints, method="SLSQP", options={"maxiter": maxiter, "ftol": 1e-7})
         outcome = str(res.message)

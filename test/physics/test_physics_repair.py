@@ -2,11 +2,14 @@
 
 import json
 import math
+from pathlib import Path
 
+import numpy as np
 import pytest
 
 from contact_planner import cli
 from contact_planner.core.gait import Gait
+from contact_planner.core.limits import admissibility
 from contact_planner.core.robot import load_robot
 from contact_planner.physics import repair
 from contact_planner.physics.refine import HEADING_BOUND_DEG, TILT_BOUND_DEG
@@ -146,3 +149,50 @@ def test_a_search_result_is_repaired_from_the_runner_up_mujoco_ranks_first():
 def test_only_a_search_request_plays_the_whole_straightening_budget():
     assert repair.is_search_request(PlanRequest(direction="lateral", field_model="true", path="optimise"))
     assert not repair.is_search_request(PlanRequest(direction="lateral", field_model="true", path="circle:60"))
+
+
+RUNNER_UP = Path(__file__).parent / "data" / "hexapod-lateral-search-runner-up.json"
+
+
+def test_a_search_plan_off_course_in_mujoco_is_corrected_on_its_model_and_keeps_its_speed():
+    """A free-path search's plan that MuJoCo turns off course (the default lateral search's runner-up: 0.428 BL per
+    cycle, -0.098 rad, -11.6 deg) is re-optimised on the true model corrected by MuJoCo, not only straightened:
+    two rollouts (one SLSQP between them) bring it inside the bounds and farther than it came, its stances kept."""
+    from contact_planner.planning.planner import Planner
+    from contact_planner.planning.result import PlanResult
+
+    planner = Planner("hexapod", grid=11)
+    req = PlanRequest(direction="lateral", contact_switches=6, field_model="true", verify=True, path="optimise")
+    start = Gait.load(RUNNER_UP)
+    out = repair.verify_and_repair(planner, PlanResult(req, start), evaluations=2, progress=False)
+    rep = out.gait.notes["mujoco_repair"]
+    assert rep["original"]["problems"] and [s["step"] for s in rep["steps"]] == ["mujoco correction"], rep["steps"]
+    assert rep["original"]["mujoco"]["dy_bl"] == pytest.approx(0.428, abs=0.005)
+    corr = out.gait.notes["true_model"]["mujoco_correction"]
+    assert corr["rollouts"] == 2 and corr["chosen"] == 1 and corr["meets_bounds"] and "log" not in corr
+    assert corr["start"]["heading_error_deg"] < -HEADING_BOUND_DEG  # the start is off course; the result is not
+    assert out.verified["meets_bounds"] and out.verified["per_cycle"]["dy_bl"] > 0.46, out.verified["per_cycle"]
+    assert out.verified["per_cycle"]["dy_bl"] == pytest.approx(corr["result"]["along_bl"], abs=1e-9)
+    assert out.gait.labels == start.labels and out.gait.solver.endswith("+mujoco")
+    margin = out.gait.notes["true_model"]["stability"]["min_margin_m"]
+    assert margin >= out.gait.notes["true_model"]["stable_margin_m"] - 1e-6  # the stance margin is kept
+    adm = admissibility(load_robot("hexapod"), out.gait.path, 4.0, limit_margin_deg=0.0, dense=20000)
+    assert adm["violation"] <= 1e-9, adm  # inside the joint limits and the servo speed
+
+
+def test_a_correction_of_one_rollout_returns_the_start_and_bad_budgets_are_refused():
+    from contact_planner.physics import corrected
+
+    robot = load_robot("hexapod")
+    start = Gait.load(RUNNER_UP)
+    same, report = corrected.correct(robot, start, math.pi / 2, stable=0.0115, iterations=1, progress=False)
+    assert report["rollouts"] == 1 and report["chosen"] == 0 and not report["meets_bounds"]
+    tau = np.linspace(0, 2 * np.pi, 97)
+    assert np.allclose(same.path.shapes(tau), start.path.shapes(tau), atol=1e-12) and "slsqp" not in report["log"][0]
+    off = report["log"][0]["offset_bl"]  # MuJoCo less the model: what the next SLSQP run adds to its cycles
+    assert off[2] == pytest.approx(report["start"]["rotation_rad"] - report["log"][0]["model_bl"][2], abs=1e-12)
+    for bad in (0, -1, 1.5, True):
+        with pytest.raises(ValueError, match="at least one iteration"):
+            corrected.correct(robot, start, math.pi / 2, iterations=bad, progress=False)
+    with pytest.raises(ValueError, match="max_rotation"):
+        corrected.correct(robot, start, math.pi / 2, max_rotation=0.0, progress=False)

@@ -74,17 +74,17 @@ def test_the_planner_finds_the_forward_target_with_its_defaults():
     assert m["along_bl"] >= 0.65 and _meets_bounds(m)  # replayed to it by the test above
 
 
-def test_the_planners_default_lateral_search_is_straight_in_mujoco():
-    """hexapod-lateral-default: the same defaults sideways: straight and upright in MuJoCo, chosen among the
-    search's plans by MuJoCo and straightened there; 0.45 BL per cycle, short of the 0.50 of the stored
-    --refine mujoco gait."""
+def test_the_planner_finds_the_lateral_target_with_its_defaults():
+    """hexapod-lateral-default: the same defaults sideways meet the lateral target: chosen among the search's
+    plans by MuJoCo, then its path re-optimised on the true model corrected by MuJoCo (physics.corrected)."""
     gait = Gait.load(gaits_dir() / "hexapod-lateral-default.json")
     assert gait.notes["found_by"].startswith("contact-planner plan --model true --direction lateral --switches 6 "
                                              "--path optimise (")
     rep = gait.notes["mujoco_repair"]
-    assert rep["meets_bounds"] and [s["step"] for s in rep["steps"]] == ["mujoco choice", "mujoco refine"]
+    assert rep["meets_bounds"] and [s["step"] for s in rep["steps"]] == ["mujoco choice", "mujoco correction"]
+    assert len(gait.switch_indices) <= 6
     m = PHYSICS["hexapod-lateral-default.json"]["mujoco"]
-    assert m["along_bl"] >= 0.45 and _meets_bounds(m)
+    assert m["along_bl"] >= 0.50 and _meets_bounds(m)  # replayed to it by test_offered_gait_replays_in_mujoco...
 
 
 def _meets_bounds(m: dict) -> bool:
