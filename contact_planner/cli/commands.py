@@ -15,7 +15,14 @@ from contact_planner.cli.args import build_parser
 from contact_planner.cli.demo import DEMO_SWITCH_DURATION_S, run_demo
 from contact_planner.core.direction import direction_weights
 from contact_planner.core.displacement import Displacement
-from contact_planner.core.gait import Gait, cycle_sequence, predicted_sequence, sequence_names
+from contact_planner.core.gait import (
+    MUJOCO_TUNINGS,
+    Gait,
+    cycle_sequence,
+    mujoco_tunings,
+    predicted_sequence,
+    sequence_names,
+)
 from contact_planner.core.path import ShapePath
 from contact_planner.core.robot import RobotConfigError, load_robot
 from contact_planner.execution.trajectory import sequence_trajectory
@@ -187,10 +194,9 @@ def _print_true_model(tm: dict | None, bl: float) -> None:
     for model, pred in (tm.get("fast_model_prediction") or {}).items():
         if isinstance(pred, dict):
             print(f"  {model:9s}  predicted {pred['dx_bl']:+.3f} {pred['dy_bl']:+.3f} BL {pred['dtheta_rad']:+.4f} rad")
-    if "mujoco_refine" in tm:
-        mr = tm["mujoco_refine"]
+    for key, mr in mujoco_tunings(tm).items():
         a, b = mr["start"], mr["result"]
-        print(f"  MuJoCo refine {mr['rollouts']} rollouts in {mr['wall_s']:.0f} s: {a['along_bl']:.3f} -> "
+        print(f"  {MUJOCO_TUNINGS[key]} {mr['rollouts']} rollouts in {mr['wall_s']:.0f} s: {a['along_bl']:.3f} -> "
               f"{b['along_bl']:.3f} BL/cycle, rotation {a['rotation_rad']:+.3f} -> {b['rotation_rad']:+.3f} rad, "
               f"heading {a['heading_error_deg']:+.1f} -> {b['heading_error_deg']:+.1f} deg, tilt "
               f"{b['max_tilt_deg']:.1f} deg ({'meets' if mr['meets_bounds'] else 'does NOT meet'} the bounds)")

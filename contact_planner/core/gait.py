@@ -284,6 +284,17 @@ def make_gait(robot: RobotModel, direction: str, field_model: str, path: ShapePa
     )
 
 
+MUJOCO_TUNINGS = {"mujoco_refine": "MuJoCo refine", "mujoco_correction": "MuJoCo correction"}  # notes.true_model keys
+# of a path tuned on MuJoCo rollouts (physics.refine, physics.corrected), with their names in a plan's summary
+
+
+def mujoco_tunings(true_model_notes) -> dict[str, dict]:
+    """The reports of the MuJoCo tunings of a gait's path in its notes.true_model (MUJOCO_TUNINGS keys; {}:
+    none): such a gait is straight in physics, not necessarily in the quasi-static model."""
+    tm = true_model_notes if isinstance(true_model_notes, dict) else {}
+    return {k: tm[k] for k in MUJOCO_TUNINGS if isinstance(tm.get(k), dict)}
+
+
 def robot_labels(robot: RobotModel, gait: Gait) -> np.ndarray:
     """The gait's labels as indices into robot.patterns."""
     idx = match_rows(robot.patterns, np.array(gait.patterns, bool))

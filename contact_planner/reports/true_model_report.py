@@ -20,7 +20,7 @@ import numpy as np
 
 from contact_planner.core import limits
 from contact_planner.core.direction import direction_weights
-from contact_planner.core.gait import Gait
+from contact_planner.core.gait import Gait, mujoco_tunings
 from contact_planner.core.path import ShapePath
 from contact_planner.core.robot import RobotModel
 from contact_planner.model.simulate import simulate_gait
@@ -86,8 +86,8 @@ def beyond_the_paper(robot: RobotModel, folder: Path | None = None, log=print) -
         case = str(gait.notes.get("case", f.stem))
         if not case.startswith("free"):
             continue  # the circles are planned above
-        if "mujoco_refine" in gait.notes.get("true_model", {}):
-            continue  # refined on MuJoCo rollouts: straight in physics, judged in the reality-gap section
+        if mujoco_tunings(gait.notes.get("true_model")):
+            continue  # tuned on MuJoCo rollouts: straight in physics, judged in the reality-gap section
         r = replay(robot, gait)
         found = gait.notes.get("found_by")
         rows.append({"case": case, "direction": gait.direction, **r,
@@ -100,7 +100,8 @@ def beyond_the_paper(robot: RobotModel, folder: Path | None = None, log=print) -
              f"no-load times the margin {robot.servo_speed_margin} of the robot YAML). Circles: planned now by the "
              "true-model DP (exact ring closure). Free paths: gaits of config/gaits found by the CMA-ES path "
              "search (not re-run here), re-simulated from their files as `simulate --gait FILE` does (the gaits "
-             "refined on MuJoCo rollouts, `plan --refine`, are in the reality-gap section).", "",
+             "tuned on MuJoCo rollouts, by `plan --refine` or the default repair's correction, are in the "
+             "reality-gap section).", "",
              "| case | direction | target | simulated BL/cycle | rotation rad | direction error deg | source |",
              "|---|---|---|---|---|---|---|"]
     for r in rows:

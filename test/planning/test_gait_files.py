@@ -124,3 +124,16 @@ def test_the_other_gaits_say_whether_physics_confirms_them(file):
     if "-free-static" not in file.name:  # issue 11's gaits: planned before the physics
         assert ph["confirmed"] is False
     assert ph["command"] == f"contact-planner simulate --engine mujoco --gait config/gaits/{file.name} --cycles 5"
+
+
+def test_the_gaits_tuned_in_mujoco_say_how():
+    """core.gait.mujoco_tunings: the report (`reproduce`) judges these in physics, not on the quasi-static bounds."""
+    from contact_planner.core.gait import mujoco_tunings
+
+    def tunings(name: str) -> set[str]:
+        return set(mujoco_tunings(Gait.load(gaits_dir() / name).notes.get("true_model")))
+
+    assert tunings("hexapod-lateral-default.json") == {"mujoco_correction"}
+    assert tunings("hexapod-lateral-mujoco.json") == {"mujoco_refine"}
+    assert tunings("hexapod-forward-default.json") == set() == tunings("hexapod-lateral-free-static.json")
+    assert mujoco_tunings(None) == {} == mujoco_tunings({"mujoco_refine": "not a report"})
