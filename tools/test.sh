@@ -3,12 +3,14 @@
 # whole suite with the built interfaces and the real rclpy and dynamixel-sdk. A ruff or mypy finding fails
 # the command (after the suite has run, so that one run reports all).
 #
-# Without arguments the suite runs as two tiers, one after the other (test/conftest.py): the `realtime` tests
-# (ROS nodes, the emulated bus, wall-clock bounds; mostly waiting on real time) in this process, in order
-# (REALTIME_WORKERS=2: on two pytest-xdist workers, a file's tests on one; 346 s against about 590 s in
-# fresh-clone runs, but one of three such runs had a node outlive its launch), then the others, pure
-# computation, on COMPUTE_WORKERS workers (default 2, one a core). Run side by side, even with the
-# computation niced, the emulated servos and the driver stalled for a second in 2 of 3 fresh-clone runs.
+# Without arguments the suite runs as two tiers (test/conftest.py): the `realtime` tests (ROS nodes, the
+# emulated bus, wall-clock bounds; mostly waiting on real time, about one core busy on average) in this
+# process, in order (REALTIME_WORKERS=2: on two pytest-xdist workers, a file's tests on one; every such run
+# has had a timing failure), and the others, pure computation, on COMPUTE_WORKERS workers (default 2, one a
+# core). By default (TIERS=side-by-side) the computation tier runs beside the realtime one under the Linux
+# SCHED_IDLE policy (chrt --idle): it gets only the CPU time the realtime tier's processes leave, so it
+# cannot delay them; with nice 10 instead the emulated servos and the driver stalled for a second in 2 of 3
+# fresh-clone runs. TIERS=in-turn runs the computation tier after the realtime one.
 # Each tier must collect tests (pytest's exit code 5 fails the command) and pass.
 # With arguments, one pytest session gets them (`./tools/test.sh -m "not slow"`: the edit-test loop;
 # `./tools/test.sh test/model -x`).
@@ -45,16 +47,31 @@ else
   CONTACT_PLANNER_TEST_CACHE="$(mktemp -d -t contact-planner-test-cache.XXXXXX)"
   trap 'rm -rf "$CONTACT_PLANNER_TEST_CACHE"' EXIT
   started=$(date +%s)
+  if [ "${TIERS:-side-by-side}" = "side-by-side" ]; then
+    # the computation tier beside the realtime one, under SCHED_IDLE; its output follows the realtime tier's
+    cp_log="$(mktemp -t contact-planner-computation.XXXXXX)"
+    # shellcheck disable=SC2046
+    chrt --idle 0 python -m pytest -m "not realtime" $(workers "${COMPUTE_WORKERS:-2}") > "$cp_log" 2>&1 &
+    cp_pid=$!
+    trap 'kill "$cp_pid" 2>/dev/null; rm -rf "$CONTACT_PLANNER_TEST_CACHE" "$cp_log"' EXIT
+  fi
   # shellcheck disable=SC2046
   python -m pytest -m realtime $(workers "${REALTIME_WORKERS:-1}")
   check "realtime" $?
   rc_rt=$?
   rt_s=$(( $(date +%s) - started ))
   echo "----- the computation tier -----"
-  # shellcheck disable=SC2046
-  python -m pytest -m "not realtime" $(workers "${COMPUTE_WORKERS:-2}")
-  check "computation" $?
-  rc_cp=$?
+  if [ "${TIERS:-side-by-side}" = "side-by-side" ]; then
+    wait "$cp_pid"
+    check "computation" $?
+    rc_cp=$?
+    cat "$cp_log"
+  else
+    # shellcheck disable=SC2046
+    python -m pytest -m "not realtime" $(workers "${COMPUTE_WORKERS:-2}")
+    check "computation" $?
+    rc_cp=$?
+  fi
   echo "tools/test.sh: realtime tier exit $rc_rt ($rt_s s), computation tier exit $rc_cp," \
     "$(( $(date +%s) - started )) s in all"
   rc=$rc_rt
