@@ -53,7 +53,7 @@ else
     # shellcheck disable=SC2046
     chrt --idle 0 python -m pytest -m "not realtime" $(workers "${COMPUTE_WORKERS:-2}") > "$cp_log" 2>&1 &
     cp_pid=$!
-    trap 'kill "$cp_pid" 2>/dev/null; rm -rf "$CONTACT_PLANNER_TEST_CACHE" "$cp_log"' EXIT
+    trap 'kill "$cp_pid" 2>/dev/null || true; rm -rf "$CONTACT_PLANNER_TEST_CACHE" "$cp_log"' EXIT
   fi
   # shellcheck disable=SC2046
   python -m pytest -m realtime $(workers "${REALTIME_WORKERS:-1}")
