@@ -22,8 +22,9 @@ Results never claim what was not measured: success only when the driver finished
 and every executed cycle was measured valid (or, with `require_measurement` false, when nothing
 publishes gait_evaluation at all: "executed, not measured"); the message counts valid, invalid and
 missing cycles. A driver whose execution_status and joint_states both go silent for
-`driver_silence_s` while a goal runs aborts it with that reason (an empty trajectory is published
-so that a stalled driver stops when it resumes).
+`driver_silence_s` after it accepted the goal's trajectory aborts the goal with that reason (an empty
+trajectory is published so that a stalled driver stops when it resumes); before its first answer the
+trajectory is resent and `status_timeout_s` bounds the wait (a driver started again, not yet discovered).
 
 Cancel: during planning the planning stops (Planner.plan's cancel) and nothing is sent to the
 driver; afterwards the driver's stop service is called (an empty trajectory when it has none) and
@@ -106,7 +107,7 @@ PARAMS = {
     "measure_timeout_s": Param(3.0, FLOAT, "wait this long after a cycle's end (and after FINISHED) for its "
                                "measured cycle (s)", 0.1, 60.0),
     "driver_silence_s": Param(1.0, FLOAT, "abort a running goal when the driver's execution_status and "
-                              "joint_states are both silent this long (s)", 0.2, 30.0),
+                              "joint_states are both silent this long after it accepted the trajectory (s)", 0.2, 30.0),
     "require_measurement": Param(True, BOOL, "success needs every executed cycle measured valid; false: a run "
                                  "with nothing publishing gait_evaluation succeeds as executed, not measured"),
     "stop_service": Param("driver_node/stop", STRING, "std_srvs/Trigger of the driver called on cancel and "
@@ -506,9 +507,6 @@ class ExecutorNode(Node):
             self.pub_plan.publish(gait_plan_msg(ex, stamp))
             ctl.trajectory = trajectory_msg(ex.trajectory, stamp)
             self.pub_traj.publish(ctl.trajectory)
-            # the silence counts from the send: a driver started again since its last message (killed, then
-            # relaunched) has driver_silence_s to answer, like any driver
-            self._last_heard = max(self._last_heard, time.monotonic())
         return True
 
     def _conclude(self, result, ex: executed_plan.ExecutedPlan, outcome: _Outcome, ctl: _Goal,
@@ -564,9 +562,9 @@ class ExecutorNode(Node):
             time.sleep(0.05)
         return False
 
-    def _wait(self, pred, timeout: float, ctl: _Goal) -> tuple[object, str]:
-        """Wait for pred() under the condition: (its value, ''), or (None, why): 'cancel', 'timeout' or the
-        driver's silence (`_silence`)."""
+    def _wait(self, pred, timeout: float, ctl: _Goal, silence: bool = True) -> tuple[object, str]:
+        """Wait for pred() under the condition: (its value, ''), or (None, why): 'cancel', 'timeout' or, with
+        `silence`, the driver's silence (`_silence`)."""
         end = time.monotonic() + timeout
         with self._cond:
             while True:
@@ -575,7 +573,7 @@ class ExecutorNode(Node):
                     return v, ""
                 if ctl.cancel.is_set():
                     return None, "cancel"
-                quiet = self._silence()
+                quiet = self._silence() if silence else ""
                 if quiet:
                     return None, quiet
                 left = end - time.monotonic()
@@ -611,9 +609,10 @@ class ExecutorNode(Node):
         while True:
             # discovery can report a driver whose subscription is not matched yet (or one killed a moment
             # ago, whose endpoints outlive it until their lease ends): resend the same trajectory, which the
-            # driver does not restart, until it answers
+            # driver does not restart, until it answers. Its silence does not count before its first answer:
+            # a driver started again since the last goal, not yet discovered, has status_timeout_s to answer
             first, why = self._wait(lambda: run.last(S.ACCEPTED, S.REJECTED),
-                                    min(RESEND_S, max(end - time.monotonic(), 0.0)), ctl)
+                                    min(RESEND_S, max(end - time.monotonic(), 0.0)), ctl, silence=False)
             if why != "timeout" or time.monotonic() >= end or ctl.trajectory is None:
                 break
             with self._cond:

@@ -38,7 +38,9 @@ class ScriptedDriver:
         # "invalid": every cycle invalid (NaN); "restarted": joint states (silent before) resume 0.3 s after the
         # trajectory arrives, as a driver started just before the goal
         self.trajectories: list[str] = []  # ids of the non-empty trajectories received
-        self.unheard: list[str] = []  # "deaf": the first trajectory, dropped
+        self.unheard: list[str] = []  # "deaf": the first trajectory, dropped; "late": every trajectory (and no
+        # joint states) until `late_s` after the first, as a driver started again that the executor discovers late
+        self.late_s = 0.0
         self.repeats = 0  # trajectories received again (answered with ACCEPTED, not run)
         self.silent = threading.Event()
         self.pub = node.create_publisher(ExecutionStatus, "execution_status", 10)
@@ -76,6 +78,13 @@ class ScriptedDriver:
         if self.fault == "deaf" and not self.unheard:  # a subscription matched after the first message
             self.unheard.append(tid)
             return
+        if self.fault == "late":
+            if not self.unheard:
+                self.late_until = time.monotonic() + self.late_s
+            if time.monotonic() < self.late_until:
+                self.unheard.append(tid)
+                return
+            self.silent.clear()
         if tid in self.trajectories:  # sent again: as driver_node, the ACCEPTED again, not a second run
             self.repeats += 1
             self.status(tid, ExecutionStatus.ACCEPTED, approach_s=APPROACH_S)
@@ -333,6 +342,24 @@ def test_a_trajectory_the_driver_did_not_hear_is_sent_again_and_runs_once(action
     assert r.success, r.message
     assert driver.unheard == [r.gait_id] and driver.trajectories.count(r.gait_id) == 1
     assert len(cycles_of(feedback)) == GOAL["cycles"]
+
+
+def test_a_driver_discovered_after_the_silence_bound_still_gets_status_timeout_to_answer(action):
+    """A driver started again since the last goal, which the executor's discovery finds only after the send (a
+    killed driver's endpoints still in the graph): neither status nor joint states for longer than
+    driver_silence_s after the send, then it answers a resend; the goal runs (silence counts from its answer)."""
+    client, driver = action
+    driver.silent.set()
+    driver.fault, driver.unheard, driver.late_s = "late", [], DRIVER_SILENCE_S + 0.3
+    try:
+        res, feedback = run_goal(client, **GOAL)
+    finally:
+        driver.fault = ""
+        driver.silent.clear()
+    r = res.result
+    assert r.success, r.message
+    assert len(driver.unheard) >= 3 and set(driver.unheard) == {r.gait_id}, driver.unheard
+    assert driver.trajectories.count(r.gait_id) == 1 and len(cycles_of(feedback)) == GOAL["cycles"]
 
 
 def test_invalid_measured_cycles_are_no_success_and_the_message_counts_them(action):
