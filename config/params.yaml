@@ -81,7 +81,7 @@ executor_node:
     trajectory_dt: 0.02  # trajectory set-point spacing (s)
     status_timeout_s: 5.0  # wait this long for the driver's ACCEPTED, STARTED (after the approach) and FINISHED (after the trajectory's end) (s)
     measure_timeout_s: 3.0  # wait this long after a cycle's end (and after FINISHED) for its measured cycle (s)
-    driver_silence_s: 1.0  # abort a running goal when the driver's execution_status and joint_states are both silent this long (s)
+    driver_silence_s: 1.0  # abort a running goal when the driver's execution_status and joint_states are both silent this long after it accepted the trajectory (s)
     require_measurement: true  # success needs every executed cycle measured valid; false: a run with nothing publishing gait_evaluation succeeds as executed, not measured
     stop_service: driver_node/stop  # std_srvs/Trigger of the driver called on cancel and shutdown (relative: in the node's namespace) [read-only]
     preload: true  # load or build the default robot's atlas at start-up, before serving [read-only]

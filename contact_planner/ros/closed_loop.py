@@ -56,7 +56,7 @@ from contact_planner.execution.calibration import (
 )
 from contact_planner.execution.executed_plan import build_execution, result_from_json
 from contact_planner.execution.run_record import RunRecordError, find_record, read_run
-from contact_planner.planning.request import FIELD_MODELS
+from contact_planner.planning.request import DEFAULT_REPAIR_EVALUATIONS, FIELD_MODELS, MAX_REPAIR_EVALUATIONS
 from contact_planner.reports.loop_table import motion_check, table
 from contact_planner.ros.processes import Child, free_domain, node_exe, ros_args
 from hexapod_driver import ax12
@@ -177,6 +177,11 @@ def sim_robot_params(args: argparse.Namespace) -> dict[str, Any]:
 
 def start_executor(args: argparse.Namespace, env: dict[str, str], log_dir: Path) -> Child:
     """The executor first: it loads (or builds) the atlas before the bus runs beside it."""
+    return Child("executor_node", [node_exe("executor_node"), *ros_args(executor_params(args))], env, log_dir)
+
+
+def executor_params(args: argparse.Namespace) -> dict[str, Any]:
+    """executor_node's parameters in the loop: this robot only, the run records, --grid, --repair-evaluations."""
     exe: dict[str, Any] = {"robots": [args.robot], "robot": robot_name(args.robot)}  # served: this robot only
     if getattr(args, "record_dir", ""):
         ev = {k: v for k, v in evaluation_params(args).items() if k not in ("robot", "pose_topic")}
@@ -184,7 +189,9 @@ def start_executor(args: argparse.Namespace, env: dict[str, str], log_dir: Path)
                     "record_evaluation": f"'{json.dumps(ev)}'"})  # a YAML string, not a mapping
     if args.grid:
         exe["grid"] = args.grid
-    return Child("executor_node", [node_exe("executor_node"), *ros_args(exe)], env, log_dir)
+    if getattr(args, "repair_evaluations", None) is not None:
+        exe["repair_evaluations"] = args.repair_evaluations
+    return exe
 
 
 def start_chain(args: argparse.Namespace, env: dict[str, str], log_dir: Path) -> tuple[list[Child], Child | None]:
@@ -511,6 +518,9 @@ def loop_runs(args: argparse.Namespace) -> list[RunSpec] | str:
     refused (the command exits 2 with it)."""
     if args.cycles < 1:
         raise ValueError(f"--cycles must be >= 1, got {args.cycles}")
+    n = getattr(args, "repair_evaluations", None)
+    if n is not None and not 0 <= n <= MAX_REPAIR_EVALUATIONS:
+        return f"--repair-evaluations takes a count in 0..{MAX_REPAIR_EVALUATIONS}, got {n}"
     if getattr(args, "gait", None) and (args.probe or args.calibrate or args.direction):
         return "--gait replays stored gaits: it goes with neither --direction, --probe nor --calibrate"
     try:
@@ -670,6 +680,10 @@ def add_parser(sub) -> None:
                     help="mujoco (default): the executor plays each plan in the MuJoCo world first and repairs what "
                          "it does not confirm (a tipping plan re-planned stable, a turning one straightened; "
                          "seconds); none: execute the plan as planned")
+    lo.add_argument("--repair-evaluations", type=int, default=None, metavar="N",
+                    help="with --verify mujoco: MuJoCo candidates a repair may play to straighten a plan that "
+                         f"turns (executor_node's repair_evaluations; default {DEFAULT_REPAIR_EVALUATIONS}, about "
+                         "0.7 s each; 0: only the stable re-plan of a plan that tips)")
     lo.add_argument("--pair", dest="pair", action="store_true", default=None,
                     help="execute the gait pair (a fast --model)")
     lo.add_argument("--no-pair", dest="pair", action="store_false",
@@ -678,6 +692,13 @@ def add_parser(sub) -> None:
     lo.add_argument("--cycles", type=int, default=5, help="cycles per run (the paper: 5)")
     lo.add_argument("--period", type=float, default=4.0, help="body motion per cycle, s")
     lo.add_argument("--switch-duration", type=float, default=0.4, help="per contact switch, s")
+    _add_chain_options(lo)
+    _add_identify_options(lo)
+    lo.set_defaults(func=cmd_loop)
+
+
+def _add_chain_options(lo) -> None:
+    """`loop`'s options of the chain: the planner's grid, the world, the hardware, the nodes' logs and records."""
     lo.add_argument("--grid", type=int, default=None, help="atlas grid for the planner (default: robot YAML)")
     lo.add_argument("--world", choices=("mujoco", "quasistatic"), default="mujoco",
                     help="the simulated robot: the MuJoCo rigid-body world (default) or the quasi-static model")
@@ -703,6 +724,10 @@ def add_parser(sub) -> None:
                     help="write no run records")
     lo.add_argument("--no-frames", dest="frames", action="store_false",
                     help="write no PNG frames of the offline MuJoCo run (rendering them takes a few seconds a run)")
+
+
+def _add_identify_options(lo) -> None:
+    """`loop`'s options of the simulated robot's own physics and of the probe runs and identification."""
     lo.add_argument("--world-robot", default=None, metavar="FILE",
                     help="the simulated robot's own robot YAML (its physics: section may differ from --robot's: "
                          "values the planner is not told); default --robot")
@@ -718,4 +743,4 @@ def add_parser(sub) -> None:
                          "gain; about a minute more), quasi-static or mujoco")
     lo.add_argument("--calibrated-out", default=None, metavar="FILE",
                     help="the calibrated robot YAML (default <log-dir>/calibrated.yaml)")
-    lo.set_defaults(func=cmd_loop)
+

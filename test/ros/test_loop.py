@@ -163,7 +163,8 @@ def test_rejected_gait_fails_with_the_drivers_reason(chain):
 def _loop_cmd(*extra):
     return [sys.executable, "-m", "contact_planner.cli", "loop", "--direction", "lateral", "--no-pair",
             "--switches", "4", "--cycles", "2", "--period", "3", "--switch-duration", "0.5", "--grid", "11",
-            "--no-frames", *extra]
+            "--repair-evaluations", "0", "--no-frames", *extra]  # verified in MuJoCo, not straightened (the
+    # executor tests repair: test_executor_node; the default 24 candidates cost about 30 s of CPU here)
 
 
 def test_the_loop_command_prints_the_table_and_exits_0(tmp_path):
@@ -178,6 +179,7 @@ def test_the_loop_command_prints_the_table_and_exits_0(tmp_path):
     agree = float(re.search(r"\|difference\| = ([0-9.]+)%", text).group(1))
     assert agree < 10.0, text
     assert not _alive(tmp_path)
+    assert "[mujoco refine]" not in (tmp_path / "executor_node.log").read_text()  # --repair-evaluations 0
     record = Path(re.search(r"run record: (\S+)", text).group(1))
     assert record.parent == runs and (record / "summary.json").is_file()
     ev = subprocess.run([sys.executable, "-m", "contact_planner.cli", "evaluate", str(record), "--json"],
@@ -238,7 +240,7 @@ def test_a_stored_gait_replays_through_the_loop_beside_its_offline_physics(tmp_p
     """`loop --gait FILE`: the stored gait MuJoCo confirms is replayed (not planned), measured, and put beside
     the offline MuJoCo run of the same set-points; upright (no TIPPED) and sideways as stored."""
     cmd = [sys.executable, "-m", "contact_planner.cli", "loop", "--gait", str(CONFIRMED), "--cycles", "1",
-           "--log-dir", str(tmp_path), "--no-record"]
+           "--grid", "11", "--log-dir", str(tmp_path), "--no-record"]  # the replay plans nothing: a coarse atlas
     out = subprocess.run(cmd, capture_output=True, text=True, timeout=300, env=dict(os.environ),
                          stdin=subprocess.DEVNULL)
     assert out.returncode == 0, out.stdout[-3000:] + out.stderr[-3000:]
@@ -306,3 +308,25 @@ def test_the_loops_runs_plan_on_the_true_model_by_default_and_pairs_only_on_a_fa
     bad = subprocess.run([sys.executable, "-m", "contact_planner.cli", "loop", "--direction", "lateral", "--pair"],
                          capture_output=True, text=True, timeout=60)
     assert bad.returncode == 2 and "--pair: the true model plans single gaits" in bad.stderr, bad.stderr
+
+
+def test_the_loops_repair_budget_reaches_the_executor_and_a_bad_one_is_refused():
+    from contact_planner.cli.args import build_parser
+    from contact_planner.cli.commands import COMMANDS
+    from contact_planner.planning.request import MAX_REPAIR_EVALUATIONS
+    from contact_planner.ros.closed_loop import executor_params, loop_runs
+
+    def parse(*argv):
+        return build_parser(COMMANDS).parse_args(["loop", *argv])
+
+    assert "repair_evaluations" not in executor_params(parse())  # the node's default
+    assert executor_params(parse("--repair-evaluations", "0"))["repair_evaluations"] == 0
+    assert executor_params(parse("--repair-evaluations", "7", "--grid", "11")) == {
+        "robots": ["hexapod"], "robot": "hexapod", "record_dir": executor_params(parse())["record_dir"],
+        "pose_topic": "/vrpn_mocap/hexapod/pose", "record_evaluation": executor_params(parse())["record_evaluation"],
+        "grid": 11, "repair_evaluations": 7}
+    for n in (-1, MAX_REPAIR_EVALUATIONS + 1):
+        assert "--repair-evaluations takes a count" in loop_runs(parse("--repair-evaluations", str(n)))
+    bad = subprocess.run([sys.executable, "-m", "contact_planner.cli", "loop", "--repair-evaluations", "-1"],
+                         capture_output=True, text=True, timeout=60)
+    assert bad.returncode == 2 and "--repair-evaluations takes a count in 0..1000, got -1" in bad.stderr, bad.stderr
