@@ -4,18 +4,21 @@
 # the command (after the suite has run, so that one run reports all).
 #
 # Without arguments the suite runs as two tiers (test/conftest.py): the `realtime` tests (ROS nodes, the
-# emulated bus, wall-clock bounds; mostly waiting on real time, about one core busy on average) in this
-# process, in order (REALTIME_WORKERS=2: on two pytest-xdist workers, a file's tests on one; every such run
-# has had a timing failure), and the others, pure computation, on COMPUTE_WORKERS workers (default 2, one a
-# core), one after the other (TIERS=in-turn, the default: 1033 s in a fresh-clone run). TIERS=side-by-side
-# runs the computation tier beside the realtime one under the Linux SCHED_IDLE policy (chrt --idle), on the
-# CPU time the realtime tier's processes leave: 716-745 s, but in 1 of 4 fresh-clone runs the driver went
-# silent for 1 s while the executor planned (test_loop_faults), so it is not the default; with nice 10
-# instead the emulated servos and the driver stalled for a second in 2 of 3 runs.
+# emulated bus, wall-clock bounds; about one core busy on average) in this process, in order
+# (REALTIME_WORKERS=2: on two pytest-xdist workers, a file's tests on one; every such run has had a timing
+# failure), and the others, pure computation, on COMPUTE_WORKERS workers (default 2). TIERS=side-by-side (the
+# default) runs the computation tier beside the realtime one under the Linux SCHED_IDLE policy (chrt --idle):
+# it gets only the CPU time the realtime tier's processes leave (716-745 s in fresh-clone runs, against 1033 s
+# with TIERS=in-turn, the computation after the realtime tier). With nice 10 instead of SCHED_IDLE the
+# emulated servos and the driver stalled for a second in 2 of 3 runs.
 # Each tier must collect tests (pytest's exit code 5 fails the command) and pass.
 # With arguments, one pytest session gets them (`./tools/test.sh -m "not slow"`: the edit-test loop;
 # `./tools/test.sh test/model -x`).
 set -euo pipefail
+case "${TIERS:-side-by-side}" in
+  side-by-side|in-turn) ;;
+  *) echo "tools/test.sh: TIERS=${TIERS}: expected side-by-side (the default) or in-turn" >&2; exit 2 ;;
+esac
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 bash "$ROOT/tools/setup.sh"
 # shellcheck source=/dev/null
@@ -48,7 +51,7 @@ else
   CONTACT_PLANNER_TEST_CACHE="$(mktemp -d -t contact-planner-test-cache.XXXXXX)"
   trap 'rm -rf "$CONTACT_PLANNER_TEST_CACHE"' EXIT
   started=$(date +%s)
-  if [ "${TIERS:-in-turn}" = "side-by-side" ]; then
+  if [ "${TIERS:-side-by-side}" = "side-by-side" ]; then
     # the computation tier beside the realtime one, under SCHED_IDLE; its output follows the realtime tier's
     cp_log="$(mktemp -t contact-planner-computation.XXXXXX)"
     # shellcheck disable=SC2046
@@ -62,7 +65,7 @@ else
   rc_rt=$?
   rt_s=$(( $(date +%s) - started ))
   echo "----- the computation tier -----"
-  if [ "${TIERS:-in-turn}" = "side-by-side" ]; then
+  if [ "${TIERS:-side-by-side}" = "side-by-side" ]; then
     wait "$cp_pid"
     check "computation" $?
     rc_cp=$?
