@@ -39,6 +39,7 @@ import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from functools import partial
 from pathlib import Path
 from typing import Any
 
@@ -466,6 +467,7 @@ def cmd_loop(args: argparse.Namespace) -> int:
         wait_ready(node, chain_ready(node, args), nodes + ([emulator] if emulator else []), args.ready_timeout,
                    interrupted)
         say(f"loop: chain ready in {time.monotonic() - t_start:.1f} s")
+
         def run_one(spec: RunSpec) -> RunOutcome:
             say(f"\n{args.robot} {spec.label}: {spec.switches} switches, {spec.cycles} cycles")
             out = execute(node, client, spec, args, say, interrupted, executor)
@@ -478,15 +480,9 @@ def cmd_loop(args: argparse.Namespace) -> int:
                 break
             run_one(spec)
         if (args.probe or args.calibrate) and not interrupted.is_set():
-            n = len(probe_specs())
-            cal_path = identify_phase(args, outcomes[:n], outcomes[n:], log_dir, say)
-            if args.calibrate and not interrupted.is_set():
-                nodes[0] = restart_executor(nodes[0], args, cal_path, env, log_dir, node, client, interrupted)
-                before = outcomes[n:]
-                after = [run_one(RunSpec(f"calibrated {s.label}", s.direction, s.pair, s.switches, s.cycles,
-                                         s.stable, s.stable_margin, field_model=s.field_model))
-                         for s in runs[n:] if not interrupted.is_set()]
-                say("\n" + calibration_report(args, cal_path, before, after))
+            restart = partial(restart_executor, args=args, env=env, log_dir=log_dir, node=node, client=client,
+                              interrupted=interrupted)
+            calibration_phase(args, runs, outcomes, nodes, restart, run_one, interrupted, log_dir, say)
     except RuntimeError as exc:
         say(f"loop: FAILED: {exc}")
         outcomes.append(RunOutcome(runs[0], error=str(exc)))
@@ -511,6 +507,23 @@ def _close_client(spin: threading.Thread | None, executor, node, context) -> Non
     if node is not None:
         node.destroy_node()
     context.try_shutdown()
+
+
+def calibration_phase(args: argparse.Namespace, runs: list[RunSpec], outcomes: list[RunOutcome], nodes: list[Child],
+                       restart: Callable[..., Child], run_one: Callable[[RunSpec], RunOutcome],
+                       interrupted: threading.Event, log_dir: Path, say: Callable[[str], None]) -> None:
+    """After the probe runs (the first len(probe_specs()) outcomes): identify; with --calibrate, the executor
+    again on the calibrated robot (nodes[0] replaced), the requested runs re-planned on it, the before/after table."""
+    n = len(probe_specs())
+    cal_path = identify_phase(args, outcomes[:n], outcomes[n:], log_dir, say)
+    if not args.calibrate or interrupted.is_set():
+        return
+    nodes[0] = restart(nodes[0], robot_path=cal_path)
+    before = outcomes[n:]
+    after = [run_one(RunSpec(f"calibrated {s.label}", s.direction, s.pair, s.switches, s.cycles, s.stable,
+                             s.stable_margin, field_model=s.field_model))
+             for s in runs[n:] if not interrupted.is_set()]
+    say("\n" + calibration_report(args, cal_path, before, after))
 
 
 def loop_runs(args: argparse.Namespace) -> list[RunSpec] | str:

@@ -3,6 +3,7 @@ perturbed parameters), intervals that hold the truth, held-out checks, and clear
 
 import subprocess
 import sys
+import threading
 from dataclasses import replace
 from pathlib import Path
 
@@ -262,6 +263,35 @@ def test_the_loop_identifies_its_probe_runs_and_refuses_probing_without_records(
     text = "\n".join(said)
     assert "identify on the probe runs (the requested runs held out)" in text and "held out" in text
     assert [s.stable for s in probe_specs()] == [True, True, True]
+    # --calibrate after the probes: the executor restarted on the calibrated YAML, the requested runs again on it
+    from contact_planner.ros.closed_loop import calibration_phase
+
+    requested = [RunSpec("lateral", "lateral", False, 4, 3), RunSpec("forward", "forward", False, 4, 3)]
+    probes = probe_specs()[:len(outs)]
+    assert len(probes) == len(outs) == 3
+    nodes, restarted, again, said = ["executor", "driver"], [], [], []
+
+    def restart(old, robot_path):
+        restarted.append((old, robot_path))
+        return "calibrated executor"
+
+    def run_one(spec):
+        again.append(spec)
+        return RunOutcome(spec)
+    cal_args = argparse.Namespace(robot="hexapod", calibrated_out=str(tmp_path / "cal2.yaml"), identify="quasi-static",
+                                  calibrate=True)
+    calibration_phase(cal_args, probes + requested, outs + [RunOutcome(s) for s in requested], nodes, restart,
+                      run_one, threading.Event(), tmp_path, said.append)
+    assert restarted == [("executor", tmp_path / "cal2.yaml")] and nodes == ["calibrated executor", "driver"]
+    assert [(s.label, s.direction) for s in again] == [("calibrated lateral", "lateral"),
+                                                       ("calibrated forward", "forward")]
+    assert "before/after calibration" in said[-1]
+    stop = threading.Event()
+    stop.set()  # interrupted during the identification: nothing restarted, nothing run
+    restarted.clear()
+    calibration_phase(cal_args, probes + requested, outs + [RunOutcome(s) for s in requested], nodes, restart,
+                      run_one, stop, tmp_path, said.append)
+    assert not restarted and len(again) == 2
     # --world-robot: the simulated robot runs the lab's YAML, the planner, driver and evaluation the given robot
     from contact_planner.ros.closed_loop import add_parser, evaluation_params, sim_robot_params
 
