@@ -94,6 +94,12 @@ def _add_plan(sub, commands: Mapping[str, Callable[[argparse.Namespace], int]]) 
     pl.add_argument("--lift-first", dest="lift_first", action="store_true",
                     help="forbid switches that would leave fewer legs down than the rules allow if the old "
                          "legs lifted before the new ones landed")
+    _add_true_model_options(pl)
+    pl.set_defaults(func=commands["plan"])
+
+
+def _add_true_model_options(pl) -> None:
+    """`plan`'s options of the true model: loads, stability, the free-path search, MuJoCo (refine, verify)."""
     pl.add_argument("--model", dest="field_model", choices=FIELD_MODELS, default=None,
                     help="same as --field (true: plan on the full quasi-static model)")
     pl.add_argument("--stable", dest="stable_margin", type=_margin, default=None, metavar="MARGIN|off",
@@ -128,7 +134,6 @@ def _add_plan(sub, commands: Mapping[str, Callable[[argparse.Namespace], int]]) 
     pl.add_argument("--repair-evaluations", dest="repair_evaluations", type=int, default=None, metavar="N",
                     help="MuJoCo candidates a repair may play to straighten a plan (default 24; 0: only the "
                          "stable re-plan)")
-    pl.set_defaults(func=commands["plan"])
 
 
 def _add_sweep(sub, commands: Mapping[str, Callable[[argparse.Namespace], int]]) -> None:

@@ -342,6 +342,24 @@ def _disp(d: dict):
     return Displacement.from_dict(d)
 
 
+def _simulate_trajectory_file(args: argparse.Namespace, robot) -> int:
+    """`simulate --trajectory CSV`: the set-points through the quasi-static model (and MuJoCo with --engine)."""
+    if args.gait or args.contact_switches is not None:
+        raise UsageError("--trajectory replaces --gait and --switches")
+    traj = read_csv(args.trajectory, robot)
+    qs = simulate_trajectory(robot, traj.joint_names, traj.times, traj.positions)
+    out: dict[str, Any] = {"trajectory": args.trajectory, "simulated": qs["displacement"].to_dict()}
+    if args.engine == "mujoco":
+        out["mujoco"] = _physics(args, robot, traj)
+    if args.json:
+        print(json.dumps(out, indent=2))
+        return 0
+    print(f"quasi-static {fmt_displacement(qs['displacement'])} over the trajectory ({len(traj.times)} set-points)")
+    if "mujoco" in out:
+        _print_physics(out["mujoco"])
+    return 0
+
+
 def cmd_simulate(args: argparse.Namespace) -> int:
     if args.ideal and args.engine != "mujoco":
         raise UsageError("--ideal needs --engine mujoco")
@@ -352,26 +370,13 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     planner = _planner(args)
     robot = planner.robot
     if args.trajectory:
-        if args.gait or args.contact_switches is not None:
-            raise UsageError("--trajectory replaces --gait and --switches")
-
-        traj = read_csv(args.trajectory, robot)
-        qs = simulate_trajectory(robot, traj.joint_names, traj.times, traj.positions)
-        out: dict[str, Any] = {"trajectory": args.trajectory, "simulated": qs["displacement"].to_dict()}
-        if args.engine == "mujoco":
-            out["mujoco"] = _physics(args, robot, traj)
-        if args.json:
-            print(json.dumps(out, indent=2))
-            return 0
-        print(f"quasi-static {fmt_displacement(qs['displacement'])} over the trajectory ({len(traj.times)} set-points)")
-        if "mujoco" in out:
-            _print_physics(out["mujoco"])
-        return 0
+        return _simulate_trajectory_file(args, robot)
     gait, partner, seq = _sequence(args, planner)
     sim = simulate_gait(robot, seq)
-    out = {"predicted": gait.predicted.to_dict(), "predicted_sequence": predicted_sequence(seq).to_dict(),
-           "sequence": sequence_names(seq, partner), **sim.to_dict(),
-           "first_cycle": sim.info["cycle_single"].to_dict(), "gait": gait.to_dict()}
+    out: dict[str, Any] = {
+        "predicted": gait.predicted.to_dict(), "predicted_sequence": predicted_sequence(seq).to_dict(),
+        "sequence": sequence_names(seq, partner), **sim.to_dict(),
+        "first_cycle": sim.info["cycle_single"].to_dict(), "gait": gait.to_dict()}
     if partner is not None:
         out["partner_predicted"] = partner.predicted.to_dict()
     if args.noise is not None:

@@ -110,3 +110,27 @@ def test_simulating_the_joint_trajectory_matches_the_gait(planner):
     for k in ("dx_bl", "dy_bl", "dtheta_rad"):
         assert getattr(out["displacement"], k) == pytest.approx(getattr(ref, k), abs=5e-3)
     assert abs(out["displacement"].dy_bl) > 0.1
+
+
+def test_the_simulate_command_reads_a_trajectory_file(planner, tmp_path):
+    """`simulate --trajectory FILE.csv`: the set-points through the quasi-static model, as simulate_trajectory
+    gives them; --trajectory with --gait or --switches is refused."""
+    from contact_planner.execution.trajectory import gait_trajectory
+    from contact_planner.execution.trajectory_csv import write_csv
+    from contact_planner.model.simulate import simulate_trajectory
+
+    robot = planner.robot
+    g = planner.plan(PlanRequest(direction="lateral", contact_switches=4)).gait
+    tr = gait_trajectory(robot, g, cycle_period_s=4.0, switch_duration_s=0.3, dt=0.02)
+    csv = write_csv(tmp_path / "lateral.csv", tr)
+    want = simulate_trajectory(robot, tr.joint_names, tr.times, tr.positions)["displacement"]
+    r = run_cli("simulate", "--grid", "11", "--trajectory", str(csv), "--json")
+    assert r.returncode == 0, r.stderr
+    got = json.loads(r.stdout)
+    assert got["trajectory"] == str(csv) and "mujoco" not in got
+    assert [got["simulated"][k] for k in ("dx_bl", "dy_bl", "dtheta_rad")] == pytest.approx(
+        [want.dx_bl, want.dy_bl, want.dtheta_rad], abs=1e-6)  # the CSV's 6 decimals of radians
+    text = run_cli("simulate", "--grid", "11", "--trajectory", str(csv))
+    assert text.returncode == 0 and f"over the trajectory ({len(tr.times)} set-points)" in text.stdout
+    bad = run_cli("simulate", "--grid", "11", "--trajectory", str(csv), "--switches", "4")
+    assert bad.returncode == 2 and "--trajectory replaces --gait and --switches" in bad.stderr, bad.stderr
