@@ -8,7 +8,7 @@
 # (REALTIME_WORKERS=2: on two pytest-xdist workers, a file's tests on one; every such run has had a timing
 # failure), and the others, pure computation, on COMPUTE_WORKERS workers (default 2). TIERS=side-by-side (the
 # default) runs the computation tier beside the realtime one under the Linux SCHED_IDLE policy (chrt --idle):
-# it gets only the CPU time the realtime tier's processes leave (716-745 s in fresh-clone runs, against 1033 s
+# it gets only the CPU time the realtime tier's processes leave (705-827 s in fresh-clone runs, against 1033 s
 # with TIERS=in-turn, the computation after the realtime tier). With nice 10 instead of SCHED_IDLE the
 # emulated servos and the driver stalled for a second in 2 of 3 runs.
 # Each tier must collect tests (pytest's exit code 5 fails the command) and pass.
