@@ -440,9 +440,12 @@ def test_the_readme_service_example_moves_the_emulated_servos(ros_function, star
         req = PlanGait.Request(robot="hexapod", direction="lateral", contact_switches=6, pair=True, publish=True,
                                cycle_period_s=1.0)
 
-        def planned():
+        def planned():  # the atlas loads in the background; a planner started a moment ago may not have
+            # discovered the driver's subscription yet (a loaded machine): it says so, and the call is made again
             r = ros_function.call(client, req, timeout=120.0)
-            return r if r.success or "building" not in r.message else None  # the atlas loads in the background
+            if "the trajectory went nowhere" in r.message:
+                return None
+            return r if r.success or "building" not in r.message else None
         resp = ros_function.wait_until(planned, 120, "the plan", poll=0.5)
         assert resp.success, resp.message
         started = d.wait_state(resp.gait_id, ExecutionStatus.STARTED, timeout=20)
