@@ -74,15 +74,17 @@ def chain(ros, executor, tmp_path):
             emu.wait()
 
 
-def run_goal(client, fault, after_cycles: int = 1, timeout: float = 120.0):
-    """Send GOAL, call fault() once `after_cycles` cycles were reported; (result, feedback, s from fault to result)."""
+def run_goal(client, fault, after_cycles: int = 1, timeout: float = 120.0, cycles: int = GOAL["cycles"]):
+    """Send GOAL (of `cycles` cycles), call fault() once `after_cycles` cycles were reported; (result, feedback, s
+    from fault to result)."""
     feedback, got = [], threading.Event()
 
     def on_fb(msg):
         feedback.append(msg.feedback)
         got.set()
 
-    fut = in_spin(client.spin_executor, client.send_goal_async, ExecuteGait.Goal(**GOAL), feedback_callback=on_fb)
+    goal = ExecuteGait.Goal(**{**GOAL, "cycles": cycles})
+    fut = in_spin(client.spin_executor, client.send_goal_async, goal, feedback_callback=on_fb)
     done = threading.Event()
     fut.add_done_callback(lambda _f: done.set())
     assert done.wait(60.0) and fut.result().accepted
@@ -108,7 +110,7 @@ def _capture_stops(feedback):
 
 def test_sim_robot_killed_mid_goal_fails_with_the_invalid_cycles_counted(chain):
     client, procs = chain
-    r, feedback, took = run_goal(client, lambda: procs["sim"].proc.kill())
+    r, feedback, took = run_goal(client, lambda: procs["sim"].proc.kill(), cycles=3)  # cycle 3 begins without poses
     print(f"\nsim_robot_node SIGKILL: {r.message} ({took:.1f} s)")
     assert not r.success and "invalid" in r.message and "1 valid" in r.message, r.message
     assert _capture_stops(feedback), [f.state for f in feedback]
@@ -116,7 +118,7 @@ def test_sim_robot_killed_mid_goal_fails_with_the_invalid_cycles_counted(chain):
 
 def test_evaluation_killed_mid_goal_fails_and_feedback_says_the_capture_stopped(chain):
     client, procs = chain
-    r, feedback, took = run_goal(client, lambda: procs["evaluation"].proc.kill())
+    r, feedback, took = run_goal(client, lambda: procs["evaluation"].proc.kill(), cycles=2)
     print(f"\nevaluation_node SIGKILL: {r.message} ({took:.1f} s)")
     assert not r.success and "not reported" in r.message, r.message
     stops = _capture_stops(feedback)
