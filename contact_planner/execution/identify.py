@@ -86,7 +86,7 @@ from contact_planner.execution.run_record import (
     record_from_tracks,
     report_dict,
 )
-from contact_planner.model.simulate import body_velocity_batch, shape_and_stance
+from contact_planner.model.simulate import body_velocity_many, shape_and_stance
 
 ROTATION_WEIGHT = 1.0  # residual weight of dtheta (rad) against dx, dy (BL)
 SUBSTEPS = 2  # quasi-static steps per interval between two joint readings
@@ -183,6 +183,8 @@ class FitModel:
     not_identifiable: dict[str, str]
     simulate: Callable[[RobotModel, list[RunInput]], list[tuple[np.ndarray, np.ndarray]]]
     prepare: Callable[[RobotModel, RunInput, RunRecord], RunInput] | None = None
+    simulate_many: Callable[[list[RobotModel], list[RunInput]], list[list[tuple[np.ndarray, np.ndarray]]]] | None \
+        = None  # simulate of several robots at once (the same values, in fewer, larger solves); None: one by one
     diff_step: float = DIFF_STEP
     extra_effective: Callable[[RunInput, int], int] | None = None  # (run, extra residuals) -> how many of them
     # count as independent in the intervals (e.g. one per joint and cycle: readings 0.1 s apart are correlated)
@@ -303,18 +305,31 @@ def model_tracks(robot: RobotModel, shapes: list[tuple[np.ndarray, np.ndarray]])
     """The model's planar pose (N, 3) x, y (m), theta (rad) at each reading, for several runs' (shapes r,
     stance down) at once (one batch of body-velocity solves under the robot's load model, static loads about
     its centre of mass or equal shares; steps whose shape is still are zero)."""
+    return model_tracks_many([robot], shapes)[0]
+
+
+def model_tracks_many(robots: list[RobotModel], shapes: list[tuple[np.ndarray, np.ndarray]]) -> list[list[np.ndarray]]:
+    """model_tracks of several robots (one robot's parameters varied: the same load model) in one batch of solves
+    (simulate.body_velocity_many: each robot's tracks are the ones model_tracks gives it)."""
     parts = [_interval_points(r, d) for r, d in shapes]
     mid = np.concatenate([p[0][p[3]] for p in parts])
     vel = np.concatenate([p[1][p[3]] for p in parts])
     st = np.concatenate([p[2][p[3]] for p in parts])
-    xi_all = body_velocity_batch(robot, mid, vel, st, loads=robot.load_model) if len(mid) else np.zeros((0, 3))
-    out, o = [], 0
-    for mid_k, _v, _s, moving in parts:
-        xi = np.zeros((len(mid_k), 3))
-        n = int(moving.sum())
-        xi[moving] = xi_all[o:o + n]
-        o += n
-        out.append(compose_track(exp_steps(xi, np.ones(len(xi))))[::SUBSTEPS])
+    loads = {rb.load_model for rb in robots}
+    if len(loads) > 1:
+        return [model_tracks(rb, shapes) for rb in robots]
+    xis = (body_velocity_many(robots, mid, vel, st, loads=loads.pop()) if len(mid) and robots
+           else [np.zeros((0, 3)) for _ in robots])
+    out = []
+    for xi_all in xis:
+        tracks, o = [], 0
+        for mid_k, _v, _s, moving in parts:
+            xi = np.zeros((len(mid_k), 3))
+            n = int(moving.sum())
+            xi[moving] = xi_all[o:o + n]
+            o += n
+            tracks.append(compose_track(exp_steps(xi, np.ones(len(xi))))[::SUBSTEPS])
+        out.append(tracks)
     return out
 
 
@@ -347,6 +362,13 @@ def simulate_runs(robot: RobotModel, runs: list[RunInput]) -> list[np.ndarray]:
     return [cycles_of_track(robot, r, p) for r, p in zip(runs, tracks, strict=True)]
 
 
+def simulate_runs_many(robots: list[RobotModel], runs: list[RunInput]) -> list[list[np.ndarray]]:
+    """simulate_runs of several robots (one robot's parameters varied) in one batch: per robot, its runs' cycles."""
+    tracks = model_tracks_many(robots, [(r.r, r.down) for r in runs])
+    return [[cycles_of_track(rb, r, p) for r, p in zip(runs, ts, strict=True)] for rb, ts in zip(robots, tracks,
+                                                                                                  strict=True)]
+
+
 def _world_keeps(robot: RobotModel) -> dict[str, tuple[float, str]]:
     """The MuJoCo world reads its foot reach and friction from body.leg_length_m and friction: where the YAML's
     physics: section does not pin them, a quasi-static calibration (effective values) would move the world."""
@@ -359,7 +381,8 @@ def _world_keeps(robot: RobotModel) -> dict[str, tuple[float, str]]:
 QUASI_STATIC = FitModel(
     "quasi-static", "the quasi-static simulator driven by the read joints (the planner's model)", PARAMETERS,
     DEFAULT_PARAMETERS, NOT_IDENTIFIABLE,
-    simulate=lambda robot, runs: [(c, np.zeros(0)) for c in simulate_runs(robot, runs)], keeps=_world_keeps)
+    simulate=lambda robot, runs: [(c, np.zeros(0)) for c in simulate_runs(robot, runs)], keeps=_world_keeps,
+    simulate_many=lambda robots, runs: [[(c, np.zeros(0)) for c in cs] for cs in simulate_runs_many(robots, runs)])
 
 
 def mean_error(pred: np.ndarray, meas: np.ndarray) -> float:
@@ -459,14 +482,23 @@ class _Problem:
 
     def residuals(self, x: np.ndarray) -> np.ndarray:
         """Per run: its used cycles' (dx, dy, ROTATION_WEIGHT dtheta) errors, then the model's extra residuals."""
-        key = tuple(float(v) for v in x)
-        if key not in self.memo:
-            w = np.array([1.0, 1.0, ROTATION_WEIGHT])
-            sims = self.model.simulate(self.apply(x), self.runs)
+        return self.residuals_many([x])[0]
+
+    def residuals_many(self, xs: list[np.ndarray]) -> list[np.ndarray]:
+        """residuals of several parameter values, those not memoised simulated together (FitModel.simulate_many,
+        where the model has it: the same values as one at a time)."""
+        keys = [tuple(float(v) for v in x) for x in xs]
+        todo = list(dict.fromkeys(k for k in keys if k not in self.memo))
+        if len(todo) > 1 and self.model.simulate_many is not None:
+            every = self.model.simulate_many([self.apply(np.array(k)) for k in todo], self.runs)
+        else:
+            every = [self.model.simulate(self.apply(np.array(k)), self.runs) for k in todo]
+        w = np.array([1.0, 1.0, ROTATION_WEIGHT])
+        for k, sims in zip(todo, every, strict=True):
             self.extra_rows = [len(extra) for _c, extra in sims]
-            self.memo[key] = np.concatenate([np.concatenate([((c - r.measured)[r.use] * w).ravel(), extra])
-                                             for (c, extra), r in zip(sims, self.runs, strict=True)])
-        return self.memo[key]
+            self.memo[k] = np.concatenate([np.concatenate([((c - r.measured)[r.use] * w).ravel(), extra])
+                                           for (c, extra), r in zip(sims, self.runs, strict=True)])
+        return [self.memo[k] for k in keys]
 
     def is_cycle_row(self) -> np.ndarray:
         """(m,) True for the cycles' rows, False for the extra ones (after a residuals call)."""
@@ -525,10 +557,14 @@ def scan_starts(pb: _Problem, x0: np.ndarray) -> tuple[list[np.ndarray], list]:
         if grid is None:
             continue
         vals = np.asarray(grid(pb.robot), float)
-        rms = []
+        trials = []
         for v in vals:
             trial = x0.copy()
             trial[i] = v
+            trials.append(trial)
+        pb.residuals_many(trials)  # the scan in one batch
+        rms = []
+        for v, trial in zip(vals, trials, strict=True):
             rms.append(pb.rms(trial))
             seen.append((n, float(v), rms[-1]))
         e = np.concatenate([[math.inf], rms, [math.inf]])
@@ -553,13 +589,15 @@ def _fit(pb: _Problem, level: float, start: np.ndarray | None = None) -> dict[st
     step = pb.model.diff_step
 
     def differences(x: np.ndarray) -> np.ndarray:  # forward differences of diff_step typical sizes (inward at a bound)
-        f0 = pb.residuals(x)
-        out = np.empty((len(f0), len(x)))
+        hs, es = [], []
         for i in range(len(x)):
-            h = step * scale[i] * (1.0 if x[i] + step * scale[i] <= hi[i] else -1.0)
-            e = x.copy()
-            e[i] += h
-            out[:, i] = (pb.residuals(e) - f0) / h
+            hs.append(step * scale[i] * (1.0 if x[i] + step * scale[i] <= hi[i] else -1.0))
+            es.append(x.copy())
+            es[-1][i] += hs[-1]
+        f0, *fs = pb.residuals_many([x, *es])  # the columns in one batch
+        out = np.empty((len(f0), len(x)))
+        for i, (h, f) in enumerate(zip(hs, fs, strict=True)):
+            out[:, i] = (f - f0) / h
         return out
 
     def local(x: np.ndarray, nfev: int):

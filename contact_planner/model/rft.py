@@ -141,30 +141,37 @@ def coulomb_solve(
     for stage, rel in enumerate(eps_schedule):
         last = stage == len(eps_schedule) - 1
         act = np.flatnonzero(~still)
+        # the active points' problem, compacted as points converge (not gathered again every step)
+        Ga = [[G[a][i][act] for i in range(3)] for a in range(2)]
+        ga0, ga1, wa, ka, sa = g0[act], g1[act], w[act], kappa[act][:, None], scale[act]
+        gtga = {k: v[act] for k, v in gtg.items()}
+        xa = [x[i][act] for i in range(3)]
         for _ in range(newton_per_stage):
             if act.size == 0:
                 break
             iterations += 1
             work += act.size
-            Ga = [[G[a][i][act] for i in range(3)] for a in range(2)]
-            ga0, ga1, wa, ka = g0[act], g1[act], w[act], kappa[act][:, None]
-            xa = [x[i][act] for i in range(3)]
-            eps2 = ((rel * scale[act]) ** 2)[:, None]
-            grad, dx, decrement, f0 = _newton_step(Ga, ga0, ga1, wa, ka, eps2, xa,
-                                                   {k: v[act] for k, v in gtg.items()})
+            eps2 = ((rel * sa) ** 2)[:, None]
+            grad, dx, decrement, f0 = _newton_step(Ga, ga0, ga1, wa, ka, eps2, xa, gtga)
             step = _armijo(Ga, ga0, ga1, wa, ka, eps2, xa, dx, decrement, f0)
+            xa = [xa[i] + step * dx[i] for i in range(3)]
             for i in range(3):
-                x[i][act] = xa[i] + step * dx[i]
+                x[i][act] = xa[i]
             size = np.sqrt(dx[0] ** 2 + dx[1] ** 2 + dx[2] ** 2) * step
-            xnorm = np.sqrt(sum(x[i][act] ** 2 for i in range(3)))
-            limit = (tol if last else 1e-2 * rel) * (xnorm + scale[act])
+            xnorm = np.sqrt(sum(xa[i] ** 2 for i in range(3)))
+            limit = (tol if last else 1e-2 * rel) * (xnorm + sa)
             keep = size > limit
             if last:  # also the force balance (the gradient) in stiff, sticking directions
                 keep |= np.sqrt(grad[0] ** 2 + grad[1] ** 2 + grad[2] ** 2) > balance_tol
             if last:
                 unconverged[:] = False
                 unconverged[act[keep]] = True
-            act = act[keep]
+            if not keep.all():
+                act = act[keep]
+                Ga = [[v[keep] for v in row] for row in Ga]
+                ga0, ga1, wa, ka, sa = ga0[keep], ga1[keep], wa[keep], ka[keep], sa[keep]
+                gtga = {k: v[keep] for k, v in gtga.items()}
+                xa = [v[keep] for v in xa]
     xi = np.stack(x, -1).reshape(bshape + (3,))
     info = {"iterations": iterations, "point_iterations": work / max(flat, 1), "eps_final": eps_schedule[-1],
             "delta": delta, "unconverged": int(unconverged.sum())}
@@ -198,6 +205,18 @@ def _viscous_start(fp: FootProblem, bshape: tuple, w: np.ndarray, g0: np.ndarray
     return x, still, scale
 
 
+def _feet_sum(a: np.ndarray) -> np.ndarray:
+    """a.sum(-1) over the feet (the last axis), bit for bit: numpy adds fewer than 8 terms in order from 0, so
+    the columns are added in that order (several times faster on short rows); 8 or more feet: a.sum(-1)."""
+    n = a.shape[-1]
+    if not 1 <= n < 8:
+        return a.sum(-1)
+    out = 0.0 + a[..., 0]
+    for j in range(1, n):
+        out += a[..., j]
+    return out
+
+
 def _foot_velocity(xs, Ga, ga0, ga1):
     """u = G xi + g per foot, as its two components (P, F)."""
     u0 = Ga[0][0] * xs[0][:, None] + Ga[0][1] * xs[1][:, None] + Ga[0][2] * xs[2][:, None] + ga0
@@ -213,33 +232,57 @@ def _newton_step(Ga, ga0, ga1, wa, ka, eps2, xa, gtg):
     ws3 = wa / (s * s * s)
     ws = wa / s + wa * ka
     q = [Ga[0][i] * u0 + Ga[1][i] * u1 for i in range(3)]
-    grad = [(ws * q[i]).sum(-1) for i in range(3)]
-    h = {k: (ws * v).sum(-1) - (ws3 * q[k[0]] * q[k[1]]).sum(-1) for k, v in gtg.items()}
+    grad = [_feet_sum(ws * q[i]) for i in range(3)]
+    wq = [ws3 * q[i] for i in range(3)]  # ws3 * q_i * q_j as (ws3 * q_i) * q_j
+    h = {k: _feet_sum(ws * v) - _feet_sum(wq[k[0]] * q[k[1]]) for k, v in gtg.items()}
     reg = 1e-14 * (h[0, 0] + h[1, 1] + h[2, 2]) + 1e-300
     dx = _cramer(h[0, 0] + reg, h[0, 1], h[0, 2], h[1, 1] + reg, h[1, 2], h[2, 2] + reg,
                  -grad[0], -grad[1], -grad[2])
     dx = [dx[:, 0], dx[:, 1], dx[:, 2]]
     decrement = -(grad[0] * dx[0] + grad[1] * dx[1] + grad[2] * dx[2])
-    f0 = (wa * (s + 0.5 * ka * uu)).sum(-1)
+    f0 = _feet_sum(wa * (s + 0.5 * ka * uu))
     return grad, dx, decrement, f0
 
 
+ARMIJO_HALVINGS = 40  # the step is halved at most this often (then taken as it is)
+ARMIJO_BLOCK = 8  # halvings tried together, per pending point, after a full step failed
+
+
 def _armijo(Ga, ga0, ga1, wa, ka, eps2, xa, dx, decrement, f0) -> np.ndarray:
-    """Armijo backtracking on the points that need it (step halved, at most 40 times); differences below
-    the round-off of f count as no increase. The step per point."""
+    """Armijo backtracking on the points that need it (step halved, at most ARMIJO_HALVINGS times); differences
+    below the round-off of f count as no increase. The step per point: 2^-j for the first j that passes, tried
+    in order; the points a full step fails try ARMIJO_BLOCK halvings at once (the same values as one halving at
+    a time: each candidate's objective is computed alone, elementwise)."""
     step = np.ones(len(f0))
-    pend = np.arange(len(f0))
-    for _ls in range(40):
-        xs = [xa[i][pend] + step[pend] * dx[i][pend] for i in range(3)]
-        v0, v1 = _foot_velocity(xs, [[Ga[a][i][pend] for i in range(3)] for a in range(2)], ga0[pend], ga1[pend])
-        vv = v0 * v0 + v1 * v1
-        f1 = (wa[pend] * (np.sqrt(vv + eps2[pend]) + 0.5 * ka[pend] * vv)).sum(-1)
-        bad = f1 > f0[pend] * (1 + 4e-16) - 1e-4 * step[pend] * decrement[pend]
-        if not bad.any():
-            break
-        pend = pend[bad]
-        step[pend] *= 0.5
+    v0, v1 = _foot_velocity([xa[i] + step * dx[i] for i in range(3)], Ga, ga0, ga1)
+    vv = v0 * v0 + v1 * v1
+    f1 = _feet_sum(wa * (np.sqrt(vv + eps2) + 0.5 * ka * vv))
+    pend = np.flatnonzero(f1 > f0 * (1 + 4e-16) - 1e-4 * step * decrement)
+    first = 1
+    while pend.size and first < ARMIJO_HALVINGS:
+        j = np.arange(first, min(first + ARMIJO_BLOCK, ARMIJO_HALVINGS))
+        trial = np.broadcast_to(np.ldexp(1.0, -j), (pend.size, j.size))
+        bad = _armijo_bad([[Ga[a][i][pend] for i in range(3)] for a in range(2)], ga0[pend], ga1[pend], wa[pend],
+                          ka[pend], eps2[pend], [x[pend] for x in xa], [d[pend] for d in dx], decrement[pend],
+                          f0[pend], trial)
+        passed = ~bad
+        found = passed.any(1)
+        step[pend] = np.where(found, trial[np.arange(pend.size), passed.argmax(1)], np.ldexp(1.0, -int(j[-1]) - 1))
+        pend = pend[~found]
+        first = int(j[-1]) + 1
     return step
+
+
+def _armijo_bad(Ga, ga0, ga1, wa, ka, eps2, xa, dx, decrement, f0, trial) -> np.ndarray:
+    """(P, S) True where the step trial (P, S) does not decrease the objective enough (Armijo)."""
+    xs = [xa[i][:, None] + trial * dx[i][:, None] for i in range(3)]  # (P, S)
+    v0 = (Ga[0][0][:, None] * xs[0][..., None] + Ga[0][1][:, None] * xs[1][..., None]
+          + Ga[0][2][:, None] * xs[2][..., None] + ga0[:, None])
+    v1 = (Ga[1][0][:, None] * xs[0][..., None] + Ga[1][1][:, None] * xs[1][..., None]
+          + Ga[1][2][:, None] * xs[2][..., None] + ga1[:, None])
+    vv = v0 * v0 + v1 * v1
+    f1 = _feet_sum(wa[:, None] * (np.sqrt(vv + eps2[:, None]) + 0.5 * ka[:, None] * vv))
+    return f1 > f0[:, None] * (1 + 4e-16) - 1e-4 * trial * decrement[:, None]
 
 
 def solve_body_velocity(fp: FootProblem, model: str) -> np.ndarray:

@@ -67,6 +67,33 @@ def body_velocity_batch(robot: RobotModel, r: np.ndarray, rdot: np.ndarray, stan
     return xi
 
 
+def body_velocity_many(robots: list[RobotModel], r: np.ndarray, rdot: np.ndarray, stance: np.ndarray,
+                       loads: str = "equal") -> list[np.ndarray]:
+    """body_velocity_batch of several robots (e.g. one robot with its parameters varied) on the same shapes, shape
+    velocities and stance sets, in one batched solve: the solve is pointwise, so each robot's (n, 3) is the one
+    body_velocity_batch gives it (bit for bit), at the cost of one larger solve instead of several small ones."""
+    if len({rb.friction.model for rb in robots}) > 1:
+        return [body_velocity_batch(rb, r, rdot, stance, loads=loads) for rb in robots]
+    standing = stance.sum(-1) >= 2  # fewer feet: the body rests on the ground, no motion
+    out = [np.zeros((len(r), 3)) for _ in robots]
+    n = int(standing.sum())
+    if not n or not robots:
+        return out
+    parts = []
+    for rb in robots:
+        kin = foot_kinematics(rb, r)
+        fp = rft.foot_problem(_take(kin, standing), rdot[standing],
+                              load_shares(rb, kin.pos[standing], stance[standing], loads), rb.friction)
+        shape = np.broadcast_shapes(fp.G.shape[:-2], fp.g.shape[:-1], fp.w.shape)
+        parts.append((np.broadcast_to(fp.G, shape + (2, 3)), np.broadcast_to(fp.g, shape + (2,)),
+                      np.broadcast_to(fp.w, shape)))
+    both = rft.FootProblem(*(np.concatenate([p[k] for p in parts]) for k in range(3)))
+    xi = rft.solve_body_velocity(both, robots[0].friction.model)
+    for k, o in enumerate(out):
+        o[standing] = xi[k * n:(k + 1) * n]
+    return out
+
+
 def _take(kin, mask):
     return FootKinematics(kin.pos[mask], kin.jac[mask], kin.heading[mask])
 

@@ -169,6 +169,7 @@ def test_a_rank_deficient_jacobian_is_refused_with_the_combination(executions, m
         return [np.outer(np.ones(len(r.measured)), [p, 0.5 * p, 0.1 * p]) for r in runs]
 
     monkeypatch.setattr(idf, "simulate_runs", product_only)
+    monkeypatch.setattr(idf, "simulate_runs_many", lambda ms, runs: [product_only(m, runs) for m in ms])  # batches
     with pytest.raises(idf.IdentificationError,
                        match=r"rank-deficient.*(-0\.71 mu_ratio \+ \+0\.71|\+0\.71 mu_ratio \+ -0\.71) "
                              r"leg_length_m leaves every cycle"):  # opposite relative changes keep the product
