@@ -238,13 +238,33 @@ def test_with_the_mujoco_world_as_the_robot_calibration_lowers_the_held_out_erro
     assert 0.0 < fit.interval[com][0] and fit.values[com] < 0.03  # ahead, within the head segment's reach
 
 
-def test_the_loop_identifies_its_probe_runs_and_refuses_probing_without_records(executions, tmp_path):
+def _identify_once(monkeypatch) -> dict:
+    """idf.identify (as the loop's calibration.fit_models calls it) memoised by the robot, the records' folders and
+    the options: identify is deterministic, so a test that fits the same records again gets the first fit's result
+    without computing it twice. Returns the memo (key: fit)."""
+    real, fits = idf.identify, {}
+
+    def identify(robot, records, names=None, holdout=None, **kw):
+        key = (robot.source, tuple(str(r.path) for r in records), tuple(str(r.path) for r in holdout or []),
+               tuple(names or ()), tuple(sorted((k, getattr(v, "name", v)) for k, v in kw.items())))
+        assert all(r.path is not None for r in [*records, *(holdout or [])])
+        if key not in fits:
+            fits[key] = real(robot, records, names, holdout, **kw)
+        return fits[key]
+
+    monkeypatch.setattr(idf, "identify", identify)
+    return fits
+
+
+def test_the_loop_identifies_its_probe_runs_and_refuses_probing_without_records(executions, tmp_path, monkeypatch):
     """closed_loop.identify_phase on the records the probe runs left (synthetic here): the calibrated YAML and
-    the fit in the loop's output; `loop --probe --no-record` is refused before anything starts."""
+    the fit in the loop's output; `loop --probe --no-record` is refused before anything starts. The calibration
+    phase's two calls fit the same records: the second (interrupted) one reuses the first's fit (_identify_once)."""
     import argparse
 
     from contact_planner.ros.closed_loop import RunOutcome, RunSpec, identify_phase, probe_specs
 
+    fits = _identify_once(monkeypatch)
     robot, exs = executions
     truth = _truth(robot)
     outs = []
@@ -293,6 +313,7 @@ def test_the_loop_identifies_its_probe_runs_and_refuses_probing_without_records(
     calibration_phase(cal_args, probes + requested, outs + [RunOutcome(s) for s in requested], nodes, restart,
                       run_one, stop, tmp_path, said.append)
     assert not restarted and len(again) == 2
+    assert len(fits) == 2  # the probes with the held-out run, and without (cross-validated): each fitted once
     # --world-robot: the simulated robot runs the lab's YAML, the planner, driver and evaluation the given robot
     from contact_planner.ros.closed_loop import add_parser, evaluation_params, sim_robot_params
 
