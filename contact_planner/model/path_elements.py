@@ -23,7 +23,13 @@ import numpy as np
 from contact_planner.core.path import PathLike, as_path
 from contact_planner.core.robot import RobotModel
 from contact_planner.core.se2 import compose_along, exp_steps
-from contact_planner.model.simulate import body_velocity_batch, doubled_until_converged, path_steps, per_cycle_bl
+from contact_planner.model.simulate import (
+    body_velocity_batch,
+    body_velocity_parts,
+    doubled_until_converged,
+    path_steps,
+    per_cycle_bl,
+)
 
 
 def segment_table(robot: RobotModel, path: PathLike | np.ndarray, patterns: np.ndarray | None = None,
@@ -122,6 +128,14 @@ def simulate_labels(robot: RobotModel, path: PathLike | np.ndarray, patterns: np
         return per_cycle_bl(path_steps(robot, p.shapes, p.velocity, stance, edges, loads=loads)[0],
                             robot.body_length).to_dict()
 
+    def two_cycles(n1, n2):  # as cycle(n1), cycle(n2), their body velocities in one solve
+        edges = [2 * np.pi * np.arange(m * n + 1) / (m * n) for n in (n1, n2)]
+        mids = [0.5 * (e[1:] + e[:-1]) for e in edges]
+        xis = body_velocity_parts([(robot, p.shapes(t), p.velocity(t), stance(t)) for t in mids], loads=loads)
+        return tuple(per_cycle_bl(exp_steps(xi, np.diff(e)), robot.body_length).to_dict()
+                     for xi, e in zip(xis, edges, strict=True))
+
     n, cur, change = doubled_until_converged(
-        cycle, lambda a, b: max(abs(a[k] - b[k]) for k in ("dx_bl", "dy_bl")), start_steps, tol_bl, max_steps)
+        cycle, lambda a, b: max(abs(a[k] - b[k]) for k in ("dx_bl", "dy_bl")), start_steps, tol_bl, max_steps,
+        evaluate_two=two_cycles)
     return {**cur, "steps_per_segment": n, "convergence_bl": float(change)}

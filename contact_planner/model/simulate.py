@@ -70,27 +70,39 @@ def body_velocity_batch(robot: RobotModel, r: np.ndarray, rdot: np.ndarray, stan
 def body_velocity_many(robots: list[RobotModel], r: np.ndarray, rdot: np.ndarray, stance: np.ndarray,
                        loads: str = "equal") -> list[np.ndarray]:
     """body_velocity_batch of several robots (e.g. one robot with its parameters varied) on the same shapes, shape
-    velocities and stance sets, in one batched solve: the solve is pointwise, so each robot's (n, 3) is the one
-    body_velocity_batch gives it (bit for bit), at the cost of one larger solve instead of several small ones."""
-    if len({rb.friction.model for rb in robots}) > 1:
-        return [body_velocity_batch(rb, r, rdot, stance, loads=loads) for rb in robots]
-    standing = stance.sum(-1) >= 2  # fewer feet: the body rests on the ground, no motion
-    out = [np.zeros((len(r), 3)) for _ in robots]
-    n = int(standing.sum())
-    if not n or not robots:
-        return out
-    parts = []
-    for rb in robots:
+    velocities and stance sets, in one batched solve (body_velocity_parts)."""
+    return body_velocity_parts([(rb, r, rdot, stance) for rb in robots], loads)
+
+
+def body_velocity_parts(parts: list[tuple[RobotModel, np.ndarray, np.ndarray, np.ndarray]],
+                        loads: str = "equal") -> list[np.ndarray]:
+    """body_velocity_batch of each part (robot, r, rdot, stance), the parts' problems solved in one batch: the
+    solve is pointwise, so each part's (n, 3) is the one body_velocity_batch gives it (bit for bit), at the cost
+    of one larger solve instead of several small ones (a solve of a few hundred points is overhead-bound)."""
+    if len({rb.friction.model for rb, *_ in parts}) > 1:
+        return [body_velocity_batch(rb, r, rdot, st, loads=loads) for rb, r, rdot, st in parts]
+    out, problems, standing = [], [], []
+    for rb, r, rdot, st in parts:
+        out.append(np.zeros((len(r), 3)))
+        stand = st.sum(-1) >= 2  # fewer feet: the body rests on the ground, no motion
+        standing.append(stand)
+        if not stand.any():
+            continue
         kin = foot_kinematics(rb, r)
-        fp = rft.foot_problem(_take(kin, standing), rdot[standing],
-                              load_shares(rb, kin.pos[standing], stance[standing], loads), rb.friction)
+        fp = rft.foot_problem(_take(kin, stand), rdot[stand], load_shares(rb, kin.pos[stand], st[stand], loads),
+                              rb.friction)
         shape = np.broadcast_shapes(fp.G.shape[:-2], fp.g.shape[:-1], fp.w.shape)
-        parts.append((np.broadcast_to(fp.G, shape + (2, 3)), np.broadcast_to(fp.g, shape + (2,)),
-                      np.broadcast_to(fp.w, shape)))
-    both = rft.FootProblem(*(np.concatenate([p[k] for p in parts]) for k in range(3)))
-    xi = rft.solve_body_velocity(both, robots[0].friction.model)
-    for k, o in enumerate(out):
-        o[standing] = xi[k * n:(k + 1) * n]
+        problems.append((np.broadcast_to(fp.G, shape + (2, 3)), np.broadcast_to(fp.g, shape + (2,)),
+                         np.broadcast_to(fp.w, shape)))
+    if not problems:
+        return out
+    both = rft.FootProblem(*(np.concatenate([p[k] for p in problems]) for k in range(3)))
+    xi = rft.solve_body_velocity(both, parts[0][0].friction.model)
+    o = 0
+    for res, stand in zip(out, standing, strict=True):
+        n = int(stand.sum())
+        res[stand] = xi[o:o + n]
+        o += n
     return out
 
 
@@ -149,11 +161,22 @@ def per_cycle_bl(steps: np.ndarray, body_length: float) -> Displacement:
 
 
 def doubled_until_converged(evaluate: Callable[[int], Any], change: Callable[[Any, Any], float], start_steps: int,
-                            tol_bl: float, max_steps: int) -> tuple[int, Any, float]:
+                            tol_bl: float, max_steps: int,
+                            evaluate_two: Callable[[int, int], tuple[Any, Any]] | None = None,
+                            ) -> tuple[int, Any, float]:
     """Step doubling, the one convergence rule of the simulations: evaluate(n) for n = start_steps,
     2 start_steps, ... until two successive values differ by less than tol_bl (BL, `change`) or n reaches
-    max_steps; (the last n, its value, the last change)."""
-    n, prev = start_steps, evaluate(start_steps)
+    max_steps; (the last n, its value, the last change). evaluate_two(n, 2 n): the first two values (always
+    both needed) at once, where the caller can compute them together (the same values as evaluate's)."""
+    if evaluate_two is None:
+        n, prev = start_steps, evaluate(start_steps)
+    else:
+        prev, cur = evaluate_two(start_steps, 2 * start_steps)
+        n = 2 * start_steps
+        ch = change(cur, prev)
+        if ch < tol_bl or n >= max_steps:
+            return n, cur, ch
+        prev = cur
     while True:
         n *= 2
         cur = evaluate(n)
@@ -188,8 +211,15 @@ def simulate_gait(robot: RobotModel, gaits: list[Gait] | Gait, cycles: int | Non
     distinct = list({id(g): g for g in seq}.values())
     bl = robot.body_length
 
+    done: dict[tuple[int, int], Any] = {}  # (gait, n): cycle_steps, the converged n's kept for the track below
+
+    def steps_of(g: Gait, n: int):
+        if (id(g), n) not in done:
+            done[id(g), n] = cycle_steps(robot, g, n, start_sample=start_sample)
+        return done[id(g), n]
+
     def per_cycle(n: int) -> list[Displacement]:
-        return [per_cycle_bl(cycle_steps(robot, g, n, start_sample=start_sample)[0], bl) for g in distinct]
+        return [per_cycle_bl(steps_of(g, n)[0], bl) for g in distinct]
 
     def change_of(a: list[Displacement], b: list[Displacement]) -> float:
         return max(_max_change(x, y) for x, y in zip(a, b, strict=True))
@@ -199,7 +229,7 @@ def simulate_gait(robot: RobotModel, gaits: list[Gait] | Gait, cycles: int | Non
         change = change_of(per_cycle(n), per_cycle(2 * n))
     else:
         n, _, change = doubled_until_converged(per_cycle, change_of, 4, tol_bl, max_steps)
-    one = {id(g): cycle_steps(robot, g, n, start_sample=start_sample) for g in distinct}
+    one = {id(g): steps_of(g, n) for g in distinct}
     fns = {id(g): _gait_functions(g) for g in distinct}
     per = len(one[id(seq[0])][0])
     steps = np.concatenate([one[id(g)][0] for g in seq])
