@@ -2,9 +2,9 @@
 
 The README's test command (tools/test.sh) runs two tiers, side by side (the computation under SCHED_IDLE) or
 one after the other (TIERS=in-turn): `realtime` (ROS nodes, the bus
-emulator, anything with a wall-clock bound: REALTIME below) in order, first in the CPU's queue, and the
-rest, pure computation, on two pytest-xdist workers (`--dist loadfile`: a file's tests in one worker, its
-module fixtures built once). Each worker is a session of its own here: its own ROS domain and node logs
+emulator, anything with a wall-clock bound: REALTIME below) first in the CPU's queue, and the rest, pure
+computation; each tier on two pytest-xdist workers (`--dist loadfile`: a file's tests in one worker, in
+order, its module fixtures built once). Each worker is a session of its own here: its own ROS domain and node logs
 (log/<worker>/). The atlas cache is one per run (CONTACT_PLANNER_TEST_CACHE, shared by tiers and workers;
 atomic writes), else one per session.
 `slow` marks the ROS tests (everything under test/ros/ and every test using a ROS fixture) and the tests

@@ -4,13 +4,13 @@
 # the command (after the suite has run, so that one run reports all).
 #
 # Without arguments the suite runs as two tiers (test/conftest.py): the `realtime` tests (ROS nodes, the
-# emulated bus, wall-clock bounds; about one core busy on average) in this process, in order
-# (REALTIME_WORKERS=2: on two pytest-xdist workers, a file's tests on one; every such run has had a timing
-# failure), and the others, pure computation, on COMPUTE_WORKERS workers (default 2). TIERS=side-by-side (the
-# default) runs the computation tier beside the realtime one under the Linux SCHED_IDLE policy (chrt --idle):
-# it gets only the CPU time the realtime tier's processes leave (705-827 s in fresh-clone runs, against 1033 s
-# with TIERS=in-turn, the computation after the realtime tier). With nice 10 instead of SCHED_IDLE the
-# emulated servos and the driver stalled for a second in 2 of 3 runs.
+# emulated bus, wall-clock bounds; they mostly wait on real time: about 370 core-seconds in 380-640 s) on
+# REALTIME_WORKERS pytest-xdist workers (default 2; a file's tests on one, in order; 1: in this process, in
+# order), and the others, pure computation (about 700 core-seconds), on COMPUTE_WORKERS workers (default 2).
+# TIERS=side-by-side (the default) runs the computation tier beside the realtime one under the Linux
+# SCHED_IDLE policy (chrt --idle): it gets only the CPU time the realtime tier's processes leave; TIERS=in-turn
+# runs it after the realtime tier. With nice 10 instead of SCHED_IDLE the emulated servos and the driver
+# stalled for a second in 2 of 3 runs. Fresh-clone times: README.
 # Each tier must collect tests (pytest's exit code 5 fails the command) and pass.
 # With arguments, one pytest session gets them (`./tools/test.sh -m "not slow"`: the edit-test loop;
 # `./tools/test.sh test/model -x`).
@@ -60,7 +60,7 @@ else
     trap 'kill "$cp_pid" 2>/dev/null || true; rm -rf "$CONTACT_PLANNER_TEST_CACHE" "$cp_log"' EXIT
   fi
   # shellcheck disable=SC2046
-  python -m pytest -m realtime $(workers "${REALTIME_WORKERS:-1}")
+  python -m pytest -m realtime $(workers "${REALTIME_WORKERS:-2}")
   check "realtime" $?
   rc_rt=$?
   rt_s=$(( $(date +%s) - started ))
