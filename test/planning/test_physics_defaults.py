@@ -264,7 +264,8 @@ def test_planning_avoids_the_indeterminate_cells_never_leaving_them_to_the_tie_b
 
 
 # ------------------------------------------------------------------ budgets in evaluations
-def _burn(stop):
+def _burn(stop, cpu: int) -> None:
+    os.sched_setaffinity(0, {cpu})
     x = 0
     while not stop.is_set():
         for i in range(100_000):
@@ -272,29 +273,36 @@ def _burn(stop):
 
 
 def test_the_same_evaluation_budget_gives_the_same_gait_on_an_idle_and_a_loaded_machine(robot):
+    """The loaded search shares one core with a busy loop (both pinned to it): it gets at most half that core,
+    so its wall clock differs from the idle search's; its gait must not. (One pinned loop, not one per core: in
+    the full suite those ran beside the other tests for the whole loaded search.)"""
     tp = TrueModelPlanner(robot)
     kw = dict(direction="lateral", switches=4, max_rotation=0.05, stable=loads.default_margin(robot),
               loads="static", samples=16, budget=12, progress=False)
+    t0 = time.perf_counter()
     idle, rep_idle = path_refine.optimise(tp, **kw)
+    t_idle = time.perf_counter() - t0
+    allowed = os.sched_getaffinity(0)
+    cpu = min(allowed)
     stop = multiprocessing.Event()
-    burners = [multiprocessing.Process(target=_burn, args=(stop,), daemon=True) for _ in range(os.cpu_count() or 2)]
-    for b in burners:
-        b.start()
+    burner = multiprocessing.Process(target=_burn, args=(stop, cpu), daemon=True)
+    burner.start()
+    os.sched_setaffinity(0, {cpu})  # this thread, which runs the search
     try:
         t0 = time.perf_counter()
         loaded, rep_loaded = path_refine.optimise(TrueModelPlanner(robot), **kw)
         t_loaded = time.perf_counter() - t0
     finally:
+        os.sched_setaffinity(0, allowed)
         stop.set()
-        for b in burners:
-            b.join(5)
-            if b.is_alive():
-                b.kill()
+        burner.join(5)
+        if burner.is_alive():
+            burner.kill()
     assert rep_idle["evaluations_used"] == rep_loaded["evaluations_used"] <= 12
     assert not rep_idle["capped"] and not rep_loaded["capped"]
     assert loaded.along_bl == idle.along_bl and np.array_equal(loaded.labels, idle.labels)
     assert np.array_equal(np.concatenate(loaded.path.coefficients()), np.concatenate(idle.path.coefficients()))
-    assert t_loaded > 0
+    print(f"\nthe search: {t_idle:.1f} s idle, {t_loaded:.1f} s sharing its core with a busy loop")
 
 
 def test_a_wall_clock_cap_stops_the_search_and_says_so(robot):
