@@ -267,9 +267,19 @@ def _stall_then_resume(driver) -> None:
     driver.wait_state("15.000000001", ExecutionStatus.STARTED)
     time.sleep(0.5)
     driver.proc.send_signal(signal.SIGSTOP)
+    t_stop = time.monotonic()
     try:
+        # the goals once the last write sent before the stop has reached the servos (a fresh-clone run, the
+        # realtime tier on two workers: a write still in the pseudo-terminal moved one servo 3 ticks after a
+        # snapshot taken at once)
         before = {i: driver.emu.goal(i) for i in range(1, 9)}
-        time.sleep(2.0)
+        while time.monotonic() < t_stop + 1.0:
+            time.sleep(0.1)
+            now = {i: driver.emu.goal(i) for i in range(1, 9)}
+            if now == before:
+                break
+            before = now
+        time.sleep(max(0.0, t_stop + 2.0 - time.monotonic()))
     finally:
         driver.proc.send_signal(signal.SIGCONT)
     ab = driver.wait_state("15.000000001", ExecutionStatus.ABORTED)
