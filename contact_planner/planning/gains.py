@@ -50,18 +50,22 @@ def _on_grid(atlas: Atlas, r: np.ndarray) -> np.ndarray:
 def displacement_table(atlas: Atlas, path: ShapePath, field: str = "potential", nodes: int = 8) -> np.ndarray:
     """Body-frame displacement (N, M, 3) of each path segment under each pattern (m, m, rad).
 
-    A path on the atlas boundary is inside it (the interpolation is clamped to the grid there)."""
+    A path on the atlas boundary is inside it (the interpolation is clamped to the grid there). The bicubic
+    spline's coefficients come from one sparse direct solve for all columns (scipy's default, an iterative
+    solve a column at a time to 1e-6, took 6.7 s for the centipede's 794 patterns at grid 11 and missed the
+    grid values by 2e-5; direct: 0.02 s, exact at the grid points)."""
     if field not in FAST_FIELD_MODELS:
         raise ValueError(f"unknown field model {field!r} (expected one of {', '.join(FAST_FIELD_MODELS)})")
     why = path_outside_grid(atlas, path)
     if why:
         raise ValueError(why)
     from scipy.interpolate import RegularGridInterpolator  # ~0.3 s to import: not on the nodes' start-up path
+    from scipy.sparse.linalg import spsolve
 
     n = len(atlas.patterns)
     if field == "potential":
         values = np.moveaxis(atlas.P, 0, 2).reshape(len(atlas.ax1), len(atlas.ax2), n * 3)
-        interp = RegularGridInterpolator((atlas.ax1, atlas.ax2), values, method="cubic")
+        interp = RegularGridInterpolator((atlas.ax1, atlas.ax2), values, method="cubic", solver=spsolve)
         p = interp(_on_grid(atlas, path.shapes())).reshape(path.samples, n, 3).transpose(1, 0, 2)
         return np.roll(p, -1, axis=1) - p
     # line integral: Gauss-Legendre in tau over each segment
@@ -69,14 +73,14 @@ def displacement_table(atlas: Atlas, path: ShapePath, field: str = "potential", 
     dtau = 2 * np.pi / path.samples
     tau = path.tau[:, None] + (x[None, :] + 1) * dtau / 2  # (M, q)
     values = np.moveaxis(atlas.A, 0, 2).reshape(len(atlas.ax1), len(atlas.ax2), n * 6)
-    interp = RegularGridInterpolator((atlas.ax1, atlas.ax2), values, method="cubic")
+    interp = RegularGridInterpolator((atlas.ax1, atlas.ax2), values, method="cubic", solver=spsolve)
     a = interp(_on_grid(atlas, path.shapes(tau))).reshape(path.samples, len(x), n, 3, 2)
     v = path.velocity(tau)  # (M, q, 2)
     integrand = np.einsum("mqnij,mqj->nmqi", a, v)
     return (integrand * wq[None, None, :, None]).sum(2) * dtau / 2
 
 
-TABLE_VERSION = 1  # of the stored tables: bump when displacement_table's numbers change
+TABLE_VERSION = 2  # of the stored tables: bump when displacement_table's numbers change
 
 
 def table_cache_file(atlas: Atlas, path: ShapePath, field: str = "potential") -> Path | None:
@@ -94,7 +98,7 @@ def cached_displacement_table(atlas: Atlas, path: ShapePath, field: str = "poten
     """displacement_table, loaded from its cache file when stored there, else computed and stored.
 
     A start-up saving: loading takes milliseconds where computing imports scipy's interpolation (about
-    0.3 s) and takes 0.1 s for the hexapod, 3 s for the centipede."""
+    0.3 s); the computation itself takes 5 ms for the hexapod, 20 ms for the centipede (grid 11)."""
     return cache.stored_array(table_cache_file(atlas, path, field), (len(atlas.patterns), path.samples, 3),
                               lambda: displacement_table(atlas, path, field))
 

@@ -49,6 +49,10 @@ def arcs_for_switches(k: int, samples: int) -> int:
 
 
 
+PAIR_TIE_RTOL = 1e-5  # a gait and its mirror image whose gains differ by at most this (relative) tie: rounding
+# (the gains table's spline and atlas differ from exact symmetry by about 1e-6 relative)
+
+
 class Planner:
     """Plans gaits for one robot; the atlas and gains tables are computed once."""
 
@@ -156,6 +160,9 @@ class Planner:
             sol = ring_dp.solve_k(g, arcs_for_switches(request.contact_switches, path.samples), cons)
         dt = time.perf_counter() - t0
         check_cancel(cancel)
+        if request.pair and cons is None and stable is None and not request.constrained:
+            sol.labels, sol.objective = self._counterclockwise_first(request, path, disp, g, sol.labels,
+                                                                     sol.objective)
         gait = gaitmod.make_gait(self.robot, request.direction, request.field_model, path, disp, sol.labels,
                                  sol.objective, sol.solver, dt, request.switch_penalty or 0.0)
         if request.constrained:
@@ -213,6 +220,25 @@ class Planner:
                     "achieved": dict(zip(names, map(float, totals), strict=True)),
                     "bounds": dict(zip(names, map(float, bounds), strict=True))}
         return sol
+
+    def _counterclockwise_first(self, request: PlanRequest, path: ShapePath, disp: np.ndarray, g: np.ndarray,
+                                labels: np.ndarray, objective: float) -> tuple[np.ndarray, float]:
+        """(labels, objective) of the gait a rotation-cancelling pair starts with. Its partner is the gait's mirror
+        image, as good up to rounding (PAIR_TIE_RTOL): of the two, the one turning counterclockwise goes first, so
+        the pair's order (A B B A) does not hang on the rounding of the gains table. Other pairs: unchanged."""
+        d = request.direction.strip().lower()
+        if d == "forward" or direction_weights(d)[2] != 0 or not path.is_centred_circle:
+            return labels, objective
+        try:
+            lab2 = gaitmod.rotation_partner_labels(self.robot, labels)
+        except ValueError:
+            return labels, objective  # _add_partner says why
+        cols = np.arange(len(labels))
+        other = float(g[lab2, cols].sum())
+        if abs(other - objective) <= PAIR_TIE_RTOL * max(abs(objective), 1e-12) and \
+                disp[lab2, cols, 2].sum() > disp[labels, cols, 2].sum():  # rotation adds up along a cycle
+            return lab2, other
+        return labels, objective
 
     def _add_partner(self, result: PlanResult, path: ShapePath, disp: np.ndarray, g: np.ndarray,
                      labels: np.ndarray) -> None:

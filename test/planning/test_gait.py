@@ -62,6 +62,30 @@ def test_rotation_partner_keeps_x_y_and_flips_theta(hexapod, direction):
     assert r.pair_predicted == a.compose(b)
 
 
+@pytest.mark.parametrize("seed", range(6))
+def test_a_rotation_cancelling_pair_starts_with_its_counterclockwise_gait_whatever_the_rounding(
+        hexapod, monkeypatch, seed):
+    """The gait and its partner are mirror images (equal gains up to rounding): which comes first (A B B A) is
+    the one turning counterclockwise, not the one the table's rounding favours (noise of 1e-7 relative here;
+    without the rule the order follows the noise's sign)."""
+    from contact_planner.planning import planner as planner_module
+
+    exact = planner_module.displacement_table
+    rng = np.random.default_rng(seed)
+
+    def noisy(atlas, path, field="potential"):
+        d = exact(atlas, path, field)
+        return d * (1 + 1e-7 * rng.standard_normal(d.shape))
+
+    monkeypatch.setattr(planner_module, "displacement_table", noisy)
+    fresh = planner_module.Planner(hexapod.robot, atlas=hexapod.atlas)  # no table in memory: the noisy one
+    r = fresh.plan(PlanRequest(direction="lateral", contact_switches=4, pair=True))
+    ref = hexapod.plan(PlanRequest(direction="lateral", contact_switches=4, pair=True))
+    assert r.gait.predicted.dtheta_rad > 0.05 > -0.05 > r.partner.predicted.dtheta_rad
+    assert r.gait.labels == ref.gait.labels and r.partner.labels == ref.partner.labels
+    assert r.gait.objective == pytest.approx(r.partner.objective, rel=1e-5)
+
+
 def test_centipede_rotation_map_from_its_basis():
     robot = load_robot("centipede")
     t = rotation_partner_shape_map(robot)
