@@ -4,9 +4,9 @@ The README's test command (tools/test.sh) runs two tiers, side by side (the comp
 one after the other (TIERS=in-turn): `realtime` (ROS nodes, the bus
 emulator, anything with a wall-clock bound: REALTIME below) first in the CPU's queue, and the rest, pure
 computation; each tier on two pytest-xdist workers (`--dist loadfile`: a file's tests in one worker, in
-order, its module fixtures built once). Each worker is a session of its own here: its own ROS domain and node logs
-(log/<worker>/). The atlas cache is one per run (CONTACT_PLANNER_TEST_CACHE, shared by tiers and workers;
-atomic writes), else one per session.
+order, its module fixtures built once; the longest files first, LONGEST_FIRST). Each worker is a session of its
+own here: its own ROS domain and node logs (log/<worker>/). The atlas cache is one per run
+(CONTACT_PLANNER_TEST_CACHE, shared by tiers and workers; atomic writes), else one per session.
 `slow` marks the ROS tests (everything under test/ros/ and every test using a ROS fixture) and the tests
 named in SLOW_ELSEWHERE (each longer than about 5 s on a 2-core machine): `pytest -m "not slow"` is the
 edit-test loop.
@@ -64,8 +64,11 @@ SLOW_ELSEWHERE = {  # file: test names (parametrised ones by their base name)
     "test_world_fit.py": {"test_the_world_fit_recovers_the_lab_physics_and_predicts_a_held_out_gait",
                           "test_the_command_fits_the_world_and_writes_a_physics_section"},
     "test_identify.py": {"test_identify_recovers_known_parameters_within_their_intervals",
-                         "test_the_command_writes_a_robot_yaml_the_planner_accepts",
-                         "test_the_loop_identifies_its_probe_runs_and_refuses_probing_without_records"},
+                         "test_the_command_writes_a_robot_yaml_the_planner_accepts"},
+    "test_calibration.py": {"test_the_loop_identifies_its_probe_runs_and_refuses_probing_without_records"},
+    "test_physics_defaults.py": {
+        "test_the_same_evaluation_budget_gives_the_same_gait_on_an_idle_and_a_loaded_machine",
+        "test_planning_avoids_the_indeterminate_cells_never_leaving_them_to_the_tie_break"},
 }
 
 
@@ -80,7 +83,22 @@ REALTIME_FILES = {  # a wall-clock bound in a test of the computation (a cancel,
 }
 
 
+LONGEST_FIRST = (  # files by their time, longest first (measured alone, each tier on two workers, 2026-12-25):
+    # each tier's workers take whole files in this order (tools/test.sh turns off pytest-xdist's reordering by
+    # test count), so that the last files to start are short ones and neither worker idles at the end;
+    # the realtime tier's: 110-85 s the first three, 60-30 s the next seven (684 s in all);
+    "test_loop_faults.py", "test_executor_node.py", "test_loop_command.py", "test_launch.py", "test_driver_node.py",
+    "test_plan_long.py", "test_sim_robot.py", "test_node_signals.py", "test_planner_node.py", "test_loop.py",
+    # the computation tier's: 70-45 s the first six, 30-15 s the next five (484 s in all)
+    "test_physics_defaults.py", "test_report.py", "test_identify.py", "test_physics_repair.py",
+    "test_calibration.py", "test_world_fit.py", "test_path_refine.py", "test_true_planning.py",
+    "test_physics_refine.py", "test_physics.py", "test_se2_dp.py",
+)
+
+
 def pytest_collection_modifyitems(config, items):
+    rank = {name: k for k, name in enumerate(LONGEST_FIRST)}
+    items.sort(key=lambda item: rank.get(Path(str(item.fspath)).name, len(rank)))  # stable: in order otherwise
     for item in items:
         path = Path(str(item.fspath))
         names = SLOW_ELSEWHERE.get(path.name, set())

@@ -30,8 +30,9 @@ lint=$?
 mypy
 types=$?
 
-workers() {  # pytest-xdist options for N workers (0 or 1: in this process)
-  if [ "${1:-1}" -gt 1 ]; then echo "-n $1 --dist loadfile"; fi
+workers() {  # pytest-xdist options for N workers (0 or 1: in this process); files in the order of
+  # test/conftest.py's LONGEST_FIRST, not pytest-xdist's by test count
+  if [ "${1:-1}" -gt 1 ]; then echo "-n $1 --dist loadfile --no-loadscope-reorder"; fi
 }
 
 check() {  # name exit-code -> exit code, exit code 5 (no tests collected) as a failure

@@ -30,7 +30,15 @@ The parameter set (PARAMETERS), and why the other candidates are not in it:
   The residual in it has narrow valleys beside wide ones (at the start's friction and reach, the lab
   probes: rms 0.07 at 1 cm, 0.09-0.10 at 0.5 and 1.5 cm, 0.13 at 0): the fit scans it (COM_SCAN values over
   +-COM_BOUND_BL) and fits locally from the lowest local minima (SCAN_STARTS). Two gaits can leave it
-  ambiguous (a synthetic lateral and forward pair did); the probe set has three directions.
+  ambiguous (a synthetic lateral and forward pair did); the probe set has three directions. The scan is at
+  the start's friction and reach, so three gaits can still leave the fit in a wrong valley: on synthetic runs
+  of the hexapod's 4-switch lateral pair executed B A A B (its mirror gait first) with the forward and turn
+  gaits (truth mu_ratio 1.8, reach 38 mm, centre of mass 12 mm), the fit ends at 1.44, 38.7 mm and 0.9 mm,
+  its 99 % intervals missing the truth, with a residual rms of 0.0051 against 0.0012 at the truth; the same
+  runs with the pair A B B A are fitted within their intervals (2026-12-25). A scan over friction beside the
+  centre of mass (5 x 25 values) would cost about 6 s a fit more and is not done; the planner orders a pair's
+  mirror gaits the same way every time (planner.PAIR_TIE_RTOL), so the probe set is fitted as tested. A fitted
+  rms well above the capture's noise is the sign of such a valley.
 - not `mu_along` / `mu_across` alone: with Coulomb friction the quasi-static balance is homogeneous in
   the coefficients (scaling both scales every force alike), so only their ratio moves the robot:
   asked for, they are refused as not identifiable;

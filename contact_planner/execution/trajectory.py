@@ -160,22 +160,27 @@ def sequence_trajectory(robot: RobotModel, gaits: list[Gait], cycle_period_s: fl
     body = [(j, s) for j, s in enumerate(specs) if isinstance(s, BodyJoint)]
     stance_angle, swing_angle, leg_col = _leg_angles(specs, legs)
 
-    m = path.samples
     seq = np.concatenate([g.stance() for g in gaits])  # (C*M, legs)
+    times, tau, leg_pos, down, cycle_start = _timeline(seq, path.samples, stance_angle, swing_angle,
+                                                       cycle_period_s, switch_duration_s, dt)
+    return JointTrajectoryArray(
+        joint_names=[s.name for s in specs], times=times,
+        positions=_set_points(robot, path, specs, body, leg_col, tau, leg_pos), legs_down=down, leg_names=legs,
+        cycle_time_s=float(cycle_start[-1]) / len(gaits), cycle_start_s=cycle_start,
+    )
+
+
+def _timeline(seq: np.ndarray, m: int, stance_angle: np.ndarray, swing_angle: np.ndarray, cycle_period_s: float,
+              switch_duration_s: float, dt: float) -> tuple[np.ndarray, ...]:
+    """The set-points' times (P,) s, path phases tau (P,) rad, leg angles (P, legs) rad and stance (P, legs) of
+    the stance sequence `seq` (C*M, legs) of C cycles of M segments, and the cycles' start times (C + 1,) s
+    (sequence_trajectory): the body stops for each stance switch (eased, switch_duration_s) and moves along the
+    path between them."""
     runs, switching, moves, n_half = _schedule(seq, m, cycle_period_s, switch_duration_s, dt)
     seg_time = cycle_period_s / m
-
-    t_list: list[np.ndarray] = []
-    q_list: list[np.ndarray] = []
-    down_list: list[np.ndarray] = []
-
-    def emit(times, tau, leg_pos, down):
-        t_list.append(times)
-        q_list.append(_set_points(robot, path, specs, body, leg_col, tau, leg_pos))
-        down_list.append(down)
-
     prev = seq[-1]
-    emit(np.zeros(1), np.array([0.0]), np.where(prev, stance_angle, swing_angle)[None], prev[None])
+    t_list, tau_list = [np.zeros(1)], [np.zeros(1)]
+    pos_list, down_list = [np.where(prev, stance_angle, swing_angle)[None]], [prev[None]]
     t = 0.0
     cycle_start = []
     s_half = (np.arange(n_half) + 1) / n_half
@@ -188,19 +193,18 @@ def sequence_trajectory(robot: RobotModel, gaits: list[Gait], cycle_period_s: fl
         if switch:
             half = switch_duration_s / 2
             pos, down = _switch_points(prev, new, stance_angle, swing_angle, ease)
-            times = t + np.concatenate([s_half * half, half + s_half * half])
-            emit(times, np.full(2 * n_half, tau0), pos, down)
+            t_list.append(t + np.concatenate([s_half * half, half + s_half * half]))
+            tau_list.append(np.full(2 * n_half, tau0))
+            pos_list.append(pos)
+            down_list.append(down)
             t += switch_duration_s
         prev = new
-        duration = count * seg_time
         u = (np.arange(n) + 1) / n
-        tau = tau0 + u * (2 * np.pi * count / m)
-        leg_pos = np.broadcast_to(np.where(new, stance_angle, swing_angle), (n, len(legs)))
-        emit(t + u * duration, tau, leg_pos, np.broadcast_to(new, (n, len(legs))))
-        t += duration
+        t_list.append(t + u * count * seg_time)
+        tau_list.append(tau0 + u * (2 * np.pi * count / m))
+        pos_list.append(np.broadcast_to(np.where(new, stance_angle, swing_angle), (n, len(new))))
+        down_list.append(np.broadcast_to(new, (n, len(new))))
+        t += count * seg_time
     cycle_start.append(t)
-    return JointTrajectoryArray(
-        joint_names=[s.name for s in specs], times=np.concatenate(t_list), positions=np.vstack(q_list),
-        legs_down=np.vstack(down_list), leg_names=legs, cycle_time_s=t / len(gaits),
-        cycle_start_s=np.array(cycle_start),
-    )
+    return (np.concatenate(t_list), np.concatenate(tau_list), np.vstack(pos_list), np.vstack(down_list),
+            np.array(cycle_start))

@@ -190,6 +190,16 @@ def _max_change(a: Displacement, b: Displacement) -> float:
     return max(abs(a.dx_bl - b.dx_bl), abs(a.dy_bl - b.dy_bl))
 
 
+def world_feet(robot: RobotModel, pose: np.ndarray, shapes: np.ndarray) -> np.ndarray:
+    """The feet (N, legs, 2) in the world frame (m) of the body at planar poses (N, 3) x, y (m), theta (rad)
+    with shapes (N, 2)."""
+    kin = foot_kinematics(robot, shapes)
+    c, s = np.cos(pose[:, 2]), np.sin(pose[:, 2])
+    fx = pose[:, None, 0] + c[:, None] * kin.pos[..., 0] - s[:, None] * kin.pos[..., 1]
+    fy = pose[:, None, 1] + s[:, None] * kin.pos[..., 0] + c[:, None] * kin.pos[..., 1]
+    return np.stack([fx, fy], -1)
+
+
 def simulate_gait(robot: RobotModel, gaits: list[Gait] | Gait, cycles: int | None = None,
                   steps_per_segment: int | None = None, tol_bl: float = 1e-4, max_steps: int = 64,
                   start_sample: int = 0) -> SimResult:
@@ -243,13 +253,8 @@ def simulate_gait(robot: RobotModel, gaits: list[Gait] | Gait, cycles: int | Non
         cyc.append(Displacement.from_pose(b[0] - a[0], b[1] - a[1], b[2] - a[2], bl))
     total = pose[-1]
     mean = Displacement.from_pose(total[0], total[1], total[2], bl).scaled(1 / len(seq))
-    kin = foot_kinematics(robot, shapes)
-    p = pose[1:]
-    c, s = np.cos(p[:, 2]), np.sin(p[:, 2])
-    fx = p[:, None, 0] + c[:, None] * kin.pos[..., 0] - s[:, None] * kin.pos[..., 1]
-    fy = p[:, None, 1] + s[:, None] * kin.pos[..., 0] + c[:, None] * kin.pos[..., 1]
     return SimResult(
-        tau=tau, pose=pose, feet=np.stack([fx, fy], -1), stance=stance, cycles=cyc, per_cycle=mean,
+        tau=tau, pose=pose, feet=world_feet(robot, pose[1:], shapes), stance=stance, cycles=cyc, per_cycle=mean,
         steps_per_segment=n, convergence_bl=float(change),
         info={"cycle_single": per_cycle_bl(one[id(seq[0])][0], bl), "steps_per_cycle": per},
     )

@@ -203,22 +203,27 @@ def refine(robot: RobotModel, gait: Gait, heading: float, *, max_rotation: float
                         f"best {o.along_bl:.3f} BL/cycle, rotation {o.rotation_rad:+.3f} rad, heading "
                         f"{o.heading_error_deg:+.1f} deg ({meets}), {time.perf_counter() - run.t0:.0f} s")
     chosen = run.chosen()
-    out = with_path(gait, path_search.vector_path(chosen["x"], gait.samples))
-    report = {"engine": "mujoco", "evaluations": evaluations, "stop_when_met": stop_when_met,
-              "rollouts": run.played() * len(run.worlds),
-              "candidates": run.played(), "refused": len(run.log) - run.played(),
-              "seed": seed, "harmonics": harmonics, "cycles": cycles, "sigma0_rad": sigma0, "popsize": popsize,
-              "generations": gen, "start_path": gait.path.to_dict(), "start": start.to_dict(),
-              "start_score": start_score,
-              "result": chosen["outcome"].to_dict(), "result_score": chosen["score"],
-              "meets_bounds": bool(chosen["ok"]), "wall_s": time.perf_counter() - run.t0,
-              "bounds": {"rotation_rad": max_rotation, "heading_deg": HEADING_BOUND_DEG,
-                         "tilt_deg": TILT_BOUND_DEG, "lifted_loaded_share": 0.0},
-              "scores": [e.get("score") for e in run.log]}
+    report = {"engine": "mujoco", "evaluations": evaluations, "stop_when_met": stop_when_met, "seed": seed,
+              "harmonics": harmonics, "cycles": cycles, "sigma0_rad": sigma0, "popsize": popsize,
+              "generations": gen, "start_path": gait.path.to_dict(), "start_score": start_score,
+              **_outcomes(run, chosen, start, start_variants, variants)}
+    return with_path(gait, path_search.vector_path(chosen["x"], gait.samples)), report
+
+
+def _outcomes(run: _Refinement, chosen: dict, start, start_variants: list, variants: tuple[dict, ...]) -> dict:
+    """refine's report of what was played: rollouts, candidates, the start's and the chosen candidate's outcome
+    (and in the variant worlds), the bounds, every evaluation's score and the wall time (s)."""
+    out = {"rollouts": run.played() * len(run.worlds), "candidates": run.played(),
+           "refused": len(run.log) - run.played(), "start": start.to_dict(),
+           "result": chosen["outcome"].to_dict(), "result_score": chosen["score"],
+           "meets_bounds": bool(chosen["ok"]), "wall_s": time.perf_counter() - run.t0,
+           "bounds": {"rotation_rad": run.max_rotation, "heading_deg": HEADING_BOUND_DEG,
+                      "tilt_deg": TILT_BOUND_DEG, "lifted_loaded_share": 0.0},
+           "scores": [e.get("score") for e in run.log]}
     if variants:
-        report.update(variants=[dict(v) for v in variants], start_variants=[u.to_dict() for u in start_variants],
-                      result_variants=[u.to_dict() for u in chosen["variants"]])
-    return out, report
+        out.update(variants=[dict(v) for v in variants], start_variants=[u.to_dict() for u in start_variants],
+                   result_variants=[u.to_dict() for u in chosen["variants"]])
+    return out
 
 
 class _Refinement:

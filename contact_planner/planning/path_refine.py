@@ -224,11 +224,8 @@ def refine(tp, plan, harmonics: int | tuple[int, ...] = REFINE_HARMONICS, *, max
     heading = requested_heading(plan.direction)
     if heading is None:
         raise ValueError("path refinement is for travel directions (forward, lateral, a heading)")
-    robot = tp.robot
     t0 = time.perf_counter()
-    used = 0
-    capped = False
-    best = plan
+    used, capped, best = 0, False, plan
     score = (lambda p: p.per_second_bl) if objective == "per-second" else (lambda p: p.along_bl)
     rounds: list[dict] = [{"round": 0, "along_bl": plan.along_bl, "s": 0.0}]
     schedule = [int(harmonics)] if isinstance(harmonics, (int, np.integer)) else [int(h) for h in harmonics]
@@ -241,27 +238,14 @@ def refine(tp, plan, harmonics: int | tuple[int, ...] = REFINE_HARMONICS, *, max
             capped = True
             break
         h = max(schedule[level], len(best.path.coefficients()[0]))
-        x, info = refine_labelled(robot, best.labels, path_search.path_vector(best.path, h), heading,
-                                  bias=_fine_less_coarse(robot, best, steps, loads),
-                                  max_rotation=max_rotation, stable=stable, loads=loads, period_s=period_s,
-                                  limit_margin_deg=limit_margin_deg, steps=steps,
-                                  deadline=deadline, max_evaluations=budget - used,
-                                  maxiter=maxiter, cancel=cancel)
+        new, info, why = _round(tp, best, h, heading, max_rotation=max_rotation, stable=stable, loads=loads,
+                                objective=objective, period_s=period_s, switch_s=switch_s,
+                                limit_margin_deg=limit_margin_deg, steps=steps, deadline=deadline,
+                                max_evaluations=budget - used, maxiter=maxiter, cancel=cancel)
         used += info["evaluations"]
         capped = capped or info["capped"]
-        if x is None:
-            rounds.append({"round": k, "note": f"no admissible point ({info['slsqp']})",
-                           "s": time.perf_counter() - t0})
-            break
-        path = _onto_limits(robot, x, best.path.samples, period_s, limit_margin_deg)
-        try:
-            new = tp.plan(path, plan.direction, plan.switches, max_rotation, stable=stable, loads=loads,
-                          objective=objective, period_s=period_s, switch_s=switch_s, cancel=cancel)
-        except PlanningCancelled:
-            raise
-        except ValueError as exc:
-            rounds.append({"round": k, "note": f"the DP found no gait on the refined path: {exc}",
-                           "s": time.perf_counter() - t0})
+        if new is None:
+            rounds.append({"round": k, "note": why, "s": time.perf_counter() - t0})
             break
         on_course = abs(new.direction_error_deg) <= 2.0
         gain = score(new) - score(best)
@@ -280,6 +264,31 @@ def refine(tp, plan, harmonics: int | tuple[int, ...] = REFINE_HARMONICS, *, max
     return best, {"rounds": rounds, "harmonics": schedule, "refine_s": time.perf_counter() - t0,
                   "evaluations": used, "budget": budget, "capped": capped,
                   "start_bl": plan.along_bl, "refined_bl": best.along_bl}
+
+
+def _round(tp, best, h: int, heading: float, *, max_rotation: float | None, stable: float | None, loads: str,
+           objective: str, period_s: float, switch_s: float, limit_margin_deg: float, steps: int, deadline: float,
+           max_evaluations: int, maxiter: int, cancel):
+    """One round of refine: the best plan's path (h harmonics) refined with its labels fixed (refine_labelled),
+    put onto the joint limits, and the labels planned anew on it (the DP): (the new plan or None,
+    refine_labelled's info, why None)."""
+    robot = tp.robot
+    x, info = refine_labelled(robot, best.labels, path_search.path_vector(best.path, h), heading,
+                              bias=_fine_less_coarse(robot, best, steps, loads),
+                              max_rotation=max_rotation, stable=stable, loads=loads, period_s=period_s,
+                              limit_margin_deg=limit_margin_deg, steps=steps, deadline=deadline,
+                              max_evaluations=max_evaluations, maxiter=maxiter, cancel=cancel)
+    if x is None:
+        return None, info, f"no admissible point ({info['slsqp']})"
+    path = _onto_limits(robot, x, best.path.samples, period_s, limit_margin_deg)
+    try:
+        new = tp.plan(path, best.direction, best.switches, max_rotation, stable=stable, loads=loads,
+                      objective=objective, period_s=period_s, switch_s=switch_s, cancel=cancel)
+    except PlanningCancelled:
+        raise
+    except ValueError as exc:
+        return None, info, f"the DP found no gait on the refined path: {exc}"
+    return new, info, ""
 
 
 def _round_entry(k: int, h: int, info: dict, new, t0: float) -> dict:

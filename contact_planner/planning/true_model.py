@@ -200,34 +200,14 @@ class TrueModelPlanner:
         phi_req = requested_heading(direction)
         bl = self.robot.body_length
         t0 = time.perf_counter()
-        aim = phi_req
-        best: tuple | None = None  # (score, sol, sim, used bound, heading error)
         history: list[dict] = []
-        n_secant = aim_iterations + 1 if phi_req is not None else 1
         candidates: list[np.ndarray] = []
-        for _it in range(n_secant):
-            sol, sim, used_bound = self._solve_checked(t_tab, p, direction if aim is None else aim, switches,
-                                                       max_rotation, allowed, objective, period_s, switch_s,
-                                                       closure if _it == 0 or closure != "hybrid" else "label",
-                                                       loads, tighten_attempts, cancel)
-            d = np.array([sim["dx_bl"], sim["dy_bl"]])
-            if phi_req is None:
-                best = (sim["dtheta_rad"], sol, sim, used_bound, 0.0)
-                break
-            assert aim is not None  # a travel direction has a heading to aim at
-            err = math.degrees(_wrap(math.atan2(d[1], d[0]) - phi_req))
-            along = float(d @ [math.cos(phi_req), math.sin(phi_req)])
-            history.append({"aim_deg": math.degrees(aim), "error_deg": err, "along_bl": along})
-            ok = abs(err) <= direction_tol_deg
-            score = (ok, along if ok else -abs(err))
-            if best is None or score > best[0]:
-                best = (score, sol, sim, used_bound, err)
-            candidates.append(sol.labels)
-            if ok:
-                break
-            aim = _next_aim(history, aim, err)
-        assert best is not None  # the loop runs at least once
-        _, sol, sim, used_bound, err = best
+        sol, sim, used_bound, err = self._aim(
+            lambda aim, first: self._solve_checked(t_tab, p, direction if aim is None else aim, switches,
+                                                   max_rotation, allowed, objective, period_s, switch_s,
+                                                   closure if first or closure != "hybrid" else "label",
+                                                   loads, tighten_attempts, cancel),
+            phi_req, aim_iterations, direction_tol_deg, history, candidates)
         labels = np.asarray(sol.labels, int)
         shift = 0
         if phi_req is not None:  # the start phase is free: the fastest start within tolerance (or the nearest)
@@ -250,6 +230,35 @@ class TrueModelPlanner:
                   "loads": loads, "stable_margin_m": stable,
                   "closure": closure, "objective": objective, "table_steps": self.steps},
         )
+
+    @staticmethod
+    def _aim(solve, phi_req: float | None, aim_iterations: int, direction_tol_deg: float, history: list[dict],
+             candidates: list[np.ndarray]) -> tuple:
+        """The DP aimed at a travel heading phi_req (rad; None: a turn, solved once): solve(aim, first) ->
+        (solution, simulated cycle, bound used) at aim headings moved by secant steps (_next_aim) until the
+        simulated travel is within direction_tol_deg of phi_req or aim_iterations more solves are spent. Each
+        aim's line goes to `history`, its labels to `candidates`. Returns (solution, simulated, bound used,
+        heading error in degrees) of the best: on course and fastest along phi_req, else the nearest heading."""
+        aim = phi_req
+        best: tuple | None = None  # (score, sol, sim, used bound, heading error)
+        for it in range(aim_iterations + 1 if phi_req is not None else 1):
+            sol, sim, used_bound = solve(aim, it == 0)
+            if phi_req is None or aim is None:
+                return sol, sim, used_bound, 0.0
+            d = np.array([sim["dx_bl"], sim["dy_bl"]])
+            err = math.degrees(_wrap(math.atan2(d[1], d[0]) - phi_req))
+            along = float(d @ [math.cos(phi_req), math.sin(phi_req)])
+            history.append({"aim_deg": math.degrees(aim), "error_deg": err, "along_bl": along})
+            ok = abs(err) <= direction_tol_deg
+            score = (ok, along if ok else -abs(err))
+            if best is None or score > best[0]:
+                best = (score, sol, sim, used_bound, err)
+            candidates.append(sol.labels)
+            if ok:
+                break
+            aim = _next_aim(history, aim, err)
+        assert best is not None  # the loop runs at least once
+        return best[1:]
 
     def _allowed_cells(self, p, stable, forbid) -> np.ndarray | None:
         """The (N, M) pattern x segment cells the DP may use: statically stable by `stable` (m; None: all) and

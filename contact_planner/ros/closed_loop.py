@@ -420,6 +420,30 @@ def _wait_future(fut, timeout: float, interrupted: threading.Event | None) -> bo
 
 
 # ---------------------------------------------------------------------------- the command
+def _run_all(args: argparse.Namespace, runs: list[RunSpec], outcomes: list[RunOutcome], client_side: tuple,
+             nodes: list, env: dict, log_dir: Path, interrupted: threading.Event, say) -> None:
+    """cmd_loop's runs in turn on the ready chain (each reported as it ends, its outcome appended to `outcomes`),
+    then the probe or calibration phase when asked; stops at an interrupt. client_side: (node, action client,
+    executor) of the loop's own ROS node."""
+    node, client, executor = client_side
+
+    def run_one(spec: RunSpec) -> RunOutcome:
+        say(f"\n{args.robot} {spec.label}: {spec.switches} switches, {spec.cycles} cycles")
+        out = execute(node, client, spec, args, say, interrupted, executor)
+        outcomes.append(out)
+        report_run(out, args, log_dir, say)
+        return out
+
+    for spec in runs:
+        if interrupted.is_set():
+            break
+        run_one(spec)
+    if (args.probe or args.calibrate) and not interrupted.is_set():
+        restart = partial(restart_executor, args=args, env=env, log_dir=log_dir, node=node, client=client,
+                          interrupted=interrupted)
+        calibration_phase(args, runs, outcomes, nodes, restart, run_one, interrupted, log_dir, say)
+
+
 def cmd_loop(args: argparse.Namespace) -> int:
     import rclpy  # first: importing it may re-execute this process (the ROS wheels' bootstrap)
     from rclpy.action import ActionClient
@@ -467,22 +491,7 @@ def cmd_loop(args: argparse.Namespace) -> int:
         wait_ready(node, chain_ready(node, args), nodes + ([emulator] if emulator else []), args.ready_timeout,
                    interrupted)
         say(f"loop: chain ready in {time.monotonic() - t_start:.1f} s")
-
-        def run_one(spec: RunSpec) -> RunOutcome:
-            say(f"\n{args.robot} {spec.label}: {spec.switches} switches, {spec.cycles} cycles")
-            out = execute(node, client, spec, args, say, interrupted, executor)
-            outcomes.append(out)
-            report_run(out, args, log_dir, say)
-            return out
-
-        for spec in runs:
-            if interrupted.is_set():
-                break
-            run_one(spec)
-        if (args.probe or args.calibrate) and not interrupted.is_set():
-            restart = partial(restart_executor, args=args, env=env, log_dir=log_dir, node=node, client=client,
-                              interrupted=interrupted)
-            calibration_phase(args, runs, outcomes, nodes, restart, run_one, interrupted, log_dir, say)
+        _run_all(args, runs, outcomes, (node, client, executor), nodes, env, log_dir, interrupted, say)
     except RuntimeError as exc:
         say(f"loop: FAILED: {exc}")
         outcomes.append(RunOutcome(runs[0], error=str(exc)))

@@ -307,6 +307,15 @@ def at_most(front: list[FrontEntry]) -> np.ndarray:
     return np.maximum.accumulate(np.array([e.value for e in front]))
 
 
+def _closure_gap(per_live: np.ndarray, best: np.ndarray, cols: np.ndarray) -> float:
+    """How much (m) a wrapping labelling of the live starts' bounds (S, kmax + 1) could still add to `best` at the
+    at-most-k entries `cols` (0 where no bound is finite)."""
+    ub = per_live.max(0)[cols]
+    with np.errstate(invalid="ignore"):  # inf when only a wrapping labelling could be feasible
+        d = np.where(np.isfinite(ub), ub - best[cols], 0.0)
+    return float(np.max(d))
+
+
 def front_exact(t, a, b, ok, kmax, bound, bw, starts, direction, few_starts: int = 3,
                  max_passes: int = 48, max_s: float = 20.0, exact_at: list[int] | None = None) -> list[FrontEntry]:
     """The exact ring closure by label passes and a bound on the start patterns (branch and bound).
@@ -348,10 +357,7 @@ def front_exact(t, a, b, ok, kmax, bound, bw, starts, direction, few_starts: int
         if len(live) == 0 or len(s_set) == 1:
             continue  # nothing better can wrap with these starts (or the one-start pass was exact)
         if passes >= max_passes or time.perf_counter() - t0 > max_s:
-            ub = per[live].max(0)[cols]
-            with np.errstate(invalid="ignore"):  # inf when only a wrapping labelling could be feasible
-                d = np.where(np.isfinite(ub), ub - best[cols], 0.0)
-            gap = max(gap, float(np.max(d)))
+            gap = max(gap, _closure_gap(per[live], best, cols))
             continue
         order = live[np.argsort(-per[live].max(1))]
         parts = [order[i:i + 1] for i in range(len(order))] if len(live) <= few_starts else [order[::2], order[1::2]]
