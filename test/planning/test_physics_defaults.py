@@ -4,6 +4,7 @@ stances avoided, and search budgets that count evaluations (issue 18, plans the 
 import math
 import multiprocessing
 import os
+import signal
 import time
 from dataclasses import replace
 
@@ -264,45 +265,49 @@ def test_planning_avoids_the_indeterminate_cells_never_leaving_them_to_the_tie_b
 
 
 # ------------------------------------------------------------------ budgets in evaluations
-def _burn(stop, cpu: int) -> None:
-    os.sched_setaffinity(0, {cpu})
-    x = 0
-    while not stop.is_set():
-        for i in range(100_000):
-            x += i * i
+def _search_outcome(plan, rep) -> tuple:
+    """What must not depend on the machine's load: the evaluations used, the cap, the travel, labels and path."""
+    return (rep["evaluations_used"], rep["capped"], plan.along_bl, plan.labels.tolist(),
+            np.concatenate(plan.path.coefficients()).tolist())
+
+
+def _search_child(robot, kw, conn) -> None:
+    t0 = time.perf_counter()
+    plan, rep = path_refine.optimise(TrueModelPlanner(robot), **kw)
+    conn.send((_search_outcome(plan, rep), time.perf_counter() - t0))
+    conn.close()
 
 
 def test_the_same_evaluation_budget_gives_the_same_gait_on_an_idle_and_a_loaded_machine(robot):
-    """The loaded search shares one core with a busy loop (both pinned to it): it gets at most half that core,
-    so its wall clock differs from the idle search's; its gait must not. (One pinned loop, not one per core: in
-    the full suite those ran beside the other tests for the whole loaded search.)"""
-    tp = TrueModelPlanner(robot)
+    """The loaded search runs in a process stopped (SIGSTOP) for 0.15 s in every 0.3 s: its wall clock is about
+    twice the idle search's, its gait must be the same. (Stalls, not busy loops beside it: the search loses
+    real time at random points of its work, and no CPU is burnt beside the other tests.)"""
     kw = dict(direction="lateral", switches=4, max_rotation=0.05, stable=loads.default_margin(robot),
               loads="static", samples=16, budget=12, progress=False)
     t0 = time.perf_counter()
-    idle, rep_idle = path_refine.optimise(tp, **kw)
+    idle = _search_outcome(*path_refine.optimise(TrueModelPlanner(robot), **kw))
     t_idle = time.perf_counter() - t0
-    allowed = os.sched_getaffinity(0)
-    cpu = min(allowed)
-    stop = multiprocessing.Event()
-    burner = multiprocessing.Process(target=_burn, args=(stop, cpu), daemon=True)
-    burner.start()
-    os.sched_setaffinity(0, {cpu})  # this thread, which runs the search
+    ours, theirs = multiprocessing.Pipe(duplex=False)
+    child = multiprocessing.Process(target=_search_child, args=(robot, kw, theirs), daemon=True)
+    child.start()
+    stalled = 0.0
     try:
-        t0 = time.perf_counter()
-        loaded, rep_loaded = path_refine.optimise(TrueModelPlanner(robot), **kw)
-        t_loaded = time.perf_counter() - t0
+        while not ours.poll(0.15) and child.is_alive():
+            os.kill(child.pid, signal.SIGSTOP)
+            time.sleep(0.15)
+            os.kill(child.pid, signal.SIGCONT)
+            stalled += 0.15
+        loaded, t_loaded = ours.recv()
     finally:
-        os.sched_setaffinity(0, allowed)
-        stop.set()
-        burner.join(5)
-        if burner.is_alive():
-            burner.kill()
-    assert rep_idle["evaluations_used"] == rep_loaded["evaluations_used"] <= 12
-    assert not rep_idle["capped"] and not rep_loaded["capped"]
-    assert loaded.along_bl == idle.along_bl and np.array_equal(loaded.labels, idle.labels)
-    assert np.array_equal(np.concatenate(loaded.path.coefficients()), np.concatenate(idle.path.coefficients()))
-    print(f"\nthe search: {t_idle:.1f} s idle, {t_loaded:.1f} s sharing its core with a busy loop")
+        if child.is_alive():
+            os.kill(child.pid, signal.SIGCONT)
+        child.join(30)
+        if child.is_alive():
+            child.kill()
+    assert idle[0] == loaded[0] <= 12 and not idle[1] and not loaded[1]
+    assert loaded == idle
+    assert stalled > 0.3 * t_idle  # the loaded search did lose real time
+    print(f"\nthe search: {t_idle:.1f} s idle, {t_loaded:.1f} s with {stalled:.1f} s of stalls")
 
 
 def test_a_wall_clock_cap_stops_the_search_and_says_so(robot):

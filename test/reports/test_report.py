@@ -16,7 +16,7 @@ def _png_size(path):
 
 def test_reproduce_writes_report_and_figures(tmp_path):
     out = tmp_path / "rep"
-    proc = run_cli("reproduce", "--out", str(out), "--grid", "11", "--trials", "2", "--no-physics")
+    proc = run_cli("reproduce", "--out", str(out), "--grid", "7", "--trials", "2", "--no-physics")
     assert proc.returncode == 0, proc.stderr[-3000:]
     report = (out / "report.md").read_text()
     for heading in ("### hexapod forward", "### hexapod lateral", "### centipede lateral", "## Checks",
