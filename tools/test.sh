@@ -4,9 +4,10 @@
 # the command (after the suite has run, so that one run reports all).
 #
 # Without arguments the suite runs as two tiers (test/conftest.py): the `realtime` tests (ROS nodes, the
-# emulated bus, wall-clock bounds; they mostly wait on real time: about 370 core-seconds in 380-640 s) on
-# REALTIME_WORKERS pytest-xdist workers (default 2; a file's tests on one, in order; 1: in this process, in
-# order), and the others, pure computation (about 700 core-seconds), on COMPUTE_WORKERS workers (default 2).
+# emulated bus, wall-clock bounds; they mostly wait on real time: about 440 core-seconds in 330-360 s on two
+# workers) on REALTIME_WORKERS pytest-xdist workers (default 2; a file's tests on one, in order; 1: in this
+# process, in order), and the others, pure computation (about 500 core-seconds), on COMPUTE_WORKERS workers
+# (default 2).
 # TIERS=side-by-side (the default) runs the computation tier beside the realtime one under the Linux
 # SCHED_IDLE policy (chrt --idle): it gets only the CPU time the realtime tier's processes leave; TIERS=in-turn
 # runs it after the realtime tier. With nice 10 instead of SCHED_IDLE the emulated servos and the driver
