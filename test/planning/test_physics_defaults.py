@@ -306,7 +306,7 @@ def test_the_same_evaluation_budget_gives_the_same_gait_on_an_idle_and_a_loaded_
             child.kill()
     assert idle[0] == loaded[0] <= 12 and not idle[1] and not loaded[1]
     assert loaded == idle
-    assert stalled > 0.3 * t_idle  # the loaded search did lose real time
+    assert stalled > max(1.0, 0.2 * t_loaded)  # the loaded search did lose real time (about half its wall clock)
     print(f"\nthe search: {t_idle:.1f} s idle, {t_loaded:.1f} s with {stalled:.1f} s of stalls")
 
 
